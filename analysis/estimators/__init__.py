@@ -1,0 +1,85 @@
+"""State estimators of the ALIV3 (seed section 3.2) and a full-model attitude EKF.
+
+* :mod:`.paper_ekf`: the seed's attitude EKF (27)-(32).
+* :mod:`.altitude_kf`: the seed's barometric altitude KF (33)-(35).
+* :mod:`.full_ekf`: attitude + gyro-bias EKF on the full kinematics (16) and field models.
+* :mod:`.reference`: filterpy implementations used to check the numba kernels.
+
+The ``*_predict`` / ``*_update*`` / ``*_run`` functions are ``@njit(cache=True)`` kernels,
+callable from other numba code; the ``run_*`` functions and ``*Config`` dataclasses are the
+typed Python API for offline reruns.
+"""
+
+from .altitude_kf import (
+    AltitudeKfConfig,
+    AltitudeKfResult,
+    alt_kf_predict,
+    alt_kf_run,
+    alt_kf_update,
+    baro_r_to_m2,
+    baro_slope,
+    baro_to_z,
+    pressure_altitude,
+    run_altitude_kf,
+)
+from .full_ekf import (
+    FullEkfConfig,
+    FullEkfResult,
+    accel_r_scale,
+    estimate_earth_field,
+    full_ekf_predict,
+    full_ekf_run,
+    full_ekf_update_accel,
+    full_ekf_update_mag,
+    full_ekf_workspace,
+    full_initial_state,
+    run_full_ekf,
+)
+from .paper_ekf import (
+    PaperEkfConfig,
+    PaperEkfResult,
+    mag_level_alignment,
+    paper_ekf_predict,
+    paper_ekf_run,
+    paper_ekf_update,
+    paper_initial_state,
+    paper_measurement,
+    paper_measurement_into,
+    paper_measurements,
+    run_paper_ekf,
+)
+
+__all__ = [
+    "AltitudeKfConfig",
+    "AltitudeKfResult",
+    "FullEkfConfig",
+    "FullEkfResult",
+    "PaperEkfConfig",
+    "PaperEkfResult",
+    "accel_r_scale",
+    "alt_kf_predict",
+    "alt_kf_run",
+    "alt_kf_update",
+    "baro_r_to_m2",
+    "baro_slope",
+    "baro_to_z",
+    "estimate_earth_field",
+    "full_ekf_predict",
+    "full_ekf_run",
+    "full_ekf_update_accel",
+    "full_ekf_update_mag",
+    "full_ekf_workspace",
+    "full_initial_state",
+    "mag_level_alignment",
+    "paper_ekf_predict",
+    "paper_ekf_run",
+    "paper_ekf_update",
+    "paper_initial_state",
+    "paper_measurement",
+    "paper_measurement_into",
+    "paper_measurements",
+    "pressure_altitude",
+    "run_altitude_kf",
+    "run_full_ekf",
+    "run_paper_ekf",
+]

@@ -1,0 +1,398 @@
+"""Full-model attitude EKF with gyro biases, for inclined earth fields (real sites, PX4 logs).
+
+Model
+-----
+State ``x = [phi, theta, psi, b_gx, b_gy, b_gz]`` (rad, rad/s). Input: gyro ``omega`` (rad/s).
+
+* predict, Euler kinematics (16) discretised with the sample period ``tau`` (forward Euler):
+  ``Phi_k = Phi_{k-1} + tau T(phi, theta) (omega_{k-1} - b_{k-1})``, ``b_k = b_{k-1}``;
+  ``F = I + tau d f / d x`` at ``x_{k-1}``; ``P = F P F^T + Q tau``. ``Q`` is a continuous
+  *density*: ``q = [q_phi, q_theta, q_psi, q_bx, q_by, q_bz]`` in rad^2/s and
+  (rad/s)^2/s, multiplied by the step ``tau`` so the filter does not depend on the rate.
+* accelerometer (17, no lever arm, vehicle not accelerating):
+  ``h_a(x) = S(x)^T (0, 0, -g)`` (specific force, PX4 convention), ``R_a = diag(r_acc)``.
+* magnetometer (19): ``h_m(x) = S(x)^T n_I``, with ``n_I`` the unit earth field in NED and the
+  reading normalised (``mag / |mag|``), ``R_m = diag(r_mag)`` (unit-less). Optional per step
+  (mask), because on logs the magnetometer runs slower than the IMU.
+
+Each update is a standard EKF update linearised at the current prior; inside one update the
+three rows are fused as sequential scalar updates (exact for diagonal R: each row keeps the
+linearisation point of the prior, i.e. the residual is ``z_i - h_i(x^-) - H_i (x - x^-)``).
+The accelerometer update comes first, then the magnetometer (relinearised at the
+accelerometer posterior), as two ``filterpy`` ``update`` calls would do.
+
+Accelerometer robustness
+------------------------
+``e = | |f| - g |`` measures how far the vehicle is from "not accelerating". The accelerometer
+covariance is inflated ``R_a,eff = R_a (1 + (e / inflate_scale)^2)``, and the update is skipped
+when ``e > gate`` (``inflate_scale <= 0`` disables the inflation, ``gate <= 0`` the gate). This
+only sees accelerations that change |f|; a centripetal acceleration perpendicular to gravity
+of the same size passes (e.g. in a coordinated turn) - it is a detector, not a cure.
+
+Defaults (:class:`FullEkfConfig`)
+---------------------------------
+* ``q_angle = 1e-5 rad^2/s`` per axis (0.18 deg/sqrt(s)), the angle random walk of a gyro
+  with 0.05 rad/s of white noise per 250 Hz sample (0.05^2 * 0.004). A quiet MPU-6000 class
+  gyro is about 0.015 rad/s (PX4 ``EKF2_GYR_NOISE``); in flight, vibration, forward-Euler
+  integration, scale-factor and timing errors add to it, so the default is ten times the
+  sensor-only density. With ``r_acc`` below it puts the crossover of gyro and accelerometer
+  at about 1 s at 250 Hz, the usual complementary-filter choice. With the sensors exactly as
+  noisy as the defaults assume, the filter is consistent (normalised roll/pitch errors of
+  rms ~1, tested).
+* ``q_bias = 1e-7 (rad/s)^2/s`` (bias random walk 3e-4 rad/s/sqrt(s), ~1 deg/s per hour):
+  slow enough for a steady bias estimate (it settles to 2e-3 rad/s within 10 s of motion in
+  the tests and then wanders by ~1e-4 rad/s), fast enough to follow thermal drift.
+* ``r_acc = 0.5^2 (m/s^2)^2`` per axis: sensor noise (~0.05 m/s^2) is small next to vibration
+  and the vehicle's own accelerations; PX4 uses 0.35 m/s^2.
+* ``r_mag = 0.1^2`` (normalised field, ~6 deg of direction): PX4's ``EKF2_MAG_NOISE`` of
+  0.05 gauss on a ~0.5 gauss field; motor currents and hard/soft-iron residuals on small
+  multirotors. The magnetometer also constrains roll and pitch through ``S^T n_I``; with this
+  R it weighs about 4 times less than one accelerometer sample there (20 times less with a
+  50 Hz magnetometer and a 250 Hz IMU), so an error in ``n_I`` or a field disturbance tilts
+  the estimate only a little.
+* ``inflate_scale = 1.0 m/s^2`` (~0.1 g), ``gate = 4.9 m/s^2`` (0.5 g).
+* ``p0 = [0.1^2] * 3 + [0.05^2] * 3``: initial angles from the first sample are good to a few
+  degrees; MEMS turn-on gyro bias is a few deg/s (0.05 rad/s = 2.9 deg/s).
+
+Kernels (all in place, float64, ``work`` is scratch of shape (8, 6) from
+:func:`full_ekf_workspace`, allocated once by the caller)
+----------------------------------------------------------------------------------------
+* ``full_ekf_predict(x, P, gyro, dt, q_diag, work)``
+* ``accel_r_scale(f, g, inflate_scale, gate) -> float`` (inf when gated)
+* ``full_ekf_update_accel(x, P, f, g, r_acc, inflate_scale, gate, work) -> float`` (scale used)
+* ``full_ekf_update_mag(x, P, mag, n_I, r_mag, work) -> bool``
+* ``full_ekf_run(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
+  inflate_scale, gate, store_cov=True) -> (X (N,6), P_diag (N,6), P (N,6,6) or (0,6,6),
+  acc_scale (N,))``
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ._geometry import accel_roll_pitch, body_vector_and_jacobian, level_field
+
+G_DEFAULT = 9.81
+Q_ANGLE = 1e-5
+Q_BIAS = 1e-7
+Q_FULL = (Q_ANGLE, Q_ANGLE, Q_ANGLE, Q_BIAS, Q_BIAS, Q_BIAS)
+R_ACC = (0.25, 0.25, 0.25)
+R_MAG = (0.01, 0.01, 0.01)
+P0_FULL = (0.01, 0.01, 0.01, 0.0025, 0.0025, 0.0025)
+INFLATE_SCALE = 1.0
+ACCEL_GATE = 4.9
+
+
+def full_ekf_workspace() -> np.ndarray:
+    """Scratch array for the full-EKF step kernels (allocate once, reuse)."""
+    return np.zeros((8, 6))
+
+
+# --------------------------------------------------------------------------------------------
+# Step kernels
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def full_ekf_predict(
+    x: np.ndarray, P: np.ndarray, gyro: np.ndarray, dt: float, q_diag: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """Predict in place: Phi += dt T(phi, theta) (omega - b) (16); P = F P F^T + Q dt."""
+    cf, sf = math.cos(x[0]), math.sin(x[0])
+    ct, st = math.cos(x[1]), math.sin(x[1])
+    sec = 1.0 / ct
+    tt = st * sec
+    w0 = gyro[0] - x[3]
+    w1 = gyro[1] - x[4]
+    w2 = gyro[2] - x[5]
+    # T (16)
+    t01, t02 = sf * tt, cf * tt
+    t11, t12 = cf, -sf
+    t21, t22 = sf * sec, cf * sec
+    a = sf * w1 + cf * w2
+    b = cf * w1 - sf * w2
+    # F = I + dt [[J, -T], [0, 0]], J = d(T w)/d(phi, theta, psi); angle rows in work[0:3]
+    F = work[0:3]
+    F[0, 0] = 1.0 + dt * tt * b
+    F[0, 1] = dt * a * sec * sec
+    F[0, 2] = 0.0
+    F[1, 0] = -dt * a
+    F[1, 1] = 1.0
+    F[1, 2] = 0.0
+    F[2, 0] = dt * b * sec
+    F[2, 1] = dt * a * st * sec * sec
+    F[2, 2] = 1.0
+    F[0, 3], F[0, 4], F[0, 5] = -dt, -dt * t01, -dt * t02
+    F[1, 3], F[1, 4], F[1, 5] = 0.0, -dt * t11, -dt * t12
+    F[2, 3], F[2, 4], F[2, 5] = 0.0, -dt * t21, -dt * t22
+    # state (16)
+    x[0] += dt * (w0 + t01 * w1 + t02 * w2)
+    x[1] += dt * (t11 * w1 + t12 * w2)
+    x[2] += dt * (t21 * w1 + t22 * w2)
+    # G = F_angles P (3 x 6)
+    G = work[3:6]
+    for i in range(3):
+        for m in range(6):
+            acc = 0.0
+            for ll in range(6):
+                acc += F[i, ll] * P[ll, m]
+            G[i, m] = acc
+    # angle-angle block G F^T, angle-bias block G[:, 3:], bias block unchanged
+    for i in range(3):
+        for j in range(i, 3):
+            acc = 0.0
+            for ll in range(6):
+                acc += G[i, ll] * F[j, ll]
+            P[i, j] = acc
+            P[j, i] = acc
+        for j in range(3, 6):
+            P[i, j] = G[i, j]
+            P[j, i] = G[i, j]
+    for i in range(6):
+        P[i, i] += q_diag[i] * dt
+
+
+@njit(cache=True)
+def _fuse_body_vector(
+    x: np.ndarray, P: np.ndarray, z0: float, z1: float, z2: float,
+    n0: float, n1: float, n2: float, r0: float, r1: float, r2: float, work: np.ndarray,
+) -> None:
+    """EKF update with z = S(x)^T n + v, R = diag(r), linearised at the prior, fused as three
+    exact sequential scalar updates."""
+    H = work[0:3]
+    h = work[3]
+    pht = work[4]
+    phi0, th0, psi0 = x[0], x[1], x[2]
+    body_vector_and_jacobian(phi0, th0, psi0, n0, n1, n2, h, H)
+    for i in range(3):
+        if i == 0:
+            zi, ri = z0, r0
+        elif i == 1:
+            zi, ri = z1, r1
+        else:
+            zi, ri = z2, r2
+        hi0, hi1, hi2 = H[i, 0], H[i, 1], H[i, 2]
+        pred = h[i] + hi0 * (x[0] - phi0) + hi1 * (x[1] - th0) + hi2 * (x[2] - psi0)
+        res = zi - pred
+        for m in range(6):
+            pht[m] = P[m, 0] * hi0 + P[m, 1] * hi1 + P[m, 2] * hi2
+        s = hi0 * pht[0] + hi1 * pht[1] + hi2 * pht[2] + ri
+        inv_s = 1.0 / s
+        for m in range(6):
+            x[m] += pht[m] * inv_s * res
+        for m in range(6):
+            km = pht[m] * inv_s
+            for ll in range(m, 6):
+                v = P[m, ll] - km * pht[ll]
+                P[m, ll] = v
+                P[ll, m] = v
+
+
+@njit(cache=True)
+def accel_r_scale(f: np.ndarray, g: float, inflate_scale: float, gate: float) -> float:
+    """Accelerometer R multiplier: 1 + (e / inflate_scale)^2 with e = | |f| - g |; inf when
+    gate > 0 and e > gate (update skipped)."""
+    e = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - g)
+    if gate > 0.0 and e > gate:
+        return np.inf
+    if inflate_scale > 0.0:
+        u = e / inflate_scale
+        return 1.0 + u * u
+    return 1.0
+
+
+@njit(cache=True)
+def full_ekf_update_accel(
+    x: np.ndarray, P: np.ndarray, f: np.ndarray, g: float, r_acc: np.ndarray,
+    inflate_scale: float, gate: float, work: np.ndarray,
+) -> float:
+    """Accelerometer update in place, h_a(x) = S^T (0, 0, -g), R = diag(r_acc) * scale.
+    Returns the scale used (inf: update skipped by the gate)."""
+    scale = accel_r_scale(f, g, inflate_scale, gate)
+    if scale == np.inf:
+        return scale
+    _fuse_body_vector(
+        x, P, f[0], f[1], f[2], 0.0, 0.0, -g,
+        r_acc[0] * scale, r_acc[1] * scale, r_acc[2] * scale, work,
+    )
+    return scale
+
+
+@njit(cache=True)
+def full_ekf_update_mag(
+    x: np.ndarray, P: np.ndarray, mag: np.ndarray, n_I: np.ndarray, r_mag: np.ndarray,
+    work: np.ndarray,
+) -> bool:
+    """Magnetometer update in place: the reading is normalised, h_m(x) = S^T n_I (unit NED
+    field), R = diag(r_mag). Returns False (no update) for a zero or non-finite reading."""
+    nrm = math.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
+    if not (nrm > 0.0) or nrm == np.inf:
+        return False
+    _fuse_body_vector(
+        x, P, mag[0] / nrm, mag[1] / nrm, mag[2] / nrm, n_I[0], n_I[1], n_I[2],
+        r_mag[0], r_mag[1], r_mag[2], work,
+    )
+    return True
+
+
+@njit(cache=True)
+def full_ekf_run(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+    mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
+    r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
+    store_cov: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Offline run. Step 0 updates (x0, P0); step k >= 1 predicts with gyro[k-1] over
+    dt = t[k] - t[k-1]; then the accelerometer update with accel[k], then the magnetometer
+    update with mag[k] where mag_mask[k]. Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) if
+    store_cov (else an empty (0, 6, 6) array) and the accelerometer R scale per step
+    (inf: skipped)."""
+    n = t.shape[0]
+    X = np.empty((n, 6))
+    PD = np.empty((n, 6))
+    PP = np.empty((n if store_cov else 0, 6, 6))
+    acc_scale = np.empty(n)
+    work = np.zeros((8, 6))
+    x = x0.copy()
+    P = P0.copy()
+    for k in range(n):
+        if k > 0:
+            full_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag, work)
+        acc_scale[k] = full_ekf_update_accel(
+            x, P, accel[k], g, r_acc, inflate_scale, gate, work)
+        if mag_mask[k]:
+            full_ekf_update_mag(x, P, mag[k], n_I, r_mag, work)
+        for i in range(6):
+            X[k, i] = x[i]
+            PD[k, i] = P[i, i]
+        if store_cov:
+            for i in range(6):
+                for j in range(6):
+                    PP[k, i, j] = P[i, j]
+    return X, PD, PP, acc_scale
+
+
+# --------------------------------------------------------------------------------------------
+# Earth field and initial state from the first samples
+# --------------------------------------------------------------------------------------------
+def estimate_earth_field(
+    accel_f: np.ndarray, mag: np.ndarray, declination_rad: float = 0.0
+) -> np.ndarray:
+    """Unit earth field n_I in NED from samples taken at rest (e.g. the first second of a log).
+
+    The mean specific force gives roll/pitch, the mean normalised field is levelled with them;
+    its inclination I = atan2(m_down, |m_horizontal|) gives
+    ``n_I = (cos I cos D, cos I sin D, sin I)`` with D the declination (positive east; D = 0
+    makes psi a magnetic heading)."""
+    f = np.asarray(accel_f, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    m = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
+    m = (m / np.linalg.norm(m, axis=1, keepdims=True)).mean(axis=0)
+    roll, pitch = accel_roll_pitch(f[0], f[1], f[2])
+    lx, ly, lz = level_field(roll, pitch, m[0], m[1], m[2])
+    inc = math.atan2(lz, math.hypot(lx, ly))
+    d = float(declination_rad)
+    return np.array([math.cos(inc) * math.cos(d), math.cos(inc) * math.sin(d), math.sin(inc)])
+
+
+def full_initial_state(accel_f: np.ndarray, mag: np.ndarray, n_I: np.ndarray) -> np.ndarray:
+    """Initial x = [roll, pitch, psi, 0, 0, 0] from one (or the mean of a few) samples:
+    accelerometer roll/pitch, and the heading that turns the levelled field onto n_I."""
+    f = np.asarray(accel_f, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    m = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
+    m = (m / np.linalg.norm(m, axis=1, keepdims=True)).mean(axis=0)
+    roll, pitch = accel_roll_pitch(f[0], f[1], f[2])
+    lx, ly, _ = level_field(roll, pitch, m[0], m[1], m[2])
+    n = np.asarray(n_I, dtype=np.float64)
+    psi = math.atan2(-ly, lx) + math.atan2(n[1], n[0])
+    psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([roll, pitch, psi, 0.0, 0.0, 0.0])
+
+
+# --------------------------------------------------------------------------------------------
+# Typed Python API
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FullEkfConfig:
+    """Configuration of the full-model EKF (see the module docstring for the defaults).
+
+    q: process densities [angles (rad^2/s) x3, biases ((rad/s)^2/s) x3]; r_acc ((m/s^2)^2)
+    and r_mag (normalised field) diagonals; p0: diag P0; n_I: unit earth field in NED, None =
+    estimated from the first ``init_samples`` IMU samples, vehicle at rest (accelerometer
+    and the magnetometer samples among them, :func:`estimate_earth_field`); x0: initial
+    state, None = :func:`full_initial_state` on the same samples."""
+
+    q: tuple[float, ...] = Q_FULL
+    r_acc: tuple[float, float, float] = R_ACC
+    r_mag: tuple[float, float, float] = R_MAG
+    p0: tuple[float, ...] = P0_FULL
+    n_I: tuple[float, float, float] | None = None
+    x0: tuple[float, ...] | None = None
+    g: float = G_DEFAULT
+    inflate_scale: float = INFLATE_SCALE
+    gate: float = ACCEL_GATE
+    declination_rad: float = 0.0
+    init_samples: int = 50
+
+
+@dataclass(frozen=True)
+class FullEkfResult:
+    """Offline result: t (N,), x (N, 6) = [phi, theta, psi, b_gx, b_gy, b_gz] (psi is not
+    wrapped), P_diag (N, 6), P (N, 6, 6) or None, accel_r_scale (N,) (inf = accelerometer
+    skipped), n_I (3,) the earth field used, x0 (6,) the initial state used."""
+
+    t: np.ndarray
+    x: np.ndarray
+    P_diag: np.ndarray
+    P: np.ndarray | None
+    accel_r_scale: np.ndarray
+    n_I: np.ndarray
+    x0: np.ndarray
+
+    @property
+    def angles(self) -> np.ndarray:
+        return self.x[:, 0:3]
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.x[:, 3:6]
+
+
+def run_full_ekf(
+    config: FullEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+    mag: np.ndarray, mag_mask: np.ndarray | None = None, store_cov: bool = True,
+) -> FullEkfResult:
+    """Rerun the full EKF over IMU samples (t (N,), gyro/accel/mag (N, 3)). ``mag_mask``
+    (N,) bool marks the samples with a fresh magnetometer reading (default: all)."""
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    gyro = np.ascontiguousarray(gyro, dtype=np.float64)
+    accel = np.ascontiguousarray(accel, dtype=np.float64)
+    mag = np.ascontiguousarray(mag, dtype=np.float64)
+    n = t.shape[0]
+    mask = np.ones(n, dtype=np.bool_) if mag_mask is None else np.ascontiguousarray(
+        mag_mask, dtype=np.bool_)
+    if len(config.q) != 6 or len(config.p0) != 6:
+        raise ValueError("FullEkfConfig: q and p0 need 6 entries")
+    a_idx = np.arange(min(n, max(1, config.init_samples)))
+    m_idx = np.flatnonzero(mask[a_idx])
+    if m_idx.size == 0:  # no magnetometer sample in the window: the first one there is
+        m_idx = np.flatnonzero(mask)[:1]
+    if config.n_I is None:
+        n_I = estimate_earth_field(accel[a_idx], mag[m_idx], config.declination_rad)
+    else:
+        n_I = np.asarray(config.n_I, dtype=np.float64)
+        n_I = n_I / np.linalg.norm(n_I)
+    if config.x0 is None:
+        x0 = full_initial_state(accel[a_idx], mag[m_idx], n_I)
+    else:
+        x0 = np.asarray(config.x0, dtype=np.float64)
+    X, PD, P, scale = full_ekf_run(
+        x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, accel, mag, mask, n_I,
+        float(config.g), np.asarray(config.q, dtype=np.float64),
+        np.asarray(config.r_acc, dtype=np.float64), np.asarray(config.r_mag, dtype=np.float64),
+        float(config.inflate_scale), float(config.gate), bool(store_cov),
+    )
+    return FullEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None,
+                         accel_r_scale=scale, n_I=n_I, x0=x0)

@@ -1,0 +1,225 @@
+"""Plain filterpy references for the numba estimators (used by the tests and the bench).
+
+These are written independently of the kernels, in numpy, with the textbook batch update of
+``filterpy`` (all rows at once, Joseph form), so that agreement checks the kernels' algebra
+(sequential scalar updates, dropped gyro rows, structured predict).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+
+# --------------------------------------------------------------------------------------------
+# Seed EKF (29)-(32)
+# --------------------------------------------------------------------------------------------
+def paper_hx(x: np.ndarray, u: np.ndarray, g: float) -> np.ndarray:
+    """h(x) + D u of (30): [-g theta, g phi, u, phi, theta, -sin(psi)]."""
+    return np.array([-g * x[1], g * x[0], u[0], u[1], u[2], x[0], x[1], -math.sin(x[2])])
+
+
+def paper_jacobian(x: np.ndarray, g: float) -> np.ndarray:
+    """C_k of (31) at x."""
+    C = np.zeros((8, 3))
+    C[0, 1] = -g
+    C[1, 0] = g
+    C[5, 0] = 1.0
+    C[6, 1] = 1.0
+    C[7, 2] = -math.cos(x[2])
+    return C
+
+
+def run_paper_ekf_filterpy(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
+    q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The seed EKF with filterpy's ExtendedKalmanFilter, same schedule as paper_ekf_run."""
+    kf = ExtendedKalmanFilter(dim_x=3, dim_z=8)
+    kf.x = np.array(x0, dtype=np.float64)
+    kf.P = np.array(P0, dtype=np.float64)
+    kf.F = np.eye(3)  # (29)
+    kf.Q = np.diag(q_diag)
+    kf.R = np.diag(r_diag)
+    n = len(t)
+    X = np.empty((n, 3))
+    PP = np.empty((n, 3, 3))
+    for k in range(n):
+        if k > 0:
+            kf.B = (t[k] - t[k - 1]) * np.eye(3)
+            kf.predict(u=gyro[k - 1])
+        kf.update(y[k], paper_jacobian, paper_hx, args=(g,), hx_args=(gyro[k], g))
+        X[k] = kf.x
+        PP[k] = kf.P
+    return X, PP
+
+
+# --------------------------------------------------------------------------------------------
+# Altitude KF (33)-(35)
+# --------------------------------------------------------------------------------------------
+def run_altitude_kf_filterpy(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, z_meas: np.ndarray, q_diag: np.ndarray,
+    r_m2: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The altitude KF with filterpy's KalmanFilter, same schedule as alt_kf_run."""
+    kf = KalmanFilter(dim_x=2, dim_z=1)
+    kf.x = np.array(x0, dtype=np.float64)
+    kf.P = np.array(P0, dtype=np.float64)
+    kf.H = np.array([[0.0, 1.0]])  # (34)
+    kf.Q = np.diag(q_diag)
+    kf.R = np.array([[r_m2]])
+    n = len(t)
+    X = np.empty((n, 2))
+    PP = np.empty((n, 2, 2))
+    for k in range(n):
+        if k > 0:
+            kf.F = np.array([[1.0, 0.0], [t[k] - t[k - 1], 1.0]])  # (33)
+            kf.predict()
+        if np.isfinite(z_meas[k]):
+            kf.update(np.array([z_meas[k]]))
+        X[k] = kf.x
+        PP[k] = kf.P
+    return X, PP
+
+
+# --------------------------------------------------------------------------------------------
+# Full EKF
+# --------------------------------------------------------------------------------------------
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _drx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[0.0, 0.0, 0.0], [0.0, -s, -c], [0.0, c, -s]])
+
+
+def _dry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]])
+
+
+def _drz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
+
+
+def dcm(phi: float, theta: float, psi: float) -> np.ndarray:
+    """S = Rz(psi) Ry(theta) Rx(phi) (15), body -> NED."""
+    return _rz(psi) @ _ry(theta) @ _rx(phi)
+
+
+def euler_T(phi: float, theta: float) -> np.ndarray:
+    """T (16): body rates -> Euler-angle rates."""
+    sf, cf, tt, sec = math.sin(phi), math.cos(phi), math.tan(theta), 1.0 / math.cos(theta)
+    return np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf * sec, cf * sec]])
+
+
+def body_hx(x: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """S(x)^T n."""
+    return dcm(x[0], x[1], x[2]).T @ n
+
+
+def body_jacobian(x: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d (S^T n) / d x, 3 x 6 (zero on the biases), by the product rule on (15)."""
+    phi, theta, psi = x[0], x[1], x[2]
+    H = np.zeros((3, 6))
+    H[:, 0] = (_rz(psi) @ _ry(theta) @ _drx(phi)).T @ n
+    H[:, 1] = (_rz(psi) @ _dry(theta) @ _rx(phi)).T @ n
+    H[:, 2] = (_drz(psi) @ _ry(theta) @ _rx(phi)).T @ n
+    return H
+
+
+def full_transition_jacobian(x: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """F = I + dt d f / d x for f = [T(phi, theta) (omega - b), 0] (16), analytically."""
+    phi, theta = x[0], x[1]
+    w = omega - x[3:6]
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sec = 1.0 / ct
+    a = sf * w[1] + cf * w[2]
+    b = cf * w[1] - sf * w[2]
+    J = np.zeros((6, 6))
+    J[0, 0] = st * sec * b
+    J[0, 1] = a * sec**2
+    J[1, 0] = -a
+    J[2, 0] = b * sec
+    J[2, 1] = a * st * sec**2
+    J[0:3, 3:6] = -euler_T(phi, theta)
+    return np.eye(6) + dt * J
+
+
+def accel_scale_rule(f: np.ndarray, g: float, inflate_scale: float, gate: float) -> float:
+    """R multiplier of the accelerometer (module docstring of full_ekf), inf = skip."""
+    e = abs(float(np.linalg.norm(f)) - g)
+    if gate > 0.0 and e > gate:
+        return math.inf
+    return 1.0 + (e / inflate_scale) ** 2 if inflate_scale > 0.0 else 1.0
+
+
+class FullEkfFilterpy(ExtendedKalmanFilter):
+    """The full-model EKF on filterpy: predict_x does the non-linear kinematics (16)."""
+
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, n_I: np.ndarray, g: float = 9.81):
+        super().__init__(dim_x=6, dim_z=3)
+        self.x = np.array(x0, dtype=np.float64)
+        self.P = np.array(P0, dtype=np.float64)
+        self.n_I = np.asarray(n_I, dtype=np.float64)
+        self.g = g
+
+    def predict_x(self, u=0) -> None:
+        omega, dt = u
+        x = self.x.copy()
+        x[0:3] = self.x[0:3] + dt * euler_T(self.x[0], self.x[1]) @ (omega - self.x[3:6])
+        self.x = x
+
+    def step_predict(self, omega: np.ndarray, dt: float, q_diag: np.ndarray) -> None:
+        self.F = full_transition_jacobian(self.x, omega, dt)
+        self.Q = np.diag(q_diag) * dt
+        self.predict(u=(omega, dt))
+
+    def update_accel(self, f: np.ndarray, r_acc: np.ndarray, scale: float) -> None:
+        n = np.array([0.0, 0.0, -self.g])
+        self.update(f, body_jacobian, body_hx, R=np.diag(r_acc) * scale, args=(n,),
+                    hx_args=(n,))
+
+    def update_mag(self, mag: np.ndarray, r_mag: np.ndarray) -> None:
+        m = mag / np.linalg.norm(mag)
+        self.update(m, body_jacobian, body_hx, R=np.diag(r_mag), args=(self.n_I,),
+                    hx_args=(self.n_I,))
+
+
+def run_full_ekf_filterpy(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+    mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
+    r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The full EKF on filterpy, same schedule and arguments as full_ekf_run."""
+    kf = FullEkfFilterpy(x0, P0, n_I, g)
+    n = len(t)
+    X = np.empty((n, 6))
+    PP = np.empty((n, 6, 6))
+    for k in range(n):
+        if k > 0:
+            kf.step_predict(gyro[k - 1], t[k] - t[k - 1], q_diag)
+        scale = accel_scale_rule(accel[k], g, inflate_scale, gate)
+        if np.isfinite(scale):
+            kf.update_accel(accel[k], r_acc, scale)
+        if mag_mask[k]:
+            kf.update_mag(mag[k], r_mag)
+        X[k] = kf.x
+        PP[k] = kf.P
+    return X, PP
