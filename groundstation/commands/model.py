@@ -101,6 +101,6 @@ def _complex(p: complex) -> str:
 
 def _print_matrix(title: str, m: np.ndarray, rows, cols) -> None:
     print(f"{title}:")
-    print(" " * 10 + "".join(f"{c:>10}" for c in cols))
+    print(" " * 10 + "".join(f"{c:>11}" for c in cols))
     for name, row in zip(rows, m, strict=True):
-        print(f"{name:>10}" + "".join(f"{v:10.4g}" for v in row))
+        print(f"{name:>10}" + "".join(f"{0.0 if abs(v) < 1e-9 else v:11.4g}" for v in row))
