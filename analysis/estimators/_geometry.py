@@ -99,3 +99,17 @@ def tilt_compensated_heading(
 def wrap_pi(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@njit(cache=True)
+def store_posterior(k: int, x: np.ndarray, P: np.ndarray, X: np.ndarray, PD: np.ndarray,
+                    PP: np.ndarray, store_cov: bool) -> None:
+    """Record step k of an offline run: the state, the variances and (if asked) P."""
+    n = x.shape[0]
+    for i in range(n):
+        X[k, i] = x[i]
+        PD[k, i] = P[i, i]
+    if store_cov:
+        for i in range(n):
+            for j in range(n):
+                PP[k, i, j] = P[i, j]

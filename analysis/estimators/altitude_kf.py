@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ._geometry import store_posterior
+
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
 BARO_EXPONENT = 5.255  # (20)
 BARO_SCALE_M = 44330.0  # (20)
@@ -120,15 +122,7 @@ def alt_kf_run(
         zk = z_meas[k]
         if zk == zk:
             alt_kf_update(x, P, zk, r_m2)
-        X[k, 0] = x[0]
-        X[k, 1] = x[1]
-        PD[k, 0] = P[0, 0]
-        PD[k, 1] = P[1, 1]
-        if store_cov:
-            PP[k, 0, 0] = P[0, 0]
-            PP[k, 0, 1] = P[0, 1]
-            PP[k, 1, 0] = P[1, 0]
-            PP[k, 1, 1] = P[1, 1]
+        store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP
 
 

@@ -74,7 +74,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._geometry import accel_roll_pitch, body_vector_and_jacobian, level_field
+from ._geometry import (
+    accel_roll_pitch,
+    body_vector_and_jacobian,
+    level_field,
+    store_posterior,
+)
 
 G_DEFAULT = 9.81
 Q_ANGLE = 1e-5
@@ -265,13 +270,7 @@ def full_ekf_run(
             x, P, accel[k], g, r_acc, inflate_scale, gate, work)
         if mag_mask[k]:
             full_ekf_update_mag(x, P, mag[k], n_I, r_mag, work)
-        for i in range(6):
-            X[k, i] = x[i]
-            PD[k, i] = P[i, i]
-        if store_cov:
-            for i in range(6):
-                for j in range(6):
-                    PP[k, i, j] = P[i, j]
+        store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP, acc_scale
 
 

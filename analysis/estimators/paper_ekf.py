@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._geometry import accel_roll_pitch, tilt_compensated_heading
+from ._geometry import accel_roll_pitch, store_posterior, tilt_compensated_heading
 
 G_DEFAULT = 9.81
 Q_PAPER = (0.02, 0.02, 5.0)  # (32a), rad^2 per step
@@ -266,13 +266,7 @@ def paper_ekf_run(
         if k > 0:
             paper_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
         paper_ekf_update(x, P, y[k], r_diag, g)
-        for i in range(3):
-            X[k, i] = x[i]
-            PD[k, i] = P[i, i]
-        if store_cov:
-            for i in range(3):
-                for j in range(3):
-                    PP[k, i, j] = P[i, j]
+        store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP
 
 
