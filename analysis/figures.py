@@ -49,8 +49,8 @@ def scenario_figure(result: ScenarioResult) -> Figure:
         ax.legend(fontsize=8, ncol=2, loc="best")
         ax.grid(True, alpha=0.3)
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"aliv scenario {scenario.name} (seed {scenario.figure}): "
-                 f"{scenario.description}; seed {result.seed}", fontsize=11)
+    fig.suptitle(f"aliv scenario {scenario.name} (the seed's {scenario.figure}): "
+                 f"{scenario.description}; noise seed {result.seed}", fontsize=11)
     return fig
 
 
