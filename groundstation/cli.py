@@ -11,7 +11,8 @@ import sys
 from collections.abc import Sequence
 
 from analysis.airframe import AirframeError
-from groundstation.commands import model, scenario
+from groundstation.commands import hil, model, scenario
+from groundstation.mavlink_io import LinkError
 
 
 class CliError(Exception):
@@ -26,7 +27,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario)
+COMMANDS = (model, scenario, hil)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
-    except (CliError, AirframeError, ValueError) as exc:
+    except (CliError, AirframeError, LinkError, ValueError) as exc:
         sys.stderr.write(f"aliv {args.command}: error: {exc}\n")
         return 2
     except KeyboardInterrupt:
