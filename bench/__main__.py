@@ -12,7 +12,7 @@ import json
 import sys
 import time
 
-BENCHMARKS = ("bench.simulation", "bench.estimators")
+BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording")
 
 
 def main(argv: list[str] | None = None) -> int:
