@@ -57,6 +57,7 @@ class LiveEstimator:
 
     def __init__(self, config: LiveEstimatorConfig | None = None) -> None:
         self.config = config or LiveEstimatorConfig()
+        self._cache_weights()
         self.reset()
 
     def reset(self) -> None:
@@ -75,8 +76,20 @@ class LiveEstimator:
         """New weights take effect at the next step; a new kind restarts the filters."""
         restart = config.kind != self.config.kind
         self.config = config
+        self._cache_weights()
         if restart:
             self.reset()
+
+    def _cache_weights(self) -> None:
+        """The weights as float arrays, made once (the kernels want arrays, every step)."""
+        cfg = self.config
+
+        def arr(values) -> np.ndarray:
+            return np.asarray(values, dtype=float)
+
+        self._q_full, self._q_paper = arr(cfg.full.q), arr(cfg.paper.q)
+        self._r_acc, self._r_mag = arr(cfg.full.r_acc), arr(cfg.full.r_mag)
+        self._r_paper, self._q_alt = arr(cfg.paper.r), arr(cfg.altitude.q)
 
     # --- stepping ----------------------------------------------------------------------
     def update(self, r: SensorReadings) -> None:
@@ -131,11 +144,9 @@ class LiveEstimator:
 
     def _predict(self, dt: float) -> None:
         if self.config.kind == "full":
-            full_ekf_predict(self._x, self._P, self._last_gyro, dt,
-                             np.asarray(self.config.full.q, dtype=float), self._work)
+            full_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_full, self._work)
         else:
-            paper_ekf_predict(self._x, self._P, self._last_gyro, dt,
-                              np.asarray(self.config.paper.q, dtype=float))
+            paper_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_paper)
 
     def _correct(self, r: SensorReadings) -> None:
         cfg = self.config
@@ -143,21 +154,20 @@ class LiveEstimator:
         mag = np.asarray(r.mag_gauss, dtype=float)
         if cfg.kind == "full":
             f = cfg.full
-            full_ekf_update_accel(self._x, self._P, accel, f.g, np.asarray(f.r_acc, dtype=float),
-                                  f.inflate_scale, f.gate, self._work)
+            full_ekf_update_accel(self._x, self._P, accel, f.g, self._r_acc, f.inflate_scale,
+                                  f.gate, self._work)
             if r.has_mag:
-                full_ekf_update_mag(self._x, self._P, mag, self._n_I,
-                                    np.asarray(f.r_mag, dtype=float), self._work)
+                full_ekf_update_mag(self._x, self._P, mag, self._n_I, self._r_mag, self._work)
         else:
             p = cfg.paper
             paper_measurement_into(self._y, accel, np.asarray(r.gyro_rad_s, dtype=float), mag,
                                    self._alignment, p.declination_rad, p.g)
-            paper_ekf_update(self._x, self._P, self._y, np.asarray(p.r, dtype=float), p.g)
+            paper_ekf_update(self._x, self._P, self._y, self._r_paper, p.g)
         if r.has_baro:
             a = cfg.altitude
             dt = r.time_s - self._last_baro_t
             if dt > 0:
-                alt_kf_predict(self._kf_x, self._kf_P, dt, np.asarray(a.q, dtype=float))
+                alt_kf_predict(self._kf_x, self._kf_P, dt, self._q_alt)
             z = -(float(pressure_altitude(r.pressure_pa, a.p_sea)) - self._h_ref)
             alt_kf_update(self._kf_x, self._kf_P, z, self._r_alt)
             self._last_baro_t = r.time_s

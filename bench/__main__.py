@@ -12,7 +12,7 @@ import json
 import sys
 import time
 
-BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording")
+BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from analysis.airframe import AirframeError
-from groundstation.commands import hil, model, scenario
+from groundstation.commands import hil, model, monitor, params, scenario, sim
 from groundstation.mavlink_io import LinkError
 
 
@@ -27,7 +27,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario, hil)
+COMMANDS = (model, scenario, hil, sim, monitor, params)
 
 
 def build_parser() -> argparse.ArgumentParser:

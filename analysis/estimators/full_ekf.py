@@ -64,6 +64,33 @@ Kernels (all in place, float64, ``work`` is scratch of shape (8, 6) from
 * ``full_ekf_run(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
   inflate_scale, gate, store_cov=True) -> (X (N,6), P_diag (N,6), P (N,6,6) or (0,6,6),
   acc_scale (N,))``
+* ``full_ekf_update_accel_aided(x, P, f, a_lin, g, r_acc, inflate_scale, gate, work) -> float``
+* ``full_ekf_run_aided(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
+  inflate_scale, gate, a_lin, a_lin_mask, a_lin_var, r_acc_aided, inflate_aided, gate_aided,
+  max_gap, store_cov=True) -> (X, P_diag, P, acc_scale, gaps)``
+
+Aided accelerometer (vehicle accelerating, linear acceleration known)
+---------------------------------------------------------------------
+(17) with the vehicle's linear acceleration ``a`` (NED, m/s^2) kept:
+``h_a(x) = S(x)^T (a - g_NED)``, ``g_NED = (0, 0, g)``; ``a = 0`` is the update above. ``a`` comes
+from the derivative of a logged NED velocity (:mod:`.aiding`). Its Jacobian is that of
+``S^T n`` with ``n = a - g_NED``, so the same body-vector fusion applies, and with ``a`` known
+the accelerometer also sees yaw (through the horizontal part of ``a``). On aided samples
+``R = diag(r_acc_aided) + var(a)`` per axis, ``var(a)`` the variance the velocity derivative
+reports; the |f| inflation and gate are off by default there (``inflate_aided = gate_aided = 0``):
+with ``a`` known, ``| |f| - |a - g_NED| |`` is mostly vibration, and weighting samples by it
+biased the tilt on a strongly vibrating real flight (corrupt_unregistered_msg_id.ulg: 2.6 /
+2.0 deg roll / pitch rms from PX4 with it, 0.24 / 0.55 without). Samples without a known
+``a`` use the update above.
+
+* ``r_acc_aided = 1.0^2 (m/s^2)^2`` per axis: in flight the accelerometer's vibration is
+  0.5-5 m/s^2 rms on the real logs; the derivative of a 10 Hz velocity over 0.5 s adds its
+  own error (reported in ``var(a)``). On the aided logs that reach 1 deg, 0.5-2 change the
+  figures by at most 0.07 deg.
+
+Gaps (log dropouts, appended segments): a step longer than ``max_gap`` (s, 0.5 by default in
+:class:`FullEkfConfig`) is not predicted over; the angle block of P is reset to P0's (the
+biases are kept) and the measurements re-acquire the attitude.
 """
 
 from __future__ import annotations
@@ -80,6 +107,12 @@ from ._geometry import (
     level_field,
     store_posterior,
 )
+from .aiding import (
+    MAX_ACCEL_SIGMA,
+    VELOCITY_SIGMA,
+    VELOCITY_WINDOW_S,
+    linear_accel_from_velocity,
+)
 
 G_DEFAULT = 9.81
 Q_ANGLE = 1e-5
@@ -90,6 +123,8 @@ R_MAG = (0.01, 0.01, 0.01)
 P0_FULL = (0.01, 0.01, 0.01, 0.0025, 0.0025, 0.0025)
 INFLATE_SCALE = 1.0
 ACCEL_GATE = 4.9
+R_ACC_AIDED = (1.0, 1.0, 1.0)
+MAX_GAP_S = 0.5
 
 
 def full_ekf_workspace() -> np.ndarray:
@@ -274,6 +309,83 @@ def full_ekf_run(
     return X, PD, PP, acc_scale
 
 
+@njit(cache=True)
+def full_ekf_update_accel_aided(
+    x: np.ndarray, P: np.ndarray, f: np.ndarray, a_lin: np.ndarray, g: float,
+    r_acc: np.ndarray, inflate_scale: float, gate: float, work: np.ndarray,
+) -> float:
+    """Accelerometer update in place with a known linear acceleration ``a_lin`` (NED, m/s^2):
+    h_a(x) = S^T (a_lin - g_NED) (17), R = diag(r_acc) * scale, the scale from
+    e = | |f| - |a_lin - g_NED| | as in :func:`accel_r_scale` (``a_lin = 0`` gives exactly
+    :func:`full_ekf_update_accel`). Returns the scale used (inf: skipped by the gate)."""
+    n0, n1, n2 = a_lin[0], a_lin[1], a_lin[2] - g
+    e = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+            - math.sqrt(n0 * n0 + n1 * n1 + n2 * n2))
+    if gate > 0.0 and e > gate:
+        return np.inf
+    scale = 1.0
+    if inflate_scale > 0.0:
+        u = e / inflate_scale
+        scale = 1.0 + u * u
+    _fuse_body_vector(
+        x, P, f[0], f[1], f[2], n0, n1, n2,
+        r_acc[0] * scale, r_acc[1] * scale, r_acc[2] * scale, work,
+    )
+    return scale
+
+
+@njit(cache=True)
+def full_ekf_run_aided(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+    mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
+    r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
+    a_lin: np.ndarray, a_lin_mask: np.ndarray, a_lin_var: np.ndarray, r_acc_aided: np.ndarray,
+    inflate_aided: float, gate_aided: float, max_gap: float, store_cov: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Offline run as :func:`full_ekf_run`, with the aided accelerometer update where
+    ``a_lin_mask[k]`` (R = r_acc_aided + a_lin_var[k] per axis, ``inflate_aided``/``gate_aided``
+    rule) and gaps: a step with dt > max_gap (> 0) is not predicted; the angle block of P is
+    reset to P0's. Without aided samples or gaps the result equals :func:`full_ekf_run`.
+    Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) or (0, 6, 6), the accelerometer R scale per
+    step (inf: skipped) and the number of gaps."""
+    n = t.shape[0]
+    X = np.empty((n, 6))
+    PD = np.empty((n, 6))
+    PP = np.empty((n if store_cov else 0, 6, 6))
+    acc_scale = np.empty(n)
+    work = np.zeros((8, 6))
+    r_k = np.empty(3)
+    x = x0.copy()
+    P = P0.copy()
+    gaps = 0
+    for k in range(n):
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            if max_gap > 0.0 and dt > max_gap:
+                gaps += 1
+                for i in range(3):
+                    for j in range(6):
+                        P[i, j] = 0.0
+                        P[j, i] = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        P[i, j] = P0[i, j]
+            elif dt > 0.0:
+                full_ekf_predict(x, P, gyro[k - 1], dt, q_diag, work)
+        if a_lin_mask[k]:
+            for i in range(3):
+                r_k[i] = r_acc_aided[i] + a_lin_var[k]
+            acc_scale[k] = full_ekf_update_accel_aided(
+                x, P, accel[k], a_lin[k], g, r_k, inflate_aided, gate_aided, work)
+        else:
+            acc_scale[k] = full_ekf_update_accel(
+                x, P, accel[k], g, r_acc, inflate_scale, gate, work)
+        if mag_mask[k]:
+            full_ekf_update_mag(x, P, mag[k], n_I, r_mag, work)
+        store_posterior(k, x, P, X, PD, PP, store_cov)
+    return X, PD, PP, acc_scale, gaps
+
+
 # --------------------------------------------------------------------------------------------
 # Earth field and initial state from the first samples
 # --------------------------------------------------------------------------------------------
@@ -321,7 +433,14 @@ class FullEkfConfig:
     and r_mag (normalised field) diagonals; p0: diag P0; n_I: unit earth field in NED, None =
     estimated from the first ``init_samples`` IMU samples, vehicle at rest (accelerometer
     and the magnetometer samples among them, :func:`estimate_earth_field`); x0: initial
-    state, None = :func:`full_initial_state` on the same samples."""
+    state, None = :func:`full_initial_state` on the same samples.
+
+    Aiding and logs (used only when :func:`run_full_ekf` gets a velocity or a linear
+    acceleration, or the time stamps have gaps): r_acc_aided ((m/s^2)^2) and the aided |f|
+    rule (aided_inflate_scale, aided_gate; 0 = off); velocity_window_s (s), velocity_sigma
+    (m/s per sample), velocity_delay_s (s) and velocity_max_accel_sigma (m/s^2) for the
+    velocity derivative (:func:`.aiding.linear_accel_from_velocity`); max_gap_s: a longer
+    step is a gap (no predict, angle covariance reset; <= 0: never)."""
 
     q: tuple[float, ...] = Q_FULL
     r_acc: tuple[float, float, float] = R_ACC
@@ -334,13 +453,24 @@ class FullEkfConfig:
     gate: float = ACCEL_GATE
     declination_rad: float = 0.0
     init_samples: int = 50
+    r_acc_aided: tuple[float, float, float] = R_ACC_AIDED
+    aided_inflate_scale: float = 0.0
+    aided_gate: float = 0.0
+    velocity_window_s: float = VELOCITY_WINDOW_S
+    velocity_sigma: float = VELOCITY_SIGMA
+    velocity_delay_s: float = 0.0
+    velocity_max_accel_sigma: float = MAX_ACCEL_SIGMA
+    max_gap_s: float = MAX_GAP_S
 
 
 @dataclass(frozen=True)
 class FullEkfResult:
     """Offline result: t (N,), x (N, 6) = [phi, theta, psi, b_gx, b_gy, b_gz] (psi is not
     wrapped), P_diag (N, 6), P (N, 6, 6) or None, accel_r_scale (N,) (inf = accelerometer
-    skipped), n_I (3,) the earth field used, x0 (6,) the initial state used."""
+    skipped), n_I (3,) the earth field used, x0 (6,) the initial state used; inputs_used:
+    the inputs that entered the filter, in order, from ("gyro", "accel", "mag", "velocity",
+    "linear_accel"); aided (N,) bool: the samples with the aided accelerometer update, or
+    None; gaps: the number of gaps in t (steps longer than max_gap_s)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -349,6 +479,9 @@ class FullEkfResult:
     accel_r_scale: np.ndarray
     n_I: np.ndarray
     x0: np.ndarray
+    inputs_used: tuple[str, ...] = ("gyro", "accel", "mag")
+    aided: np.ndarray | None = None
+    gaps: int = 0
 
     @property
     def angles(self) -> np.ndarray:
@@ -358,40 +491,115 @@ class FullEkfResult:
     def gyro_bias(self) -> np.ndarray:
         return self.x[:, 3:6]
 
+    @property
+    def aided_fraction(self) -> float:
+        return 0.0 if self.aided is None or self.aided.size == 0 else float(self.aided.mean())
+
+
+def _as3(a: np.ndarray, n: int, name: str) -> np.ndarray:
+    out = np.ascontiguousarray(a, dtype=np.float64)
+    if out.shape != (n, 3):
+        raise ValueError(f"{name}: expected shape ({n}, 3), got {out.shape}")
+    return out
+
 
 def run_full_ekf(
     config: FullEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-    mag: np.ndarray, mag_mask: np.ndarray | None = None, store_cov: bool = True,
+    mag: np.ndarray | None = None, mag_mask: np.ndarray | None = None, store_cov: bool = True,
+    *, velocity_t: np.ndarray | None = None, velocity_ned: np.ndarray | None = None,
+    velocity_valid: np.ndarray | None = None, velocity_sigma: float | None = None,
+    linear_accel_ned: np.ndarray | None = None, linear_accel_mask: np.ndarray | None = None,
+    linear_accel_var: np.ndarray | None = None, gyro_interval_mean: bool = False,
 ) -> FullEkfResult:
-    """Rerun the full EKF over IMU samples (t (N,), gyro/accel/mag (N, 3)). ``mag_mask``
-    (N,) bool marks the samples with a fresh magnetometer reading (default: all)."""
+    """Rerun the full EKF over IMU samples (t (N,) increasing, gyro/accel/mag (N, 3)).
+    ``mag_mask`` (N,) bool marks the samples with a fresh magnetometer reading (default: all);
+    ``mag=None``: no magnetometer (yaw from the gyro alone, starting at 0).
+
+    Aiding (keyword-only, optional): either a NED velocity on its own time base
+    (``velocity_t`` (M,) s, ``velocity_ned`` (M, 3) m/s, ``velocity_valid`` (M,) bool,
+    ``velocity_sigma`` m/s per sample, default ``config.velocity_sigma``), differentiated by
+    :func:`.aiding.linear_accel_from_velocity`, or a linear acceleration already on the IMU
+    times (``linear_accel_ned`` (N, 3) m/s^2, ``linear_accel_mask`` (N,) bool, default all,
+    ``linear_accel_var`` (N,) (m/s^2)^2, default 0). Where it is known the accelerometer update
+    is the aided one (module docstring); elsewhere the plain one.
+
+    ``gyro_interval_mean``: gyro[k] is the mean rate over (t[k-1], t[k]] (PX4 sensor_combined
+    ``gyro_rad``, an integral over ``gyro_integral_dt`` divided by it); the step to t[k] then
+    uses gyro[k] instead of the held previous sample gyro[k-1].
+
+    Without aiding, with increasing t and no gaps, the result equals :func:`full_ekf_run`."""
     t = np.ascontiguousarray(t, dtype=np.float64)
-    gyro = np.ascontiguousarray(gyro, dtype=np.float64)
-    accel = np.ascontiguousarray(accel, dtype=np.float64)
-    mag = np.ascontiguousarray(mag, dtype=np.float64)
     n = t.shape[0]
-    mask = np.ones(n, dtype=np.bool_) if mag_mask is None else np.ascontiguousarray(
-        mag_mask, dtype=np.bool_)
+    gyro = _as3(gyro, n, "gyro")
+    accel = _as3(accel, n, "accel")
     if len(config.q) != 6 or len(config.p0) != 6:
         raise ValueError("FullEkfConfig: q and p0 need 6 entries")
+    if n > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("t must increase (see aiding.monotonic)")
+    if mag is None:
+        mag = np.zeros((n, 3))
+        mask = np.zeros(n, dtype=np.bool_)
+    else:
+        mag = _as3(mag, n, "mag")
+        mask = np.ones(n, dtype=np.bool_) if mag_mask is None else np.ascontiguousarray(
+            mag_mask, dtype=np.bool_)
+    has_mag = bool(mask.any())
     a_idx = np.arange(min(n, max(1, config.init_samples)))
     m_idx = np.flatnonzero(mask[a_idx])
     if m_idx.size == 0:  # no magnetometer sample in the window: the first one there is
         m_idx = np.flatnonzero(mask)[:1]
-    if config.n_I is None:
-        n_I = estimate_earth_field(accel[a_idx], mag[m_idx], config.declination_rad)
-    else:
+    if config.n_I is not None:
         n_I = np.asarray(config.n_I, dtype=np.float64)
         n_I = n_I / np.linalg.norm(n_I)
-    if config.x0 is None:
+    elif has_mag:
+        n_I = estimate_earth_field(accel[a_idx], mag[m_idx], config.declination_rad)
+    else:
+        n_I = np.array([1.0, 0.0, 0.0])  # unused: no magnetometer update
+    if config.x0 is not None:
+        x0 = np.asarray(config.x0, dtype=np.float64)
+    elif has_mag:
         x0 = full_initial_state(accel[a_idx], mag[m_idx], n_I)
     else:
-        x0 = np.asarray(config.x0, dtype=np.float64)
-    X, PD, P, scale = full_ekf_run(
+        f = accel[a_idx].mean(axis=0)
+        x0 = np.array([*accel_roll_pitch(f[0], f[1], f[2]), 0.0, 0.0, 0.0, 0.0])
+
+    inputs = ["gyro", "accel"] + (["mag"] if has_mag else [])
+    a_lin = np.zeros((n, 3))
+    a_mask = np.zeros(n, dtype=np.bool_)
+    a_var = np.zeros(n)
+    if velocity_ned is not None and linear_accel_ned is not None:
+        raise ValueError("give a velocity or a linear acceleration, not both")
+    if velocity_ned is not None:
+        if velocity_t is None:
+            raise ValueError("velocity_ned needs velocity_t")
+        la = linear_accel_from_velocity(
+            velocity_t, velocity_ned, t, velocity_valid, config.velocity_window_s,
+            config.velocity_sigma if velocity_sigma is None else float(velocity_sigma),
+            config.velocity_delay_s, max_sigma=config.velocity_max_accel_sigma)
+        a_lin, a_mask, a_var = la.a, la.mask, la.var
+        if a_mask.any():
+            inputs.append("velocity")
+    elif linear_accel_ned is not None:
+        a_lin = _as3(linear_accel_ned, n, "linear_accel_ned")
+        a_mask = np.all(np.isfinite(a_lin), axis=1)
+        if linear_accel_mask is not None:
+            a_mask &= np.ascontiguousarray(linear_accel_mask, dtype=np.bool_).reshape(n)
+        a_lin = np.ascontiguousarray(np.where(a_mask[:, None], a_lin, 0.0))
+        if linear_accel_var is not None:
+            a_var = np.ascontiguousarray(linear_accel_var, dtype=np.float64).reshape(n)
+        if a_mask.any():
+            inputs.append("linear_accel")
+    if gyro_interval_mean and n > 1:
+        gyro = np.ascontiguousarray(np.vstack([gyro[1:], gyro[-1:]]))
+
+    X, PD, P, scale, gaps = full_ekf_run_aided(
         x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, accel, mag, mask, n_I,
         float(config.g), np.asarray(config.q, dtype=np.float64),
         np.asarray(config.r_acc, dtype=np.float64), np.asarray(config.r_mag, dtype=np.float64),
-        float(config.inflate_scale), float(config.gate), bool(store_cov),
+        float(config.inflate_scale), float(config.gate), a_lin, a_mask, a_var,
+        np.asarray(config.r_acc_aided, dtype=np.float64), float(config.aided_inflate_scale),
+        float(config.aided_gate), float(config.max_gap_s), bool(store_cov),
     )
     return FullEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None,
-                         accel_r_scale=scale, n_I=n_I, x0=x0)
+                         accel_r_scale=scale, n_I=n_I, x0=x0, inputs_used=tuple(inputs),
+                         aided=a_mask if a_mask.any() else None, gaps=int(gaps))

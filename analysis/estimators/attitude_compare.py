@@ -1,0 +1,97 @@
+"""Attitude estimates compared with a reference attitude (e.g. PX4's own, from a log).
+
+* :func:`quat_to_euler_zyx`: unit quaternions [w, x, y, z] (body FRD -> NED, PX4's
+  ``vehicle_attitude.q``) to ZYX Euler angles [phi, theta, psi] (15).
+* :func:`interp_quaternions`: the reference on other times, by normalised linear
+  interpolation of the quaternions (their signs made continuous first; hemisphere flips
+  would otherwise interpolate through zero).
+* :func:`attitude_rmse`: per-axis RMSE and mean error (deg) of an estimate against a
+  reference interpolated onto the estimate's times, yaw wrapped to [-180, 180) deg, after an
+  initial convergence window.
+
+Convergence window (:data:`CONVERGE_S`, :data:`CONVERGE_FRACTION`): the first
+``min(5 s, 20 % of the compared span)`` of the span where both exist is left out, i.e. 5 s
+on the flights, 1.3 s on the 6.5 s sample_log_small.ulg. On the real logs the full EKF's
+roll/pitch standard deviation (from P) falls to within 1.5 times its later level in 0.6-2 s
+(4 s on corrupt_unregistered_msg_id.ulg) and the gyro-bias one to within 2 times in
+2.5-6.6 s; the roll/pitch figures change by at most 0.03 deg between leaving out 0 and 5 s,
+except on sample.ulg (0.13 -> 0.03 deg roll: it starts in motion).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+CONVERGE_S = 5.0
+CONVERGE_FRACTION = 0.2
+
+
+def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
+    """[w, x, y, z] (..., 4) -> [phi, theta, psi] (..., 3) rad, S = Rz(psi) Ry(theta) Rx(phi)."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def interp_quaternions(t_q: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Quaternions (M, 4) at increasing times t_q, on times t (N,) (held at the ends)."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    if q.shape[0] > 1:  # continuous signs: flip where the dot product with the previous < 0
+        flips = np.concatenate([[False], np.sum(q[1:] * q[:-1], axis=1) < 0.0])
+        q = q * np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)[:, None]
+    out = np.column_stack([np.interp(t, t_q, q[:, j]) for j in range(4)])
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def wrap_deg(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+
+
+@dataclass(frozen=True)
+class AttitudeErrors:
+    """RMSE and mean error (deg) of [roll, pitch, yaw] (yaw wrapped), over ``n`` samples from
+    ``t_from`` to ``t_to`` (s)."""
+
+    rmse_deg: np.ndarray
+    mean_deg: np.ndarray
+    n: int
+    t_from: float
+    t_to: float
+
+    @property
+    def roll(self) -> float:
+        return float(self.rmse_deg[0])
+
+    @property
+    def pitch(self) -> float:
+        return float(self.rmse_deg[1])
+
+    @property
+    def yaw(self) -> float:
+        return float(self.rmse_deg[2])
+
+
+def attitude_rmse(
+    t: np.ndarray, angles: np.ndarray, t_ref: np.ndarray, q_ref: np.ndarray,
+    converge_s: float = CONVERGE_S, converge_fraction: float = CONVERGE_FRACTION,
+) -> AttitudeErrors:
+    """Errors of ``angles`` (N, 3) rad at times ``t`` against the reference quaternions
+    ``q_ref`` at ``t_ref`` (interpolated onto ``t``), on the overlap of the two time spans
+    minus the convergence window ``min(converge_s, converge_fraction * overlap)``."""
+    t = np.asarray(t, dtype=np.float64)
+    t_ref = np.asarray(t_ref, dtype=np.float64)
+    t0, t1 = max(t[0], t_ref[0]), min(t[-1], t_ref[-1])
+    start = t0 + min(converge_s, converge_fraction * max(0.0, t1 - t0))
+    sel = (t >= start) & (t <= t1)
+    if not sel.any():
+        raise ValueError("no overlap between the estimate and the reference")
+    ref = quat_to_euler_zyx(interp_quaternions(t_ref, q_ref, t[sel]))
+    err = wrap_deg(np.degrees(np.asarray(angles, dtype=np.float64)[sel] - ref))
+    return AttitudeErrors(rmse_deg=np.sqrt(np.mean(err**2, axis=0)), mean_deg=err.mean(axis=0),
+                          n=int(sel.sum()), t_from=float(start), t_to=float(t1))

@@ -1,0 +1,218 @@
+"""Speed of the live ground station: throughput of the receive path, and loopback latency.
+
+* ``live_msgs_per_s``: pre-packed frames of a realistic mix (per second: HIGHRES_IMU 250,
+  ATTITUDE 50, ATTITUDE_QUATERNION 50, SERVO_OUTPUT_RAW 50, LOCAL_POSITION_NED 30,
+  ATTITUDE_TARGET 20, SCALED_PRESSURE 20, POSITION_TARGET_LOCAL_NED 10,
+  ACTUATOR_OUTPUT_STATUS 10, SYS_STATUS 1, HEARTBEAT 1), grouped in datagrams as PX4 sends
+  them (what is due in one 4 ms loop), fed through ``GroundStation.ingest`` - the code path
+  of the live loop after ``recv``: raw recording, parse_buffer, decode, ring buffers, time
+  sync, health and the recording of every decoded message and pose with the real MCAP
+  :class:`~groundstation.recorder.Recorder`. One core. Also given: the same with the ground
+  estimate (both EKFs and the KF on every IMU sample), without recording, in 4 KiB stream
+  chunks (serial/TCP), and pymavlink's ``parse_buffer`` alone on the same bytes, for scale.
+* ``live_latency_p99_ms``: a sender process sends HIGHRES_IMU at 250 Hz (with ATTITUDE and
+  SERVO_OUTPUT_RAW at 50 Hz) over loopback UDP, each stamped with its Unix send time; the
+  station's receive loop takes the difference when the sample has been decoded and stored.
+
+Run: ``python -m bench.live [--quick]`` or ``python -m bench --only bench.live``.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import socket
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from groundstation.ground_estimate import GroundEstimateConfig
+from groundstation.link import LinkConfig
+from groundstation.mavlink_io import mavlink, open_connection, px4_custom_mode
+from groundstation.station import GroundStation, StationConfig
+
+MIX_HZ = {"HIGHRES_IMU": 250, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
+          "SERVO_OUTPUT_RAW": 50, "LOCAL_POSITION_NED": 30, "ATTITUDE_TARGET": 20,
+          "SCALED_PRESSURE": 20, "POSITION_TARGET_LOCAL_NED": 10, "ACTUATOR_OUTPUT_STATUS": 10,
+          "SYS_STATUS": 1, "HEARTBEAT": 1}
+TICK_S = 0.004
+
+
+def _message(name: str, t: float, rng: np.random.Generator):
+    ms, us = int(t * 1000), int(t * 1e6)
+    roll, pitch, yaw = 0.1 * math.sin(t), 0.1 * math.cos(0.7 * t), 0.01 * t
+    if name == "HIGHRES_IMU":
+        a = rng.normal(0, 0.05, 3) + (0.0, 0.0, -9.81)
+        return mavlink.MAVLink_highres_imu_message(us, *a, *rng.normal(0, 0.01, 3), 0.2, 0.01,
+                                                   0.43, 1013.25, 0, 0, 25, 0x1FFF, 0)
+    if name == "ATTITUDE":
+        return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, 0.01, 0.02, 0.03)
+    if name == "ATTITUDE_QUATERNION":
+        return mavlink.MAVLink_attitude_quaternion_message(ms, 1, 0, 0, 0, 0, 0, 0, [0] * 4)
+    if name == "SERVO_OUTPUT_RAW":
+        return mavlink.MAVLink_servo_output_raw_message(us & 0xFFFFFFFF, 0,
+                                                        *[1226 + i for i in range(16)])
+    if name == "LOCAL_POSITION_NED":
+        return mavlink.MAVLink_local_position_ned_message(ms, 0.1, 0.2, -1.0, 0, 0, 0)
+    if name == "ATTITUDE_TARGET":
+        return mavlink.MAVLink_attitude_target_message(ms, 0, [1, 0, 0, 0], 0, 0, 0, 0.5)
+    if name == "SCALED_PRESSURE":
+        return mavlink.MAVLink_scaled_pressure_message(ms, 1013.25, 0.0, 2500, 0)
+    if name == "POSITION_TARGET_LOCAL_NED":
+        return mavlink.MAVLink_position_target_local_ned_message(ms, 1, 0, 0, 0, -1, 0, 0, 0,
+                                                                 0, 0, 0, 0, 0)
+    if name == "ACTUATOR_OUTPUT_STATUS":
+        return mavlink.MAVLink_actuator_output_status_message(us, 0xFF, [0.5] * 32)
+    if name == "SYS_STATUS":
+        return mavlink.MAVLink_sys_status_message(0, 0, 0, 200, 12600, 500, 80, 0, 0, 0, 0, 0,
+                                                  0)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR,
+                                             mavlink.MAV_AUTOPILOT_PX4, 0, px4_custom_mode(3),
+                                             mavlink.MAV_STATE_STANDBY, 3)
+
+
+def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
+    """(datagrams, message count): ``seconds`` of the mix, one datagram per 4 ms tick."""
+    mav = mavlink.MAVLink(None, 1, 1)
+    rng = np.random.default_rng(0)
+    ticks = int(round(seconds / TICK_S))
+    every = {name: round(1.0 / (hz * TICK_S)) for name, hz in MIX_HZ.items()}
+    datagrams, count = [], 0
+    for k in range(ticks):
+        t = 10.0 + k * TICK_S
+        parts = []
+        for name, n in every.items():
+            if k % n == 0:
+                parts.append(bytes(_message(name, t, rng).pack(mav)))
+                mav.seq = (mav.seq + 1) % 256
+                count += 1
+        if parts:
+            datagrams.append(b"".join(parts))
+    return datagrams, count
+
+
+def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
+                datagrams: bool = True, record: bool = True) -> float:
+    from groundstation.recorder import Recorder
+
+    with tempfile.TemporaryDirectory() as folder:
+        config = StationConfig(datagrams=datagrams,
+                               ground_estimate=GroundEstimateConfig() if ground_estimate
+                               else None)
+        station = GroundStation(config, recorder=Recorder(folder) if record else None)
+        t_ns = time.time_ns()
+        t0 = time.perf_counter()
+        decoded = 0
+        for i, chunk in enumerate(chunks):
+            decoded += station.ingest(chunk, t_ns + i * 4_000_000)
+        elapsed = time.perf_counter() - t0
+        station.close()
+    assert decoded == n_msgs, (decoded, n_msgs)
+    return n_msgs / elapsed
+
+
+def _parse_only(chunks: list[bytes], n_msgs: int) -> float:
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    t0 = time.perf_counter()
+    for chunk in chunks:
+        parser.parse_buffer(chunk)
+    return n_msgs / (time.perf_counter() - t0)
+
+
+def _sender(port: int, seconds: float) -> None:
+    """The latency test's vehicle (a separate process): IMU at 250 Hz stamped with Unix time."""
+    conn = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+    m = conn.mav
+    m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 3)
+    start = time.monotonic()
+    k = 0
+    while True:
+        due = start + k * TICK_S
+        now = time.monotonic()
+        if now - start > seconds:
+            break
+        if due > now:
+            time.sleep(due - now)
+        if k % 250 == 0:
+            m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 3)
+        if k % 5 == 0:
+            ms = int((time.monotonic() - start) * 1000) + 1
+            m.attitude_send(ms, 0.1, 0.2, 0.3, 0, 0, 0)
+            m.servo_output_raw_send(ms * 1000, 0, *([1500] * 16))
+        m.highres_imu_send(time.time_ns() // 1000, 0, 0, -9.81, 0, 0, 0, 0.2, 0, 0.4, 1013.25,
+                           0, 0, 25, 0x1FFF, 0)
+        k += 1
+    conn.close()
+
+
+def _latency(seconds: float) -> dict[str, float]:
+    from groundstation.recorder import Recorder
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    latencies: list[float] = []
+
+    def on_message(msg, _t: float) -> None:
+        if msg._type == "HIGHRES_IMU":
+            latencies.append(time.time_ns() / 1e3 - msg.time_usec)
+
+    with tempfile.TemporaryDirectory() as folder:
+        station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}")),
+                                recorder=Recorder(folder))
+        station.message_hooks.append(on_message)
+        ctx = multiprocessing.get_context("spawn")
+        sender = ctx.Process(target=_sender, args=(port, seconds))
+        sender.start()
+        try:
+            deadline = time.monotonic() + seconds + 20.0  # a spawned child needs to import
+            while sender.is_alive() and time.monotonic() < deadline:
+                station.poll(0.05)
+            station.poll(0.05)
+        finally:
+            sender.join(5)
+            if sender.is_alive():
+                sender.kill()
+                sender.join()
+            station.close()
+    lat_ms = np.array(latencies[250:] or latencies) / 1000.0  # skip the first second
+    return {"live_latency_p50_ms": round(float(np.percentile(lat_ms, 50)), 3),
+            "live_latency_p99_ms": round(float(np.percentile(lat_ms, 99)), 3),
+            "live_latency_max_ms": round(float(lat_ms.max()), 3),
+            "live_latency_samples": float(len(lat_ms))}
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    seconds = 20.0 if quick else 100.0
+    repeats = 1 if quick else 3
+    datagrams, n = make_datagrams(seconds)
+    stream = b"".join(datagrams)
+    chunks = [stream[i:i + 4096] for i in range(0, len(stream), 4096)]
+    _throughput(datagrams[:500], _count(datagrams[:500]), ground_estimate=True)  # warm up
+
+    def best(**kw) -> float:
+        return round(max(_throughput(kw.pop("chunks", datagrams), n, **kw)
+                         for _ in range(repeats)))
+
+    out: dict[str, float] = {"live_bench_messages": float(n)}
+    out["live_msgs_per_s"] = best()  # decode + ring buffers + time sync + health + recording
+    out["live_msgs_per_s_with_ground_estimate"] = best(ground_estimate=True)
+    out["live_msgs_per_s_no_recording"] = best(record=False)
+    out["live_msgs_per_s_4k_chunks"] = best(chunks=chunks, datagrams=False)
+    out["parse_buffer_only_msgs_per_s"] = round(_parse_only(datagrams, n))
+    out.update(_latency(3.0 if quick else 10.0))
+    return out
+
+
+def _count(datagrams: list[bytes]) -> int:
+    parser = mavlink.MAVLink(None)
+    return sum(len(parser.parse_buffer(d) or ()) for d in datagrams)
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run("--quick" in sys.argv[1:]), indent=2))

@@ -1,0 +1,355 @@
+"""The MAVLink parameter protocol, client side: read all, get, set, push a file and verify.
+
+* read all: PARAM_REQUEST_LIST, then, when the stream stalls, PARAM_REQUEST_READ by index for
+  each index still missing (a radio link drops some), until all ``param_count`` are in.
+* get: PARAM_REQUEST_READ by name, re-sent until the PARAM_VALUE comes.
+* set: PARAM_SET (re-sent) until the vehicle echoes PARAM_VALUE for that name; the echo holds
+  the value the vehicle kept, which may differ (out of range, read-only): reported.
+* push: a parameter file, every entry set and then read back and compared.
+
+Integer parameters: PX4 puts the integer's bytes in the float field (byte-wise encoding);
+ArduPilot and most others send a float of the same value (C cast). The vehicle's HEARTBEAT
+autopilot decides. Nothing is sent to the vehicle but what the caller asks: listing and
+getting only read.
+
+Parameter files: ``NAME VALUE`` per line (``#`` starts a comment; ``NAME,VALUE`` also works),
+or QGroundControl's ``.params`` (tab-separated ``sysid compid name value type``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from groundstation.link import Link
+from groundstation.mavlink_io import mavlink
+
+INT_TYPES = {
+    mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
+    mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
+    mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i",
+}
+TYPE_NAMES = {mavlink.MAV_PARAM_TYPE_REAL32: "REAL32", mavlink.MAV_PARAM_TYPE_UINT8: "UINT8",
+              mavlink.MAV_PARAM_TYPE_INT8: "INT8", mavlink.MAV_PARAM_TYPE_UINT16: "UINT16",
+              mavlink.MAV_PARAM_TYPE_INT16: "INT16", mavlink.MAV_PARAM_TYPE_UINT32: "UINT32",
+              mavlink.MAV_PARAM_TYPE_INT32: "INT32", mavlink.MAV_PARAM_TYPE_REAL64: "REAL64"}
+
+
+class ParamError(ValueError):
+    """A parameter problem for the user (unknown name, bad file, no answer): one line."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    value: float  # decoded: an integer type holds an integral float
+    param_type: int
+    index: int
+    count: int
+
+    @property
+    def is_integer(self) -> bool:
+        return self.param_type in INT_TYPES
+
+    @property
+    def text(self) -> str:
+        return format_value(self.value, self.param_type)
+
+
+@dataclass(frozen=True)
+class ParamsConfig:
+    timeout_s: float = 10.0
+    resend_s: float = 0.5  # a request without an answer is sent again after this
+    stall_s: float = 0.3  # a list stream quiet this long: ask for the missing indices
+    missing_per_round: int = 16
+
+
+def format_value(value: float, param_type: int) -> str:
+    if param_type in INT_TYPES:
+        return str(int(value))
+    return f"{value:.9g}"
+
+
+def decode_value(raw: float, param_type: int, bytewise: bool) -> float:
+    fmt = INT_TYPES.get(param_type)
+    if fmt is None or not bytewise:
+        return float(raw)
+    word = struct.pack("<f", raw)
+    size = struct.calcsize(fmt)
+    return float(struct.unpack(fmt, word[:size])[0])
+
+
+def encode_value(value: float, param_type: int, bytewise: bool) -> float:
+    fmt = INT_TYPES.get(param_type)
+    if fmt is None or not bytewise:
+        return float(value)
+    packed = struct.pack(fmt, int(value)).ljust(4, b"\0")
+    return struct.unpack("<f", packed)[0]
+
+
+def same_value(a: float, b: float, param_type: int) -> bool:
+    """Equal as the vehicle stores them (float32 for REAL32)."""
+    if param_type in INT_TYPES:
+        return int(a) == int(b)
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return struct.pack("<f", a) == struct.pack("<f", b)
+
+
+def coerce_value(name: str, value: float, param_type: int) -> float:
+    """The value as the parameter's type holds it, or ParamError."""
+    if not math.isfinite(value):
+        raise ParamError(f"{name}: {value} is not a finite number")
+    fmt = INT_TYPES.get(param_type)
+    if fmt is None:
+        return value
+    if value != int(value):
+        raise ParamError(f"{name} is an integer parameter ({TYPE_NAMES[param_type]}); "
+                         f"{value:g} is not an integer")
+    try:
+        struct.pack(fmt, int(value))
+    except struct.error:
+        raise ParamError(f"{name}: {int(value)} is out of range for "
+                         f"{TYPE_NAMES[param_type]}") from None
+    return float(int(value))
+
+
+def _name(param_id: str | bytes) -> str:
+    if isinstance(param_id, bytes):
+        param_id = param_id.split(b"\0", 1)[0].decode("ascii", errors="replace")
+    return param_id.split("\0", 1)[0]
+
+
+# --- files ----------------------------------------------------------------------------
+def read_param_file(path: str | Path) -> list[tuple[str, float]]:
+    """Entries of a parameter file in order; ParamError (with the line) if it is not one."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParamError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})"
+                         ) from None
+    entries: dict[str, float] = {}
+    for number, line in enumerate(text.splitlines(), 1):
+        body = line.split("#", 1)[0].strip()
+        if not body:
+            continue
+        fields = body.split()
+        if len(fields) == 1 and body.count(",") == 1:
+            fields = [f.strip() for f in body.split(",")]  # Mission Planner's NAME,VALUE
+        if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
+            name, value_text = fields[2], fields[3]  # QGroundControl: sysid compid name v t
+        elif len(fields) == 2:
+            name, value_text = fields
+        else:
+            raise ParamError(f"{path}:{number}: expected 'NAME VALUE' or QGroundControl's "
+                             f"'sysid compid name value type', got {body!r}")
+        if not 0 < len(name) <= 16 or not name.isascii():
+            raise ParamError(f"{path}:{number}: {name!r} is not a parameter name "
+                             "(1-16 ASCII characters)")
+        try:
+            value = float(value_text)
+        except ValueError:
+            raise ParamError(f"{path}:{number}: {value_text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ParamError(f"{path}:{number}: {value_text!r} is not a finite number")
+        if name in entries and entries[name] != value:
+            raise ParamError(f"{path}:{number}: {name} is given twice, with different values")
+        entries[name] = value
+    if not entries:
+        raise ParamError(f"{path}: no parameters in the file")
+    return list(entries.items())
+
+
+# --- the client -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Target:
+    sysid: int
+    compid: int
+    autopilot: int
+
+    @property
+    def bytewise(self) -> bool:
+        return self.autopilot == mavlink.MAV_AUTOPILOT_PX4
+
+
+def find_vehicle(link: Link, timeout_s: float, sysid: int | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> Target:
+    """Wait for a vehicle's HEARTBEAT (of system ``sysid`` if given), sending ours."""
+    deadline = clock() + timeout_s
+    while clock() < deadline:
+        link.service(clock())
+        if not link.wait(min(0.1, max(0.0, deadline - clock()))):
+            continue
+        while chunk := link.read():
+            for m in link.parse(chunk):
+                if (m._type == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS
+                        and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+                        and (sysid is None or m.get_srcSystem() == sysid)):
+                    return Target(m.get_srcSystem(), m.get_srcComponent(), m.autopilot)
+    who = f"system {sysid}" if sysid is not None else "a vehicle"
+    raise ParamError(f"no heartbeat from {who} on {link.name} within {timeout_s:g} s")
+
+
+class ParamClient:
+    """Parameters of one vehicle over a :class:`Link`."""
+
+    def __init__(self, link: Link, target: Target, config: ParamsConfig | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.link = link
+        self.target = target
+        self.config = config or ParamsConfig()
+        self.clock = clock
+        self.params: dict[str, Param] = {}  # everything heard so far
+        self.by_index: dict[int, str] = {}
+        self.count: int | None = None
+        self._heard: dict[str, int] = {}  # name -> PARAM_VALUEs received (for echoes)
+
+    # --- receiving ---------------------------------------------------------------------
+    def _pump(self, timeout: float) -> int:
+        """Take what arrives within ``timeout``; returns PARAM_VALUEs received."""
+        self.link.service(self.clock())
+        got = 0
+        if self.link.wait(timeout):
+            while chunk := self.link.read():
+                for m in self.link.parse(chunk):
+                    if (m._type == "PARAM_VALUE" and m.get_srcSystem() == self.target.sysid
+                            and m.get_srcComponent() == self.target.compid):
+                        self._on_value(m)
+                        got += 1
+        return got
+
+    def _on_value(self, m) -> None:
+        name = _name(m.param_id)
+        value = decode_value(m.param_value, m.param_type, self.target.bytewise)
+        p = Param(name, value, m.param_type, m.param_index, m.param_count)
+        self.params[name] = p
+        self._heard[name] = self._heard.get(name, 0) + 1
+        if 0 < m.param_count < 0xFFFF:
+            self.count = m.param_count
+        if 0 <= m.param_index < (self.count or 0xFFFF) and m.param_index != 0xFFFF:
+            self.by_index[m.param_index] = name
+
+    # --- requests ----------------------------------------------------------------------
+    def fetch_all(self, timeout_s: float | None = None) -> dict[str, Param]:
+        """Every parameter of the vehicle, by name (ParamError if some never came)."""
+        cfg = self.config
+        timeout_s = cfg.timeout_s if timeout_s is None else timeout_s
+        mav, tgt = self.link.mav, self.target
+        deadline = self.clock() + timeout_s
+        mav.param_request_list_send(tgt.sysid, tgt.compid)
+        last_news = self.clock()
+        while self.clock() < deadline:
+            if self.count is not None and len(self.by_index) >= self.count:
+                return dict(self.params)
+            if self._pump(0.02):
+                last_news = self.clock()
+            elif self.clock() - last_news > (cfg.stall_s if self.count else cfg.resend_s):
+                if self.count is None:
+                    mav.param_request_list_send(tgt.sysid, tgt.compid)
+                else:
+                    missing = [i for i in range(self.count) if i not in self.by_index]
+                    for i in missing[:cfg.missing_per_round]:
+                        mav.param_request_read_send(tgt.sysid, tgt.compid, b"", i)
+                last_news = self.clock()
+        have = len(self.by_index)
+        raise ParamError(f"received {have} of {self.count if self.count else '?'} parameters "
+                         f"within {timeout_s:g} s")
+
+    def get(self, name: str, timeout_s: float | None = None) -> Param:
+        """One parameter, read from the vehicle now (ParamError if it does not answer)."""
+        timeout_s = self.config.timeout_s if timeout_s is None else timeout_s
+        before = self._heard.get(name, 0)
+        self._until(lambda: self._heard.get(name, 0) > before,
+                    lambda: self.link.mav.param_request_read_send(
+                        self.target.sysid, self.target.compid, name.encode("ascii"), -1),
+                    timeout_s)
+        if self._heard.get(name, 0) <= before:
+            raise ParamError(f"no parameter {name} (the vehicle did not answer within "
+                             f"{timeout_s:g} s)")
+        return self.params[name]
+
+    def set(self, name: str, value: float, param_type: int | None = None,
+            timeout_s: float | None = None) -> Param:
+        """Set and return the value the vehicle echoes (it may keep a different one)."""
+        timeout_s = self.config.timeout_s if timeout_s is None else timeout_s
+        if param_type is None:
+            known = self.params.get(name) or self.get(name, timeout_s)
+            param_type = known.param_type
+        value = coerce_value(name, value, param_type)
+        raw = encode_value(value, param_type, self.target.bytewise)
+        before = self._heard.get(name, 0)
+        self._until(lambda: self._heard.get(name, 0) > before,
+                    lambda: self.link.mav.param_set_send(
+                        self.target.sysid, self.target.compid, name.encode("ascii"), raw,
+                        param_type),
+                    timeout_s)
+        if self._heard.get(name, 0) <= before:
+            raise ParamError(f"{name}: the vehicle did not answer the set within "
+                             f"{timeout_s:g} s")
+        return self.params[name]
+
+    def _until(self, done: Callable[[], bool], send: Callable[[], None],
+               timeout_s: float) -> None:
+        deadline = self.clock() + timeout_s
+        next_send = self.clock()
+        while not done() and self.clock() < deadline:
+            if self.clock() >= next_send:
+                send()
+                next_send = self.clock() + self.config.resend_s
+            self._pump(0.02)
+
+
+@dataclass(frozen=True)
+class PushResult:
+    name: str
+    wanted: float
+    before: float
+    after: float | None  # read back; None: no answer
+    param_type: int
+
+    @property
+    def ok(self) -> bool:
+        return self.after is not None and same_value(self.wanted, self.after, self.param_type)
+
+    @property
+    def status(self) -> str:
+        if self.after is None:
+            return "NO ANSWER"
+        if not self.ok:
+            return "DIFFERS"
+        return "unchanged" if same_value(self.before, self.wanted, self.param_type) else "set"
+
+
+def push(client: ParamClient, entries: list[tuple[str, float]],
+         timeout_s: float | None = None) -> list[PushResult]:
+    """Set every entry that differs, then read every entry back and compare.
+
+    Checks the whole file against the vehicle's list first: an unknown name or a value its
+    type cannot hold raises ParamError before anything is sent."""
+    current = client.fetch_all(timeout_s)
+    unknown = [name for name, _ in entries if name not in current]
+    if unknown:
+        raise ParamError("unknown parameter" + ("s" if len(unknown) > 1 else "") + ": "
+                         + ", ".join(unknown))
+    wanted = [(name, coerce_value(name, value, current[name].param_type))
+              for name, value in entries]
+    for name, value in wanted:
+        p = current[name]
+        if not same_value(p.value, value, p.param_type):
+            with contextlib.suppress(ParamError):  # shows as NO ANSWER or DIFFERS below
+                client.set(name, value, p.param_type, timeout_s)
+    results = []
+    for name, value in wanted:
+        p = current[name]
+        try:
+            after: float | None = client.get(name, timeout_s).value
+        except ParamError:
+            after = None
+        results.append(PushResult(name, value, p.value, after, p.param_type))
+    return results

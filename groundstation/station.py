@@ -1,0 +1,564 @@
+"""The live ground station: link + telemetry + time sync + health + ground estimate + recorder.
+
+:class:`GroundStation` reads the link, records every chunk of raw bytes as received, decodes
+it into the flight schema's ring buffers (one set per vehicle), maps boot times to the ground
+clock, keeps link health, runs the ground estimate and records decoded messages, poses and
+events. It is single-threaded: :meth:`GroundStation.poll` does one round, :meth:`run` loops.
+
+Read API (for the text status, the coming browser view, tests):
+
+* ``vehicles``: {sysid: :class:`Vehicle`}; ``buffer(sysid, topic)`` -> :class:`RingBuffer`;
+  ``window(sysid, topic, seconds)`` / ``latest(sysid, topic)``: columns / the newest row.
+* ``status()``: a JSON-ready dict of every vehicle (armed, mode, rates, loss, attitudes).
+* ``events`` (a bounded deque of :class:`Event`), ``events_since(n)``; ``health``
+  (:class:`LinkHealth`, per component and for the whole link); ``summary()``.
+* Hooks: ``message_hooks`` (called with (msg, ground time s) after each decoded message);
+  ``run(on_tick=...)`` calls back after each poll, in the station's thread, where a view can
+  read the buffers without locking.
+
+Nothing that arrives crashes it: bad frames, unknown ids, NaN values, reboots, silence, other
+vehicles are counted and shown (see :mod:`groundstation.health`, :mod:`.telemetry`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
+from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
+from groundstation.link import Link, LinkConfig, drop_partial_frame
+from groundstation.mavlink_io import ground_time_ns, mavlink
+from groundstation.telemetry import (
+    CLOCK_MS,
+    CLOCK_US32,
+    DECODERS,
+    RingBuffer,
+    TelemetryConfig,
+    VehicleTelemetry,
+)
+from groundstation.timesync import ClockSync, TimeSyncConfig
+
+#: HEARTBEAT types that are not vehicles (no streams are asked of them).
+NOT_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL,
+                               mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_ONBOARD_CONTROLLER})
+STREAM_RETRY_S = 3.0
+STREAM_RETRIES = 3
+
+
+class RecorderLike(Protocol):
+    """What the station needs of :class:`groundstation.recorder.Recorder`."""
+
+    paths: list
+
+    def raw(self, log_time_ns: int, data: bytes, link: str = "") -> None: ...
+    def message(self, log_time_ns: int, msg_type: str, fields: dict, sysid: int,
+                compid: int) -> None: ...
+    def event(self, log_time_ns: int, kind: str, **details: Any) -> None: ...
+    def pose(self, log_time_ns: int, sysid: int, position_ned_m, quaternion_wxyz) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    link: LinkConfig | None = None  # None: no link, bytes come through ingest() (benchmarks)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    timesync: TimeSyncConfig = field(default_factory=TimeSyncConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
+    ground_estimate: GroundEstimateConfig | None = field(default_factory=GroundEstimateConfig)
+    #: Record each decoded message (beside the raw bytes, which are always recorded).
+    record_messages: bool = True
+    pose_rate_hz: float = 30.0
+    tick_period_s: float = 1.0
+    event_history: int = 1000
+    #: Without a link: treat each ingested chunk as a datagram (whole frames).
+    datagrams: bool = True
+
+
+@dataclass(frozen=True)
+class Event:
+    t: float  # ground time, s since the epoch
+    kind: str  # new_vehicle, vehicle_rebooted, link_lost, link_regained, link_closed, ...
+    sysid: int | None = None
+    compid: int | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "kind": self.kind, "sysid": self.sysid, "compid": self.compid,
+                **self.details}
+
+
+class Vehicle:
+    """Everything kept about one system id."""
+
+    def __init__(self, sysid: int, t: float, config: StationConfig) -> None:
+        self.sysid = sysid
+        self.first_t = t
+        self.telemetry = VehicleTelemetry(sysid, config.telemetry)
+        self.estimate = (GroundEstimate(sysid, config.ground_estimate)
+                         if config.ground_estimate is not None else None)
+        self.clocks: dict[int, ClockSync] = {}
+        self._timesync = config.timesync
+        self.reboots = 0
+        self.autopilot_compid: int | None = None  # the component asked for telemetry
+        self.stream_requests = 0
+        self.last_stream_request_t = -math.inf
+        self.last_pose_t = -math.inf
+        self.stream_acks: Counter[str] = Counter()  # COMMAND_ACKs of SET_MESSAGE_INTERVAL
+
+    def clock(self, compid: int) -> ClockSync:
+        c = self.clocks.get(compid)
+        if c is None:
+            c = self.clocks[compid] = ClockSync(self._timesync)
+        return c
+
+
+class GroundStation:
+    """The live ground station (see the module docstring for the read API)."""
+
+    def __init__(self, config: StationConfig, recorder: RecorderLike | None = None,
+                 clock: Callable[[], int] = ground_time_ns, link: Link | None = None) -> None:
+        self.config = config
+        self.clock = clock
+        self.link = link if link is not None else (Link(config.link) if config.link else None)
+        if self.link is not None:
+            self._parser = self.link.mav
+            lc = self.link.config
+            self._datagrams = self.link.is_datagram and lc.whole_frames_per_datagram
+            self.link_name = self.link.name
+        else:
+            self._parser = mavlink.MAVLink(None)
+            self._parser.robust_parsing = True
+            self._datagrams = config.datagrams
+            self.link_name = ""
+        self.recorder = recorder
+        self.recorder_error: str | None = None
+        self.vehicles: dict[int, Vehicle] = {}
+        self.health = LinkHealth(config.health)
+        self.events: deque[Event] = deque(maxlen=config.event_history)
+        self.event_count = 0
+        self.message_hooks: list[Callable[[Any, float], None]] = []
+        self.started_t = clock() * 1e-9
+        self._next_tick = self.started_t + config.tick_period_s
+        self._closed_reported = False
+        self._running = False
+        self._closed = False
+        self._fields: dict[str, tuple[str, ...]] = {}
+        self._pose_period = 1.0 / config.pose_rate_hz if config.pose_rate_hz > 0 else math.inf
+
+    # --- the loop ----------------------------------------------------------------------
+    def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
+        """Wait up to ``timeout`` s for data, take what is there, do the periodic work.
+        Returns the number of chunks read."""
+        chunks = 0
+        link = self.link
+        if link is not None and link.wait(timeout):
+            while chunks < max_chunks:
+                data = link.read()
+                if not data:
+                    break
+                self.ingest(data, self.clock())
+                chunks += 1
+        self.periodic(self.clock() * 1e-9)
+        return chunks
+
+    def run(self, duration_s: float | None = None,
+            on_tick: Callable[[GroundStation], None] | None = None) -> None:
+        """Poll until ``duration_s`` has passed (None: until :meth:`stop`)."""
+        self._running = True
+        end = None if duration_s is None else self.clock() * 1e-9 + duration_s
+        while self._running:
+            timeout = 0.05
+            if end is not None:
+                remaining = end - self.clock() * 1e-9
+                if remaining <= 0:
+                    break
+                timeout = min(timeout, remaining)
+            self.poll(timeout)
+            if on_tick is not None:
+                on_tick(self)
+        self._running = False
+
+    def stop(self) -> None:
+        """Make :meth:`run` return after its current poll (safe from a signal handler)."""
+        self._running = False
+
+    def close(self) -> None:
+        """Close the recording (everything recorded so far is kept) and the link."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.recorder is not None:
+                self.recorder.close()
+        finally:
+            if self.link is not None:
+                self.link.close()
+
+    def __enter__(self) -> GroundStation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- the hot path ------------------------------------------------------------------
+    def ingest(self, data: bytes, t_ns: int) -> int:
+        """Record one chunk as received and decode it; returns the messages it held."""
+        counters = self.health.counters
+        counters.bytes += len(data)
+        counters.chunks += 1
+        rec = self.recorder
+        if rec is not None:
+            try:
+                rec.raw(t_ns, data, link=self.link_name)
+            except Exception as exc:  # a full disk must not stop the monitoring
+                self._recording_failed(exc, t_ns)
+        parser = self._parser
+        msgs = parser.parse_buffer(data) or ()
+        if self._datagrams and parser.buf_len():
+            drop_partial_frame(parser)
+            counters.truncated_frames += 1
+        t = t_ns * 1e-9
+        for msg in msgs:
+            self._message(msg, t, t_ns)
+        return len(msgs)
+
+    def _message(self, msg, t: float, t_ns: int) -> None:
+        mtype = msg._type
+        header = msg._header
+        mid = header.msgId
+        if mid < 0:
+            self._not_decoded(msg, mtype, t)
+            return
+        sysid, compid = header.srcSystem, header.srcComponent
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            vehicle = self._new_vehicle(sysid, compid, mtype, t)
+        health = self.health.components.get((sysid, compid))
+        if health is None:
+            health = self.health.component(sysid, compid, t)
+        elif health.link_lost:
+            self._regained(vehicle, health, t)
+        entry = DECODERS.get(mtype)
+        tg, tb = t, math.nan
+        if entry is not None:
+            decoder, clock = entry
+            if clock is not None:
+                tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
+                if tb == 0.0:  # an unset stamp: no boot time
+                    tb = math.nan
+                elif clock is CLOCK_US32:
+                    sync = vehicle.clock(compid)
+                    tb = sync.unwrap_us32(tb)
+                    tg = sync.to_ground(tb) if sync.synced else t
+                else:
+                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
+                    if rebooted:
+                        self._rebooted(vehicle, health, tb, t)
+            decoder(vehicle.telemetry, msg, tg, tb)
+        health.sequence(header.seq)
+        health.counts[mtype] += 1
+        health.bytes += len(msg._msgbuf)
+        health.last_t = t
+        self.health.counters.frames += 1
+        extra = _EXTRA.get(mtype)
+        if extra is not None:
+            extra(self, vehicle, health, msg, tg, tb, t_ns)
+        rec = self.recorder
+        if rec is not None and self.config.record_messages:
+            names = self._fields.get(mtype)
+            if names is None:
+                names = self._fields[mtype] = tuple(msg._fieldnames)
+            try:
+                rec.message(t_ns, mtype, {n: getattr(msg, n) for n in names}, sysid, compid)
+            except Exception as exc:
+                self._recording_failed(exc, t_ns)
+        for hook in self.message_hooks:
+            hook(msg, tg)
+
+    def _not_decoded(self, msg, mtype: str, t: float) -> None:
+        counters = self.health.counters
+        if mtype == "BAD_DATA":
+            counters.bad_data(msg.reason, len(msg.data))
+            return
+        # UNKNOWN_<id>: a well-formed frame of an id the dialect lacks; its CRC cannot be
+        # checked, so it only counts against a component already heard in good frames.
+        buf = msg.data
+        if len(buf) >= 10 and buf[0] == mavlink.PROTOCOL_MARKER_V2:
+            seq, sysid, compid = buf[4], buf[5], buf[6]
+            msg_id = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+        elif len(buf) >= 6:
+            seq, sysid, compid, msg_id = buf[2], buf[3], buf[4], buf[5]
+        else:
+            counters.other_errors += 1
+            return
+        counters.unknown_ids[msg_id] += 1
+        health = self.health.components.get((sysid, compid))
+        if health is not None:
+            health.sequence(seq)
+            health.counts[mtype] += 1
+            health.bytes += len(buf)
+            health.last_t = t
+
+    # --- message-specific work beyond decoding -----------------------------------------
+    def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                   tb: float, t_ns: int) -> None:
+        health.last_heartbeat_t = tg
+        is_vehicle = (msg.type not in NOT_VEHICLE_TYPES
+                      and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
+        if is_vehicle and vehicle.autopilot_compid is None:
+            vehicle.autopilot_compid = health.compid
+            self._request_streams(vehicle, tg, "vehicle appeared")
+
+    def _imu(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+             t_ns: int) -> None:
+        if vehicle.estimate is not None:
+            for name, row in vehicle.estimate.imu(msg, tg, tb):
+                vehicle.telemetry.append(name, row)
+
+    def _pressure(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+                  t_ns: int) -> None:
+        if vehicle.estimate is not None:
+            vehicle.estimate.pressure(msg.press_abs * 100.0, tg)
+
+    def _attitude(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                  tb: float, t_ns: int) -> None:
+        rec = self.recorder
+        q = vehicle.telemetry.quaternion
+        if rec is None or q is None or tg - vehicle.last_pose_t < self._pose_period:
+            return
+        vehicle.last_pose_t = tg
+        try:
+            rec.pose(t_ns, vehicle.sysid, vehicle.telemetry.position_ned, q)
+        except Exception as exc:
+            self._recording_failed(exc, t_ns)
+
+    def _command_ack(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                     tb: float, t_ns: int) -> None:
+        if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            accepted = msg.result == mavlink.MAV_RESULT_ACCEPTED
+            vehicle.stream_acks["accepted" if accepted else "refused"] += 1
+
+    # --- vehicles, reboots, link state -------------------------------------------------
+    def _new_vehicle(self, sysid: int, compid: int, mtype: str, t: float) -> Vehicle:
+        vehicle = self.vehicles[sysid] = Vehicle(sysid, t, self.config)
+        self._event("new_vehicle", t, sysid, compid, first_message=mtype,
+                    vehicles=len(self.vehicles))
+        return vehicle
+
+    def _rebooted(self, vehicle: Vehicle, health: ComponentHealth, boot_s: float,
+                  t: float) -> None:
+        vehicle.reboots += 1
+        health.reboots += 1
+        health.restart_sequence()
+        if vehicle.estimate is not None:
+            vehicle.estimate.reset()
+        self._event("vehicle_rebooted", t, vehicle.sysid, health.compid,
+                    boot_s=round(boot_s, 6), reboots=vehicle.reboots)
+        if vehicle.autopilot_compid == health.compid:
+            vehicle.stream_requests = 0
+            self._request_streams(vehicle, t, "vehicle rebooted")
+
+    def _regained(self, vehicle: Vehicle, health: ComponentHealth, t: float) -> None:
+        self.health.regained(health)
+        self._event("link_regained", t, vehicle.sysid, health.compid,
+                    silent_s=round(t - health.last_t, 3))
+        if vehicle.autopilot_compid == health.compid:
+            vehicle.stream_requests = 0
+            self._request_streams(vehicle, t, "link regained")
+
+    def _request_streams(self, vehicle: Vehicle, t: float, why: str) -> None:
+        if self.link is None or vehicle.autopilot_compid is None:
+            return
+        n = self.link.request_streams(vehicle.sysid, vehicle.autopilot_compid)
+        vehicle.stream_requests += 1
+        vehicle.last_stream_request_t = t
+        self._event("streams_requested", t, vehicle.sysid, vehicle.autopilot_compid,
+                    messages=n, reason=why)
+
+    def periodic(self, now: float) -> None:
+        """Heartbeat, link-lost checks and, once per tick, rates and ``link`` rows."""
+        if self.link is not None:
+            self.link.service(now)
+            if self.link.closed and not self._closed_reported:
+                self._closed_reported = True
+                self._event("link_closed", now, reason="the peer closed the connection")
+        poll_recorder = getattr(self.recorder, "poll", None)
+        if poll_recorder is not None:  # a quiet link must not hold the last chunk back
+            try:
+                poll_recorder()
+            except Exception as exc:
+                self._recording_failed(exc, int(now * 1e9))
+        for h in self.health.check_silence(now):
+            self._event("link_lost", now, h.sysid, h.compid,
+                        silent_s=round(now - h.last_t, 3))
+        if now < self._next_tick:
+            return
+        self._next_tick = now + self.config.tick_period_s
+        self.health.tick(now)
+        bad = self.health.counters.bad_frames
+        for (sysid, compid), h in self.health.components.items():
+            vehicle = self.vehicles.get(sysid)
+            if vehicle is None:
+                continue
+            since_hb = now - h.last_heartbeat_t
+            vehicle.telemetry.append("link", (
+                now, math.nan, sysid, compid, h.msgs_per_s, h.bytes_per_s, h.loss_pct,
+                h.recent_loss_pct, now - h.last_t, since_hb, float(h.link_lost), bad))
+        self._retry_streams(now)
+
+    def _retry_streams(self, now: float) -> None:
+        """Ask again when none of the asked-for telemetry came (the request was lost)."""
+        if self.link is None:
+            return
+        wanted = [n for n, hz in self.link.config.rates_hz.items() if hz > 0]
+        for vehicle in self.vehicles.values():
+            compid = vehicle.autopilot_compid
+            if (compid is None or vehicle.stream_requests >= STREAM_RETRIES
+                    or now - vehicle.last_stream_request_t < STREAM_RETRY_S):
+                continue
+            h = self.health.components.get((vehicle.sysid, compid))
+            if h is not None and not h.link_lost and not any(h.counts.get(n) for n in wanted):
+                self._request_streams(vehicle, now, "no telemetry yet")
+
+    def _event(self, kind: str, t: float, sysid: int | None = None,
+               compid: int | None = None, **details: Any) -> None:
+        event = Event(t, kind, sysid, compid, details)
+        self.events.append(event)
+        self.event_count += 1
+        rec = self.recorder
+        if rec is not None:
+            try:
+                rec.event(int(t * 1e9), kind, sysid=sysid, compid=compid, **details)
+            except Exception as exc:
+                self._recording_failed(exc, int(t * 1e9))
+
+    def _recording_failed(self, exc: Exception, t_ns: int) -> None:
+        self.recorder_error = f"{exc.__class__.__name__}: {exc}".splitlines()[0]
+        rec, self.recorder = self.recorder, None
+        with contextlib.suppress(Exception):  # already failing: keep the first error
+            rec.close()
+        self._event("recording_failed", t_ns * 1e-9, error=self.recorder_error)
+
+    # --- read API ----------------------------------------------------------------------
+    def buffer(self, sysid: int, topic: str) -> RingBuffer | None:
+        vehicle = self.vehicles.get(sysid)
+        return None if vehicle is None else vehicle.telemetry.buffers.get(topic)
+
+    def window(self, sysid: int, topic: str, seconds: float) -> dict[str, Any] | None:
+        buf = self.buffer(sysid, topic)
+        return None if buf is None else buf.window(seconds)
+
+    def latest(self, sysid: int, topic: str) -> dict[str, Any] | None:
+        buf = self.buffer(sysid, topic)
+        return None if buf is None else buf.latest()
+
+    def events_since(self, count: int) -> list[Event]:
+        """Events numbered ``count`` and later (``event_count`` is the next number)."""
+        missing = self.event_count - count
+        if missing <= 0:
+            return []
+        return list(self.events)[-min(missing, len(self.events)):]
+
+    @property
+    def recording(self) -> list[str]:
+        rec = self.recorder
+        paths = getattr(rec, "paths", None) if rec is not None else None
+        return [str(p) for p in paths] if paths else []
+
+    def status(self) -> dict[str, Any]:
+        """Live state of every vehicle and of the link, JSON-ready."""
+        now = self.clock() * 1e-9
+        vehicles = {}
+        for sysid, vehicle in sorted(self.vehicles.items()):
+            comps = [h for (s, _), h in self.health.components.items() if s == sysid]
+            tel = vehicle.telemetry
+            rates: dict[str, float] = {}
+            for h in comps:
+                for k, v in h.rates_hz.items():
+                    rates[k] = rates.get(k, 0.0) + v
+            received = sum(h.received for h in comps)
+            lost = sum(h.lost for h in comps)
+            hb = [h.last_heartbeat_t for h in comps if not math.isnan(h.last_heartbeat_t)]
+            vehicles[sysid] = {
+                "armed": tel.armed, "mode": tel.mode, "autopilot": tel.autopilot,
+                "vehicle_type": tel.vehicle_type, "system_status": tel.system_status,
+                "components": sorted(h.compid for h in comps),
+                "rates_hz": rates,
+                "msgs_per_s": sum(h.msgs_per_s for h in comps),
+                "bytes_per_s": sum(h.bytes_per_s for h in comps),
+                "loss_pct": 100.0 * lost / (received + lost) if received + lost else 0.0,
+                "recent_loss_pct": max((h.recent_loss_pct for h in comps), default=0.0),
+                "since_heartbeat_s": now - max(hb) if hb else None,
+                "link_lost": any(h.link_lost for h in comps),
+                "reboots": vehicle.reboots,
+                "stream_acks": dict(vehicle.stream_acks),
+                "invalid_values": dict(tel.invalid_values),
+                "attitude": _angles(self.latest(sysid, "attitude")),
+                "ground_attitude": {kind: _angles(self.latest(sysid, f"ground_estimate_{kind}"))
+                                    for kind in ("paper", "full")},
+            }
+        return {"t": now, "vehicles": vehicles, "link": self.health.counters.as_dict(),
+                "recording": self.recording, "recorder_error": self.recorder_error}
+
+    def summary(self) -> dict[str, Any]:
+        """The end-of-run summary (``aliv monitor --json``)."""
+        vehicles = {}
+        for sysid, comps in self.health.by_vehicle().items():
+            vehicle = self.vehicles.get(sysid)
+            if vehicle is None:
+                continue
+            messages: dict[str, int] = {}
+            rates: dict[str, float] = {}
+            for h in comps:
+                for k, n in h.counts.items():
+                    messages[k] = messages.get(k, 0) + n
+                for k, r in h.average_rates_hz().items():
+                    rates[k] = rates.get(k, 0.0) + r
+            received = sum(h.received for h in comps)
+            lost = sum(h.lost for h in comps)
+            span = max(max(h.last_t for h in comps) - vehicle.first_t, 1e-9)
+            vehicles[str(sysid)] = {
+                "messages": dict(sorted(messages.items())),
+                "rates_hz": {k: round(v, 3) for k, v in sorted(rates.items())},
+                "loss_pct": round(100.0 * lost / (received + lost), 3) if received + lost
+                else 0.0,
+                "bytes_per_s": round(sum(h.bytes for h in comps) / span, 1),
+                "link_lost_events": sum(h.lost_events for h in comps),
+                "reboots": vehicle.reboots,
+                "out_of_order": sum(h.out_of_order for h in comps),
+                "invalid_values": dict(vehicle.telemetry.invalid_values),
+                "components": [h.compid for h in comps],
+            }
+        counters = self.health.counters
+        return {
+            "duration_s": round(self.clock() * 1e-9 - self.started_t, 3),
+            "vehicles": vehicles,
+            "bad_frames": counters.bad_frames,
+            "link_errors": counters.as_dict(),
+            "events": self.event_count,
+            "recording": self.recording,
+            "recorder_error": self.recorder_error,
+        }
+
+
+def _angles(row: dict[str, Any] | None) -> dict[str, float] | None:
+    if row is None:
+        return None
+    return {k: (None if math.isnan(row[k]) else row[k]) for k in ("roll", "pitch", "yaw")}
+
+
+_EXTRA: dict[str, Callable[..., None]] = {
+    "HEARTBEAT": GroundStation._heartbeat,
+    "HIGHRES_IMU": GroundStation._imu,
+    "HIL_SENSOR": GroundStation._imu,
+    "SCALED_PRESSURE": GroundStation._pressure,
+    "ATTITUDE": GroundStation._attitude,
+    "ATTITUDE_QUATERNION": GroundStation._attitude,
+    "COMMAND_ACK": GroundStation._command_ack,
+}
