@@ -96,6 +96,9 @@ class FlightController:
         self._manoeuvre_start = 0.0
         self._manoeuvre_length = 0.0
         self._landed_since: float | None = None
+        self._last_velocity: tuple[float, tuple[float, float]] | None = None
+        self._accel_ned = np.zeros(3)
+        self._accel_known = False
         self.events: list[str] = []  # human-readable log of what the controller decided
 
     # --- parameters --------------------------------------------------------------------
@@ -148,36 +151,34 @@ class FlightController:
         if self.mode != "ready" and not force:
             return False, "in flight: land first (or force)"
         self.armed = False
-        self.mode = "ready"
-        self._log("disarmed")
+        self._enter("ready", "disarmed")
         return True, "disarmed"
 
     def takeoff(self, altitude_m: float | None = None) -> tuple[bool, str]:
         if not self.armed:
             return False, "not armed"
-        if altitude_m is not None and math.isfinite(altitude_m) and altitude_m > 0:
-            self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        # the command's altitude is for this take-off only (PX4); else MIS_TAKEOFF_ALT
+        valid = altitude_m is not None and math.isfinite(altitude_m) and altitude_m > 0
+        self._takeoff_altitude_m = altitude_m if valid else self.params["MIS_TAKEOFF_ALT"]
         self._hold = self._current_point()
         self._hold[Z_POS] = self.estimate[Z_POS]
-        self.mode = "takeoff"
-        self._log(f"takeoff to {self.params['MIS_TAKEOFF_ALT']:.1f} m")
+        self._enter("takeoff", f"takeoff to {self._takeoff_altitude_m:.1f} m")
         return True, "taking off"
 
     def land(self) -> tuple[bool, str]:
         if not self.armed or self.mode == "ready":
             return False, "not flying"
         self._hold = self._current_point()
-        self.mode = "land"
         self._landed_since = None
         self._thrust_avg = float(np.mean(self.pwm_us[:4]))
-        self._log("landing")
+        self._enter("land", "landing")
         return True, "landing"
 
     def hold(self) -> tuple[bool, str]:
         if not self.armed or self.mode == "ready":
             return False, "not flying"
         self._hold = self._current_point()
-        self.mode = "hold"
+        self._enter("hold", "holding")
         return True, "holding"
 
     def set_position_target(self, x: float, y: float, z: float, yaw: float) -> None:
@@ -201,8 +202,7 @@ class FlightController:
             return False, "not flying"
         if self._offboard_target is None:
             return False, "no setpoint yet"
-        self.mode = "offboard"
-        self._log("offboard")
+        self._enter("offboard", "offboard")
         return True, "offboard"
 
     def start_manoeuvre(self, reference: Callable[[float], np.ndarray], length_s: float,
@@ -214,8 +214,7 @@ class FlightController:
         self._manoeuvre = reference
         self._manoeuvre_start = self.time_s
         self._manoeuvre_length = length_s
-        self.mode = "manoeuvre"
-        self._log(f"manoeuvre {name}")
+        self._enter("manoeuvre", f"manoeuvre {name}")
         return True, name
 
     # --- the loop ------------------------------------------------------------------------
@@ -223,7 +222,8 @@ class FlightController:
                truth: np.ndarray | None = None) -> np.ndarray:
         """One control step: estimate, choose the reference, compute PWM (seed order)."""
         self.time_s = readings.time_s
-        self.estimator.update(readings)
+        self.estimator.update(readings, self._horizontal_acceleration(readings.time_s,
+                                                                       horizontal))
         self._feedback(readings, horizontal, truth)
         if not self.armed:
             self.pwm_us = self._stopped_pwm()
@@ -236,6 +236,26 @@ class FlightController:
         if self.mode == "land":
             self._detect_landing()
         return self.pwm_us
+
+    def _horizontal_acceleration(self, t: float, h: HorizontalState) -> np.ndarray | None:
+        """d/dt of the known horizontal velocity, low-passed (tau 50 ms), for the attitude
+        EKF; None until two distinct velocity samples are in (GPS may be slower than the
+        IMU: the derivative is taken between changes)."""
+        v = (h.vx_m_s, h.vy_m_s)
+        last = self._last_velocity
+        if last is None:
+            self._last_velocity = (t, v)
+            return None
+        t0, v0 = last
+        if v != v0 and t > t0:
+            raw = np.array([(v[0] - v0[0]) / (t - t0), (v[1] - v0[1]) / (t - t0), 0.0])
+            alpha = min(1.0, (t - t0) / 0.05)
+            self._accel_ned += alpha * (raw - self._accel_ned)
+            self._last_velocity = (t, v)
+            self._accel_known = True
+        elif t - t0 > 0.5:  # the velocity stopped coming: do not trust an old derivative
+            self._accel_known = False
+        return self._accel_ned if self._accel_known else None
 
     def _feedback(self, r: SensorReadings, h: HorizontalState, truth: np.ndarray | None) -> None:
         est = self.estimator
@@ -258,15 +278,14 @@ class FlightController:
         ref = self._hold.copy()
         t = self.time_s
         if self.mode == "takeoff":
-            target = -self.params["MIS_TAKEOFF_ALT"]
-            climbed = self.params["MPC_Z_VEL_MAX_UP"] * (t - self._mode_time())
+            target = -self._takeoff_altitude_m
+            climbed = self.params["MPC_Z_VEL_MAX_UP"] * (t - self._mode_started_s)
             ref[Z_POS] = max(target, self._hold[Z_POS] - climbed)
             if ref[Z_POS] == target and abs(self.estimate[Z_POS] - target) < 0.15:
                 self._hold[Z_POS] = target
-                self.mode = "hold"
-                self._log("takeoff done, holding")
+                self._enter("hold", "takeoff done, holding")
         elif self.mode == "land":
-            descended = self.params["MPC_LAND_SPEED"] * (t - self._mode_time())
+            descended = self.params["MPC_LAND_SPEED"] * (t - self._mode_started_s)
             # keep aiming lower once down, so that the thrust winds down to idle (as PX4 does)
             ref[Z_POS] = min(self._hold[Z_POS] + descended, 3.0)
         elif self.mode == "offboard" and self._offboard_target is not None:
@@ -274,15 +293,10 @@ class FlightController:
         elif self.mode == "manoeuvre" and self._manoeuvre is not None:
             elapsed = t - self._manoeuvre_start
             if elapsed >= self._manoeuvre_length:
-                self.mode = "hold"
-                self._log("manoeuvre done, holding")
+                self._enter("hold", "manoeuvre done, holding")
             else:
                 ref = ref + self._manoeuvre(elapsed)
         return ref
-
-    def _mode_time(self) -> float:
-        """When the current mode began (the last logged event)."""
-        return self._event_time
 
     def _detect_landing(self) -> None:
         """Landed: low, and asking for clearly less thrust than hover for a second (the
@@ -295,17 +309,21 @@ class FlightController:
             if self._landed_since is None:
                 self._landed_since = self.time_s
             elif self.time_s - self._landed_since > 1.0:
-                self.mode = "ready"
                 self.armed = False
-                self._log("landed, disarmed")
+                self._enter("ready", "landed, disarmed")
         else:
             self._landed_since = None
 
     # --- helpers -----------------------------------------------------------------------
     def _current_point(self) -> np.ndarray:
+        """Where to hold: in flight the point being held or flown to (the reference: the
+        estimate wanders, and holding wherever it happens to be ratchets offsets); on the
+        ground where the vehicle is."""
         point = np.zeros(12)
-        point[X_POS:Z_POS + 1] = self.estimate[X_POS:Z_POS + 1]
-        point[PSI] = self.estimate[PSI]
+        flying = self.armed and self.mode in ("hold", "offboard", "manoeuvre")
+        source = self.reference if flying else self.estimate
+        point[X_POS:Z_POS + 1] = source[X_POS:Z_POS + 1]
+        point[PSI] = source[PSI]
         return point
 
     def _stopped_pwm(self) -> np.ndarray:
@@ -318,8 +336,13 @@ class FlightController:
         pwm[:4] = self.airframe.motor_pwm_min_us
         return pwm
 
+    def _enter(self, mode: str, what: str) -> None:
+        self.mode = mode
+        self._mode_started_s = self.time_s
+        self._log(what)
+
     def _log(self, what: str) -> None:
-        self._event_time = self.time_s
         self.events.append(f"{self.time_s:.2f}s {what}")
 
-    _event_time = 0.0
+    _mode_started_s = 0.0
+    _takeoff_altitude_m = 2.5

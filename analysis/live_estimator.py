@@ -24,6 +24,7 @@ from analysis.estimators import (
     estimate_earth_field,
     full_ekf_predict,
     full_ekf_update_accel,
+    full_ekf_update_accel_aided,
     full_ekf_update_mag,
     full_ekf_workspace,
     full_initial_state,
@@ -90,9 +91,14 @@ class LiveEstimator:
         self._q_full, self._q_paper = arr(cfg.full.q), arr(cfg.paper.q)
         self._r_acc, self._r_mag = arr(cfg.full.r_acc), arr(cfg.full.r_mag)
         self._r_paper, self._q_alt = arr(cfg.paper.r), arr(cfg.altitude.q)
+        self._r_acc_aided = arr(cfg.full.r_acc_aided)
 
     # --- stepping ----------------------------------------------------------------------
-    def update(self, r: SensorReadings) -> None:
+    def update(self, r: SensorReadings, linear_accel_ned: np.ndarray | None = None) -> None:
+        """Step on one IMU sample. ``linear_accel_ned`` (m/s^2), when known (from GPS or
+        motion-capture velocity), is taken out of the accelerometer by the full EKF, as
+        PX4's estimator does: a multirotor's accelerometer sees thrust, not gravity, while
+        it accelerates."""
         if not self.ready:
             self._init.append(r)
             if len(self._init) >= max(1, self.config.init_samples):
@@ -103,7 +109,7 @@ class LiveEstimator:
         dt = r.time_s - self._last_t
         if dt > 0:
             self._predict(dt)
-        self._correct(r)
+        self._correct(r, linear_accel_ned)
         self._last_t = r.time_s
         self._last_gyro = np.asarray(r.gyro_rad_s, dtype=float).copy()
 
@@ -148,14 +154,20 @@ class LiveEstimator:
         else:
             paper_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_paper)
 
-    def _correct(self, r: SensorReadings) -> None:
+    def _correct(self, r: SensorReadings, linear_accel_ned: np.ndarray | None) -> None:
         cfg = self.config
         accel = np.asarray(r.accel_m_s2, dtype=float)
         mag = np.asarray(r.mag_gauss, dtype=float)
         if cfg.kind == "full":
             f = cfg.full
-            full_ekf_update_accel(self._x, self._P, accel, f.g, self._r_acc, f.inflate_scale,
-                                  f.gate, self._work)
+            if linear_accel_ned is None:
+                full_ekf_update_accel(self._x, self._P, accel, f.g, self._r_acc,
+                                      f.inflate_scale, f.gate, self._work)
+            else:
+                full_ekf_update_accel_aided(self._x, self._P, accel,
+                                            np.asarray(linear_accel_ned, dtype=float), f.g,
+                                            self._r_acc_aided, f.aided_inflate_scale,
+                                            f.aided_gate, self._work)
             if r.has_mag:
                 full_ekf_update_mag(self._x, self._P, mag, self._n_I, self._r_mag, self._work)
         else:

@@ -48,6 +48,8 @@ class HilConfig:
     state_rate_hz: float = 50.0
     #: how long to wait for the board's controls before giving up, wall seconds
     board_timeout_s: float = 10.0
+    #: keep the truth of every step in :attr:`HilBridge.trajectory` (for analysis, tests)
+    keep_trajectory: bool = False
     home: Home = field(default_factory=Home)
     sensors: SensorConfig = field(default_factory=SensorConfig)
 
@@ -83,6 +85,7 @@ class HilBridge:
         self._next_gps_s = 0.0
         self._next_state_s = 0.0
         self._stop = False
+        self.trajectory: list[np.ndarray] = []  # [t, 12 truth states] per step, if kept
 
     def stop(self) -> None:
         self._stop = True
@@ -121,6 +124,8 @@ class HilBridge:
         self.body.advance(pwm)
         truth = self.body.truth
         self._digest.update(truth.tobytes())
+        if self.config.keep_trajectory:
+            self.trajectory.append(np.concatenate(([self.body.time_s], truth)))
         r = self.report
         r.steps += 1
         r.sim_time_s = self.body.time_s

@@ -34,12 +34,13 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from analysis.airframe import ALIV3, Airframe
-from analysis.flight_controller import FlightControllerConfig
+from analysis.flight_controller import FlightController, FlightControllerConfig
 from analysis.layout import PHI, PSI, THETA, Z_POS
 from analysis.live_estimator import LiveEstimatorConfig
 from analysis.sensors import SensorConfig
 from analysis.vehicle import SimulatedVehicle
 from groundstation.hil_link import Home
+from groundstation.hil_source import HilSource
 from groundstation.mavlink_io import mavlink, open_connection, px4_mode_name, require_signing
 from groundstation.px4_commands import Command, CommandHandler, CommandOutcome
 from groundstation.px4_modes import custom_mode_of
@@ -98,6 +99,9 @@ class SimSettings:
     airframe: Airframe = ALIV3
     scenario: str | None = None  # a seed scenario, or "demo"; None: wait for commands
     endpoint: EndpointConfig = field(default_factory=EndpointConfig)
+    #: HIL: run only the flight controller, fed by HIL_SENSOR from the simulator on this
+    #: connection (``aliv hil`` at its other end); None: simulate the plant here (SITL)
+    hil: str | None = None
 
 
 class SimVehicleEndpoint:
@@ -466,13 +470,24 @@ def build_simulation(settings: SimSettings) -> SimVehicleEndpoint:
     sensors = SensorConfig(site_altitude_m=site.alt_m)
     config = controller_config(settings.estimator, sensors)
     _warm_up(SimulatedVehicle(settings.airframe, sensors, settings.seed, config))
-    vehicle = SimulatedVehicle(settings.airframe, sensors, settings.seed, config)
-    conn = open_connection(settings.connect, settings.endpoint.system_id,
-                           settings.endpoint.component_id)
-    pilot = (ScenarioPilot(vehicle.controller, pilot_config) if pilot_config is not None
+    if settings.hil is not None:
+        source: VehicleSource = HilSource(
+            settings.hil, FlightController(settings.airframe, config), settings.airframe,
+            site, signing_key=settings.endpoint.signing_key)
+    else:
+        source = SimulatedSource(SimulatedVehicle(settings.airframe, sensors, settings.seed,
+                                                  config))
+    try:
+        conn = open_connection(settings.connect, settings.endpoint.system_id,
+                               settings.endpoint.component_id)
+    except Exception:
+        source.close()
+        raise
+    pilot = (ScenarioPilot(source.controller, pilot_config) if pilot_config is not None
              else None)
     try:
-        return SimVehicleEndpoint(conn, SimulatedSource(vehicle), settings.endpoint, pilot)
+        return SimVehicleEndpoint(conn, source, settings.endpoint, pilot)
     except Exception:
         conn.close()
+        source.close()
         raise

@@ -34,6 +34,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help=f"MAVLink connection (default {DEFAULT_CONNECTION}, where a "
                              "ground station listens; udpin:HOST:PORT, tcpin:..., a serial "
                              "device)")
+    parser.add_argument("--hil", metavar="CONNECTION",
+                        help="the board half of HIL: run only the estimators and controller, "
+                             "fed by HIL_SENSOR from `aliv hil` on CONNECTION, answering with "
+                             "HIL_ACTUATOR_CONTROLS in lockstep")
     parser.add_argument("--scenario", metavar="NAME",
                         help="arm, take off and fly a seed scenario by itself, then hold; "
                              "'demo' loops through the figure 4-7 steps (aliv scenario --list)")
@@ -74,7 +78,7 @@ def settings_from_args(args: argparse.Namespace) -> SimSettings:
     key = load_signing_key(args.signing_key) if args.signing_key else None
     return SimSettings(
         connect=args.connect, seed=args.seed, estimator=args.estimator,
-        airframe=airframe_from_args(args), scenario=args.scenario,
+        airframe=airframe_from_args(args), scenario=args.scenario, hil=args.hil,
         endpoint=EndpointConfig(rates_hz=rates, signing_key=key,
                                 require_signing=args.require_signing),
     )
