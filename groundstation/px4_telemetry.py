@@ -21,8 +21,8 @@ import numpy as np
 
 from analysis.airframe import ACTUATOR_NAMES
 from analysis.layout import PHI, PSI, THETA, U_VEL, V_VEL, W_VEL, X_POS, Y_POS, Z_POS
-from analysis.rotation import euler_to_quaternion
-from groundstation.hil_link import Home
+from analysis.rotation import body_to_ned, euler_to_quaternion
+from groundstation.hil_link import Home, hil_state_message
 from groundstation.mavlink_io import mavlink
 from groundstation.px4_modes import (
     base_mode_of,
@@ -57,6 +57,9 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in (
     StreamSpec("GLOBAL_POSITION_INT", 10.0, 250.0),
     StreamSpec("ATTITUDE_TARGET", 20.0, 250.0),
     StreamSpec("POSITION_TARGET_LOCAL_NED", 20.0, 250.0),
+    # The simulator's ground truth, as HIL sends it: so that a recording of the simulated
+    # vehicle carries what the estimators are judged against (not sent in HIL: no truth).
+    StreamSpec("HIL_STATE_QUATERNION", 25.0, 250.0),
 )}
 
 STREAM_OF_ID: dict[int, str] = {
@@ -187,7 +190,8 @@ class TelemetryBuilder:
         """Called after every step: gather which sensors were new for HIGHRES_IMU."""
         self._imu_updated |= self.source.readings.updated
 
-    def build(self, name: str) -> mavlink.MAVLink_message:
+    def build(self, name: str) -> mavlink.MAVLink_message | None:
+        """The message of stream ``name`` now, or None when there is nothing to send."""
         return self._builders[name]()
 
     # --- on request ----------------------------------------------------------------------
@@ -279,6 +283,15 @@ class TelemetryBuilder:
         x = self.source.controller.estimate
         c, s = math.cos(x[PSI]), math.sin(x[PSI])
         return (c * x[U_VEL] - s * x[V_VEL], s * x[U_VEL] + c * x[V_VEL], x[W_VEL])
+
+    def _hil_state_quaternion(self) -> mavlink.MAVLink_message | None:
+        truth = self.source.truth
+        if truth is None:
+            return None
+        velocity_ned = body_to_ned(truth[PHI], truth[THETA], truth[PSI]) @ truth[U_VEL:W_VEL + 1]
+        return hil_state_message(self.site, truth, velocity_ned,
+                                 self.source.readings.accel_m_s2,
+                                 round(self.source.time_s * 1e6))
 
     def _local_position_ned(self) -> mavlink.MAVLink_message:
         x = self.source.controller.estimate

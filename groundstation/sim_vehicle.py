@@ -214,7 +214,9 @@ class SimVehicleEndpoint:
         self._forward_events()
         self.service_link()
         for name in self.schedule.due(now):
-            self.send(self.telemetry.build(name))
+            msg = self.telemetry.build(name)
+            if msg is not None:
+                self.send(msg)
         self._housekeeping()
         spent = time.perf_counter() - started
         self.step_time_s += spent
