@@ -680,6 +680,10 @@ class Recorder:
         self._closed = True
         if self.error is not None or not hasattr(self, "_writer"):
             return
+        self._finish_file()
+
+    def _finish_file(self) -> None:
+        """Write the summary and footer, sync, and close the current file."""
         self._dead = True
         try:
             self._writer.finish()
@@ -744,13 +748,7 @@ class Recorder:
 
     def _rotate(self) -> None:
         previous = self.path
-        self._dead = True
-        try:
-            self._writer.finish()
-            os.fsync(self._sink.fd)
-        except OSError as exc:
-            self._fail(exc, "finishing")
-        self._close_fd()
+        self._finish_file()
         self._open_file(previous=previous)
 
     def _open_file(self, previous: Path | None) -> None:
