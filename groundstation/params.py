@@ -72,7 +72,7 @@ class ParamsConfig:
 def format_value(value: float, param_type: int) -> str:
     if param_type in INT_TYPES:
         return str(int(value))
-    return f"{value:.9g}"
+    return f"{value:.7g}"  # a REAL32 holds about 7 significant digits
 
 
 def decode_value(raw: float, param_type: int, bytewise: bool) -> float:
