@@ -12,7 +12,8 @@ import json
 import sys
 import time
 
-BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live")
+BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
+              "bench.rerun", "bench.replay")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,18 @@ import sys
 from collections.abc import Sequence
 
 from analysis.airframe import AirframeError
-from groundstation.commands import hil, model, monitor, params, scenario, sim
+from groundstation.commands import (
+    convert,
+    estimate,
+    hil,
+    info,
+    model,
+    monitor,
+    params,
+    scenario,
+    sim,
+    tune,
+)
 from groundstation.mavlink_io import LinkError
 
 
@@ -27,7 +38,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario, hil, sim, monitor, params)
+COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, info, convert)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -18,6 +18,21 @@ FRD body frame; Euler angles ZYX (roll phi, pitch theta, yaw psi); quaternions w
 actuator outputs in microseconds of PWM. A column whose unit is ``""`` is a count, flag, id or
 bit mask (stored as float64, exact up to 2**53); ``"text"`` columns hold Python strings.
 Missing values are NaN. Column names are ``snake_case`` and unique within a topic.
+
+Logs (:mod:`replay`). The log readers fill the same topics and columns; a replayed flight
+says its time base (``replay.flight.Flight.time_base``): a PX4 ULog's ``t`` is the vehicle's
+boot time (``t == t_boot_s``) unless its stamps are already Unix time. Some topics exist only
+in logs (``mag``, ``gps``, ``actuator_motors``, ``actuator_servos``: the live ground station
+does not fill them), and a topic's ``log_columns`` are columns that logs carry beyond what the
+live decoders write (``local_position``'s validity flags, ``status.nav_state``): the readers
+always produce them (NaN where a log lacks them); the live ring buffers hold ``columns`` only.
+
+Magnetometer. Live (HIGHRES_IMU, HIL_SENSOR, SCALED_IMU) the field is in ``imu``
+(``fields_updated`` bits 6-8 mark a fresh reading). A PX4 ULog logs it at its own rate
+(vehicle_magnetometer, sensor_mag: 2-100 Hz against an IMU at 200-250 Hz), so the readers give
+it the topic ``mag`` on its own time stamps (from a tlog or MCAP: the imu rows that carry a
+fresh SI reading) and, for a ULog, also put each reading on the first ``imu`` row at or after
+it, with NaN on the other rows and bits 6-8 of ``fields_updated`` set where it is fresh.
 """
 
 from __future__ import annotations
@@ -54,9 +69,11 @@ class Topic:
     columns: tuple[Column, ...]
     #: MAVLink messages the live ground station fills it from (documentation).
     sources: tuple[str, ...] = ()
+    #: Columns only logs carry (after ``columns``; not in the live ring buffers).
+    log_columns: tuple[Column, ...] = ()
 
     def __post_init__(self) -> None:
-        names = self.column_names
+        names = self.all_column_names
         if len(set(names)) != len(names):
             raise ValueError(f"topic {self.name}: duplicate column names")
         if names[:3] != ("t", "t_boot_s", "sysid"):
@@ -64,13 +81,27 @@ class Topic:
 
     @property
     def column_names(self) -> tuple[str, ...]:
+        """The live columns (what the ground station's ring buffers hold)."""
         return tuple(c.name for c in self.columns)
+
+    @property
+    def all_columns(self) -> tuple[Column, ...]:
+        """``columns`` then ``log_columns``: what a replayed flight's topic holds."""
+        return self.columns + self.log_columns
+
+    @property
+    def all_column_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.all_columns)
 
     def index(self, name: str) -> int:
         return self.column_names.index(name)
 
     def column(self, name: str) -> Column:
-        return self.columns[self.index(name)]
+        """A column by name, live or log-only (KeyError if the topic has none)."""
+        for c in self.all_columns:
+            if c.name == name:
+                return c
+        raise KeyError(f"topic {self.name} has no column {name!r}")
 
 
 TIME_COLUMNS: tuple[Column, ...] = (
@@ -87,8 +118,8 @@ _MAG = 20.0  # gauss: the earth's field is ~0.5
 
 
 def _topic(name: str, description: str, sources: tuple[str, ...],
-           *columns: Column) -> Topic:
-    return Topic(name, description, TIME_COLUMNS + columns, sources)
+           *columns: Column, log_columns: tuple[Column, ...] = ()) -> Topic:
+    return Topic(name, description, TIME_COLUMNS + columns, sources, log_columns)
 
 
 def _euler(prefix: str = "", what: str = "") -> tuple[Column, ...]:
@@ -126,6 +157,11 @@ IMU_SOURCE_HIGHRES = 105
 IMU_SOURCE_SCALED = 26
 IMU_SOURCE_RAW = 27
 IMU_SOURCE_HIL_SENSOR = 107
+IMU_SOURCE_ULOG = -1  # not MAVLink: a PX4 ULog's sensor_combined
+
+#: Channels of PX4's actuator_motors (normalised motor commands) and actuator_servos.
+N_MOTORS = 12
+N_SERVOS = 8
 
 TOPICS: tuple[Topic, ...] = (
     _topic("attitude", "the vehicle's attitude estimate", ("ATTITUDE", "ATTITUDE_QUATERNION"),
@@ -143,7 +179,7 @@ TOPICS: tuple[Topic, ...] = (
            Column("fields_updated", "", "HIGHRES_IMU/HIL_SENSOR bit mask of new fields"),
            Column("imu_id", "", "sensor instance"),
            Column("msg_id", "", "source message: 105 HIGHRES_IMU, 26 SCALED_IMU, "
-                  "27 RAW_IMU, 107 HIL_SENSOR"),
+                  "27 RAW_IMU, 107 HIL_SENSOR, -1 PX4 ULog sensor_combined"),
            Column("raw_counts", "", "1: RAW_IMU counts in accel/gyro/mag (not SI, unscaled)")),
     _topic("baro", "barometer", ("SCALED_PRESSURE",),
            Column("pressure_pa", "Pa", "absolute pressure", 2.0e5),
@@ -154,7 +190,8 @@ TOPICS: tuple[Topic, ...] = (
            *(Column(name, "us", f"PWM of {name}") for name in ACTUATOR_NAMES),
            *(Column(f"servo{i}", "us", f"raw output channel {i}")
              for i in range(1, N_RAW_OUTPUTS + 1)),
-           Column("port", "", "output port (servo1 is channel 8 * port + 1)")),
+           Column("port", "", "output port (servo1 is channel 8 * port + 1); in a PX4 ULog "
+                  "the actuator_outputs instance (servo1..16 are its channels)")),
     _topic("actuator_output_status", "actuator outputs as the autopilot reports them",
            ("ACTUATOR_OUTPUT_STATUS",),
            Column("active", "", "bit mask of active outputs"),
@@ -163,7 +200,16 @@ TOPICS: tuple[Topic, ...] = (
     _topic("local_position", "position and velocity, local NED", ("LOCAL_POSITION_NED",),
            Column("x", "m", "north"), Column("y", "m", "east"), Column("z", "m", "down"),
            Column("vx", "m/s", "north velocity"), Column("vy", "m/s", "east velocity"),
-           Column("vz", "m/s", "down velocity")),
+           Column("vz", "m/s", "down velocity"),
+           log_columns=(
+               Column("xy_valid", "", "1: x, y valid (PX4 vehicle_local_position)"),
+               Column("z_valid", "", "1: z valid"),
+               Column("v_xy_valid", "", "1: vx, vy valid"),
+               Column("v_z_valid", "", "1: vz valid"),
+               Column("eph_m", "m", "horizontal position accuracy (1 sigma)"),
+               Column("epv_m", "m", "vertical position accuracy (1 sigma)"),
+               Column("evh_m_s", "m/s", "horizontal velocity accuracy (1 sigma)"),
+               Column("evv_m_s", "m/s", "vertical velocity accuracy (1 sigma)"))),
     _topic("attitude_setpoint", "the attitude controller's setpoint", ("ATTITUDE_TARGET",),
            *_euler(what=" setpoint"), *_rates("body rate setpoint"),
            Column("thrust", "", "collective thrust, normalised 0..1 (-1..1 for 3D)"),
@@ -186,7 +232,8 @@ TOPICS: tuple[Topic, ...] = (
            Column("system_status", "", "MAV_STATE"),
            Column("autopilot", "", "MAV_AUTOPILOT"),
            Column("vehicle_type", "", "MAV_TYPE"),
-           Column("compid", "", "component that sent the heartbeat")),
+           Column("compid", "", "component that sent the heartbeat"),
+           log_columns=(Column("nav_state", "", "PX4 vehicle_status.nav_state (ULog)"),)),
     _topic("sys_status", "battery, load, onboard link errors, sensor health", ("SYS_STATUS",),
            Column("battery_voltage_v", "V", "battery voltage (NaN: not sent)"),
            Column("battery_current_a", "A", "battery current (NaN: not sent)"),
@@ -225,6 +272,33 @@ TOPICS: tuple[Topic, ...] = (
            Column("since_heartbeat_s", "s", "time since the last heartbeat (NaN: none yet)"),
            Column("lost", "", "1 while the link is lost (3 s of silence)"),
            Column("bad_frames", "", "bad frames on the link so far (all senders)")),
+    # --- topics only the log readers fill (see the module doc) ---------------------------
+    _topic("mag", "magnetometer on its own time stamps (logs; from MAVLink: the imu rows "
+           "with a fresh SI reading)", (),
+           *_xyz("mag", "gauss", "magnetic field, body FRD", _MAG),
+           Column("mag_id", "", "sensor instance"),
+           Column("calibrated", "", "1: calibrated (PX4 vehicle_magnetometer), 0: raw "
+                  "sensor output (sensor_mag), NaN: not known (MAVLink)")),
+    _topic("gps", "GNSS receiver: position, NED velocity and their accuracy (ULog)", (),
+           Column("lat_deg", "deg", "latitude"), Column("lon_deg", "deg", "longitude"),
+           Column("alt_m", "m", "altitude above mean sea level"),
+           Column("vn", "m/s", "north velocity"), Column("ve", "m/s", "east velocity"),
+           Column("vd", "m/s", "down velocity"),
+           Column("vel_valid", "", "1: the NED velocity is valid"),
+           Column("speed_accuracy_m_s", "m/s", "speed accuracy the receiver reports"),
+           Column("eph_m", "m", "horizontal position accuracy"),
+           Column("epv_m", "m", "vertical position accuracy"),
+           Column("fix_type", "", "0-1 no fix, 2 2D, 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed"),
+           Column("satellites", "", "satellites used"),
+           Column("time_utc_s", "s", "the receiver's UTC time, s since the Unix epoch")),
+    _topic("actuator_motors", "motor commands, normalised 0..1 (-1..1 reversible); PX4 "
+           "actuator_motors (logs)", (),
+           *(Column(f"motor{i}", "", f"motor {i} command (NaN: unused)")
+             for i in range(1, N_MOTORS + 1)),
+           Column("reversible_flags", "", "bit i: motor i+1 is reversible")),
+    _topic("actuator_servos", "servo commands, normalised -1..1; PX4 actuator_servos (logs)", (),
+           *(Column(f"servo{i}", "", f"servo {i} command (NaN: unused)")
+             for i in range(1, N_SERVOS + 1))),
 )
 
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
@@ -246,4 +320,6 @@ def describe() -> str:
                      + (f" [{', '.join(tp.sources)}]" if tp.sources else ""))
         for c in tp.columns:
             lines.append(f"  {c.name} [{c.unit or '-'}] {c.description}")
+        for c in tp.log_columns:
+            lines.append(f"  {c.name} [{c.unit or '-'}] (logs) {c.description}")
     return "\n".join(lines)

@@ -10,16 +10,16 @@ SITL logs it can be compared with the simulator's ground truth, and on
 6ba1abc7-b433-4029-b8f5-3b2bb12d3b6c.ulg it is 1.7 deg off in pitch while the rerun is within
 0.1 deg of the truth. On quadrotor_local.ulg (no GNSS fix: PX4 dead-reckons, its horizontal
 velocity is flagged invalid and drifts to 18 m/s) PX4's tilt and the accelerometer's
-long-term gravity direction differ by 1-2.5 deg in the second half of the flight; an
-accelerometer-referenced filter cannot follow PX4 there to 1 deg (see
-``test_quadrotor_local_gap_to_px4``).
+long-term gravity direction differ by 1-2.5 deg in the second half of the flight; a filter
+that takes the accelerometer as gravity at ~1 s cannot follow PX4 there to 1 deg (see
+``test_quadrotor_local_gap_to_px4``); weighted as in flight while the rotors spin
+(full_ekf module docstring) the rerun is within 0.8 deg.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -468,7 +468,8 @@ TARGET_LOGS = {
     "sample_appended_multiple.ulg": (0.04, 0.01),  # bench, appended data
     "sample_px4_events.ulg": (0.04, 0.03),  # SITL, epoch stamps, velocity 69 %
     "corrupt_unregistered_msg_id.ulg": (0.24, 0.55),  # real flight, velocity 99 %
-    "corrupt_actuator_armed_wrong_size.ulg": (0.90, 0.68),  # real, 12 s compared, no velocity
+    "corrupt_actuator_armed_wrong_size.ulg": (0.90, 0.74),  # real, 12 s compared, no velocity,
+    # in flight (rotor vibration) 25 % of the samples: 0.19 / 0.74 (0.37 / 0.65 without)
 }
 
 
@@ -484,27 +485,37 @@ def test_rerun_within_one_degree_of_px4(name):
 def test_aiding_makes_the_difference_on_a_real_flight():
     """corrupt_unregistered_msg_id.ulg: a real 95 s flight (FMU-V6XRT) with a valid
     local-position velocity and accelerations up to ~3 m/s^2: 2-4 deg from PX4 on the
-    accelerometer alone, within 1 deg with the velocity."""
+    accelerometer alone (3.7 / 3.2 taken as gravity throughout, 2.1 / 1.8 with the in-flight
+    weighting of the unaided accelerometer), within 1 deg with the velocity."""
     name = "corrupt_unregistered_msg_id.ulg"
     log = _log(name)
     aided, plain = _rerun(name, True), _rerun(name, False)
     assert "velocity" in aided.inputs_used and aided.aided_fraction > 0.95
     assert plain.inputs_used == ("gyro", "accel", "mag")
     e_aided, e_plain = vs_px4(log, aided), vs_px4(log, plain)
-    assert min(e_plain.roll, e_plain.pitch) > 2.0, e_plain.rmse_deg
+    assert min(e_plain.roll, e_plain.pitch) > 1.5, e_plain.rmse_deg
     assert max(e_aided.roll, e_aided.pitch) < 1.0, e_aided.rmse_deg
 
 
-@pytest.mark.xfail(strict=True, reason="PX4 dead-reckons on quadrotor_local.ulg (no GNSS fix):"
-                   " its tilt leaves the accelerometer's gravity by 1-2.5 deg in flight")
 def test_quadrotor_local_within_one_degree():
-    err = vs_px4(_log("quadrotor_local.ulg"), _rerun("quadrotor_local.ulg"))
-    assert err.roll <= 1.0 and err.pitch <= 1.0
+    """Unaided, in flight (rotor vibration) the accelerometer is weighted with r_acc_flight
+    (full_ekf module docstring): 0.79 / 0.63 deg from PX4 (1.18 / 1.38 with r_acc
+    throughout); without the rule the 1 deg target is missed."""
+    log = _log("quadrotor_local.ulg")
+    res = _rerun("quadrotor_local.ulg")
+    assert res.in_flight is not None and 0.85 < res.in_flight.mean() < 0.95
+    assert not res.in_flight[log.t < 5.5].any()  # motors off on the ground: r_acc as before
+    err = vs_px4(log, res)
+    assert err.roll <= 1.0 and err.pitch <= 1.0, err.rmse_deg
+    off = rerun(log, config=FullEkfConfig(flight_vibration=0.0))
+    e_off = vs_px4(log, off)
+    assert e_off.roll > 1.0 and e_off.pitch > 1.0, e_off.rmse_deg
 
 
 def test_quadrotor_local_gap_to_px4():
     """quadrotor_local.ulg: no valid velocity (v_xy_valid never set, no GNSS fix), so the rerun
-    is unaided: 1.18 / 1.38 deg from PX4 (regression bounds below).
+    is unaided: 0.79 / 0.63 deg from PX4 with the in-flight accelerometer weighting, 1.18 /
+    1.38 without it (regression bounds below; ``test_quadrotor_local_within_one_degree``).
 
     Why PX4 and the accelerometer part there. On the ground, motors off (0.5-5.5 s), the
     rerun sits on the accelerometer's tilt, which differs from PX4 by PX4's learned
@@ -520,7 +531,7 @@ def test_quadrotor_local_gap_to_px4():
     res = _rerun("quadrotor_local.ulg")
     assert res.inputs_used == ("gyro", "accel", "mag")
     err = vs_px4(log, res)
-    assert err.roll < 1.3 and err.pitch < 1.5, err.rmse_deg
+    assert err.roll < 0.9 and err.pitch < 0.75, err.rmse_deg
     t = log.t
     ref = quat_to_euler_zyx(interp_quaternions(log.att_t, log.att_q, t))
     off = (t > 0.5) & (t < 5.5)
@@ -575,25 +586,3 @@ def test_logs_without_imu_say_so():
         pytest.skip("logs absent")
     with pytest.raises(ValueError, match="no sensor_combined"):
         load_px4_log(path)
-
-
-def test_rerun_speed_one_hour_at_250_hz():
-    """The rerun kernel with all the aiding (velocity derivative, aided and plain
-    accelerometer updates, magnetometer): a 1-hour 250 Hz flight (900k samples, built from
-    quadrotor_local-like synthetic data) within 2 s, i.e. >= 450k samples/s end to end."""
-    d = _synthetic(36_000)
-    reps = 25
-    t = np.arange(36_000 * reps) * 0.004
-    tile = {k: np.tile(d[k], (reps, 1)) for k in ("gyro", "accel", "mag", "v_ned")}
-    mask = np.zeros(len(t), dtype=np.bool_)
-    mask[::5] = True
-    cfg = FullEkfConfig(n_I=tuple(d["n_I"]))
-    kw = dict(velocity_t=t[::25], velocity_ned=tile["v_ned"][::25])
-    run_full_ekf(cfg, t[:2000], tile["gyro"][:2000], tile["accel"][:2000],
-                 tile["mag"][:2000], mask[:2000], store_cov=False)  # compiled / cached
-    t0 = time.perf_counter()
-    res = run_full_ekf(cfg, t, tile["gyro"], tile["accel"], tile["mag"], mask, store_cov=False,
-                       **kw)
-    elapsed = time.perf_counter() - t0
-    assert res.aided_fraction > 0.99
-    assert len(t) / elapsed >= 450_000, f"{len(t) / elapsed:.0f} samples/s"

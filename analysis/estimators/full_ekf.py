@@ -88,6 +88,43 @@ biased the tilt on a strongly vibrating real flight (corrupt_unregistered_msg_id
   own error (reported in ``var(a)``). On the aided logs that reach 1 deg, 0.5-2 change the
   figures by at most 0.07 deg.
 
+Unaided accelerometer in flight (motors spinning)
+-------------------------------------------------
+``a = 0`` assumes the vehicle is not accelerating. At rest on the ground that is true: the
+accelerometer is a good gravity reference and keeps ``r_acc`` (crossover ~1 s). A flying
+multirotor's accelerometer, however, reads the rotors' thrust and the drag divided by the
+mass, not gravity: in hover ``f = S^T (a - g_NED)`` with the rotor thrust along body z, so
+any horizontal acceleration ``a`` (every attitude change of a multirotor is one: it tilts to
+accelerate) shows up as a tilt of ``atan(|a_h| / g)`` (0.3 m/s^2 -> 1.75 deg), and |f| stays
+near g during it, so the |f| inflation does not see it. Without a velocity (no GNSS, no
+valid local position) ``a`` cannot be taken out; PX4's EKF2 then leans on the gyro (its
+accelerometer enters only through velocity states held by a weak fake-position constraint).
+The gyro can carry the attitude because its bias was learned on the ground, at rest, where
+the accelerometer is a good gravity reference (the bias block of P is small when the motors
+start, and the residual bias error, ~1e-3 rad/s, integrates to well under a degree over the
+crossover), so in flight the unaided accelerometer only has to bound the slow drift.
+
+Rule (:func:`in_flight_mask`, the same for every log): a sample is "in flight" when the
+accelerometer's high-frequency vibration - the rms per axis of its sample-to-sample
+difference divided by sqrt(2), over the trailing ``flight_window_s`` (1 s) - exceeds
+``flight_vibration`` (0.1 m/s^2) and 4 times (``FLIGHT_FLOOR_RATIO``) its value over the first
+window, at rest (the accelerometer's own noise floor: white sensor noise alone is not
+rotors). It is the signature of spinning rotors, which the log
+always carries (the armed flag does not say thrust: quadrotor_local.ulg is armed from its
+first sample with the motors off for 6 s, and corrupt_actuator_armed_wrong_size.ulg's armed
+flag is never set while it flies): at rest 0.02 m/s^2 on the real logs, motors spinning on the
+ground 0.25, flying 0.5-1.1, moved by hand (sample.ulg) below 0.1 for 95 % of the samples. On
+unaided samples in flight the accelerometer R is ``r_acc_flight * (1 + (e / inflate_scale)^2)``
+per axis (same gate), ``r_acc_flight = 9 (m/s^2)^2``: sigma 3 m/s^2 (0.3 g), the size of a
+multirotor's unsensed manoeuvring accelerations plus vibration, 36 times ``r_acc``: the
+crossover goes from ~1 s to ~7 s. It is not made longer (tens of seconds, as PX4) because
+the magnetometer update (19) also constrains tilt, and in flight the motor currents disturb
+the field: with the accelerometer weighted much less the magnetometer's tilt dominates
+(quadrotor_local.ulg pitch vs PX4: 0.65 deg at 9-10, 1.45 at 20, 9.6 at 400); 6-12 all give
+<= 0.9 deg there. Aided samples are unaffected (``a`` known); ``flight_vibration <= 0`` turns
+the rule off. In the kernels the in-flight samples take the aided update with ``a = 0`` and
+``var(a) = r_acc_flight * scale - r_acc_aided`` (the same h, the R above).
+
 Gaps (log dropouts, appended segments): a step longer than ``max_gap`` (s, 0.5 by default in
 :class:`FullEkfConfig`) is not predicted over; the angle block of P is reset to P0's (the
 biases are kept) and the measurements re-acquire the attitude.
@@ -125,6 +162,10 @@ INFLATE_SCALE = 1.0
 ACCEL_GATE = 4.9
 R_ACC_AIDED = (1.0, 1.0, 1.0)
 MAX_GAP_S = 0.5
+R_ACC_FLIGHT = 9.0
+FLIGHT_VIBRATION = 0.1
+FLIGHT_WINDOW_S = 1.0
+FLIGHT_FLOOR_RATIO = 4.0
 
 
 def full_ekf_workspace() -> np.ndarray:
@@ -461,6 +502,71 @@ class FullEkfConfig:
     velocity_delay_s: float = 0.0
     velocity_max_accel_sigma: float = MAX_ACCEL_SIGMA
     max_gap_s: float = MAX_GAP_S
+    r_acc_flight: float = R_ACC_FLIGHT
+    flight_vibration: float = FLIGHT_VIBRATION
+    flight_window_s: float = FLIGHT_WINDOW_S
+
+
+def accel_vibration(t: np.ndarray, accel: np.ndarray, window_s: float = FLIGHT_WINDOW_S
+                    ) -> np.ndarray:
+    """High-frequency accelerometer vibration (m/s^2) per sample: the rms per axis of the
+    sample-to-sample difference divided by sqrt(2) (white noise of sigma s gives s), over the
+    trailing window (t[k] - window_s, t[k]] (causal: usable on board)."""
+    t = np.asarray(t, dtype=np.float64)
+    a = np.asarray(accel, dtype=np.float64)
+    n = t.shape[0]
+    if n < 2:
+        return np.zeros(n)
+    d = np.diff(a, axis=0)
+    e2 = np.empty(n)
+    e2[0] = 0.0
+    e2[1:] = np.einsum("ij,ij->i", d, d) / 6.0
+    c = np.cumsum(e2)
+    k = np.searchsorted(t, t - window_s, side="right")
+    k = np.minimum(k, np.arange(n))
+    cnt = np.arange(n) - k
+    prev = np.where(k > 0, c[np.maximum(k - 1, 0)], 0.0)
+    # samples k..i: sum e2[k..i]; drop e2[k] (its difference reaches before the window) if more
+    s = c - prev - np.where(cnt > 0, e2[k], 0.0)
+    return np.sqrt(np.maximum(s, 0.0) / np.maximum(cnt, 1))
+
+
+def in_flight_mask(config: FullEkfConfig, t: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """(N,) bool: samples with the rotors spinning (module docstring, "Unaided accelerometer
+    in flight"): :func:`accel_vibration` > ``config.flight_vibration``; all False when that is
+    <= 0."""
+    n = np.asarray(t).shape[0]
+    if not config.flight_vibration > 0.0 or n < 2:
+        return np.zeros(n, dtype=np.bool_)
+    vib = accel_vibration(t, accel, config.flight_window_s)
+    # the noise floor at rest: the first window (the filter's start assumes rest, as n_I/x0)
+    k0 = int(np.searchsorted(t, t[0] + config.flight_window_s, side="right")) - 1
+    floor = float(vib[max(k0, 1)])
+    return vib > max(config.flight_vibration, FLIGHT_FLOOR_RATIO * floor)
+
+
+def flight_weighting(
+    config: FullEkfConfig, t: np.ndarray, accel: np.ndarray, a_lin: np.ndarray,
+    a_mask: np.ndarray, a_var: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The aided-update inputs with the in-flight rule folded in: unaided samples in flight
+    (not gated) take the aided update with a = 0 and var = r_acc_flight * scale - r_acc_aided,
+    i.e. R = r_acc_flight (1 + (e / inflate_scale)^2). Returns (a_lin, mask, var, in_flight)
+    (in_flight: the samples so weighted); unchanged when no sample is in flight."""
+    a_mask = np.asarray(a_mask, dtype=np.bool_)
+    if a_mask.all() or not config.flight_vibration > 0.0:  # nothing unaided: nothing to do
+        return a_lin, a_mask, a_var, np.zeros(a_mask.shape[0], dtype=np.bool_)
+    fl = in_flight_mask(config, t, accel) & ~a_mask
+    if not fl.any():
+        return a_lin, a_mask, a_var, fl
+    e = np.abs(np.linalg.norm(accel, axis=1) - float(config.g))
+    if config.gate > 0.0:
+        fl &= e <= config.gate  # gated samples stay on the plain update (skipped)
+    scale = 1.0 + (e / config.inflate_scale) ** 2 if config.inflate_scale > 0.0 else 1.0
+    var = np.maximum(float(config.r_acc_flight) * scale - min(config.r_acc_aided), 0.0)
+    return (np.ascontiguousarray(np.where(fl[:, None], 0.0, a_lin)),
+            np.ascontiguousarray(a_mask | fl), np.ascontiguousarray(np.where(fl, var, a_var)),
+            fl)
 
 
 @dataclass(frozen=True)
@@ -470,7 +576,8 @@ class FullEkfResult:
     skipped), n_I (3,) the earth field used, x0 (6,) the initial state used; inputs_used:
     the inputs that entered the filter, in order, from ("gyro", "accel", "mag", "velocity",
     "linear_accel"); aided (N,) bool: the samples with the aided accelerometer update, or
-    None; gaps: the number of gaps in t (steps longer than max_gap_s)."""
+    None; gaps: the number of gaps in t (steps longer than max_gap_s); in_flight (N,) bool:
+    the unaided samples weighted as in flight (r_acc_flight), or None."""
 
     t: np.ndarray
     x: np.ndarray
@@ -482,6 +589,7 @@ class FullEkfResult:
     inputs_used: tuple[str, ...] = ("gyro", "accel", "mag")
     aided: np.ndarray | None = None
     gaps: int = 0
+    in_flight: np.ndarray | None = None
 
     @property
     def angles(self) -> np.ndarray:
@@ -521,13 +629,15 @@ def run_full_ekf(
     :func:`.aiding.linear_accel_from_velocity`, or a linear acceleration already on the IMU
     times (``linear_accel_ned`` (N, 3) m/s^2, ``linear_accel_mask`` (N,) bool, default all,
     ``linear_accel_var`` (N,) (m/s^2)^2, default 0). Where it is known the accelerometer update
-    is the aided one (module docstring); elsewhere the plain one.
+    is the aided one (module docstring); elsewhere the plain one, or, in flight
+    (:func:`in_flight_mask`), the plain one with ``r_acc_flight``.
 
     ``gyro_interval_mean``: gyro[k] is the mean rate over (t[k-1], t[k]] (PX4 sensor_combined
     ``gyro_rad``, an integral over ``gyro_integral_dt`` divided by it); the step to t[k] then
     uses gyro[k] instead of the held previous sample gyro[k-1].
 
-    Without aiding, with increasing t and no gaps, the result equals :func:`full_ekf_run`."""
+    Without aiding, with increasing t, no gaps and no sample in flight (or
+    ``flight_vibration <= 0``), the result equals :func:`full_ekf_run`."""
     t = np.ascontiguousarray(t, dtype=np.float64)
     n = t.shape[0]
     gyro = _as3(gyro, n, "gyro")
@@ -591,6 +701,8 @@ def run_full_ekf(
             inputs.append("linear_accel")
     if gyro_interval_mean and n > 1:
         gyro = np.ascontiguousarray(np.vstack([gyro[1:], gyro[-1:]]))
+    aided = a_mask
+    a_lin, a_mask, a_var, flying = flight_weighting(config, t, accel, a_lin, a_mask, a_var)
 
     X, PD, P, scale, gaps = full_ekf_run_aided(
         x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, accel, mag, mask, n_I,
@@ -602,4 +714,5 @@ def run_full_ekf(
     )
     return FullEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None,
                          accel_r_scale=scale, n_I=n_I, x0=x0, inputs_used=tuple(inputs),
-                         aided=a_mask if a_mask.any() else None, gaps=int(gaps))
+                         aided=aided if aided.any() else None, gaps=int(gaps),
+                         in_flight=flying if flying.any() else None)

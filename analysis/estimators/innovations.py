@@ -39,8 +39,12 @@ from numba import njit
 
 from ._geometry import body_vector_and_jacobian, store_posterior
 from .altitude_kf import alt_kf_predict, alt_kf_update
-from .full_ekf import full_ekf_predict, full_ekf_update_accel, full_ekf_update_accel_aided
-from .full_ekf import full_ekf_update_mag
+from .full_ekf import (
+    full_ekf_predict,
+    full_ekf_update_accel,
+    full_ekf_update_accel_aided,
+    full_ekf_update_mag,
+)
 from .paper_ekf import _scalar_update_1state, paper_ekf_predict
 
 LOG_2PI = math.log(2.0 * math.pi)
@@ -50,24 +54,21 @@ LOG_2PI = math.log(2.0 * math.pi)
 def _body_innovation(
     x: np.ndarray, P: np.ndarray, z0: float, z1: float, z2: float, n0: float, n1: float,
     n2: float, r0: float, r1: float, r2: float, h: np.ndarray, H: np.ndarray,
-    nu: np.ndarray, sd: np.ndarray,
+    nu: np.ndarray, sd: np.ndarray, s: np.ndarray, hp: np.ndarray,
 ) -> tuple[float, float]:
-    """nu = z - S(x)^T n, S = H P_aa H^T + diag(r) (3 x 3) at x; writes nu and diag(S);
-    returns (NIS, log det S)."""
+    """nu = z - S(x)^T n, S = H P_aa H^T + diag(r) (3 x 3) at x; writes nu and diag(S)
+    (``s``, ``hp``: 3 x 3 scratch); returns (NIS, log det S)."""
     body_vector_and_jacobian(x[0], x[1], x[2], n0, n1, n2, h, H)
     nu[0], nu[1], nu[2] = z0 - h[0], z1 - h[1], z2 - h[2]
-    # HP = H P_aa (3 x 3), S = HP H^T + R
-    s = np.empty((3, 3))
+    # HP = H P_aa, S = HP H^T + R
+    for i in range(3):
+        for a in range(3):
+            hp[i, a] = H[i, 0] * P[0, a] + H[i, 1] * P[1, a] + H[i, 2] * P[2, a]
     for i in range(3):
         for j in range(i, 3):
-            acc = 0.0
-            for a in range(3):
-                hpa = 0.0
-                for b in range(3):
-                    hpa += H[i, b] * P[b, a]
-                acc += hpa * H[j, a]
-            s[i, j] = acc
-            s[j, i] = acc
+            v = hp[i, 0] * H[j, 0] + hp[i, 1] * H[j, 1] + hp[i, 2] * H[j, 2]
+            s[i, j] = v
+            s[j, i] = v
     s[0, 0] += r0
     s[1, 1] += r1
     s[2, 2] += r2
@@ -117,6 +118,8 @@ def full_ekf_run_innov(
     H = np.empty((3, 3))
     nu = np.empty(3)
     sd = np.empty(3)
+    s33 = np.empty((3, 3))
+    hp = np.empty((3, 3))
     r_k = np.empty(3)
     xp = np.empty(6)
     Pp = np.empty((6, 6))
@@ -154,7 +157,7 @@ def full_ekf_run_innov(
         acc_scale[k] = scale
         if scale != np.inf:
             q, ld = _body_innovation(xp, Pp, f[0], f[1], f[2], n0, n1, n2, r_k[0] * scale,
-                                     r_k[1] * scale, r_k[2] * scale, h, H, nu, sd)
+                                     r_k[1] * scale, r_k[2] * scale, h, H, nu, sd, s33, hp)
             a_nu[k] = nu
             a_sd[k] = sd
             a_nis[k] = q
@@ -167,7 +170,7 @@ def full_ekf_run_innov(
                 nrm = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
                 q, ld = _body_innovation(xp, Pp, m[0] / nrm, m[1] / nrm, m[2] / nrm, n_I[0],
                                          n_I[1], n_I[2], r_mag[0], r_mag[1], r_mag[2], h, H,
-                                         nu, sd)
+                                         nu, sd, s33, hp)
                 m_nu[k] = nu
                 m_sd[k] = sd
                 m_nis[k] = q

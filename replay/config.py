@@ -1,0 +1,146 @@
+"""Estimator configuration files (TOML): what ``aliv tune -o`` writes, ``aliv estimate --config``
+reads.
+
+Tables ``[paper]``, ``[full]`` and ``[altitude]``; their keys are the field names of
+:class:`~analysis.estimators.paper_ekf.PaperEkfConfig`,
+:class:`~analysis.estimators.full_ekf.FullEkfConfig` and
+:class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
+``r_pa2``, ...), arrays for the tuple fields. A field left out keeps its default; an unknown
+table or key is an error naming it. Example::
+
+    [full]
+    q = [1e-05, 1e-05, 1e-05, 1e-07, 1e-07, 1e-07]
+    r_acc = [0.25, 0.25, 0.25]
+
+:func:`params_lines` gives the same values as vehicle parameters (``NAME VALUE`` lines,
+:mod:`analysis.flight_params` names), the file ``aliv params push`` sends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from analysis.flight_params import check_param
+from replay.rerun import Configs
+
+TABLES = ("paper", "full", "altitude")
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used (one line naming the problem)."""
+
+
+def _convert(path: Path, table: str, f: dataclasses.Field, value: Any) -> Any:
+    where = f"{path}: [{table}] {f.name}"
+    default = f.default
+    if isinstance(value, list):
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"{where}: expected numbers, got {value!r}")
+        if isinstance(default, tuple) and len(value) != len(default):
+            raise ConfigError(f"{where}: expected {len(default)} values, got {len(value)}")
+        out = tuple(float(v) for v in value)
+        if not all(math.isfinite(v) for v in out):
+            raise ConfigError(f"{where}: values must be finite")
+        return out
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where}: expected a number or an array, got {value!r}")
+    if isinstance(default, tuple):
+        raise ConfigError(f"{where}: expected an array of {len(default)} numbers")
+    if isinstance(default, int) and not isinstance(default, bool):
+        if float(value) != int(value):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return int(value)
+    if not math.isfinite(float(value)):
+        raise ConfigError(f"{where}: must be finite")
+    return float(value)
+
+
+def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
+    """The configurations a TOML file describes (fields it leaves out: ``base``'s)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not TOML ({exc})") from None
+    base = base or Configs()
+    unknown = sorted(set(data) - set(TABLES))
+    if unknown:
+        raise ConfigError(f"{path}: unknown table [{unknown[0]}] (expected "
+                          f"{', '.join(f'[{t}]' for t in TABLES)})")
+    out = {}
+    for table in TABLES:
+        cfg = getattr(base, table)
+        values = data.get(table, {})
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: {table} must be a table")
+        fields = {f.name: f for f in dataclasses.fields(cfg)}
+        changes = {}
+        for key, value in values.items():
+            if key not in fields:
+                raise ConfigError(f"{path}: [{table}] unknown key {key!r} (known: "
+                                  f"{', '.join(fields)})")
+            changes[key] = _convert(path, table, fields[key], value)
+        out[table] = dataclasses.replace(cfg, **changes)
+    return Configs(**out)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    return repr(float(v))
+
+
+def dump_configs(configs: Configs, tables: tuple[str, ...] = TABLES,
+                 keys: dict[str, tuple[str, ...]] | None = None, header: str = "") -> str:
+    """TOML text of the given tables; ``keys`` limits each table to some fields (default: all
+    fields that TOML can hold, i.e. not None)."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    for table in tables:
+        cfg = getattr(configs, table)
+        names = (keys or {}).get(table) or tuple(f.name for f in dataclasses.fields(cfg))
+        if lines:
+            lines.append("")
+        lines.append(f"[{table}]")
+        for name in names:
+            value = getattr(cfg, name)
+            if value is not None:
+                lines.append(f"{name} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
+    """The estimator's Q and R as vehicle parameters (PX4-style names, checked against their
+    limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG (one value for the
+    three axes: the first); seed EKF EKF_Q_PHI.. and EKF_R_AX..; altitude KF KF_ALT_*."""
+    out: list[tuple[str, float]] = []
+    if estimator == "full":
+        c = configs.full
+        out += [("FEKF_Q_ANG", c.q[0]), ("FEKF_Q_BIAS", c.q[3]), ("FEKF_R_ACC", c.r_acc[0]),
+                ("FEKF_R_MAG", c.r_mag[0])]
+    elif estimator == "paper":
+        c = configs.paper
+        out += [(f"EKF_Q_{s}", v) for s, v in zip(("PHI", "THE", "PSI"), c.q, strict=True)]
+        out += [(f"EKF_R_{s}", v) for s, v in zip(
+            ("AX", "AY", "GX", "GY", "GZ", "PHIM", "THEM", "NZ"), c.r, strict=True)]
+    else:
+        raise ValueError(f"estimator {estimator!r}")
+    a = configs.altitude
+    out += [("KF_ALT_Q_VZ", a.q[0]), ("KF_ALT_Q_Z", a.q[1]), ("KF_ALT_R", a.r_pa2)]
+    return [(name, check_param(name, float(v))) for name, v in out]
+
+
+def params_text(configs: Configs, estimator: str, header: str = "") -> str:
+    """A parameter file for ``aliv params push``: one ``NAME VALUE`` per line."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    lines += [f"{name} {value:.9g}" for name, value in params_lines(configs, estimator)]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,74 @@
+"""``aliv estimate`` as a function: a flight in, the rerun and its figures out.
+
+:func:`estimate` = :func:`replay.rerun.sensor_inputs` + :func:`replay.rerun.rerun` +
+:func:`replay.metrics.summarize` against the preferred reference (truth, else the vehicle's
+own estimate, else none). Its ``summary`` is the JSON of the command:
+``{"estimator", "samples", "reference", "attitude_rmse_deg": {"roll", "pitch", "yaw"},
+"altitude_rmse_m", "nis_inside_95", "elapsed_s", ...}`` with the maximum and mean errors,
+``lag_ms``, per-group NIS, ``inputs_used``, what the log offered and the notes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from replay.metrics import summarize
+from replay.rerun import (
+    Configs,
+    FlightLike,
+    Reference,
+    Rerun,
+    SensorInputs,
+    describe_inputs,
+    preferred_reference,
+    references,
+    rerun,
+    sensor_inputs,
+)
+
+NIS_NOTE = {
+    "full": "NIS groups: accelerometer (3 dof), magnetometer (3 dof, normalised reading: its "
+            "radial noise drops out, so a matched filter shows a mean near 2), barometer "
+            "(1 dof)",
+    "paper": "NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
+             "theta_mag, N_z] (5 dof; 2 where no fresh magnetometer reading), barometer "
+             "(1 dof); the 3 gyro rows are left out: zero rows of C (31), innovation 0",
+}
+
+
+@dataclass(frozen=True)
+class Estimate:
+    inputs: SensorInputs
+    rerun: Rerun
+    reference: Reference | None
+    references: dict[str, Reference]
+    summary: dict
+
+
+def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | None = None,
+             name: str = "", use_mag: bool = True, use_velocity: bool = True) -> Estimate:
+    """Rerun ``estimator`` and the altitude KF over the flight and compare (module doc)."""
+    started = time.perf_counter()
+    inputs = sensor_inputs(flight, name)
+    refs = references(flight, inputs.t0)
+    ref = preferred_reference(refs)
+    res = rerun(inputs, estimator, configs, use_mag=use_mag, use_velocity=use_velocity)
+    summ = summarize(res, ref)
+    data = {"estimator": estimator, **summ.as_json()}
+    others = {kind: summarize(res, r, lags=False).as_json() for kind, r in refs.items()
+              if ref is not None and kind != ref.kind}
+    warnings = [*flight.warnings, *inputs.notes, *res.notes]
+    if ref is None:
+        warnings.append("no reference (neither truth nor the vehicle's own attitude): errors "
+                        "are null")
+    data.update(
+        elapsed_s=round(time.perf_counter() - started, 3),
+        log=name or None, duration_s=round(float(inputs.t[-1] - inputs.t[0]), 3),
+        inputs_used=list(res.inputs_used), inputs=describe_inputs(inputs),
+        nis_groups=NIS_NOTE[estimator],
+        other_references={k: {key: v[key] for key in (
+            "attitude_rmse_deg", "attitude_max_deg", "altitude_rmse_m")}
+            for k, v in others.items()},
+        warnings=warnings)
+    return Estimate(inputs, res, ref, refs, data)

@@ -1,0 +1,594 @@
+"""Rerun the attitude EKF and the altitude KF over a flight's sensors (``aliv estimate``).
+
+A :class:`~replay.flight.Flight` (topics of :mod:`groundstation.schema`) is turned into the
+estimators' inputs (:func:`sensor_inputs`), the chosen attitude EKF ("full": the full-model
+EKF with gyro biases and velocity aiding; "paper": the seed's (27)-(32)) and the seed's
+altitude KF (33)-(35) are rerun with their innovations (:func:`rerun`), and the estimates are
+compared with a reference (:func:`references`, :mod:`replay.innovations` for the statistics).
+
+Inputs taken from the flight
+----------------------------
+* ``imu``: accel_x.. (specific force), gyro_x.. (rows with both finite; RAW_IMU counts, i.e.
+  ``raw_counts == 1``, are left out; with several ``imu_id`` the one with the most rows).
+  Required: without it the run stops with :class:`MissingSensors` naming the topic.
+* magnetometer: the ``mag`` topic if the flight has one, else imu's mag_x.. where finite;
+  a reading is fresh where it changes (a held value is not fused twice), placed on the IMU
+  times with :func:`analysis.estimators.aiding.hold_onto`. Optional (yaw then from the gyro
+  alone).
+* barometer: ``baro`` pressure_pa, else imu's pressure_pa (positive, finite values only).
+  Optional: without it there is no altitude estimate.
+* velocity (full EKF aiding): ``local_position`` vx, vy, vz where its validity columns (if
+  any: v_xy_valid, v_z_valid) say so (0.02 m/s per sample), else the ``gps`` topic's vn, ve, vd
+  where vel_valid and a 3D fix, at >= 2 Hz (the receiver's median speed accuracy, else
+  0.1 m/s). Optional.
+* ``gyro_interval_mean`` for ULog (PX4 sensor_combined's gyro is the mean over the interval
+  ending at its stamp), declination from EKF2_MAG_DECL (deg) or COMPASS_DEC (rad).
+
+Times are seconds from the first IMU sample (``t0`` in the flight's own time base).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from analysis.estimators.aiding import hold_onto, linear_accel_from_velocity
+from analysis.estimators.aiding import monotonic as _sorted_unique
+from analysis.estimators.altitude_kf import (
+    AltitudeKfConfig,
+    baro_r_to_m2,
+    baro_to_z,
+    pressure_altitude,
+)
+from analysis.estimators.full_ekf import (
+    FullEkfConfig,
+    estimate_earth_field,
+    flight_weighting,
+    full_initial_state,
+)
+from analysis.estimators.innovations import (
+    alt_kf_run_innov,
+    full_ekf_run_innov,
+    paper_ekf_run_innov,
+)
+from analysis.estimators.paper_ekf import (
+    PaperEkfConfig,
+    mag_level_alignment,
+    paper_initial_state,
+    paper_measurements,
+)
+
+ESTIMATORS = ("full", "paper")
+SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
+SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
+MIN_VELOCITY_RATE_HZ = 2.0
+ACC = ("accel_x", "accel_y", "accel_z")
+GYRO = ("gyro_x", "gyro_y", "gyro_z")
+MAG = ("mag_x", "mag_y", "mag_z")
+
+
+def monotonic(t: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`analysis.estimators.aiding.monotonic`, without the sort when t already
+    increases (the readers' topics are sorted)."""
+    t = np.asarray(t)
+    if t.shape[0] < 2 or bool(np.all(t[1:] > t[:-1])):
+        return (t, *(np.asarray(c) for c in columns))
+    return _sorted_unique(t, *columns)
+
+
+class FlightLike(Protocol):
+    """What is used of :class:`replay.flight.Flight`."""
+
+    format: str
+    topics: dict[str, dict[str, np.ndarray]]
+    parameters: dict[str, float]
+    warnings: list[str]
+
+    def has(self, topic: str, *columns: str) -> bool: ...
+
+
+class MissingSensors(ValueError):
+    """The flight lacks what an estimator needs; the message is one line naming the topics."""
+
+
+@dataclass(frozen=True)
+class Configs:
+    """The three estimators' configurations (``aliv estimate --config`` tables)."""
+
+    paper: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    full: FullEkfConfig = field(default_factory=FullEkfConfig)
+    altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
+
+
+@dataclass(frozen=True)
+class SensorInputs:
+    """The estimators' inputs, times in s from the first IMU sample (``t0`` in the flight's
+    time base). mag (N, 3) held on the IMU times with mag_mask its fresh samples, or None;
+    baro_t, pressure_pa or None; velocity_t, velocity_ned, velocity_valid or None."""
+
+    t0: float
+    t: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    mag: np.ndarray | None
+    mag_mask: np.ndarray | None
+    mag_source: str | None
+    baro_t: np.ndarray | None
+    pressure_pa: np.ndarray | None
+    velocity_t: np.ndarray | None
+    velocity_ned: np.ndarray | None
+    velocity_valid: np.ndarray | None
+    velocity_sigma: float
+    gyro_interval_mean: bool
+    declination_rad: float
+    notes: tuple[str, ...] = ()
+
+    @property
+    def samples(self) -> int:
+        return int(self.t.shape[0])
+
+    def window(self, t_to: float) -> SensorInputs:
+        """The inputs up to ``t_to`` (s, relative): the tuning part of a flight."""
+        k = int(np.searchsorted(self.t, t_to, side="right"))
+
+        def cut(tt: np.ndarray | None, *arrays: np.ndarray | None) -> list:
+            if tt is None:
+                return [None] * (1 + len(arrays))
+            j = int(np.searchsorted(tt, t_to, side="right"))
+            return [tt[:j], *(None if a is None else a[:j] for a in arrays)]
+
+        bt, bp = cut(self.baro_t, self.pressure_pa)
+        vt, vv, vok = cut(self.velocity_t, self.velocity_ned, self.velocity_valid)
+        return replace(self, t=self.t[:k], gyro=self.gyro[:k], accel=self.accel[:k],
+                       mag=None if self.mag is None else self.mag[:k],
+                       mag_mask=None if self.mag_mask is None else self.mag_mask[:k],
+                       baro_t=bt, pressure_pa=bp, velocity_t=vt, velocity_ned=vv,
+                       velocity_valid=vok)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A reference: ``kind`` "truth" (simulator) or "onboard" (the vehicle's own estimate);
+    attitude t (M,) and angles (M, 3) rad, or None; altitude z_t, z (NED down, m) or None."""
+
+    kind: str
+    t: np.ndarray | None
+    angles: np.ndarray | None
+    z_t: np.ndarray | None = None
+    z: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class InnovationGroup:
+    """Innovations of one measurement group: times t (K,), nu (K, m), the diagonal of S
+    (K, m), NIS (K,), log det S (K,) and the degrees of freedom per sample (K,)."""
+
+    name: str
+    t: np.ndarray
+    nu: np.ndarray
+    s_diag: np.ndarray
+    nis: np.ndarray
+    logdet: np.ndarray
+    dof: np.ndarray
+    labels: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Rerun:
+    """The estimates: attitude at the IMU times t (N,) [phi, theta, psi] rad (psi unwrapped),
+    gyro_bias (N, 3) or None, altitude z, z_dot at z_t (the barometer times) or None; the
+    innovation groups by name; the inputs that entered the filters."""
+
+    estimator: str
+    t: np.ndarray
+    angles: np.ndarray
+    gyro_bias: np.ndarray | None
+    z_t: np.ndarray | None
+    z: np.ndarray | None
+    z_dot: np.ndarray | None
+    groups: dict[str, InnovationGroup]
+    inputs_used: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+
+
+# --------------------------------------------------------------------------------------------
+# Flight -> inputs
+# --------------------------------------------------------------------------------------------
+def _col(flight: FlightLike, topic: str, name: str) -> np.ndarray:
+    return np.asarray(flight.topics[topic][name], dtype=np.float64)
+
+
+def _xyz(flight: FlightLike, topic: str, names: tuple[str, ...]) -> np.ndarray:
+    return np.column_stack([_col(flight, topic, c) for c in names])
+
+
+def _first_columns(flight: FlightLike, topic: str,
+                   *options: tuple[str, ...]) -> tuple[str, ...] | None:
+    for names in options:
+        if flight.has(topic, *names):
+            return names
+    return None
+
+
+def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
+    """The estimators' inputs from a flight (module docstring); MissingSensors without an
+    IMU."""
+    label = f"{name}: " if name else ""
+    if not flight.has("imu", *ACC, *GYRO):
+        have = sorted(flight.topics)
+        raise MissingSensors(
+            f"{label}missing topics: imu ({', '.join(ACC + GYRO)}) - the attitude EKF needs "
+            f"the accelerometer and gyroscope; the log has {', '.join(have) or 'no topics'}")
+    notes: list[str] = []
+    t = _col(flight, "imu", "t")
+    acc, gyr = _xyz(flight, "imu", ACC), _xyz(flight, "imu", GYRO)
+    keep = np.all(np.isfinite(acc), axis=1) & np.all(np.isfinite(gyr), axis=1) & np.isfinite(t)
+    if flight.has("imu", "raw_counts"):
+        raw = _col(flight, "imu", "raw_counts") == 1
+        if np.any(raw & keep):
+            notes.append(f"imu: {int(np.sum(raw & keep))} rows of RAW_IMU counts left out")
+        keep &= ~raw
+    if flight.has("imu", "imu_id") and np.any(keep):
+        ids = _col(flight, "imu", "imu_id")
+        vals, counts = np.unique(ids[keep & np.isfinite(ids)], return_counts=True)
+        if vals.size > 1:
+            best = vals[np.argmax(counts)]
+            keep &= ids == best
+            notes.append(f"imu: {vals.size} instances, using imu_id {best:g}")
+    if np.count_nonzero(keep) < 2:
+        why = (" (only RAW_IMU counts, which are not SI)" if any("RAW_IMU" in n for n in notes)
+               else "")
+        raise MissingSensors(f"{label}missing topics: imu has no rows with SI accelerometer "
+                             f"and gyroscope values{why}")
+    rows = np.flatnonzero(keep)
+    ts, acc, gyr, rows = monotonic(t[rows], acc[rows], gyr[rows], rows)
+    t0 = float(ts[0])
+    trel = ts - t0
+
+    # magnetometer: the mag topic, else imu's columns
+    mag = mag_mask = mag_source = None
+    mag_cols = _first_columns(flight, "mag", MAG, ("x", "y", "z"))
+    if mag_cols is not None:
+        tm, m = _col(flight, "mag", "t"), _xyz(flight, "mag", mag_cols)
+        mag_source = "mag"
+        if flight.has("mag", "mag_id"):
+            ids = _col(flight, "mag", "mag_id")
+            vals, counts = np.unique(ids[np.isfinite(ids)], return_counts=True)
+            if vals.size > 1:
+                sel = ids == vals[np.argmax(counts)]
+                tm, m = tm[sel], m[sel]
+                notes.append(f"mag: {vals.size} instances, using mag_id "
+                             f"{vals[np.argmax(counts)]:g}")
+        if flight.has("mag", "calibrated") and np.nanmax(_col(flight, "mag", "calibrated")) == 0:
+            notes.append("mag: raw sensor output (not calibrated): heading and the full EKF's "
+                         "use of it suffer from hard/soft-iron offsets")
+    elif flight.has("imu", *MAG):
+        tm, m = t, _xyz(flight, "imu", MAG)
+        mag_source = "imu"
+    if mag_source is not None:
+        good = np.all(np.isfinite(m), axis=1) & (np.linalg.norm(np.nan_to_num(m), axis=1) > 0)
+        tm, m = monotonic(tm[good], m[good])
+        if m.shape[0] > 1:  # a held reading (repeated exactly) is not a new one
+            fresh = np.concatenate([[True], np.any(np.diff(m, axis=0) != 0, axis=1)])
+            tm, m = tm[fresh], m[fresh]
+        if m.shape[0] > 0:
+            mag, mag_mask = hold_onto(trel, tm - t0, m)
+        else:
+            mag_source = None
+            notes.append("magnetometer: no valid reading (yaw from the gyro alone)")
+
+    # barometer
+    baro_t = pressure = None
+    for topic in ("baro", "imu"):
+        if flight.has(topic, "pressure_pa"):
+            p = _col(flight, topic, "pressure_pa")
+            tb = _col(flight, topic, "t")
+            ok = np.isfinite(p) & (p > 1000.0) & (p < 2.0e5) & np.isfinite(tb)
+            if np.count_nonzero(ok) >= 2:
+                tb, p = monotonic(tb[ok], p[ok])
+                if p.shape[0] > 1:
+                    fresh = np.concatenate([[True], np.diff(p) != 0])
+                    tb, p = tb[fresh], p[fresh]
+                baro_t, pressure = tb - t0, p
+                break
+            if np.any(np.isfinite(p)):
+                notes.append(f"{topic}.pressure_pa: no plausible values (0 or absent)")
+
+    # velocity for aiding: local_position, else a GNSS velocity at >= 2 Hz
+    vel_t = vel = vel_ok = None
+    vel_sigma = SIGMA_LOCAL_POSITION
+    if flight.has("local_position", "vx", "vy", "vz"):
+        tv = _col(flight, "local_position", "t")
+        v = _xyz(flight, "local_position", ("vx", "vy", "vz"))
+        ok = np.all(np.isfinite(v), axis=1)
+        for key in ("v_xy_valid", "v_z_valid"):
+            if flight.has("local_position", key):
+                flag = _col(flight, "local_position", key)
+                ok &= np.where(np.isfinite(flag), flag > 0, True)
+        tv, v, ok = monotonic(tv, v, ok)
+        if ok.any():
+            vel_t, vel, vel_ok = tv - t0, v, ok
+        else:
+            notes.append("local_position: velocity never valid (not used for aiding)")
+    if vel_t is None and flight.has("gps", "vn", "ve", "vd"):
+        tv = _col(flight, "gps", "t")
+        v = _xyz(flight, "gps", ("vn", "ve", "vd"))
+        ok = np.all(np.isfinite(v), axis=1)
+        if flight.has("gps", "vel_valid"):
+            ok &= _col(flight, "gps", "vel_valid") > 0
+        if flight.has("gps", "fix_type"):
+            ok &= _col(flight, "gps", "fix_type") >= 3
+        tv, v, ok = monotonic(tv, v, ok)
+        tok = tv[ok]
+        rate = (tok.size - 1) / (tok[-1] - tok[0]) if tok.size > 2 and tok[-1] > tok[0] else 0.0
+        if rate >= MIN_VELOCITY_RATE_HZ:
+            vel_t, vel, vel_ok = tv - t0, v, ok
+            vel_sigma = SIGMA_GNSS
+            if flight.has("gps", "speed_accuracy_m_s"):
+                acc_ms = _col(flight, "gps", "speed_accuracy_m_s")
+                _, acc_ms = monotonic(_col(flight, "gps", "t"), acc_ms)
+                good = acc_ms[ok]
+                good = good[np.isfinite(good) & (good > 0)]
+                if good.size:
+                    vel_sigma = float(np.median(good))
+            notes.append(f"velocity aiding from the GNSS velocity ({vel_sigma:.2f} m/s)")
+
+    params = flight.parameters or {}
+    if "EKF2_MAG_DECL" in params:
+        decl = math.radians(float(params["EKF2_MAG_DECL"]))
+    elif "COMPASS_DEC" in params:
+        decl = float(params["COMPASS_DEC"])
+    else:
+        decl = 0.0
+    return SensorInputs(
+        t0=t0, t=trel, gyro=np.ascontiguousarray(gyr), accel=np.ascontiguousarray(acc),
+        mag=mag, mag_mask=mag_mask, mag_source=mag_source, baro_t=baro_t, pressure_pa=pressure,
+        velocity_t=vel_t, velocity_ned=vel, velocity_valid=vel_ok, velocity_sigma=vel_sigma,
+        gyro_interval_mean=flight.format == "ulog", declination_rad=decl, notes=tuple(notes))
+
+
+def _euler_reference(flight: FlightLike, topic: str, t0: float
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    if not flight.has(topic, "roll", "pitch", "yaw"):
+        return None
+    t = _col(flight, topic, "t")
+    a = _xyz(flight, topic, ("roll", "pitch", "yaw"))
+    ok = np.all(np.isfinite(a), axis=1) & np.isfinite(t)
+    if np.count_nonzero(ok) < 2:
+        return None
+    tt, a = monotonic(t[ok], a[ok])
+    return tt - t0, a
+
+
+def _z_reference(flight: FlightLike, topic: str, column: str, sign: float, t0: float
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    if not flight.has(topic, column):
+        return None
+    t, z = _col(flight, topic, "t"), sign * _col(flight, topic, column)
+    ok = np.isfinite(z) & np.isfinite(t)
+    if np.count_nonzero(ok) < 2:
+        return None
+    tt, z = monotonic(t[ok], z[ok])
+    return tt - t0, z
+
+
+def references(flight: FlightLike, t0: float) -> dict[str, Reference]:
+    """The references the flight has: "truth" (simulator: truth roll/pitch/yaw, z from
+    -alt_m) and "onboard" (the vehicle's attitude, local_position z), by kind."""
+    out: dict[str, Reference] = {}
+    for kind, att_topic, z_spec in (("truth", "truth", ("truth", "alt_m", -1.0)),
+                                    ("onboard", "attitude", ("local_position", "z", 1.0))):
+        att = _euler_reference(flight, att_topic, t0)
+        zr = _z_reference(flight, *z_spec, t0)
+        if att is None and zr is None:
+            continue
+        out[kind] = Reference(kind, *(att if att is not None else (None, None)),
+                              *(zr if zr is not None else (None, None)))
+    return out
+
+
+def preferred_reference(refs: dict[str, Reference]) -> Reference | None:
+    """Truth when the flight has it, else the vehicle's own estimate, else None."""
+    for kind in ("truth", "onboard"):
+        ref = refs.get(kind)
+        if ref is not None and ref.angles is not None:
+            return ref
+    return refs.get("truth") or refs.get("onboard")
+
+
+# --------------------------------------------------------------------------------------------
+# Reruns
+# --------------------------------------------------------------------------------------------
+def _init_window(inputs: SensorInputs, n_init: int) -> tuple[np.ndarray, np.ndarray]:
+    """IMU rows and magnetometer rows of the initial window (as run_full_ekf picks them)."""
+    n = inputs.samples
+    a_idx = np.arange(min(n, max(1, n_init)))
+    if inputs.mag_mask is None:
+        return a_idx, np.zeros(0, dtype=np.int64)
+    m_idx = np.flatnonzero(inputs.mag_mask[a_idx])
+    if m_idx.size == 0:
+        m_idx = np.flatnonzero(inputs.mag_mask)[:1]
+    return a_idx, m_idx
+
+
+def _gyro(inputs: SensorInputs) -> np.ndarray:
+    g = inputs.gyro
+    if inputs.gyro_interval_mean and g.shape[0] > 1:  # gyro[k] covers (t[k-1], t[k]]
+        g = np.ascontiguousarray(np.vstack([g[1:], g[-1:]]))
+    return g
+
+
+def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True,
+               use_velocity: bool = True) -> Rerun:
+    """The full EKF with its innovations; the estimate is
+    :func:`analysis.estimators.full_ekf.run_full_ekf`'s on the same inputs."""
+    cfg = replace(config, declination_rad=inputs.declination_rad) if (
+        config.declination_rad == 0.0) else config
+    n, t = inputs.samples, inputs.t
+    have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
+    mag = inputs.mag if have_mag else np.zeros((n, 3))
+    mask = inputs.mag_mask if have_mag else np.zeros(n, dtype=np.bool_)
+    a_idx, m_idx = _init_window(inputs, cfg.init_samples)
+    if cfg.n_I is not None:
+        n_I = np.asarray(cfg.n_I, dtype=np.float64)
+        n_I = n_I / np.linalg.norm(n_I)
+    elif have_mag:
+        n_I = estimate_earth_field(inputs.accel[a_idx], mag[m_idx], cfg.declination_rad)
+    else:
+        n_I = np.array([1.0, 0.0, 0.0])
+    if cfg.x0 is not None:
+        x0 = np.asarray(cfg.x0, dtype=np.float64)
+    elif have_mag:
+        x0 = full_initial_state(inputs.accel[a_idx], mag[m_idx], n_I)
+    else:
+        f = inputs.accel[a_idx].mean(axis=0)
+        x0 = np.array([math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2])),
+                       0.0, 0.0, 0.0, 0.0])
+    used = ["gyro", "accel"] + (["mag"] if have_mag else [])
+    a_lin, a_mask, a_var = np.zeros((n, 3)), np.zeros(n, dtype=np.bool_), np.zeros(n)
+    if use_velocity and inputs.velocity_ned is not None:
+        la = linear_accel_from_velocity(
+            inputs.velocity_t, inputs.velocity_ned, t, inputs.velocity_valid,
+            cfg.velocity_window_s, inputs.velocity_sigma, cfg.velocity_delay_s,
+            max_sigma=cfg.velocity_max_accel_sigma)
+        a_lin, a_mask, a_var = la.a, la.mask, la.var
+        if a_mask.any():
+            used.append("velocity")
+    aided = a_mask
+    a_lin, a_mask, a_var, flying = flight_weighting(cfg, t, inputs.accel, a_lin, a_mask, a_var)
+    out = full_ekf_run_innov(
+        x0, np.diag(np.asarray(cfg.p0, dtype=np.float64)), t, _gyro(inputs), inputs.accel,
+        mag, mask, n_I, float(cfg.g), np.asarray(cfg.q, dtype=np.float64),
+        np.asarray(cfg.r_acc, dtype=np.float64), np.asarray(cfg.r_mag, dtype=np.float64),
+        float(cfg.inflate_scale), float(cfg.gate), a_lin, a_mask, a_var,
+        np.asarray(cfg.r_acc_aided, dtype=np.float64), float(cfg.aided_inflate_scale),
+        float(cfg.aided_gate), float(cfg.max_gap_s))
+    X, _, _, gaps, a_nu, a_sd, a_nis, a_ld, m_nu, m_sd, m_nis, m_ld = out
+    groups = {}
+    for gname, nu, sd, nis, ld, labels in (
+            ("accel", a_nu, a_sd, a_nis, a_ld, ("f_x", "f_y", "f_z")),
+            ("mag", m_nu, m_sd, m_nis, m_ld, ("m_x", "m_y", "m_z"))):
+        k = np.flatnonzero(np.isfinite(nis))
+        if k.size:
+            groups[gname] = InnovationGroup(gname, t[k], nu[k], sd[k], nis[k], ld[k],
+                                            np.full(k.size, 3.0), labels)
+    notes = [f"full EKF: {gaps} gaps in the IMU times (> {cfg.max_gap_s:g} s)"] if gaps else []
+    if not have_mag:
+        notes.append("full EKF: no magnetometer, yaw from the gyro alone (starts at 0)")
+    if "velocity" in used:
+        notes.append(f"full EKF: velocity aiding on {100 * aided.mean():.0f} % of the samples")
+    if flying.any():
+        notes.append(f"full EKF: unaided in flight (rotor vibration) on {100 * flying.mean():.0f} "
+                     f"% of the samples: accelerometer R {cfg.r_acc_flight:g} (m/s^2)^2")
+    return Rerun("full", t, X[:, :3], X[:, 3:6], None, None, None, groups, tuple(used),
+                 tuple(notes))
+
+
+def paper_measurement_rows(inputs: SensorInputs, config: PaperEkfConfig,
+                           use_mag: bool = True) -> tuple[np.ndarray, np.ndarray, bool]:
+    """y (N, 8) of (30) for the seed EKF, its x0, and whether the magnetometer is used.
+
+    The magnetometer rows (phi_mag, theta_mag, N_z) are NaN where no fresh reading arrived
+    (R is per reading); the calibration A of (27)-(28) is the alignment of the mean of the
+    first ``mag_calibration_samples`` fresh readings (taken as level, at the start)."""
+    n = inputs.samples
+    have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
+    if have_mag:
+        fresh = np.flatnonzero(inputs.mag_mask)
+        n_cal = min(config.mag_calibration_samples, fresh.size)
+        align = mag_level_alignment(inputs.mag[fresh[:n_cal]].mean(axis=0)) if n_cal else None
+        mag = np.where(inputs.mag_mask[:, None], inputs.mag, inputs.mag[fresh[0]])
+        y = paper_measurements(inputs.accel, inputs.gyro, mag, config.declination_rad,
+                               config.g, align)
+        y[~inputs.mag_mask, 5:8] = np.nan
+        k0 = int(fresh[0])
+        x0 = paper_initial_state(inputs.accel[k0], inputs.mag[k0], config.declination_rad)
+    else:
+        y = paper_measurements(inputs.accel, inputs.gyro, np.tile([1.0, 0.0, 0.0], (n, 1)),
+                               config.declination_rad, config.g)
+        y[:, 5:8] = np.nan
+        f = inputs.accel[0]
+        x0 = np.array([math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2])),
+                       0.0])
+    if config.x0 is not None:
+        x0 = np.asarray(config.x0, dtype=np.float64)
+    return np.ascontiguousarray(y), x0, have_mag
+
+
+def rerun_paper(inputs: SensorInputs, config: PaperEkfConfig, use_mag: bool = True) -> Rerun:
+    """The seed EKF (27)-(32) with the innovations of its 5 informative rows."""
+    if len(config.r) != 8 or len(config.q) != 3 or len(config.p0) != 3:
+        raise ValueError("paper EKF configuration: q and p0 need 3 entries, r needs 8")
+    cfg = replace(config, declination_rad=inputs.declination_rad) if (
+        config.declination_rad == 0.0) else config
+    y, x0, have_mag = paper_measurement_rows(inputs, cfg, use_mag)
+    X, _, nu, sd, nis, ld, dof = paper_ekf_run_innov(
+        x0, np.diag(np.asarray(cfg.p0, dtype=np.float64)), inputs.t, inputs.gyro, y,
+        np.asarray(cfg.q, dtype=np.float64), np.asarray(cfg.r, dtype=np.float64),
+        float(cfg.g))
+    k = np.flatnonzero(np.isfinite(nis))
+    groups = {"paper": InnovationGroup("paper", inputs.t[k], nu[k], sd[k], nis[k], ld[k],
+                                       dof[k], ("a_x", "a_y", "phi_mag", "theta_mag", "N_z"))}
+    used = ("gyro", "accel", "mag") if have_mag else ("gyro", "accel")
+    notes = () if have_mag else ("seed EKF: no magnetometer: rows phi_mag, theta_mag, N_z "
+                                 "not fused, yaw from the gyro alone",)
+    return Rerun("paper", inputs.t, X, None, None, None, None, groups, used, notes)
+
+
+def rerun_altitude(inputs: SensorInputs, config: AltitudeKfConfig
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, InnovationGroup] | None:
+    """The altitude KF over the barometer: (t, z, z_dot, innovations) or None without one."""
+    if inputs.pressure_pa is None or inputs.pressure_pa.size < 2:
+        return None
+    p, tb = inputs.pressure_pa, inputs.baro_t
+    if config.h_ref is None:
+        h_ref = float(np.mean(pressure_altitude(p[: max(1, config.init_samples)],
+                                                config.p_sea)))
+    else:
+        h_ref = float(config.h_ref)
+    z_meas = np.ascontiguousarray(baro_to_z(p, config.p_sea, h_ref))
+    r_m2 = baro_r_to_m2(config.r_pa2, h_ref, config.p_sea)
+    z0 = float(z_meas[0]) if config.z0 is None else float(config.z0)
+    X, _, nu, s = alt_kf_run_innov(
+        np.array([0.0, z0]), np.diag(np.asarray(config.p0, dtype=np.float64)), tb, z_meas,
+        np.asarray(config.q, dtype=np.float64), r_m2)
+    k = np.flatnonzero(np.isfinite(nu))
+    group = InnovationGroup("baro", tb[k], nu[k, None], s[k, None], nu[k] ** 2 / s[k],
+                            np.log(s[k]), np.ones(k.size), ("z",))
+    return tb, X[:, 1], X[:, 0], group
+
+
+def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,
+          use_mag: bool = True, use_velocity: bool = True, altitude: bool = True) -> Rerun:
+    """The attitude EKF ``estimator`` ("full" or "paper") and the altitude KF."""
+    configs = configs or Configs()
+    if estimator == "full":
+        res = rerun_full(inputs, configs.full, use_mag, use_velocity)
+    elif estimator == "paper":
+        res = rerun_paper(inputs, configs.paper, use_mag)
+    else:
+        raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}")
+    alt = rerun_altitude(inputs, configs.altitude) if altitude else None
+    if alt is None:
+        notes = res.notes + (("altitude KF: no barometer in the log",) if altitude else ())
+        return replace(res, notes=notes)
+    zt, z, zd, group = alt
+    return replace(res, z_t=zt, z=z, z_dot=zd, groups={**res.groups, "baro": group},
+                   inputs_used=res.inputs_used + ("baro",))
+
+
+def describe_inputs(inputs: SensorInputs) -> dict[str, Any]:
+    """What the flight offered (for JSON and the report)."""
+    def rate(t: np.ndarray | None) -> float | None:
+        if t is None or t.size < 2 or t[-1] <= t[0]:
+            return None
+        return round(float((t.size - 1) / (t[-1] - t[0])), 2)
+
+    mag_t = None if inputs.mag_mask is None else inputs.t[inputs.mag_mask]
+    return {"imu_hz": rate(inputs.t), "mag_hz": rate(mag_t), "mag_source": inputs.mag_source,
+            "baro_hz": rate(inputs.baro_t), "velocity_hz": rate(inputs.velocity_t),
+            "gyro_interval_mean": inputs.gyro_interval_mean,
+            "declination_deg": round(math.degrees(inputs.declination_rad), 3)}

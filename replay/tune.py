@@ -1,0 +1,226 @@
+"""Tune the attitude EKF's diagonal Q and R on a flight (``aliv tune``).
+
+Search space: log10 of grouped diagonal entries, bounded (:data:`SPACES`):
+
+* full EKF: ``q_angle`` (the three angle densities, rad^2/s), ``q_bias`` (the three gyro-bias
+  densities, (rad/s)^2/s), ``r_acc`` ((m/s^2)^2, three axes), ``r_mag`` (unit field, three
+  axes): 4 numbers, the groups of the vehicle parameters FEKF_Q_ANG, FEKF_Q_BIAS,
+  FEKF_R_ACC, FEKF_R_MAG;
+* seed EKF: its 3 Q entries (32a) and the 5 informative R entries (32b) (a_x, a_y, phi_mag,
+  theta_mag, N_z; the gyro rows of (31) are zero, their R changes nothing): 8 numbers.
+
+Objectives, on the first ``1 - holdout`` of the flight (the filter run over that part only),
+after the convergence window (``min(5 s, 20 %)``):
+
+* ``reference``: ``sqrt((RMSE_roll^2 + RMSE_pitch^2) / 2)`` in degrees against the reference
+  (truth if the log has it, else the vehicle's own estimate);
+* ``innovation``: the negative log-likelihood of the attitude filter's innovations per
+  sample, ``1/(K) sum_k 1/2 (NIS_k + log det S_k + m_k log 2 pi)`` over all its groups
+  (:mod:`replay.innovations`), for logs without a reference.
+
+Optimiser: Nelder-Mead (scipy) in the bounded log space, from the current configuration, with an
+initial simplex one decade along each axis (towards the inside of the bounds); deterministic
+(no random start). Judged on the held-back last ``holdout`` of the flight: the whole flight is
+rerun with the default and with the tuned configuration, and the figures of
+:func:`replay.metrics.summarize` are taken on the held-back part.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import minimize
+
+from replay.innovations import nll_per_sample
+from replay.metrics import Summary, compared_window, reference_on, summarize
+from replay.rerun import Configs, Reference, SensorInputs, rerun, rerun_full, rerun_paper
+
+HOLDOUT = 0.4
+MAX_EVALUATIONS = 150
+OBJECTIVES = ("reference", "innovation")
+BAD = 1e6  # objective of a diverged run
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One searched number: its name, the config indices it sets, its bounds (linear)."""
+
+    name: str
+    field: str
+    indices: tuple[int, ...]
+    lower: float
+    upper: float
+
+
+SPACES: dict[str, tuple[Knob, ...]] = {
+    "full": (
+        Knob("q_angle", "q", (0, 1, 2), 1e-9, 1e-1),
+        Knob("q_bias", "q", (3, 4, 5), 1e-13, 1e-3),
+        Knob("r_acc", "r_acc", (0, 1, 2), 1e-4, 1e2),
+        Knob("r_mag", "r_mag", (0, 1, 2), 1e-6, 1.0),
+    ),
+    "paper": (
+        Knob("q_phi", "q", (0,), 1e-6, 10.0),
+        Knob("q_theta", "q", (1,), 1e-6, 10.0),
+        Knob("q_psi", "q", (2,), 1e-6, 10.0),
+        Knob("r_ax", "r", (0,), 1e-6, 1e3),
+        Knob("r_ay", "r", (1,), 1e-6, 1e3),
+        Knob("r_phi_mag", "r", (5,), 1e-6, 1e3),
+        Knob("r_theta_mag", "r", (6,), 1e-6, 1e3),
+        Knob("r_nz", "r", (7,), 1e-6, 1e3),
+    ),
+}
+
+
+def knob_values(configs: Configs, estimator: str) -> np.ndarray:
+    cfg = getattr(configs, estimator)
+    return np.array([getattr(cfg, k.field)[k.indices[0]] for k in SPACES[estimator]])
+
+
+def with_knobs(configs: Configs, estimator: str, values: np.ndarray) -> Configs:
+    """The configurations with the estimator's knobs set to ``values`` (linear)."""
+    cfg = getattr(configs, estimator)
+    fields: dict[str, list[float]] = {}
+    for k, v in zip(SPACES[estimator], values, strict=True):
+        arr = fields.setdefault(k.field, list(getattr(cfg, k.field)))
+        for i in k.indices:
+            arr[i] = float(v)
+    return replace(configs, **{estimator: replace(cfg, **{f: tuple(a)
+                                                          for f, a in fields.items()})})
+
+
+def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]]:
+    """Diagonal Q and R of the estimator (full: q (6); r_acc then r_mag (6))."""
+    if estimator == "full":
+        c = configs.full
+        return list(c.q), list(c.r_acc) + list(c.r_mag)
+    c = configs.paper
+    return list(c.q), list(c.r)
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    estimator: str
+    objective: str
+    holdout: float
+    t_split: float
+    configs: Configs
+    before: Summary
+    after: Summary
+    objective_before: float
+    objective_after: float
+    evaluations: int
+    elapsed_s: float
+    knobs: dict[str, tuple[float, float]]  # name -> (before, after)
+
+
+class Objective:
+    """The objective on the tuning part (module docstring), one rerun per call."""
+
+    def __init__(self, inputs: SensorInputs, estimator: str, objective: str,
+                 reference: Reference | None, base: Configs) -> None:
+        self.inputs, self.estimator, self.objective, self.base = inputs, estimator, objective, base
+        self.evaluations = 0
+        if objective == "reference":
+            if reference is None or reference.angles is None:
+                raise ValueError("--objective reference: the log has no reference attitude "
+                                 "(truth or the vehicle's own); use --objective innovation")
+            t0, t1 = compared_window(inputs.t, reference.t)
+            self.sel = np.flatnonzero((inputs.t >= t0) & (inputs.t <= t1))
+            if self.sel.size < 10:
+                raise ValueError("--objective reference: the reference does not overlap the "
+                                 "tuning part of the flight")
+            self.ref = reference_on(inputs.t[self.sel], reference)[:, :2]
+        else:
+            t0 = inputs.t[0]
+            self.t_from = t0 + min(5.0, 0.2 * (inputs.t[-1] - t0))
+
+    def configs(self, log_values: np.ndarray) -> Configs:
+        return with_knobs(self.base, self.estimator, 10.0 ** np.asarray(log_values))
+
+    def value(self, configs: Configs) -> float:
+        self.evaluations += 1
+        if self.estimator == "full":
+            res = rerun_full(self.inputs, configs.full)
+        else:
+            res = rerun_paper(self.inputs, configs.paper)
+        if self.objective == "reference":
+            err = res.angles[self.sel, :2] - self.ref
+            v = math.degrees(math.sqrt(float(np.mean(err * err))))
+        else:
+            v = nll_per_sample(list(res.groups.values()), self.t_from)
+        return v if math.isfinite(v) else BAD
+
+    def __call__(self, log_values: np.ndarray) -> float:
+        return self.value(self.configs(log_values))
+
+
+def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
+         objective: str | None = None, holdout: float = HOLDOUT,
+         base: Configs | None = None, max_evaluations: int = MAX_EVALUATIONS,
+         progress: Callable[[int, float], None] | None = None) -> TuneResult:
+    """Tune ``estimator`` on the first ``1 - holdout`` of the flight, judge on the rest.
+    ``objective`` None: "reference" when there is one, else "innovation". ``progress(n,
+    best)`` is called after each evaluation."""
+    started = time.perf_counter()
+    if estimator not in SPACES:
+        raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(SPACES)}")
+    if not 0.0 < holdout < 1.0:
+        raise ValueError(f"--holdout {holdout}: expected a fraction between 0 and 1")
+    base = base or Configs()
+    if objective is None:
+        objective = ("reference" if reference is not None and reference.angles is not None
+                     else "innovation")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
+    t = inputs.t
+    t_split = float(t[0] + (1.0 - holdout) * (t[-1] - t[0]))
+    part = inputs.window(t_split)
+    if part.samples < 100:
+        raise ValueError(f"the tuning part ({part.samples} IMU samples) is too short")
+    fn = Objective(part, estimator, objective, reference, base)
+    knobs = SPACES[estimator]
+    lo = np.log10([k.lower for k in knobs])
+    hi = np.log10([k.upper for k in knobs])
+    x0 = np.clip(np.log10(knob_values(base, estimator)), lo, hi)
+    simplex = [x0]
+    for i in range(x0.size):
+        step = np.zeros(x0.size)
+        step[i] = 1.0 if x0[i] + 1.0 <= hi[i] else -1.0
+        simplex.append(np.clip(x0 + step, lo, hi))
+    best = [math.inf]
+
+    def wrapped(x: np.ndarray) -> float:
+        v = fn(np.clip(x, lo, hi))
+        best[0] = min(best[0], v)
+        if progress is not None:
+            progress(fn.evaluations, best[0])
+        return v
+
+    f0 = wrapped(x0)
+    opt = minimize(wrapped, x0, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
+                   options={"maxfev": max(1, max_evaluations - 1),
+                            "initial_simplex": np.array(simplex), "xatol": 1e-4,
+                            "fatol": 1e-7})
+    x_best = np.clip(opt.x, lo, hi)
+    f_best = float(opt.fun)
+    if not f_best < f0:  # never worse than where it started
+        x_best, f_best = x0, f0
+    tuned = fn.configs(x_best)
+    full_before = rerun(inputs, estimator, base)
+    full_after = rerun(inputs, estimator, tuned)
+    window = (t_split, float(t[-1]))
+    before = summarize(full_before, reference, window, align_from=None)
+    after = summarize(full_after, reference, window, align_from=None)
+    values_before, values_after = knob_values(base, estimator), knob_values(tuned, estimator)
+    return TuneResult(
+        estimator=estimator, objective=objective, holdout=holdout, t_split=t_split,
+        configs=tuned, before=before, after=after, objective_before=f0,
+        objective_after=f_best, evaluations=fn.evaluations,
+        elapsed_s=time.perf_counter() - started,
+        knobs={k.name: (float(b), float(a))
+               for k, b, a in zip(knobs, values_before, values_after, strict=True)})
