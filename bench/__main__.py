@@ -13,7 +13,7 @@ import sys
 import time
 
 BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
-              "bench.rerun", "bench.replay")
+              "bench.rerun", "bench.replay", "bench.web")
 
 
 def main(argv: list[str] | None = None) -> int:

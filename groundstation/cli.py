@@ -13,12 +13,14 @@ from collections.abc import Sequence
 from analysis.airframe import AirframeError
 from groundstation.commands import (
     convert,
+    demo,
     estimate,
     hil,
     info,
     model,
     monitor,
     params,
+    replay,
     scenario,
     sim,
     tune,
@@ -38,7 +40,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, info, convert)
+COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert)
 
 
 def build_parser() -> argparse.ArgumentParser:

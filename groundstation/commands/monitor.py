@@ -2,9 +2,9 @@
 
 Records to ``./recordings`` by default (MCAP, files named by UTC start time, rotated by
 size: the recorder's business); ``--no-record`` records nothing. The status display is text
-(a refreshing table on a terminal, one line per second otherwise); the browser view is a later
-addition: :func:`browser_view` is its hook. Ctrl-C or SIGTERM stop cleanly: the recording is
-closed, nothing already recorded is lost.
+(a refreshing table on a terminal, one line per second otherwise); without ``--headless`` the
+browser view (:mod:`web.view`) runs beside it (:func:`browser_view`). Ctrl-C or SIGTERM stop
+cleanly: the recording is closed, nothing already recorded is lost.
 """
 
 from __future__ import annotations
@@ -53,10 +53,56 @@ class View(Protocol):
 
 
 def browser_view(args: argparse.Namespace, station: GroundStation) -> View | None:
-    """Hook for the browser view (not yet written): return a View here to use it when
-    ``--headless`` is not given. It would read ``station.status()`` and the ring buffers
-    (``station.window(sysid, topic, seconds)``) from ``update``, in the station's thread."""
-    return None
+    """The browser view (:class:`web.view.LiveView`) beside the text status, used when
+    ``--headless`` is not given. It binds 127.0.0.1:8080 (the next free port if taken) and
+    reads ``--host``, ``--port`` and ``--no-browser`` when the parser has them. Its URL goes
+    where the status goes (stderr with ``--json``)."""
+    stream = sys.stderr if args.json else sys.stdout
+    airframe = airframe_from_args(args)
+    try:
+        from web.geometry import VehicleModel
+        from web.server import ServerConfig
+        from web.view import LiveView, ViewConfig
+
+        port = getattr(args, "port", None)
+        config = ViewConfig(
+            server=ServerConfig(host=getattr(args, "host", None) or "127.0.0.1",
+                                port=8080 if port is None else port,
+                                open_browser=not getattr(args, "no_browser", False)),
+            model=VehicleModel.from_airframe(airframe))
+        live = LiveView(station, config, stream=stream, what="aliv monitor")
+    except KeyboardInterrupt:  # Ctrl-C while the view starts: stop as Ctrl-C does later
+        return _StopAtOnce(text_view(stream))
+    return _Both(live, text_view(stream))
+
+
+class _StopAtOnce:
+    """The text status, stopping the station at its first tick (the run then closes the
+    recording as after any Ctrl-C)."""
+
+    def __init__(self, view: View) -> None:
+        self.view = view
+
+    def update(self, station: GroundStation) -> None:
+        station.stop()
+
+    def close(self) -> None:
+        self.view.close()
+
+
+class _Both:
+    """The browser view and the text status together."""
+
+    def __init__(self, *views: View) -> None:
+        self.views = views
+
+    def update(self, station: GroundStation) -> None:
+        for view in self.views:
+            view.update(station)
+
+    def close(self) -> None:
+        for view in self.views:
+            view.close()
 
 
 def run(args: argparse.Namespace) -> int:

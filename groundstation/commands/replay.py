@@ -1,0 +1,91 @@
+"""``aliv replay LOG``: a flight log (ULog, tlog or our MCAP) in the browser view.
+
+The log is read by ``replay.open_log`` into the flight schema's topics; the view
+(:class:`web.view.ReplayView`) shows it at a cursor with a timeline slider, play and pause,
+speed from 0.1x to 20x and steps; the 3D and the plots follow the cursor together. It binds
+127.0.0.1 unless ``--host`` says otherwise, prints its URL and opens the default browser unless
+``--no-browser``. A file that cannot be read is one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from groundstation.commands.common import add_airframe_option, airframe_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="a flight log (ULog, tlog, MCAP) in the browser view",
+                       description="Replay a flight log (ULog, tlog or aliv's MCAP) in the "
+                                   "browser: 3D, plots, timeline, play/pause, 0.1x-20x.")
+    p.add_argument("log", metavar="LOG", help="a .ulg, .tlog or .mcap file")
+    p.add_argument("--port", type=int, default=8080, help="browser view port (default 8080; "
+                   "the next free one if taken; 0: any free port)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address the view listens on (default 127.0.0.1: this machine only)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="initial playback speed, 0.1 to 20 (default 1)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop serving after S seconds (default: until Ctrl-C)")
+    add_airframe_option(p)
+    p.set_defaults(run=run)
+
+
+def load_flight(path: Path) -> Any:
+    """The log as a ``replay.Flight``; ValueError (one line) if it cannot be read."""
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    try:
+        from replay import open_log
+    except ImportError as exc:
+        raise ValueError(f"{path}: the log readers (replay.open_log) are not available "
+                         f"({exc})") from None
+    try:
+        flight = open_log(path)
+    except ValueError as exc:  # replay.LogError: one line naming the file already
+        raise ValueError(" ".join(str(exc).split()) or f"{path}: cannot read it") from None
+    except Exception as exc:  # any other reader failure is a log we cannot read either
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(f"{path}: cannot read it as a ULog, tlog or MCAP log ({text})"
+                         ) from None
+    topics = getattr(flight, "topics", None) or {}
+    if not any(len(cols.get("t", ())) for cols in topics.values()):
+        raise ValueError(f"{path}: the log holds no data to replay")
+    return flight
+
+
+def run(args: argparse.Namespace) -> int:
+    from web.geometry import VehicleModel
+    from web.playback import PlaybackConfig, check_speed
+    from web.server import ServerConfig, check_host
+    from web.view import ReplayView, ViewConfig
+
+    check_speed(args.speed)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    airframe = airframe_from_args(args)
+    check_host(args.host)
+    path = Path(args.log)
+    flight = load_flight(path)
+    config = ViewConfig(
+        server=ServerConfig(host=args.host, port=args.port, open_browser=not args.no_browser),
+        model=VehicleModel.from_airframe(airframe), playback=PlaybackConfig(speed=args.speed))
+    try:
+        view = ReplayView(flight, config, stream=sys.stdout, name=path.name)
+    except KeyboardInterrupt:  # Ctrl-C while the view starts
+        return 0
+    previous = signal.signal(signal.SIGTERM, lambda *_: view.stop())
+    try:
+        view.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        view.close()
+    return 0

@@ -1,0 +1,156 @@
+"""The 3D scene: ground grid, the ALIV3 (body, arms, rotor discs, thrust arrows, body axes),
+its trail, and a ghost of the attitude setpoint.
+
+Nodes (viser's frames, :mod:`web.frames`: world x north, y west, z up; body x forward, y left,
+z up)::
+
+    /ground                 grid, 1 m cells
+    /north, /east           compass labels
+    /vehicle                the body: position and attitude        (handle: body)
+    /vehicle/rotor{1..4}    at r_i, tilted (rotors 2 and 4)        (handles: rotors)
+    /vehicle/thrust{1..4}   T_i n_i arrows                         (handles: thrusts)
+    /vehicle/axis_*         the FRD body axes (forward, right, down)
+    /setpoint               the attitude setpoint at the vehicle   (handle: setpoint)
+    /trail                  the path flown                         (handle: trail)
+
+Every pose comes from :mod:`web.geometry`; :meth:`VehicleScene.show` applies one
+:class:`SceneFrame` in one ``server.atomic()`` block, so a client never draws half a frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from web.geometry import IDLE, NodePose, RotorState, VehicleModel, rotor_poses, thrust_arrows
+
+CORE_COLOR = (70, 80, 95)
+NOSE_COLOR = (214, 39, 40)
+ARM_COLOR = (120, 128, 140)
+#: Spin directions s = (+1, -1, -1, +1): one colour per direction.
+DISC_COLORS = ((90, 160, 230), (240, 170, 60), (240, 170, 60), (90, 160, 230))
+THRUST_COLOR = (255, 120, 0)
+GHOST_COLOR = (46, 160, 67)
+TRAIL_COLOR = (130, 60, 200)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    grid_m: float = 20.0
+    #: South-west of the origin and above: the demo flies at 2-4 m over it.
+    camera_position: tuple[float, float, float] = (-2.6, 2.3, 3.4)
+    camera_look_at: tuple[float, float, float] = (0.0, 0.0, 2.2)
+    trail_points: int = 600
+    #: The ground shadow is a depth cue; in a software-rendered browser (no GPU) it costs
+    #: most of each frame.
+    shadows: bool = True
+
+
+@dataclass(frozen=True)
+class SceneFrame:
+    """One picture of the vehicle. ``body`` None: no attitude yet (the model stays put)."""
+
+    body: NodePose | None
+    rotors: RotorState = IDLE
+    setpoint_wxyz: np.ndarray | None = None
+    #: The path flown (N x 3, viser world), None: leave the trail as it is.
+    trail: np.ndarray | None = None
+
+
+class VehicleScene:
+    def __init__(self, server: viser.ViserServer, model: VehicleModel,
+                 config: SceneConfig | None = None) -> None:
+        self.server = server
+        self.model = model
+        self.config = cfg = config or SceneConfig()
+        scene = server.scene
+        d = model.arm_m
+        scene.configure_default_lights(cast_shadow=cfg.shadows)
+        self.ground = scene.add_grid("/ground", width=cfg.grid_m, height=cfg.grid_m,
+                                     cell_size=1.0, section_size=5.0, plane="xy")
+        scene.add_label("/north", "N (x)", position=(cfg.grid_m / 2, 0.0, 0.0))
+        scene.add_label("/east", "E", position=(0.0, -cfg.grid_m / 2, 0.0))
+        server.initial_camera.position = cfg.camera_position
+        server.initial_camera.look_at = cfg.camera_look_at
+
+        self.body = scene.add_frame("/vehicle", show_axes=False)
+        self._add_airframe("/vehicle", d, opacity=None)
+        # FRD body axes: forward, right, down (viser's body y is left and z up)
+        axes = np.array([[[0, 0, 0], [0.35, 0, 0]], [[0, 0, 0], [0, -0.35, 0]],
+                         [[0, 0, 0], [0, 0, -0.35]]], dtype=float)
+        for name, seg, color in zip(("forward", "right", "down"), axes,
+                                    ((230, 30, 30), (30, 170, 30), (30, 60, 230)), strict=True):
+            scene.add_arrows(f"/vehicle/axis_{name}", seg[None], color, shaft_radius=0.006,
+                             head_radius=0.015, head_length=0.04)
+
+        self.rotors: list[viser.FrameHandle] = []
+        self.thrusts: list[viser.ArrowsHandle] = []
+        arrows = thrust_arrows(model, IDLE)
+        for i, pose in enumerate(rotor_poses(model, IDLE)):
+            rotor = scene.add_frame(f"/vehicle/rotor{i + 1}", show_axes=False,
+                                    position=pose.position, wxyz=pose.wxyz)
+            scene.add_cylinder(f"/vehicle/rotor{i + 1}/disc", radius=model.rotor_radius_m,
+                               height=0.012, color=DISC_COLORS[i], opacity=0.75,
+                               radial_segments=24)
+            scene.add_cylinder(f"/vehicle/rotor{i + 1}/hub", radius=0.018, height=0.05,
+                               color=CORE_COLOR)
+            self.rotors.append(rotor)
+            self.thrusts.append(scene.add_arrows(
+                f"/vehicle/thrust{i + 1}", arrows[i][None], THRUST_COLOR, shaft_radius=0.008,
+                head_radius=0.02, head_length=0.05, visible=False))
+
+        self.setpoint = scene.add_frame("/setpoint", show_axes=False, visible=False)
+        self._add_airframe("/setpoint", d, opacity=0.3, color=GHOST_COLOR)
+        self.trail = scene.add_line_segments("/trail", np.zeros((1, 2, 3)), TRAIL_COLOR,
+                                             thickness=2.0, thickness_units="screen",
+                                             visible=False)
+
+    def _add_airframe(self, parent: str, d: float, opacity: float | None,
+                      color: tuple[int, int, int] | None = None) -> None:
+        scene = self.server.scene
+        scene.add_box(f"{parent}/core", dimensions=(0.18, 0.12, 0.07),
+                      color=color or CORE_COLOR, opacity=opacity)
+        # viser body: +x forward (rotor 1), +y left (rotor 2), -x back (3), -y right (4)
+        for name, centre, dims, arm_color in (
+                ("arm_front", (d / 2, 0, 0), (d, 0.03, 0.02), NOSE_COLOR),
+                ("arm_back", (-d / 2, 0, 0), (d, 0.03, 0.02), ARM_COLOR),
+                ("arm_left", (0, d / 2, 0), (0.03, d, 0.02), ARM_COLOR),
+                ("arm_right", (0, -d / 2, 0), (0.03, d, 0.02), ARM_COLOR)):
+            scene.add_box(f"{parent}/{name}", dimensions=dims, position=centre,
+                          color=color or arm_color, opacity=opacity)
+
+    def show(self, frame: SceneFrame) -> None:
+        """Apply one frame (pose, rotors, setpoint ghost, trail) atomically."""
+        with self.server.atomic():
+            if frame.body is not None:
+                self.body.position = frame.body.position
+                self.body.wxyz = frame.body.wxyz
+            for rotor, pose in zip(self.rotors, rotor_poses(self.model, frame.rotors),
+                                   strict=True):
+                rotor.wxyz = pose.wxyz
+            arrows = thrust_arrows(self.model, frame.rotors)
+            for handle, seg, thrust in zip(self.thrusts, arrows, frame.rotors.thrust_n,
+                                           strict=True):
+                if thrust > 0.0:
+                    handle.points = seg[None]
+                handle.visible = thrust > 0.0
+            ghost = frame.setpoint_wxyz is not None and frame.body is not None
+            if frame.setpoint_wxyz is not None and frame.body is not None:
+                self.setpoint.position = frame.body.position
+                self.setpoint.wxyz = frame.setpoint_wxyz
+            self.setpoint.visible = ghost
+            if frame.trail is not None:
+                self._show_trail(frame.trail)
+
+    def _show_trail(self, points: np.ndarray) -> None:
+        points = points[np.isfinite(points).all(axis=1)]
+        if len(points) < 2:
+            self.trail.visible = False
+            return
+        n = self.config.trail_points
+        if len(points) > n:  # evenly thinned, the newest point kept
+            points = points[np.linspace(0, len(points) - 1, n).round().astype(int)]
+        self.trail.points = np.stack([points[:-1], points[1:]], axis=1)
+        self.trail.visible = True

@@ -1,0 +1,362 @@
+"""The browser view: a viser app with the 3D vehicle, the time plots and the status panel.
+
+* :class:`LiveView` follows a live :class:`~groundstation.station.GroundStation`. It is the
+  ``View`` of ``aliv monitor`` and ``aliv demo``: its :meth:`LiveView.update` runs in the
+  station's thread after every poll (``station.run(on_tick=view.update)``), where the ring
+  buffers can be read without locks, and does work only when a throttle is due.
+* :class:`ReplayView` shows a replayed log (``aliv replay``) at a cursor that plays, pauses,
+  changes speed and steps (:mod:`web.playback`, :mod:`web.replay_controls`); 3D and plots are
+  drawn from the same cursor time.
+
+Rates: the 3D at ``scene_hz`` (the pose is small: a few numbers per node), the plots at
+``plot_hz`` (each update sends whole windows), the status at ``status_hz``, the trail at
+``trail_hz``. viser batches what is queued about every 1/60 s and keeps only the newest value
+of a property when a client falls behind, so a slow browser skips frames instead of lagging.
+Both views are read-only: they are never given the link.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+import viser
+
+from web.frames import attitude_wxyz, ned_to_viser
+from web.geometry import NodePose, VehicleModel, body_pose, rotor_state
+from web.live_panel import LivePanel, Status
+from web.playback import PlaybackClock, PlaybackConfig
+from web.plots import PlotConfig, PlotPanel
+from web.replay_controls import ReplayControls
+from web.scene import SceneConfig, SceneFrame, VehicleScene
+from web.server import (
+    ServerConfig,
+    announce,
+    open_in_browser,
+    server_url,
+    start_server,
+    stop_server,
+)
+from web.sources import DataSource, FlightLike, FlightSource, LiveSource
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    server: ServerConfig = field(default_factory=ServerConfig)
+    model: VehicleModel = field(default_factory=VehicleModel)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    plots: PlotConfig = field(default_factory=PlotConfig)
+    scene_hz: float = 40.0
+    plot_hz: float = 10.0
+    status_hz: float = 4.0
+    trail_hz: float = 4.0
+    trail_s: float = 30.0
+    #: The trail is the mean position over bins this long: the estimate's altitude noise
+    #: (tenths of a metre at 30 Hz from a barometer) would draw a zigzag, not a path.
+    trail_bin_s: float = 0.25
+    #: A setpoint older than this (relative to the attitude shown) draws no ghost.
+    setpoint_max_age_s: float = 1.0
+    plots_width_px: int = 480
+    panel_width_px: int = 300
+    playback: PlaybackConfig = field(default_factory=PlaybackConfig)
+
+
+class Throttle:
+    """Due at most every ``period``; keeps its phase (no drift) unless it fell behind."""
+
+    def __init__(self, hz: float) -> None:
+        self.period = 1.0 / hz
+        self._next = -math.inf
+
+    def due(self, now: float) -> bool:
+        if now < self._next:
+            return False
+        self._next = (self._next + self.period if now - self._next < self.period
+                      else now + self.period)
+        return True
+
+
+def _finite(row: dict[str, Any] | None, *names: str) -> dict[str, Any] | None:
+    """``row`` if it has finite values in all ``names``, else None."""
+    if row is None or not all(math.isfinite(row.get(n, math.nan)) for n in names):
+        return None
+    return row
+
+
+def scene_frame(source: DataSource, t: float, config: ViewConfig,
+                with_trail: bool) -> tuple[SceneFrame, float]:
+    """The 3D picture at time ``t``, and the time stamp of the attitude sample it shows
+    (NaN: none yet)."""
+    euler = ("roll", "pitch", "yaw")
+    # a log or link without ATTITUDE: the ground station's own estimate
+    att = (_finite(source.row("attitude", t), *euler)
+           or _finite(source.row("ground_estimate_full", t), *euler))
+    pos = _finite(source.row("local_position", t), "x", "y", "z")
+    position = (pos["x"], pos["y"], pos["z"]) if pos else (0.0, 0.0, 0.0)
+    body: NodePose | None = None
+    t_sample = math.nan
+    ghost = None
+    if att is not None:
+        body = body_pose(att["roll"], att["pitch"], att["yaw"], position)
+        t_sample = float(att["t"])
+        sp = _finite(source.row("attitude_setpoint", t), *euler)
+        if sp is not None and abs(t_sample - sp["t"]) <= config.setpoint_max_age_s:
+            ghost = attitude_wxyz(sp["roll"], sp["pitch"], sp["yaw"])
+    trail = None
+    if with_trail:
+        cols = source.columns("local_position", t - config.trail_s, t)
+        if cols is not None and len(cols["t"]):
+            xyz = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)
+            trail = ned_to_viser(bin_means(cols["t"], xyz, config.trail_bin_s))
+    rotors = rotor_state(config.model, source.row("actuator_outputs", t))
+    return SceneFrame(body, rotors, ghost, trail), t_sample
+
+
+def bin_means(t: np.ndarray, values: np.ndarray, bin_s: float) -> np.ndarray:
+    """The mean of the finite rows of ``values`` in each ``bin_s`` interval of ``t``
+    (anchored to multiples of ``bin_s``, so that bins do not move as the window does)."""
+    keep = np.isfinite(values).all(axis=1) & np.isfinite(t)
+    t, values = t[keep], values[keep]
+    if len(t) == 0:
+        return values
+    bins = np.floor(t / bin_s)
+    starts = np.r_[0, np.flatnonzero(np.diff(bins)) + 1]
+    counts = np.diff(np.r_[starts, len(t)])
+    return np.add.reduceat(values, starts, axis=0) / counts[:, None]
+
+
+class _Layout:
+    """The viser server and the parts every view has: status panel, 3D scene, plots."""
+
+    def __init__(self, config: ViewConfig, source: DataSource | None,
+                 stream: TextIO, what: str) -> None:
+        self.config = config
+        self.server = start_server(config.server)
+        try:
+            self.url = server_url(self.server, config.server.host)
+            gui = self.server.gui
+            main = gui.main_panel
+            main.dock_left()
+            main.set_width(config.panel_width_px)
+            self.panel = LivePanel(self.server)
+            self.scene = VehicleScene(self.server, config.model, config.scene)
+            plots = gui.add_panel()
+            with plots.add_tab("Plots", viser.Icon.CHART_LINE):
+                self.plots = PlotPanel(self.server, config.plots, source)
+            plots.dock_right()
+            plots.set_width(config.plots_width_px)
+        except BaseException:
+            stop_server(self.server)
+            raise
+        announce(self.url, stream, what)
+        if config.server.open_browser:
+            open_in_browser(self.url)
+
+    def close(self) -> None:
+        stop_server(self.server)
+
+
+class LiveView:
+    """The live view of a ground station (``station.run(on_tick=view.update)``)."""
+
+    def __init__(self, station: Any, config: ViewConfig | None = None,
+                 stream: TextIO | None = None, what: str = "aliv view") -> None:
+        self.config = config or ViewConfig()
+        self.station = station
+        self.layout = _Layout(self.config, None, stream or sys.stdout, what)
+        self.server = self.layout.server
+        self.url = self.layout.url
+        self.scene = self.layout.scene
+        self.sysid: int | None = None
+        self._source: LiveSource | None = None
+        cfg = self.config
+        self._scene_due, self._plot_due = Throttle(cfg.scene_hz), Throttle(cfg.plot_hz)
+        self._status_due, self._trail_due = Throttle(cfg.status_hz), Throttle(cfg.trail_hz)
+        self.frames = 0  # 3D frames sent
+        self.update_cpu_s = 0.0  # thread CPU time spent in update(): the view's own cost
+
+    def _vehicle(self) -> LiveSource | None:
+        """The vehicle shown: the lowest system id with an autopilot (not a GCS, a camera),
+        else the lowest; kept once chosen unless an autopilot turns up."""
+        vehicles = self.station.vehicles
+        current = vehicles.get(self.sysid) if self.sysid is not None else None
+        if current is None or current.autopilot_compid is None:
+            ids = sorted(vehicles, key=lambda s: (vehicles[s].autopilot_compid is None, s))
+            best = ids[0] if ids else None
+            if best != self.sysid:
+                self.sysid = best
+                self._source = None if best is None else LiveSource(self.station, best)
+        return self._source
+
+    def update(self, station: Any) -> None:
+        now = time.monotonic()
+        scene = self._scene_due.due(now)
+        plots = self._plot_due.due(now)
+        status = self._status_due.due(now)
+        if not (scene or plots or status):
+            return
+        cpu0 = time.thread_time()
+        source = self._vehicle()
+        t_now = station.clock() * 1e-9
+        if not self.server.get_clients():  # nobody watching: a new client gets the next frame
+            source = None
+        if source is not None and scene:
+            frame, t_sample = scene_frame(source, t_now, self.config,
+                                          with_trail=self._trail_due.due(now))
+            with self.server.atomic():
+                self.scene.show(frame)
+                self.layout.panel.show_sample(t_sample, station.started_t)
+            self.server.flush()  # send the frame now, not at the end of viser's 1/60 s window
+            self.frames += 1
+        if source is not None and plots:
+            with self.server.atomic():  # a new y range arrives with the data it fits
+                self.layout.plots.update(source, t_now)
+        if status:
+            self.layout.panel.show(self.status(station))
+        self.update_cpu_s += time.thread_time() - cpu0
+
+    def status(self, station: Any) -> Status:
+        st = station.status()
+        if self.sysid is None or self.sysid not in st["vehicles"]:
+            return Status(waiting=f"waiting for a vehicle on {station.link_name or 'the link'}",
+                          lines=_recording_lines(st))
+        v = st["vehicles"][self.sysid]
+        top = sorted(v["rates_hz"].items(), key=lambda kv: -kv[1])[:6]
+        others = [str(s) for s in st["vehicles"] if s != self.sysid]
+        lines = [f"{v['msgs_per_s']:.0f} msg/s, {v['bytes_per_s'] / 1000:.1f} kB/s, loss "
+                 f"{v['loss_pct']:.1f}% (now {v['recent_loss_pct']:.1f}%)"]
+        if others:
+            lines.append("other systems: " + ", ".join(others))
+        return Status(vehicle=f"system {self.sysid}", armed=bool(v["armed"]), mode=v["mode"],
+                      link_lost=bool(v["link_lost"]),
+                      rates_hz=tuple((k, float(r)) for k, r in top),
+                      lines=tuple(lines + _recording_lines(st)))
+
+    def close(self) -> None:
+        self.layout.close()
+
+
+def _describe_vehicle(vehicle: Any) -> str:
+    """Flight.vehicle (what the log says of it: a dict of names) in a few words."""
+    if not vehicle:
+        return "-"
+    if isinstance(vehicle, dict):
+        return ", ".join(f"{v}" for v in list(vehicle.values())[:3] if v) or "-"
+    return str(vehicle)
+
+
+def _recording_lines(status: dict[str, Any]) -> list[str]:
+    lines = []
+    if status.get("recording"):
+        lines.append(f"recording {status['recording'][-1]}")
+    if status.get("recorder_error"):
+        lines.append(f"RECORDING FAILED: {status['recorder_error']}")
+    return lines
+
+
+class ReplayView:
+    """A replayed flight at a cursor; :meth:`run` draws until stopped."""
+
+    def __init__(self, flight: FlightLike, config: ViewConfig | None = None,
+                 stream: TextIO | None = None, what: str = "aliv replay",
+                 name: str = "") -> None:
+        self.config = cfg = config or ViewConfig()
+        self.flight = flight
+        self.name = name
+        self.source = FlightSource(flight)
+        self.clock = PlaybackClock(self.source.duration_s, cfg.playback)
+        self.layout = _Layout(cfg, self.source, stream or sys.stdout, what)
+        self.server = self.layout.server
+        self.url = self.layout.url
+        self.scene = self.layout.scene
+        try:
+            with self.server.gui.add_folder("replay"):
+                self.controls = ReplayControls(self.server, self.clock)
+        except BaseException:
+            self.layout.close()
+            raise
+        self.stopped = threading.Event()
+        self.frames = 0
+        self.cursor_shown: float | None = None  # log seconds of the last frame drawn
+        self._plots_at: float | None = None  # ... of the plots drawn
+        self._trail_at: float | None = None  # ... of the trail drawn
+
+    @property
+    def t_origin(self) -> float:
+        return self.source.t_start
+
+    def draw(self, cursor_s: float, plots: bool = True, trail: bool = True) -> None:
+        """Draw the 3D (and the plots, the trail) at ``cursor_s`` log seconds from the start,
+        in one atomic update: a client gets them together."""
+        t = self.t_origin + cursor_s
+        frame, t_sample = scene_frame(self.source, t, self.config, with_trail=trail)
+        with self.server.atomic():
+            self.scene.show(frame)
+            self.layout.panel.show_sample(t_sample, self.t_origin)
+            if plots:
+                self.layout.plots.update(self.source, t)
+        self.server.flush()
+        self.cursor_shown = cursor_s
+        if plots:
+            self._plots_at = cursor_s
+        if trail:
+            self._trail_at = cursor_s
+        self.frames += 1
+
+    def status(self, cursor_s: float) -> Status:
+        t = self.t_origin + cursor_s
+        st = self.source.row("status", t)
+        flight = self.flight
+        vehicle = _describe_vehicle(getattr(flight, "vehicle", None))
+        lines = [f"{self.name or 'log'}: {getattr(flight, 'format', '?')}, "
+                 f"{self.source.duration_s:.1f} s",
+                 f"cursor {cursor_s:.2f} s, {self.clock.speed:g}x"
+                 + (" (playing)" if self.clock.playing else " (paused)")]
+        return Status(vehicle=vehicle,
+                      armed=None if st is None else bool(st.get("armed")),
+                      mode=None if st is None else str(st.get("mode") or "-"),
+                      lines=tuple(lines),
+                      warnings=tuple(str(w) for w in getattr(flight, "warnings", ())[:5]))
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Draw whenever the cursor moves, until :meth:`stop` (or ``duration_s`` wall s)."""
+        cfg = self.config
+        plot_due, status_due = Throttle(cfg.plot_hz), Throttle(cfg.status_hz)
+        follow_due, trail_due = Throttle(5.0), Throttle(cfg.trail_hz)
+        period = 1.0 / cfg.scene_hz
+        end = None if duration_s is None else time.monotonic() + duration_s
+        self.draw(self.clock.position())
+        while not self.stopped.is_set():
+            now = time.monotonic()
+            if end is not None and now >= end:
+                break
+            user = self.controls.changed.is_set()
+            self.controls.changed.clear()
+            cursor = self.clock.position()
+            # the 3D follows every move; plots and trail at their own rates while the cursor
+            # moves, at once after a user's action, and always end up at the cursor
+            plots = cursor != self._plots_at and (user or plot_due.due(now))
+            trail = cursor != self._trail_at and (user or trail_due.due(now))
+            if cursor != self.cursor_shown or user or plots or trail:
+                self.draw(cursor, plots=plots, trail=trail)
+                if self.clock.playing and follow_due.due(now):
+                    self.controls.follow(cursor)
+            if user or status_due.due(now):
+                if not self.clock.playing:
+                    self.controls.follow(cursor)
+                self.controls.show_playing()
+                self.layout.panel.show(self.status(cursor))
+            self.controls.changed.wait(max(period - (time.monotonic() - now), 0.0))
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.controls.changed.set()
+
+    def close(self) -> None:
+        self.stop()
+        self.layout.close()
