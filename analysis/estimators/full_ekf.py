@@ -376,6 +376,26 @@ def full_ekf_update_accel_aided(
 
 
 @njit(cache=True)
+def predict_or_reset_at_gap(x: np.ndarray, P: np.ndarray, P0: np.ndarray, gyro: np.ndarray,
+                            dt: float, q_diag: np.ndarray, max_gap: float,
+                            work: np.ndarray) -> bool:
+    """One offline step's prediction; across a gap in the log (dt > max_gap > 0) no
+    prediction, and the angles' covariance restarts from P0. True when it was a gap."""
+    if max_gap > 0.0 and dt > max_gap:
+        for i in range(3):
+            for j in range(6):
+                P[i, j] = 0.0
+                P[j, i] = 0.0
+        for i in range(3):
+            for j in range(3):
+                P[i, j] = P0[i, j]
+        return True
+    if dt > 0.0:
+        full_ekf_predict(x, P, gyro, dt, q_diag, work)
+    return False
+
+
+@njit(cache=True)
 def full_ekf_run_aided(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
@@ -400,19 +420,9 @@ def full_ekf_run_aided(
     P = P0.copy()
     gaps = 0
     for k in range(n):
-        if k > 0:
-            dt = t[k] - t[k - 1]
-            if max_gap > 0.0 and dt > max_gap:
-                gaps += 1
-                for i in range(3):
-                    for j in range(6):
-                        P[i, j] = 0.0
-                        P[j, i] = 0.0
-                for i in range(3):
-                    for j in range(3):
-                        P[i, j] = P0[i, j]
-            elif dt > 0.0:
-                full_ekf_predict(x, P, gyro[k - 1], dt, q_diag, work)
+        if k > 0 and predict_or_reset_at_gap(x, P, P0, gyro[k - 1], t[k] - t[k - 1], q_diag,
+                                             max_gap, work):
+            gaps += 1
         if a_lin_mask[k]:
             for i in range(3):
                 r_k[i] = r_acc_aided[i] + a_lin_var[k]

@@ -40,10 +40,10 @@ from numba import njit
 from ._geometry import body_vector_and_jacobian, store_posterior
 from .altitude_kf import alt_kf_predict, alt_kf_update
 from .full_ekf import (
-    full_ekf_predict,
     full_ekf_update_accel,
     full_ekf_update_accel_aided,
     full_ekf_update_mag,
+    predict_or_reset_at_gap,
 )
 from .paper_ekf import _scalar_update_1state, paper_ekf_predict
 
@@ -127,19 +127,9 @@ def full_ekf_run_innov(
     P = P0.copy()
     gaps = 0
     for k in range(n):
-        if k > 0:
-            dt = t[k] - t[k - 1]
-            if max_gap > 0.0 and dt > max_gap:
-                gaps += 1
-                for i in range(3):
-                    for j in range(6):
-                        P[i, j] = 0.0
-                        P[j, i] = 0.0
-                for i in range(3):
-                    for j in range(3):
-                        P[i, j] = P0[i, j]
-            elif dt > 0.0:
-                full_ekf_predict(x, P, gyro[k - 1], dt, q_diag, work)
+        if k > 0 and predict_or_reset_at_gap(x, P, P0, gyro[k - 1], t[k] - t[k - 1], q_diag,
+                                             max_gap, work):
+            gaps += 1
         xp[:] = x
         Pp[:, :] = P
         f = accel[k]
