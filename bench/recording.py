@@ -8,18 +8,15 @@ chunks (compression, chunk writes and fsync included), on one core.
 ``run(quick)`` returns ``recorder_msgs_per_s``, ``recorder_bytes_per_msg`` (file bytes per
 message, zstd) and the extras: the rate with the standard library's JSON instead of orjson,
 with lz4 and without compression, the cost of closing a chunk by age and of an fsync.
-Run: ``python -m bench.recording [--quick]``.
+Run: ``python -m bench --only bench.recording [--quick]``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import shutil
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -143,16 +140,3 @@ def run(quick: bool) -> dict:
         return results
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.recording", description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="less data, same keys")
-    args = parser.parse_args(argv)
-    json.dump(run(args.quick), sys.stdout, indent=2)
-    sys.stdout.write("\n")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

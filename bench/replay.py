@@ -12,15 +12,12 @@
   into the flight schema (pyulog's load and the conversion), MB per second, best of repeats.
 
 Without ``../shared/flights`` the keys are there with null values and
-``replay_bench_skipped`` says why. Run: ``python -m bench.replay [--quick]`` or
+``replay_bench_skipped`` says why. Run: ``python -m bench --only bench.replay [--quick]`` or
 ``python -m bench --only bench.replay``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,16 +79,3 @@ def run(quick: bool) -> dict[str, object]:
         "ulog_file_mb": round(mb, 2),
         "ulog_read_s": round(ulog_s, 3),
     }
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.replay", description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="fewer repeats, same keys")
-    args = parser.parse_args(argv)
-    json.dump(run(args.quick), sys.stdout, indent=2)
-    sys.stdout.write("\n")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
