@@ -12,8 +12,7 @@
   into the flight schema (pyulog's load and the conversion), MB per second, best of repeats.
 
 Without ``../shared/flights`` the keys are there with null values and
-``replay_bench_skipped`` says why. Run: ``python -m bench --only bench.replay [--quick]`` or
-``python -m bench --only bench.replay``.
+``replay_bench_skipped`` says why. Run: ``python -m bench --only bench.replay [--quick]``.
 """
 
 from __future__ import annotations
