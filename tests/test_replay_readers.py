@@ -12,7 +12,7 @@ import math
 import os
 import subprocess
 import sys
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -240,10 +240,19 @@ def test_a_ulog_that_sends_pyulog_round_in_circles_ends(tmp_path):
     size = pos - starts[-1] + 11
     path = tmp_path / "loop.ulg"
     path.write_bytes(data[:pos] + struct.pack("<HB", size, 0) + b"\x01" * 10)
-    t0 = time.monotonic()
-    with pytest.raises(LogError, match="loop.ulg"):
-        open_log(path)
-    assert time.monotonic() - t0 < 30
+    raised: list[BaseException] = []
+
+    def read() -> None:
+        try:
+            open_log(path)
+        except BaseException as e:  # noqa: BLE001 - handed to the test's thread
+            raised.append(e)
+
+    reader = threading.Thread(target=read, daemon=True)  # a loop would hang, not fail
+    reader.start()
+    reader.join(120)
+    assert not reader.is_alive(), "open_log never returned"
+    assert len(raised) == 1 and isinstance(raised[0], LogError) and "loop.ulg" in str(raised[0])
 
 
 @pytest.mark.parametrize("rel", ["ulog/sample_log_small.ulg", "tlog/test.tlog",

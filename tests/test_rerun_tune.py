@@ -28,7 +28,7 @@ from groundstation.cli import main
 from groundstation.params import read_param_file
 from replay.config import load_configs
 from replay.estimate import estimate
-from replay.metrics import summarize
+from replay.metrics import reference_on, summarize
 from replay.rerun import Configs, preferred_reference, references, rerun, sensor_inputs
 from replay.synthetic import SimpleFlight, synthetic_flight
 from replay.tune import tune
@@ -275,8 +275,44 @@ def test_quadrotor_local_default_and_tuned():
     res = tune(inp, "full", ref, holdout=0.4, max_evaluations=80)
     before, after = res.before.roll_pitch_rmse_deg, res.after.roll_pitch_rmse_deg
     # with the in-flight weighting the default generalises better than the tuned: 0.97 vs 1.05
+    # (the reference's relation to the sensors changes at the split: the next test)
     assert before < 1.0 and before < after + 0.05, (before, after)
     assert res.objective == "reference" and res.evaluations == 80
+
+
+def test_quadrotor_local_reference_leaves_the_accelerometer_in_the_held_back_part():
+    """Why tuning against PX4 on the first 60 % does not carry over to the last 40 %: in
+    flight, PX4's tilt stays within 0.7 deg of the mean of the accelerometer's tilt through
+    the tuning part (at rest, before take-off: 0.56 / 0.43 deg, its accelerometer bias) but
+    leaves it by 1.6 / 1.8 deg (roll / pitch) through the held-back part, while that mean
+    itself stays put. (PX4's own gravity-fusion innovation,
+    estimator_aid_src_gravity, grows there too; its dead-reckoned velocity reaches 18 m/s.)
+    The reference's relation to the sensors changes within the flight, so no weighting of
+    the sensors matches it in both parts."""
+    name = "quadrotor_local.ulg"
+    fl = _flight(name)
+    inp = sensor_inputs(fl, name)
+    ref = preferred_reference(references(fl, inp.t0))
+    t_rel = inp.t - inp.t[0]
+    t_split = 0.6 * t_rel[-1]
+    f = inp.accel
+    accel_tilt = np.degrees(np.column_stack([np.arctan2(-f[:, 1], -f[:, 2]),
+                                             np.arctan2(f[:, 0], np.hypot(f[:, 1], f[:, 2]))]))
+    inside = (inp.t >= ref.t[0]) & (inp.t <= ref.t[-1])
+    px4_tilt = np.full_like(accel_tilt, np.nan)
+    px4_tilt[inside] = np.degrees(reference_on(inp.t[inside], ref)[:, :2])
+
+    def offset(part: np.ndarray) -> np.ndarray:  # mean PX4 minus accelerometer tilt, deg
+        return np.nanmean(px4_tilt[part & inside] - accel_tilt[part & inside], axis=0)
+
+    at_rest = offset(t_rel < 4.0)
+    tuning = offset((t_rel > 20.0) & (t_rel < t_split))  # airborne from ~6 s, climbing to 20
+    held = offset(t_rel >= t_split)
+    assert np.all(np.abs(at_rest) < 0.6) and np.all(np.abs(tuning) < 0.8), (at_rest, tuning)
+    assert np.all(held < -1.4), held
+    accel_mean = [accel_tilt[p].mean(axis=0) for p in ((t_rel > 20.0) & (t_rel < t_split),
+                                                       t_rel >= t_split)]
+    assert np.all(np.abs(accel_mean[1] - accel_mean[0]) < 0.3), accel_mean
 
 
 # --------------------------------------------------------------------------------------------

@@ -290,26 +290,27 @@ def test_replay_of_a_bad_file_is_one_line_exit_2(capsys, tmp_path):
 def demo_run(tmp_path_factory):
     """``aliv demo --duration 5 --no-browser``, as a user runs it, in an empty folder."""
     folder = tmp_path_factory.mktemp("demo")
-    started = time.monotonic()
     proc = subprocess.run(
         [sys.executable, "-m", "groundstation.cli", "demo", "--duration", "5", "--no-browser"],
         cwd=folder, capture_output=True, text=True, timeout=90,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
-    return proc, folder, time.monotonic() - started
+    return proc, folder
 
 
 def test_demo_runs_for_its_duration_and_records(demo_run):
-    proc, folder, elapsed = demo_run
+    proc, folder = demo_run
     assert proc.returncode == 0, proc.stderr
     assert "aliv demo: open http://127.0.0.1:" in proc.stdout
     files = sorted((folder / "recordings").glob("*.mcap"))
     assert files and f"aliv demo: recorded recordings/{files[0].name}" in proc.stdout
-    from groundstation.recording_reader import scan_recording
+    from groundstation.recording_reader import RecordingReader, scan_recording
 
     info = scan_recording(files[0])
     assert info.complete  # closed properly
     assert info.topics.get("/mavlink/HEARTBEAT") and info.topics.get("/mavlink/ATTITUDE")
-    assert elapsed < 60
+    # it stopped after its --duration: the recording spans about 5 s of telemetry
+    times = [r.log_time_ns for r in RecordingReader(files[0]).records(["/mavlink/ATTITUDE"])]
+    assert 3.5 < (times[-1] - times[0]) * 1e-9 < 7.0
 
 
 def _processes_mentioning(text: str) -> list[int]:
@@ -360,7 +361,7 @@ def test_replay_view_opens_the_demo_recording(demo_run):
     from groundstation.commands.replay import load_flight
     from web.view import ReplayView, ViewConfig
 
-    proc, folder, _ = demo_run
+    proc, folder = demo_run
     flight = load_flight(sorted((folder / "recordings").glob("*.mcap"))[0])
     view = ReplayView(flight, ViewConfig(server=ServerConfig(port=0, open_browser=False)),
                       stream=io.StringIO())
