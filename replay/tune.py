@@ -22,7 +22,9 @@ Optimiser: Nelder-Mead (scipy) in the bounded log space, from the current config
 initial simplex one decade along each axis (towards the inside of the bounds); deterministic
 (no random start). Judged on the held-back last ``holdout`` of the flight: the whole flight is
 rerun with the default and with the tuned configuration, and the figures of
-:func:`replay.metrics.summarize` are taken on the held-back part.
+:func:`replay.metrics.summarize` are taken on the held-back part, as is the objective
+(:attr:`TuneResult.improved`: the tuned does better there; when it does not, it fits the
+tuning part only, and ``aliv tune`` says so).
 """
 
 from __future__ import annotations
@@ -37,7 +39,15 @@ from scipy.optimize import minimize
 
 from replay.innovations import nll_per_sample
 from replay.metrics import Summary, compared_window, reference_on, summarize
-from replay.rerun import Configs, Reference, SensorInputs, rerun, rerun_full, rerun_paper
+from replay.rerun import (
+    Configs,
+    Reference,
+    Rerun,
+    SensorInputs,
+    rerun,
+    rerun_full,
+    rerun_paper,
+)
 
 HOLDOUT = 0.4
 MAX_EVALUATIONS = 150
@@ -116,6 +126,14 @@ class TuneResult:
     evaluations: int
     elapsed_s: float
     knobs: dict[str, tuple[float, float]]  # name -> (before, after)
+    #: The objective on the held-back part, default and tuned (NaN: not computable there).
+    held_back_before: float = math.nan
+    held_back_after: float = math.nan
+
+    @property
+    def improved(self) -> bool:
+        """The tuned configuration does better than the default where it was not tuned."""
+        return self.held_back_after < self.held_back_before
 
 
 class Objective:
@@ -216,6 +234,8 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     window = (t_split, float(t[-1]))
     before = summarize(full_before, reference, window, align_from=None)
     after = summarize(full_after, reference, window, align_from=None)
+    held = [_held_back_objective(objective, s, r, t_split)
+            for s, r in ((before, full_before), (after, full_after))]
     values_before, values_after = knob_values(base, estimator), knob_values(tuned, estimator)
     return TuneResult(
         estimator=estimator, objective=objective, holdout=holdout, t_split=t_split,
@@ -223,4 +243,15 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
         objective_after=f_best, evaluations=fn.evaluations,
         elapsed_s=time.perf_counter() - started,
         knobs={k.name: (float(b), float(a))
-               for k, b, a in zip(knobs, values_before, values_after, strict=True)})
+               for k, b, a in zip(knobs, values_before, values_after, strict=True)},
+        held_back_before=held[0], held_back_after=held[1])
+
+
+def _held_back_objective(objective: str, summary: Summary, run: Rerun, t_split: float
+                         ) -> float:
+    """The tuning objective on the held-back part: the roll+pitch RMS against the reference,
+    or the attitude filter's innovation NLL per sample from ``t_split`` on."""
+    if objective == "reference":
+        v = summary.roll_pitch_rmse_deg
+        return math.nan if v is None else v
+    return nll_per_sample([g for name, g in run.groups.items() if name != "baro"], t_split)

@@ -277,6 +277,7 @@ def test_quadrotor_local_default_and_tuned():
     # with the in-flight weighting the default generalises better than the tuned: 0.97 vs 1.05
     # (the reference's relation to the sensors changes at the split: the next test)
     assert before < 1.0 and before < after + 0.05, (before, after)
+    assert res.improved == (after < before)  # and aliv tune says which
     assert res.objective == "reference" and res.evaluations == 80
 
 
@@ -327,8 +328,26 @@ def test_tune_is_deterministic_and_improves():
     assert a.knobs == b.knobs and a.objective_after == b.objective_after
     assert a.objective_after < a.objective_before
     assert a.after.roll_pitch_rmse_deg < a.before.roll_pitch_rmse_deg
+    assert a.improved and a.held_back_after == pytest.approx(a.after.roll_pitch_rmse_deg)
     nll = tune(inp, "paper", None, max_evaluations=30)
     assert nll.objective == "innovation" and nll.objective_after < nll.objective_before
+
+
+def test_tune_says_when_the_tuned_values_do_better_where_they_were_not_tuned(loader, capsys):
+    loader["flight.ulg"] = synthetic_flight(40.0, seed=8, accel_sigma=0.8)
+    assert main(["tune", "flight.ulg", "--max-evaluations", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "held-back part: the tuned values do better (roll+pitch RMS " in out
+
+
+def test_tune_says_when_the_tuned_values_fit_the_tuning_part_only(capsys):
+    name = "quadrotor_local.ulg"
+    if not (ULOG_DIR / name).exists():
+        pytest.skip(f"{ULOG_DIR / name} absent (real logs live in ../shared/flights)")
+    assert main(["tune", str(ULOG_DIR / name), "--max-evaluations", "60"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("held-back part: the tuned values do not do better"), last
+    assert last.endswith("they fit the tuning part only: keep the default")
 
 
 def test_tune_toml_round_trip_and_params_file(loader, tmp_path, capsys):
@@ -337,7 +356,11 @@ def test_tune_toml_round_trip_and_params_file(loader, tmp_path, capsys):
     assert main(["tune", "flight.ulg", "--max-evaluations", "30", "-o", str(toml),
                  "--json"]) == 0
     tuned = json.loads(capsys.readouterr().out)
-    assert set(tuned) >= {"before", "after", "Q", "R", "evaluations", "elapsed_s"}
+    assert set(tuned) >= {"before", "after", "Q", "R", "evaluations", "elapsed_s", "improved",
+                          "held_back_objective"}
+    held = tuned["held_back_objective"]
+    assert tuned["improved"] == (held["after"] < held["before"])
+    assert held["before"] == pytest.approx(tuned["before"]["roll_pitch_rmse_deg"], abs=1e-4)
     assert tuned["evaluations"] == 30 and len(tuned["Q"]) == 6 and len(tuned["R"]) == 6
     cfg = load_configs(toml)
     assert list(cfg.full.q) == tuned["Q"] and list(cfg.full.r_acc + cfg.full.r_mag) == tuned["R"]

@@ -11,9 +11,13 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from groundstation.commands.common import print_json
 from groundstation.commands.estimate import ESTIMATORS, load_configs_arg, load_flight
+
+if TYPE_CHECKING:
+    from replay.tune import TuneResult
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -77,6 +81,9 @@ def run(args: argparse.Namespace) -> int:
         "before": before, "after": after, "Q": Q, "R": R,
         "parameters": {k: {"before": b, "after": a} for k, (b, a) in result.knobs.items()},
         "evaluations": result.evaluations, "elapsed_s": round(result.elapsed_s, 3),
+        "held_back_objective": {"before": _json_float(result.held_back_before),
+                                "after": _json_float(result.held_back_after)},
+        "improved": result.improved,
     }
     if out is not None:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
@@ -107,6 +114,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"{label:24}{_f(get(before)):>10}{_f(get(after)):>10}")
     for k, (b, a) in result.knobs.items():
         print(f"{k:24}{b:>10.3g}{a:>10.3g}")
+    print(_verdict(result))
     if out is not None:
         print(f"wrote {out} and {out.with_suffix('.params')}")
     return 0
+
+
+def _json_float(v: float) -> float | None:
+    return round(v, 6) if math.isfinite(v) else None
+
+
+def _verdict(result: TuneResult) -> str:
+    """One line: whether the tuned values did better than the default where they were not
+    tuned (the held-back part), by the tuning objective."""
+    b, a = result.held_back_before, result.held_back_after
+    what = ("roll+pitch RMS" if result.objective == "reference"
+            else "innovation NLL per sample")
+    if not (math.isfinite(b) and math.isfinite(a)):
+        return f"held-back part: no {what} to judge by"
+    if result.improved:
+        return f"held-back part: the tuned values do better ({what} {b:.4g} -> {a:.4g})"
+    return (f"held-back part: the tuned values do not do better ({what} {b:.4g} -> {a:.4g}); "
+            "they fit the tuning part only: keep the default")
