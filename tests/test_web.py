@@ -131,6 +131,30 @@ def test_positive_phi4_tilts_rotor_4_thrust_right():
     assert np.allclose(viser_to_ned(disc_axis), force / np.linalg.norm(force))
 
 
+def test_the_thrust_arrows_are_those_of_the_spinning_rotors():
+    from web.geometry import RotorState
+    from web.scene import SceneConfig, SceneFrame, VehicleScene
+    from web.server import start_server, stop_server
+
+    server = start_server(ServerConfig(port=0, open_browser=False))
+    try:
+        scene = VehicleScene(server, MODEL, SceneConfig(arrow_step_m=0.0))
+        spinning = rotor_state(MODEL, LEVEL)
+        scene.show(SceneFrame(body=None, rotors=spinning))
+        assert scene.thrust.visible
+        assert np.allclose(scene.thrust.points, thrust_arrows(MODEL, spinning), atol=1e-6)
+        # rotor 3 stopped (a motor failure): three arrows, the others'
+        one_off = RotorState((1.0, 2.0, 0.0, 3.0), spinning.tilt_phi, spinning.tilt_theta)
+        scene.show(SceneFrame(body=None, rotors=one_off))
+        assert np.allclose(scene.thrust.points, thrust_arrows(MODEL, one_off)[[0, 1, 3]],
+                           atol=1e-6)
+        scene.show(SceneFrame(body=None, rotors=RotorState((0.0,) * 4, (0.0,) * 4,
+                                                           (0.0,) * 4)))
+        assert not scene.thrust.visible
+    finally:
+        stop_server(server)
+
+
 def test_thrust_and_servo_models_match_the_plant():
     params = ALIV3.as_array()
     for pwm in (0.0, 900.0, 999.0, 1000.0, 1226.0, 1800.0, 2100.0):

@@ -8,13 +8,19 @@ z up)::
     /north, /east           compass labels
     /vehicle                the body: position and attitude        (handle: body)
     /vehicle/rotor{1..4}    at r_i, tilted (rotors 2 and 4)        (handles: rotors)
-    /vehicle/thrust{1..4}   T_i n_i arrows                         (handles: thrusts)
-    /vehicle/axis_*         the FRD body axes (forward, right, down)
+    /vehicle/thrust         T_i n_i arrows, the rotors with thrust (handle: thrust)
+    /vehicle/axes           the FRD body axes (forward, right, down)
     /setpoint               the attitude setpoint at the vehicle   (handle: setpoint)
     /trail                  the path flown                         (handle: trail)
 
 Every pose comes from :mod:`web.geometry`; :meth:`VehicleScene.show` applies one
 :class:`SceneFrame` in one ``server.atomic()`` block, so a client never draws half a frame.
+
+The axes and the thrust arrows are one arrows node each, not one per arrow: viser's client
+draws an arrows node as two instanced meshes that cull and re-upload their instances on each
+frame it renders, so one node per arrow made 34 draws, 6.5 texture and 13 buffer uploads a
+frame, and two nodes make 26, 2.2 and 4.3 (counted in the page). In a software-rendered
+browser the time of a frame did not measurably change (it is the pixels).
 """
 
 from __future__ import annotations
@@ -84,14 +90,11 @@ class VehicleScene:
         # FRD body axes: forward, right, down (viser's body y is left and z up)
         axes = np.array([[[0, 0, 0], [0.35, 0, 0]], [[0, 0, 0], [0, -0.35, 0]],
                          [[0, 0, 0], [0, 0, -0.35]]], dtype=float)
-        for name, seg, color in zip(("forward", "right", "down"), axes,
-                                    ((230, 30, 30), (30, 170, 30), (30, 60, 230)), strict=True):
-            scene.add_arrows(f"/vehicle/axis_{name}", seg[None], color, shaft_radius=0.006,
-                             head_radius=0.015, head_length=0.04)
+        scene.add_arrows("/vehicle/axes", axes,
+                         np.array([(230, 30, 30), (30, 170, 30), (30, 60, 230)], np.uint8),
+                         shaft_radius=0.006, head_radius=0.015, head_length=0.04)
 
         self.rotors: list[viser.FrameHandle] = []
-        self.thrusts: list[viser.ArrowsHandle] = []
-        arrows = thrust_arrows(model, IDLE)
         for i, pose in enumerate(rotor_poses(model, IDLE)):
             rotor = scene.add_frame(f"/vehicle/rotor{i + 1}", show_axes=False,
                                     position=pose.position, wxyz=pose.wxyz)
@@ -101,9 +104,9 @@ class VehicleScene:
             scene.add_cylinder(f"/vehicle/rotor{i + 1}/hub", radius=0.018, height=0.05,
                                color=CORE_COLOR)
             self.rotors.append(rotor)
-            self.thrusts.append(scene.add_arrows(
-                f"/vehicle/thrust{i + 1}", arrows[i][None], THRUST_COLOR, shaft_radius=0.008,
-                head_radius=0.02, head_length=0.05, visible=False))
+        self.thrust = scene.add_arrows("/vehicle/thrust", thrust_arrows(model, IDLE),
+                                       THRUST_COLOR, shaft_radius=0.008, head_radius=0.02,
+                                       head_length=0.05, visible=False)
 
         self.setpoint = scene.add_frame("/setpoint", show_axes=False, visible=False)
         self._add_airframe("/setpoint", d, opacity=0.3, color=GHOST_COLOR)
@@ -138,11 +141,10 @@ class VehicleScene:
             step = self.config.arrow_step_m
             if step > 0.0:
                 arrows = np.round(arrows / step) * step
-            for handle, seg, thrust in zip(self.thrusts, arrows, frame.rotors.thrust_n,
-                                           strict=True):
-                if thrust > 0.0:
-                    handle.points = seg[None]
-                handle.visible = thrust > 0.0
+            spinning = np.asarray(frame.rotors.thrust_n) > 0.0
+            if spinning.any():  # (viser sends the points only when they change)
+                self.thrust.points = arrows[spinning]
+            self.thrust.visible = bool(spinning.any())
             ghost = frame.setpoint_wxyz is not None and frame.body is not None
             if frame.setpoint_wxyz is not None and frame.body is not None:
                 self.setpoint.position = frame.body.position
