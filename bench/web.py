@@ -26,11 +26,13 @@ window is measured:
   sent them at has passed, up to 100 ms behind): that hold is ``web_pacing_p95_ms``, and the
   age up to the DOM showing the frame is ``web_display_latency_p95_ms``.
 
-The pages use a 1000 x 700 viewport, the 3D canvas at half resolution (viser's ``fixedDpr``
-URL option) and the scene has no shadows: these browsers render WebGL in software (SwiftShader)
-on the same two cores as everything else, and viser's client applies messages in its render
-loop, so a page that renders slowly also receives late. A browser with a GPU renders the full
-view at 60 frames per second.
+The pages use an 800 x 600 viewport, where the panel and the plots leave the 3D view 120 px
+wide, rendered at a quarter of that resolution (viser's ``fixedDpr`` URL option: a canvas of
+30 x 150 pixels), and the scene has no shadows: these browsers render WebGL in software
+(SwiftShader) on the same two cores as everything else, and viser's client applies messages in
+its render loop, so a page that renders slowly also receives late. Most of a frame's cost there
+is fixed (the same with the vehicle hidden, or at a tenth of the resolution). A browser with a
+GPU renders the full view at 60 frames per second.
 The same is measured first with one browser alone (``web_one_client_*``): with three, the
 browsers' own rendering takes most of the two cores, and what they receive is late because
 their receiving threads wait for a core, not because the view sends late (the share of the
@@ -56,8 +58,8 @@ import numpy as np
 KEYS = ("web_server_cpu_pct", "web_fps", "web_latency_p95_ms")
 PAGES = 3
 VIEWPORT = (800, 600)
-#: viser's own URL option: the 3D canvas at half resolution (a quarter of the pixels to
-#: render in software)
+#: viser's own URL option: the 3D canvas at a quarter of the resolution (a sixteenth of the
+#: pixels to render in software)
 DPR = 0.25
 #: The browsers run at this lower priority: they are the harness, and their software
 #: rendering would otherwise take the cores from the ground station being measured.
