@@ -30,8 +30,9 @@ The pages use an 800 x 600 viewport, where the panel and the plots leave the 3D 
 wide, rendered at a quarter of that resolution (viser's ``fixedDpr`` URL option: a canvas of
 30 x 150 pixels), and the scene has no shadows: these browsers render WebGL in software
 (SwiftShader) on the same two cores as everything else, and viser's client applies messages in
-its render loop, so a page that renders slowly also receives late. Most of a frame's cost there
-is fixed (the same with the vehicle hidden, or at a tenth of the resolution). A browser with a
+its render loop, so a page that renders slowly also receives late. Much of a frame's cost there
+is fixed: with the vehicle and the grid hidden a frame still costs about half as much, and a
+tenth of the resolution changed nothing measurable. A browser with a
 GPU renders the full view at 60 frames per second.
 The same is measured first with one browser alone (``web_one_client_*``): with three, the
 browsers' own rendering takes most of the two cores, and what they receive is late because
