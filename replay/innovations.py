@@ -57,13 +57,15 @@ class NisStats:
     below: float
 
     def as_dict(self) -> dict:
-        return {"samples": self.samples, "dof": self.dof, "mean_nis": _r(self.mean),
-                "bounds_95": [_r(self.lower), _r(self.upper)], "inside_95": _r(self.inside),
-                "above": _r(self.above), "below": _r(self.below)}
+        return {"samples": self.samples, "dof": self.dof, "mean_nis": rounded(self.mean),
+                "bounds_95": [rounded(self.lower), rounded(self.upper)],
+                "inside_95": rounded(self.inside), "above": rounded(self.above),
+                "below": rounded(self.below)}
 
 
-def _r(v: float, digits: int = 4) -> float | None:
-    return round(float(v), digits) if math.isfinite(v) else None
+def rounded(v: float | None, digits: int = 4) -> float | None:
+    """``v`` rounded for JSON; None when it is missing or not finite."""
+    return None if v is None or not math.isfinite(v) else round(float(v), digits)
 
 
 def _select(group: InnovationGroup, t_from: float, t_to: float) -> np.ndarray:

@@ -34,7 +34,7 @@ from analysis.estimators.attitude_compare import (
     quat_to_euler_zyx,
     wrap_deg,
 )
-from replay.innovations import NisStats, nis_stats, pooled_inside
+from replay.innovations import NisStats, nis_stats, pooled_inside, rounded
 from replay.rerun import Reference, Rerun
 
 ANGLES = ("roll", "pitch", "yaw")
@@ -198,10 +198,6 @@ def altitude_errors(res: Rerun, ref: Reference, window: tuple[float, float] | No
             offset)
 
 
-def _r(v: float | None, digits: int = 4) -> float | None:
-    return None if v is None or not math.isfinite(v) else round(float(v), digits)
-
-
 @dataclass(frozen=True)
 class Summary:
     """The figures of one rerun on one window (the JSON of ``aliv estimate``)."""
@@ -228,19 +224,19 @@ class Summary:
             "samples": self.samples,
             "reference": self.reference,
             "attitude_rmse_deg": None if att is None else {
-                a: _r(att.rmse[i]) for i, a in enumerate(ANGLES)},
-            "altitude_rmse_m": None if alt is None else _r(alt.rmse[0]),
-            "nis_inside_95": _r(pooled),
+                a: rounded(att.rmse[i]) for i, a in enumerate(ANGLES)},
+            "altitude_rmse_m": None if alt is None else rounded(alt.rmse[0]),
+            "nis_inside_95": rounded(pooled),
             "attitude_max_deg": None if att is None else {
-                a: _r(att.max_abs[i]) for i, a in enumerate(ANGLES)},
+                a: rounded(att.max_abs[i]) for i, a in enumerate(ANGLES)},
             "attitude_mean_deg": None if att is None else {
-                a: _r(att.mean[i]) for i, a in enumerate(ANGLES)},
-            "roll_pitch_rmse_deg": _r(self.roll_pitch_rmse_deg),
-            "altitude_max_m": None if alt is None else _r(alt.max_abs[0]),
-            "altitude_offset_m": _r(self.altitude_offset_m),
+                a: rounded(att.mean[i]) for i, a in enumerate(ANGLES)},
+            "roll_pitch_rmse_deg": rounded(self.roll_pitch_rmse_deg),
+            "altitude_max_m": None if alt is None else rounded(alt.max_abs[0]),
+            "altitude_offset_m": rounded(self.altitude_offset_m),
             "lag_ms": {**({a: att.lag_ms[i] for i, a in enumerate(ANGLES)} if att else {}),
                        **({"z": alt.lag_ms[0]} if alt else {})},
-            "compared_s": None if att is None else [_r(att.t_from, 3), _r(att.t_to, 3)],
+            "compared_s": None if att is None else [rounded(att.t_from, 3), rounded(att.t_to, 3)],
             "nis": {k: v.as_dict() for k, v in self.nis.items()},
         }
 

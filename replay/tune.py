@@ -127,13 +127,27 @@ class TuneResult:
     elapsed_s: float
     knobs: dict[str, tuple[float, float]]  # name -> (before, after)
     #: The objective on the held-back part, default and tuned (NaN: not computable there).
-    held_back_before: float = math.nan
-    held_back_after: float = math.nan
+    held_back_before: float
+    held_back_after: float
 
     @property
-    def improved(self) -> bool:
-        """The tuned configuration does better than the default where it was not tuned."""
+    def unchanged(self) -> bool:
+        """The search found nothing better than where it started."""
+        return all(math.isclose(b, a, rel_tol=1e-9) for b, a in self.knobs.values())
+
+    @property
+    def improved(self) -> bool | None:
+        """The tuned configuration does better than the default where it was not tuned;
+        None when the held-back part has no objective to judge by."""
+        if not (math.isfinite(self.held_back_before) and math.isfinite(self.held_back_after)):
+            return None
         return self.held_back_after < self.held_back_before
+
+
+def attitude_nll(run: Rerun, t_from: float) -> float:
+    """The attitude filter's innovation NLL per sample from ``t_from`` on (the innovation
+    objective; the altitude KF's barometer group is not the attitude filter's)."""
+    return nll_per_sample([g for name, g in run.groups.items() if name != "baro"], t_from)
 
 
 class Objective:
@@ -170,7 +184,7 @@ class Objective:
             err = res.angles[self.sel, :2] - self.ref
             v = math.degrees(math.sqrt(float(np.mean(err * err))))
         else:
-            v = nll_per_sample(list(res.groups.values()), self.t_from)
+            v = attitude_nll(res, self.t_from)
         return v if math.isfinite(v) else BAD
 
     def __call__(self, log_values: np.ndarray) -> float:
@@ -226,9 +240,10 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
                             "fatol": 1e-7})
     x_best = np.clip(opt.x, lo, hi)
     f_best = float(opt.fun)
-    if not f_best < f0:  # never worse than where it started
+    found = f_best < f0
+    if not found:  # never worse than where it started
         x_best, f_best = x0, f0
-    tuned = fn.configs(x_best)
+    tuned = fn.configs(x_best) if found else base  # nothing better: the start, exactly
     full_before = rerun(inputs, estimator, base)
     full_after = rerun(inputs, estimator, tuned)
     window = (t_split, float(t[-1]))
@@ -254,4 +269,4 @@ def _held_back_objective(objective: str, summary: Summary, run: Rerun, t_split: 
     if objective == "reference":
         v = summary.roll_pitch_rmse_deg
         return math.nan if v is None else v
-    return nll_per_sample([g for name, g in run.groups.items() if name != "baro"], t_split)
+    return attitude_nll(run, t_split)

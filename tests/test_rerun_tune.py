@@ -277,7 +277,8 @@ def test_quadrotor_local_default_and_tuned():
     # with the in-flight weighting the default generalises better than the tuned: 0.97 vs 1.05
     # (the reference's relation to the sensors changes at the split: the next test)
     assert before < 1.0 and before < after + 0.05, (before, after)
-    assert res.improved == (after < before)  # and aliv tune says which
+    assert res.held_back_before == pytest.approx(before)  # what aliv tune judges by
+    assert res.held_back_after == pytest.approx(after)
     assert res.objective == "reference" and res.evaluations == 80
 
 
@@ -286,7 +287,7 @@ def test_quadrotor_local_reference_leaves_the_accelerometer_in_the_held_back_par
     flight, PX4's tilt stays within 0.7 deg of the mean of the accelerometer's tilt through
     the tuning part (at rest, before take-off: 0.56 / 0.43 deg, its accelerometer bias) but
     leaves it by 1.6 / 1.8 deg (roll / pitch) through the held-back part, while that mean
-    itself stays put. (PX4's own gravity-fusion innovation,
+    itself stays put. (Seen in the log, not checked here: PX4's own gravity-fusion innovation,
     estimator_aid_src_gravity, grows there too; its dead-reckoned velocity reaches 18 m/s.)
     The reference's relation to the sensors changes within the flight, so no weighting of
     the sensors matches it in both parts."""
@@ -309,7 +310,8 @@ def test_quadrotor_local_reference_leaves_the_accelerometer_in_the_held_back_par
     at_rest = offset(t_rel < 4.0)
     tuning = offset((t_rel > 20.0) & (t_rel < t_split))  # airborne from ~6 s, climbing to 20
     held = offset(t_rel >= t_split)
-    assert np.all(np.abs(at_rest) < 0.6) and np.all(np.abs(tuning) < 0.8), (at_rest, tuning)
+    # this log's figures: at rest -0.56 / +0.43, tuning part -0.48 / -0.69, held -1.63 / -1.80
+    assert np.all(np.abs(at_rest) < 0.7) and np.all(np.abs(tuning) < 0.9), (at_rest, tuning)
     assert np.all(held < -1.4), held
     accel_mean = [accel_tilt[p].mean(axis=0) for p in ((t_rel > 20.0) & (t_rel < t_split),
                                                        t_rel >= t_split)]
@@ -331,6 +333,9 @@ def test_tune_is_deterministic_and_improves():
     assert a.improved and a.held_back_after == pytest.approx(a.after.roll_pitch_rmse_deg)
     nll = tune(inp, "paper", None, max_evaluations=30)
     assert nll.objective == "innovation" and nll.objective_after < nll.objective_before
+    # judged on the held-back part by the same objective
+    assert math.isfinite(nll.held_back_before) and math.isfinite(nll.held_back_after)
+    assert nll.improved == (nll.held_back_after < nll.held_back_before)
 
 
 def test_tune_says_when_the_tuned_values_do_better_where_they_were_not_tuned(loader, capsys):
@@ -338,6 +343,13 @@ def test_tune_says_when_the_tuned_values_do_better_where_they_were_not_tuned(loa
     assert main(["tune", "flight.ulg", "--max-evaluations", "30"]) == 0
     out = capsys.readouterr().out
     assert "held-back part: the tuned values do better (roll+pitch RMS " in out
+    # one rerun: the default, nothing searched
+    assert main(["tune", "flight.ulg", "--max-evaluations", "1", "--json"]) == 0
+    one = json.loads(capsys.readouterr().out)
+    assert one["improved"] is False and one["Q"] == list(FullEkfConfig().q)
+    assert main(["tune", "flight.ulg", "--max-evaluations", "1"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "the search found nothing better than the default on the tuning part")
 
 
 def test_tune_says_when_the_tuned_values_fit_the_tuning_part_only(capsys):

@@ -132,7 +132,7 @@ def test_positive_phi4_tilts_rotor_4_thrust_right():
 
 
 def test_the_thrust_arrows_are_those_of_the_spinning_rotors():
-    from web.geometry import RotorState
+    from web.geometry import IDLE, RotorState
     from web.scene import SceneConfig, SceneFrame, VehicleScene
     from web.server import start_server, stop_server
 
@@ -148,8 +148,7 @@ def test_the_thrust_arrows_are_those_of_the_spinning_rotors():
         scene.show(SceneFrame(body=None, rotors=one_off))
         assert np.allclose(scene.thrust.points, thrust_arrows(MODEL, one_off)[[0, 1, 3]],
                            atol=1e-6)
-        scene.show(SceneFrame(body=None, rotors=RotorState((0.0,) * 4, (0.0,) * 4,
-                                                           (0.0,) * 4)))
+        scene.show(SceneFrame(body=None, rotors=IDLE))
         assert not scene.thrust.visible
     finally:
         stop_server(server)

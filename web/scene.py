@@ -141,8 +141,10 @@ class VehicleScene:
             step = self.config.arrow_step_m
             if step > 0.0:
                 arrows = np.round(arrows / step) * step
+            # the spinning rotors' arrows (viser sends the points only when they change); with
+            # none spinning the node is hidden: an arrows node cannot hold no arrows
             spinning = np.asarray(frame.rotors.thrust_n) > 0.0
-            if spinning.any():  # (viser sends the points only when they change)
+            if spinning.any():
                 self.thrust.points = arrows[spinning]
             self.thrust.visible = bool(spinning.any())
             ghost = frame.setpoint_wxyz is not None and frame.body is not None

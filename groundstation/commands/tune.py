@@ -47,6 +47,7 @@ def _f(v: float | None, digits: int = 3) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from replay.config import dump_configs, params_text
+    from replay.innovations import rounded
     from replay.progress import Progress
     from replay.rerun import preferred_reference, references, sensor_inputs
     from replay.tune import qr_lists, tune
@@ -81,8 +82,8 @@ def run(args: argparse.Namespace) -> int:
         "before": before, "after": after, "Q": Q, "R": R,
         "parameters": {k: {"before": b, "after": a} for k, (b, a) in result.knobs.items()},
         "evaluations": result.evaluations, "elapsed_s": round(result.elapsed_s, 3),
-        "held_back_objective": {"before": _json_float(result.held_back_before),
-                                "after": _json_float(result.held_back_after)},
+        "held_back_objective": {"before": rounded(result.held_back_before, 6),
+                                "after": rounded(result.held_back_after, 6)},
         "improved": result.improved,
     }
     if out is not None:
@@ -120,17 +121,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _json_float(v: float) -> float | None:
-    return round(v, 6) if math.isfinite(v) else None
-
-
 def _verdict(result: TuneResult) -> str:
     """One line: whether the tuned values did better than the default where they were not
     tuned (the held-back part), by the tuning objective."""
     b, a = result.held_back_before, result.held_back_after
     what = ("roll+pitch RMS" if result.objective == "reference"
             else "innovation NLL per sample")
-    if not (math.isfinite(b) and math.isfinite(a)):
+    if result.unchanged:
+        return "the search found nothing better than the default on the tuning part"
+    if result.improved is None:
         return f"held-back part: no {what} to judge by"
     if result.improved:
         return f"held-back part: the tuned values do better ({what} {b:.4g} -> {a:.4g})"
