@@ -245,10 +245,10 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
         x_best, f_best = x0, f0
     tuned = fn.configs(x_best) if found else base  # nothing better: the start, exactly
     full_before = rerun(inputs, estimator, base)
-    full_after = rerun(inputs, estimator, tuned)
+    full_after = rerun(inputs, estimator, tuned) if found else full_before
     window = (t_split, float(t[-1]))
     before = summarize(full_before, reference, window, align_from=None)
-    after = summarize(full_after, reference, window, align_from=None)
+    after = summarize(full_after, reference, window, align_from=None) if found else before
     held = [_held_back_objective(objective, s, r, t_split)
             for s, r in ((before, full_before), (after, full_after))]
     values_before, values_after = knob_values(base, estimator), knob_values(tuned, estimator)
