@@ -15,8 +15,8 @@ import numpy as np
 from analysis.estimators import paper_measurements
 from analysis.estimators.altitude_kf import alt_kf_run, baro_r_to_m2, baro_to_z
 from analysis.estimators.full_ekf import FullEkfConfig, full_ekf_run
-from analysis.estimators.paper_ekf import PaperEkfConfig, paper_ekf_run
 from analysis.estimators.reference import run_full_ekf_filterpy, run_paper_ekf_filterpy
+from analysis.estimators.seed_ekf import PaperEkfConfig, paper_ekf_run
 
 DT = 0.004  # 250 Hz IMU
 

@@ -7,7 +7,7 @@
   them (what is due in one 4 ms loop), fed through ``GroundStation.ingest`` - the code path
   of the live loop after ``recv``: raw recording, parse_buffer, decode, ring buffers, time
   sync, health and the recording of every decoded message and pose with the real MCAP
-  :class:`~groundstation.recorder.Recorder`. One core. Also given: the same with the ground
+  :class:`~groundstation.recording.writer.Recorder`. One core. Also given: the same with the ground
   estimate (both EKFs and the KF on every IMU sample), without recording, in 4 KiB stream
   chunks (serial/TCP), and pymavlink's ``parse_buffer`` alone on the same bytes, for scale.
 * ``live_latency_p99_ms``: a sender process sends HIGHRES_IMU at 250 Hz (with ATTITUDE and
@@ -29,8 +29,8 @@ import time
 import numpy as np
 
 from groundstation.ground_estimate import GroundEstimateConfig
-from groundstation.link import LinkConfig
-from groundstation.mavlink_io import mavlink, open_connection, px4_custom_mode
+from groundstation.link.connection import LinkConfig
+from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
 from groundstation.station import GroundStation, StationConfig
 
 MIX_HZ = {"HIGHRES_IMU": 250, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
@@ -95,7 +95,7 @@ def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
 
 def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
                 datagrams: bool = True, record: bool = True) -> float:
-    from groundstation.recorder import Recorder
+    from groundstation.recording.writer import Recorder
 
     with tempfile.TemporaryDirectory() as folder:
         config = StationConfig(datagrams=datagrams,
@@ -149,7 +149,7 @@ def _sender(port: int, seconds: float) -> None:
 
 
 def _latency(seconds: float) -> dict[str, float]:
-    from groundstation.recorder import Recorder
+    from groundstation.recording.writer import Recorder
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

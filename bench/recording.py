@@ -1,4 +1,5 @@
-"""Throughput of the MCAP recorder (groundstation.recorder) on the live ground station's path.
+"""Throughput of the MCAP recorder (groundstation.recording.writer) on the live ground station's
+path.
 
 One "message" is what the ground station records per MAVLink message received: its raw frame
 on ``/mavlink/raw`` plus its decoded fields as JSON on ``/mavlink/<TYPE>``. Decoding is not
@@ -25,8 +26,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from groundstation import recorder as recorder_module  # noqa: E402
-from groundstation.recorder import Recorder  # noqa: E402
+from groundstation.recording import writer as recorder_module  # noqa: E402
+from groundstation.recording.writer import Recorder  # noqa: E402
 
 
 def traffic(n: int, seed: int = 1) -> list[tuple[bytes, str, dict, int, int]]:

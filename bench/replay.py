@@ -2,13 +2,14 @@
 
 * ``tlog_msgs_per_s``: flight.tlog (23 min of a real ArduCopter radio link, 76,791 records,
   MAVLink 1, 1,314 broken frames) read into the flight schema with
-  :func:`replay.tlog.read_tlog` (records split, the schema's messages decoded through the
+  :func:`replay.formats.tlog.read_tlog` (records split, the schema's messages decoded through the
   live ground station's ``ingest``, the rest counted and CRC-checked), records per second,
   best of the repeats.
 * ``pymavlink_msgs_per_s``: pymavlink's own tlog reader on the same file in the same run,
   ``mavutil.mavlink_connection(path)`` and a ``recv_match()`` loop to the end (messages it
   returns per second, best of the repeats). It only decodes; ours also fills the schema.
-* ``ulog_mb_per_s``: quadrotor_local.ulg (3.9 MB, 92 s) through :func:`replay.open_log`
+* ``ulog_mb_per_s``: quadrotor_local.ulg (3.9 MB, 92 s) through
+:func:`replay.formats.reader.open_log`
   into the flight schema (pyulog's load and the conversion), MB per second, best of repeats.
 
 Without ``../shared/flights`` the keys are there with null values and
@@ -56,8 +57,8 @@ def run(quick: bool) -> dict[str, object]:
         return {**dict.fromkeys(KEYS), "replay_bench_skipped":
                 f"{', '.join(str(p) for p in missing)} absent (the real logs live in "
                 "../shared/flights beside the clone)"}
-    from replay.reader import open_log
-    from replay.tlog import read_tlog, split_records
+    from replay.formats.reader import open_log
+    from replay.formats.tlog import read_tlog, split_records
 
     repeats = 2 if quick else 5
     records = len(split_records(TLOG.read_bytes()).frames)

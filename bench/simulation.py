@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import time
 
-from analysis.airframe import ALIV3
-from analysis.closed_loop import SimulationConfig, run_closed_loop
-from analysis.linear_model import seed_model
-from analysis.lqr import SIMULATION_WEIGHTS, design_controller
-from analysis.scenarios import SCENARIOS
+from analysis.control.linear_model import seed_model
+from analysis.control.lqr import SIMULATION_WEIGHTS, design_controller
+from analysis.model.airframe import ALIV3
+from analysis.simulation.closed_loop import SimulationConfig, run_closed_loop
+from analysis.simulation.scenarios import SCENARIOS
 
 
 def run(quick: bool) -> dict[str, float]:

@@ -116,7 +116,7 @@ def run(quick: bool) -> dict:
         return {**dict.fromkeys(KEYS), "web_skipped": why}
     from playwright.sync_api import sync_playwright
 
-    from groundstation.link import LinkConfig
+    from groundstation.link.connection import LinkConfig
     from groundstation.station import GroundStation, StationConfig
     from web.headless import PROBE_JS
     from web.scene import SceneConfig
@@ -127,7 +127,7 @@ def run(quick: bool) -> dict:
     port = _free_udp_port()
     root = Path(__file__).resolve().parents[1]
     sim = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "sim", "--scenario", "demo", "--quiet",
+        [sys.executable, "-m", "groundstation.cli.main", "sim", "--scenario", "demo", "--quiet",
          "--connect", f"udpout:127.0.0.1:{port}", "--rate", "HIGHRES_IMU=250"],
         cwd=root, stdin=subprocess.DEVNULL)
     try:

@@ -1,6 +1,6 @@
 """The ground station's own estimate, beside the vehicle's: the seed's filters run live.
 
-One :class:`analysis.live_estimator.LiveEstimator` per kind ("paper": the seed's attitude EKF
+One :class:`analysis.estimators.live.LiveEstimator` per kind ("paper": the seed's attitude EKF
 (27)-(32) with the altitude KF (33)-(35); "full": the full-model EKF with the same KF) steps
 on each streamed IMU sample (HIGHRES_IMU, or HIL_SENSOR on a HIL link): accelerometer and
 gyroscope every sample, the magnetometer and the barometer when ``fields_updated`` says they
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.live_estimator import LiveEstimator, LiveEstimatorConfig
-from analysis.simulated_airframe import (
+from analysis.estimators.live import LiveEstimator, LiveEstimatorConfig
+from analysis.model.simulated_airframe import (
     IMU_UPDATED,
     MAG_UPDATED,
     PRESSURE_UPDATED,

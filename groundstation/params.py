@@ -26,8 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from groundstation.link import Link
-from groundstation.mavlink_io import mavlink
+from groundstation.link.connection import Link
+from groundstation.link.protocol import mavlink
 
 INT_TYPES = {
     mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",

@@ -31,8 +31,8 @@ from typing import Any, Protocol
 
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
 from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
-from groundstation.link import Link, LinkConfig, drop_partial_frame
-from groundstation.mavlink_io import ground_time_ns, mavlink
+from groundstation.link.connection import Link, LinkConfig, drop_partial_frame
+from groundstation.link.protocol import ground_time_ns, mavlink
 from groundstation.telemetry import (
     CLOCK_MS,
     CLOCK_US32,
@@ -51,7 +51,7 @@ STREAM_RETRIES = 3
 
 
 class RecorderLike(Protocol):
-    """What the station needs of :class:`groundstation.recorder.Recorder`."""
+    """What the station needs of :class:`groundstation.recording.writer.Recorder`."""
 
     paths: list
 

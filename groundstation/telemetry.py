@@ -7,7 +7,7 @@ buffers and the per-message decoders (units converted to SI, outputs named by th
 output mapping). It is on the hot path: each decoder reads the message's attributes directly
 (no ``to_dict``) and writes one tuple.
 
-Invalid values (NaN, or beyond the column's ``limit`` in :mod:`groundstation.schema`, e.g. an
+Invalid values (NaN, or beyond the column's ``limit`` in :mod:`replay.schema`, e.g. an
 attitude beyond 2 pi): the row is KEPT and the offending values are stored as NaN (a plot then
 shows a gap rather than a spike that ruins its scale); each is counted per topic in
 ``VehicleTelemetry.invalid_values``. The raw bytes are recorded unchanged in any case.
@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from analysis.airframe import ACTUATOR_NAMES, DEFAULT_OUTPUT_MAPPING
-from groundstation import schema
-from groundstation.mavlink_io import mavlink, px4_mode_name
-from groundstation.schema import TOPICS_BY_NAME, Topic
+from analysis.model.airframe import ACTUATOR_NAMES, DEFAULT_OUTPUT_MAPPING
+from groundstation.link.protocol import mavlink, px4_mode_name
+from replay import schema
+from replay.schema import TOPICS_BY_NAME, Topic
 
 NAN = math.nan
 

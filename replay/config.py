@@ -2,7 +2,7 @@
 reads.
 
 Tables ``[paper]``, ``[full]`` and ``[altitude]``; their keys are the field names of
-:class:`~analysis.estimators.paper_ekf.PaperEkfConfig`,
+:class:`~analysis.estimators.seed_ekf.PaperEkfConfig`,
 :class:`~analysis.estimators.full_ekf.FullEkfConfig` and
 :class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
 ``r_pa2``, ...), arrays for the tuple fields. A field left out keeps its default; an unknown
@@ -13,7 +13,7 @@ table or key is an error naming it. Example::
     r_acc = [0.25, 0.25, 0.25]
 
 :func:`params_lines` gives the same values as vehicle parameters (``NAME VALUE`` lines,
-:mod:`analysis.flight_params` names), the file ``aliv params push`` sends.
+:mod:`analysis.control.flight_params` names), the file ``aliv params push`` sends.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from analysis.flight_params import check_param
+from analysis.control.flight_params import check_param
 from replay.rerun import Configs
 
 TABLES = ("paper", "full", "altitude")

@@ -1,6 +1,6 @@
 """The container every log reader returns: one flight in the schema's topics.
 
-``Flight.topics`` maps a topic of :mod:`groundstation.schema` to its columns (every column of
+``Flight.topics`` maps a topic of :mod:`replay.schema` to its columns (every column of
 the schema topic, ``columns`` then ``log_columns``, as float64 arrays, ``object`` arrays for
 text), all of one length, sorted by ``t``. A topic the log does not carry is absent (never an
 empty table); a column the log does not fill is NaN.

@@ -34,7 +34,7 @@ from analysis.estimators.attitude_compare import (
     quat_to_euler_zyx,
     wrap_deg,
 )
-from replay.innovations import NisStats, nis_stats, pooled_inside, rounded
+from replay.consistency import NisStats, nis_stats, pooled_inside, rounded
 from replay.rerun import Reference, Rerun
 
 ANGLES = ("roll", "pitch", "yaw")

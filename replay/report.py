@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.innovations import chi2_bounds
+from replay.consistency import chi2_bounds
 from replay.metrics import ANGLES, reference_on
 from replay.rerun import Reference, Rerun
 

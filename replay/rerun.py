@@ -1,10 +1,10 @@
 """Rerun the attitude EKF and the altitude KF over a flight's sensors (``aliv estimate``).
 
-A :class:`~replay.flight.Flight` (topics of :mod:`groundstation.schema`) is turned into the
+A :class:`~replay.flight.Flight` (topics of :mod:`replay.schema`) is turned into the
 estimators' inputs (:func:`sensor_inputs`), the chosen attitude EKF ("full": the full-model
 EKF with gyro biases and velocity aiding; "paper": the seed's (27)-(32)) and the seed's
 altitude KF (33)-(35) are rerun with their innovations (:func:`rerun`), and the estimates are
-compared with a reference (:func:`references`, :mod:`replay.innovations` for the statistics).
+compared with a reference (:func:`references`, :mod:`replay.consistency` for the statistics).
 
 Inputs taken from the flight
 ----------------------------
@@ -53,7 +53,7 @@ from analysis.estimators.innovations import (
     full_ekf_run_innov,
     paper_ekf_run_innov,
 )
-from analysis.estimators.paper_ekf import (
+from analysis.estimators.seed_ekf import (
     PaperEkfConfig,
     mag_level_alignment,
     paper_initial_state,

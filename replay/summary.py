@@ -7,8 +7,8 @@ import math
 import time
 from typing import Any
 
-from groundstation.schema import TOPICS_BY_NAME
 from replay.flight import Flight
+from replay.schema import TOPICS_BY_NAME
 
 FORMAT_NAMES = {"ulog": "PX4 ULog", "tlog": "MAVLink tlog", "mcap": "MCAP"}
 

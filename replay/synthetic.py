@@ -30,7 +30,7 @@ EPOCH = 1.7e9  # s: flights are stamped in ground time (seconds since the Unix e
 
 @dataclass
 class SimpleFlight:
-    """A flight held in memory with the reader's API (topics of groundstation.schema)."""
+    """A flight held in memory with the reader's API (topics of replay.schema)."""
 
     topics: dict[str, dict[str, np.ndarray]]
     format: str = "synthetic"

@@ -1,6 +1,6 @@
 """Topic tables of a replayed flight: every schema column, one length, sorted by time.
 
-A table is ``{column: array}`` with the columns of :mod:`groundstation.schema` (``columns``
+A table is ``{column: array}`` with the columns of :mod:`replay.schema` (``columns``
 then ``log_columns``). :func:`table` builds one from the columns a reader has (the others
 NaN, or empty strings for text); :func:`sort_by_time` orders it and says how many samples
 went backwards; :func:`concat` joins tables of one topic.
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.schema import TOPICS_BY_NAME
+from replay.schema import TOPICS_BY_NAME
 
 Table = dict[str, np.ndarray]
 

@@ -16,7 +16,7 @@ after the convergence window (``min(5 s, 20 %)``):
   (truth if the log has it, else the vehicle's own estimate);
 * ``innovation``: the negative log-likelihood of the attitude filter's innovations per
   sample, ``1/(K) sum_k 1/2 (NIS_k + log det S_k + m_k log 2 pi)`` over all its groups
-  (:mod:`replay.innovations`), for logs without a reference.
+  (:mod:`replay.consistency`), for logs without a reference.
 
 Optimiser: Nelder-Mead (scipy) in the bounded log space, from the current configuration, with an
 initial simplex one decade along each axis (towards the inside of the bounds); deterministic
@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from replay.innovations import nll_per_sample
+from replay.consistency import nll_per_sample
 from replay.metrics import Summary, compared_window, reference_on, summarize
 from replay.rerun import (
     Configs,

@@ -7,7 +7,8 @@ degrees about their x axis keeps them right-handed and puts z up:
 * viser world = (north, -east, -down): x north, y west, z up;
 * viser body = (forward, -right, -down): x forward, y left, z up (ROS's body convention).
 
-This is the same choice as the recorder's Foxglove frames (``groundstation.recorder``), so the
+This is the same choice as the recorder's Foxglove frames (``groundstation.recording.writer``), so
+the
 two 3D views agree. The turn is C = diag(1, -1, -1) (its own inverse): a vector v becomes C v,
 a rotation R becomes C R C, and a quaternion (w, x, y, z) becomes (w, x, -y, -z).
 """
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.rotation import euler_to_quaternion
+from analysis.model.frames import euler_to_quaternion
 
 #: The turn of 180 degrees about x that maps NED to viser's world and FRD to viser's body.
 C = np.diag([1.0, -1.0, -1.0])

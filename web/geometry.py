@@ -7,7 +7,7 @@ pose the browser receives:
 * the rotors: at r_i (rotor 1 front, 2 left, 3 back, 4 right, SCIENCE.md), rotors 2 and 4 tilted
   by the servo angles of their PWM through the servo model, angle = K_s (PWM - centre) (2);
 * the thrust arrows: T_i n_i, with T = k PWM^2 for a running motor and 0 below the minimum
-  PWM (stopped), n_i the rotor axis of (5) from :func:`analysis.rotors.rotor_axis`.
+  PWM (stopped), n_i the rotor axis of (5) from :func:`analysis.model.rotors.rotor_axis`.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.airframe import ALIV3, Airframe
-from analysis.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
+from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
 from web.frames import attitude_wxyz, frd_to_viser, ned_to_viser, quaternion_multiply
 
 MOTORS = ("m1", "m2", "m3", "m4")
@@ -81,7 +81,7 @@ IDLE = RotorState((0.0,) * 4, (0.0,) * 4, (0.0,) * 4)
 
 def motor_thrust(model: VehicleModel, pwm_us: float) -> float:
     """T = k PWM^2 (1), (3); a PWM below the minimum (or missing) is a stopped motor (as
-    ``analysis.actuators.saturate_pwm``), a PWM above the maximum is clipped."""
+    ``analysis.model.actuators.saturate_pwm``), a PWM above the maximum is clipped."""
     if not math.isfinite(pwm_us) or pwm_us < model.motor_pwm_min_us:
         return 0.0
     pwm = min(pwm_us, model.motor_pwm_max_us)

@@ -1,7 +1,7 @@
 """Where the view's data come from: the live ground station's ring buffers, or a replayed log.
 
 Both give the same two reads, on the flight schema's topics and columns
-(``groundstation.schema``; time ``t`` in seconds):
+(``replay.schema``; time ``t`` in seconds):
 
 * ``columns(topic, t0, t1)``: column arrays of the rows with t0 <= t <= t1 (None: no topic);
 * ``row(topic, t)``: the newest row at or before ``t`` as {column: value} (None: none yet).
@@ -9,7 +9,7 @@ Both give the same two reads, on the flight schema's topics and columns
 :class:`LiveSource` reads one vehicle's buffers of a
 :class:`~groundstation.station.GroundStation`; the buffers have no locks, so it must be used
 from the station's thread (its ``on_tick``). :class:`FlightSource` reads a replayed
-``Flight`` (``replay.open_log``): sorted arrays, sliced by binary search, no copies.
+``Flight`` (``replay.formats.reader.open_log``): sorted arrays, sliced by binary search, no copies.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class DataSource(Protocol):
 
 
 class FlightLike(Protocol):
-    """What the view needs of ``replay.Flight``."""
+    """What the view needs of ``replay.flight.Flight``."""
 
     topics: dict[str, dict[str, np.ndarray]]
     duration_s: float

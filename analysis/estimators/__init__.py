@@ -37,7 +37,7 @@ from .full_ekf import (
     full_initial_state,
     run_full_ekf,
 )
-from .paper_ekf import (
+from .seed_ekf import (
     PaperEkfConfig,
     PaperEkfResult,
     mag_level_alignment,

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._geometry import store_posterior
+from .geometry import store_posterior
 
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
 BARO_EXPONENT = 5.255  # (20)

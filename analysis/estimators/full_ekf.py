@@ -138,17 +138,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._geometry import (
-    accel_roll_pitch,
-    body_vector_and_jacobian,
-    level_field,
-    store_posterior,
-)
 from .aiding import (
     MAX_ACCEL_SIGMA,
     VELOCITY_SIGMA,
     VELOCITY_WINDOW_S,
     linear_accel_from_velocity,
+)
+from .geometry import (
+    accel_roll_pitch,
+    body_vector_and_jacobian,
+    level_field,
+    store_posterior,
 )
 
 G_DEFAULT = 9.81

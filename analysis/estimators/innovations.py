@@ -37,7 +37,6 @@ import math
 import numpy as np
 from numba import njit
 
-from ._geometry import body_vector_and_jacobian, store_posterior
 from .altitude_kf import alt_kf_predict, alt_kf_update
 from .full_ekf import (
     full_ekf_update_accel,
@@ -45,7 +44,8 @@ from .full_ekf import (
     full_ekf_update_mag,
     predict_or_reset_at_gap,
 )
-from .paper_ekf import _scalar_update_1state, paper_ekf_predict
+from .geometry import body_vector_and_jacobian, store_posterior
+from .seed_ekf import _scalar_update_1state, paper_ekf_predict
 
 LOG_2PI = math.log(2.0 * math.pi)
 

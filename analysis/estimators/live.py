@@ -1,0 +1,201 @@
+"""The estimators fed one sensor reading at a time: on the vehicle, and live on the ground.
+
+The kernels of :mod:`analysis.estimators` wired for streaming: the attitude EKF (the seed's,
+or the full model) steps on each IMU sample using the latest magnetometer reading, and the
+altitude KF steps on each new barometer reading, as on the vehicle. The first
+``init_samples`` IMU samples, taken at rest, initialise them: the earth field (full EKF), the
+magnetometer calibration (seed EKF), the barometric reference and the starting attitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from analysis.estimators import (
+    AltitudeKfConfig,
+    FullEkfConfig,
+    PaperEkfConfig,
+    alt_kf_predict,
+    alt_kf_update,
+    baro_r_to_m2,
+    estimate_earth_field,
+    full_ekf_predict,
+    full_ekf_update_accel,
+    full_ekf_update_accel_aided,
+    full_ekf_update_mag,
+    full_ekf_workspace,
+    full_initial_state,
+    mag_level_alignment,
+    paper_ekf_predict,
+    paper_ekf_update,
+    paper_initial_state,
+    paper_measurement_into,
+    pressure_altitude,
+)
+from analysis.model.simulated_airframe import SensorReadings
+
+ESTIMATOR_KINDS = ("paper", "full")
+
+
+@dataclass(frozen=True)
+class LiveEstimatorConfig:
+    kind: str = "full"  # "paper": the seed's EKF (27)-(32); "full": the full-model EKF
+    paper: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    full: FullEkfConfig = field(default_factory=FullEkfConfig)
+    altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
+    init_samples: int = 50
+
+    def __post_init__(self) -> None:
+        if self.kind not in ESTIMATOR_KINDS:
+            raise ValueError(f"estimator: one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
+
+
+class LiveEstimator:
+    """Attitude EKF and altitude KF, stepped by :class:`SensorReadings`."""
+
+    def __init__(self, config: LiveEstimatorConfig | None = None) -> None:
+        self.config = config or LiveEstimatorConfig()
+        self._cache_weights()
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again (after a vehicle reboot, say): the next samples initialise."""
+        self._init: list[SensorReadings] = []
+        self.ready = False
+        self._last_t: float | None = None
+        self._last_gyro = np.zeros(3)
+        self.attitude = np.zeros(3)  # [phi theta psi], psi wrapped
+        self.gyro_bias = np.zeros(3)
+        self.altitude = np.zeros(2)  # [z_dot z], NED down, relative to the start
+        self._work = full_ekf_workspace()
+        self._y = np.empty(8)
+
+    def set_config(self, config: LiveEstimatorConfig) -> None:
+        """New weights take effect at the next step; a new kind restarts the filters."""
+        restart = config.kind != self.config.kind
+        self.config = config
+        self._cache_weights()
+        if restart:
+            self.reset()
+
+    def _cache_weights(self) -> None:
+        """The weights as float arrays, made once (the kernels want arrays, every step)."""
+        cfg = self.config
+
+        def arr(values) -> np.ndarray:
+            return np.asarray(values, dtype=float)
+
+        self._q_full, self._q_paper = arr(cfg.full.q), arr(cfg.paper.q)
+        self._r_acc, self._r_mag = arr(cfg.full.r_acc), arr(cfg.full.r_mag)
+        self._r_paper, self._q_alt = arr(cfg.paper.r), arr(cfg.altitude.q)
+        self._r_acc_aided = arr(cfg.full.r_acc_aided)
+
+    # --- stepping ----------------------------------------------------------------------
+    def update(self, r: SensorReadings, linear_accel_ned: np.ndarray | None = None) -> None:
+        """Step on one IMU sample. ``linear_accel_ned`` (m/s^2), when known (from GPS or
+        motion-capture velocity), is taken out of the accelerometer by the full EKF, as
+        PX4's estimator does: a multirotor's accelerometer sees thrust, not gravity, while
+        it accelerates."""
+        if not self.ready:
+            self._init.append(r)
+            if len(self._init) >= max(1, self.config.init_samples):
+                self._initialise()
+            else:
+                self.attitude[:2] = _accel_tilt(r.accel_m_s2)
+            return
+        dt = r.time_s - self._last_t
+        if dt > 0:
+            self._predict(dt)
+        self._correct(r, linear_accel_ned)
+        self._last_t = r.time_s
+        self._last_gyro = np.asarray(r.gyro_rad_s, dtype=float).copy()
+
+    def _initialise(self) -> None:
+        cfg = self.config
+        accel = np.array([s.accel_m_s2 for s in self._init])
+        mags = np.array([s.mag_gauss for s in self._init if s.has_mag] or
+                        [self._init[-1].mag_gauss])
+        baros = np.array([s.pressure_pa for s in self._init if s.has_baro] or
+                         [self._init[-1].pressure_pa])
+        if cfg.kind == "full":
+            f = cfg.full
+            self._n_I = (estimate_earth_field(accel, mags, f.declination_rad) if f.n_I is None
+                         else np.asarray(f.n_I, dtype=float) / np.linalg.norm(f.n_I))
+            self._x = (full_initial_state(accel, mags, self._n_I) if f.x0 is None
+                       else np.asarray(f.x0, dtype=float).copy())
+            self._P = np.diag(np.asarray(f.p0, dtype=float))
+        else:
+            p = cfg.paper
+            self._alignment = (mag_level_alignment(mags.mean(axis=0))
+                               if p.mag_calibration_samples > 0 else np.eye(3))
+            self._x = (paper_initial_state(accel.mean(axis=0), mags.mean(axis=0),
+                                           p.declination_rad) if p.x0 is None
+                       else np.asarray(p.x0, dtype=float).copy())
+            self._P = np.diag(np.asarray(p.p0, dtype=float))
+        a = cfg.altitude
+        self._h_ref = (float(np.mean(pressure_altitude(baros, a.p_sea))) if a.h_ref is None
+                       else float(a.h_ref))
+        self._r_alt = baro_r_to_m2(a.r_pa2, self._h_ref, a.p_sea)
+        self._kf_x = np.array([0.0, 0.0 if a.z0 is None else float(a.z0)])
+        self._kf_P = np.diag(np.asarray(a.p0, dtype=float))
+        self._last_baro_t = self._init[-1].time_s
+        self._last_t = self._init[-1].time_s
+        self._last_gyro = np.asarray(self._init[-1].gyro_rad_s, dtype=float).copy()
+        self._init = []
+        self.ready = True
+        self._publish()
+
+    def _predict(self, dt: float) -> None:
+        if self.config.kind == "full":
+            full_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_full, self._work)
+        else:
+            paper_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_paper)
+
+    def _correct(self, r: SensorReadings, linear_accel_ned: np.ndarray | None) -> None:
+        cfg = self.config
+        accel = np.asarray(r.accel_m_s2, dtype=float)
+        mag = np.asarray(r.mag_gauss, dtype=float)
+        if cfg.kind == "full":
+            f = cfg.full
+            if linear_accel_ned is None:
+                full_ekf_update_accel(self._x, self._P, accel, f.g, self._r_acc,
+                                      f.inflate_scale, f.gate, self._work)
+            else:
+                full_ekf_update_accel_aided(self._x, self._P, accel,
+                                            np.asarray(linear_accel_ned, dtype=float), f.g,
+                                            self._r_acc_aided, f.aided_inflate_scale,
+                                            f.aided_gate, self._work)
+            if r.has_mag:
+                full_ekf_update_mag(self._x, self._P, mag, self._n_I, self._r_mag, self._work)
+        else:
+            p = cfg.paper
+            paper_measurement_into(self._y, accel, np.asarray(r.gyro_rad_s, dtype=float), mag,
+                                   self._alignment, p.declination_rad, p.g)
+            paper_ekf_update(self._x, self._P, self._y, self._r_paper, p.g)
+        if r.has_baro:
+            a = cfg.altitude
+            dt = r.time_s - self._last_baro_t
+            if dt > 0:
+                alt_kf_predict(self._kf_x, self._kf_P, dt, self._q_alt)
+            z = -(float(pressure_altitude(r.pressure_pa, a.p_sea)) - self._h_ref)
+            alt_kf_update(self._kf_x, self._kf_P, z, self._r_alt)
+            self._last_baro_t = r.time_s
+        self._publish()
+
+    def _publish(self) -> None:
+        self.attitude = self._x[:3].copy()
+        self.attitude[2] = (self.attitude[2] + math.pi) % (2 * math.pi) - math.pi
+        if self.config.kind == "full":
+            self.gyro_bias = self._x[3:6].copy()
+        self.altitude = self._kf_x.copy()
+
+    @property
+    def attitude_covariance(self) -> np.ndarray:
+        return self._P[:3, :3].copy() if self.ready else np.full((3, 3), np.nan)
+
+
+def _accel_tilt(f: np.ndarray) -> np.ndarray:
+    return np.array([math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2]))])

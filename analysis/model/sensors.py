@@ -1,0 +1,124 @@
+"""Sensor models (17)-(20) with seeded Gaussian noise.
+
+Conventions (PX4's, so the simulated vehicle's telemetry reads like a Pixhawk's):
+- Accelerometer: specific force at the IMU in body FRD, m/s^2; level at rest it reads
+  (0, 0, -g). The seed's (17) writes the gravity part as +S^T g, which is the negated
+  specific force of a vehicle at rest; the seed EKF negates it back (analysis.estimators).
+  In flight the accelerometer also sees what the rotors do (F/m), including the horizontal
+  force of tilted rotors: that is the corruption the seed uses the magnetometer against (3.2.1).
+      f = F/m + Omega' x r + Omega x (Omega x r) + mu_a                 (17)
+- Gyroscope: Omega + mu_g (18), rad/s.
+- Magnetometer: S^T N_I + mu_m (19), gauss, with N_I inclined as at a real site.
+- Barometer: p = p0 (1 - h/44330)^5.255 + mu_b (20), Pa, h = site altitude - z.
+
+The noise levels are our assumptions (MEMS datasheet orders of magnitude plus some vibration);
+the seed does not give them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from analysis.model.frames import body_to_ned
+from analysis.model.state import P_MASS, PHI, PSI, THETA, Z_POS
+
+
+def earth_field_ned(total_gauss: float, inclination_deg: float,
+                    declination_deg: float) -> tuple[float, float, float]:
+    """Earth magnetic field in NED from its total intensity, inclination (dip) and declination."""
+    inc, dec = math.radians(inclination_deg), math.radians(declination_deg)
+    horizontal = total_gauss * math.cos(inc)
+    return (horizontal * math.cos(dec), horizontal * math.sin(dec), total_gauss * math.sin(inc))
+
+
+#: Lisbon (where ALIV was built), IGRF-13 for 2018, rounded: 0.435 G, dip 51.5 deg, decl. -2 deg.
+LISBON_FIELD_NED_GAUSS = earth_field_ned(0.435, 51.5, -2.0)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Rates, noise and site of the simulated sensors."""
+
+    imu_rate_hz: float = 250.0
+    mag_rate_hz: float = 100.0
+    baro_rate_hz: float = 50.0
+    accel_noise_m_s2: float = 0.1
+    gyro_noise_rad_s: float = 0.005
+    mag_noise_gauss: float = 0.002
+    baro_noise_pa: float = 2.0
+    #: Earth field N_I in NED, gauss (inclined by default, as at any real site).
+    earth_field_ned_gauss: tuple[float, float, float] = LISBON_FIELD_NED_GAUSS
+    #: IMU position relative to the centre of gravity, body FRD, m (r of (17)).
+    imu_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sea_level_pressure_pa: float = 101325.0
+    #: Altitude of the NED origin above sea level, m.
+    site_altitude_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("imu_rate_hz", "mag_rate_hz", "baro_rate_hz", "sea_level_pressure_pa"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)!r}")
+        for name in ("accel_noise_m_s2", "gyro_noise_rad_s", "mag_noise_gauss", "baro_noise_pa"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: must not be negative, got {getattr(self, name)!r}")
+
+    @property
+    def field_ned(self) -> np.ndarray:
+        return np.array(self.earth_field_ned_gauss, dtype=float)
+
+    @property
+    def lever_arm(self) -> np.ndarray:
+        return np.array(self.imu_lever_arm_m, dtype=float)
+
+
+@njit(cache=True)
+def accelerometer(state: np.ndarray, omega_dot: np.ndarray, rotor_force: np.ndarray,
+                  params: np.ndarray, lever_arm: np.ndarray) -> np.ndarray:
+    """Noise-free specific force at the IMU (17), body FRD, m/s^2."""
+    omega = state[0:3]
+    return (rotor_force / params[P_MASS] + np.cross(omega_dot, lever_arm)
+            + np.cross(omega, np.cross(omega, lever_arm)))
+
+
+@njit(cache=True)
+def magnetometer(state: np.ndarray, field_ned: np.ndarray) -> np.ndarray:
+    """Noise-free body-frame field S^T N_I (19)."""
+    s = body_to_ned(state[PHI], state[THETA], state[PSI])
+    return s.T @ field_ned
+
+
+@njit(cache=True)
+def pressure_at_altitude(altitude_m: float, sea_level_pa: float) -> float:
+    """International standard atmosphere, as (20): p0 (1 - h/44330)^5.255."""
+    return sea_level_pa * (1.0 - altitude_m / 44330.0) ** 5.255
+
+
+@njit(cache=True)
+def barometer(state: np.ndarray, sea_level_pa: float, site_altitude_m: float) -> float:
+    """Noise-free static pressure (20) at the vehicle, Pa."""
+    return pressure_at_altitude(site_altitude_m - state[Z_POS], sea_level_pa)
+
+
+@dataclass
+class SensorNoise:
+    """Pre-drawn standard-normal noise for a whole run, from one seed (deterministic)."""
+
+    accel: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray
+    baro: np.ndarray
+
+    @classmethod
+    def draw(cls, seed: int, imu_samples: int, mag_samples: int,
+             baro_samples: int) -> SensorNoise:
+        rng = np.random.default_rng(seed)
+        return cls(
+            accel=rng.standard_normal((imu_samples, 3)),
+            gyro=rng.standard_normal((imu_samples, 3)),
+            mag=rng.standard_normal((mag_samples, 3)),
+            baro=rng.standard_normal(baro_samples),
+        )

@@ -1,0 +1,231 @@
+"""The offline closed loop: plant, sensors, estimators and controller wired in one fast loop.
+
+This is one wiring of the blocks of :mod:`analysis.model.plant`, :mod:`analysis.model.sensors`,
+:mod:`analysis.estimators` and :mod:`analysis.control.feedback`, whose numba kernels it calls as
+they
+are; the live simulated vehicle and the HIL bridge wire the same kernels differently. The
+whole loop is compiled, so a scenario runs hundreds of times faster than real time.
+
+Timing: the plant advances in fixed RK4 steps at ``plant_rate_hz``; the controller runs at
+``control_rate_hz`` with the PWM held in between; each sensor samples at its own rate, and
+every rate must divide the plant rate. The attitude EKF runs at the IMU rate (using the
+latest magnetometer sample) and the altitude KF at the barometer rate, as on the vehicle.
+
+Feedback: the body rates always come from the gyroscope (noisy, as on any autopilot). With
+``feedback="truth"`` the other states are the plant's; with ``feedback="estimators"`` the
+angles come from the seed's attitude EKF, w and z from the altitude KF, and u, v, x, y stay
+known, as the seed assumes in 3.1 ("can't be obtained and will be assumed as known").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from analysis.control.feedback import lqr_control
+from analysis.control.lqr import ControllerGains
+from analysis.estimators.altitude_kf import (
+    AltitudeKfConfig,
+    alt_kf_predict,
+    alt_kf_update,
+    baro_r_to_m2,
+    pressure_altitude,
+)
+from analysis.estimators.seed_ekf import (
+    PaperEkfConfig,
+    mag_level_alignment,
+    paper_ekf_predict,
+    paper_ekf_update,
+    paper_measurement_into,
+)
+from analysis.model.actuators import saturate_pwm
+from analysis.model.airframe import Airframe
+from analysis.model.plant import hover_state, plant_derivative, plant_step
+from analysis.model.sensors import (
+    SensorConfig,
+    SensorNoise,
+    accelerometer,
+    barometer,
+    magnetometer,
+    pressure_at_altitude,
+)
+from analysis.model.state import N_RIGID, N_STATE, PHI, W_VEL, Z_POS
+
+FEEDBACK_MODES = {"truth": 0, "estimators": 1}
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Rates and estimator settings of an offline closed-loop run."""
+
+    plant_rate_hz: float = 500.0
+    control_rate_hz: float = 250.0
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    attitude_ekf: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    altitude_kf: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
+
+    def divider(self, rate_hz: float, name: str) -> int:
+        ratio = self.plant_rate_hz / rate_hz
+        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"{name}: {rate_hz} Hz must divide the plant rate "
+                             f"{self.plant_rate_hz} Hz")
+        return round(ratio)
+
+
+@dataclass
+class ClosedLoopLog:
+    """Everything a run produced, sampled at the control rate."""
+
+    time_s: np.ndarray  # (N,)
+    truth: np.ndarray  # (N, 20) plant state
+    estimate: np.ndarray  # (N, 12) what the controller was fed
+    reference: np.ndarray  # (N, 12)
+    pwm_us: np.ndarray  # (N, 8) commands, seed input order, after saturation
+
+
+@njit(cache=True)
+def _closed_loop_kernel(
+    state: np.ndarray, params: np.ndarray, plant_dt: float, n_steps: int,
+    div_control: int, div_imu: int, div_mag: int, div_baro: int,
+    reference: np.ndarray, k_att: np.ndarray, k_alt: np.ndarray, k_pos: np.ndarray,
+    trim: np.ndarray, feedback: int, position_loop: bool,
+    field_ned: np.ndarray, lever_arm: np.ndarray, sea_level_pa: float, site_altitude_m: float,
+    sigma: np.ndarray, noise_accel: np.ndarray, noise_gyro: np.ndarray, noise_mag: np.ndarray,
+    noise_baro: np.ndarray,
+    ekf_x: np.ndarray, ekf_p: np.ndarray, ekf_q: np.ndarray, ekf_r: np.ndarray,
+    mag_alignment: np.ndarray,
+    kf_x: np.ndarray, kf_p: np.ndarray, kf_q: np.ndarray, kf_r_m2: float, baro_h_ref: float,
+    log_truth: np.ndarray, log_estimate: np.ndarray, log_pwm: np.ndarray,
+) -> None:
+    g = 9.81
+    lo = params[26:34]
+    hi = params[34:42]
+    pwm = saturate_pwm(trim, params)
+    deriv = np.empty(N_STATE)
+    wrench = np.empty(6)
+    accel = np.zeros(3)
+    gyro = np.zeros(3)
+    mag = magnetometer(state, field_ned)
+    y = np.empty(8)
+    declination = np.arctan2(field_ned[1], field_ned[0])
+    i_imu = 0
+    i_mag = 0
+    i_baro = 0
+    imu_dt = plant_dt * div_imu
+    for k in range(n_steps):
+        # --- sensors --------------------------------------------------------------------
+        if k % div_imu == 0:
+            plant_derivative(state, pwm, params, deriv, wrench)
+            accel = accelerometer(state, deriv[0:3], wrench[0:3], params, lever_arm)
+            for a in range(3):
+                accel[a] += sigma[0] * noise_accel[i_imu, a]
+                gyro[a] = state[a] + sigma[1] * noise_gyro[i_imu, a]
+            i_imu += 1
+        if k % div_mag == 0:
+            mag = magnetometer(state, field_ned)
+            for a in range(3):
+                mag[a] += sigma[2] * noise_mag[i_mag, a]
+            i_mag += 1
+        # --- estimators -----------------------------------------------------------------
+        if feedback == 1:
+            if k % div_imu == 0:
+                if k > 0:
+                    paper_ekf_predict(ekf_x, ekf_p, gyro, imu_dt, ekf_q)
+                paper_measurement_into(y, accel, gyro, mag, mag_alignment, declination, g)
+                paper_ekf_update(ekf_x, ekf_p, y, ekf_r, g)
+            if k % div_baro == 0:
+                pressure = barometer(state, sea_level_pa, site_altitude_m)
+                pressure += sigma[3] * noise_baro[i_baro]
+                z_meas = -(pressure_altitude(pressure, sea_level_pa) - baro_h_ref)
+                if k > 0:
+                    alt_kf_predict(kf_x, kf_p, plant_dt * div_baro, kf_q)
+                alt_kf_update(kf_x, kf_p, z_meas, kf_r_m2)
+                i_baro += 1
+        # --- controller -----------------------------------------------------------------
+        if k % div_control == 0:
+            j = k // div_control
+            x_fb = state[:N_RIGID].copy()
+            x_fb[0:3] = gyro
+            if feedback == 1:
+                x_fb[PHI:PHI + 3] = ekf_x
+                x_fb[W_VEL] = kf_x[0]
+                x_fb[Z_POS] = kf_x[1]
+            pwm = lqr_control(x_fb, reference[j], k_att, k_alt, k_pos, trim, lo, hi,
+                              position_loop)
+            log_truth[j] = state
+            log_estimate[j] = x_fb
+            log_pwm[j] = pwm
+        plant_step(state, pwm, params, plant_dt, 1)
+
+
+def run_closed_loop(
+    airframe: Airframe,
+    gains: ControllerGains,
+    reference: Callable[[np.ndarray], np.ndarray],
+    duration_s: float,
+    start_altitude_m: float = 10.0,
+    feedback: str = "truth",
+    seed: int = 0,
+    config: SimulationConfig | None = None,
+    position_loop: bool = True,
+) -> ClosedLoopLog:
+    """Fly ``duration_s`` seconds from hover at ``start_altitude_m`` following ``reference``.
+
+    ``reference(t)`` gives the 12-state reference (N x 12) at the control instants ``t``.
+    ``position_loop=False`` leaves x and y uncontrolled (to show what the position loop does).
+    """
+    config = config or SimulationConfig()
+    if feedback not in FEEDBACK_MODES:
+        raise ValueError(f"feedback: one of {', '.join(FEEDBACK_MODES)}, got {feedback!r}")
+    sensors = config.sensors
+    div_control = config.divider(config.control_rate_hz, "control_rate_hz")
+    div_imu = config.divider(sensors.imu_rate_hz, "imu_rate_hz")
+    div_mag = config.divider(sensors.mag_rate_hz, "mag_rate_hz")
+    div_baro = config.divider(sensors.baro_rate_hz, "baro_rate_hz")
+    plant_dt = 1.0 / config.plant_rate_hz
+    n_steps = round(duration_s * config.plant_rate_hz)
+    n_log = (n_steps + div_control - 1) // div_control
+    time_s = np.arange(n_log) * div_control * plant_dt
+    ref = np.ascontiguousarray(reference(time_s), dtype=float)
+
+    noise = SensorNoise.draw(seed, n_steps // div_imu + 1, n_steps // div_mag + 1,
+                             n_steps // div_baro + 1)
+    sigma = np.array([sensors.accel_noise_m_s2, sensors.gyro_noise_rad_s,
+                      sensors.mag_noise_gauss, sensors.baro_noise_pa])
+    state = hover_state(airframe, start_altitude_m)
+
+    ekf = config.attitude_ekf
+    ekf_x = np.zeros(3) if ekf.x0 is None else np.array(ekf.x0, dtype=float)
+    ekf_p = np.diag(np.array(ekf.p0, dtype=float))
+    # the seed's magnetometer calibration (2.5.3), done level at the start (noise-free here)
+    mag_alignment = (mag_level_alignment(magnetometer(state, sensors.field_ned))
+                     if ekf.mag_calibration_samples > 0 else np.eye(3))
+    kf = config.altitude_kf
+    h_ref = sensors.site_altitude_m if kf.h_ref is None else kf.h_ref
+    p_start = pressure_at_altitude(sensors.site_altitude_m + start_altitude_m,
+                                   sensors.sea_level_pressure_pa)
+    z_start = -(pressure_altitude(p_start, sensors.sea_level_pressure_pa) - h_ref)
+    kf_x = np.array([0.0, z_start if kf.z0 is None else kf.z0])  # x0 = [0, z0] (35)
+    kf_p = np.diag(np.array(kf.p0, dtype=float))
+    r_m2 = baro_r_to_m2(kf.r_pa2, h_ref, sensors.sea_level_pressure_pa)
+
+    log_truth = np.empty((n_log, N_STATE))
+    log_estimate = np.empty((n_log, N_RIGID))
+    log_pwm = np.empty((n_log, 8))
+    _closed_loop_kernel(
+        state, airframe.as_array(), plant_dt, n_steps, div_control, div_imu, div_mag,
+        div_baro, ref, np.ascontiguousarray(gains.attitude.K),
+        np.ascontiguousarray(gains.altitude.K), np.ascontiguousarray(gains.position.K),
+        np.asarray(gains.trim_pwm_us, dtype=float), FEEDBACK_MODES[feedback],
+        position_loop,
+        sensors.field_ned, sensors.lever_arm, sensors.sea_level_pressure_pa,
+        sensors.site_altitude_m, sigma, noise.accel, noise.gyro, noise.mag, noise.baro,
+        ekf_x, ekf_p, np.array(ekf.q, dtype=float), np.array(ekf.r, dtype=float),
+        mag_alignment,
+        kf_x, kf_p, np.array(kf.q, dtype=float), r_m2, h_ref,
+        log_truth, log_estimate, log_pwm,
+    )
+    return ClosedLoopLog(time_s, log_truth, log_estimate, ref, log_pwm)

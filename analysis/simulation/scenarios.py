@@ -1,0 +1,213 @@
+"""The seed's simulation scenarios (figs 4-7 and 10), closed loop on the nonlinear plant.
+
+Each scenario is a reference schedule, a feedback wiring and a weight set; running it gives
+the trajectories and the step figures of each signal. All scenarios start in hover 10 m above
+the origin, with actuator dynamics and sensor noise, deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from analysis.control.linear_model import linearize_hover, seed_model
+from analysis.control.lqr import WEIGHT_SETS, ControllerGains, design_controller
+from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
+from analysis.simulation.closed_loop import ClosedLoopLog, SimulationConfig, run_closed_loop
+from analysis.simulation.step_metrics import SETTLING_BAND, StepMetrics, step_metrics
+
+DEG = math.pi / 180.0
+
+#: Reported signals: name -> (state index, scale from SI to the reported unit).
+SIGNALS: dict[str, tuple[int, float]] = {
+    "roll_deg": (PHI, 1 / DEG),
+    "pitch_deg": (THETA, 1 / DEG),
+    "yaw_deg": (PSI, 1 / DEG),
+    "x_m": (X_POS, 1.0),
+    "y_m": (Y_POS, 1.0),
+    "z_m": (Z_POS, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class Step:
+    """A step of ``size`` (reported units) on ``signal`` at ``time_s``."""
+
+    signal: str
+    time_s: float
+    size: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    figure: str  # which of the seed's figures it reproduces
+    duration_s: float
+    steps: tuple[Step, ...]
+    feedback: str = "truth"
+    weights: str = "design"
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """The 12-state reference at times ``t`` (N x 12, SI units)."""
+        ref = np.zeros((t.size, 12))
+        ref[:, Z_POS] = -START_ALTITUDE_M
+        for step in self.steps:
+            index, scale = SIGNALS[step.signal]
+            ref[:, index] += np.where(t >= step.time_s, step.size / scale, 0.0)
+        return ref
+
+
+START_ALTITUDE_M = 10.0
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("att-step-roll", "5 degree roll step, position and altitude held", "fig 4",
+                 6.0, (Step("roll_deg", 1.0, 5.0),)),
+        Scenario("att-step-pitch", "5 degree pitch step, position and altitude held", "fig 4",
+                 6.0, (Step("pitch_deg", 1.0, 5.0),)),
+        Scenario("att-step-yaw", "5 degree yaw step, position and altitude held", "fig 4",
+                 6.0, (Step("yaw_deg", 1.0, 5.0),)),
+        Scenario("alt-step", "1 m climb (NED z steps by -1 m)", "fig 5",
+                 8.0, (Step("z_m", 1.0, -1.0),)),
+        Scenario("x-step", "1 m step in x with the core held level", "fig 6",
+                 10.0, (Step("x_m", 1.0, 1.0),)),
+        Scenario("pitch-hold", "5 degree pitch step while holding x", "fig 7",
+                 10.0, (Step("pitch_deg", 1.0, 5.0),)),
+        Scenario("estimators-in-loop",
+                 "roll, pitch and yaw steps with the controllers fed by the seed's EKF and KF, "
+                 "weights (36)", "fig 10", 30.0,
+                 (Step("roll_deg", 2.0, 5.0), Step("pitch_deg", 10.0, 5.0),
+                  Step("yaw_deg", 18.0, 5.0)),
+                 feedback="estimators", weights="simulation"),
+    )
+}
+
+
+@dataclass
+class ScenarioResult:
+    scenario: Scenario
+    seed: int
+    log: ClosedLoopLog
+    metrics: dict[str, StepMetrics]
+    airframe: Airframe
+    gains: ControllerGains
+    config: SimulationConfig
+    extra: dict[str, float | bool] = field(default_factory=dict)
+
+    def signal(self, name: str, source: str = "truth") -> np.ndarray:
+        index, scale = SIGNALS[name]
+        data = {"truth": self.log.truth, "estimate": self.log.estimate,
+                "reference": self.log.reference}[source]
+        return data[:, index] * scale
+
+    def as_dict(self) -> dict:
+        out: dict = {
+            "name": self.scenario.name,
+            "duration_s": self.scenario.duration_s,
+            "seed": self.seed,
+            "feedback": self.scenario.feedback,
+            "weights": self.scenario.weights,
+            "settling_band_pct": SETTLING_BAND * 100,
+            "signals": {name: m.as_dict() for name, m in self.metrics.items()},
+        }
+        out.update(self.extra)
+        return out
+
+
+def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
+                 gains_from: str = "seed", config: SimulationConfig | None = None,
+                 ) -> ScenarioResult:
+    """Run a named scenario; ``gains_from`` is "seed" ((22)-(23)) or "model" (our linearisation)."""
+    scenario = SCENARIOS[name]
+    model = seed_model(airframe) if gains_from == "seed" else linearize_hover(airframe)
+    gains = design_controller(model, WEIGHT_SETS[scenario.weights])
+    config = config or SimulationConfig()
+    log = run_closed_loop(
+        airframe=airframe,
+        gains=gains,
+        reference=scenario.reference,
+        duration_s=scenario.duration_s,
+        start_altitude_m=START_ALTITUDE_M,
+        feedback=scenario.feedback,
+        seed=seed,
+        config=config,
+    )
+    steps = {s.signal: s for s in scenario.steps}
+    metrics: dict[str, StepMetrics] = {}
+    for signal, (index, scale) in SIGNALS.items():
+        y = log.truth[:, index] * scale
+        step = steps.get(signal)
+        if step is None:
+            metrics[signal] = step_metrics(log.time_s, y)
+            continue
+        r = log.reference[:, index] * scale
+        metrics[signal] = step_metrics(log.time_s, y, step.time_s,
+                                       r_before=float(r[log.time_s < step.time_s][-1]),
+                                       r_after=float(r[-1]))
+    result = ScenarioResult(scenario, seed, log, metrics, airframe, gains, config)
+    result.extra.update(_scenario_extras(result))
+    return result
+
+
+def _scenario_extras(result: ScenarioResult) -> dict[str, float | bool]:
+    """Figures particular to a scenario (what its seed figure is meant to show)."""
+    log = result.log
+    extra: dict[str, float | bool] = {
+        "stable": bool(np.all(np.isfinite(log.truth))
+                       and np.max(np.abs(log.truth[:, [PHI, THETA]])) < 60 * DEG),
+    }
+    if result.scenario.name == "x-step":
+        extra["max_abs_pitch_deg"] = float(np.max(np.abs(log.truth[:, THETA])) / DEG)
+        extra["max_abs_roll_deg"] = float(np.max(np.abs(log.truth[:, PHI])) / DEG)
+    if result.scenario.name == "pitch-hold":
+        extra.update(_pitch_hold_drift(result))
+    if result.scenario.feedback != "truth":
+        err = (log.estimate[:, [PHI, THETA, PSI]] - log.truth[:, [PHI, THETA, PSI]])
+        err = (err + np.pi) % (2 * np.pi) - np.pi
+        rmse = np.sqrt(np.mean(err**2, axis=0)) / DEG
+        extra["estimate_rmse_roll_deg"] = float(rmse[0])
+        extra["estimate_rmse_pitch_deg"] = float(rmse[1])
+        extra["estimate_rmse_yaw_deg"] = float(rmse[2])
+        extra["estimate_rmse_z_m"] = float(np.sqrt(np.mean(
+            (log.estimate[:, Z_POS] - log.truth[:, Z_POS]) ** 2)))
+    return extra
+
+
+def _pitch_hold_drift(result: ScenarioResult) -> dict[str, float]:
+    """Fig 7: how far x drifts while the core pitches, and that the drift stops.
+
+    Without integral action the position loop needs a small steady error to hold the servo
+    tilt that cancels the tilted thrust, so x settles at an offset (the seed's ~20 cm)
+    rather than returning to zero; "stops" means its rate falls to zero. The same manoeuvre
+    without the position loop shows the drift the loop prevents.
+    """
+    log = result.log
+    t, x = log.time_s, log.truth[:, X_POS]
+    pitch = result.metrics["pitch_deg"]
+    step_time = result.scenario.steps[0].time_s
+    settled_at = step_time + (pitch.settling_time_s if pitch.settling_time_s is not None
+                              else result.scenario.duration_s)
+    last_second = t >= t[-1] - 1.0
+    rate_end = abs(np.polyfit(t[last_second], x[last_second], 1)[0])
+    peak = float(np.max(np.abs(x)))
+    # when the drift reached 95% of its peak
+    stopped_at = float(t[np.argmax(np.abs(x) >= 0.95 * peak)])
+    open_loop = run_closed_loop(
+        airframe=result.airframe, gains=result.gains, reference=result.scenario.reference,
+        duration_s=result.scenario.duration_s, start_altitude_m=START_ALTITUDE_M,
+        feedback=result.scenario.feedback, seed=result.seed, config=result.config,
+        position_loop=False,
+    )
+    return {
+        "x_drift_peak_m": peak,
+        "x_drift_final_m": float(abs(x[-1])),
+        "x_drift_rate_end_m_s": float(rate_end),
+        "pitch_settled_at_s": float(settled_at),
+        "x_drift_95pct_at_s": stopped_at,
+        "x_drift_without_position_loop_m": float(abs(open_loop.truth[-1, X_POS])),
+    }

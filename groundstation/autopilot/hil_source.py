@@ -1,0 +1,80 @@
+"""The board half of HIL behind ``aliv sim --hil CONNECTION``: a :class:`VehicleSource` whose
+sensor readings arrive as HIL_SENSOR on their own link, and whose PWM goes back as
+HIL_ACTUATOR_CONTROLS (:class:`~groundstation.autopilot.hil_board.HilBoard`).
+
+It is paced by the simulator: one step per new HIL_SENSOR sample, so in lockstep the pair
+runs as fast as both can and the same seed gives the same flight.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from analysis.control.flight_controller import FlightController
+from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.simulated_airframe import IMU_UPDATED, SensorReadings
+from groundstation.autopilot.hil_board import HilBoard
+from groundstation.link.hil_messages import Home
+from groundstation.link.protocol import open_connection
+
+BOARD_SYSID = 1
+BOARD_COMPID = 1
+
+
+def resting_readings() -> SensorReadings:
+    """A reading at rest, level, for the time before the simulator's first sample."""
+    return SensorReadings(0.0, np.array([0.0, 0.0, -9.81]), np.zeros(3),
+                          np.array([0.27, 0.0, 0.34]), 101325.0, 15.0, IMU_UPDATED)
+
+
+class HilSource:
+    """The flight controller fed by the HIL link (the endpoint's :class:`VehicleSource`)."""
+
+    def __init__(self, connection: str, controller: FlightController,
+                 airframe: Airframe = ALIV3, home: Home | None = None,
+                 wait_s: float = 0.005, signing_key: bytes | None = None) -> None:
+        self.link = open_connection(connection, BOARD_SYSID, BOARD_COMPID, signing_key)
+        self.board = HilBoard(controller, airframe, home)
+        self._airframe = airframe
+        self.wait_s = wait_s
+        self.period_s = 1.0 / 250.0
+
+    @property
+    def controller(self) -> FlightController:
+        return self.board.controller
+
+    @property
+    def airframe(self) -> Airframe:
+        return self._airframe
+
+    @property
+    def time_s(self) -> float:
+        return self.readings.time_s
+
+    @property
+    def readings(self) -> SensorReadings:
+        return self.board.readings or resting_readings()
+
+    @property
+    def truth(self) -> np.ndarray | None:
+        return None  # the simulator knows it (HIL_STATE_QUATERNION); the board does not
+
+    @property
+    def externally_paced(self) -> bool:
+        return True
+
+    def step(self) -> bool:
+        """Handle what the simulator sent; True once a new sensor sample was acted on."""
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            remaining = deadline - time.monotonic()
+            msg = self.link.recv_match(blocking=remaining > 0, timeout=max(remaining, 0.0))
+            if msg is None:
+                return False
+            if self.board.handle(msg, self.link.mav.send):
+                return True
+
+    def close(self) -> None:
+        self.link.close()

@@ -1,0 +1,137 @@
+"""``aliv tune LOG``: tune the attitude EKF's diagonal Q and R on a log (:mod:`replay.tune`).
+
+Tunes on the first part of the flight, judges on the held-back rest (``--holdout``, default
+the last 40 %), prints a before/after table; ``-o TUNED.toml`` writes the configuration that
+``aliv estimate --config`` reads and, beside it, ``TUNED.params`` (one ``NAME VALUE`` per line)
+for ``aliv params push``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from groundstation.cli.commands.common import load_flight, print_json
+from groundstation.cli.commands.estimate import ESTIMATORS, load_configs_arg
+
+if TYPE_CHECKING:
+    from replay.tune import TuneResult
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
+    p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="full",
+                   help="full (q_angle, q_bias, r_acc, r_mag) or paper (3 Q, 5 informative R) "
+                        "(default: full)")
+    p.add_argument("--objective", choices=("reference", "innovation"),
+                   help="reference: RMS of the roll and pitch errors against the truth or "
+                        "the vehicle's estimate; innovation: negative log-likelihood of the "
+                        "innovations (default: reference when the log has one)")
+    p.add_argument("--holdout", type=float, default=0.4, metavar="FRACTION",
+                   help="the last FRACTION of the flight is held back to judge (default 0.4)")
+    p.add_argument("--config", metavar="FILE.toml", help="start from this configuration")
+    p.add_argument("--max-evaluations", type=int, default=150, metavar="N",
+                   help="reruns at most (default 150)")
+    p.add_argument("-o", "--output", metavar="TUNED.toml",
+                   help="write the tuned configuration, and TUNED.params beside it")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(run=run)
+
+
+def _f(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from replay.config import dump_configs, params_text
+    from replay.consistency import rounded
+    from replay.progress import Progress
+    from replay.rerun import preferred_reference, references, sensor_inputs
+    from replay.tune import qr_lists, tune
+
+    if not 0.0 < args.holdout < 1.0:
+        raise ValueError(f"--holdout {args.holdout}: expected a fraction between 0 and 1")
+    if args.max_evaluations < 1:
+        raise ValueError("--max-evaluations: expected at least 1")
+    out = Path(args.output) if args.output else None
+    if out is not None and (out.suffix.lower() != ".toml" or not out.parent.is_dir()):
+        raise ValueError(f"-o {args.output}: expected a .toml file in an existing directory")
+    base = load_configs_arg(args.config)
+    name = Path(args.log).name
+    flight = load_flight(args.log)
+    inputs = sensor_inputs(flight, name)
+    ref = preferred_reference(references(flight, inputs.t0))
+    with Progress(args.max_evaluations, f"aliv tune {name}") as prog:
+        result = tune(inputs, args.estimator, ref, args.objective, args.holdout, base,
+                      args.max_evaluations,
+                      progress=lambda n, best: prog.update(n, f"best {best:.4g}"))
+    Q, R = qr_lists(result.configs, args.estimator)
+    before, after = result.before.as_json(), result.after.as_json()
+    data = {
+        "estimator": args.estimator, "log": name, "objective": result.objective,
+        "objective_definition": (
+            "sqrt((RMSE_roll^2 + RMSE_pitch^2) / 2) in deg against the "
+            f"{ref.kind if ref else '-'} reference" if result.objective == "reference"
+            else "negative log-likelihood of the attitude filter's innovations per sample"),
+        "holdout": result.holdout, "held_back_s": [round(result.t_split, 3),
+                                                   round(float(inputs.t[-1]), 3)],
+        "objective_before": result.objective_before, "objective_after": result.objective_after,
+        "before": before, "after": after, "Q": Q, "R": R,
+        "parameters": {k: {"before": b, "after": a} for k, (b, a) in result.knobs.items()},
+        "evaluations": result.evaluations, "elapsed_s": round(result.elapsed_s, 3),
+        "held_back_objective": {"before": rounded(result.held_back_before, 6),
+                                "after": rounded(result.held_back_after, 6)},
+        "improved": result.improved,
+    }
+    if out is not None:
+        header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
+                  f"tuned on the first {100 * (1 - result.holdout):.0f} % "
+                  f"({result.evaluations} reruns)")
+        keys = {"full": ("q", "r_acc", "r_mag"), "paper": ("q", "r")}
+        out.write_text(dump_configs(result.configs, (args.estimator,), keys, header),
+                       encoding="utf-8")
+        params = out.with_suffix(".params")
+        params.write_text(params_text(result.configs, args.estimator, header),
+                          encoding="utf-8")
+        data["written"] = [str(out), str(params)]
+    if args.json:
+        print_json(data)
+        return 0
+    print(f"{name}: {args.estimator} EKF tuned on the first {100 * (1 - result.holdout):.0f} % "
+          f"({result.evaluations} reruns, {result.elapsed_s:.1f} s), objective "
+          f"{result.objective}: {result.objective_before:.4g} -> {result.objective_after:.4g}")
+    print(f"held-back part {result.t_split:.1f}-{inputs.t[-1]:.1f} s, reference "
+          f"{before['reference'] or 'none'}:")
+    print(f"{'':24}{'default':>10}{'tuned':>10}")
+    rows = [("roll RMSE (deg)", lambda s: (s["attitude_rmse_deg"] or {}).get("roll")),
+            ("pitch RMSE (deg)", lambda s: (s["attitude_rmse_deg"] or {}).get("pitch")),
+            ("yaw RMSE (deg)", lambda s: (s["attitude_rmse_deg"] or {}).get("yaw")),
+            ("roll+pitch RMS (deg)", lambda s: s["roll_pitch_rmse_deg"]),
+            ("NIS inside 95 %", lambda s: s["nis_inside_95"])]
+    for label, get in rows:
+        print(f"{label:24}{_f(get(before)):>10}{_f(get(after)):>10}")
+    for k, (b, a) in result.knobs.items():
+        print(f"{k:24}{b:>10.3g}{a:>10.3g}")
+    print(_verdict(result))
+    if out is not None:
+        print(f"wrote {out} and {out.with_suffix('.params')}")
+    return 0
+
+
+def _verdict(result: TuneResult) -> str:
+    """One line: whether the tuned values did better than the default where they were not
+    tuned (the held-back part), by the tuning objective."""
+    b, a = result.held_back_before, result.held_back_after
+    what = ("roll+pitch RMS" if result.objective == "reference"
+            else "innovation NLL per sample")
+    if result.unchanged:
+        return "the search found nothing better than the default on the tuning part"
+    if result.improved is None:
+        return f"held-back part: no {what} to judge by"
+    if result.improved:
+        return f"held-back part: the tuned values do better ({what} {b:.4g} -> {a:.4g})"
+    return (f"held-back part: the tuned values do not do better ({what} {b:.4g} -> {a:.4g}); "
+            "they fit the tuning part only: keep the default")

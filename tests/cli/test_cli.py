@@ -1,0 +1,130 @@
+"""The ``aliv`` command-line contracts: subcommands, flags, JSON keys, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analysis.control.linear_model import SEED_B
+from analysis.model.airframe import ALIV3
+from groundstation.cli.airframe_file import airframe_toml
+from groundstation.cli.main import main
+
+
+def run_json(capsys, *argv: str) -> dict:
+    assert main(list(argv)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_model_linearize_json(capsys):
+    data = run_json(capsys, "model", "linearize", "--json")
+    assert data["state"] == ["p", "q", "r", "u", "v", "w", "phi", "theta", "psi", "x", "y", "z"]
+    assert data["inputs"] == ["m1", "m2", "m3", "m4", "s_phi2", "s_phi4", "s_theta2",
+                              "s_theta4"]
+    assert len(data["A"]) == 12 and all(len(row) == 12 for row in data["A"])
+    assert len(data["B"]) == 12 and all(len(row) == 8 for row in data["B"])
+    assert data["controllability_rank"] == 12
+    assert data["trim_pwm"][:4] == pytest.approx([ALIV3.hover_pwm_us] * 4)
+    assert data["B"][5][0] == pytest.approx(SEED_B[5, 0], rel=0.05)
+
+
+@pytest.mark.parametrize("weights", ["design", "simulation"])
+@pytest.mark.parametrize("source", ["seed", "model"])
+def test_model_lqr_json(capsys, weights, source):
+    data = run_json(capsys, "model", "lqr", "--weights", weights, "--from", source, "--json")
+    sizes = {"attitude": 6, "altitude": 2, "position": 4}
+    assert set(data) == set(sizes)
+    for loop, n in sizes.items():
+        assert len(data[loop]["states"]) == n
+        assert len(data[loop]["K"]) == 8 and all(len(row) == n for row in data[loop]["K"])
+        assert len(data[loop]["poles"]) == n
+        assert all(re < 0 for re, _ in data[loop]["poles"])
+    assert data["attitude"]["states"] == ["p", "q", "r", "phi", "theta", "psi"]
+
+
+def test_scenario_json_and_plot(capsys, tmp_path):
+    png = tmp_path / "x.png"
+    data = run_json(capsys, "scenario", "x-step", "--seed", "2", "--plot", str(png), "--json")
+    assert data["name"] == "x-step" and data["duration_s"] > 0
+    assert set(data["signals"]) == {"roll_deg", "pitch_deg", "yaw_deg", "x_m", "y_m", "z_m"}
+    for metrics in data["signals"].values():
+        assert set(metrics) == {"step", "rise_time_s", "settling_time_s", "overshoot_pct",
+                                "steady_state_error", "peak_abs"}
+    assert data["signals"]["x_m"]["step"] == 1.0
+    assert data["signals"]["y_m"]["step"] is None
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_scenario_list(capsys):
+    assert main(["scenario", "--list"]) == 0
+    names = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
+    assert names == ["att-step-roll", "att-step-pitch", "att-step-yaw", "alt-step", "x-step",
+                     "pitch-hold", "estimators-in-loop"]
+
+
+def test_airframe_file_round_trip_and_use(capsys, tmp_path):
+    path = tmp_path / "frame.toml"
+    path.write_text(airframe_toml(ALIV3).replace("mass_kg = 1.903", "mass_kg = 2.2"))
+    data = run_json(capsys, "model", "linearize", "--airframe", str(path), "--json")
+    assert data["trim_pwm"][0] > ALIV3.hover_pwm_us
+
+
+@pytest.mark.parametrize(
+    ("content", "named"),
+    [
+        ("mass_kg = -1.0", "mass_kg"),
+        ("ixx_kg_m2 = -0.01", "ixx_kg_m2"),
+        ("motor_pwm_min_us = 2100.0", "motor_pwm_min_us"),
+        ("colour = 'red'", "colour"),
+        (None, "arm_m"),  # a missing key
+        ("mass_kg = ", "not valid TOML"),
+    ],
+)
+def test_bad_airframe_is_one_line_exit_2(tmp_path, content, named):
+    text = airframe_toml(ALIV3)
+    if content is None:
+        text = "\n".join(line for line in text.splitlines() if not line.startswith("arm_m"))
+    else:
+        key = content.split("=")[0].strip()
+        lines = [line for line in text.splitlines() if not line.startswith(key + " ")]
+        text = "\n".join(lines + [content])
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "groundstation.cli.main", "scenario", "x-step",
+                           "--airframe", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert named in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["scenario", "no-such"],
+        ["scenario"],
+        ["model", "lqr", "--weights", "nope"],
+        ["scenario", "x-step", "--seed", "abc"],
+        ["scenario", "x-step", "--airframe", "/no/such/file.toml"],
+        ["scenario", "x-step", "--plot", "/no/such/dir/out.png"],
+        ["frobnicate"],
+    ],
+)
+def test_bad_arguments_are_one_line_exit_2(argv):
+    proc = subprocess.run([sys.executable, "-m", "groundstation.cli.main", *argv],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_console_script_is_installed():
+    aliv = Path(sys.executable).with_name("aliv")
+    assert aliv.exists()
+    proc = subprocess.run([str(aliv), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "scenario" in proc.stdout

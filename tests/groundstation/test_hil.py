@@ -1,0 +1,100 @@
+"""HIL end to end: `aliv sim --hil` (the board half, a real process) and the HIL bridge.
+
+The bridge is the plant for the board; in lockstep the pair runs faster than real time and
+the same seed gives the same trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
+from analysis.simulation.step_metrics import step_metrics
+from groundstation.hil.bridge import HilBridge, HilConfig
+
+ALIV = str(Path(sys.executable).with_name("aliv"))
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
+    hil_port, gcs_port = free_udp_port(), free_udp_port()
+    board = subprocess.Popen(
+        [ALIV, "sim", "--hil", f"udpin:127.0.0.1:{hil_port}",
+         "--connect", f"udpout:127.0.0.1:{gcs_port}", "--scenario", "att-step-roll",
+         "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        bridge = HilBridge(f"udpout:127.0.0.1:{hil_port}",
+                           HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
+                                     board_timeout_s=30.0))
+        report = bridge.run()
+    finally:
+        board.terminate()
+        try:
+            _, err = board.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            board.kill()
+            _, err = board.communicate()
+    assert "Traceback" not in err, err
+    return bridge, report.as_dict()
+
+
+@pytest.fixture(scope="module")
+def flights() -> tuple[tuple[HilBridge, dict], tuple[HilBridge, dict]]:
+    return fly_pair(seed=7, duration_s=60.0), fly_pair(seed=7, duration_s=60.0)
+
+
+def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
+    bridge, report = flights[0]
+    assert report["lockstep"] is True
+    assert report["sim_time_s"] == pytest.approx(60.0)
+    assert report["steps"] == 15000
+    traj = np.array(bridge.trajectory)
+    t, roll = traj[:, 0], np.degrees(traj[:, 1 + PHI])
+    altitude = -traj[:, 1 + Z_POS]
+    airborne = altitude > 2.0
+    took_off_at = t[np.argmax(airborne)]
+    # the board's pilot: take off, then the scenario's 5 degree roll step 1 s into it
+    rolled = t[np.argmax(roll > 2.5)]
+    step_time = rolled - 0.3
+    window = (t > step_time - 0.5) & (t < step_time + 4.5)
+    m = step_metrics(t[window], roll[window], step_time, 0.0, 5.0)
+    assert m.steady_state_error < 0.25  # 5% of the step
+    assert m.settling_time_s is not None and m.settling_time_s < 3.0
+    # and it hovers: level, at the take-off altitude, holding position, until the end
+    hover = t > max(took_off_at, step_time + 10.0)
+    assert hover.sum() > 250 * 30  # at least 30 s of hover after the manoeuvre
+    assert np.all(np.abs(np.degrees(traj[hover, 1 + PHI])) < 2.0)
+    assert np.all(np.abs(np.degrees(traj[hover, 1 + THETA])) < 2.0)
+    assert np.all(np.abs(altitude[hover] - 2.5) < 0.5)
+    drift = np.hypot(traj[hover, 1 + X_POS], traj[hover, 1 + Y_POS])
+    assert drift.max() < 1.0
+    assert report["max_abs_roll_deg"] == pytest.approx(np.abs(roll[t > took_off_at]).max(),
+                                                       abs=0.5)
+    assert math.isfinite(report["position_drift_m"])
+
+
+def test_lockstep_makes_two_runs_with_one_seed_identical(flights):
+    (a, report_a), (b, report_b) = flights
+    assert report_a["trajectory_sha256"] == report_b["trajectory_sha256"]
+    np.testing.assert_array_equal(np.array(a.trajectory), np.array(b.trajectory))
+
+
+def test_hil_cli_json_and_a_silent_board(tmp_path):
+    port = free_udp_port()
+    proc = subprocess.run([ALIV, "hil", f"udpout:127.0.0.1:{port}", "--duration", "1",
+                           "--board-timeout", "1", "--json"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert "HIL_ACTUATOR_CONTROLS" in proc.stderr and len(proc.stderr.splitlines()) == 1

@@ -1,0 +1,567 @@
+"""The live ground station against scripted fake vehicles on real UDP sockets (and, where
+time matters, bytes fed through the same ingest path with an injectable clock)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.cli.main import main
+from groundstation.ground_estimate import GroundEstimateConfig
+from groundstation.link.connection import LinkConfig
+from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
+from groundstation.station import GroundStation, StationConfig
+from groundstation.telemetry import RingBuffer, TelemetryConfig
+from replay import schema
+
+G = 9.81
+
+
+@pytest.fixture(autouse=True)
+def no_threads_left():
+    before = set(threading.enumerate())
+    yield
+    assert set(threading.enumerate()) <= before
+
+
+class FakeRecorder:
+    """Records calls the way groundstation.recording.writer.Recorder is called."""
+
+    def __init__(self) -> None:
+        self.raws: list[bytes] = []
+        self.messages: list[tuple[str, dict, int, int]] = []
+        self.events: list[tuple[str, dict]] = []
+        self.poses = 0
+        self.paths = ["fake.mcap"]
+        self.closed = False
+
+    def raw(self, log_time_ns: int, data: bytes, link: str = "") -> None:
+        assert isinstance(log_time_ns, int)
+        self.raws.append(bytes(data))
+
+    def message(self, log_time_ns, msg_type, fields, sysid, compid) -> None:
+        self.messages.append((msg_type, fields, sysid, compid))
+
+    def event(self, log_time_ns, kind, **details) -> None:
+        self.events.append((kind, details))
+
+    def pose(self, log_time_ns, sysid, position_ned_m, quaternion_wxyz) -> None:
+        self.poses += 1
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class FakeClock:
+    def __init__(self, t0_s: float = 1.8e9) -> None:
+        self.ns = int(t0_s * 1e9)
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def advance(self, seconds: float) -> None:
+        self.ns += int(seconds * 1e9)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def encoder(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
+    return mavlink.MAVLink(None, sysid, compid)
+
+
+def frame(mav: mavlink.MAVLink, msg) -> bytes:
+    """Pack one message and advance the sender's sequence number, as send() does."""
+    data = bytes(msg.pack(mav))
+    mav.seq = (mav.seq + 1) % 256
+    return data
+
+
+def heartbeat(armed: bool = False, custom_mode: int = px4_custom_mode(3)):
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+        mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                             base, custom_mode, mavlink.MAV_STATE_ACTIVE, 3)
+
+
+def offline_station(clock: FakeClock, **config) -> tuple[GroundStation, FakeRecorder]:
+    rec = FakeRecorder()
+    return GroundStation(StationConfig(**config), recorder=rec, clock=clock), rec
+
+
+@pytest.fixture
+def live():
+    """A station on udpin and a fake vehicle (pymavlink udpout) sending to it."""
+    port = free_udp_port()
+    rec = FakeRecorder()
+    made = []
+
+    def make(**config):
+        station = GroundStation(StationConfig(
+            link=LinkConfig(f"udpin:127.0.0.1:{port}"), **config), recorder=rec)
+        vehicle = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+        made.append((station, vehicle))
+        return station, vehicle, rec, port
+
+    yield make
+    for station, vehicle in made:
+        station.close()
+        vehicle.close()
+
+
+def pump(station: GroundStation, until, timeout: float = 3.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        station.poll(0.01)
+        if until():
+            return
+    raise AssertionError("condition not reached")
+
+
+# --- decoding, units, mapping -----------------------------------------------------------
+def test_decoding_units_and_output_mapping(live):
+    mapping = ("m2", "m1", "m3", "m4", "s_theta4", "s_phi4", "s_theta2", "s_phi2")
+    station, v, rec, _ = live(telemetry=TelemetryConfig(output_mapping=mapping))
+    m = v.mav
+    m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                     mavlink.MAV_MODE_FLAG_SAFETY_ARMED, px4_custom_mode(4, 2), 4)
+    m.attitude_send(12_000, 0.1, -0.2, 3.0, 0.01, 0.02, -0.03)
+    m.highres_imu_send(12_004_000, 0.5, -0.25, -9.75, 0.1, 0.2, 0.3, 0.21, -0.02, 0.43,
+                       1013.25, 0.0, 0.0, 31.5, 0x1FFF, 0)
+    m.scaled_imu_send(12_008, 1000, -500, -1000, 100, 200, -300, 210, -20, 430, 2150)
+    m.scaled_pressure_send(12_010, 1013.25, 0.5, 2150, 0)
+    m.servo_output_raw_send(12_012_000, 0, *range(1101, 1117))
+    m.local_position_ned_send(12_014, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
+    m.attitude_target_send(12_016, 0, [math.cos(0.05), math.sin(0.05), 0.0, 0.0],
+                           0.1, 0.2, 0.3, 0.6)
+    m.sys_status_send(0, 0, 0, 255, 12_600, 1_250, 77, 10, 0, 0, 0, 0, 0)
+    m.attitude_quaternion_send(12_018, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    pump(station, lambda: station.buffer(1, "attitude_quaternion") is not None)
+
+    assert station.latest(1, "status")["mode"] == "AUTO.TAKEOFF"
+    assert station.latest(1, "status")["armed"] == 1.0
+    att = station.latest(1, "attitude")
+    assert att["roll"] == pytest.approx(0.1) and att["yaw"] == pytest.approx(3.0)
+    assert att["t_boot_s"] == pytest.approx(12.0) and att["from_quaternion"] == 0.0
+    assert abs(att["t"] - time.time()) < 5  # boot time mapped onto the ground clock
+    # ATTITUDE is there: ATTITUDE_QUATERNION does not add attitude rows
+    assert station.buffer(1, "attitude").total == 1
+    imu = station.buffer(1, "imu").all()
+    assert imu["msg_id"].tolist() == [105, 26]
+    assert imu["accel_z"][0] == pytest.approx(-9.75) and imu["pressure_pa"][0] == 101325.0
+    assert imu["accel_x"][1] == pytest.approx(9.80665) and imu["gyro_z"][1] == pytest.approx(-0.3)
+    assert imu["mag_z"][1] == pytest.approx(0.43) and imu["temperature_c"][1] == 21.5
+    baro = station.latest(1, "baro")
+    assert baro["pressure_pa"] == pytest.approx(101325.0) and baro["temperature_c"] == 21.5
+    out = station.latest(1, "actuator_outputs")
+    assert out["servo1"] == 1101 and out["servo16"] == 1116
+    assert out["m2"] == 1101 and out["m1"] == 1102 and out["s_theta4"] == 1105
+    assert out["s_phi2"] == 1108
+    pos = station.latest(1, "local_position")
+    assert (pos["x"], pos["z"], pos["vz"]) == pytest.approx((1.0, -3.0, -0.3))
+    sp = station.latest(1, "attitude_setpoint")
+    assert sp["roll"] == pytest.approx(0.1, abs=1e-6) and sp["thrust"] == pytest.approx(0.6)
+    ss = station.latest(1, "sys_status")
+    assert ss["battery_voltage_v"] == pytest.approx(12.6)
+    assert ss["battery_current_a"] == pytest.approx(12.5)
+    assert ss["load_pct"] == pytest.approx(25.5)
+    # the station asked for the telemetry, as the GCS (255/190), and recorded everything
+    assert [e for e, _ in rec.events][:2] == ["new_vehicle", "streams_requested"]
+    got = v.recv_match(type="COMMAND_LONG", blocking=True, timeout=2)
+    assert got.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    assert (got.get_srcSystem(), got.get_srcComponent()) == (255, 190)
+    assert {t for t, *_ in rec.messages} >= {"HEARTBEAT", "ATTITUDE", "HIGHRES_IMU"}
+
+
+def test_attitude_from_quaternion_when_no_attitude_message():
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    mav = encoder()
+    q = (math.cos(0.15), 0.0, math.sin(0.15), 0.0)  # pitch 0.3 rad
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_quaternion_message(
+        5000, *q, 0.0, 0.0, 0.0, [0, 0, 0, 0])), clock())
+    att = station.latest(1, "attitude")
+    assert att["pitch"] == pytest.approx(0.3, abs=1e-6) and att["from_quaternion"] == 1.0
+
+
+def test_schema_is_consistent():
+    for tp in schema.TOPICS:
+        assert tp.column_names[:3] == ("t", "t_boot_s", "sysid")
+    names = schema.TOPICS_BY_NAME
+    for required in ("attitude", "attitude_quaternion", "imu", "baro", "actuator_outputs",
+                     "actuator_output_status", "local_position", "attitude_setpoint",
+                     "position_setpoint", "status", "sys_status", "hil_actuator_controls",
+                     "truth", "ground_estimate_paper", "ground_estimate_full", "link"):
+        assert required in names
+    assert "imu: inertial sensors" in schema.describe()
+
+
+# --- ring buffers -----------------------------------------------------------------------
+def test_ring_buffer_bounds_latest_and_window():
+    buf = RingBuffer(schema.topic("baro"), capacity=100)
+    assert buf.latest() is None and len(buf.window(1.0)["t"]) == 0
+    for i in range(250):
+        buf.append((1000.0 + 0.01 * i, 0.01 * i, 1, 1e5 + i, 0.0, 20.0))
+    assert len(buf) == 100 and buf.total == 250
+    everything = buf.all()
+    assert everything["pressure_pa"][0] == 1e5 + 150 and everything["pressure_pa"][-1] == 1e5 + 249
+    assert np.all(np.diff(everything["t"]) > 0)
+    w = buf.window(0.5)
+    assert len(w["t"]) == 51 and w["t"][-1] == pytest.approx(1002.49)
+    assert buf.latest()["pressure_pa"] == 1e5 + 249
+    assert buf.last(3)["pressure_pa"].tolist() == [1e5 + 247, 1e5 + 248, 1e5 + 249]
+    status = RingBuffer(schema.topic("status"), capacity=4)
+    for i in range(6):
+        status.append((float(i), math.nan, 1, 1, 0, 0, f"MODE{i}", 0, 12, 2, 1))
+    assert status.all()["mode"].tolist() == ["MODE2", "MODE3", "MODE4", "MODE5"]
+
+
+# --- rates, loss, silence ---------------------------------------------------------------
+def test_rates_from_a_timed_stream_and_loss_from_sequence_numbers(live):
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    mav = encoder()
+    for i in range(500):  # 2 s: IMU at 250 Hz, ATTITUDE at 50 Hz
+        data = frame(mav, mavlink.MAVLink_highres_imu_message(
+            round((10 + i * 0.004) * 1e6), 0, 0, -G, 0, 0, 0, 0.2, 0, 0.4, 1013.0, 0, 0, 20,
+            0x1FFF, 0))
+        if i % 5 == 0:
+            data += frame(mav, mavlink.MAVLink_attitude_message(10_000 + i * 4, 0, 0, 0, 0, 0, 0))
+        station.ingest(data, clock())
+        clock.advance(0.004)
+    rates = station.summary()["vehicles"]["1"]["rates_hz"]
+    assert rates["HIGHRES_IMU"] == pytest.approx(250, rel=0.01)
+    assert rates["ATTITUDE"] == pytest.approx(50, rel=0.01)
+    assert station.summary()["vehicles"]["1"]["loss_pct"] == 0.0
+
+    # the same over a real socket, every 10th sequence number never sent
+    station, v, _, _ = live()
+    sent = 0
+    for seq in range(600):
+        if seq % 10 == 9:
+            v.mav.seq = (v.mav.seq + 1) % 256  # dropped on the "radio"
+            continue
+        v.mav.attitude_send(seq, 0, 0, 0, 0, 0, 0)
+        sent += 1
+        if sent % 50 == 0:  # read as we go: a socket buffer holds only so many datagrams
+            station.poll(0.0)
+    pump(station, lambda: sum(h.received for h in station.health.components.values()) >= sent)
+    summary = station.summary()["vehicles"]["1"]
+    assert summary["messages"]["ATTITUDE"] == sent
+    assert summary["loss_pct"] == pytest.approx(10.0, abs=0.2)  # 59 of 599 (last gap unseen)
+    assert summary["bytes_per_s"] > 0
+
+
+def test_link_lost_after_silence_and_regained():
+    clock = FakeClock()
+    station, rec = offline_station(clock)
+    mav = encoder()
+    station.ingest(frame(mav, heartbeat()), clock())
+    clock.advance(2.9)
+    station.periodic(clock() * 1e-9)
+    assert not station.status()["vehicles"][1]["link_lost"]
+    clock.advance(0.2)  # 3.1 s of silence
+    station.periodic(clock() * 1e-9)
+    assert station.status()["vehicles"][1]["link_lost"]
+    clock.advance(5.0)
+    station.ingest(frame(mav, heartbeat()), clock())
+    assert not station.status()["vehicles"][1]["link_lost"]
+    kinds = [k for k, _ in rec.events]
+    assert kinds.count("link_lost") == 1 and kinds.count("link_regained") == 1
+    assert station.summary()["vehicles"]["1"]["link_lost_events"] == 1
+    assert [e.kind for e in station.events_since(1)] == ["link_lost", "link_regained"]
+    # the outage's sequence gap is not counted as loss
+    assert station.summary()["vehicles"]["1"]["loss_pct"] == 0.0
+
+
+# --- time sync and reboots --------------------------------------------------------------
+def test_boot_time_offset_rejects_jitter_and_survives_a_reboot():
+    clock = FakeClock()
+    station, rec = offline_station(clock)
+    mav = encoder()
+    rng = np.random.default_rng(1)
+    t_boot0 = clock() * 1e-9 - 100.0  # the ground time at the vehicle's boot
+    errors = []
+    for i in range(400):
+        boot = 100.0 + 0.02 * i
+        latency = 0.001 + rng.exponential(0.01)  # link jitter, always positive
+        clock.ns = int((t_boot0 + boot + latency) * 1e9)
+        station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+            round(boot * 1000), 0, 0, 0, 0, 0, 0)), clock())
+        errors.append(station.latest(1, "attitude")["t"] - (t_boot0 + boot))
+    errors = np.array(errors[50:])
+    assert np.all(np.abs(errors) < 0.004)  # vs raw reception: up to ~50 ms late
+    assert station.vehicles[1].reboots == 0
+
+    # reboot: the boot clock restarts near zero, 3 s later on the ground
+    t_boot1 = clock() * 1e-9 + 3.0
+    for i in range(50):
+        boot = 0.5 + 0.02 * i
+        clock.ns = int((t_boot1 + boot + 0.002) * 1e9)
+        station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+            round(boot * 1000), 0, 0, 0, 0, 0, 0)), clock())
+    assert station.vehicles[1].reboots == 1
+    assert [k for k, _ in rec.events].count("vehicle_rebooted") == 1
+    last = station.latest(1, "attitude")
+    assert last["t"] == pytest.approx(t_boot1 + last["t_boot_s"], abs=0.004)
+    assert station.summary()["vehicles"]["1"]["reboots"] == 1
+
+
+def test_servo_output_raw_32_bit_time_unwraps():
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    mav = encoder()
+    boot = 4400.0  # beyond 2**32 us (4295 s)
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+        int(boot * 1000), 0, 0, 0, 0, 0, 0)), clock())
+    station.ingest(frame(mav, mavlink.MAVLink_servo_output_raw_message(
+        int(boot * 1e6) & 0xFFFFFFFF, 0, *([1500] * 16))), clock())
+    assert station.latest(1, "actuator_outputs")["t_boot_s"] == pytest.approx(boot, abs=1e-3)
+    assert station.vehicles[1].reboots == 0
+
+
+# --- more than one vehicle; bad input -----------------------------------------------------
+def test_second_vehicle_is_kept_apart():
+    clock = FakeClock()
+    station, rec = offline_station(clock)
+    one, two = encoder(1), encoder(2)
+    station.ingest(frame(one, heartbeat()) + frame(one, mavlink.MAVLink_attitude_message(
+        1000, 0.1, 0, 0, 0, 0, 0)), clock())
+    station.ingest(frame(two, heartbeat(armed=True)) + frame(two, mavlink.MAVLink_attitude_message(
+        1000, -0.2, 0, 0, 0, 0, 0)), clock())
+    assert sorted(station.vehicles) == [1, 2]
+    assert [d["sysid"] for k, d in rec.events if k == "new_vehicle"] == [1, 2]
+    assert station.latest(1, "attitude")["roll"] == pytest.approx(0.1)
+    assert station.latest(2, "attitude")["roll"] == pytest.approx(-0.2)
+    assert station.status()["vehicles"][2]["armed"] and not station.status()["vehicles"][1]["armed"]
+    assert set(station.summary()["vehicles"]) == {"1", "2"}
+
+
+def test_garbage_crc_unknown_id_short_frames_counted_and_recorded(live):
+    station, v, rec, port = live()
+    mav = encoder()
+    good = frame(mav, mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0, 0, 0))
+    bad_crc = bytearray(frame(mav, mavlink.MAVLink_attitude_message(1004, 0, 0, 0, 0, 0, 0)))
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(frame(mav, mavlink.MAVLink_attitude_message(1008, 0, 0, 0, 0, 0, 0)))
+    unknown[7:10] = (9999).to_bytes(3, "little")  # an id the dialect does not have
+    short = frame(mav, mavlink.MAVLink_attitude_message(1012, 0, 0, 0, 0, 0, 0))[:12]
+    wrong_len = bytearray(frame(mav, mavlink.MAVLink_attitude_message(1016, 1, 1, 1, 1, 1, 1)))
+    wrong_len[1] -= 3
+    nan_imu = frame(mav, mavlink.MAVLink_highres_imu_message(
+        1_020_000, math.nan, 0, -G, 0, 0, 0, 0, 0, 0, 1013, 0, 0, 20, 0x1FFF, 0))
+    absurd = frame(mav, mavlink.MAVLink_attitude_message(1024, 10.0, 0.1, 0.2, 0, 0, 0))
+    last = frame(mav, mavlink.MAVLink_attitude_message(1028, 0.4, 0.5, 0.6, 0, 0, 0))
+    datagrams = [good, b"\x00\x13garbage\xff" * 3, bytes(bad_crc), bytes(unknown), short,
+                 bytes(wrong_len), nan_imu, absurd, last]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for d in datagrams:
+            s.sendto(d, ("127.0.0.1", port))
+    pump(station, lambda: len(rec.raws) >= len(datagrams))
+    c = station.health.counters
+    # the garbage datagram (30 bytes), and the 3 bytes the short length left over
+    assert c.garbage_runs == 2 and c.garbage_bytes == 33
+    assert c.crc_errors == 2  # the flipped CRC and the wrong length (its CRC cannot match)
+    assert c.unknown_ids == {9999: 1}
+    assert c.truncated_frames == 1
+    assert station.summary()["bad_frames"] == 5
+    assert rec.raws == datagrams  # every byte recorded as received
+    assert station.latest(1, "attitude")["roll"] == pytest.approx(0.4)  # still decoding
+    # NaN and absurd values: the rows are kept, those values stored as NaN and counted
+    atts = station.buffer(1, "attitude").all()
+    assert atts["roll"].size == 3 and math.isnan(atts["roll"][1])
+    assert atts["pitch"][1] == pytest.approx(0.1)
+    assert math.isnan(station.latest(1, "imu")["accel_x"])
+    assert station.vehicles[1].telemetry.invalid_values == {"attitude": 1, "imu": 1}
+    assert station.vehicles[1].estimate.skipped == 1  # not fed to the ground EKF
+    # the unknown frame advanced the sequence: no loss is counted for it
+    assert station.summary()["vehicles"]["1"]["messages"]["UNKNOWN_9999"] == 1
+
+
+# --- the ground estimate ---------------------------------------------------------------
+def _rotation(phi: float, theta: float, psi: float) -> np.ndarray:
+    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
+                              math.cos(psi), math.sin(psi))
+    return np.array([[cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+                     [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+                     [-st, ct * sf, ct * cf]])
+
+
+def test_ground_ekf_tracks_the_vehicle_attitude():
+    clock = FakeClock()
+    station, _ = offline_station(clock, ground_estimate=GroundEstimateConfig(init_samples=50))
+    mav = encoder()
+    rng = np.random.default_rng(0)
+    field_ned = 0.5 * np.array([math.cos(math.radians(60)), 0.0, math.sin(math.radians(60))])
+    dt = 0.004
+    truth = []
+    station.ingest(frame(mav, heartbeat()), clock())
+    for i in range(5000):  # 20 s at 250 Hz; still for the first second, then rocking
+        t = i * dt
+        s = max(0.0, t - 1.0)
+        w1, w2 = 2 * math.pi * 0.25, 2 * math.pi * 0.18
+        phi, theta, psi = 0.2 * math.sin(w1 * s), 0.15 * math.sin(w2 * s), 0.05 * s
+        dphi, dtheta, dpsi = (0.2 * w1 * math.cos(w1 * s) if t > 1 else 0.0,
+                              0.15 * w2 * math.cos(w2 * s) if t > 1 else 0.0,
+                              0.05 if t > 1 else 0.0)
+        gyro = np.array([dphi - math.sin(theta) * dpsi,
+                         math.cos(phi) * dtheta + math.sin(phi) * math.cos(theta) * dpsi,
+                         -math.sin(phi) * dtheta + math.cos(phi) * math.cos(theta) * dpsi])
+        S = _rotation(phi, theta, psi)
+        accel = S.T @ np.array([0.0, 0.0, -G]) + 0.05 * rng.standard_normal(3)
+        mag = S.T @ field_ned + 0.002 * rng.standard_normal(3)
+        gyro = gyro + 0.002 * rng.standard_normal(3)
+        fields = 0x3F | (0x1C0 if i % 5 == 0 else 0) | (0x200 if i % 10 == 0 else 0)
+        data = frame(mav, mavlink.MAVLink_highres_imu_message(
+            int((50 + t) * 1e6), *accel, *gyro, *mag, 1013.25 + 0.01 * rng.standard_normal(),
+            0, 0, 25, fields, 0))
+        if i % 5 == 0:
+            data += frame(mav, mavlink.MAVLink_attitude_message(
+                int((50 + t) * 1000), phi, theta, psi, 0, 0, 0))
+        station.ingest(data, clock())
+        truth.append((phi, theta, psi))
+        clock.advance(dt)
+    truth = np.array(truth)
+    for kind, tol in (("full", 0.02), ("paper", 0.05)):
+        est = station.buffer(1, f"ground_estimate_{kind}").all()
+        n = len(est["t"])
+        assert n > 4000
+        err = np.abs(np.column_stack([est["roll"], est["pitch"]]) - truth[-n:, :2])
+        assert err[-2500:].max() < tol, (kind, err[-2500:].max(axis=0))
+    status = station.status()["vehicles"][1]
+    assert status["ground_attitude"]["full"]["roll"] == pytest.approx(
+        status["attitude"]["roll"], abs=0.03)
+    z = station.buffer(1, "ground_estimate_full").all()["z"]
+    assert np.all(np.abs(z[-1000:]) < 1.5)  # the barometer holds still
+
+
+# --- signing -----------------------------------------------------------------------------
+@pytest.mark.parametrize("same_key", [True, False])
+def test_signing_what_the_station_sends(same_key):
+    port = free_udp_port()
+    key = b"k" * 32
+    receiver = open_connection(f"udpin:127.0.0.1:{port}", 1, 1)
+    receiver.setup_signing(key if same_key else b"x" * 32, sign_outgoing=False)
+    station = GroundStation(StationConfig(link=LinkConfig(f"udpout:127.0.0.1:{port}",
+                                                          signing_key=key)))
+    try:
+        got = []
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and not got:
+            station.poll(0.01)  # sends the GCS heartbeat
+            m = receiver.recv_match(blocking=True, timeout=0.1)
+            if m is not None:
+                got.append(m)
+        assert got
+        if same_key:
+            assert got[0].get_type() == "HEARTBEAT" and got[0].get_signed()
+            assert receiver.mav.signing.goodsig_count >= 1
+        else:
+            assert got[0].get_type() == "BAD_DATA" and "signature" in got[0].reason
+            assert receiver.mav.signing.badsig_count >= 1
+    finally:
+        station.close()
+        receiver.close()
+
+
+# --- the command -------------------------------------------------------------------------
+def test_monitor_unopenable_connection_is_one_line_exit_2(capsys):
+    assert main(["monitor", "udpin:999.0.0.1:14550", "--no-record"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("aliv monitor: error: udpin:999.0.0.1")
+    assert main(["monitor", "/dev/no-such-port,57600", "--no-record"]) == 2
+    assert main(["monitor", "udpin:127.0.0.1:1", "--rate", "NOPE=3", "--no-record"]) == 2
+
+
+def test_monitor_records_and_prints_a_json_summary(tmp_path, capsys):
+    port = free_udp_port()
+    stop = threading.Event()
+
+    def vehicle() -> None:
+        conn = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+        i = 0
+        while not stop.is_set():
+            if i % 50 == 0:
+                conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                        0, px4_custom_mode(3), 3)
+            conn.mav.attitude_send(i * 4, 0.1, 0.2, 0.3, 0, 0, 0)
+            conn.write(b"\xde\xad")  # garbage on the link, recorded too
+            i += 1
+            time.sleep(0.004)
+        conn.close()
+
+    sender = threading.Thread(target=vehicle)
+    sender.start()
+    try:
+        assert main(["monitor", f"udpin:127.0.0.1:{port}", "--duration", "1.5", "--json",
+                     "--record", str(tmp_path / "rec"), "--headless"]) == 0
+    finally:
+        stop.set()
+        sender.join()
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"duration_s", "vehicles", "bad_frames", "recording"}
+    v = out["vehicles"]["1"]
+    assert set(v) >= {"messages", "rates_hz", "loss_pct", "bytes_per_s", "link_lost_events",
+                      "reboots"}
+    assert v["messages"]["ATTITUDE"] > 50 and out["bad_frames"] > 10
+    assert len(out["recording"]) == 1
+    from groundstation.recording.reader import redecode_raw
+
+    msgs = list(redecode_raw(out["recording"], include_bad=True))
+    kinds = {m.get_type() for m in msgs}
+    assert {"ATTITUDE", "BAD_DATA"} <= kinds
+
+
+def test_monitor_ctrl_c_closes_the_recording(tmp_path):
+    port = free_udp_port()
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli.main", "monitor", f"udpin:127.0.0.1:{port}",
+         "--record", str(tmp_path), "--json"], cwd=root, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(root)})
+    vehicle = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+    try:
+        deadline = time.monotonic() + 20
+        i = 0
+        while time.monotonic() < deadline and not list(tmp_path.glob("*.mcap")):
+            vehicle.mav.attitude_send(i, 0.1, 0.2, 0.3, 0, 0, 0)
+            i += 1
+            time.sleep(0.01)
+        for _ in range(50):
+            vehicle.mav.attitude_send(i, 0.1, 0.2, 0.3, 0, 0, 0)
+            i += 1
+            time.sleep(0.004)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        vehicle.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["vehicles"]["1"]["messages"]["ATTITUDE"] > 0
+    from groundstation.recording.reader import redecode_raw, scan_recording
+
+    path = summary["recording"][0]
+    assert scan_recording(path).complete  # finished properly: summary and footer
+    recorded = [m for m in redecode_raw(path) if m.get_type() == "ATTITUDE"]
+    assert len(recorded) == summary["vehicles"]["1"]["messages"]["ATTITUDE"]
