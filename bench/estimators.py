@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 
-from analysis.estimators import paper_measurements
+from analysis.estimators import seed_measurements
 from analysis.estimators.altitude_kf import alt_kf_run, baro_r_to_m2, baro_to_z
 from analysis.estimators.full_ekf import FullEkfConfig, full_ekf_run
-from analysis.estimators.reference import run_full_ekf_filterpy, run_paper_ekf_filterpy
-from analysis.estimators.seed_ekf import PaperEkfConfig, paper_ekf_run
+from analysis.estimators.reference import run_full_ekf_filterpy, run_seed_ekf_filterpy
+from analysis.estimators.seed_ekf import SeedEkfConfig, seed_ekf_run
 
 DT = 0.004  # 250 Hz IMU
 
@@ -72,20 +72,20 @@ def run(quick: bool = False) -> dict[str, float]:
     out: dict[str, float] = {"n_samples": float(n), "n_filterpy": float(n_fp)}
 
     # --- seed EKF (29)-(32) ---
-    pc = PaperEkfConfig()
+    pc = SeedEkfConfig()
     q, r = np.array(pc.q), np.array(pc.r)
     x0, P0 = np.zeros(3), np.diag(pc.p0)
-    y = paper_measurements(accel, gyro, mag)
-    paper_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, True)  # warm up
-    paper_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, False)
-    rate = _best_rate(lambda: paper_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, True), n, repeats)
+    y = seed_measurements(accel, gyro, mag)
+    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, True)  # warm up
+    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, False)
+    rate = _best_rate(lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, True), n, repeats)
     out["ekf_samples_per_s"] = rate
     out["ekf_samples_per_s_diag_only"] = _best_rate(
-        lambda: paper_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, False), n, repeats)
+        lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, False), n, repeats)
     out["ekf_measurement_build_samples_per_s"] = _best_rate(
-        lambda: paper_measurements(accel, gyro, mag), n, repeats)
+        lambda: seed_measurements(accel, gyro, mag), n, repeats)
     fp_rate = _best_rate(
-        lambda: run_paper_ekf_filterpy(x0, P0, t[:n_fp], gyro[:n_fp], y[:n_fp], q, r),
+        lambda: run_seed_ekf_filterpy(x0, P0, t[:n_fp], gyro[:n_fp], y[:n_fp], q, r),
         n_fp, 1)
     out["ekf_filterpy_samples_per_s"] = fp_rate
     out["ekf_speedup_vs_filterpy"] = rate / fp_rate

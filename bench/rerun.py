@@ -7,7 +7,8 @@
 * ``tune_10min_s`` and ``tune_evaluations``: :func:`replay.tune.tune` of the full EKF against
   the truth on a 10-minute flight of the same kind (150 evaluations at most). Targets:
   <= 30 s with >= 100 evaluations.
-* ``estimate_paper_1h_s``: the same estimate with the seed EKF.
+* ``estimate_seed_1h_s`` (also as ``estimate_paper_1h_s``, its first name): the same
+  estimate with the seed EKF.
 
 ``--quick``: 6-minute and 2-minute flights, the times scaled to 1 h and 10 min (linear in
 the samples); ``*_measured_s`` give what was measured.
@@ -30,19 +31,21 @@ def run(quick: bool = False) -> dict:
     est_s = 360.0 if quick else 3600.0
     tune_s = 120.0 if quick else 600.0
     warm = synthetic_flight(20.0, seed=1)
-    for kind in ("full", "paper"):
+    for kind in ("full", "seed"):
         estimate(warm, kind)  # compile / load the numba caches
     inputs = sensor_inputs(warm)
     tune(inputs, "full", preferred_reference(references(warm, inputs.t0)),
          max_evaluations=3)
     flight = synthetic_flight(est_s, seed=2)
     out: dict = {}
-    for kind, key in (("full", "estimate_1h_s"), ("paper", "estimate_paper_1h_s")):
+    for kind, key in (("full", "estimate_1h_s"), ("seed", "estimate_paper_1h_s")):
         t0 = time.perf_counter()
         e = estimate(flight, kind)
         dt = time.perf_counter() - t0
         out[key] = round(dt * 3600.0 / est_s, 3)
         out[key.replace("_1h_s", "_measured_s")] = round(dt, 3)
+        if kind == "seed":  # the key's old spelling stays, for scripts written against it
+            out["estimate_seed_1h_s"] = out[key]
         if kind == "full":
             out["estimate_samples"] = e.summary["samples"]
             out["estimate_roll_rmse_deg"] = e.summary["attitude_rmse_deg"]["roll"]

@@ -1,6 +1,6 @@
 """The ground station's own estimate, beside the vehicle's: the seed's filters run live.
 
-One :class:`analysis.estimators.live.LiveEstimator` per kind ("paper": the seed's attitude EKF
+One :class:`analysis.estimators.live.LiveEstimator` per kind ("seed": the seed's attitude EKF
 (27)-(32) with the altitude KF (33)-(35); "full": the full-model EKF with the same KF) steps
 on each streamed IMU sample (HIGHRES_IMU, or HIL_SENSOR on a HIL link): accelerometer and
 gyroscope every sample, the magnetometer and the barometer when ``fields_updated`` says they
@@ -35,7 +35,7 @@ BARO_STALE_S = 2.0
 
 @dataclass(frozen=True)
 class GroundEstimateConfig:
-    kinds: tuple[str, ...] = ("paper", "full")
+    kinds: tuple[str, ...] = ("seed", "full")
     init_samples: int = 50
 
     def __post_init__(self) -> None:

@@ -501,7 +501,7 @@ class GroundStation:
                 "invalid_values": dict(tel.invalid_values),
                 "attitude": _angles(self.latest(sysid, "attitude")),
                 "ground_attitude": {kind: _angles(self.latest(sysid, f"ground_estimate_{kind}"))
-                                    for kind in ("paper", "full")},
+                                    for kind in ("seed", "full")},
             }
         return {"t": now, "vehicles": vehicles, "link": self.health.counters.as_dict(),
                 "recording": self.recording, "recorder_error": self.recorder_error}

@@ -33,7 +33,7 @@ NAN = math.nan
 DEFAULT_CAPACITY = 4096
 CAPACITY_BY_TOPIC: dict[str, int] = {
     "imu": 16384,  # 250 Hz: 65 s
-    "ground_estimate_paper": 16384,
+    "ground_estimate_seed": 16384,
     "ground_estimate_full": 16384,
     "attitude": 4096, "attitude_quaternion": 4096, "actuator_outputs": 4096,
     "hil_actuator_controls": 16384, "truth": 8192,

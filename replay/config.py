@@ -1,8 +1,8 @@
 """Estimator configuration files (TOML): what ``aliv tune -o`` writes, ``aliv estimate --config``
 reads.
 
-Tables ``[paper]``, ``[full]`` and ``[altitude]``; their keys are the field names of
-:class:`~analysis.estimators.seed_ekf.PaperEkfConfig`,
+Tables ``[seed]``, ``[full]`` and ``[altitude]``; their keys are the field names of
+:class:`~analysis.estimators.seed_ekf.SeedEkfConfig`,
 :class:`~analysis.estimators.full_ekf.FullEkfConfig` and
 :class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
 ``r_pa2``, ...), arrays for the tuple fields. A field left out keeps its default; an unknown
@@ -25,9 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from analysis.control.flight_params import check_param
+from analysis.estimators.kinds import FORMER_NAMES
 from replay.rerun import Configs
 
-TABLES = ("paper", "full", "altitude")
+TABLES = ("seed", "full", "altitude")
 
 
 class ConfigError(ValueError):
@@ -69,6 +70,9 @@ def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not TOML ({exc})") from None
     base = base or Configs()
+    for old, new in FORMER_NAMES.items():  # a file written when the seed EKF was "paper"
+        if old in data and new not in data:
+            data[new] = data.pop(old)
     unknown = sorted(set(data) - set(TABLES))
     if unknown:
         raise ConfigError(f"{path}: unknown table [{unknown[0]}] (expected "
@@ -127,8 +131,8 @@ def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
         c = configs.full
         out += [("FEKF_Q_ANG", c.q[0]), ("FEKF_Q_BIAS", c.q[3]), ("FEKF_R_ACC", c.r_acc[0]),
                 ("FEKF_R_MAG", c.r_mag[0])]
-    elif estimator == "paper":
-        c = configs.paper
+    elif estimator == "seed":
+        c = configs.seed
         out += [(f"EKF_Q_{s}", v) for s, v in zip(("PHI", "THE", "PSI"), c.q, strict=True)]
         out += [(f"EKF_R_{s}", v) for s, v in zip(
             ("AX", "AY", "GX", "GY", "GZ", "PHIM", "THEM", "NZ"), c.r, strict=True)]

@@ -31,7 +31,7 @@ NIS_NOTE = {
     "full": "NIS groups: accelerometer (3 dof), magnetometer (3 dof, normalised reading: its "
             "radial noise drops out, so a matched filter shows a mean near 2), barometer "
             "(1 dof)",
-    "paper": "NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
+    "seed": "NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
              "theta_mag, N_z] (5 dof; 2 where no fresh magnetometer reading), barometer "
              "(1 dof); the 3 gyro rows are left out: zero rows of C (31), innovation 0",
 }

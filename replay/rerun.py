@@ -2,7 +2,7 @@
 
 A :class:`~replay.flight.Flight` (topics of :mod:`replay.schema`) is turned into the
 estimators' inputs (:func:`sensor_inputs`), the chosen attitude EKF ("full": the full-model
-EKF with gyro biases and velocity aiding; "paper": the seed's (27)-(32)) and the seed's
+EKF with gyro biases and velocity aiding; "seed": the seed's (27)-(32)) and the seed's
 altitude KF (33)-(35) are rerun with their innovations (:func:`rerun`), and the estimates are
 compared with a reference (:func:`references`, :mod:`replay.consistency` for the statistics).
 
@@ -51,16 +51,17 @@ from analysis.estimators.full_ekf import (
 from analysis.estimators.innovations import (
     alt_kf_run_innov,
     full_ekf_run_innov,
-    paper_ekf_run_innov,
+    seed_ekf_run_innov,
 )
+from analysis.estimators.kinds import canonical_estimator
 from analysis.estimators.seed_ekf import (
-    PaperEkfConfig,
+    SeedEkfConfig,
     mag_level_alignment,
-    paper_initial_state,
-    paper_measurements,
+    seed_initial_state,
+    seed_measurements,
 )
 
-ESTIMATORS = ("full", "paper")
+ESTIMATORS = ("full", "seed")
 SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
 MIN_VELOCITY_RATE_HZ = 2.0
@@ -97,7 +98,7 @@ class MissingSensors(ValueError):
 class Configs:
     """The three estimators' configurations (``aliv estimate --config`` tables)."""
 
-    paper: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    seed: SeedEkfConfig = field(default_factory=SeedEkfConfig)
     full: FullEkfConfig = field(default_factory=FullEkfConfig)
     altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
 
@@ -459,7 +460,7 @@ def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True
                  tuple(notes))
 
 
-def paper_measurement_rows(inputs: SensorInputs, config: PaperEkfConfig,
+def seed_measurement_rows(inputs: SensorInputs, config: SeedEkfConfig,
                            use_mag: bool = True) -> tuple[np.ndarray, np.ndarray, bool]:
     """y (N, 8) of (30) for the seed EKF, its x0, and whether the magnetometer is used.
 
@@ -473,13 +474,13 @@ def paper_measurement_rows(inputs: SensorInputs, config: PaperEkfConfig,
         n_cal = min(config.mag_calibration_samples, fresh.size)
         align = mag_level_alignment(inputs.mag[fresh[:n_cal]].mean(axis=0)) if n_cal else None
         mag = np.where(inputs.mag_mask[:, None], inputs.mag, inputs.mag[fresh[0]])
-        y = paper_measurements(inputs.accel, inputs.gyro, mag, config.declination_rad,
+        y = seed_measurements(inputs.accel, inputs.gyro, mag, config.declination_rad,
                                config.g, align)
         y[~inputs.mag_mask, 5:8] = np.nan
         k0 = int(fresh[0])
-        x0 = paper_initial_state(inputs.accel[k0], inputs.mag[k0], config.declination_rad)
+        x0 = seed_initial_state(inputs.accel[k0], inputs.mag[k0], config.declination_rad)
     else:
-        y = paper_measurements(inputs.accel, inputs.gyro, np.tile([1.0, 0.0, 0.0], (n, 1)),
+        y = seed_measurements(inputs.accel, inputs.gyro, np.tile([1.0, 0.0, 0.0], (n, 1)),
                                config.declination_rad, config.g)
         y[:, 5:8] = np.nan
         f = inputs.accel[0]
@@ -490,24 +491,24 @@ def paper_measurement_rows(inputs: SensorInputs, config: PaperEkfConfig,
     return np.ascontiguousarray(y), x0, have_mag
 
 
-def rerun_paper(inputs: SensorInputs, config: PaperEkfConfig, use_mag: bool = True) -> Rerun:
+def rerun_seed(inputs: SensorInputs, config: SeedEkfConfig, use_mag: bool = True) -> Rerun:
     """The seed EKF (27)-(32) with the innovations of its 5 informative rows."""
     if len(config.r) != 8 or len(config.q) != 3 or len(config.p0) != 3:
-        raise ValueError("paper EKF configuration: q and p0 need 3 entries, r needs 8")
+        raise ValueError("seed EKF configuration: q and p0 need 3 entries, r needs 8")
     cfg = replace(config, declination_rad=inputs.declination_rad) if (
         config.declination_rad == 0.0) else config
-    y, x0, have_mag = paper_measurement_rows(inputs, cfg, use_mag)
-    X, _, nu, sd, nis, ld, dof = paper_ekf_run_innov(
+    y, x0, have_mag = seed_measurement_rows(inputs, cfg, use_mag)
+    X, _, nu, sd, nis, ld, dof = seed_ekf_run_innov(
         x0, np.diag(np.asarray(cfg.p0, dtype=np.float64)), inputs.t, inputs.gyro, y,
         np.asarray(cfg.q, dtype=np.float64), np.asarray(cfg.r, dtype=np.float64),
         float(cfg.g))
     k = np.flatnonzero(np.isfinite(nis))
-    groups = {"paper": InnovationGroup("paper", inputs.t[k], nu[k], sd[k], nis[k], ld[k],
+    groups = {"seed": InnovationGroup("seed", inputs.t[k], nu[k], sd[k], nis[k], ld[k],
                                        dof[k], ("a_x", "a_y", "phi_mag", "theta_mag", "N_z"))}
     used = ("gyro", "accel", "mag") if have_mag else ("gyro", "accel")
     notes = () if have_mag else ("seed EKF: no magnetometer: rows phi_mag, theta_mag, N_z "
                                  "not fused, yaw from the gyro alone",)
-    return Rerun("paper", inputs.t, X, None, None, None, None, groups, used, notes)
+    return Rerun("seed", inputs.t, X, None, None, None, None, groups, used, notes)
 
 
 def rerun_altitude(inputs: SensorInputs, config: AltitudeKfConfig
@@ -535,12 +536,13 @@ def rerun_altitude(inputs: SensorInputs, config: AltitudeKfConfig
 
 def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,
           use_mag: bool = True, use_velocity: bool = True, altitude: bool = True) -> Rerun:
-    """The attitude EKF ``estimator`` ("full" or "paper") and the altitude KF."""
+    """The attitude EKF ``estimator`` ("full" or "seed") and the altitude KF."""
     configs = configs or Configs()
+    estimator = canonical_estimator(estimator)
     if estimator == "full":
         res = rerun_full(inputs, configs.full, use_mag, use_velocity)
-    elif estimator == "paper":
-        res = rerun_paper(inputs, configs.paper, use_mag)
+    elif estimator == "seed":
+        res = rerun_seed(inputs, configs.seed, use_mag)
     else:
         raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}")
     alt = rerun_altitude(inputs, configs.altitude) if altitude else None

@@ -260,7 +260,7 @@ TOPICS: tuple[Topic, ...] = (
              ("HIGHRES_IMU", "SCALED_PRESSURE"),
              *_euler(), Column("z", "m", "altitude KF: NED down, relative to the start"),
              Column("z_dot", "m/s", "altitude KF: down velocity"))
-      for kind, what in (("paper", "the seed's EKF (27)-(32) and altitude KF (33)-(35)"),
+      for kind, what in (("seed", "the seed's EKF (27)-(32) and altitude KF (33)-(35)"),
                          ("full", "full-model attitude EKF and the altitude KF"))),
     _topic("link", "link health, one row per component and second", (),
            Column("compid", "", "component"),

@@ -46,7 +46,7 @@ from replay.rerun import (
     SensorInputs,
     rerun,
     rerun_full,
-    rerun_paper,
+    rerun_seed,
 )
 
 HOLDOUT = 0.4
@@ -73,7 +73,7 @@ SPACES: dict[str, tuple[Knob, ...]] = {
         Knob("r_acc", "r_acc", (0, 1, 2), 1e-4, 1e2),
         Knob("r_mag", "r_mag", (0, 1, 2), 1e-6, 1.0),
     ),
-    "paper": (
+    "seed": (
         Knob("q_phi", "q", (0,), 1e-6, 10.0),
         Knob("q_theta", "q", (1,), 1e-6, 10.0),
         Knob("q_psi", "q", (2,), 1e-6, 10.0),
@@ -108,7 +108,7 @@ def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]
     if estimator == "full":
         c = configs.full
         return list(c.q), list(c.r_acc) + list(c.r_mag)
-    c = configs.paper
+    c = configs.seed
     return list(c.q), list(c.r)
 
 
@@ -179,7 +179,7 @@ class Objective:
         if self.estimator == "full":
             res = rerun_full(self.inputs, configs.full)
         else:
-            res = rerun_paper(self.inputs, configs.paper)
+            res = rerun_seed(self.inputs, configs.seed)
         if self.objective == "reference":
             err = res.angles[self.sel, :2] - self.ref
             v = math.degrees(math.sqrt(float(np.mean(err * err))))

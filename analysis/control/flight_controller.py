@@ -35,7 +35,7 @@ from analysis.control.flight_params import (
     default_params,
     full_ekf_config,
     lqr_weights,
-    paper_ekf_config,
+    seed_ekf_config,
     servo_trims_us,
 )
 from analysis.control.linear_model import linearize_hover, seed_model
@@ -51,7 +51,7 @@ DISARMED_PWM_US = 900.0  # PX4's PWM_MAIN_DISARM: ESCs stop the motors
 
 @dataclass(frozen=True)
 class FlightControllerConfig:
-    estimator: str = "full"  # "full" (robust at any heading), "paper" (the seed's), "truth"
+    estimator: str = "full"  # "full" (robust at any heading), "seed" (the seed's), "truth"
     gains_from: str = "seed"  # design on (22)-(23) ("seed") or on our linearisation ("model")
     control_rate_hz: float = 250.0
     estimators: LiveEstimatorConfig = field(default_factory=LiveEstimatorConfig)
@@ -75,12 +75,12 @@ class FlightController:
                  params: dict[str, float] | None = None) -> None:
         self.airframe = airframe
         self.config = config or FlightControllerConfig()
-        if self.config.estimator not in ("full", "paper", "truth"):
-            raise ValueError(f"estimator: full, paper or truth, got {self.config.estimator!r}")
+        if self.config.estimator not in ("full", "seed", "truth"):
+            raise ValueError(f"estimator: full, seed or truth, got {self.config.estimator!r}")
         self.params = default_params()
         for name, value in (params or {}).items():
             self.params[name] = check_param(name, value)
-        kind = "paper" if self.config.estimator == "paper" else "full"
+        kind = "seed" if self.config.estimator == "seed" else "full"
         self.estimator = LiveEstimator(replace(self.config.estimators, kind=kind))
         self._apply_estimator_params()
         self._design()
@@ -128,7 +128,7 @@ class FlightController:
         cfg = self.estimator.config
         self.estimator.set_config(replace(
             cfg,
-            paper=paper_ekf_config(self.params, cfg.paper),
+            seed=seed_ekf_config(self.params, cfg.seed),
             full=full_ekf_config(self.params, cfg.full),
             altitude=altitude_kf_config(self.params, cfg.altitude),
         ))

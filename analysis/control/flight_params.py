@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from analysis.control.lqr import SIMULATION_WEIGHTS, LoopWeights, LqrWeights
-from analysis.estimators import AltitudeKfConfig, FullEkfConfig, PaperEkfConfig
+from analysis.estimators import AltitudeKfConfig, FullEkfConfig, SeedEkfConfig
 from analysis.estimators.altitude_kf import Q_ALT, R_ALT_PA2
 from analysis.estimators.full_ekf import Q_ANGLE, Q_BIAS, R_ACC, R_MAG
-from analysis.estimators.seed_ekf import Q_PAPER, R_PAPER
+from analysis.estimators.seed_ekf import Q_SEED, R_SEED
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("LQR_ALT_R", _ALT.r[0], 1e-6, 1e6, "altitude LQR input weight"),
     *_weights("LQR_POS_Q_", ("U", "V", "X", "Y"), _POS.q, "position LQR state weight (36c) on"),
     ParamSpec("LQR_POS_R", _POS.r[0], 1e-6, 1e6, "position LQR input weight"),
-    *_weights("EKF_Q_", ("PHI", "THE", "PSI"), Q_PAPER, "attitude EKF process noise (32a),"),
-    *_weights("EKF_R_", ("AX", "AY", "GX", "GY", "GZ", "PHIM", "THEM", "NZ"), R_PAPER,
+    *_weights("EKF_Q_", ("PHI", "THE", "PSI"), Q_SEED, "attitude EKF process noise (32a),"),
+    *_weights("EKF_R_", ("AX", "AY", "GX", "GY", "GZ", "PHIM", "THEM", "NZ"), R_SEED,
               "attitude EKF measurement noise (32b),"),
     *_weights("KF_ALT_Q_", ("VZ", "Z"), Q_ALT, "altitude KF process noise (35a),"),
     ParamSpec("KF_ALT_R", R_ALT_PA2, 1e-6, 1e9, "altitude KF barometer noise (35b), Pa^2"),
@@ -97,7 +97,7 @@ def servo_trims_us(params: dict[str, float]) -> tuple[float, float, float, float
     return tuple(params[f"TRIM_{s}"] for s in ("PHI2", "PHI4", "THE2", "THE4"))  # type: ignore
 
 
-def paper_ekf_config(params: dict[str, float], base: PaperEkfConfig) -> PaperEkfConfig:
+def seed_ekf_config(params: dict[str, float], base: SeedEkfConfig) -> SeedEkfConfig:
     return replace(
         base,
         q=tuple(params[f"EKF_Q_{s}"] for s in ("PHI", "THE", "PSI")),

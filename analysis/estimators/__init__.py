@@ -1,6 +1,6 @@
 """State estimators of the ALIV3 (seed section 3.2) and a full-model attitude EKF.
 
-* :mod:`.paper_ekf`: the seed's attitude EKF (27)-(32).
+* :mod:`.seed_ekf`: the seed's attitude EKF (27)-(32).
 * :mod:`.altitude_kf`: the seed's barometric altitude KF (33)-(35).
 * :mod:`.full_ekf`: attitude + gyro-bias EKF on the full kinematics (16) and field models.
 * :mod:`.reference`: filterpy implementations used to check the numba kernels.
@@ -38,17 +38,17 @@ from .full_ekf import (
     run_full_ekf,
 )
 from .seed_ekf import (
-    PaperEkfConfig,
-    PaperEkfResult,
+    SeedEkfConfig,
+    SeedEkfResult,
     mag_level_alignment,
-    paper_ekf_predict,
-    paper_ekf_run,
-    paper_ekf_update,
-    paper_initial_state,
-    paper_measurement,
-    paper_measurement_into,
-    paper_measurements,
-    run_paper_ekf,
+    run_seed_ekf,
+    seed_ekf_predict,
+    seed_ekf_run,
+    seed_ekf_update,
+    seed_initial_state,
+    seed_measurement,
+    seed_measurement_into,
+    seed_measurements,
 )
 
 __all__ = [
@@ -56,8 +56,8 @@ __all__ = [
     "AltitudeKfResult",
     "FullEkfConfig",
     "FullEkfResult",
-    "PaperEkfConfig",
-    "PaperEkfResult",
+    "SeedEkfConfig",
+    "SeedEkfResult",
     "accel_r_scale",
     "alt_kf_predict",
     "alt_kf_run",
@@ -75,15 +75,15 @@ __all__ = [
     "full_ekf_workspace",
     "full_initial_state",
     "mag_level_alignment",
-    "paper_ekf_predict",
-    "paper_ekf_run",
-    "paper_ekf_update",
-    "paper_initial_state",
-    "paper_measurement",
-    "paper_measurement_into",
-    "paper_measurements",
+    "seed_ekf_predict",
+    "seed_ekf_run",
+    "seed_ekf_update",
+    "seed_initial_state",
+    "seed_measurement",
+    "seed_measurement_into",
+    "seed_measurements",
     "pressure_altitude",
     "run_altitude_kf",
     "run_full_ekf",
-    "run_paper_ekf",
+    "run_seed_ekf",
 ]

@@ -1,7 +1,7 @@
 """Offline reruns that also record the innovations (numba kernels).
 
 The estimates are those of the existing runs, bit for bit: these kernels call the same step
-kernels in the same order (:func:`.full_ekf.full_ekf_run_aided`, :func:`.paper_ekf.paper_ekf_run`,
+kernels in the same order (:func:`.full_ekf.full_ekf_run_aided`, :func:`.seed_ekf.seed_ekf_run`,
 :func:`.altitude_kf.alt_kf_run`); they only read the prior before each update.
 
 Innovation of a measurement group ``z`` (m rows) at step k, against the prior of that update:
@@ -45,7 +45,7 @@ from .full_ekf import (
     predict_or_reset_at_gap,
 )
 from .geometry import body_vector_and_jacobian, store_posterior
-from .seed_ekf import _scalar_update_1state, paper_ekf_predict
+from .seed_ekf import _scalar_update_1state, seed_ekf_predict
 
 LOG_2PI = math.log(2.0 * math.pi)
 
@@ -170,7 +170,7 @@ def full_ekf_run_innov(
 
 
 @njit(cache=True)
-def _paper_row(x: np.ndarray, P: np.ndarray, j: int, c: float, residual: float, r: float,
+def _seed_row(x: np.ndarray, P: np.ndarray, j: int, c: float, residual: float, r: float,
                acc: np.ndarray) -> None:
     """One sequential scalar row of (31): accumulate nu_i^2 / s_i, log s_i and the count in
     ``acc``, then the kernel's own scalar update."""
@@ -182,14 +182,14 @@ def _paper_row(x: np.ndarray, P: np.ndarray, j: int, c: float, residual: float, 
 
 
 @njit(cache=True)
-def paper_ekf_run_innov(
+def seed_ekf_run_innov(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
     q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81,
 ):
-    """:func:`.paper_ekf.paper_ekf_run` (store_cov=False) with the innovations of the 5
+    """:func:`.seed_ekf.seed_ekf_run` (store_cov=False) with the innovations of the 5
     informative rows [a_x, a_y, phi_mag, theta_mag, N_z] of (30). A NaN measurement row is not
     fused (e.g. no fresh magnetometer reading); with all rows finite the estimate is
-    :func:`.paper_ekf.paper_ekf_run`'s.
+    :func:`.seed_ekf.seed_ekf_run`'s.
 
     Returns X (N, 3), P_diag (N, 3), nu (N, 5) (prior innovations, NaN where not fused),
     diag S (N, 5) (at the prior), NIS (N,), log det S (N,), dof (N,)."""
@@ -208,7 +208,7 @@ def paper_ekf_run_innov(
     rows = (0, 1, 5, 6, 7)
     for k in range(n):
         if k > 0:
-            paper_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
+            seed_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
         yk = y[k]
         psi_prior = x[2]
         cz = -math.cos(psi_prior)
@@ -221,18 +221,18 @@ def paper_ekf_run_innov(
                 nu[k, i] = yk[rows[i]] - prior[i]
                 sd[k, i] = coef[i] * coef[i] * P[cols[i], cols[i]] + r_diag[rows[i]]
         acc[:] = 0.0
-        # the sequence of paper_ekf_update, rows skipped where y is NaN
+        # the sequence of seed_ekf_update, rows skipped where y is NaN
         if yk[0] == yk[0]:  # a_x = -g theta (31, row 1)
-            _paper_row(x, P, 1, -g, yk[0] - (-g * x[1]), r_diag[0], acc)
+            _seed_row(x, P, 1, -g, yk[0] - (-g * x[1]), r_diag[0], acc)
         if yk[1] == yk[1]:  # a_y = g phi (31, row 2)
-            _paper_row(x, P, 0, g, yk[1] - g * x[0], r_diag[1], acc)
+            _seed_row(x, P, 0, g, yk[1] - g * x[0], r_diag[1], acc)
         if yk[5] == yk[5]:  # phi_mag = phi (31, row 6)
-            _paper_row(x, P, 0, 1.0, yk[5] - x[0], r_diag[5], acc)
+            _seed_row(x, P, 0, 1.0, yk[5] - x[0], r_diag[5], acc)
         if yk[6] == yk[6]:  # theta_mag = theta (31, row 7)
-            _paper_row(x, P, 1, 1.0, yk[6] - x[1], r_diag[6], acc)
+            _seed_row(x, P, 1, 1.0, yk[6] - x[1], r_diag[6], acc)
         if yk[7] == yk[7]:  # N_z = -sin(psi), linearised at the prior (31, row 8)
             hz = -math.sin(psi_prior) + cz * (x[2] - psi_prior)
-            _paper_row(x, P, 2, cz, yk[7] - hz, r_diag[7], acc)
+            _seed_row(x, P, 2, cz, yk[7] - hz, r_diag[7], acc)
         if acc[2] > 0:
             nis[k] = acc[0]
             ld[k] = acc[1]

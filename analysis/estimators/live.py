@@ -17,7 +17,7 @@ import numpy as np
 from analysis.estimators import (
     AltitudeKfConfig,
     FullEkfConfig,
-    PaperEkfConfig,
+    SeedEkfConfig,
     alt_kf_predict,
     alt_kf_update,
     baro_r_to_m2,
@@ -29,21 +29,21 @@ from analysis.estimators import (
     full_ekf_workspace,
     full_initial_state,
     mag_level_alignment,
-    paper_ekf_predict,
-    paper_ekf_update,
-    paper_initial_state,
-    paper_measurement_into,
     pressure_altitude,
+    seed_ekf_predict,
+    seed_ekf_update,
+    seed_initial_state,
+    seed_measurement_into,
 )
 from analysis.model.simulated_airframe import SensorReadings
 
-ESTIMATOR_KINDS = ("paper", "full")
+ESTIMATOR_KINDS = ("seed", "full")
 
 
 @dataclass(frozen=True)
 class LiveEstimatorConfig:
-    kind: str = "full"  # "paper": the seed's EKF (27)-(32); "full": the full-model EKF
-    paper: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    kind: str = "full"  # "seed": the seed's EKF (27)-(32); "full": the full-model EKF
+    seed: SeedEkfConfig = field(default_factory=SeedEkfConfig)
     full: FullEkfConfig = field(default_factory=FullEkfConfig)
     altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
     init_samples: int = 50
@@ -88,9 +88,9 @@ class LiveEstimator:
         def arr(values) -> np.ndarray:
             return np.asarray(values, dtype=float)
 
-        self._q_full, self._q_paper = arr(cfg.full.q), arr(cfg.paper.q)
+        self._q_full, self._q_seed = arr(cfg.full.q), arr(cfg.seed.q)
         self._r_acc, self._r_mag = arr(cfg.full.r_acc), arr(cfg.full.r_mag)
-        self._r_paper, self._q_alt = arr(cfg.paper.r), arr(cfg.altitude.q)
+        self._r_seed, self._q_alt = arr(cfg.seed.r), arr(cfg.altitude.q)
         self._r_acc_aided = arr(cfg.full.r_acc_aided)
 
     # --- stepping ----------------------------------------------------------------------
@@ -128,10 +128,10 @@ class LiveEstimator:
                        else np.asarray(f.x0, dtype=float).copy())
             self._P = np.diag(np.asarray(f.p0, dtype=float))
         else:
-            p = cfg.paper
+            p = cfg.seed
             self._alignment = (mag_level_alignment(mags.mean(axis=0))
                                if p.mag_calibration_samples > 0 else np.eye(3))
-            self._x = (paper_initial_state(accel.mean(axis=0), mags.mean(axis=0),
+            self._x = (seed_initial_state(accel.mean(axis=0), mags.mean(axis=0),
                                            p.declination_rad) if p.x0 is None
                        else np.asarray(p.x0, dtype=float).copy())
             self._P = np.diag(np.asarray(p.p0, dtype=float))
@@ -152,7 +152,7 @@ class LiveEstimator:
         if self.config.kind == "full":
             full_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_full, self._work)
         else:
-            paper_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_paper)
+            seed_ekf_predict(self._x, self._P, self._last_gyro, dt, self._q_seed)
 
     def _correct(self, r: SensorReadings, linear_accel_ned: np.ndarray | None) -> None:
         cfg = self.config
@@ -171,10 +171,10 @@ class LiveEstimator:
             if r.has_mag:
                 full_ekf_update_mag(self._x, self._P, mag, self._n_I, self._r_mag, self._work)
         else:
-            p = cfg.paper
-            paper_measurement_into(self._y, accel, np.asarray(r.gyro_rad_s, dtype=float), mag,
+            p = cfg.seed
+            seed_measurement_into(self._y, accel, np.asarray(r.gyro_rad_s, dtype=float), mag,
                                    self._alignment, p.declination_rad, p.g)
-            paper_ekf_update(self._x, self._P, self._y, self._r_paper, p.g)
+            seed_ekf_update(self._x, self._P, self._y, self._r_seed, p.g)
         if r.has_baro:
             a = cfg.altitude
             dt = r.time_s - self._last_baro_t

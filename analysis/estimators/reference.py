@@ -16,12 +16,12 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 # --------------------------------------------------------------------------------------------
 # Seed EKF (29)-(32)
 # --------------------------------------------------------------------------------------------
-def paper_hx(x: np.ndarray, u: np.ndarray, g: float) -> np.ndarray:
+def seed_hx(x: np.ndarray, u: np.ndarray, g: float) -> np.ndarray:
     """h(x) + D u of (30): [-g theta, g phi, u, phi, theta, -sin(psi)]."""
     return np.array([-g * x[1], g * x[0], u[0], u[1], u[2], x[0], x[1], -math.sin(x[2])])
 
 
-def paper_jacobian(x: np.ndarray, g: float) -> np.ndarray:
+def seed_jacobian(x: np.ndarray, g: float) -> np.ndarray:
     """C_k of (31) at x."""
     C = np.zeros((8, 3))
     C[0, 1] = -g
@@ -32,11 +32,11 @@ def paper_jacobian(x: np.ndarray, g: float) -> np.ndarray:
     return C
 
 
-def run_paper_ekf_filterpy(
+def run_seed_ekf_filterpy(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
     q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The seed EKF with filterpy's ExtendedKalmanFilter, same schedule as paper_ekf_run."""
+    """The seed EKF with filterpy's ExtendedKalmanFilter, same schedule as seed_ekf_run."""
     kf = ExtendedKalmanFilter(dim_x=3, dim_z=8)
     kf.x = np.array(x0, dtype=np.float64)
     kf.P = np.array(P0, dtype=np.float64)
@@ -50,7 +50,7 @@ def run_paper_ekf_filterpy(
         if k > 0:
             kf.B = (t[k] - t[k - 1]) * np.eye(3)
             kf.predict(u=gyro[k - 1])
-        kf.update(y[k], paper_jacobian, paper_hx, args=(g,), hx_args=(gyro[k], g))
+        kf.update(y[k], seed_jacobian, seed_hx, args=(g,), hx_args=(gyro[k], g))
         X[k] = kf.x
         PP[k] = kf.P
     return X, PP

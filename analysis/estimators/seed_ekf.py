@@ -13,7 +13,7 @@ State ``x = [phi, theta, psi]`` (rad), input ``u = gyro`` (rad/s, body):
   ``x^-`` is exactly ``C_k`` of (31). To first order ``h(x^-) + C_k (x - x^-)`` is the seed's
   ``C_k x``.
 
-How the measurement vector is read from the sensors (:func:`paper_measurement`)
+How the measurement vector is read from the sensors (:func:`seed_measurement`)
 ------------------------------------------------------------------------------
 * ``a = -f[0:2]``: the seed's accelerometer (17) is gravity in body axes ``S^T g``, i.e. the
   *negated* specific force ``f`` that PX4 reports; then ``a_x ~ -g theta``, ``a_y ~ g phi``
@@ -47,10 +47,10 @@ updates are exact. The non-linear ``N_z`` row stays linearised at the prior ``x^
 residual is ``N_z - (h_8(x^-) + C_8 (x - x^-))`` with ``x`` the running estimate, so the result
 equals the batch EKF (checked against filterpy in the tests).
 
-* ``paper_ekf_predict(x, P, gyro, dt, q_diag)``: in place, (29).
-* ``paper_ekf_update(x, P, y, r_diag)``: in place, y (8,), r_diag (8,).
-* ``paper_measurement_into(y, accel_f, gyro, mag, alignment, declination_rad, g)``: y (8,).
-* ``paper_ekf_run(x0, P0, t, gyro, y, q_diag, r_diag, g=9.81, store_cov=True)
+* ``seed_ekf_predict(x, P, gyro, dt, q_diag)``: in place, (29).
+* ``seed_ekf_update(x, P, y, r_diag)``: in place, y (8,), r_diag (8,).
+* ``seed_measurement_into(y, accel_f, gyro, mag, alignment, declination_rad, g)``: y (8,).
+* ``seed_ekf_run(x0, P0, t, gyro, y, q_diag, r_diag, g=9.81, store_cov=True)
   -> (X (N,3), P_diag (N,3), P (N,3,3) or (0,3,3))``: offline.
 """
 
@@ -65,9 +65,9 @@ from numba import njit
 from .geometry import accel_roll_pitch, store_posterior, tilt_compensated_heading
 
 G_DEFAULT = 9.81
-Q_PAPER = (0.02, 0.02, 5.0)  # (32a), rad^2 per step
-R_PAPER = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)  # (32b)
-P0_PAPER = (0.1, 0.1, 0.1)  # not in the seed: 0.1 rad^2 (18 deg) on each angle
+Q_SEED = (0.02, 0.02, 5.0)  # (32a), rad^2 per step
+R_SEED = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)  # (32b)
+P0_SEED = (0.1, 0.1, 0.1)  # not in the seed: 0.1 rad^2 (18 deg) on each angle
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,7 +90,7 @@ def mag_level_alignment(mag_level: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def paper_measurement_into(
+def seed_measurement_into(
     y: np.ndarray, accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray,
     alignment: np.ndarray, declination_rad: float, g: float,
 ) -> None:
@@ -119,14 +119,14 @@ def paper_measurement_into(
 
 
 @njit(cache=True)
-def _paper_measurements_kernel(
+def _seed_measurements_kernel(
     accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray, alignment: np.ndarray,
     declination_rad: float, g: float
 ) -> np.ndarray:
     n = accel_f.shape[0]
     y = np.empty((n, 8))
     for k in range(n):
-        paper_measurement_into(y[k], accel_f[k], gyro[k], mag[k], alignment, declination_rad,
+        seed_measurement_into(y[k], accel_f[k], gyro[k], mag[k], alignment, declination_rad,
                                g)
     return y
 
@@ -137,13 +137,13 @@ def _alignment(alignment: np.ndarray | None) -> np.ndarray:
     return np.ascontiguousarray(alignment, dtype=np.float64).reshape(3, 3)
 
 
-def paper_measurement(
+def seed_measurement(
     accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray,
     declination_rad: float = 0.0, g: float = G_DEFAULT, alignment: np.ndarray | None = None,
 ) -> np.ndarray:
     """Measurement vector y (8,) of (30) from one sensor sample (see the module docstring)."""
     y = np.empty(8)
-    paper_measurement_into(
+    seed_measurement_into(
         y, np.ascontiguousarray(accel_f, dtype=np.float64),
         np.ascontiguousarray(gyro, dtype=np.float64),
         np.ascontiguousarray(mag, dtype=np.float64), _alignment(alignment),
@@ -152,21 +152,21 @@ def paper_measurement(
     return y
 
 
-def paper_measurements(
+def seed_measurements(
     accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray,
     declination_rad: float = 0.0, g: float = G_DEFAULT, alignment: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Vectorised :func:`paper_measurement`: (N, 3) arrays -> y (N, 8)."""
+    """Vectorised :func:`seed_measurement`: (N, 3) arrays -> y (N, 8)."""
     a = np.ascontiguousarray(accel_f, dtype=np.float64).reshape(-1, 3)
     w = np.ascontiguousarray(gyro, dtype=np.float64).reshape(-1, 3)
     m = np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3)
     if not (a.shape == w.shape == m.shape):
         raise ValueError("accel_f, gyro and mag must have the same shape (N, 3)")
-    return _paper_measurements_kernel(a, w, m, _alignment(alignment), float(declination_rad),
+    return _seed_measurements_kernel(a, w, m, _alignment(alignment), float(declination_rad),
                                       float(g))
 
 
-def paper_initial_state(
+def seed_initial_state(
     accel_f: np.ndarray, mag: np.ndarray, declination_rad: float = 0.0
 ) -> np.ndarray:
     """Initial [phi, theta, psi]: accelerometer roll/pitch and tilt-compensated heading."""
@@ -182,7 +182,7 @@ def paper_initial_state(
 # Step kernels
 # --------------------------------------------------------------------------------------------
 @njit(cache=True)
-def paper_ekf_predict(
+def seed_ekf_predict(
     x: np.ndarray, P: np.ndarray, gyro: np.ndarray, dt: float, q_diag: np.ndarray
 ) -> None:
     """Predict in place (29): x += dt * gyro; P = F P F^T + Q with F = I."""
@@ -223,7 +223,7 @@ def _scalar_update_1state(
 
 
 @njit(cache=True)
-def paper_ekf_update(
+def seed_ekf_update(
     x: np.ndarray, P: np.ndarray, y: np.ndarray, r_diag: np.ndarray, g: float = 9.81
 ) -> None:
     """EKF update in place with y (8,) of (30), C_k of (31) at the prior, R = diag(r_diag).
@@ -247,7 +247,7 @@ def paper_ekf_update(
 
 
 @njit(cache=True)
-def paper_ekf_run(
+def seed_ekf_run(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
     q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81, store_cov: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -264,8 +264,8 @@ def paper_ekf_run(
     P = P0.copy()
     for k in range(n):
         if k > 0:
-            paper_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
-        paper_ekf_update(x, P, y[k], r_diag, g)
+            seed_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
+        seed_ekf_update(x, P, y[k], r_diag, g)
         store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP
 
@@ -274,16 +274,16 @@ def paper_ekf_run(
 # Typed Python API
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class PaperEkfConfig:
+class SeedEkfConfig:
     """Configuration of the seed attitude EKF. q: diag Q per step (32a), rad^2; r: diag R
     (32b), 8 entries in y's order; p0: diag P0 (not in the seed; 0.1 rad^2); x0: initial
     [phi, theta, psi] or None (accelerometer roll/pitch and tilt-compensated heading of the
     first sample); mag_calibration_samples: how many first magnetometer samples (taken as
     level, at the start) define the calibration of (27)-(28), 0 for none."""
 
-    q: tuple[float, float, float] = Q_PAPER
-    r: tuple[float, ...] = R_PAPER
-    p0: tuple[float, float, float] = P0_PAPER
+    q: tuple[float, float, float] = Q_SEED
+    r: tuple[float, ...] = R_SEED
+    p0: tuple[float, float, float] = P0_SEED
     x0: tuple[float, float, float] | None = None
     g: float = G_DEFAULT
     declination_rad: float = 0.0
@@ -291,7 +291,7 @@ class PaperEkfConfig:
 
 
 @dataclass(frozen=True)
-class PaperEkfResult:
+class SeedEkfResult:
     """Offline result: t (N,), x (N, 3) posterior [phi, theta, psi] (psi not wrapped),
     P_diag (N, 3) variances, P (N, 3, 3) covariances or None, y (N, 8) measurements, x0 (3,)
     the initial state used."""
@@ -316,10 +316,10 @@ class PaperEkfResult:
         return self.x[:, 2]
 
 
-def run_paper_ekf(
-    config: PaperEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+def run_seed_ekf(
+    config: SeedEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     mag: np.ndarray, store_cov: bool = True,
-) -> PaperEkfResult:
+) -> SeedEkfResult:
     """Rerun the seed EKF over logged/simulated samples (all at the same time stamps t).
     ``store_cov=False`` keeps only the variances (saves memory on long logs)."""
     t = np.ascontiguousarray(t, dtype=np.float64)
@@ -327,16 +327,16 @@ def run_paper_ekf(
     n_cal = min(config.mag_calibration_samples, len(mag))
     alignment = (mag_level_alignment(np.mean(np.asarray(mag[:n_cal]), axis=0)) if n_cal > 0
                  else None)
-    y = paper_measurements(accel, gyro, mag, config.declination_rad, config.g, alignment)
+    y = seed_measurements(accel, gyro, mag, config.declination_rad, config.g, alignment)
     if len(config.r) != 8 or len(config.q) != 3 or len(config.p0) != 3:
-        raise ValueError("PaperEkfConfig: q and p0 need 3 entries, r needs 8")
+        raise ValueError("SeedEkfConfig: q and p0 need 3 entries, r needs 8")
     if config.x0 is None:
-        x0 = paper_initial_state(accel[0], mag[0], config.declination_rad)
+        x0 = seed_initial_state(accel[0], mag[0], config.declination_rad)
     else:
         x0 = np.asarray(config.x0, dtype=np.float64)
-    X, PD, P = paper_ekf_run(
+    X, PD, P = seed_ekf_run(
         x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, y,
         np.asarray(config.q, dtype=np.float64), np.asarray(config.r, dtype=np.float64),
         float(config.g), bool(store_cov),
     )
-    return PaperEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None, y=y, x0=x0)
+    return SeedEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None, y=y, x0=x0)

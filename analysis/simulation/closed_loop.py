@@ -35,11 +35,11 @@ from analysis.estimators.altitude_kf import (
     pressure_altitude,
 )
 from analysis.estimators.seed_ekf import (
-    PaperEkfConfig,
+    SeedEkfConfig,
     mag_level_alignment,
-    paper_ekf_predict,
-    paper_ekf_update,
-    paper_measurement_into,
+    seed_ekf_predict,
+    seed_ekf_update,
+    seed_measurement_into,
 )
 from analysis.model.actuators import saturate_pwm
 from analysis.model.airframe import Airframe
@@ -64,7 +64,7 @@ class SimulationConfig:
     plant_rate_hz: float = 500.0
     control_rate_hz: float = 250.0
     sensors: SensorConfig = field(default_factory=SensorConfig)
-    attitude_ekf: PaperEkfConfig = field(default_factory=PaperEkfConfig)
+    attitude_ekf: SeedEkfConfig = field(default_factory=SeedEkfConfig)
     altitude_kf: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
 
     def divider(self, rate_hz: float, name: str) -> int:
@@ -133,9 +133,9 @@ def _closed_loop_kernel(
         if feedback == 1:
             if k % div_imu == 0:
                 if k > 0:
-                    paper_ekf_predict(ekf_x, ekf_p, gyro, imu_dt, ekf_q)
-                paper_measurement_into(y, accel, gyro, mag, mag_alignment, declination, g)
-                paper_ekf_update(ekf_x, ekf_p, y, ekf_r, g)
+                    seed_ekf_predict(ekf_x, ekf_p, gyro, imu_dt, ekf_q)
+                seed_measurement_into(y, accel, gyro, mag, mag_alignment, declination, g)
+                seed_ekf_update(ekf_x, ekf_p, y, ekf_r, g)
             if k % div_baro == 0:
                 pressure = barometer(state, sea_level_pa, site_altitude_m)
                 pressure += sigma[3] * noise_baro[i_baro]

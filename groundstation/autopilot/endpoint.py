@@ -96,7 +96,7 @@ class SimSettings:
 
     connect: str = DEFAULT_CONNECTION
     seed: int = 0
-    estimator: str = "full"  # full, paper (the seed's EKF) or truth
+    estimator: str = "full"  # full, seed (the seed's EKF) or truth
     airframe: Airframe = ALIV3
     scenario: str | None = None  # a seed scenario, or "demo"; None: wait for commands
     endpoint: EndpointConfig = field(default_factory=EndpointConfig)
@@ -450,7 +450,7 @@ def controller_config(estimator: str, sensors: SensorConfig) -> FlightController
     declination = math.atan2(field_ned[1], field_ned[0])
     base = LiveEstimatorConfig()
     estimators = replace(base, full=replace(base.full, declination_rad=declination),
-                         paper=replace(base.paper, declination_rad=declination))
+                         seed=replace(base.seed, declination_rad=declination))
     return FlightControllerConfig(estimator=estimator, estimators=estimators)
 
 

@@ -12,7 +12,7 @@ from numba import njit
 from analysis.estimators import (
     AltitudeKfConfig,
     FullEkfConfig,
-    PaperEkfConfig,
+    SeedEkfConfig,
     accel_r_scale,
     alt_kf_predict,
     alt_kf_run,
@@ -27,16 +27,16 @@ from analysis.estimators import (
     full_ekf_update_mag,
     full_ekf_workspace,
     full_initial_state,
-    paper_ekf_predict,
-    paper_ekf_run,
-    paper_ekf_update,
-    paper_initial_state,
-    paper_measurement,
-    paper_measurement_into,
-    paper_measurements,
     run_altitude_kf,
     run_full_ekf,
-    run_paper_ekf,
+    run_seed_ekf,
+    seed_ekf_predict,
+    seed_ekf_run,
+    seed_ekf_update,
+    seed_initial_state,
+    seed_measurement,
+    seed_measurement_into,
+    seed_measurements,
 )
 from analysis.estimators.geometry import body_vector_and_jacobian, wrap_pi
 from analysis.estimators.reference import (
@@ -46,7 +46,7 @@ from analysis.estimators.reference import (
     full_transition_jacobian,
     run_altitude_kf_filterpy,
     run_full_ekf_filterpy,
-    run_paper_ekf_filterpy,
+    run_seed_ekf_filterpy,
 )
 
 G = 9.81
@@ -152,10 +152,10 @@ def test_full_transition_jacobian_matches_finite_differences():
             assert max_abs(F[:, j], (f(x + dx) - f(x - dx)) / (2 * eps)) < 1e-9
 
 
-def test_paper_measurement_reading():
+def test_seed_measurement_reading():
     d = synth_attitude(500, amp=(0.4, 0.3), yaw_amp=1.0, n_I=[0.0, 0.0, 1.0], sig_gyro=0.0,
                        sig_acc=(0, 0, 0), sig_mag=0.0)
-    y = paper_measurements(d["f_true"], d["omega"], d["m_true"])
+    y = seed_measurements(d["f_true"], d["omega"], d["m_true"])
     ang = d["angles"]
     # a = -f = S^T g (17): small-angle reading of (31)
     assert max_abs(y[:, 0], -G * np.sin(ang[:, 1])) < 1e-12  # a_x ~ -g theta
@@ -166,37 +166,37 @@ def test_paper_measurement_reading():
     assert max_abs(y[:, 5], ang[:, 0]) < 1e-12
     assert max_abs(y[:, 6], ang[:, 1]) < 1e-12
     # single-sample version agrees with the vectorised one
-    assert max_abs(paper_measurement(d["f_true"][7], d["omega"][7], d["m_true"][7]), y[7]) == 0
+    assert max_abs(seed_measurement(d["f_true"][7], d["omega"][7], d["m_true"][7]), y[7]) == 0
     # inclined field: N_z = -sin(psi) from the tilt-compensated heading, exact without noise
     d2 = synth_attitude(500, amp=(0.4, 0.3), yaw_amp=2.5, n_I=earth_field(60.0),
                         sig_gyro=0.0, sig_acc=(0, 0, 0), sig_mag=0.0)
-    y2 = paper_measurements(d2["f_true"], d2["omega"], d2["m_true"])
+    y2 = seed_measurements(d2["f_true"], d2["omega"], d2["m_true"])
     assert max_abs(y2[:, 7], -np.sin(d2["angles"][:, 2])) < 1e-12
-    x0 = paper_initial_state(d2["f_true"][0], d2["m_true"][0])
+    x0 = seed_initial_state(d2["f_true"][0], d2["m_true"][0])
     assert max_abs(x0, d2["angles"][0]) < 1e-12
     # declination (positive east) shifts the heading: true = magnetic + declination
     dec = np.radians(10.0)
     d3 = synth_attitude(5, amp=(0.2, 0.1), n_I=earth_field(60.0, 10.0), sig_gyro=0.0,
                         sig_acc=(0, 0, 0), sig_mag=0.0)
-    x3 = paper_initial_state(d3["f_true"][0], d3["m_true"][0], declination_rad=dec)
+    x3 = seed_initial_state(d3["f_true"][0], d3["m_true"][0], declination_rad=dec)
     assert max_abs(x3, d3["angles"][0]) < 1e-12
 
 
 # --------------------------------------------------------------------------------------------
 # Seed attitude EKF (29)-(32)
 # --------------------------------------------------------------------------------------------
-def test_paper_ekf_matches_filterpy():
+def test_seed_ekf_matches_filterpy():
     n = 12_000
     d = synth_attitude(n, amp=(0.3, 0.25), yaw_amp=0.8, n_I=earth_field(60.0), seed=11)
-    cfg = PaperEkfConfig()
-    y = paper_measurements(d["accel"], d["gyro"], d["mag"])
-    x0 = paper_initial_state(d["accel"][0], d["mag"][0]) + np.array([0.05, -0.05, 0.1])
+    cfg = SeedEkfConfig()
+    y = seed_measurements(d["accel"], d["gyro"], d["mag"])
+    x0 = seed_initial_state(d["accel"][0], d["mag"][0]) + np.array([0.05, -0.05, 0.1])
     rng = np.random.default_rng(0)
     A = rng.normal(0, 0.1, (3, 3))
     P0 = np.diag(cfg.p0) + A @ A.T  # a full P0 exercises the off-diagonal terms
     q, r = np.array(cfg.q), np.array(cfg.r)
-    X, PD, P = paper_ekf_run(x0, P0, d["t"], d["gyro"], y, q, r, G, True)
-    Xr, Pr = run_paper_ekf_filterpy(x0, P0, d["t"], d["gyro"], y, q, r, G)
+    X, PD, P = seed_ekf_run(x0, P0, d["t"], d["gyro"], y, q, r, G, True)
+    Xr, Pr = run_seed_ekf_filterpy(x0, P0, d["t"], d["gyro"], y, q, r, G)
     assert max_abs(X, Xr) < TOL
     assert max_abs(P, Pr) < TOL
     assert max_abs(PD, np.diagonal(Pr, axis1=1, axis2=2)) < TOL
@@ -204,16 +204,16 @@ def test_paper_ekf_matches_filterpy():
     x, Pk = x0.copy(), P0.copy()
     for k in range(200):
         if k:
-            paper_ekf_predict(x, Pk, d["gyro"][k - 1], d["t"][k] - d["t"][k - 1], q)
-        paper_ekf_update(x, Pk, y[k], r)
+            seed_ekf_predict(x, Pk, d["gyro"][k - 1], d["t"][k] - d["t"][k - 1], q)
+        seed_ekf_update(x, Pk, y[k], r)
     assert max_abs(x, X[199]) < 1e-12 and max_abs(Pk, P[199]) < 1e-12
     # typed API, diagonal-only storage
-    res = run_paper_ekf(PaperEkfConfig(x0=tuple(x0)), d["t"], d["gyro"], d["accel"],
+    res = run_seed_ekf(SeedEkfConfig(x0=tuple(x0)), d["t"], d["gyro"], d["accel"],
                         d["mag"], store_cov=False)
     assert res.P is None and max_abs(res.P_diag[-1], np.diag(P[-1])) < TOL
 
 
-def test_paper_ekf_tracks_slow_motion_vertical_field():
+def test_seed_ekf_tracks_slow_motion_vertical_field():
     """Roll and pitch on the seed's calibrated (vertical) field, accelerometer noise matching
     (32b): sqrt(0.093), sqrt(0.088) m/s^2. The seed's Q (0.02 rad^2 per step) makes the
     filter nearly memoryless, so the error is the accelerometer noise over g, about 1.7 deg
@@ -223,7 +223,7 @@ def test_paper_ekf_tracks_slow_motion_vertical_field():
     d = synth_attitude(n, amp=(0.15, 0.15), freq=(0.05, 0.04), yaw_amp=0.5,
                        n_I=[0.0, 0.0, 1.0], sig_acc=(0.305, 0.297, 0.3), seed=5)
     # the field is already the calibrated one: no calibration of our own
-    res = run_paper_ekf(PaperEkfConfig(mag_calibration_samples=0), d["t"], d["gyro"],
+    res = run_seed_ekf(SeedEkfConfig(mag_calibration_samples=0), d["t"], d["gyro"],
                         d["accel"], d["mag"])
     err = res.x[:, :2] - d["angles"][:, :2]
     sig = np.sqrt(res.P_diag[:, :2])
@@ -237,7 +237,7 @@ def test_paper_ekf_tracks_slow_motion_vertical_field():
     assert np.max(np.abs(err / sig)) < 5.0
 
 
-def test_paper_ekf_tracks_slow_motion_inclined_field_yaw():
+def test_seed_ekf_tracks_slow_motion_inclined_field_yaw():
     """All three angles with a 60 deg inclined field (needed for a heading). The heading from
     the tilt-compensated magnetometer inherits the accelerometer tilt noise times
     tan(inclination) (1.7 deg * 1.73 = 3 deg rms); phi_mag/theta_mag are biased by 30 deg
@@ -245,7 +245,7 @@ def test_paper_ekf_tracks_slow_motion_inclined_field_yaw():
     n = 12_000
     d = synth_attitude(n, amp=(0.15, 0.15), freq=(0.05, 0.04), yaw_amp=0.8,
                        n_I=earth_field(60.0), sig_acc=(0.305, 0.297, 0.3), seed=6)
-    res = run_paper_ekf(PaperEkfConfig(), d["t"], d["gyro"], d["accel"], d["mag"])
+    res = run_seed_ekf(SeedEkfConfig(), d["t"], d["gyro"], d["accel"], d["mag"])
     err = np.degrees(wrap_pi(res.x - d["angles"]))
     rms = np.sqrt(np.mean(err**2, axis=0))
     # measured over seeds 1-8: roll/pitch rms <= 1.74 deg, means -0.2 / -0.45 deg (the
@@ -459,32 +459,32 @@ def _closed_loop_like(gyro, accel, mag, baro_z, dt, n_I, qp, rp, qf, ra, rm, qa,
     Pa = np.eye(2)
     work = np.zeros((8, 6))
     y = np.empty(8)
-    from_paper = np.empty((gyro.shape[0], 3))
+    from_seed = np.empty((gyro.shape[0], 3))
     for k in range(gyro.shape[0]):
         if k:
-            paper_ekf_predict(x, P, gyro[k - 1], dt, qp)
+            seed_ekf_predict(x, P, gyro[k - 1], dt, qp)
             full_ekf_predict(xf, Pf, gyro[k - 1], dt, qf, work)
             alt_kf_predict(xa, Pa, dt, qa)
-        paper_measurement_into(y, accel[k], gyro[k], mag[k], np.eye(3), 0.0, 9.81)
-        paper_ekf_update(x, P, y, rp)
+        seed_measurement_into(y, accel[k], gyro[k], mag[k], np.eye(3), 0.0, 9.81)
+        seed_ekf_update(x, P, y, rp)
         full_ekf_update_accel(xf, Pf, accel[k], 9.81, ra, 1.0, 4.9, work)
         full_ekf_update_mag(xf, Pf, mag[k], n_I, rm, work)
         alt_kf_update(xa, Pa, baro_z[k], r_alt)
-        from_paper[k] = x
-    return from_paper, xf, xa
+        from_seed[k] = x
+    return from_seed, xf, xa
 
 
 def test_step_kernels_callable_from_njit():
     n = 2_000
     d = synth_attitude(n, amp=(0.1, 0.1), n_I=earth_field(60.0), seed=3)
-    pc, fc = PaperEkfConfig(), FullEkfConfig()
+    pc, fc = SeedEkfConfig(), FullEkfConfig()
     baro_z = np.full(n, -2.0)
     xp, xf, xa = _closed_loop_like(
         d["gyro"], d["accel"], d["mag"], baro_z, DT, d["n_I"], np.array(pc.q),
         np.array(pc.r), np.array(fc.q), np.array(fc.r_acc), np.array(fc.r_mag),
         np.array([45.0, 0.5]), 2.77)
-    y = paper_measurements(d["accel"], d["gyro"], d["mag"])
-    X, _, _ = paper_ekf_run(np.zeros(3), np.eye(3) * 0.1, d["t"], d["gyro"], y,
+    y = seed_measurements(d["accel"], d["gyro"], d["mag"])
+    X, _, _ = seed_ekf_run(np.zeros(3), np.eye(3) * 0.1, d["t"], d["gyro"], y,
                             np.array(pc.q), np.array(pc.r), G, False)
     assert max_abs(xp, X) < 1e-12
     assert abs(xa[1] + 2.0) < 1e-6

@@ -50,7 +50,7 @@ def test_arming_waits_for_the_estimator():
     assert v.controller.arm()[0]
 
 
-@pytest.mark.parametrize("estimator", ["full", "paper"])
+@pytest.mark.parametrize("estimator", ["full", "seed"])
 def test_takeoff_reaches_altitude_and_holds_level(estimator):
     v = flying_vehicle(estimator=estimator)
     assert v.controller.mode == "hold"

@@ -208,7 +208,7 @@ def test_schema_is_consistent():
     for required in ("attitude", "attitude_quaternion", "imu", "baro", "actuator_outputs",
                      "actuator_output_status", "local_position", "attitude_setpoint",
                      "position_setpoint", "status", "sys_status", "hil_actuator_controls",
-                     "truth", "ground_estimate_paper", "ground_estimate_full", "link"):
+                     "truth", "ground_estimate_seed", "ground_estimate_full", "link"):
         assert required in names
     assert "imu: inertial sensors" in schema.describe()
 
@@ -439,7 +439,7 @@ def test_ground_ekf_tracks_the_vehicle_attitude():
         truth.append((phi, theta, psi))
         clock.advance(dt)
     truth = np.array(truth)
-    for kind, tol in (("full", 0.02), ("paper", 0.05)):
+    for kind, tol in (("full", 0.02), ("seed", 0.05)):
         est = station.buffer(1, f"ground_estimate_{kind}").all()
         n = len(est["t"])
         assert n > 4000

@@ -23,8 +23,8 @@ from analysis.estimators.aiding import linear_accel_from_velocity
 from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.attitude_compare import quat_to_euler_zyx
 from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
-from analysis.estimators.innovations import full_ekf_run_innov, paper_ekf_run_innov
-from analysis.estimators.seed_ekf import PaperEkfConfig, paper_ekf_run, run_paper_ekf
+from analysis.estimators.innovations import full_ekf_run_innov, seed_ekf_run_innov
+from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf, seed_ekf_run
 from groundstation.cli.main import main
 from groundstation.params import read_param_file
 from replay.config import load_configs
@@ -154,17 +154,17 @@ def test_innovation_kernels_give_the_existing_estimates():
         cfg.g, np.array(cfg.q), np.array(cfg.r_acc), np.array(cfg.r_mag), cfg.inflate_scale,
         cfg.gate, la.a, la.mask, la.var, np.array(cfg.r_acc_aided), 0.0, 0.0, cfg.max_gap_s)
     assert np.array_equal(out[0], ref.x)
-    # seed EKF, magnetometer on every sample: exactly paper_ekf_run
-    pc = PaperEkfConfig()
-    pr = run_paper_ekf(pc, inp.t, inp.gyro, inp.accel, inp.mag, store_cov=False)
-    X, _, nu, sd, nis, ld, dof = paper_ekf_run_innov(
+    # seed EKF, magnetometer on every sample: exactly seed_ekf_run
+    pc = SeedEkfConfig()
+    pr = run_seed_ekf(pc, inp.t, inp.gyro, inp.accel, inp.mag, store_cov=False)
+    X, _, nu, sd, nis, ld, dof = seed_ekf_run_innov(
         pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q), np.array(pc.r), pc.g)
-    X2, _, _ = paper_ekf_run(pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q),
+    X2, _, _ = seed_ekf_run(pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q),
                              np.array(pc.r), pc.g, False)
     assert np.array_equal(X, X2) and np.all(dof == 5)
     # the sequential NIS is the batch nu^T S^-1 nu at the prior (k = 7)
     k = 7
-    Xp, _, Pp = paper_ekf_run(pr.x0, np.diag(pc.p0), inp.t[:k], inp.gyro[:k], pr.y[:k],
+    Xp, _, Pp = seed_ekf_run(pr.x0, np.diag(pc.p0), inp.t[:k], inp.gyro[:k], pr.y[:k],
                               np.array(pc.q), np.array(pc.r), pc.g, True)
     x = Xp[-1] + (inp.t[k] - inp.t[k - 1]) * inp.gyro[k - 1]
     P = Pp[-1] + np.diag(pc.q)
@@ -194,9 +194,9 @@ def test_synthetic_flight_small_errors_and_no_lag():
     onboard = summarize(est.rerun, est.references["onboard"]).as_json()
     assert all(-35.0 < onboard["lag_ms"][a] < -5.0 for a in ("roll", "pitch")), onboard
     json.dumps(s, allow_nan=False)
-    paper = estimate(_synthetic(), "paper").summary
-    assert paper["inputs_used"] == ["gyro", "accel", "mag", "baro"]
-    assert paper["attitude_rmse_deg"]["roll"] > s["attitude_rmse_deg"]["roll"]
+    seed = estimate(_synthetic(), "seed").summary
+    assert seed["inputs_used"] == ["gyro", "accel", "mag", "baro"]
+    assert seed["attitude_rmse_deg"]["roll"] > s["attitude_rmse_deg"]["roll"]
 
 
 def test_nis_near_95_percent_when_the_noise_model_matches():
@@ -223,8 +223,8 @@ def test_works_less_well_without_inputs():
     worse = summarize(bare, ref).as_json()
     assert worse["attitude_rmse_deg"]["roll"] > full["attitude_rmse_deg"]["roll"]
     assert worse["attitude_rmse_deg"]["yaw"] > 10 * full["attitude_rmse_deg"]["yaw"]
-    paper = rerun(inp, "paper", use_mag=False, altitude=False)
-    assert paper.inputs_used == ("gyro", "accel") and np.all(np.isfinite(paper.angles))
+    seed = rerun(inp, "seed", use_mag=False, altitude=False)
+    assert seed.inputs_used == ("gyro", "accel") and np.all(np.isfinite(seed.angles))
 
 
 # --------------------------------------------------------------------------------------------
@@ -255,8 +255,8 @@ def test_real_logs_within_one_degree_of_px4(name):
     full = summarize(rerun(inp, "full", altitude=False), onboard).attitude
     assert full.roll <= 1.0 and full.pitch <= 1.0, (name, full.rmse)
     assert full.roll <= fr + 0.05 and full.pitch <= fp + 0.05, (name, full.rmse)
-    paper = summarize(rerun(inp, "paper", altitude=False), onboard).attitude
-    assert paper.roll <= pr_ * 1.1 + 0.05 and paper.pitch <= pp * 1.1 + 0.05, paper.rmse
+    seed = summarize(rerun(inp, "seed", altitude=False), onboard).attitude
+    assert seed.roll <= pr_ * 1.1 + 0.05 and seed.pitch <= pp * 1.1 + 0.05, seed.rmse
 
 
 def test_quadrotor_local_default_and_tuned():
@@ -333,7 +333,7 @@ def test_tune_is_deterministic_and_improves():
     assert a.objective_after < a.objective_before
     assert a.after.roll_pitch_rmse_deg < a.before.roll_pitch_rmse_deg
     assert a.improved and a.held_back_after == pytest.approx(a.after.roll_pitch_rmse_deg)
-    nll = tune(inp, "paper", None, max_evaluations=30)
+    nll = tune(inp, "seed", None, max_evaluations=30)
     assert nll.objective == "innovation" and nll.objective_after < nll.objective_before
     # judged on the held-back part by the same objective
     assert math.isfinite(nll.held_back_before) and math.isfinite(nll.held_back_after)
@@ -405,9 +405,9 @@ def test_config_file_errors(loader, tmp_path, capsys):
         assert main(["estimate", "flight.ulg", "--config", str(bad)]) == 2
         err = capsys.readouterr().err
         assert what in err and err.count("\n") == 1, err
-    bad.write_text("[paper]\nq = [0.01, 0.01, 1.0]\n[altitude]\nr_pa2 = 9.0\n")
+    bad.write_text("[seed]\nq = [0.01, 0.01, 1.0]\n[altitude]\nr_pa2 = 9.0\n")
     cfg = load_configs(bad)
-    assert cfg.paper.q == (0.01, 0.01, 1.0) and cfg.altitude.r_pa2 == 9.0
+    assert cfg.seed.q == (0.01, 0.01, 1.0) and cfg.altitude.r_pa2 == 9.0
     assert cfg.full == FullEkfConfig()
 
 
@@ -432,9 +432,9 @@ def test_estimate_outputs_and_report(loader, tmp_path, capsys):
     assert "<script" not in low and "<link" not in low
     rows = np.genfromtxt(csv_path, delimiter=",", names=True)
     assert rows.shape[0] == s["samples"] and "ref_roll_rad" in rows.dtype.names
-    assert main(["estimate", "flight.ulg", "--estimator", "paper", "-o", str(mcap_path)]) == 0
+    assert main(["estimate", "flight.ulg", "--estimator", "seed", "-o", str(mcap_path)]) == 0
     out = capsys.readouterr().out
-    assert "paper EKF" in out and "NIS inside 95 %" in out
+    assert "seed EKF" in out and "NIS inside 95 %" in out
     from mcap.reader import make_reader
 
     with open(mcap_path, "rb") as f:
@@ -478,9 +478,18 @@ def test_open_log_when_available(tmp_path, capsys):
 def test_tuned_configs_replace_only_the_knobs():
     from replay.tune import knob_values, with_knobs
 
-    c = with_knobs(Configs(), "paper", np.arange(1.0, 9.0))
-    assert c.paper.q == (1.0, 2.0, 3.0)
-    assert c.paper.r == (4.0, 5.0, PaperEkfConfig().r[2], PaperEkfConfig().r[3],
-                         PaperEkfConfig().r[4], 6.0, 7.0, 8.0)
-    assert list(knob_values(c, "paper")) == list(np.arange(1.0, 9.0))
-    assert replace(c, paper=PaperEkfConfig()) == Configs()
+    c = with_knobs(Configs(), "seed", np.arange(1.0, 9.0))
+    assert c.seed.q == (1.0, 2.0, 3.0)
+    assert c.seed.r == (4.0, 5.0, SeedEkfConfig().r[2], SeedEkfConfig().r[3],
+                         SeedEkfConfig().r[4], 6.0, 7.0, 8.0)
+    assert list(knob_values(c, "seed")) == list(np.arange(1.0, 9.0))
+    assert replace(c, seed=SeedEkfConfig()) == Configs()
+
+
+def test_the_seed_filter_keeps_its_old_name_paper(tmp_path):
+    """``--estimator paper`` and a ``[paper]`` table, as written before the rename, still work."""
+    toml = tmp_path / "old.toml"
+    toml.write_text("[paper]\nq = [0.01, 0.01, 1.0]\n")
+    assert load_configs(toml).seed.q == (0.01, 0.01, 1.0)
+    inp = sensor_inputs(_synthetic())
+    assert rerun(inp, "paper", altitude=False).estimator == "seed"

@@ -15,20 +15,21 @@ import math
 import sys
 from pathlib import Path
 
+from analysis.estimators.kinds import canonical_estimator
 from groundstation.cli.commands.common import load_flight, print_json
 
-ESTIMATORS = ("full", "paper")
+ESTIMATORS = ("full", "seed")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("estimate", help="rerun the attitude EKF and altitude KF over a log and "
                        "compare them with its reference")
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full",
-                   help="full: full-model EKF with gyro biases and velocity aiding; paper: "
+    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
+                   help="full: full-model EKF with gyro biases and velocity aiding; seed: "
                         "the seed's EKF (27)-(32) (default: full)")
     p.add_argument("--config", metavar="FILE.toml",
-                   help="estimator configuration: tables [paper], [full], [altitude] with the "
+                   help="estimator configuration: tables [seed], [full], [altitude] with the "
                         "config fields (q, r, r_acc, r_mag, r_pa2...), as `aliv tune -o` writes")
     p.add_argument("-o", "--output", metavar="OUT",
                    help="write the estimates and the reference: OUT.csv or OUT.mcap")

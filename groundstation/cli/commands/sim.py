@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 
+from analysis.estimators.kinds import canonical_estimator
 from groundstation.autopilot.endpoint import (
     DEFAULT_CONNECTION,
     EndpointConfig,
@@ -48,7 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S simulated seconds (default: until Ctrl-C)")
-    parser.add_argument("--estimator", choices=("full", "paper", "truth"), default="full",
+    parser.add_argument("--estimator", choices=("full", "seed", "truth"), default="full",
+                        type=canonical_estimator,
                         help="what the controller is fed: the full-model EKF (default), the "
                              "seed's EKF, or the simulator's truth")
     parser.add_argument("--rate", action="append", default=[], metavar="MSG=HZ",

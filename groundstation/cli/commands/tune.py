@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from analysis.estimators.kinds import canonical_estimator
 from groundstation.cli.commands.common import load_flight, print_json
 from groundstation.cli.commands.estimate import ESTIMATORS, load_configs_arg
 
@@ -23,8 +24,8 @@ if TYPE_CHECKING:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full",
-                   help="full (q_angle, q_bias, r_acc, r_mag) or paper (3 Q, 5 informative R) "
+    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
+                   help="full (q_angle, q_bias, r_acc, r_mag) or seed (3 Q, 5 informative R) "
                         "(default: full)")
     p.add_argument("--objective", choices=("reference", "innovation"),
                    help="reference: RMS of the roll and pitch errors against the truth or "
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
                   f"tuned on the first {100 * (1 - result.holdout):.0f} % "
                   f"({result.evaluations} reruns)")
-        keys = {"full": ("q", "r_acc", "r_mag"), "paper": ("q", "r")}
+        keys = {"full": ("q", "r_acc", "r_mag"), "seed": ("q", "r")}
         out.write_text(dump_configs(result.configs, (args.estimator,), keys, header),
                        encoding="utf-8")
         params = out.with_suffix(".params")
