@@ -27,18 +27,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.link.connection import Link
+from groundstation.link.param_values import (
+    INT_TYPES,
+    TYPE_NAMES,
+    decode_value,
+    encode_value,
+    format_value,
+    param_name,
+    same_value,
+)
 from groundstation.link.protocol import mavlink
 
-INT_TYPES = {
-    mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
-    mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
-    mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i",
-}
-TYPE_NAMES = {mavlink.MAV_PARAM_TYPE_REAL32: "REAL32", mavlink.MAV_PARAM_TYPE_UINT8: "UINT8",
-              mavlink.MAV_PARAM_TYPE_INT8: "INT8", mavlink.MAV_PARAM_TYPE_UINT16: "UINT16",
-              mavlink.MAV_PARAM_TYPE_INT16: "INT16", mavlink.MAV_PARAM_TYPE_UINT32: "UINT32",
-              mavlink.MAV_PARAM_TYPE_INT32: "INT32", mavlink.MAV_PARAM_TYPE_REAL64: "REAL64"}
-
+__all__ = ["INT_TYPES", "TYPE_NAMES", "ParamClient", "ParamError", "decode_value",
+           "encode_value", "format_value", "same_value"]
 
 class ParamError(ValueError):
     """A parameter problem for the user (unknown name, bad file, no answer): one line."""
@@ -69,38 +70,6 @@ class ParamsConfig:
     missing_per_round: int = 16
 
 
-def format_value(value: float, param_type: int) -> str:
-    if param_type in INT_TYPES:
-        return str(int(value))
-    return f"{value:.7g}"  # a REAL32 holds about 7 significant digits
-
-
-def decode_value(raw: float, param_type: int, bytewise: bool) -> float:
-    fmt = INT_TYPES.get(param_type)
-    if fmt is None or not bytewise:
-        return float(raw)
-    word = struct.pack("<f", raw)
-    size = struct.calcsize(fmt)
-    return float(struct.unpack(fmt, word[:size])[0])
-
-
-def encode_value(value: float, param_type: int, bytewise: bool) -> float:
-    fmt = INT_TYPES.get(param_type)
-    if fmt is None or not bytewise:
-        return float(value)
-    packed = struct.pack(fmt, int(value)).ljust(4, b"\0")
-    return struct.unpack("<f", packed)[0]
-
-
-def same_value(a: float, b: float, param_type: int) -> bool:
-    """Equal as the vehicle stores them (float32 for REAL32)."""
-    if param_type in INT_TYPES:
-        return int(a) == int(b)
-    if math.isnan(a) or math.isnan(b):
-        return math.isnan(a) and math.isnan(b)
-    return struct.pack("<f", a) == struct.pack("<f", b)
-
-
 def coerce_value(name: str, value: float, param_type: int) -> float:
     """The value as the parameter's type holds it, or ParamError."""
     if not math.isfinite(value):
@@ -117,12 +86,6 @@ def coerce_value(name: str, value: float, param_type: int) -> float:
         raise ParamError(f"{name}: {int(value)} is out of range for "
                          f"{TYPE_NAMES[param_type]}") from None
     return float(int(value))
-
-
-def _name(param_id: str | bytes) -> str:
-    if isinstance(param_id, bytes):
-        param_id = param_id.split(b"\0", 1)[0].decode("ascii", errors="replace")
-    return param_id.split("\0", 1)[0]
 
 
 # --- files ----------------------------------------------------------------------------
@@ -225,7 +188,7 @@ class ParamClient:
         return got
 
     def _on_value(self, m) -> None:
-        name = _name(m.param_id)
+        name = param_name(m.param_id)
         value = decode_value(m.param_value, m.param_type, self.target.bytewise)
         p = Param(name, value, m.param_type, m.param_index, m.param_count)
         self.params[name] = p

@@ -24,24 +24,20 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from groundstation.decoder import DecoderConfig, Event, MavlinkDecoder, VehicleState
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
-from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
-from groundstation.link.connection import Link, LinkConfig, drop_partial_frame
+from groundstation.health import ComponentHealth, HealthConfig
+from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns, mavlink
-from groundstation.telemetry import (
-    CLOCK_MS,
-    CLOCK_US32,
-    DECODERS,
-    RingBuffer,
-    TelemetryConfig,
-    VehicleTelemetry,
-)
-from groundstation.timesync import ClockSync, TimeSyncConfig
+from groundstation.telemetry import RingBuffer, TelemetryConfig
+from groundstation.timesync import TimeSyncConfig
+
+__all__ = ["Event", "GroundStation", "StationConfig", "Vehicle"]
 
 #: HEARTBEAT types that are not vehicles (no streams are asked of them).
 NOT_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL,
@@ -80,45 +76,22 @@ class StationConfig:
     datagrams: bool = True
 
 
-@dataclass(frozen=True)
-class Event:
-    t: float  # ground time, s since the epoch
-    kind: str  # new_vehicle, vehicle_rebooted, link_lost, link_regained, link_closed, ...
-    sysid: int | None = None
-    compid: int | None = None
-    details: dict[str, Any] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"t": self.t, "kind": self.kind, "sysid": self.sysid, "compid": self.compid,
-                **self.details}
-
-
-class Vehicle:
-    """Everything kept about one system id."""
+class Vehicle(VehicleState):
+    """Everything the live station keeps about one system id: the decoder's state, the
+    ground estimate and the stream requests."""
 
     def __init__(self, sysid: int, t: float, config: StationConfig) -> None:
-        self.sysid = sysid
-        self.first_t = t
-        self.telemetry = VehicleTelemetry(sysid, config.telemetry)
+        super().__init__(sysid, t, config.telemetry, config.timesync)
         self.estimate = (GroundEstimate(sysid, config.ground_estimate)
                          if config.ground_estimate is not None else None)
-        self.clocks: dict[int, ClockSync] = {}
-        self._timesync = config.timesync
-        self.reboots = 0
         self.autopilot_compid: int | None = None  # the component asked for telemetry
         self.stream_requests = 0
         self.last_stream_request_t = -math.inf
         self.last_pose_t = -math.inf
         self.stream_acks: Counter[str] = Counter()  # COMMAND_ACKs of SET_MESSAGE_INTERVAL
 
-    def clock(self, compid: int) -> ClockSync:
-        c = self.clocks.get(compid)
-        if c is None:
-            c = self.clocks[compid] = ClockSync(self._timesync)
-        return c
 
-
-class GroundStation:
+class GroundStation(MavlinkDecoder):
     """The live ground station (see the module docstring for the read API)."""
 
     def __init__(self, config: StationConfig, recorder: RecorderLike | None = None,
@@ -126,23 +99,17 @@ class GroundStation:
         self.config = config
         self.clock = clock
         self.link = link if link is not None else (Link(config.link) if config.link else None)
+        parser = None
+        datagrams = config.datagrams
+        self.link_name = ""
         if self.link is not None:
-            self._parser = self.link.mav
-            lc = self.link.config
-            self._datagrams = self.link.is_datagram and lc.whole_frames_per_datagram
+            parser = self.link.mav
+            datagrams = self.link.is_datagram and self.link.config.whole_frames_per_datagram
             self.link_name = self.link.name
-        else:
-            self._parser = mavlink.MAVLink(None)
-            self._parser.robust_parsing = True
-            self._datagrams = config.datagrams
-            self.link_name = ""
+        super().__init__(DecoderConfig(config.telemetry, config.timesync, config.health,
+                                       config.event_history, datagrams), parser)
         self.recorder = recorder
         self.recorder_error: str | None = None
-        self.vehicles: dict[int, Vehicle] = {}
-        self.health = LinkHealth(config.health)
-        self.events: deque[Event] = deque(maxlen=config.event_history)
-        self.event_count = 0
-        self.message_hooks: list[Callable[[Any, float], None]] = []
         self.started_t = clock() * 1e-9
         self._next_tick = self.started_t + config.tick_period_s
         self._closed_reported = False
@@ -206,66 +173,18 @@ class GroundStation:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # --- the hot path ------------------------------------------------------------------
-    def ingest(self, data: bytes, t_ns: int) -> int:
-        """Record one chunk as received and decode it; returns the messages it held."""
-        counters = self.health.counters
-        counters.bytes += len(data)
-        counters.chunks += 1
+    # --- the hot path (MavlinkDecoder.ingest decodes; these record and react) ----------
+    def _raw(self, data: bytes, t_ns: int) -> None:
         rec = self.recorder
         if rec is not None:
             try:
                 rec.raw(t_ns, data, link=self.link_name)
             except Exception as exc:  # a full disk must not stop the monitoring
                 self._recording_failed(exc, t_ns)
-        parser = self._parser
-        msgs = parser.parse_buffer(data) or ()
-        if self._datagrams and parser.buf_len():
-            drop_partial_frame(parser)
-            counters.truncated_frames += 1
-        t = t_ns * 1e-9
-        for msg in msgs:
-            self._message(msg, t, t_ns)
-        return len(msgs)
 
-    def _message(self, msg, t: float, t_ns: int) -> None:
+    def _decoded(self, vehicle: Vehicle, health: ComponentHealth, msg: Any, tg: float,
+                 tb: float, t_ns: int) -> None:
         mtype = msg._type
-        header = msg._header
-        mid = header.msgId
-        if mid < 0:
-            self._not_decoded(msg, mtype, t)
-            return
-        sysid, compid = header.srcSystem, header.srcComponent
-        vehicle = self.vehicles.get(sysid)
-        if vehicle is None:
-            vehicle = self._new_vehicle(sysid, compid, mtype, t)
-        health = self.health.components.get((sysid, compid))
-        if health is None:
-            health = self.health.component(sysid, compid, t)
-        elif health.link_lost:
-            self._regained(vehicle, health, t)
-        entry = DECODERS.get(mtype)
-        tg, tb = t, math.nan
-        if entry is not None:
-            decoder, clock = entry
-            if clock is not None:
-                tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
-                if tb == 0.0:  # an unset stamp: no boot time
-                    tb = math.nan
-                elif clock is CLOCK_US32:
-                    sync = vehicle.clock(compid)
-                    tb = sync.unwrap_us32(tb)
-                    tg = sync.to_ground(tb) if sync.synced else t
-                else:
-                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
-                    if rebooted:
-                        self._rebooted(vehicle, health, tb, t)
-            decoder(vehicle.telemetry, msg, tg, tb)
-        health.sequence(header.seq)
-        health.counts[mtype] += 1
-        health.bytes += len(msg._msgbuf)
-        health.last_t = t
-        self.health.counters.frames += 1
         extra = _EXTRA.get(mtype)
         if extra is not None:
             extra(self, vehicle, health, msg, tg, tb, t_ns)
@@ -275,35 +194,11 @@ class GroundStation:
             if names is None:
                 names = self._fields[mtype] = tuple(msg._fieldnames)
             try:
-                rec.message(t_ns, mtype, {n: getattr(msg, n) for n in names}, sysid, compid)
+                header = msg._header
+                rec.message(t_ns, mtype, {n: getattr(msg, n) for n in names},
+                            header.srcSystem, header.srcComponent)
             except Exception as exc:
                 self._recording_failed(exc, t_ns)
-        for hook in self.message_hooks:
-            hook(msg, tg)
-
-    def _not_decoded(self, msg, mtype: str, t: float) -> None:
-        counters = self.health.counters
-        if mtype == "BAD_DATA":
-            counters.bad_data(msg.reason, len(msg.data))
-            return
-        # UNKNOWN_<id>: a well-formed frame of an id the dialect lacks; its CRC cannot be
-        # checked, so it only counts against a component already heard in good frames.
-        buf = msg.data
-        if len(buf) >= 10 and buf[0] == mavlink.PROTOCOL_MARKER_V2:
-            seq, sysid, compid = buf[4], buf[5], buf[6]
-            msg_id = buf[7] | (buf[8] << 8) | (buf[9] << 16)
-        elif len(buf) >= 6:
-            seq, sysid, compid, msg_id = buf[2], buf[3], buf[4], buf[5]
-        else:
-            counters.other_errors += 1
-            return
-        counters.unknown_ids[msg_id] += 1
-        health = self.health.components.get((sysid, compid))
-        if health is not None:
-            health.sequence(seq)
-            health.counts[mtype] += 1
-            health.bytes += len(buf)
-            health.last_t = t
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -345,29 +240,20 @@ class GroundStation:
             vehicle.stream_acks["accepted" if accepted else "refused"] += 1
 
     # --- vehicles, reboots, link state -------------------------------------------------
-    def _new_vehicle(self, sysid: int, compid: int, mtype: str, t: float) -> Vehicle:
-        vehicle = self.vehicles[sysid] = Vehicle(sysid, t, self.config)
-        self._event("new_vehicle", t, sysid, compid, first_message=mtype,
-                    vehicles=len(self.vehicles))
-        return vehicle
+    def _make_vehicle(self, sysid: int, t: float) -> Vehicle:
+        return Vehicle(sysid, t, self.config)
 
     def _rebooted(self, vehicle: Vehicle, health: ComponentHealth, boot_s: float,
                   t: float) -> None:
-        vehicle.reboots += 1
-        health.reboots += 1
-        health.restart_sequence()
         if vehicle.estimate is not None:
             vehicle.estimate.reset()
-        self._event("vehicle_rebooted", t, vehicle.sysid, health.compid,
-                    boot_s=round(boot_s, 6), reboots=vehicle.reboots)
+        super()._rebooted(vehicle, health, boot_s, t)
         if vehicle.autopilot_compid == health.compid:
             vehicle.stream_requests = 0
             self._request_streams(vehicle, t, "vehicle rebooted")
 
     def _regained(self, vehicle: Vehicle, health: ComponentHealth, t: float) -> None:
-        self.health.regained(health)
-        self._event("link_regained", t, vehicle.sysid, health.compid,
-                    silent_s=round(t - health.last_t, 3))
+        super()._regained(vehicle, health, t)
         if vehicle.autopilot_compid == health.compid:
             vehicle.stream_requests = 0
             self._request_streams(vehicle, t, "link regained")
@@ -428,9 +314,7 @@ class GroundStation:
 
     def _event(self, kind: str, t: float, sysid: int | None = None,
                compid: int | None = None, **details: Any) -> None:
-        event = Event(t, kind, sysid, compid, details)
-        self.events.append(event)
-        self.event_count += 1
+        super()._event(kind, t, sysid, compid, **details)
         rec = self.recorder
         if rec is not None:
             try:

@@ -15,32 +15,23 @@ value.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 
 from analysis.control.flight_controller import FlightController
 from analysis.control.flight_params import PARAM_SPECS, PARAMS, ParamSpec
+from groundstation.link.param_values import decode_value, encode_value
 from groundstation.link.protocol import mavlink
 
 #: Parameters a ground station may read but not write here.
 READ_ONLY = frozenset({"SYS_HITL"})  # the simulated vehicle is SITL by construction
 
 
-def encode_value(spec: ParamSpec, value: float) -> tuple[float, int]:
+def encode_param(spec: ParamSpec, value: float) -> tuple[float, int]:
     """(param_value, param_type) of a value, PX4's byte-wise encoding for integers."""
     if spec.integer:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+        int32 = mavlink.MAV_PARAM_TYPE_INT32
+        return encode_value(value, int32, bytewise=True), int32
     return float(value), mavlink.MAV_PARAM_TYPE_REAL32
-
-
-def decode_value(param_value: float, param_type: int) -> float:
-    """The number a PARAM_SET carries: INT32 (and the other integer types) byte-wise."""
-    if param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32,
-                      mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
-                      mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8):
-        fmt = "<I" if param_type == mavlink.MAV_PARAM_TYPE_UINT32 else "<i"
-        return float(struct.unpack(fmt, struct.pack("<f", param_value))[0])
-    return float(param_value)
 
 
 class ParamServer:
@@ -60,7 +51,7 @@ class ParamServer:
 
     def param_value(self, name: str) -> mavlink.MAVLink_message:
         spec = PARAM_SPECS[name]
-        value, kind = encode_value(spec, self.controller.params[name])
+        value, kind = encode_param(spec, self.controller.params[name])
         return self.mav.param_value_encode(name.encode("ascii"), value, kind, len(self.names),
                                            self.index_of[name])
 
@@ -88,7 +79,8 @@ class ParamServer:
             self.say(mavlink.MAV_SEVERITY_WARNING, f"param set: {name} is read-only")
         else:
             try:
-                self.controller.set_param(name, decode_value(msg.param_value, msg.param_type))
+                value = decode_value(msg.param_value, msg.param_type, bytewise=True)
+                self.controller.set_param(name, value)
                 self.sets_accepted += 1
             except ValueError as exc:
                 self.sets_refused += 1

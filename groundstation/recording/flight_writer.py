@@ -3,9 +3,9 @@ the recorder.
 
 :class:`FlightRecorder` is :class:`groundstation.recording.writer.Recorder` (the same file layout,
 schemas, ``aliv`` metadata, chunking, zstd, crash safety, Foxglove poses) with two more
-kinds of message: flight-schema rows and log messages. The recorder has no public call for a
-JSON channel of one's own, so these use its internal ``_register_json`` / ``_put``; the file
-is never rotated here (``rotate_bytes`` is huge), which would renumber the channels.
+kinds of message, written through its :meth:`~Recorder.json_message`: flight-schema rows and
+log messages. The file is never rotated here (``rotate_bytes`` is huge): a converted flight
+is one file.
 
 :func:`write_flight` writes everything in time order (rows, poses, raw frames merged), which
 keeps each chunk's time range short for Foxglove.
@@ -30,7 +30,7 @@ from groundstation.recording.flight_layout import (
     TLOG_LINK,
     flight_topic_schema,
 )
-from groundstation.recording.writer import Recorder, to_json
+from groundstation.recording.writer import Recorder
 from replay.flight import Flight
 
 NEVER_ROTATE = 2**62
@@ -40,26 +40,20 @@ POSE_RATE_HZ = 30.0  # as the live ground station records poses
 class FlightRecorder(Recorder):
     """The recorder, plus ``/flight/<topic>`` rows and ``/log/messages``."""
 
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._flight_schemas: dict[str, dict[str, Any]] = {}
+
     def row(self, log_time_ns: int, topic: str, payload: dict[str, Any]) -> None:
-        if self._dead:
-            self.dropped += 1
-            return
-        channels = self.__dict__.setdefault("_flight_channels", {})
-        channel = channels.get(topic)
-        if channel is None:
-            channel = channels[topic] = self._register_json(
-                FLIGHT_TOPIC_PREFIX + topic, f"aliv.flight.{topic}", flight_topic_schema(topic))
-        self._put(channel, log_time_ns, to_json(payload))
+        schema = self._flight_schemas.get(topic)
+        if schema is None:
+            schema = self._flight_schemas[topic] = flight_topic_schema(topic)
+        self.json_message(log_time_ns, FLIGHT_TOPIC_PREFIX + topic, f"aliv.flight.{topic}",
+                          schema, payload)
 
     def log_message(self, log_time_ns: int, t: float, level: str, text: str) -> None:
-        if self._dead:
-            self.dropped += 1
-            return
-        channel = self.__dict__.get("_log_channel")
-        if channel is None:
-            channel = self._log_channel = self._register_json(
-                LOG_MESSAGES_TOPIC, LOG_MESSAGE_SCHEMA_NAME, LOG_MESSAGE_SCHEMA)
-        self._put(channel, log_time_ns, to_json({"t": t, "level": level, "text": text}))
+        self.json_message(log_time_ns, LOG_MESSAGES_TOPIC, LOG_MESSAGE_SCHEMA_NAME,
+                          LOG_MESSAGE_SCHEMA, {"t": t, "level": level, "text": text})
 
 
 @dataclass(frozen=True)

@@ -614,6 +614,19 @@ class Recorder:
             self._events_channel = self._register_json(EVENTS_TOPIC, "aliv.Event", EVENT_SCHEMA)
         self._put(self._events_channel, log_time_ns, to_json({"kind": kind, **details}))
 
+    def json_message(self, log_time_ns: int, topic: str, schema_name: str,
+                     schema: Mapping[str, Any], payload: Any) -> None:
+        """``payload`` as JSON on a channel of its own: ``topic``, with the jsonschema
+        ``schema`` named ``schema_name`` (registered in each file on first use)."""
+        if self._dead:
+            self.dropped += 1
+            return
+        channel_id = self._json_channels.get(topic)
+        if channel_id is None:
+            channel_id = self._json_channels[topic] = self._register_json(
+                topic, schema_name, schema)
+        self._put(channel_id, log_time_ns, to_json(payload))
+
     def pose(self, log_time_ns: int, sysid: int, position_ned_m: Any,
              quaternion_wxyz_body_to_ned: Any) -> None:
         """Vehicle ``sysid``'s pose, as ``/tf`` and ``/pose`` in the ``world`` frame.
@@ -767,6 +780,7 @@ class Recorder:
         self._finalizer = weakref.finalize(self, _finish_quietly, self._writer, fd)
         self._raw_channels: dict[str, int] = {}
         self._message_channels: dict[str, int] = {}
+        self._json_channels: dict[str, int] = {}
         self._events_channel = 0
         self._tf_channel = 0
         self._pose_channel = 0

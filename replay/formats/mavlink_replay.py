@@ -1,9 +1,10 @@
 """MAVLink bytes into a flight, through the live ground station's own decoding.
 
-:class:`StationReplay` feeds bytes to a :class:`groundstation.station.GroundStation` (no link,
-no recorder, no ground estimate) with :meth:`GroundStation.ingest`, the live hot path: the
-same decoders, units, output mapping, boot-time to ground-time mapping and reboot handling,
-so a replayed log and the live view of the same bytes agree. The station keeps its topics in
+:class:`StationReplay` feeds bytes to a :class:`groundstation.decoder.MavlinkDecoder` (the
+part of the live ground station that decodes: no link, no recorder, no ground estimate) with
+:meth:`~groundstation.decoder.MavlinkDecoder.ingest`, the live hot path: the same decoders,
+units, output mapping, boot-time to ground-time mapping and reboot handling, so a replayed
+log and the live view of the same bytes agree. The station keeps its topics in
 ring buffers; the replay drains them (the rows added since the last drain) before they can
 wrap, so a log of any length fits. A message hook collects what the topics do not hold:
 HEARTBEAT facts per system, STATUSTEXT, PARAM_VALUE, AUTOPILOT_VERSION.
@@ -23,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.decoder import DecoderConfig, MavlinkDecoder
+from groundstation.link.param_values import decode_value
 from groundstation.link.protocol import mavlink
-from groundstation.params import decode_value
-from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import TelemetryConfig
 from replay import schema
 from replay.formats.options import ReadOptions
@@ -75,12 +76,12 @@ class StationReplay:
     def __init__(self, options: ReadOptions, datagrams: bool) -> None:
         self.options = options
         caps = {tp.name: CAPACITY for tp in schema.TOPICS}
-        config = StationConfig(
-            link=None, ground_estimate=None, record_messages=False, datagrams=datagrams,
+        config = DecoderConfig(
+            datagrams=datagrams,
             telemetry=TelemetryConfig(output_mapping=options.output_mapping,
                                       capacity_by_topic=caps, default_capacity=CAPACITY))
-        self.station = GroundStation(config, clock=lambda: 0)
-        self.station.message_hooks.append(self._hook)
+        self.decoder = MavlinkDecoder(config)
+        self.decoder.message_hooks.append(self._hook)
         self._parts: dict[tuple[int, str], list[dict[str, np.ndarray]]] = defaultdict(list)
         self._seen: dict[tuple[int, str], int] = {}
         self._drained_at = 0
@@ -90,15 +91,15 @@ class StationReplay:
 
     # --- feeding ---------------------------------------------------------------------------
     def ingest(self, data: bytes, t_ns: int) -> None:
-        station = self.station
-        station.ingest(data, t_ns)
-        if station.health.counters.frames - self._drained_at >= CAPACITY // 2:
+        decoder = self.decoder
+        decoder.ingest(data, t_ns)
+        if decoder.health.counters.frames - self._drained_at >= CAPACITY // 2:
             self.drain()
 
     def drain(self) -> None:
         """Move the rows added since the last drain out of the ring buffers."""
-        self._drained_at = self.station.health.counters.frames
-        for sysid, vehicle in self.station.vehicles.items():
+        self._drained_at = self.decoder.health.counters.frames
+        for sysid, vehicle in self.decoder.vehicles.items():
             for name, buf in vehicle.telemetry.buffers.items():
                 key = (sysid, name)
                 new = buf.total - self._seen.get(key, 0)
@@ -143,7 +144,7 @@ class StationReplay:
             for (sysid, _), parts in self._parts.items():
                 frames_by_sysid[sysid] += sum(len(p["t"]) for p in parts)
         vehicles = [s for s, f in self.systems.items() if f.autopilot is not None]
-        pool = vehicles or list(frames_by_sysid) or list(self.station.vehicles)
+        pool = vehicles or list(frames_by_sysid) or list(self.decoder.vehicles)
         if not pool:
             return None
         return max(pool, key=lambda s: frames_by_sysid.get(s, 0))
@@ -181,13 +182,13 @@ class StationReplay:
         warnings += self._station_warnings(sysid)
         parameters, changes = self._parameters(sysid, facts)
         messages = [(t, level, text) for t, s, level, text in self.statustext if s == sysid]
-        for event in self.station.events:
+        for event in self.decoder.events:
             if event.kind == "vehicle_rebooted" and event.sysid == sysid:
                 messages.append((event.t, "EVENT", f"vehicle rebooted (boot time "
                                  f"{event.details.get('boot_s')} s)"))
         messages.sort(key=lambda m: m[0])
         heard: Counter[str] = Counter()
-        for (s, _), health in self.station.health.components.items():
+        for (s, _), health in self.decoder.health.components.items():
             if s == sysid:
                 heard.update(health.counts)
         sources = {}
@@ -227,8 +228,8 @@ class StationReplay:
 
     def _station_warnings(self, sysid: int | None) -> list[str]:
         out = []
-        station = self.station
-        vehicle = station.vehicles.get(sysid) if sysid is not None else None
+        decoder = self.decoder
+        vehicle = decoder.vehicles.get(sysid) if sysid is not None else None
         if vehicle is not None:
             invalid = vehicle.telemetry.invalid_values
             if invalid:
@@ -238,7 +239,7 @@ class StationReplay:
                 times = "once" if vehicle.reboots == 1 else f"{vehicle.reboots} times"
                 out.append(f"the vehicle rebooted {times} during the log (its boot clock "
                            "restarted)")
-        others = sorted(s for s in station.vehicles if s != sysid)
+        others = sorted(s for s in decoder.vehicles if s != sysid)
         if others:
             named = ", ".join(
                 f"{s} ({enum_name('MAV_TYPE', self.systems[s].vehicle_type)})"

@@ -193,7 +193,7 @@ def _recorded(path: Path, found: _Collected, meta: dict[str, str], warnings: lis
             replay.ingest(data, t_ns)
         parts = replay.flight_parts()
         rows = sum(len(tab["t"]) for tab in parts.topics.values())
-        counters = replay.station.health.counters
+        counters = replay.decoder.health.counters
         if counters.bad_frames:
             parts.warnings.insert(0, f"{counters.bad_frames} bad frames on the raw channel "
                                      f"(link {link or '-'}): skipped")

@@ -162,7 +162,7 @@ def _feed(records: TlogRecords, replay: StationReplay) -> FrameStats:
     """Each frame to the station (decoded messages) or to the counters (the others)."""
     stats = FrameStats()
     ingest = replay.ingest
-    counters = replay.station.health.counters
+    counters = replay.decoder.health.counters
     ingested, known = INGESTED, _CRC_EXTRA
     by_sysid, versions = stats.by_sysid, stats.versions
     last_seq: dict[tuple[int, int], int] = {}

@@ -1,0 +1,223 @@
+"""MAVLink bytes into the flight schema, per vehicle: the decoding both the live ground station
+and the log readers use.
+
+:class:`MavlinkDecoder` parses chunks of bytes, keeps one :class:`VehicleState` per system id
+(its :class:`~groundstation.telemetry.VehicleTelemetry` ring buffers and one
+:class:`~groundstation.timesync.ClockSync` per component), maps boot times to the ground clock,
+detects reboots, and counts link health (:class:`~groundstation.health.LinkHealth`) and
+events. It sends nothing, records nothing and runs no estimator: those are the live station's
+(:class:`groundstation.station.GroundStation`, which extends this class), so a tlog or MCAP
+replayed through a bare decoder gives the same topics, units and time base as the live view of
+the same bytes.
+
+Use::
+
+    decoder = MavlinkDecoder(DecoderConfig())
+    decoder.message_hooks.append(lambda msg, t_ground: ...)   # after each decoded message
+    decoder.ingest(chunk, t_ns)                               # ground time of reception, ns
+    decoder.vehicles[1].telemetry.buffers["attitude"].last(10)
+
+Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
+:meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,
+:meth:`_regained` and :meth:`_event`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
+from groundstation.link.connection import drop_partial_frame
+from groundstation.link.protocol import mavlink
+from groundstation.telemetry import (
+    CLOCK_MS,
+    CLOCK_US32,
+    DECODERS,
+    TelemetryConfig,
+    VehicleTelemetry,
+)
+from groundstation.timesync import ClockSync, TimeSyncConfig
+
+
+@dataclass(frozen=True)
+class DecoderConfig:
+    """What decoding needs: ring buffers, time sync, health and the event history."""
+
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    timesync: TimeSyncConfig = field(default_factory=TimeSyncConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
+    event_history: int = 1000
+    #: Treat each ingested chunk as a datagram (whole frames): a partial frame left at the end
+    #: of a chunk is dropped and counted, not joined to the next chunk.
+    datagrams: bool = True
+
+
+@dataclass(frozen=True)
+class Event:
+    t: float  # ground time, s since the epoch
+    kind: str  # new_vehicle, vehicle_rebooted, link_lost, link_regained, link_closed, ...
+    sysid: int | None = None
+    compid: int | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "kind": self.kind, "sysid": self.sysid, "compid": self.compid,
+                **self.details}
+
+
+class VehicleState:
+    """What decoding keeps about one system id."""
+
+    def __init__(self, sysid: int, t: float, telemetry: TelemetryConfig,
+                 timesync: TimeSyncConfig) -> None:
+        self.sysid = sysid
+        self.first_t = t
+        self.telemetry = VehicleTelemetry(sysid, telemetry)
+        self.clocks: dict[int, ClockSync] = {}
+        self._timesync = timesync
+        self.reboots = 0
+
+    def clock(self, compid: int) -> ClockSync:
+        c = self.clocks.get(compid)
+        if c is None:
+            c = self.clocks[compid] = ClockSync(self._timesync)
+        return c
+
+
+class MavlinkDecoder:
+    """Bytes in, per-vehicle flight-schema topics out (see the module docstring)."""
+
+    def __init__(self, config: DecoderConfig, parser: Any | None = None) -> None:
+        self.decoder_config = config
+        if parser is None:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+        self._parser = parser
+        self._datagrams = config.datagrams
+        self.vehicles: dict[int, Any] = {}  # sysid -> VehicleState (or a subclass)
+        self.health = LinkHealth(config.health)
+        self.events: deque[Event] = deque(maxlen=config.event_history)
+        self.event_count = 0
+        self.message_hooks: list[Callable[[Any, float], None]] = []
+
+    # --- the hot path ------------------------------------------------------------------
+    def ingest(self, data: bytes, t_ns: int) -> int:
+        """Decode one chunk as received at ground time ``t_ns``; returns the messages it held."""
+        counters = self.health.counters
+        counters.bytes += len(data)
+        counters.chunks += 1
+        self._raw(data, t_ns)
+        parser = self._parser
+        msgs = parser.parse_buffer(data) or ()
+        if self._datagrams and parser.buf_len():
+            drop_partial_frame(parser)
+            counters.truncated_frames += 1
+        t = t_ns * 1e-9
+        for msg in msgs:
+            self._message(msg, t, t_ns)
+        return len(msgs)
+
+    def _message(self, msg: Any, t: float, t_ns: int) -> None:
+        mtype = msg._type
+        header = msg._header
+        if header.msgId < 0:
+            self._not_decoded(msg, mtype, t)
+            return
+        sysid, compid = header.srcSystem, header.srcComponent
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            vehicle = self._new_vehicle(sysid, compid, mtype, t)
+        health = self.health.components.get((sysid, compid))
+        if health is None:
+            health = self.health.component(sysid, compid, t)
+        elif health.link_lost:
+            self._regained(vehicle, health, t)
+        entry = DECODERS.get(mtype)
+        tg, tb = t, math.nan
+        if entry is not None:
+            decoder, clock = entry
+            if clock is not None:
+                tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
+                if tb == 0.0:  # an unset stamp: no boot time
+                    tb = math.nan
+                elif clock is CLOCK_US32:
+                    sync = vehicle.clock(compid)
+                    tb = sync.unwrap_us32(tb)
+                    tg = sync.to_ground(tb) if sync.synced else t
+                else:
+                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
+                    if rebooted:
+                        self._rebooted(vehicle, health, tb, t)
+            decoder(vehicle.telemetry, msg, tg, tb)
+        health.sequence(header.seq)
+        health.counts[mtype] += 1
+        health.bytes += len(msg._msgbuf)
+        health.last_t = t
+        self.health.counters.frames += 1
+        self._decoded(vehicle, health, msg, tg, tb, t_ns)
+        for hook in self.message_hooks:
+            hook(msg, tg)
+
+    def _not_decoded(self, msg: Any, mtype: str, t: float) -> None:
+        counters = self.health.counters
+        if mtype == "BAD_DATA":
+            counters.bad_data(msg.reason, len(msg.data))
+            return
+        # UNKNOWN_<id>: a well-formed frame of an id the dialect lacks; its CRC cannot be
+        # checked, so it only counts against a component already heard in good frames.
+        buf = msg.data
+        if len(buf) >= 10 and buf[0] == mavlink.PROTOCOL_MARKER_V2:
+            seq, sysid, compid = buf[4], buf[5], buf[6]
+            msg_id = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+        elif len(buf) >= 6:
+            seq, sysid, compid, msg_id = buf[2], buf[3], buf[4], buf[5]
+        else:
+            counters.other_errors += 1
+            return
+        counters.unknown_ids[msg_id] += 1
+        health = self.health.components.get((sysid, compid))
+        if health is not None:
+            health.sequence(seq)
+            health.counts[mtype] += 1
+            health.bytes += len(buf)
+            health.last_t = t
+
+    # --- points where a subclass adds behaviour ------------------------------------------
+    def _raw(self, data: bytes, t_ns: int) -> None:
+        """Each chunk, before it is parsed (the live station records it here)."""
+
+    def _decoded(self, vehicle: Any, health: ComponentHealth, msg: Any, tg: float, tb: float,
+                 t_ns: int) -> None:
+        """Each decoded message, after its topics and health are updated."""
+
+    def _make_vehicle(self, sysid: int, t: float) -> VehicleState:
+        c = self.decoder_config
+        return VehicleState(sysid, t, c.telemetry, c.timesync)
+
+    def _new_vehicle(self, sysid: int, compid: int, mtype: str, t: float) -> Any:
+        vehicle = self.vehicles[sysid] = self._make_vehicle(sysid, t)
+        self._event("new_vehicle", t, sysid, compid, first_message=mtype,
+                    vehicles=len(self.vehicles))
+        return vehicle
+
+    def _rebooted(self, vehicle: Any, health: ComponentHealth, boot_s: float,
+                  t: float) -> None:
+        vehicle.reboots += 1
+        health.reboots += 1
+        health.restart_sequence()
+        self._event("vehicle_rebooted", t, vehicle.sysid, health.compid,
+                    boot_s=round(boot_s, 6), reboots=vehicle.reboots)
+
+    def _regained(self, vehicle: Any, health: ComponentHealth, t: float) -> None:
+        self.health.regained(health)
+        self._event("link_regained", t, vehicle.sysid, health.compid,
+                    silent_s=round(t - health.last_t, 3))
+
+    def _event(self, kind: str, t: float, sysid: int | None = None,
+               compid: int | None = None, **details: Any) -> None:
+        self.events.append(Event(t, kind, sysid, compid, details))
+        self.event_count += 1
