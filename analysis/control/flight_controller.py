@@ -81,7 +81,10 @@ class FlightController:
         for name, value in (params or {}).items():
             self.params[name] = check_param(name, value)
         kind = "seed" if self.config.estimator == "seed" else "full"
-        self.estimator = LiveEstimator(replace(self.config.estimators, kind=kind))
+        est = self.config.estimators
+        g = airframe.gravity_m_s2  # the filters' gravity model is the airframe's
+        self.estimator = LiveEstimator(replace(est, kind=kind, seed=replace(est.seed, g=g),
+                                               full=replace(est.full, g=g)))
         self._apply_estimator_params()
         self._design()
         self.armed = False

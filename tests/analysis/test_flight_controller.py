@@ -4,11 +4,13 @@ flight controller's modes and parameters (SITL wiring, no link)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from analysis.control.flight_controller import FlightControllerConfig
+from analysis.control.flight_controller import FlightController, FlightControllerConfig
+from analysis.model.airframe import ALIV3
 from analysis.model.simulated_airframe import (
     IMU_UPDATED,
     MAG_UPDATED,
@@ -116,3 +118,9 @@ def test_servo_trim_shifts_the_servo_outputs():
 def test_same_seed_same_flight():
     a, b = flying_vehicle(seed=5), flying_vehicle(seed=5)
     np.testing.assert_array_equal(a.body.state, b.body.state)
+
+
+def test_the_filters_use_the_airframes_gravity():
+    """An airframe with another gravity gets filters with that gravity model, not 9.81."""
+    fc = FlightController(replace(ALIV3, gravity_m_s2=11.0))
+    assert fc.estimator.config.seed.g == 11.0 and fc.estimator.config.full.g == 11.0
