@@ -23,8 +23,9 @@ import numpy as np
 
 from analysis.estimators.altitude_kf import BARO_EXPONENT, BARO_SCALE_M, P0_SEA_LEVEL
 from analysis.estimators.full_ekf import Q_ANGLE, Q_BIAS, R_ACC, R_MAG
+from analysis.model.airframe import GRAVITY_M_S2
 
-G = 9.81
+G = GRAVITY_M_S2  # the model's gravity (the airframe default), defined once
 EPOCH = 1.7e9  # s: flights are stamped in ground time (seconds since the Unix epoch)
 
 

@@ -3,8 +3,15 @@
 :class:`SimulatedAirframe` is the plant block of :mod:`analysis.model.plant` with the sensor models
 of :mod:`analysis.model.sensors` and a ground to stand on. It advances one IMU period per call and
 returns the sensor readings due at its end, with PX4's HIL_SENSOR ``fields_updated`` bits
-saying which are new. The simulated PX4 (SITL) and the HIL bridge both step it; the offline
-closed loop (:mod:`analysis.simulation.closed_loop`) wires the same kernels in one compiled loop.
+saying which are new. The simulated PX4 (SITL) and the HIL bridge both step it.
+
+The sensors step is written once, as the numba functions :func:`read_imu`, :func:`read_mag`
+and :func:`read_baro`: this block calls them from Python, and the offline closed loop
+(:mod:`analysis.simulation.closed_loop`) calls the same functions inside its compiled loop,
+on the same schedule (the IMU every period; the magnetometer and the barometer at the first
+IMU sample at or after they are due, as HIL_SENSOR carries them). Given the offline loop's
+pre-drawn noise (``noise=``), this block reproduces its readings sample for sample
+(``tests/analysis/test_closed_loop_matches_blocks.py``).
 
 Ground: the NED origin is on the ground (z = 0, altitude = -z). Touching it while moving down
 stops the vehicle level; the ground pushes back whatever the rotors do not carry, so the
@@ -16,13 +23,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from analysis.model.actuators import saturate_pwm
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.frames import body_to_ned
-from analysis.model.plant import hover_state, plant_derivative, plant_step
-from analysis.model.sensors import SensorConfig, accelerometer, barometer, magnetometer
-from analysis.model.state import MOTOR0, N_STATE, PHI, PSI, THETA, U_VEL, Z_POS
+from analysis.model.plant import hover_state, plant_step, rotor_wrench
+from analysis.model.rigid_body import rigid_body_derivative
+from analysis.model.sensors import (
+    SensorConfig,
+    SensorNoise,
+    accelerometer,
+    barometer,
+    magnetometer,
+)
+from analysis.model.state import MOTOR0, N_STATE, P_GRAVITY, PHI, PSI, THETA, U_VEL, Z_POS
 
 # HIL_SENSOR fields_updated bits (MAVLink common)
 ACCEL_UPDATED = 0b111
@@ -33,6 +47,55 @@ TEMPERATURE_UPDATED = 1 << 12
 IMU_UPDATED = ACCEL_UPDATED | GYRO_UPDATED | TEMPERATURE_UPDATED
 
 STANDARD_TEMPERATURE_C = 15.0
+
+
+# --- the sensors step, shared with the offline closed loop ---------------------------------
+@njit(cache=True)
+def specific_force_reading(state: np.ndarray, params: np.ndarray, lever_arm: np.ndarray,
+                           on_ground: bool, deriv: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Noise-free accelerometer reading (17) at the plant state; standing on the ground,
+    friction holds it and the ground carries what the rotors do not, so it reads (0, 0, -g)
+    at rest. ``deriv`` (N_STATE,) and ``wrench`` (6,) are workspaces.
+
+    The PWM command does not enter: the rotors push with their lagged state, so only the
+    rotor wrench and the rigid body's derivative are needed (not the actuators')."""
+    rotor_wrench(state, params, wrench)
+    rigid_body_derivative(state, wrench, params, deriv)
+    f = accelerometer(state, deriv[0:3], wrench[0:3], params, lever_arm)
+    if on_ground:
+        f[0] = 0.0
+        f[1] = 0.0
+        f[2] = min(f[2], -params[P_GRAVITY])
+    return f
+
+
+@njit(cache=True)
+def read_imu(state: np.ndarray, params: np.ndarray, lever_arm: np.ndarray, on_ground: bool,
+             sigma_accel: float, sigma_gyro: float, accel_noise: np.ndarray,
+             gyro_noise: np.ndarray, accel: np.ndarray, gyro: np.ndarray, deriv: np.ndarray,
+             wrench: np.ndarray) -> None:
+    """Write one accelerometer (17) and gyroscope (18) sample into ``accel`` and ``gyro``;
+    ``accel_noise`` and ``gyro_noise`` are standard-normal draws (3,) scaled by the sigmas."""
+    f = specific_force_reading(state, params, lever_arm, on_ground, deriv, wrench)
+    for a in range(3):
+        accel[a] = f[a] + sigma_accel * accel_noise[a]
+        gyro[a] = state[a] + sigma_gyro * gyro_noise[a]
+
+
+@njit(cache=True)
+def read_mag(state: np.ndarray, field_ned: np.ndarray, sigma: float, noise: np.ndarray,
+             mag: np.ndarray) -> None:
+    """Write one magnetometer sample (19) into ``mag``; ``noise`` standard normal (3,)."""
+    m = magnetometer(state, field_ned)
+    for a in range(3):
+        mag[a] = m[a] + sigma * noise[a]
+
+
+@njit(cache=True)
+def read_baro(state: np.ndarray, sea_level_pa: float, site_altitude_m: float, sigma: float,
+              noise: float) -> float:
+    """One barometer sample (20), Pa; ``noise`` standard normal."""
+    return barometer(state, sea_level_pa, site_altitude_m) + sigma * noise
 
 
 @dataclass
@@ -61,7 +124,9 @@ class SimulatedAirframe:
     """Plant, sensors and ground, advanced one IMU period at a time.
 
     ``seed`` fixes the sensor noise: the same seed and the same PWM sequence give the same
-    readings and trajectory.
+    readings and trajectory. ``noise``, if given, replaces the seeded draws by pre-drawn ones
+    (sample i of each sensor takes row i, as the offline closed loop reads them), so the
+    block can replay the noise of an offline run; it raises IndexError when they run out.
     """
 
     airframe: Airframe = ALIV3
@@ -69,6 +134,7 @@ class SimulatedAirframe:
     seed: int = 0
     plant_rate_hz: float = 500.0
     start_altitude_m: float = 0.0
+    noise: SensorNoise | None = None
 
     def __post_init__(self) -> None:
         ratio = self.plant_rate_hz / self.sensors.imu_rate_hz
@@ -90,6 +156,8 @@ class SimulatedAirframe:
         self._next_baro_s = 0.0
         self._field = self.sensors.field_ned
         self._lever = self.sensors.lever_arm
+        self._deriv, self._wrench = np.empty(N_STATE), np.empty(6)
+        self._samples = [0, 0, 0]  # IMU, magnetometer, barometer samples taken
         self.readings = self._sample(initial=True)
 
     # --- stepping ----------------------------------------------------------------------
@@ -118,34 +186,44 @@ class SimulatedAirframe:
     # --- sensors -----------------------------------------------------------------------
     def specific_force(self) -> np.ndarray:
         """Noise-free accelerometer reading (17), with the ground's push when standing."""
-        deriv, wrench = np.empty(N_STATE), np.empty(6)
-        pwm = saturate_pwm(self.pwm_us, self.params)
-        plant_derivative(self.state, pwm, self.params, deriv, wrench)
-        f = accelerometer(self.state, deriv[0:3], wrench[0:3], self.params, self._lever)
-        if self.on_ground:
-            g = self.airframe.gravity_m_s2
-            f[0] = f[1] = 0.0  # friction holds it
-            f[2] = min(f[2], -g)  # the ground carries what the rotors do not
-        return f
+        return specific_force_reading(self.state, self.params, self._lever, self.on_ground,
+                                      self._deriv, self._wrench)
+
+    def _draw(self, sensor: int, size: int) -> np.ndarray:
+        """Standard-normal noise for the next sample of ``sensor`` (0 IMU accelerometer and
+        gyroscope, 1 magnetometer, 2 barometer): seeded draws, or the pre-drawn rows."""
+        if self.noise is None:
+            return self.rng.standard_normal(size)
+        i = self._samples[sensor]
+        if sensor == 0:
+            return np.concatenate((self.noise.accel[i], self.noise.gyro[i]))
+        return self.noise.mag[i] if sensor == 1 else self.noise.baro[i:i + 1]
 
     def _sample(self, initial: bool = False) -> SensorReadings:
         cfg = self.sensors
-        rng = self.rng
         t = self.time_s
         updated = IMU_UPDATED
-        accel = self.specific_force() + cfg.accel_noise_m_s2 * rng.standard_normal(3)
-        gyro = self.state[0:3] + cfg.gyro_noise_rad_s * rng.standard_normal(3)
+        # the seeded draws keep their order (accelerometer, gyroscope, magnetometer,
+        # barometer), so that a seed gives the flight it always gave
+        imu_noise = self._draw(0, 6)
+        accel, gyro = np.empty(3), np.empty(3)
+        read_imu(self.state, self.params, self._lever, self.on_ground, cfg.accel_noise_m_s2,
+                 cfg.gyro_noise_rad_s, imu_noise[:3], imu_noise[3:], accel, gyro, self._deriv,
+                 self._wrench)
+        self._samples[0] += 1
         prev = None if initial else self.readings
         if initial or t + 1e-9 >= self._next_mag_s:
-            mag = magnetometer(self.state, self._field) + cfg.mag_noise_gauss * (
-                rng.standard_normal(3))
+            mag = np.empty(3)
+            read_mag(self.state, self._field, cfg.mag_noise_gauss, self._draw(1, 3), mag)
+            self._samples[1] += 1
             self._next_mag_s += 1.0 / cfg.mag_rate_hz
             updated |= MAG_UPDATED
         else:
             mag = prev.mag_gauss
         if initial or t + 1e-9 >= self._next_baro_s:
-            pressure = barometer(self.state, cfg.sea_level_pressure_pa, cfg.site_altitude_m)
-            pressure += cfg.baro_noise_pa * rng.standard_normal()
+            pressure = read_baro(self.state, cfg.sea_level_pressure_pa, cfg.site_altitude_m,
+                                 cfg.baro_noise_pa, float(self._draw(2, 1)[0]))
+            self._samples[2] += 1
             self._next_baro_s += 1.0 / cfg.baro_rate_hz
             updated |= PRESSURE_UPDATED
         else:

@@ -1,15 +1,27 @@
 """The offline closed loop: plant, sensors, estimators and controller wired in one fast loop.
 
-This is one wiring of the blocks of :mod:`analysis.model.plant`, :mod:`analysis.model.sensors`,
-:mod:`analysis.estimators` and :mod:`analysis.control.feedback`, whose numba kernels it calls as
-they
-are; the live simulated vehicle and the HIL bridge wire the same kernels differently. The
-whole loop is compiled, so a scenario runs hundreds of times faster than real time.
+One wiring of the blocks, compiled whole so that a scenario runs hundreds of times faster than
+real time; ``run_closed_loop`` is the way in. It calls the blocks' own numba functions:
+the plant (:mod:`analysis.model.plant`), the sensors step of the simulated airframe
+(:func:`~analysis.model.simulated_airframe.read_imu`, ``read_mag``, ``read_baro``), the
+estimators' predict and update kernels (:mod:`analysis.estimators`) and the LQR law
+(:func:`analysis.control.feedback.lqr_control`). SITL and HIL wire the same functions through
+the Python blocks (``SimulatedAirframe``, ``LiveEstimator``, ``Controller``); what is left
+written twice is the order of the calls, and ``tests/analysis/test_closed_loop_matches_blocks.py``
+proves that this loop and the Python wiring of the blocks give the same trajectory.
 
 Timing: the plant advances in fixed RK4 steps at ``plant_rate_hz``; the controller runs at
-``control_rate_hz`` with the PWM held in between; each sensor samples at its own rate, and
-every rate must divide the plant rate. The attitude EKF runs at the IMU rate (using the
-latest magnetometer sample) and the altitude KF at the barometer rate, as on the vehicle.
+``control_rate_hz`` with the PWM held in between; every rate must divide the plant rate.
+The IMU is read every IMU period; the magnetometer and the barometer at the first IMU
+sample at or after they are due (as the simulated airframe reads them, and as HIL_SENSOR
+carries them), so neither may be faster than the IMU. The attitude EKF steps on each IMU
+sample with the latest magnetometer sample and the altitude KF on each new barometer
+sample, as on the vehicle; the first sample (t = 0) only starts them (the prior is the
+configured x0, P0), the updates begin with the next.
+
+Gravity is the airframe's (``Airframe.gravity_m_s2``): the plant's, and the one the attitude
+EKF is told (a configured autopilot knows its site's gravity), so ``SeedEkfConfig.g`` is not
+used here.
 
 Feedback: the body rates always come from the gyroscope (noisy, as on any autopilot). With
 ``feedback="truth"`` the other states are the plant's; with ``feedback="estimators"`` the
@@ -43,16 +55,24 @@ from analysis.estimators.seed_ekf import (
 )
 from analysis.model.actuators import saturate_pwm
 from analysis.model.airframe import Airframe
-from analysis.model.plant import hover_state, plant_derivative, plant_step
+from analysis.model.plant import hover_state, plant_step
 from analysis.model.sensors import (
     SensorConfig,
     SensorNoise,
-    accelerometer,
-    barometer,
     magnetometer,
     pressure_at_altitude,
 )
-from analysis.model.state import N_RIGID, N_STATE, PHI, W_VEL, Z_POS
+from analysis.model.simulated_airframe import read_baro, read_imu, read_mag
+from analysis.model.state import (
+    N_RIGID,
+    N_STATE,
+    P_GRAVITY,
+    P_PWM_MAX,
+    P_PWM_MIN,
+    PHI,
+    W_VEL,
+    Z_POS,
+)
 
 FEEDBACK_MODES = {"truth": 0, "estimators": 1}
 
@@ -73,6 +93,29 @@ class SimulationConfig:
             raise ValueError(f"{name}: {rate_hz} Hz must divide the plant rate "
                              f"{self.plant_rate_hz} Hz")
         return round(ratio)
+
+    def sensor_dividers(self) -> tuple[int, int, int]:
+        """Plant steps per IMU, magnetometer and barometer sample (read at IMU samples, so
+        neither of the last two may be faster than the IMU)."""
+        s = self.sensors
+        div_imu = self.divider(s.imu_rate_hz, "imu_rate_hz")
+        div_mag = self.divider(s.mag_rate_hz, "mag_rate_hz")
+        div_baro = self.divider(s.baro_rate_hz, "baro_rate_hz")
+        for name, div in (("mag_rate_hz", div_mag), ("baro_rate_hz", div_baro)):
+            if div < div_imu:
+                raise ValueError(f"{name}: must not exceed imu_rate_hz {s.imu_rate_hz} Hz "
+                                 "(sensors are read at IMU samples)")
+        return div_imu, div_mag, div_baro
+
+
+def run_noise(config: SimulationConfig, duration_s: float, seed: int) -> SensorNoise:
+    """The standard-normal sensor noise a run of ``duration_s`` draws from ``seed`` (row i of
+    each sensor is its i-th sample): what :func:`run_closed_loop` uses, and what a wiring of
+    the Python blocks replays (``SimulatedAirframe(noise=...)``) to fly the same run."""
+    div_imu, div_mag, div_baro = config.sensor_dividers()
+    n_steps = round(duration_s * config.plant_rate_hz)
+    return SensorNoise.draw(seed, n_steps // div_imu + 1, n_steps // div_mag + 1,
+                            n_steps // div_baro + 1)
 
 
 @dataclass
@@ -96,54 +139,57 @@ def _closed_loop_kernel(
     sigma: np.ndarray, noise_accel: np.ndarray, noise_gyro: np.ndarray, noise_mag: np.ndarray,
     noise_baro: np.ndarray,
     ekf_x: np.ndarray, ekf_p: np.ndarray, ekf_q: np.ndarray, ekf_r: np.ndarray,
-    mag_alignment: np.ndarray,
+    mag_alignment: np.ndarray, declination: float,
     kf_x: np.ndarray, kf_p: np.ndarray, kf_q: np.ndarray, kf_r_m2: float, baro_h_ref: float,
     log_truth: np.ndarray, log_estimate: np.ndarray, log_pwm: np.ndarray,
 ) -> None:
-    g = 9.81
-    lo = params[26:34]
-    hi = params[34:42]
+    g = params[P_GRAVITY]
+    lo = params[P_PWM_MIN:P_PWM_MIN + 8]
+    hi = params[P_PWM_MAX:P_PWM_MAX + 8]
     pwm = saturate_pwm(trim, params)
     deriv = np.empty(N_STATE)
     wrench = np.empty(6)
     accel = np.zeros(3)
     gyro = np.zeros(3)
-    mag = magnetometer(state, field_ned)
+    last_gyro = np.zeros(3)
+    mag = np.zeros(3)
+    pressure = 0.0
     y = np.empty(8)
-    declination = np.arctan2(field_ned[1], field_ned[0])
     i_imu = 0
     i_mag = 0
     i_baro = 0
+    next_mag = 0  # plant step at which the next magnetometer sample is due
+    next_baro = 0
+    last_baro = 0
     imu_dt = plant_dt * div_imu
     for k in range(n_steps):
-        # --- sensors --------------------------------------------------------------------
         if k % div_imu == 0:
-            plant_derivative(state, pwm, params, deriv, wrench)
-            accel = accelerometer(state, deriv[0:3], wrench[0:3], params, lever_arm)
-            for a in range(3):
-                accel[a] += sigma[0] * noise_accel[i_imu, a]
-                gyro[a] = state[a] + sigma[1] * noise_gyro[i_imu, a]
+            # --- sensors: the simulated airframe's sensors step, on its schedule ---------
+            read_imu(state, params, lever_arm, False, sigma[0], sigma[1], noise_accel[i_imu],
+                     noise_gyro[i_imu], accel, gyro, deriv, wrench)
             i_imu += 1
-        if k % div_mag == 0:
-            mag = magnetometer(state, field_ned)
-            for a in range(3):
-                mag[a] += sigma[2] * noise_mag[i_mag, a]
-            i_mag += 1
-        # --- estimators -----------------------------------------------------------------
-        if feedback == 1:
-            if k % div_imu == 0:
-                if k > 0:
-                    seed_ekf_predict(ekf_x, ekf_p, gyro, imu_dt, ekf_q)
+            if k >= next_mag:
+                read_mag(state, field_ned, sigma[2], noise_mag[i_mag], mag)
+                i_mag += 1
+                next_mag += div_mag
+            new_baro = k >= next_baro
+            if new_baro:
+                pressure = read_baro(state, sea_level_pa, site_altitude_m, sigma[3],
+                                     noise_baro[i_baro])
+                i_baro += 1
+                next_baro += div_baro
+            # --- estimators, as the live estimator steps them ------------------------
+            # (the first sample only starts them; predict with the previous gyro, (29))
+            if feedback == 1 and k > 0:
+                seed_ekf_predict(ekf_x, ekf_p, last_gyro, imu_dt, ekf_q)
                 seed_measurement_into(y, accel, gyro, mag, mag_alignment, declination, g)
                 seed_ekf_update(ekf_x, ekf_p, y, ekf_r, g)
-            if k % div_baro == 0:
-                pressure = barometer(state, sea_level_pa, site_altitude_m)
-                pressure += sigma[3] * noise_baro[i_baro]
-                z_meas = -(pressure_altitude(pressure, sea_level_pa) - baro_h_ref)
-                if k > 0:
-                    alt_kf_predict(kf_x, kf_p, plant_dt * div_baro, kf_q)
-                alt_kf_update(kf_x, kf_p, z_meas, kf_r_m2)
-                i_baro += 1
+                if new_baro:
+                    alt_kf_predict(kf_x, kf_p, (k - last_baro) * plant_dt, kf_q)
+                    z_meas = -(pressure_altitude(pressure, sea_level_pa) - baro_h_ref)
+                    alt_kf_update(kf_x, kf_p, z_meas, kf_r_m2)
+                    last_baro = k
+            last_gyro[:] = gyro
         # --- controller -----------------------------------------------------------------
         if k % div_control == 0:
             j = k // div_control
@@ -182,17 +228,14 @@ def run_closed_loop(
         raise ValueError(f"feedback: one of {', '.join(FEEDBACK_MODES)}, got {feedback!r}")
     sensors = config.sensors
     div_control = config.divider(config.control_rate_hz, "control_rate_hz")
-    div_imu = config.divider(sensors.imu_rate_hz, "imu_rate_hz")
-    div_mag = config.divider(sensors.mag_rate_hz, "mag_rate_hz")
-    div_baro = config.divider(sensors.baro_rate_hz, "baro_rate_hz")
+    div_imu, div_mag, div_baro = config.sensor_dividers()
     plant_dt = 1.0 / config.plant_rate_hz
     n_steps = round(duration_s * config.plant_rate_hz)
     n_log = (n_steps + div_control - 1) // div_control
     time_s = np.arange(n_log) * div_control * plant_dt
     ref = np.ascontiguousarray(reference(time_s), dtype=float)
 
-    noise = SensorNoise.draw(seed, n_steps // div_imu + 1, n_steps // div_mag + 1,
-                             n_steps // div_baro + 1)
+    noise = run_noise(config, duration_s, seed)
     sigma = np.array([sensors.accel_noise_m_s2, sensors.gyro_noise_rad_s,
                       sensors.mag_noise_gauss, sensors.baro_noise_pa])
     state = hover_state(airframe, start_altitude_m)
@@ -203,6 +246,8 @@ def run_closed_loop(
     # the seed's magnetometer calibration (2.5.3), done level at the start (noise-free here)
     mag_alignment = (mag_level_alignment(magnetometer(state, sensors.field_ned))
                      if ekf.mag_calibration_samples > 0 else np.eye(3))
+    # the EKF knows the site's declination (the field's), as a configured autopilot does
+    declination = float(np.arctan2(sensors.field_ned[1], sensors.field_ned[0]))
     kf = config.altitude_kf
     h_ref = sensors.site_altitude_m if kf.h_ref is None else kf.h_ref
     p_start = pressure_at_altitude(sensors.site_altitude_m + start_altitude_m,
@@ -224,7 +269,7 @@ def run_closed_loop(
         sensors.field_ned, sensors.lever_arm, sensors.sea_level_pressure_pa,
         sensors.site_altitude_m, sigma, noise.accel, noise.gyro, noise.mag, noise.baro,
         ekf_x, ekf_p, np.array(ekf.q, dtype=float), np.array(ekf.r, dtype=float),
-        mag_alignment,
+        mag_alignment, declination,
         kf_x, kf_p, np.array(kf.q, dtype=float), r_m2, h_ref,
         log_truth, log_estimate, log_pwm,
     )

@@ -5,6 +5,12 @@ sensors, ground) feeds :class:`~analysis.control.flight_controller.FlightControl
 LQR, modes), whose PWM drives the plant. The horizontal position and velocity the seed
 assumes known come from the truth here, as from a perfect GPS. HIL splits the same two
 blocks across the link: the plant on the PC, the controller on the board.
+
+The offline closed loop (:mod:`analysis.simulation.closed_loop`) is a third wiring of the
+same numba functions, compiled whole. Below the flight controller's own logic (its modes,
+its resting initialisation, u and v from the GPS-like velocity turned by the estimated
+heading) the two fly the same trajectory, sample for sample:
+``tests/analysis/test_closed_loop_matches_blocks.py``.
 """
 
 from __future__ import annotations

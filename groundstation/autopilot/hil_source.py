@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from analysis.control.flight_controller import FlightController
-from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.airframe import ALIV3, GRAVITY_M_S2, Airframe
 from analysis.model.simulated_airframe import IMU_UPDATED, SensorReadings
 from groundstation.autopilot.hil_board import HilBoard
 from groundstation.link.hil_messages import Home
@@ -23,9 +23,9 @@ BOARD_SYSID = 1
 BOARD_COMPID = 1
 
 
-def resting_readings() -> SensorReadings:
+def resting_readings(gravity_m_s2: float = GRAVITY_M_S2) -> SensorReadings:
     """A reading at rest, level, for the time before the simulator's first sample."""
-    return SensorReadings(0.0, np.array([0.0, 0.0, -9.81]), np.zeros(3),
+    return SensorReadings(0.0, np.array([0.0, 0.0, -gravity_m_s2]), np.zeros(3),
                           np.array([0.27, 0.0, 0.34]), 101325.0, 15.0, IMU_UPDATED)
 
 
@@ -55,7 +55,7 @@ class HilSource:
 
     @property
     def readings(self) -> SensorReadings:
-        return self.board.readings or resting_readings()
+        return self.board.readings or resting_readings(self._airframe.gravity_m_s2)
 
     @property
     def truth(self) -> np.ndarray | None:
