@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from analysis.model.airframe import ACTUATOR_NAMES, DEFAULT_OUTPUT_MAPPING
+from analysis.model.frames import euler_to_quaternion_scalar, quaternion_to_euler_scalar
 from groundstation.link.protocol import mavlink, px4_mode_name
 from replay import schema
 from replay.schema import TOPICS_BY_NAME, Topic
@@ -139,23 +140,6 @@ class TelemetryConfig:
                              + " exactly once")
 
 
-def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) of a body-to-NED quaternion."""
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
 class _Checked:
     """A topic's buffer with the columns that have a limit checked on append."""
 
@@ -243,7 +227,7 @@ class VehicleTelemetry:
 
     def attitude(self, m, t: float, tb: float) -> None:
         self.last_attitude_msg_t = t
-        self.quaternion = euler_to_quaternion(m.roll, m.pitch, m.yaw)
+        self.quaternion = euler_to_quaternion_scalar(m.roll, m.pitch, m.yaw)
         self.append("attitude", (t, tb, self.sysid, m.roll, m.pitch, m.yaw, m.rollspeed,
                                  m.pitchspeed, m.yawspeed, 0.0))
 
@@ -251,7 +235,7 @@ class VehicleTelemetry:
         self.append("attitude_quaternion", (t, tb, self.sysid, m.q1, m.q2, m.q3, m.q4,
                                             m.rollspeed, m.pitchspeed, m.yawspeed))
         if t - self.last_attitude_msg_t > self.config.attitude_fallback_s:
-            roll, pitch, yaw = quaternion_to_euler(m.q1, m.q2, m.q3, m.q4)
+            roll, pitch, yaw = quaternion_to_euler_scalar(m.q1, m.q2, m.q3, m.q4)
             self.quaternion = (m.q1, m.q2, m.q3, m.q4)
             self.append("attitude", (t, tb, self.sysid, roll, pitch, yaw, m.rollspeed,
                                      m.pitchspeed, m.yawspeed, 1.0))
@@ -307,7 +291,7 @@ class VehicleTelemetry:
 
     def attitude_target(self, m, t: float, tb: float) -> None:
         q = m.q
-        roll, pitch, yaw = quaternion_to_euler(q[0], q[1], q[2], q[3])
+        roll, pitch, yaw = quaternion_to_euler_scalar(q[0], q[1], q[2], q[3])
         self.append("attitude_setpoint", (t, tb, self.sysid, roll, pitch, yaw, m.body_roll_rate,
                                           m.body_pitch_rate, m.body_yaw_rate, m.thrust,
                                           m.type_mask))
@@ -332,7 +316,7 @@ class VehicleTelemetry:
 
     def hil_state_quaternion(self, m, t: float, tb: float) -> None:
         q = m.attitude_quaternion
-        roll, pitch, yaw = quaternion_to_euler(q[0], q[1], q[2], q[3])
+        roll, pitch, yaw = quaternion_to_euler_scalar(q[0], q[1], q[2], q[3])
         g = 9.80665e-3
         self.append("truth", (t, tb, self.sysid, roll, pitch, yaw, m.rollspeed, m.pitchspeed,
                               m.yawspeed, q[0], q[1], q[2], q[3], m.lat * 1e-7, m.lon * 1e-7,

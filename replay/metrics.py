@@ -31,9 +31,8 @@ from analysis.estimators.attitude_compare import (
     CONVERGE_FRACTION,
     CONVERGE_S,
     interp_quaternions,
-    quat_to_euler_zyx,
-    wrap_deg,
 )
+from analysis.model.frames import euler_to_quaternion, quaternion_to_euler, wrap_angle
 from replay.consistency import NisStats, nis_stats, pooled_inside, rounded
 from replay.rerun import Reference, Rerun
 
@@ -45,13 +44,11 @@ ALIGN_S = 1.0
 
 
 def euler_to_quat(angles: np.ndarray) -> np.ndarray:
-    """[phi, theta, psi] (..., 3) -> [w, x, y, z] of S = Rz(psi) Ry(theta) Rx(phi) (15)."""
-    a = np.asarray(angles, dtype=np.float64) * 0.5
-    cr, sr = np.cos(a[..., 0]), np.sin(a[..., 0])
-    cp, sp = np.cos(a[..., 1]), np.sin(a[..., 1])
-    cy, sy = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+    """Rows [phi, theta, psi] (..., 3) as [w, x, y, z] (..., 4): only the layout of the
+    reference's angle table; the conversion is :func:`analysis.model.frames.euler_to_quaternion`.
+    """
+    a = np.asarray(angles, dtype=np.float64)
+    return euler_to_quaternion(a[..., 0], a[..., 1], a[..., 2])
 
 
 def reference_on(t: np.ndarray, ref: Reference) -> np.ndarray:
@@ -62,7 +59,7 @@ def reference_on(t: np.ndarray, ref: Reference) -> np.ndarray:
     inside = (t >= ref.t[0]) & (t <= ref.t[-1])
     if inside.any():
         q = interp_quaternions(ref.t, euler_to_quat(ref.angles), t[inside])
-        out[inside] = quat_to_euler_zyx(q)
+        out[inside] = quaternion_to_euler(q)
     return out
 
 
@@ -158,7 +155,7 @@ def attitude_errors(res: Rerun, ref: Reference, window: tuple[float, float] | No
     else:
         err = np.degrees(est - reference_on(ts, ref))
         n = int(sel.size)
-    err[:, 2] = wrap_deg(err[:, 2])
+    err[:, 2] = wrap_angle(err[:, 2], 180.0)
     lag_ms: tuple[float | None, ...] = (None, None, None)
     if lags:
         ref_unwrapped = ref.angles.copy()

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.frames import quaternion_multiply
 from analysis.model.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
-from web.frames import attitude_wxyz, frd_to_viser, ned_to_viser, quaternion_multiply
+from web.frames import attitude_wxyz, frd_to_viser, ned_to_viser
 
 MOTORS = ("m1", "m2", "m3", "m4")
 SERVOS = ("s_phi2", "s_phi4", "s_theta2", "s_theta4")

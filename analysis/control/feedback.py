@@ -21,16 +21,12 @@ from numba import njit
 
 from analysis.control.lqr import ALTITUDE_STATES, ATTITUDE_STATES, POSITION_STATES, ControllerGains
 from analysis.model.airframe import ALIV3, Airframe
+from analysis.model.frames import wrap_angle
 from analysis.model.state import PSI, X_POS, Y_POS
 
 _ATT = np.array(ATTITUDE_STATES)
 _ALT = np.array(ALTITUDE_STATES)
 _POS = np.array(POSITION_STATES)
-
-
-@njit(cache=True)
-def _wrap(angle: float) -> float:
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @njit(cache=True)
@@ -51,7 +47,7 @@ def lqr_control(x: np.ndarray, ref: np.ndarray, k_att: np.ndarray, k_alt: np.nda
                 enable_position: bool) -> np.ndarray:
     """PWM command (seed input order) for state estimate ``x`` and reference ``ref`` (12 each)."""
     err = x - ref
-    err[PSI] = _wrap(err[PSI])
+    err[PSI] = wrap_angle(err[PSI])
     # NED position error into the heading frame (identity at psi = 0)
     c, s = np.cos(x[PSI]), np.sin(x[PSI])
     ex, ey = err[X_POS], err[Y_POS]

@@ -1,7 +1,8 @@
 """Attitude estimates compared with a reference attitude (e.g. PX4's own, from a log).
 
-* :func:`quat_to_euler_zyx`: unit quaternions [w, x, y, z] (body FRD -> NED, PX4's
-  ``vehicle_attitude.q``) to ZYX Euler angles [phi, theta, psi] (15).
+* Quaternions [w, x, y, z] (body FRD -> NED, PX4's ``vehicle_attitude.q``) to ZYX Euler
+  angles [phi, theta, psi] (15), and angle wrapping: :mod:`analysis.model.frames`
+  (:func:`~analysis.model.frames.quaternion_to_euler`, :func:`~analysis.model.frames.wrap_angle`).
 * :func:`interp_quaternions`: the reference on other times, by normalised linear
   interpolation of the quaternions (their signs made continuous first; hemisphere flips
   would otherwise interpolate through zero).
@@ -24,18 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.model.frames import quaternion_to_euler, wrap_angle
+
 CONVERGE_S = 5.0
 CONVERGE_FRACTION = 0.2
-
-
-def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
-    """[w, x, y, z] (..., 4) -> [phi, theta, psi] (..., 3) rad, S = Rz(psi) Ry(theta) Rx(phi)."""
-    q = np.asarray(q, dtype=np.float64)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([phi, theta, psi], axis=-1)
 
 
 def interp_quaternions(t_q: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -47,10 +40,6 @@ def interp_quaternions(t_q: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndar
         q = q * np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)[:, None]
     out = np.column_stack([np.interp(t, t_q, q[:, j]) for j in range(4)])
     return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def wrap_deg(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
 @dataclass(frozen=True)
@@ -91,7 +80,7 @@ def attitude_rmse(
     sel = (t >= start) & (t <= t1)
     if not sel.any():
         raise ValueError("no overlap between the estimate and the reference")
-    ref = quat_to_euler_zyx(interp_quaternions(t_ref, q_ref, t[sel]))
-    err = wrap_deg(np.degrees(np.asarray(angles, dtype=np.float64)[sel] - ref))
+    ref = quaternion_to_euler(interp_quaternions(t_ref, q_ref, t[sel]))
+    err = wrap_angle(np.degrees(np.asarray(angles, dtype=np.float64)[sel] - ref), 180.0)
     return AttitudeErrors(rmse_deg=np.sqrt(np.mean(err**2, axis=0)), mean_deg=err.mean(axis=0),
                           n=int(sel.sum()), t_from=float(start), t_to=float(t1))

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.model.frames import euler_to_quaternion as _euler_to_quaternion
 from groundstation.recording.flight_layout import (
     FLIGHT_TOPIC_PREFIX,
     LOG_MESSAGE_SCHEMA,
@@ -108,14 +109,6 @@ def _poses(flight: Flight) -> Iterator[Item]:
                     p = (0.0, 0.0, 0.0)
         sysid = int(att["sysid"][i]) if math.isfinite(att["sysid"][i]) else 1
         yield _ns(float(t[i])), -1, "pose", (sysid, p, tuple(q[i].tolist()))
-
-
-def _euler_to_quaternion(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.column_stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
 def _raw(frames: Iterable[tuple[int, bytes]]) -> Iterator[Item]:

@@ -59,6 +59,8 @@ from typing import Any, NoReturn
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from analysis.model.frames import ned_to_flu_scalar, quaternion_ned_to_flu_scalar
+
 try:  # about 10x faster than the standard library here; optional
     import orjson
 except ImportError:  # pragma: no cover - depends on the environment
@@ -426,16 +428,16 @@ RAW_CHANNEL_METADATA = {
 
 
 def ned_to_world(position_ned: tuple[float, float, float]) -> tuple[float, float, float]:
-    """NED (x north, y east, z down) to ``world`` (x north, y west, z up)."""
-    n, e, d = position_ned
-    return n, -e, -d
+    """NED (x north, y east, z down) to ``world`` (x north, y west, z up): the turn C of
+    :func:`analysis.model.frames.ned_to_flu_scalar` (the web view's too)."""
+    return ned_to_flu_scalar(*position_ned)
 
 
 def frd_ned_to_flu_world(q_wxyz: tuple[float, float, float, float]
                          ) -> tuple[float, float, float, float]:
-    """Body FRD -> NED quaternion to body FLU -> world (both frames turned 180 deg about x)."""
-    w, x, y, z = q_wxyz
-    return w, x, -y, -z
+    """Body FRD -> NED quaternion to body FLU -> world (both frames turned 180 deg about x):
+    :func:`analysis.model.frames.quaternion_ned_to_flu_scalar`."""
+    return quaternion_ned_to_flu_scalar(*q_wxyz)
 
 
 # --- the file -------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.estimators.attitude_compare import quat_to_euler_zyx
+from analysis.model.frames import quaternion_to_euler as quat_to_euler_zyx
 from replay import schema
 from replay.formats.px4_names import (
     ARMING_STATE_ARMED,
