@@ -24,6 +24,7 @@ import numpy as np
 from analysis.estimators.altitude_kf import BARO_EXPONENT, BARO_SCALE_M, P0_SEA_LEVEL
 from analysis.estimators.full_ekf import Q_ANGLE, Q_BIAS, R_ACC, R_MAG
 from analysis.model.airframe import GRAVITY_M_S2
+from analysis.model.frames import body_to_ned_many
 
 G = GRAVITY_M_S2  # the model's gravity (the airframe default), defined once
 EPOCH = 1.7e9  # s: flights are stamped in ground time (seconds since the Unix epoch)
@@ -57,17 +58,6 @@ class SimpleFlight:
     def span(self) -> tuple[float, float]:
         ts = [c["t"] for c in self.topics.values() if len(c.get("t", ())) > 0]
         return float(min(t[0] for t in ts)), float(max(t[-1] for t in ts))
-
-
-def _dcm(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """S = Rz(psi) Ry(theta) Rx(phi) (15), body -> NED, (N, 3, 3)."""
-    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    S = np.empty((phi.shape[0], 3, 3))
-    S[:, 0, 0], S[:, 0, 1], S[:, 0, 2] = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
-    S[:, 1, 0], S[:, 1, 1], S[:, 1, 2] = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
-    S[:, 2, 0], S[:, 2, 1], S[:, 2, 2] = -st, ct * sf, ct * cf
-    return S
 
 
 def _every(t: np.ndarray, rate_hz: float, imu_hz: float) -> np.ndarray:
@@ -104,7 +94,7 @@ def synthetic_flight(
     sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
     omega = np.stack([dphi - st * dpsi, cf * dtheta + sf * ct * dpsi,
                       -sf * dtheta + cf * ct * dpsi], axis=1)
-    S = _dcm(phi, theta, psi)
+    S = body_to_ned_many(phi, theta, psi)
     if matched:
         a_ned = np.zeros((n, 3))
         v_ned = np.zeros((n, 3))

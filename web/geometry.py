@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.model.airframe import ALIV3, Airframe
-from analysis.model.frames import quaternion_multiply
+from analysis.model.frames import quaternion_multiply, quaternion_ned_to_flu
 from analysis.model.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
 from web.frames import attitude_wxyz, frd_to_viser, ned_to_viser
 
@@ -132,9 +132,7 @@ def tilt_wxyz(tilt_phi: float, tilt_theta: float) -> np.ndarray:
     """
     qx = np.array([math.cos(tilt_phi / 2), math.sin(tilt_phi / 2), 0.0, 0.0])
     qy = np.array([math.cos(tilt_theta / 2), 0.0, math.sin(tilt_theta / 2), 0.0])
-    q = quaternion_multiply(qy, qx)
-    q[2:] *= -1.0  # C R C (web.frames.quaternion_to_viser)
-    return q
+    return quaternion_ned_to_flu(quaternion_multiply(qy, qx))  # C R C
 
 
 def rotor_poses(model: VehicleModel, state: RotorState) -> tuple[NodePose, ...]:

@@ -70,6 +70,15 @@ def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
     return s
 
 
+def body_to_ned_many(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """S of (15) for arrays of angles, shape (..., 3, 3): the same formula as
+    :func:`body_to_ned` (its Python form, which numpy broadcasts)."""
+    e = dcm_entries.py_func(np.asarray(phi, dtype=float), np.asarray(theta, dtype=float),
+                            np.asarray(psi, dtype=float))
+    shape = np.broadcast_shapes(*(np.shape(v) for v in e))
+    return np.stack([np.broadcast_to(v, shape) for v in e], axis=-1).reshape(*shape, 3, 3)
+
+
 @njit(cache=True)
 def euler_rates(phi: float, theta: float, p: float, q: float, r: float) -> tuple:
     """Phi' = T Omega with T of (16)."""

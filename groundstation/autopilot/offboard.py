@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 from analysis.control.flight_controller import FlightController
+from analysis.model.frames import quaternion_to_euler_scalar
 from groundstation.link.protocol import mavlink
 
 # POSITION_TARGET_TYPEMASK bits
@@ -30,16 +31,14 @@ class OffboardConfig:
     timeout_s: float = 0.5  # PX4's COM_OF_LOSS_T default
 
 
-def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw; rad) of a body-to-NED quaternion [w x y z]."""
+def normalised_quaternion_to_euler(w: float, x: float, y: float, z: float
+                                   ) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw; rad) of a body-to-NED quaternion [w x y z] of any
+    non-zero length (a setpoint's quaternion need not be normalised); ValueError if zero."""
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if not norm > 0:  # also catches NaN
         raise ValueError("quaternion of zero length")
-    w, x, y, z = w / norm, x / norm, y / norm, z / norm
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    return quaternion_to_euler_scalar(w / norm, x / norm, y / norm, z / norm)
 
 
 class OffboardSetpoints:
@@ -74,7 +73,7 @@ class OffboardSetpoints:
             self.ignored += 1
             return False
         try:
-            roll, pitch, yaw = quaternion_to_euler(*msg.q)
+            roll, pitch, yaw = normalised_quaternion_to_euler(*msg.q)
         except ValueError:
             self.ignored += 1
             return False

@@ -19,6 +19,7 @@ from numba import njit
 from analysis.model.frames import (
     FLU_TURN,
     body_to_ned,
+    body_to_ned_many,
     euler_to_quaternion,
     euler_to_quaternion_scalar,
     ned_to_flu,
@@ -321,3 +322,11 @@ def test_flu_turn_returns_a_copy():
     assert v.tolist() == [1.0, 2.0, 3.0]
     with pytest.raises(ValueError):
         FLU_TURN[0, 0] = 2.0
+
+
+def test_body_to_ned_many_is_body_to_ned_on_each_row():
+    angles = np.random.default_rng(3).uniform(-4.0, 4.0, (3, 200))
+    many = body_to_ned_many(*angles)
+    assert many.shape == (200, 3, 3)
+    for i in range(200):
+        assert np.array_equal(many[i], body_to_ned(*angles[:, i]))
