@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 
+from analysis.model.airframe import GRAVITY_M_S2
 from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import LinkConfig
 from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
@@ -44,7 +45,7 @@ def _message(name: str, t: float, rng: np.random.Generator):
     ms, us = int(t * 1000), int(t * 1e6)
     roll, pitch, yaw = 0.1 * math.sin(t), 0.1 * math.cos(0.7 * t), 0.01 * t
     if name == "HIGHRES_IMU":
-        a = rng.normal(0, 0.05, 3) + (0.0, 0.0, -9.81)
+        a = rng.normal(0, 0.05, 3) + (0.0, 0.0, -GRAVITY_M_S2)
         return mavlink.MAVLink_highres_imu_message(us, *a, *rng.normal(0, 0.01, 3), 0.2, 0.01,
                                                    0.43, 1013.25, 0, 0, 25, 0x1FFF, 0)
     if name == "ATTITUDE":
@@ -142,7 +143,7 @@ def _sender(port: int, seconds: float) -> None:
             ms = int((time.monotonic() - start) * 1000) + 1
             m.attitude_send(ms, 0.1, 0.2, 0.3, 0, 0, 0)
             m.servo_output_raw_send(ms * 1000, 0, *([1500] * 16))
-        m.highres_imu_send(time.time_ns() // 1000, 0, 0, -9.81, 0, 0, 0, 0.2, 0, 0.4, 1013.25,
+        m.highres_imu_send(time.time_ns() // 1000, 0, 0, -GRAVITY_M_S2, 0, 0, 0, 0.2, 0, 0.4, 1013.25,
                            0, 0, 25, 0x1FFF, 0)
         k += 1
     conn.close()

@@ -26,6 +26,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from analysis.model.airframe import GRAVITY_M_S2
 from groundstation.recording import writer as recorder_module  # noqa: E402
 from groundstation.recording.writer import Recorder  # noqa: E402
 
@@ -40,7 +41,7 @@ def traffic(n: int, seed: int = 1) -> list[tuple[bytes, str, dict, int, int]]:
         kind = i % 10
         if kind < 4:
             msg = mavlink.MAVLink_highres_imu_message(
-                int(t * 1e6), 0.1 * math.sin(t), 0.2, -9.81, 0.01, 0.02 * math.cos(t), 0.03,
+                int(t * 1e6), 0.1 * math.sin(t), 0.2, -GRAVITY_M_S2, 0.01, 0.02 * math.cos(t), 0.03,
                 0.2, 0.0, 0.4, 1013.2, 0.01, 0.5, 21.5, 0x1FFF, 0)
         elif kind < 7:
             msg = mavlink.MAVLink_attitude_message(

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from analysis.model.airframe import ACTUATOR_NAMES
+from analysis.model.airframe import ACTUATOR_NAMES, GRAVITY_M_S2
 
 TEXT = "text"
 
@@ -113,7 +113,7 @@ TIME_COLUMNS: tuple[Column, ...] = (
 TWO_PI = 6.283185307179586
 _ANGLE = TWO_PI  # a roll/pitch/yaw beyond 2 pi is not an angle any autopilot sends
 _RATE = 50.0  # rad/s: ~2900 deg/s, far beyond any gyro range of a small vehicle
-_ACCEL = 50.0 * 9.81  # 50 g
+_ACCEL = 50.0 * GRAVITY_M_S2  # 50 g
 _MAG = 20.0  # gauss: the earth's field is ~0.5
 
 
