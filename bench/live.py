@@ -143,8 +143,8 @@ def _sender(port: int, seconds: float) -> None:
             ms = int((time.monotonic() - start) * 1000) + 1
             m.attitude_send(ms, 0.1, 0.2, 0.3, 0, 0, 0)
             m.servo_output_raw_send(ms * 1000, 0, *([1500] * 16))
-        m.highres_imu_send(time.time_ns() // 1000, 0, 0, -GRAVITY_M_S2, 0, 0, 0, 0.2, 0, 0.4, 1013.25,
-                           0, 0, 25, 0x1FFF, 0)
+        m.highres_imu_send(time.time_ns() // 1000, 0, 0, -GRAVITY_M_S2, 0, 0, 0, 0.2, 0, 0.4,
+                           1013.25, 0, 0, 25, 0x1FFF, 0)
         k += 1
     conn.close()
 
