@@ -32,7 +32,7 @@ RULES: dict[tuple[str, ...], tuple[str, ...]] = {
     SCHEMA: ("analysis.model",),
     LINK: ("analysis",),
     DECODING: (*LINK, *SCHEMA, "analysis"),
-    RECORDING: (*LINK, *SCHEMA),
+    RECORDING: (*LINK, *SCHEMA, "analysis.model"),
     STATION: (*DECODING, *LINK, *RECORDING, "analysis"),
     ("groundstation.autopilot",): (*LINK, "analysis"),
     ("groundstation.hil",): (*LINK, "analysis"),

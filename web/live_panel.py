@@ -1,6 +1,11 @@
 """The status panel: vehicle, armed, mode, a "link lost" banner, message rates; and the time of
 the sample the 3D view shows.
 
+Until there is a vehicle to show, the panel's first line says what the view is waiting for
+(``Status.waiting``: a vehicle on a link; ``aliv demo``: its simulated vehicle compiling its
+model, which takes a while on a first run), in a box that stands out: the 3D scene is empty
+meanwhile and a newcomer should not take it for a hang.
+
 Two HTML elements. ``status`` is redrawn a few times a second from a :class:`Status`.
 ``sample`` is rewritten with every 3D frame: it carries the displayed sample's time stamp
 (``data-t``, ground seconds since the epoch) and the time the server sent it (``data-sent``),
@@ -19,6 +24,7 @@ import viser
 SAMPLE_ELEMENT_ID = "aliv-sample"
 STATUS_ELEMENT_ID = "aliv-status"
 LINK_LOST_ELEMENT_ID = "aliv-link-lost"
+WAITING_ELEMENT_ID = "aliv-waiting"
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,7 @@ class Status:
     armed: bool | None = None
     mode: str | None = None
     link_lost: bool = False
-    waiting: str | None = None  # e.g. "waiting for a vehicle on udpin:..."
+    waiting: str | None = None  # e.g. "waiting for a vehicle on udpin:...": shown first
     rates_hz: tuple[tuple[str, float], ...] = ()
     lines: tuple[str, ...] = ()  # anything else, one line each (loss, recording, log...)
     warnings: tuple[str, ...] = field(default=())
@@ -44,7 +50,9 @@ def render_status(status: Status) -> str:
                      'font-weight:bold;padding:4px 8px;border-radius:4px;margin-bottom:4px">'
                      'LINK LOST</div>')
     if status.waiting:
-        parts.append(f'<div style="color:#868e96">{e(status.waiting)}</div>')
+        parts.append(f'<div id="{WAITING_ELEMENT_ID}" style="background:#e7f5ff;color:#1864ab;'
+                     'padding:4px 8px;border-radius:4px;margin-bottom:4px">'
+                     f'{e(status.waiting)}</div>')
     if status.vehicle is not None:
         armed = ("-" if status.armed is None else
                  '<b style="color:#c92a2a">ARMED</b>' if status.armed else "disarmed")

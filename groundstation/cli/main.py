@@ -24,6 +24,7 @@ from groundstation.cli.commands import (
     scenario,
     sim,
     tune,
+    warmup,
 )
 from groundstation.link.protocol import LinkError
 
@@ -40,7 +41,8 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert)
+COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert,
+            warmup)
 
 
 def build_parser() -> argparse.ArgumentParser:

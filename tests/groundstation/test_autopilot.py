@@ -4,7 +4,9 @@ MAVSDK (the C++ library through mavsdk 4's bindings) connects, arms, takes off, 
 offboard attitude and reads attitude, position and a parameter; pymavlink drives the rest.
 Most tests step the endpoint by hand (:class:`Harness`): a message sent by the test is
 delivered before the next step, so results are exact and do not depend on the machine's
-speed. Every endpoint, socket and thread a test opens is closed by it.
+speed. The MAVSDK test runs the vehicle paced in a thread (``realtime``) and waits on the
+vehicle's simulated time, never on the wall clock. Every endpoint, socket and thread a test
+opens is closed by it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import socket
 import struct
 import threading
 import time
@@ -29,6 +30,7 @@ from groundstation.autopilot.modes import PX4_AUTO, PX4_AUTO_LOITER, PX4_OFFBOAR
 from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
 from groundstation.link.protocol import mavlink, open_connection
+from tests.helpers import free_udp_port, wait_for
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -36,10 +38,8 @@ DEG = math.pi / 180.0
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+#: Waits for something on the link: generous, they only end a test that would hang.
+LINK_TIMEOUT_S = 30.0
 
 
 class Harness:
@@ -84,9 +84,9 @@ class Harness:
         """Wait until the endpoint has taken ``count`` more messages off the link."""
         ep = self.ep
         before = sum(ep.messages_received.values()) + ep.rejected_unsigned
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + LINK_TIMEOUT_S
         while sum(ep.messages_received.values()) + ep.rejected_unsigned < before + count:
-            assert time.monotonic() < deadline, "the message never reached the endpoint"
+            assert time.monotonic() < deadline, "timed out: the message never reached the endpoint"
             ep.service_link(wait_s=0.05)
 
     def pull(self) -> None:
@@ -94,7 +94,7 @@ class Harness:
             if msg.get_type() != "BAD_DATA":
                 self.inbox.append(msg)
 
-    def expect(self, kind: str, cond=lambda m: True, timeout_s: float = 3.0):
+    def expect(self, kind: str, cond=lambda m: True, timeout_s: float = LINK_TIMEOUT_S):
         deadline = time.monotonic() + timeout_s
         while True:
             self.pull()
@@ -102,7 +102,8 @@ class Harness:
                 if msg.get_type() == kind and cond(msg):
                     del self.inbox[i]
                     return msg
-            assert time.monotonic() < deadline, f"no {kind} ({[m.get_type() for m in self.inbox]})"
+            assert time.monotonic() < deadline, \
+                f"timed out waiting for {kind} ({[m.get_type() for m in self.inbox]})"
             self.gcs.select(0.05)
 
     def all_of(self, kind: str) -> list:
@@ -187,13 +188,11 @@ class _TruthRecorder:
         raise KeyError(time_ms)
 
 
-def _wait(what, predicate, timeout_s: float):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
+def _wait(what, predicate, timeout_s: float = 60.0):
+    wait_for(what, predicate, timeout_s, poll_s=0.05)
 
 
+@pytest.mark.realtime
 def test_mavsdk_flies_the_simulated_vehicle():
     """MAVSDK finds the autopilot, arms it, takes off, reads parameters and telemetry.
 
@@ -224,7 +223,7 @@ def test_mavsdk_flies_the_simulated_vehicle():
         with Mavsdk(Configuration.create_with_component_type(
                 ComponentType.GROUND_STATION)) as mavsdk:
             mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = mavsdk.first_autopilot(10.0)
+            system = mavsdk.first_autopilot(60.0)
             assert system is not None, "MAVSDK did not find the autopilot"
             telemetry, action = Telemetry(system), Action(system)
             param, offboard = Param(system), Offboard(system)
@@ -242,19 +241,23 @@ def test_mavsdk_flies_the_simulated_vehicle():
                 c.params["LQR_ATT_Q_PHI"], rel=1e-6)
             assert param.get_param_int("SYS_HITL") == 0  # PX4's byte-wise INT32 encoding
 
-            _wait("the estimator", lambda: c.estimator.ready, 5.0)
+            _wait("the estimator", lambda: c.estimator.ready)
             action.arm()
-            _wait("armed", lambda: latest.get("armed") is True, 5.0)
+            _wait("armed", lambda: latest.get("armed") is True)
             action.takeoff()
-            _wait("hold after take-off", lambda: latest.get("mode") == FlightMode.HOLD, 20.0)
-            _wait("in air", lambda: latest.get("in_air") is True, 5.0)
-            time.sleep(1.5)  # 3 s simulated, as measured
+            _wait("hold after take-off", lambda: latest.get("mode") == FlightMode.HOLD)
+            _wait("in air", lambda: latest.get("in_air") is True)
+            held_at = ep.source.time_s
+            _wait("3 s simulated into the hold (as measured)",
+                  lambda: ep.source.time_s >= held_at + 3.0)
             downs.clear()
-            time.sleep(0.5)  # 1 s simulated of LOCAL_POSITION_NED at 30 Hz
+            _wait("1 s simulated of LOCAL_POSITION_NED (30 Hz)",
+                  lambda: len(downs) > 1 and downs[-1][1] - downs[0][1] >= 1.0)
+            samples = list(downs)  # MAVSDK's thread goes on appending
 
-            mavsdk_down = np.mean([d for d, _ in downs])
-            true_down = np.mean([truth.at(round(t * 1000))[Z_POS] for _, t in downs])
-            assert len(downs) > 15
+            mavsdk_down = np.mean([d for d, _ in samples])
+            true_down = np.mean([truth.at(round(t * 1000))[Z_POS] for _, t in samples])
+            assert len(samples) > 15  # on the vehicle's clock: 30 in that second
             assert -true_down == pytest.approx(2.5, abs=0.3)
             assert mavsdk_down == pytest.approx(true_down, abs=0.3)
             pos, home = latest["pos"], latest["home"]
@@ -272,8 +275,9 @@ def test_mavsdk_flies_the_simulated_vehicle():
             # offboard attitude: a 5 degree roll, which MAVSDK must see as the truth has it
             offboard.set_attitude(Attitude(5.0, 0.0, 0.0, 0.5))
             offboard.start()
-            _wait("offboard", lambda: latest.get("mode") == FlightMode.OFFBOARD, 5.0)
-            time.sleep(2.0)
+            _wait("offboard", lambda: latest.get("mode") == FlightMode.OFFBOARD)
+            rolled_at = ep.source.time_s
+            _wait("4 s simulated in offboard", lambda: ep.source.time_s >= rolled_at + 4.0)
             att = latest["att"]
             true = truth.at(round(att.timestamp_us / 1000))
             assert att.roll_deg == pytest.approx(5.0, abs=1.5)
@@ -282,13 +286,13 @@ def test_mavsdk_flies_the_simulated_vehicle():
             yaw_error = (att.yaw_deg - true[PSI] / DEG + 180.0) % 360.0 - 180.0
             assert abs(yaw_error) < 2.0
             offboard.stop()
-            _wait("hold after offboard", lambda: latest.get("mode") == FlightMode.HOLD, 5.0)
+            _wait("hold after offboard", lambda: latest.get("mode") == FlightMode.HOLD)
             for plugin in (telemetry, action, param, offboard):
                 plugin.destroy()
             system.destroy()
     finally:
         stop.set()
-        sim.join(timeout=5.0)
+        sim.join(timeout=30.0)
         ep.close()
     assert not sim.is_alive()
     summary = ep.summary()

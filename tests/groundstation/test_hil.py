@@ -1,13 +1,14 @@
 """HIL end to end: `aliv sim --hil` (the board half, a real process) and the HIL bridge.
 
 The bridge is the plant for the board; in lockstep the pair runs faster than real time and
-the same seed gives the same trajectory.
+the same seed gives the same trajectory. The board is a real process paced by the bridge
+(``realtime``): the board timeout only ends a test whose board never answers (on a machine
+whose numba cache is empty the board compiles its model first).
 """
 
 from __future__ import annotations
 
 import math
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -18,14 +19,10 @@ import pytest
 from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
 from analysis.simulation.step_metrics import step_metrics
 from groundstation.hil.bridge import HilBridge, HilConfig
+from tests.helpers import free_udp_port
 
+pytestmark = pytest.mark.realtime
 ALIV = str(Path(sys.executable).with_name("aliv"))
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
@@ -37,7 +34,7 @@ def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
     try:
         bridge = HilBridge(f"udpout:127.0.0.1:{hil_port}",
                            HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
-                                     board_timeout_s=30.0))
+                                     board_timeout_s=300.0))
         report = bridge.run()
     finally:
         board.terminate()

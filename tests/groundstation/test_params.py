@@ -12,8 +12,9 @@ import pytest
 from groundstation.cli.main import main
 from groundstation.link.protocol import mavlink, open_connection
 from groundstation.params import read_param_file
-from tests.groundstation.test_station import free_udp_port, no_threads_left  # noqa: F401
+from tests.helpers import free_udp_port
 
+pytestmark = pytest.mark.usefixtures("no_threads_left")
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
 
 
@@ -86,7 +87,9 @@ def server():
     s.close()
 
 
-def params(capsys, server, *argv: str, timeout: float = 5.0) -> tuple[int, str, str]:
+def params(capsys, server, *argv: str, timeout: float = 20.0) -> tuple[int, str, str]:
+    """``aliv params`` on the fake server; ``timeout`` is the command's own (generous: the
+    server answers at once, the timeout only ends a wait for what never comes)."""
     code = main(["params", f"udpin:127.0.0.1:{server.port}", *argv, "--timeout", str(timeout)])
     out = capsys.readouterr()
     return code, out.out, out.err

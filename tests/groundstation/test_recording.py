@@ -13,10 +13,10 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import warnings
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -42,9 +42,7 @@ from groundstation.recording.writer import (
     mavlink_json_schema,
     recording_files,
 )
-
-ROOT = Path(__file__).resolve().parents[2]
-jsonschema = pytest.importorskip("jsonschema")
+from tests.helpers import ROOT, SimulatedMonotonic
 
 
 # --- helpers ----------------------------------------------------------------------------------
@@ -296,44 +294,44 @@ def test_foxglove_pose_payloads_match_the_schemas_and_frames(tmp_path: Path) -> 
 
 # --- crash safety -----------------------------------------------------------------------------
 _CHILD = textwrap.dedent("""
-    import os, sys, time
+    import os, sys
     sys.path.insert(0, {root!r})
     os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import common as mavlink
-    from groundstation.recording.writer import Recorder
-    rate = {rate}
-    rec = Recorder(sys.argv[1], max_chunk_age_s={age}, chunk_bytes={chunk})
+    from groundstation.recording import writer
+    from tests.helpers import SimulatedMonotonic
+    clock = writer.time = SimulatedMonotonic()  # chunks age on this clock, not the wall
+    rec = writer.Recorder(sys.argv[1], max_chunk_age_s={age}, chunk_bytes={chunk})
     print(rec.path, flush=True)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    i = 0
-    next_t = time.monotonic()
-    while True:
+    t0 = clock.ns
+    for i in range({count}):
+        clock.ns = t0 + i * {interval_ns}
         msg = mavlink.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
-        t = time.time_ns()
-        rec.raw(t, bytes(msg.pack(mav)))
-        fields = msg.to_dict()
-        rec.message(t, "ATTITUDE", fields, 1, 1)
-        i += 1
-        if i == rate // 2:
-            print("running", flush=True)
-        next_t += 1.0 / rate
-        time.sleep(max(0.0, next_t - time.monotonic()))
+        rec.raw(clock.ns, bytes(msg.pack(mav)))
+        rec.message(clock.ns, "ATTITUDE", msg.to_dict(), 1, 1)
+    print("written", clock.ns, flush=True)
+    sys.stdin.read()  # SIGKILLed here, between two writes, the open chunk in memory
 """)
 
 
 def test_sigkill_loses_at_most_one_chunk_age(tmp_path: Path) -> None:
+    """A process killed between two writes loses only its open chunk, which is younger than
+    max_chunk_age_s. The recorder's clock is simulated in the child (2 ms a message, 2.2 s
+    in all), so the outcome does not depend on how busy the machine is."""
     # chunks so big that only their age can end them in this test
-    rate, age = 500, 1.0
-    code = _CHILD.format(root=str(ROOT), rate=rate, age=age, chunk=64 * 2**20)
+    age, interval_s, count = 1.0, 0.002, 1100
+    code = _CHILD.format(root=str(ROOT), age=age, chunk=64 * 2**20, count=count,
+                         interval_ns=round(interval_s * 1e9))
     child = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)],
-                             stdout=subprocess.PIPE, text=True)
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         path = Path(child.stdout.readline().strip())
-        assert child.stdout.readline().strip() == "running"
-        time.sleep(2.2)
-        killed_at = time.time_ns()
+        written = child.stdout.readline().split()
+        assert written[:1] == ["written"], written
+        last_written_ns = int(written[1])
         child.send_signal(signal.SIGKILL)
-        child.wait(timeout=10)
+        child.wait(timeout=60)
     finally:
         if child.poll() is None:
             child.kill()
@@ -342,11 +340,11 @@ def test_sigkill_loses_at_most_one_chunk_age(tmp_path: Path) -> None:
     reader = RecordingReader(path, warn=False)
     records = list(reader)
     info = reader.info
-    assert not info.complete and info.messages == len(records) > rate
+    assert not info.complete and info.messages == len(records) > count
     assert info.bytes_unread < 100  # killed between writes: only the chunk in memory is lost
-    lost_s = (killed_at - records[-1].log_time_ns) / 1e9
-    # max_chunk_age_s plus one message interval, plus the scheduling slack of a busy machine
-    assert 0 <= lost_s <= age + 0.5, lost_s
+    # by the recorder's own clock: the open chunk was lost, and it was younger than its age
+    lost_s = (last_written_ns - records[-1].log_time_ns) / 1e9
+    assert 0 < lost_s < age, lost_s
     # nothing missing before the cut: sequence numbers and the vehicle's counter run on
     assert [r.sequence for r in records] == list(range(len(records)))
     boot = [r.payload["time_boot_ms"] for r in records if r.topic == "/mavlink/ATTITUDE"]
@@ -380,17 +378,20 @@ def test_a_file_cut_at_70_percent_reads_up_to_its_last_complete_chunk(tmp_path: 
     assert aliv_metadata(cut)["file_index"] == "0"
 
 
-def test_chunks_close_by_age_so_the_open_file_is_readable(tmp_path: Path) -> None:
+def test_chunks_close_by_age_so_the_open_file_is_readable(tmp_path: Path,
+                                                          monkeypatch) -> None:
+    clock = SimulatedMonotonic()  # the recorder ages its chunks on this clock
+    monkeypatch.setattr(recorder_module, "time", clock)
     with Recorder(tmp_path, max_chunk_age_s=0.05) as rec:
         for i in range(20):
             rec.raw(i, b"x" * 10)
         rec.poll()
         assert scan_recording(rec.path).messages == 0  # one young chunk, still in memory
-        time.sleep(0.06)
+        clock.advance(0.06)
         rec.raw(20, b"y")  # older than 0.05 s: the chunk ends with this message
         assert scan_recording(rec.path).messages == 21
         rec.raw(21, b"z")
-        time.sleep(0.06)
+        clock.advance(0.06)
         rec.poll()  # an idle link: poll() ends the old chunk
         assert scan_recording(rec.path).messages == 22
         rec.raw(22, b"w")

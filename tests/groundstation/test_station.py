@@ -1,8 +1,14 @@
 """The live ground station against scripted fake vehicles on real UDP sockets (and, where
-time matters, bytes fed through the same ingest path with an injectable clock)."""
+time matters, bytes fed through the same ingest path with an injectable clock).
+
+The ``aliv monitor`` tests run the monitor against the wall clock (``realtime``); they wait
+for what the monitor does (its heartbeat back, the messages in its recording), never for a
+fixed time.
+"""
 
 from __future__ import annotations
 
+import _thread
 import json
 import math
 import os
@@ -12,7 +18,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,18 +26,14 @@ from groundstation.cli.main import main
 from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import LinkConfig
 from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
+from groundstation.recording.reader import redecode_raw, scan_recording
 from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import RingBuffer, TelemetryConfig
 from replay import schema
+from tests.helpers import ROOT, free_udp_port, wait_for
 
+pytestmark = pytest.mark.usefixtures("no_threads_left")
 G = 9.81
-
-
-@pytest.fixture(autouse=True)
-def no_threads_left():
-    before = set(threading.enumerate())
-    yield
-    assert set(threading.enumerate()) <= before
 
 
 class FakeRecorder:
@@ -75,12 +76,6 @@ class FakeClock:
 
     def advance(self, seconds: float) -> None:
         self.ns += int(seconds * 1e9)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def encoder(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
@@ -126,13 +121,10 @@ def live():
         vehicle.close()
 
 
-def pump(station: GroundStation, until, timeout: float = 3.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        station.poll(0.01)
-        if until():
-            return
-    raise AssertionError("condition not reached")
+def pump(station: GroundStation, until, what: str = "the station to take the messages",
+         timeout: float = 30.0) -> None:
+    """Poll the station until ``until()`` (a generous timeout: only a hang ends it)."""
+    wait_for(what, until, timeout, step=lambda: station.poll(0.01))
 
 
 # --- decoding, units, mapping -----------------------------------------------------------
@@ -140,6 +132,7 @@ def test_decoding_units_and_output_mapping(live):
     mapping = ("m2", "m1", "m3", "m4", "s_theta4", "s_phi4", "s_theta2", "s_phi2")
     station, v, rec, _ = live(telemetry=TelemetryConfig(output_mapping=mapping))
     m = v.mav
+    sent_at = time.time()
     m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                      mavlink.MAV_MODE_FLAG_SAFETY_ARMED, px4_custom_mode(4, 2), 4)
     m.attitude_send(12_000, 0.1, -0.2, 3.0, 0.01, 0.02, -0.03)
@@ -154,13 +147,15 @@ def test_decoding_units_and_output_mapping(live):
     m.sys_status_send(0, 0, 0, 255, 12_600, 1_250, 77, 10, 0, 0, 0, 0, 0)
     m.attitude_quaternion_send(12_018, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     pump(station, lambda: station.buffer(1, "attitude_quaternion") is not None)
+    taken_at = time.time()
 
     assert station.latest(1, "status")["mode"] == "AUTO.TAKEOFF"
     assert station.latest(1, "status")["armed"] == 1.0
     att = station.latest(1, "attitude")
     assert att["roll"] == pytest.approx(0.1) and att["yaw"] == pytest.approx(3.0)
     assert att["t_boot_s"] == pytest.approx(12.0) and att["from_quaternion"] == 0.0
-    assert abs(att["t"] - time.time()) < 5  # boot time mapped onto the ground clock
+    # boot time mapped onto the ground clock: between sending and the station taking it
+    assert sent_at - 1e-3 <= att["t"] <= taken_at + 1e-3
     # ATTITUDE is there: ATTITUDE_QUATERNION does not add attitude rows
     assert station.buffer(1, "attitude").total == 1
     imu = station.buffer(1, "imu").all()
@@ -184,7 +179,7 @@ def test_decoding_units_and_output_mapping(live):
     assert ss["load_pct"] == pytest.approx(25.5)
     # the station asked for the telemetry, as the GCS (255/190), and recorded everything
     assert [e for e, _ in rec.events][:2] == ["new_vehicle", "streams_requested"]
-    got = v.recv_match(type="COMMAND_LONG", blocking=True, timeout=2)
+    got = v.recv_match(type="COMMAND_LONG", blocking=True, timeout=30)
     assert got.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     assert (got.get_srcSystem(), got.get_srcComponent()) == (255, 190)
     assert {t for t, *_ in rec.messages} >= {"HEARTBEAT", "ATTITUDE", "HIGHRES_IMU"}
@@ -463,13 +458,15 @@ def test_signing_what_the_station_sends(same_key):
                                                           signing_key=key)))
     try:
         got = []
-        deadline = time.monotonic() + 3
-        while time.monotonic() < deadline and not got:
+
+        def received() -> bool:
             station.poll(0.01)  # sends the GCS heartbeat
             m = receiver.recv_match(blocking=True, timeout=0.1)
             if m is not None:
                 got.append(m)
-        assert got
+            return bool(got)
+
+        wait_for("the station's heartbeat", received, 30.0, step=lambda: None)
         if same_key:
             assert got[0].get_type() == "HEARTBEAT" and got[0].get_signed()
             assert receiver.mav.signing.goodsig_count >= 1
@@ -490,67 +487,108 @@ def test_monitor_unopenable_connection_is_one_line_exit_2(capsys):
     assert main(["monitor", "udpin:127.0.0.1:1", "--rate", "NOPE=3", "--no-record"]) == 2
 
 
+class FakeVehicle:
+    """A vehicle on udpout for ``aliv monitor`` to find: heartbeats until the monitor's own
+    heartbeat comes back (it is then reading the link), then ``count`` ATTITUDE messages
+    (at most a hundred or so datagrams at once: a socket buffer holds only so many)."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+        self.sent = 0
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0,
+                                     px4_custom_mode(3), 3)
+
+    def wait_for_the_monitor(self, timeout_s: float = 60.0) -> None:
+        def answered() -> bool:
+            self.heartbeat()
+            return self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is not None
+
+        wait_for("the monitor's heartbeat (it reads the link)", answered, timeout_s,
+                 step=lambda: None)
+
+    def send(self, count: int, garbage: bool = False) -> None:
+        """``garbage``: each message followed by a datagram of two bytes of it."""
+        for _ in range(count):
+            self.conn.mav.attitude_send(self.sent * 4, 0.1, 0.2, 0.3, 0, 0, 0)
+            if garbage:
+                self.conn.write(b"\xde\xad")  # recorded too
+            self.sent += 1
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _recorded(folder, topic: str = "/mavlink/ATTITUDE") -> int:
+    """How many ``topic`` messages the recording in ``folder`` holds on disk so far."""
+    files = sorted(folder.glob("*.mcap"))
+    return scan_recording(files[0]).topics.get(topic, 0) if files else 0
+
+
+@pytest.mark.realtime
 def test_monitor_records_and_prints_a_json_summary(tmp_path, capsys):
     port = free_udp_port()
-    stop = threading.Event()
+    folder = tmp_path / "rec"
+    done = threading.Event()
+    failure: list[BaseException] = []
 
     def vehicle() -> None:
-        conn = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
-        i = 0
-        while not stop.is_set():
-            if i % 50 == 0:
-                conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                        0, px4_custom_mode(3), 3)
-            conn.mav.attitude_send(i * 4, 0.1, 0.2, 0.3, 0, 0, 0)
-            conn.write(b"\xde\xad")  # garbage on the link, recorded too
-            i += 1
-            time.sleep(0.004)
-        conn.close()
+        """Sends once the monitor listens, then Ctrl-C (in the main thread, where the
+        monitor runs) once the recording holds all of it."""
+        v = FakeVehicle(port)
+        try:
+            v.wait_for_the_monitor()
+            v.send(60, garbage=True)
+            wait_for("the 60 ATTITUDE messages in the recording",
+                     lambda: _recorded(folder) >= 60, 60.0, poll_s=0.05)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test's thread
+            failure.append(exc)
+        finally:
+            v.close()
+            done.set()
+            _thread.interrupt_main()  # as Ctrl-C: the monitor stops, closes, summarises
 
     sender = threading.Thread(target=vehicle)
     sender.start()
     try:
-        assert main(["monitor", f"udpin:127.0.0.1:{port}", "--duration", "1.5", "--json",
-                     "--record", str(tmp_path / "rec"), "--headless"]) == 0
+        # the duration only ends a test whose vehicle never got through (its waits: 120 s)
+        assert main(["monitor", f"udpin:127.0.0.1:{port}", "--duration", "300", "--json",
+                     "--record", str(folder), "--headless"]) == 0
     finally:
-        stop.set()
+        done.wait(300)
         sender.join()
+    assert not failure, failure
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"duration_s", "vehicles", "bad_frames", "recording"}
     v = out["vehicles"]["1"]
     assert set(v) >= {"messages", "rates_hz", "loss_pct", "bytes_per_s", "link_lost_events",
                       "reboots"}
-    assert v["messages"]["ATTITUDE"] > 50 and out["bad_frames"] > 10
+    assert v["messages"]["ATTITUDE"] == 60 and out["bad_frames"] >= 60
     assert len(out["recording"]) == 1
-    from groundstation.recording.reader import redecode_raw
-
     msgs = list(redecode_raw(out["recording"], include_bad=True))
     kinds = {m.get_type() for m in msgs}
     assert {"ATTITUDE", "BAD_DATA"} <= kinds
 
 
+@pytest.mark.realtime
 def test_monitor_ctrl_c_closes_the_recording(tmp_path):
+    """Ctrl-C once the monitor is up and has recorded what it was sent: its browser view
+    started (not --headless), which on a fresh machine takes a while."""
     port = free_udp_port()
-    root = Path(__file__).resolve().parents[2]
     proc = subprocess.Popen(
         [sys.executable, "-m", "groundstation.cli.main", "monitor", f"udpin:127.0.0.1:{port}",
-         "--record", str(tmp_path), "--json"], cwd=root, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(root)})
-    vehicle = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
+         "--record", str(tmp_path), "--json", "--no-browser", "--port", "0"], cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    vehicle = FakeVehicle(port)
     try:
-        deadline = time.monotonic() + 20
-        i = 0
-        while time.monotonic() < deadline and not list(tmp_path.glob("*.mcap")):
-            vehicle.mav.attitude_send(i, 0.1, 0.2, 0.3, 0, 0, 0)
-            i += 1
-            time.sleep(0.01)
-        for _ in range(50):
-            vehicle.mav.attitude_send(i, 0.1, 0.2, 0.3, 0, 0, 0)
-            i += 1
-            time.sleep(0.004)
-        time.sleep(0.3)
+        vehicle.wait_for_the_monitor()
+        vehicle.send(50)
+        wait_for("the 50 ATTITUDE messages in the recording",
+                 lambda: _recorded(tmp_path) >= 50, 60.0, poll_s=0.05)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
+        out, err = proc.communicate(timeout=60)
     finally:
         vehicle.close()
         if proc.poll() is None:
@@ -558,10 +596,9 @@ def test_monitor_ctrl_c_closes_the_recording(tmp_path):
             proc.wait()
     assert proc.returncode == 0, err
     summary = json.loads(out)
-    assert summary["vehicles"]["1"]["messages"]["ATTITUDE"] > 0
-    from groundstation.recording.reader import redecode_raw, scan_recording
+    assert summary["vehicles"]["1"]["messages"]["ATTITUDE"] == 50
 
     path = summary["recording"][0]
     assert scan_recording(path).complete  # finished properly: summary and footer
     recorded = [m for m in redecode_raw(path) if m.get_type() == "ATTITUDE"]
-    assert len(recorded) == summary["vehicles"]["1"]["messages"]["ATTITUDE"]
+    assert len(recorded) == 50

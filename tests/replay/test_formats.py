@@ -1,7 +1,8 @@
 """The log readers (replay): every real log in ../shared/flights, our MCAP layout, bad input.
 
-The logs live beside the clone (never in the repository); the tests that need them skip when
-they are absent. Figures checked against what the logs' README says of them.
+The logs live beside the clone (never in the repository); the tests that need them are marked
+``reallogs`` and skip only when ../shared/flights is absent (tests/conftest.py). Figures
+checked against what the logs' README says of them.
 """
 
 from __future__ import annotations
@@ -30,20 +31,13 @@ from replay.formats.options import ReadOptions
 from replay.formats.reader import open_log
 from replay.formats.tlog import split_records
 from replay.topics import table
+from tests.helpers import ROOT, flight_files, flight_path
 
-ROOT = Path(__file__).resolve().parents[2]
-FLIGHTS = Path(__file__).resolve().parents[2].parent / "shared" / "flights"
-ULOGS = sorted((FLIGHTS / "ulog").glob("*.ulg"))
-TLOGS = sorted((FLIGHTS / "tlog").glob("*.tlog"))
-MCAPS = sorted((FLIGHTS / "mcap").glob("*.mcap"))
 NO_FLIGHT_TOPICS = {"talker.mcap", "TenMessages.mcap"}  # foreign MCAP without flight data
 
 
 def _log(rel: str) -> Path:
-    path = FLIGHTS / rel
-    if not path.is_file():
-        pytest.skip(f"{path} absent (real logs live in ../shared/flights beside the clone)")
-    return path
+    return flight_path(rel)
 
 
 @functools.cache
@@ -70,7 +64,7 @@ def _check_tables(flight: Flight) -> None:
 
 
 # --- every real file -----------------------------------------------------------------------
-@pytest.mark.parametrize("path", ULOGS + TLOGS + MCAPS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", flight_files("ulog/*.ulg", "tlog/*.tlog", "mcap/*.mcap"))
 def test_every_file_opens_or_says_clearly_why_not(path: Path):
     if path.name in NO_FLIGHT_TOPICS:
         with pytest.raises(LogError, match="no flight topics") as err:
@@ -85,6 +79,7 @@ def test_every_file_opens_or_says_clearly_why_not(path: Path):
     assert all(isinstance(w, str) and "\n" not in w for w in flight.warnings)
 
 
+@pytest.mark.reallogs
 def test_quadrotor_local_ulog():
     f = _open("ulog/quadrotor_local.ulg")
     assert f.duration_s == pytest.approx(92.5, abs=0.5)
@@ -122,6 +117,7 @@ def test_quadrotor_local_ulog():
     assert modes and all(isinstance(m, str) and m for m in modes)
 
 
+@pytest.mark.reallogs
 def test_sample_log_small_duration_ignores_the_stray_mission_stamp():
     f = _open("ulog/sample_log_small.ulg")
     assert f.duration_s == pytest.approx(6.5, abs=0.2)
@@ -142,6 +138,7 @@ def test_span_is_robust_to_a_stray_far_stamp():
     assert Flight("ulog", Path("x"), {}).duration_s == 0.0
 
 
+@pytest.mark.reallogs
 def test_flight_api():
     f = _open("ulog/sample.ulg")
     assert f.has("imu") and not f.has("baro") and not f.has("nothing")
@@ -157,6 +154,7 @@ def test_flight_api():
     assert _warned(f, "4 logging dropouts")
 
 
+@pytest.mark.reallogs
 def test_ulog_quirks_are_reported():
     assert _warned(_open("ulog/sample_unordered.ulg"), "backward", "actuator_controls_0")
     assert _warned(_open("ulog/sample_appended_multiple.ulg"), "appended data")
@@ -175,6 +173,7 @@ def test_ulog_quirks_are_reported():
     assert 8e4 < np.nanmedian(sitl.column("baro", "pressure_pa")) < 1.1e5
 
 
+@pytest.mark.reallogs
 def test_ulog_output_names_when_asked():
     f = _open("ulog/sample_log_small.ulg", "always")
     out = f.topics["actuator_outputs"]
@@ -185,6 +184,7 @@ def test_ulog_output_names_when_asked():
     assert _warned(f, "named by the ALIV3's output mapping as asked")
 
 
+@pytest.mark.reallogs
 def test_ekf_selector_whipsaw_has_no_imu_but_opens(capsys):
     f = _open("ulog/ekf_selector_whipsaw.ulg")
     assert "imu" not in f.topics and f.has("local_position") and f.has("status")
@@ -195,6 +195,7 @@ def test_ekf_selector_whipsaw_has_no_imu_but_opens(capsys):
     assert set(data["topics"]) == {"local_position", "status"}
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("name", ["corrupt_unregistered_msg_id.ulg",
                                   "corrupt_format_not_utf8.ulg",
                                   "corrupt_actuator_armed_wrong_size.ulg"])
@@ -205,6 +206,7 @@ def test_corrupt_ulogs_give_data_and_say_what_was_skipped(name):
     assert any("skipped" in w or "dropped" in w for w in f.warnings)
 
 
+@pytest.mark.reallogs
 def test_corrupt_ulog_details():
     zeros = _open("ulog/corrupt_actuator_armed_wrong_size.ulg")
     assert _warned(zeros, "zero bytes") and _warned(zeros, "actuator_armed 1")
@@ -215,6 +217,7 @@ def test_corrupt_ulog_details():
     assert segments.rate_hz("imu") == pytest.approx(200, abs=5)  # while logged
 
 
+@pytest.mark.reallogs
 def test_a_ulog_cut_short_gives_its_first_part_and_says_so(tmp_path):
     data = _log("ulog/quadrotor_local.ulg").read_bytes()
     cut = tmp_path / "cut.ulg"
@@ -230,6 +233,7 @@ def test_a_ulog_cut_short_gives_its_first_part_and_says_so(tmp_path):
         open_log(tiny)
 
 
+@pytest.mark.reallogs
 def test_a_ulog_that_sends_pyulog_round_in_circles_ends(tmp_path):
     """pyulog 1.3 loops forever on this: a header of an unknown type at the end of the
     definitions whose size reaches past the end makes it seek back to the message before."""
@@ -257,6 +261,7 @@ def test_a_ulog_that_sends_pyulog_round_in_circles_ends(tmp_path):
     assert len(raised) == 1 and isinstance(raised[0], LogError) and "loop.ulg" in str(raised[0])
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("rel", ["ulog/sample_log_small.ulg", "tlog/test.tlog",
                                  "ulog/motor_failure.ulg"])
 def test_damaged_copies_open_or_fail_in_one_line(rel, tmp_path):
@@ -283,6 +288,7 @@ def test_damaged_copies_open_or_fail_in_one_line(rel, tmp_path):
             _check_tables(flight)
 
 
+@pytest.mark.reallogs
 def test_flight_tlog():
     f = _open("tlog/flight.tlog")
     assert f.format == "tlog" and f.time_base == "unix"
@@ -300,6 +306,7 @@ def test_flight_tlog():
     assert np.all(f.column("imu", "raw_counts") == 1)  # RAW_IMU only: flagged, as live
 
 
+@pytest.mark.reallogs
 def test_test_tlog_is_cut_off_and_vtol_tlog_has_8_outputs():
     cut = _open("tlog/test.tlog")
     assert _warned(cut, "cut off") and cut.has("attitude")
@@ -312,6 +319,7 @@ def test_test_tlog_is_cut_off_and_vtol_tlog_has_8_outputs():
     assert vtol.vehicle["firmware"].startswith("v3.10.0")
 
 
+@pytest.mark.reallogs
 def test_tlog_agrees_with_the_live_ground_station():
     """The same bytes through GroundStation.ingest, as they arrived: the same topics."""
     path = _log("tlog/flight.tlog")
@@ -381,6 +389,7 @@ def _same_flight(a: Flight, b: Flight) -> None:
                 np.testing.assert_array_equal(values, other, err_msg=f"{name}.{col}")
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("rel", ["ulog/quadrotor_local.ulg", "tlog/test.tlog"])
 def test_convert_round_trip(rel, tmp_path, capsys):
     src = _log(rel)
@@ -406,6 +415,7 @@ def test_convert_round_trip(rel, tmp_path, capsys):
     assert ("/mavlink/raw" in topics) == (original.format == "tlog")
 
 
+@pytest.mark.reallogs
 def test_convert_refuses_the_input_and_unwritable_outputs(tmp_path, capsys):
     src = tmp_path / "copy.ulg"
     src.write_bytes(_log("ulog/sample_log_small.ulg").read_bytes())
@@ -500,6 +510,7 @@ def test_foreign_json_mcap_with_flight_topics(tmp_path):
 
 
 # --- aliv info and bad input ------------------------------------------------------------------
+@pytest.mark.reallogs
 def test_info_json_keys(capsys):
     assert main(["info", "--json", str(_log("ulog/quadrotor_local.ulg"))]) == 0
     data = json.loads(capsys.readouterr().out)

@@ -1,8 +1,11 @@
 """The browser view (web/): frames, geometry, playback, plots, the commands, and a real browser.
 
-The browser tests drive Debian's Chromium headless through playwright (no browser download).
-Without chromium or playwright they skip, unless ALIV_REQUIRE_BROWSER=1 (CI), where they fail.
-Screenshots go to $ALIV_SCREENSHOT_DIR, by default <tmp>/aliv-web-test/ (live.png, replay.png).
+The browser tests (the ``browser`` fixture, marked ``browser``) drive Debian's Chromium headless
+through playwright (no browser download). Without /usr/bin/chromium they skip, unless
+ALIV_REQUIRE_BROWSER is set (CI), where they fail (tests/conftest.py). The ``aliv demo`` and
+``aliv monitor`` runs are ``realtime``: they wait for what the commands print or record, not
+for a time. Screenshots go to $ALIV_SCREENSHOT_DIR, by default <tmp>/aliv-web-test/
+(live.png, replay.png).
 """
 
 from __future__ import annotations
@@ -23,16 +26,16 @@ import pytest
 
 from analysis.model.actuators import rotor_thrust, saturate_pwm
 from analysis.model.airframe import ALIV3
-from analysis.model.frames import body_to_ned
+from analysis.model.frames import body_to_ned, quaternion_to_matrix
 from groundstation.cli.main import main
 from groundstation.link.protocol import mavlink, px4_custom_mode
 from groundstation.station import GroundStation, StationConfig
+from tests.helpers import ROOT, OutputLines, wait_for
 from web import headless
 from web.frames import (
     attitude_wxyz,
     frd_to_viser,
     ned_to_viser,
-    quaternion_to_matrix,
     rotate,
     viser_to_ned,
 )
@@ -49,7 +52,6 @@ from web.plots import hold, stable_range, time_grid
 from web.server import ServerConfig
 from web.sources import FlightSource
 
-ROOT = Path(__file__).resolve().parents[2]
 MODEL = VehicleModel.from_airframe(ALIV3)
 D = ALIV3.arm_m
 SCREENSHOTS = Path(os.environ.get("ALIV_SCREENSHOT_DIR")
@@ -276,6 +278,45 @@ def test_view_binds_127_0_0_1_by_default():
         view.close()
 
 
+def test_demo_says_the_vehicle_is_starting_until_its_first_frame():
+    """On the terminal and in the page, what ``aliv demo`` waits for (its clock is the
+    test's here)."""
+    from groundstation.cli.commands.demo import VehicleStart, demo_view
+    from web.live_panel import WAITING_ELEMENT_ID
+    from web.view import ViewConfig
+
+    station = GroundStation(StationConfig(ground_estimate=None))
+    now = [100.0]
+    start = VehicleStart(lambda: now[0], compiling=True, about_s=25.0)
+    view = demo_view(station, ViewConfig(server=ServerConfig(port=0, open_browser=False)),
+                     start, io.StringIO())
+    try:
+        terminal = io.StringIO()
+        now[0] += 7.0
+        assert not start.update(station, terminal)
+        assert terminal.getvalue() == ("aliv demo: still starting the simulated vehicle: "
+                                       "compiling its model, first run only, about 25 s "
+                                       "(7 s so far)\n")
+        view.update(station)
+        page = view.layout.panel.status_html.content
+        assert f'id="{WAITING_ELEMENT_ID}"' in page
+        assert "compiling its model, first run only, about 25 s (7 s so far)" in page
+        # the first frame: the terminal says so once, the page shows the vehicle
+        mav = mavlink.MAVLink(None, 1, 1)
+        station.ingest(bytes(mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, px4_custom_mode(3),
+            mavlink.MAV_STATE_STANDBY, 3).pack(mav)), station.clock())
+        now[0] += 1.5
+        assert start.update(station, terminal) and not start.update(station, terminal)
+        assert terminal.getvalue().endswith("is sending (after 8.5 s)\n")
+        view.update(station)  # picks the vehicle to show
+        status = view.status(station)
+        assert status.waiting is None and status.vehicle == "system 1"
+        assert "compiling" not in VehicleStart(lambda: 0.0, False, 25.0).describe()
+    finally:
+        view.close()
+
+
 def test_host_that_is_not_this_machine_is_one_line_exit_2(capsys, tmp_path):
     bad = tmp_path / "x.tlog"
     bad.write_bytes(b"\0" * 10)
@@ -284,6 +325,7 @@ def test_host_that_is_not_this_machine_is_one_line_exit_2(capsys, tmp_path):
     assert err.count("\n") == 1 and "--host 999.1.1.1" in err
 
 
+@pytest.mark.realtime
 def test_monitor_takes_the_view_options(capsys):
     link = "udpin:127.0.0.1:0"
     assert main(["monitor", link, "--host", "999.1.1.1", "--no-browser", "--no-record",
@@ -309,21 +351,30 @@ def test_replay_of_a_bad_file_is_one_line_exit_2(capsys, tmp_path):
     assert "speed" in capsys.readouterr().err
 
 
+DEMO_S = 5.0
+
+
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
-    """``aliv demo --duration 5 --no-browser``, as a user runs it, in an empty folder."""
+    """``aliv demo --duration 5 --no-browser``, as a user runs it, in an empty folder. The
+    timeout only ends a demo that would hang (the vehicle compiles its model first when the
+    numba cache is empty)."""
     folder = tmp_path_factory.mktemp("demo")
     proc = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli.main", "demo", "--duration", "5", "--no-browser"],
-        cwd=folder, capture_output=True, text=True, timeout=90,
+        [sys.executable, "-m", "groundstation.cli.main", "demo", "--duration", f"{DEMO_S:g}",
+         "--no-browser", "--port", "0"],
+        cwd=folder, capture_output=True, text=True, timeout=600,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     return proc, folder
 
 
+@pytest.mark.realtime
 def test_demo_runs_for_its_duration_and_records(demo_run):
     proc, folder = demo_run
     assert proc.returncode == 0, proc.stderr
     assert "aliv demo: open http://127.0.0.1:" in proc.stdout
+    assert "aliv demo: starting the simulated vehicle" in proc.stdout  # said while it starts
+    assert "aliv demo: the simulated vehicle is sending" in proc.stdout
     files = sorted((folder / "recordings").glob("*.mcap"))
     assert files and f"aliv demo: recorded recordings/{files[0].name}" in proc.stdout
     from groundstation.recording.reader import RecordingReader, scan_recording
@@ -331,9 +382,15 @@ def test_demo_runs_for_its_duration_and_records(demo_run):
     info = scan_recording(files[0])
     assert info.complete  # closed properly
     assert info.topics.get("/mavlink/HEARTBEAT") and info.topics.get("/mavlink/ATTITUDE")
-    # it stopped after its --duration: the recording spans about 5 s of telemetry
-    times = [r.log_time_ns for r in RecordingReader(files[0]).records(["/mavlink/ATTITUDE"])]
-    assert 3.5 < (times[-1] - times[0]) * 1e-9 < 7.0
+    # --duration counts the vehicle's flight from its first frame, by its own clock: the
+    # recording holds at least that much ATTITUDE, and the demo (not the vehicle's own
+    # limit, SIM_GRACE_S later) ended it
+    from groundstation.cli.commands.demo import SIM_GRACE_S
+
+    boot_ms = [r.payload["time_boot_ms"]
+               for r in RecordingReader(files[0]).records(["/mavlink/ATTITUDE"])]
+    flown_s = (max(boot_ms) - min(boot_ms)) / 1000
+    assert DEMO_S <= flown_s < DEMO_S + SIM_GRACE_S, flown_s
 
 
 def _processes_mentioning(text: str) -> list[int]:
@@ -347,45 +404,55 @@ def _processes_mentioning(text: str) -> list[int]:
     return found
 
 
+@pytest.mark.realtime
 def test_demo_ctrl_c_stops_everything_and_closes_the_recording(tmp_path):
-    import re
+    """Ctrl-C once the vehicle is sending (the demo says so) and the recording has some of
+    it."""
     import signal
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "groundstation.cli.main", "demo", "--no-browser", "--port", "0"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    out, err = OutputLines(proc.stdout), OutputLines(proc.stderr)
     try:
-        lines = [proc.stdout.readline(), proc.stdout.readline()]
-        link = re.search(r"udpin:127\.0\.0\.1:(\d+)", "".join(lines))
-        assert link and "open http://127.0.0.1:" in lines[1], lines
-        assert _processes_mentioning(f"udpout:127.0.0.1:{link.group(1)}")  # the vehicle
-        assert _wait(lambda: list((tmp_path / "recordings").glob("*.mcap")), 30)
-        time.sleep(2.0)
+        link = out.wait_for(r"sends to udpin:127\.0\.0\.1:(\d+)")
+        vehicle = f"udpout:127.0.0.1:{link.group(1)}"
+        out.wait_for(r"aliv demo: open http://127\.0\.0\.1:")
+        assert _processes_mentioning(vehicle)  # the vehicle's process
+        out.wait_for(r"aliv demo: the simulated vehicle is sending", 600)
+
+        def recorded() -> int:
+            from groundstation.recording.reader import scan_recording
+
+            files = sorted((tmp_path / "recordings").glob("*.mcap"))
+            return files and scan_recording(files[0]).topics.get("/mavlink/ATTITUDE", 0)
+
+        wait_for("ATTITUDE in the recording", recorded, 60, poll_s=0.1)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 0, err.text()
     from groundstation.recording.reader import scan_recording
 
     files = sorted((tmp_path / "recordings").glob("*.mcap"))
-    assert scan_recording(files[0]).complete and f"recorded recordings/{files[0].name}" in out
-    assert _wait(lambda: not _processes_mentioning(f"udpout:127.0.0.1:{link.group(1)}"), 10)
+    assert scan_recording(files[0]).complete
+    assert f"recorded recordings/{files[0].name}" in out.text()
+    wait_for("the vehicle's process to end", lambda: not _processes_mentioning(vehicle), 60,
+             poll_s=0.1)
 
 
+@pytest.mark.realtime
 def test_replay_view_opens_the_demo_recording(demo_run):
-    """Through replay.formats.reader.open_log, once the log readers are there."""
-    replay = pytest.importorskip("replay")
-    if not hasattr(replay, "open_log"):
-        pytest.skip("replay.formats.reader.open_log is not there yet")
-    from groundstation.cli.commands.common import load_flight
+    """The demo's recording through the replay readers (replay.formats.reader.open_log)."""
+    from replay.formats.reader import open_log
     from web.view import ReplayView, ViewConfig
 
     proc, folder = demo_run
-    flight = load_flight(sorted((folder / "recordings").glob("*.mcap"))[0])
+    flight = open_log(sorted((folder / "recordings").glob("*.mcap"))[0])
     view = ReplayView(flight, ViewConfig(server=ServerConfig(port=0, open_browser=False)),
                       stream=io.StringIO())
     try:
@@ -400,11 +467,8 @@ def test_replay_view_opens_the_demo_recording(demo_run):
 # --- in a real browser ----------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
-    why = headless.missing()
-    if why:
-        if os.environ.get("ALIV_REQUIRE_BROWSER") == "1":
-            pytest.fail(f"ALIV_REQUIRE_BROWSER=1 but {why}")
-        pytest.skip(why)
+    """A headless Chromium context (conftest marks its users ``browser`` and skips or fails
+    them when /usr/bin/chromium is absent)."""
     from playwright.sync_api import sync_playwright
 
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
@@ -454,7 +518,9 @@ def _colours(pixels: np.ndarray) -> int:
     return len({tuple(p) for p in pixels[::4, ::4].reshape(-1, 3)})
 
 
-def _wait(predicate, timeout: float = 10.0) -> bool:
+def _wait(predicate, timeout: float = 30.0) -> bool:
+    """Whether ``predicate()`` came true within ``timeout`` (generous: a page on software
+    WebGL is slow; the caller asserts, saying what it waited for)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
@@ -678,6 +744,8 @@ def test_replay_slider_moves_the_vehicle(browser):
         box = _scene_canvas(page)
         assert np.allclose(view.scene.body.wxyz, _expected_body(flight, 0.0).wxyz)
         assert _wait(lambda: _colours(_pixels(page, box)) > 20, 30)
+        # not a measurement: lets the software renderer finish the frame that is the
+        # reference (were it unfinished, the check below would pass anyway, never fail)
         time.sleep(0.5)
         first = _pixels(page, box)
         # drag the timeline to its end in the page (keyboard on the slider's thumb)
@@ -694,7 +762,7 @@ def test_replay_slider_moves_the_vehicle(browser):
         assert view.scene.setpoint.visible
         assert _wait(lambda: np.abs(_pixels(page, box) - first).mean() > 0.5, 20), \
             "the page did not change"
-        time.sleep(0.5)
+        time.sleep(0.5)  # the screenshot for people to look at: the frame finished
         _pixels(page, box, SCREENSHOTS / "replay.png")
         # the server's handle moves it too; plots follow the same cursor
         view.controls.timeline.value = 5.0
