@@ -17,8 +17,8 @@ A converted MCAP (``aliv convert``) keeps the time base of the log it was made f
 
 The span of a flight (:meth:`Flight.span`) is robust to a stray far time stamp: the samples
 of all topics are split where they are more than ``CLUSTER_GAP_S`` apart, and a cluster
-holding less than ``STRAY_FRACTION`` of them is left out (sample_log_small.ulg logs one
-``mission`` message 19 min after its 6.5 s of data).
+holding less than ``STRAY_FRACTION`` of them is left out (a real log may hold one message
+far from the rest: docs/lab-notes.md).
 """
 
 from __future__ import annotations

@@ -23,9 +23,8 @@ by the number of IMU samples per window (``window / dt_imu``): fused as white no
 sample, it then carries the information of one window, not of ``window / dt_imu`` of them.
 Where the slope's standard deviation exceeds ``max_sigma`` (0.3 m/s^2, about 2 deg of tilt)
 the derivative is not used: a hovering multirotor's own accelerations are smaller than that
-most of the time, so assuming ``a = 0`` there is the better model (e.g. the 5 Hz GNSS
-velocity of sample_log_small.ulg, 0.58 m/s accurate by the receiver's own account, gives
-+-2 m/s^2).
+most of the time, so assuming ``a = 0`` there is the better model (a 5 Hz GNSS velocity, for
+one, gives a derivative good to only about 2 m/s^2: docs/lab-notes.md).
 """
 
 from __future__ import annotations

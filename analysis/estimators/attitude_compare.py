@@ -11,12 +11,8 @@
   initial convergence window.
 
 Convergence window (:data:`CONVERGE_S`, :data:`CONVERGE_FRACTION`): the first
-``min(5 s, 20 % of the compared span)`` of the span where both exist is left out, i.e. 5 s
-on the flights, 1.3 s on the 6.5 s sample_log_small.ulg. On the real logs the full EKF's
-roll/pitch standard deviation (from P) falls to within 1.5 times its later level in 0.6-2 s
-(4 s on corrupt_unregistered_msg_id.ulg) and the gyro-bias one to within 2 times in
-2.5-6.6 s; the roll/pitch figures change by at most 0.03 deg between leaving out 0 and 5 s,
-except on sample.ulg (0.13 -> 0.03 deg roll: it starts in motion).
+``min(5 s, 20 % of the compared span)`` of the span where both exist is left out, the time
+the full EKF's P takes to settle on the real logs (docs/lab-notes.md gives the figures).
 """
 
 from __future__ import annotations
