@@ -17,6 +17,7 @@ from analysis.estimators.altitude_kf import alt_kf_run, baro_r_to_m2, baro_to_z
 from analysis.estimators.full_ekf import FullEkfConfig, full_ekf_run
 from analysis.estimators.reference import run_full_ekf_filterpy, run_seed_ekf_filterpy
 from analysis.estimators.seed_ekf import SeedEkfConfig, seed_ekf_run
+from analysis.model.airframe import GRAVITY_M_S2
 
 DT = 0.004  # 250 Hz IMU
 
@@ -42,7 +43,7 @@ def _imu(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     S[:, 2, 0], S[:, 2, 1], S[:, 2, 2] = -st, ct * sf, ct * cf
     inc = np.radians(60.0)
     n_I = np.array([np.cos(inc), 0.0, np.sin(inc)])
-    accel = np.einsum("nij,i->nj", S, np.array([0.0, 0.0, -9.81]))
+    accel = np.einsum("nij,i->nj", S, np.array([0.0, 0.0, -GRAVITY_M_S2]))
     mag = 0.5 * np.einsum("nij,i->nj", S, n_I)
     return {
         "t": t,
@@ -76,12 +77,13 @@ def run(quick: bool = False) -> dict[str, float]:
     q, r = np.array(pc.q), np.array(pc.r)
     x0, P0 = np.zeros(3), np.diag(pc.p0)
     y = seed_measurements(accel, gyro, mag)
-    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, True)  # warm up
-    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, 9.81, False)
-    rate = _best_rate(lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, True), n, repeats)
+    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, GRAVITY_M_S2, True)  # warm up
+    seed_ekf_run(x0, P0, t[:10], gyro[:10], y[:10], q, r, GRAVITY_M_S2, False)
+    rate = _best_rate(
+        lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, GRAVITY_M_S2, True), n, repeats)
     out["ekf_samples_per_s"] = rate
     out["ekf_samples_per_s_diag_only"] = _best_rate(
-        lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, 9.81, False), n, repeats)
+        lambda: seed_ekf_run(x0, P0, t, gyro, y, q, r, GRAVITY_M_S2, False), n, repeats)
     out["ekf_measurement_build_samples_per_s"] = _best_rate(
         lambda: seed_measurements(accel, gyro, mag), n, repeats)
     fp_rate = _best_rate(
@@ -95,7 +97,7 @@ def run(quick: bool = False) -> dict[str, float]:
     mask = np.zeros(n, dtype=np.bool_)
     mask[::5] = True  # magnetometer at 50 Hz
     args = (np.zeros(6), np.diag(fc.p0))
-    rest = (d["n_I"], 9.81, np.array(fc.q), np.array(fc.r_acc), np.array(fc.r_mag),
+    rest = (d["n_I"], GRAVITY_M_S2, np.array(fc.q), np.array(fc.r_acc), np.array(fc.r_mag),
             fc.inflate_scale, fc.gate)
     full_ekf_run(*args, t[:10], gyro[:10], accel[:10], mag[:10], mask[:10], *rest, True)
     full_ekf_run(*args, t[:10], gyro[:10], accel[:10], mag[:10], mask[:10], *rest, False)

@@ -35,28 +35,16 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from analysis.estimators.aiding import hold_onto, linear_accel_from_velocity
+from analysis.estimators.aiding import hold_onto
 from analysis.estimators.aiding import monotonic as _sorted_unique
-from analysis.estimators.altitude_kf import (
-    AltitudeKfConfig,
-    baro_r_to_m2,
-    baro_to_z,
-    pressure_altitude,
-)
-from analysis.estimators.full_ekf import (
-    FullEkfConfig,
-    flight_weighting,
-    initial_field_and_state,
-)
-from analysis.estimators.innovations import (
-    alt_kf_run_innov,
-    full_ekf_run_innov,
-    seed_ekf_run_innov,
-)
+from analysis.estimators.altitude_kf import AltitudeKfConfig, run_altitude_kf
+from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
 from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import (
     SeedEkfConfig,
     mag_level_alignment,
+    seed_ekf_run,
     seed_initial_state,
     seed_measurements,
 )
@@ -174,6 +162,14 @@ class InnovationGroup:
     logdet: np.ndarray
     dof: np.ndarray
     labels: tuple[str, ...]
+
+    @classmethod
+    def fused(cls, name: str, t: np.ndarray, innovations: Innovations,
+              labels: tuple[str, ...]) -> InnovationGroup:
+        """The group at the steps (times t) where a run kernel fused it."""
+        k = innovations.fused()
+        return cls(name, t[k], innovations.nu[k], innovations.s_diag[k], innovations.nis[k],
+                   innovations.logdet[k], innovations.dof[k], labels)
 
 
 @dataclass(frozen=True)
@@ -402,62 +398,42 @@ def preferred_reference(refs: dict[str, Reference]) -> Reference | None:
 # --------------------------------------------------------------------------------------------
 # Reruns
 # --------------------------------------------------------------------------------------------
-def _gyro(inputs: SensorInputs) -> np.ndarray:
-    g = inputs.gyro
-    if inputs.gyro_interval_mean and g.shape[0] > 1:  # gyro[k] covers (t[k-1], t[k]]
-        g = np.ascontiguousarray(np.vstack([g[1:], g[-1:]]))
-    return g
-
-
 def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True,
                use_velocity: bool = True) -> Rerun:
-    """The full EKF with its innovations; the estimate is
-    :func:`analysis.estimators.full_ekf.run_full_ekf`'s on the same inputs."""
+    """The full EKF with its innovations: :func:`analysis.estimators.full_ekf.run_full_ekf`
+    on the flight's inputs."""
     cfg = replace(config, declination_rad=inputs.declination_rad) if (
         config.declination_rad == 0.0) else config
-    n, t = inputs.samples, inputs.t
+    t = inputs.t
     have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
-    mag = inputs.mag if have_mag else np.zeros((n, 3))
-    mask = inputs.mag_mask if have_mag else np.zeros(n, dtype=np.bool_)
-    n_I, x0 = initial_field_and_state(cfg, inputs.accel, mag, mask)
-    used = ["gyro", "accel"] + (["mag"] if have_mag else [])
-    a_lin, a_mask, a_var = np.zeros((n, 3)), np.zeros(n, dtype=np.bool_), np.zeros(n)
-    if use_velocity and inputs.velocity_ned is not None:
-        la = linear_accel_from_velocity(
-            inputs.velocity_t, inputs.velocity_ned, t, inputs.velocity_valid,
-            cfg.velocity_window_s, inputs.velocity_sigma, cfg.velocity_delay_s,
-            max_sigma=cfg.velocity_max_accel_sigma)
-        a_lin, a_mask, a_var = la.a, la.mask, la.var
-        if a_mask.any():
-            used.append("velocity")
-    aided = a_mask
-    a_lin, a_mask, a_var, flying = flight_weighting(cfg, t, inputs.accel, a_lin, a_mask, a_var)
-    out = full_ekf_run_innov(
-        x0, np.diag(np.asarray(cfg.p0, dtype=np.float64)), t, _gyro(inputs), inputs.accel,
-        mag, mask, n_I, float(cfg.g), np.asarray(cfg.q, dtype=np.float64),
-        np.asarray(cfg.r_acc, dtype=np.float64), np.asarray(cfg.r_mag, dtype=np.float64),
-        float(cfg.inflate_scale), float(cfg.gate), a_lin, a_mask, a_var,
-        np.asarray(cfg.r_acc_aided, dtype=np.float64), float(cfg.aided_inflate_scale),
-        float(cfg.aided_gate), float(cfg.max_gap_s))
-    X, _, _, gaps, a_nu, a_sd, a_nis, a_ld, m_nu, m_sd, m_nis, m_ld = out
+    velocity = use_velocity and inputs.velocity_ned is not None
+    res = run_full_ekf(
+        cfg, t, inputs.gyro, inputs.accel, inputs.mag if have_mag else None,
+        inputs.mag_mask if have_mag else None, store_cov=False,
+        velocity_t=inputs.velocity_t if velocity else None,
+        velocity_ned=inputs.velocity_ned if velocity else None,
+        velocity_valid=inputs.velocity_valid if velocity else None,
+        velocity_sigma=inputs.velocity_sigma, gyro_interval_mean=inputs.gyro_interval_mean,
+        innovations=True)
     groups = {}
-    for gname, nu, sd, nis, ld, labels in (
-            ("accel", a_nu, a_sd, a_nis, a_ld, ("f_x", "f_y", "f_z")),
-            ("mag", m_nu, m_sd, m_nis, m_ld, ("m_x", "m_y", "m_z"))):
-        k = np.flatnonzero(np.isfinite(nis))
-        if k.size:
-            groups[gname] = InnovationGroup(gname, t[k], nu[k], sd[k], nis[k], ld[k],
-                                            np.full(k.size, 3.0), labels)
-    notes = [f"full EKF: {gaps} gaps in the IMU times (> {cfg.max_gap_s:g} s)"] if gaps else []
+    for gname, innov, labels in (("accel", res.accel_innovations, ("f_x", "f_y", "f_z")),
+                                 ("mag", res.mag_innovations, ("m_x", "m_y", "m_z"))):
+        group = InnovationGroup.fused(gname, t, innov, labels)
+        if group.t.size:
+            groups[gname] = group
+    notes = ([f"full EKF: {res.gaps} gaps in the IMU times (> {cfg.max_gap_s:g} s)"]
+             if res.gaps else [])
     if not have_mag:
         notes.append("full EKF: no magnetometer, yaw from the gyro alone (starts at 0)")
-    if "velocity" in used:
-        notes.append(f"full EKF: velocity aiding on {100 * aided.mean():.0f} % of the samples")
-    if flying.any():
-        notes.append(f"full EKF: unaided in flight (rotor vibration) on {100 * flying.mean():.0f} "
-                     f"% of the samples: accelerometer R {cfg.r_acc_flight:g} (m/s^2)^2")
-    return Rerun("full", t, X[:, :3], X[:, 3:6], None, None, None, groups, tuple(used),
-                 tuple(notes))
+    if "velocity" in res.inputs_used:
+        notes.append(f"full EKF: velocity aiding on {100 * res.aided_fraction:.0f} % of the "
+                     "samples")
+    if res.in_flight is not None:
+        notes.append(f"full EKF: unaided in flight (rotor vibration) on "
+                     f"{100 * res.in_flight.mean():.0f} % of the samples: accelerometer R "
+                     f"{cfg.r_acc_flight:g} (m/s^2)^2")
+    return Rerun("full", t, res.angles, res.gyro_bias, None, None, None, groups,
+                 res.inputs_used, tuple(notes))
 
 
 def seed_measurement_rows(inputs: SensorInputs, config: SeedEkfConfig,
@@ -498,13 +474,13 @@ def rerun_seed(inputs: SensorInputs, config: SeedEkfConfig, use_mag: bool = True
     cfg = replace(config, declination_rad=inputs.declination_rad) if (
         config.declination_rad == 0.0) else config
     y, x0, have_mag = seed_measurement_rows(inputs, cfg, use_mag)
-    X, _, nu, sd, nis, ld, dof = seed_ekf_run_innov(
+    innov = Innovations.empty(inputs.samples, 5)
+    X, _, _ = seed_ekf_run(
         x0, np.diag(np.asarray(cfg.p0, dtype=np.float64)), inputs.t, inputs.gyro, y,
         np.asarray(cfg.q, dtype=np.float64), np.asarray(cfg.r, dtype=np.float64),
-        float(cfg.g))
-    k = np.flatnonzero(np.isfinite(nis))
-    groups = {"seed": InnovationGroup("seed", inputs.t[k], nu[k], sd[k], nis[k], ld[k],
-                                       dof[k], ("a_x", "a_y", "phi_mag", "theta_mag", "N_z"))}
+        float(cfg.g), False, innov)
+    groups = {"seed": InnovationGroup.fused(
+        "seed", inputs.t, innov, ("a_x", "a_y", "phi_mag", "theta_mag", "N_z"))}
     used = ("gyro", "accel", "mag") if have_mag else ("gyro", "accel")
     notes = () if have_mag else ("seed EKF: no magnetometer: rows phi_mag, theta_mag, N_z "
                                  "not fused, yaw from the gyro alone",)
@@ -516,22 +492,10 @@ def rerun_altitude(inputs: SensorInputs, config: AltitudeKfConfig
     """The altitude KF over the barometer: (t, z, z_dot, innovations) or None without one."""
     if inputs.pressure_pa is None or inputs.pressure_pa.size < 2:
         return None
-    p, tb = inputs.pressure_pa, inputs.baro_t
-    if config.h_ref is None:
-        h_ref = float(np.mean(pressure_altitude(p[: max(1, config.init_samples)],
-                                                config.p_sea)))
-    else:
-        h_ref = float(config.h_ref)
-    z_meas = np.ascontiguousarray(baro_to_z(p, config.p_sea, h_ref))
-    r_m2 = baro_r_to_m2(config.r_pa2, h_ref, config.p_sea)
-    z0 = float(z_meas[0]) if config.z0 is None else float(config.z0)
-    X, _, nu, s = alt_kf_run_innov(
-        np.array([0.0, z0]), np.diag(np.asarray(config.p0, dtype=np.float64)), tb, z_meas,
-        np.asarray(config.q, dtype=np.float64), r_m2)
-    k = np.flatnonzero(np.isfinite(nu))
-    group = InnovationGroup("baro", tb[k], nu[k, None], s[k, None], nu[k] ** 2 / s[k],
-                            np.log(s[k]), np.ones(k.size), ("z",))
-    return tb, X[:, 1], X[:, 0], group
+    res = run_altitude_kf(config, inputs.baro_t, inputs.pressure_pa, store_cov=False,
+                          innovations=True)
+    group = InnovationGroup.fused("baro", res.t, res.innovations, ("z",))
+    return res.t, res.z, res.z_dot, group
 
 
 def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,

@@ -3,11 +3,14 @@
 * :mod:`.seed_ekf`: the seed's attitude EKF (27)-(32).
 * :mod:`.altitude_kf`: the seed's barometric altitude KF (33)-(35).
 * :mod:`.full_ekf`: attitude + gyro-bias EKF on the full kinematics (16) and field models.
+* :mod:`.outputs`: what the offline runs record (:class:`Innovations`).
 * :mod:`.reference`: filterpy implementations used to check the numba kernels.
 
 The ``*_predict`` / ``*_update*`` / ``*_run`` functions are ``@njit(cache=True)`` kernels,
-callable from other numba code; the ``run_*`` functions and ``*Config`` dataclasses are the
-typed Python API for offline reruns.
+callable from other numba code; each filter has one ``*_run`` loop, which records the
+innovations when given an :class:`Innovations` to fill. The ``run_*`` functions and
+``*Config`` dataclasses are the typed Python API for offline reruns (``innovations=True``
+records them there).
 """
 
 from .altitude_kf import (
@@ -23,13 +26,13 @@ from .altitude_kf import (
     run_altitude_kf,
 )
 from .full_ekf import (
+    AccelAiding,
     FullEkfConfig,
     FullEkfResult,
     accel_r_scale,
     estimate_earth_field,
     full_ekf_predict,
     full_ekf_run,
-    full_ekf_run_aided,
     full_ekf_update_accel,
     full_ekf_update_accel_aided,
     full_ekf_update_mag,
@@ -37,6 +40,7 @@ from .full_ekf import (
     full_initial_state,
     run_full_ekf,
 )
+from .outputs import Innovations
 from .seed_ekf import (
     SeedEkfConfig,
     SeedEkfResult,
@@ -52,10 +56,12 @@ from .seed_ekf import (
 )
 
 __all__ = [
+    "AccelAiding",
     "AltitudeKfConfig",
     "AltitudeKfResult",
     "FullEkfConfig",
     "FullEkfResult",
+    "Innovations",
     "SeedEkfConfig",
     "SeedEkfResult",
     "accel_r_scale",
@@ -68,7 +74,6 @@ __all__ = [
     "estimate_earth_field",
     "full_ekf_predict",
     "full_ekf_run",
-    "full_ekf_run_aided",
     "full_ekf_update_accel",
     "full_ekf_update_accel_aided",
     "full_ekf_update_mag",

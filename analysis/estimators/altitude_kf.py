@@ -21,19 +21,24 @@ origin at the ``p0`` level).
 Kernels
 -------
 * ``alt_kf_predict(x, P, dt, q_diag)``: in place, (33).
-* ``alt_kf_update(x, P, z_meas, r_m2)``: in place, (34).
-* ``alt_kf_run(x0, P0, t, z_meas, q_diag, r_m2, store_cov=True)
-  -> (X (N,2), P_diag (N,2), P (N,2,2) or (0,2,2))``: offline; NaN z_meas = no update.
+* ``alt_kf_update(x, P, z_meas, r_m2, innovations=None, k=0) -> bool``: in place, (34); a NaN
+  ``z_meas`` (missing) is not fused (False).
+* ``alt_kf_run(x0, P0, t, z_meas, q_diag, r_m2, store_cov=True, innovations=None)
+  -> (X (N,2), P_diag (N,2), P (N,2,2) or (0,2,2))``: offline.
+
+Innovations (:mod:`.outputs`, m = 1): the barometric z of (34), ``nu = z - z^-``,
+``S = P^-_zz + R``, recorded where z_meas is not NaN.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from .geometry import store_posterior
+from .outputs import Innovations, store_posterior
 
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
 BARO_EXPONENT = 5.255  # (20)
@@ -85,12 +90,22 @@ def alt_kf_predict(x: np.ndarray, P: np.ndarray, dt: float, q_diag: np.ndarray) 
 
 
 @njit(cache=True)
-def alt_kf_update(x: np.ndarray, P: np.ndarray, z_meas: float, r_m2: float) -> None:
-    """Update in place (34): H = [0, 1], R = r_m2 (m^2)."""
+def alt_kf_update(x: np.ndarray, P: np.ndarray, z_meas: float, r_m2: float,
+                  innovations: Innovations | None = None, k: int = 0) -> bool:
+    """Update in place (34): H = [0, 1], R = r_m2 (m^2). A NaN z_meas (no reading) is not
+    fused: returns False. ``innovations``: record step k's innovation there."""
+    if math.isnan(z_meas):
+        return False
     s = P[1, 1] + r_m2
     k0 = P[0, 1] / s
     k1 = P[1, 1] / s
     res = z_meas - x[1]
+    if innovations is not None:
+        innovations.nu[k, 0] = res
+        innovations.s_diag[k, 0] = s
+        innovations.nis[k] = res * res / s
+        innovations.logdet[k] = math.log(s)
+        innovations.dof[k] = 1.0
     x[0] += k0 * res
     x[1] += k1 * res
     a, b, c = P[0, 0], P[0, 1], P[1, 1]
@@ -99,17 +114,19 @@ def alt_kf_update(x: np.ndarray, P: np.ndarray, z_meas: float, r_m2: float) -> N
     P[0, 1] = b1
     P[1, 0] = b1
     P[1, 1] = c - k1 * c
+    return True
 
 
 @njit(cache=True)
 def alt_kf_run(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, z_meas: np.ndarray, q_diag: np.ndarray,
-    r_m2: float, store_cov: bool = True,
+    r_m2: float, store_cov: bool = True, innovations: Innovations | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offline run over barometer samples. Step 0: update (x0, P0) with z_meas[0]; step
     k >= 1: predict over dt = t[k] - t[k-1], update with z_meas[k]. A NaN z_meas[k] skips
     the update (predict only). Returns X (N, 2), P_diag (N, 2) and, if store_cov,
-    P (N, 2, 2) (else an empty (0, 2, 2) array)."""
+    P (N, 2, 2) (else an empty (0, 2, 2) array); fills ``innovations``
+    (``Innovations.empty(N, 1)``) if given."""
     n = t.shape[0]
     X = np.empty((n, 2))
     PD = np.empty((n, 2))
@@ -119,9 +136,7 @@ def alt_kf_run(
     for k in range(n):
         if k > 0:
             alt_kf_predict(x, P, t[k] - t[k - 1], q_diag)
-        zk = z_meas[k]
-        if zk == zk:
-            alt_kf_update(x, P, zk, r_m2)
+        alt_kf_update(x, P, z_meas[k], r_m2, innovations, k)
         store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP
 
@@ -148,7 +163,8 @@ class AltitudeKfConfig:
 @dataclass(frozen=True)
 class AltitudeKfResult:
     """Offline result: t (N,), x (N, 2) = [z_dot, z] (NED down), P_diag (N, 2), P (N, 2, 2)
-    or None, z_meas (N,) barometric z, h_ref (m) and the R used, in m^2."""
+    or None, z_meas (N,) barometric z, h_ref (m) and the R used, in m^2; innovations: those of
+    z (m = 1), or None unless asked for."""
 
     t: np.ndarray
     x: np.ndarray
@@ -157,6 +173,7 @@ class AltitudeKfResult:
     z_meas: np.ndarray
     h_ref: float
     r_m2: float
+    innovations: Innovations | None = None
 
     @property
     def z(self) -> np.ndarray:
@@ -168,8 +185,9 @@ class AltitudeKfResult:
 
 
 def run_altitude_kf(config: AltitudeKfConfig, t: np.ndarray, pressure: np.ndarray,
-                    store_cov: bool = True) -> AltitudeKfResult:
-    """Rerun the altitude KF over barometer samples (t in s, pressure in Pa; NaN = missing)."""
+                    store_cov: bool = True, innovations: bool = False) -> AltitudeKfResult:
+    """Rerun the altitude KF over barometer samples (t in s, pressure in Pa; NaN = missing).
+    ``innovations``: record them too (:attr:`AltitudeKfResult.innovations`)."""
     t = np.ascontiguousarray(t, dtype=np.float64)
     pressure = np.ascontiguousarray(pressure, dtype=np.float64)
     if config.h_ref is None:
@@ -180,9 +198,10 @@ def run_altitude_kf(config: AltitudeKfConfig, t: np.ndarray, pressure: np.ndarra
     z_meas = np.ascontiguousarray(baro_to_z(pressure, config.p_sea, h_ref))
     r_m2 = baro_r_to_m2(config.r_pa2, h_ref, config.p_sea)
     z0 = float(z_meas[np.isfinite(z_meas)][0]) if config.z0 is None else float(config.z0)
+    innov = Innovations.empty(t.shape[0], 1) if innovations else None
     X, PD, P = alt_kf_run(
         np.array([0.0, z0]), np.diag(np.asarray(config.p0, dtype=np.float64)), t, z_meas,
-        np.asarray(config.q, dtype=np.float64), r_m2, bool(store_cov),
+        np.asarray(config.q, dtype=np.float64), r_m2, bool(store_cov), innov,
     )
     return AltitudeKfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None, z_meas=z_meas,
-                            h_ref=h_ref, r_m2=r_m2)
+                            h_ref=h_ref, r_m2=r_m2, innovations=innov)

@@ -25,7 +25,9 @@ Accelerometer robustness
 ------------------------
 ``e = | |f| - g |`` measures how far the vehicle is from "not accelerating". The accelerometer
 covariance is inflated ``R_a,eff = R_a (1 + (e / inflate_scale)^2)``, and the update is skipped
-when ``e > gate`` (``inflate_scale <= 0`` disables the inflation, ``gate <= 0`` the gate). This
+when ``e > gate`` (``inflate_scale <= 0`` disables the inflation, ``gate <= 0`` the gate). The
+rule is :func:`accel_r_scale`, the one place it is written: the plain, the aided (with
+``|a - g_NED|`` for g) and the in-flight weighting (:func:`flight_weighting`) all call it. This
 only sees accelerations that change |f|; a centripetal acceleration perpendicular to gravity
 of the same size passes (e.g. in a coordinated turn) - it is a detector, not a cure.
 
@@ -58,16 +60,25 @@ Kernels (all in place, float64, ``work`` is scratch of shape (8, 6) from
 :func:`full_ekf_workspace`, allocated once by the caller)
 ----------------------------------------------------------------------------------------
 * ``full_ekf_predict(x, P, gyro, dt, q_diag, work)``
-* ``accel_r_scale(f, g, inflate_scale, gate) -> float`` (inf when gated)
-* ``full_ekf_update_accel(x, P, f, g, r_acc, inflate_scale, gate, work) -> float`` (scale used)
-* ``full_ekf_update_mag(x, P, mag, n_I, r_mag, work) -> bool``
+* ``accel_r_scale(f, f_expected, inflate_scale, gate) -> float`` (inf when gated)
+* ``full_ekf_update_accel(x, P, f, g, r_acc, inflate_scale, gate, work, innovations=None,
+  k=0) -> float`` (scale used)
+* ``full_ekf_update_accel_aided(x, P, f, a_lin, g, r_acc, inflate_scale, gate, work,
+  innovations=None, k=0) -> float``
+* ``full_ekf_update_mag(x, P, mag, n_I, r_mag, work, innovations=None, k=0) -> bool``
+* ``is_gap(dt, max_gap) -> bool`` and ``restart_angle_covariance(P, P0)``: the gap rule
 * ``full_ekf_run(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
-  inflate_scale, gate, store_cov=True) -> (X (N,6), P_diag (N,6), P (N,6,6) or (0,6,6),
-  acc_scale (N,))``
-* ``full_ekf_update_accel_aided(x, P, f, a_lin, g, r_acc, inflate_scale, gate, work) -> float``
-* ``full_ekf_run_aided(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
-  inflate_scale, gate, a_lin, a_lin_mask, a_lin_var, r_acc_aided, inflate_aided, gate_aided,
-  max_gap, store_cov=True) -> (X, P_diag, P, acc_scale, gaps)``
+  inflate_scale, gate, store_cov=True, aiding=None, max_gap=0.0, accel_innovations=None,
+  mag_innovations=None) -> (X (N,6), P_diag (N,6), P (N,6,6) or (0,6,6), acc_scale (N,),
+  gaps)``: the offline run, the only one; ``aiding`` an :class:`AccelAiding` (or None: the
+  plain accelerometer update on every sample).
+
+Innovations (:mod:`.outputs`; the run and the update kernels fill the
+``Innovations.empty(N, 3)`` they are given): the accelerometer (m = 3; R the filter used,
+inflated by its |f| rule, or the aided R; NaN where the gate skipped the update) and the
+magnetometer (m = 3, at the accelerometer posterior, as the filter fuses it; NaN without a
+fresh reading), each reading as the filter fuses it (the magnetometer normalised). S is the
+batch ``H P^- H^T + R`` of the group and NIS ``nu^T S^-1 nu``.
 
 Aided accelerometer (vehicle accelerating, linear acceleration known)
 ---------------------------------------------------------------------
@@ -126,17 +137,22 @@ the rule off. In the kernels the in-flight samples take the aided update with ``
 ``var(a) = r_acc_flight * scale - r_acc_aided`` (the same h, the R above).
 
 Gaps (log dropouts, appended segments): a step longer than ``max_gap`` (s, 0.5 by default in
-:class:`FullEkfConfig`) is not predicted over; the angle block of P is reset to P0's (the
-biases are kept) and the measurements re-acquire the attitude.
+:class:`FullEkfConfig`) is not predicted over (:func:`is_gap`); the angle block of P is reset
+to P0's (the biases are kept, :func:`restart_angle_covariance`) and the measurements
+re-acquire the attitude.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+from analysis.model.airframe import GRAVITY_M_S2
+from analysis.model.frames import wrap_angle
 
 from .aiding import (
     MAX_ACCEL_SIGMA,
@@ -144,14 +160,9 @@ from .aiding import (
     VELOCITY_WINDOW_S,
     linear_accel_from_velocity,
 )
-from .geometry import (
-    accel_roll_pitch,
-    body_vector_and_jacobian,
-    level_field,
-    store_posterior,
-)
+from .geometry import accel_roll_pitch, body_vector_and_jacobian, level_field
+from .outputs import Innovations, store_posterior
 
-G_DEFAULT = 9.81
 Q_ANGLE = 1e-5
 Q_BIAS = 1e-7
 Q_FULL = (Q_ANGLE, Q_ANGLE, Q_ANGLE, Q_BIAS, Q_BIAS, Q_BIAS)
@@ -171,6 +182,24 @@ FLIGHT_FLOOR_RATIO = 4.0
 def full_ekf_workspace() -> np.ndarray:
     """Scratch array for the full-EKF step kernels (allocate once, reuse)."""
     return np.zeros((8, 6))
+
+
+#: A 3-vector as the update kernels pass it on: a tuple (no allocation, kept in registers).
+Vector3 = tuple[float, float, float]
+
+
+class AccelAiding(NamedTuple):
+    """The aided accelerometer update's inputs (module docstring), per IMU sample: a_lin
+    (N, 3) the linear acceleration in NED (m/s^2), mask (N,) bool where it is known (the aided
+    update there, the plain one elsewhere), var (N,) its variance ((m/s^2)^2, added to each
+    axis of r_acc); r_acc (3,) ((m/s^2)^2), inflate_scale and gate: the aided R and |f| rule."""
+
+    a_lin: np.ndarray
+    mask: np.ndarray
+    var: np.ndarray
+    r_acc: np.ndarray
+    inflate_scale: float
+    gate: float
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,25 +265,65 @@ def full_ekf_predict(
         P[i, i] += q_diag[i] * dt
 
 
-@njit(cache=True)
+# Numba compiles each kernel on its own and a call to another one costs reference counting on
+# every array argument, a few tens of ns: the kernels below marked inline='always' are merged
+# into the run loop (and into the public update kernels) when numba compiles them.
+@njit(cache=True, inline='always')
+def _record_body_innovation(innovations: Innovations, k: int, P: np.ndarray, z: Vector3,
+                            h: np.ndarray, H: np.ndarray, r: Vector3,
+                            scratch: np.ndarray) -> None:
+    """Step k's innovations of z = S(x)^T n + v at the prior: nu = z - h(x^-),
+    S = H P_aa H^T + R (3 x 3; H is zero on the biases), NIS = nu^T S^-1 nu, log det S
+    (``scratch``: 3 x 6)."""
+    nu = innovations.nu[k]
+    for i in range(3):
+        nu[i] = z[i] - h[i]
+    hp = scratch[:, 0:3]
+    s = scratch[:, 3:6]
+    for i in range(3):
+        for a in range(3):
+            hp[i, a] = H[i, 0] * P[0, a] + H[i, 1] * P[1, a] + H[i, 2] * P[2, a]
+    for i in range(3):
+        for j in range(i, 3):
+            v = hp[i, 0] * H[j, 0] + hp[i, 1] * H[j, 1] + hp[i, 2] * H[j, 2]
+            s[i, j] = v
+            s[j, i] = v
+    for i in range(3):
+        s[i, i] += r[i]
+        innovations.s_diag[k, i] = s[i, i]
+    # S^-1 by cofactors (S symmetric)
+    c00 = s[1, 1] * s[2, 2] - s[1, 2] * s[2, 1]
+    c01 = s[1, 2] * s[2, 0] - s[1, 0] * s[2, 2]
+    c02 = s[1, 0] * s[2, 1] - s[1, 1] * s[2, 0]
+    det = s[0, 0] * c00 + s[0, 1] * c01 + s[0, 2] * c02
+    c11 = s[0, 0] * s[2, 2] - s[0, 2] * s[2, 0]
+    c12 = s[0, 1] * s[2, 0] - s[0, 0] * s[2, 1]
+    c22 = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
+    v0, v1, v2 = nu[0], nu[1], nu[2]
+    q = (c00 * v0 * v0 + c11 * v1 * v1 + c22 * v2 * v2
+         + 2.0 * (c01 * v0 * v1 + c02 * v0 * v2 + c12 * v1 * v2))
+    innovations.nis[k] = q / det
+    innovations.logdet[k] = math.log(det)
+    innovations.dof[k] = 3.0
+
+
+@njit(cache=True, inline='always')
 def _fuse_body_vector(
-    x: np.ndarray, P: np.ndarray, z0: float, z1: float, z2: float,
-    n0: float, n1: float, n2: float, r0: float, r1: float, r2: float, work: np.ndarray,
+    x: np.ndarray, P: np.ndarray, z: Vector3, n: Vector3, r: Vector3, work: np.ndarray,
+    innovations: Innovations | None, k: int,
 ) -> None:
     """EKF update with z = S(x)^T n + v, R = diag(r), linearised at the prior, fused as three
-    exact sequential scalar updates."""
+    exact sequential scalar updates. ``innovations``: record step k's there (at the prior,
+    before the update)."""
     H = work[0:3]
     h = work[3]
     pht = work[4]
     phi0, th0, psi0 = x[0], x[1], x[2]
-    body_vector_and_jacobian(phi0, th0, psi0, n0, n1, n2, h, H)
+    body_vector_and_jacobian(phi0, th0, psi0, n[0], n[1], n[2], h, H)
+    if innovations is not None:
+        _record_body_innovation(innovations, k, P, z, h, H, r, work[5:8])
     for i in range(3):
-        if i == 0:
-            zi, ri = z0, r0
-        elif i == 1:
-            zi, ri = z1, r1
-        else:
-            zi, ri = z2, r2
+        zi, ri = z[i], r[i]
         hi0, hi1, hi2 = H[i, 0], H[i, 1], H[i, 2]
         pred = h[i] + hi0 * (x[0] - phi0) + hi1 * (x[1] - th0) + hi2 * (x[2] - psi0)
         res = zi - pred
@@ -273,10 +342,12 @@ def _fuse_body_vector(
 
 
 @njit(cache=True)
-def accel_r_scale(f: np.ndarray, g: float, inflate_scale: float, gate: float) -> float:
-    """Accelerometer R multiplier: 1 + (e / inflate_scale)^2 with e = | |f| - g |; inf when
-    gate > 0 and e > gate (update skipped)."""
-    e = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - g)
+def accel_r_scale(f: np.ndarray, f_expected: float, inflate_scale: float, gate: float
+                  ) -> float:
+    """The accelerometer's R multiplier, the filter's one rule for it: 1 + (e / inflate_scale)^2
+    with e = | |f| - f_expected | (f_expected = g, or |a - g_NED| when the linear acceleration
+    a is known); inf when gate > 0 and e > gate (update skipped)."""
+    e = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - f_expected)
     if gate > 0.0 and e > gate:
         return np.inf
     if inflate_scale > 0.0:
@@ -286,37 +357,111 @@ def accel_r_scale(f: np.ndarray, g: float, inflate_scale: float, gate: float) ->
 
 
 @njit(cache=True)
+def accel_r_scales(accel: np.ndarray, f_expected: float, inflate_scale: float,
+                   gate: float) -> np.ndarray:
+    """:func:`accel_r_scale` of each row of accel (N, 3)."""
+    out = np.empty(accel.shape[0])
+    for k in range(accel.shape[0]):
+        out[k] = accel_r_scale(accel[k], f_expected, inflate_scale, gate)
+    return out
+
+
+@njit(cache=True)
+def _expected_specific_force(a0: float, a1: float, a2: float, g: float
+                             ) -> tuple[Vector3, float]:
+    """n = a - g_NED, what the accelerometer reads (17) with the linear acceleration a (NED),
+    and |n|."""
+    n = (a0, a1, a2 - g)
+    return n, math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+
+
+@njit(cache=True, inline='always')
+def _update_specific_force(
+    x: np.ndarray, P: np.ndarray, f: np.ndarray, n: Vector3, f_expected: float,
+    r_acc: np.ndarray, inflate_scale: float, gate: float, work: np.ndarray,
+    innovations: Innovations | None, k: int,
+) -> float:
+    """(17): f = S^T n + v with n = a - g_NED (|n| = f_expected), R = diag(r_acc) * the scale
+    of :func:`accel_r_scale`. Returns the scale (inf: skipped by the gate)."""
+    scale = accel_r_scale(f, f_expected, inflate_scale, gate)
+    if scale == np.inf:
+        return scale
+    r = (r_acc[0] * scale, r_acc[1] * scale, r_acc[2] * scale)
+    _fuse_body_vector(x, P, (f[0], f[1], f[2]), n, r, work, innovations, k)
+    return scale
+
+
+@njit(cache=True, inline='always')
+def _update_mag(x: np.ndarray, P: np.ndarray, mag: np.ndarray, n_I: np.ndarray,
+                r_mag: np.ndarray, work: np.ndarray, innovations: Innovations | None,
+                k: int) -> bool:
+    """(19) on the normalised reading; False (no update) for a zero or non-finite one."""
+    nrm = math.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
+    if not (nrm > 0.0) or nrm == np.inf:
+        return False
+    z = (mag[0] / nrm, mag[1] / nrm, mag[2] / nrm)
+    _fuse_body_vector(x, P, z, (n_I[0], n_I[1], n_I[2]), (r_mag[0], r_mag[1], r_mag[2]), work,
+                      innovations, k)
+    return True
+
+
+@njit(cache=True)
 def full_ekf_update_accel(
     x: np.ndarray, P: np.ndarray, f: np.ndarray, g: float, r_acc: np.ndarray,
     inflate_scale: float, gate: float, work: np.ndarray,
+    innovations: Innovations | None = None, k: int = 0,
 ) -> float:
     """Accelerometer update in place, h_a(x) = S^T (0, 0, -g), R = diag(r_acc) * scale.
-    Returns the scale used (inf: update skipped by the gate)."""
-    scale = accel_r_scale(f, g, inflate_scale, gate)
-    if scale == np.inf:
-        return scale
-    _fuse_body_vector(
-        x, P, f[0], f[1], f[2], 0.0, 0.0, -g,
-        r_acc[0] * scale, r_acc[1] * scale, r_acc[2] * scale, work,
-    )
-    return scale
+    Returns the scale used (inf: update skipped by the gate). ``innovations``: record step
+    k's there."""
+    return _update_specific_force(x, P, f, (0.0, 0.0, -g), g, r_acc, inflate_scale, gate,
+                                  work, innovations, k)
+
+
+@njit(cache=True)
+def full_ekf_update_accel_aided(
+    x: np.ndarray, P: np.ndarray, f: np.ndarray, a_lin: np.ndarray, g: float,
+    r_acc: np.ndarray, inflate_scale: float, gate: float, work: np.ndarray,
+    innovations: Innovations | None = None, k: int = 0,
+) -> float:
+    """Accelerometer update in place with a known linear acceleration ``a_lin`` (NED, m/s^2):
+    h_a(x) = S^T (a_lin - g_NED) (17), R = diag(r_acc) * scale, the scale from
+    e = | |f| - |a_lin - g_NED| | (:func:`accel_r_scale`; ``a_lin = 0`` gives exactly
+    :func:`full_ekf_update_accel`). Returns the scale used (inf: skipped by the gate)."""
+    n, f_expected = _expected_specific_force(a_lin[0], a_lin[1], a_lin[2], g)
+    return _update_specific_force(x, P, f, n, f_expected, r_acc, inflate_scale, gate, work,
+                                  innovations, k)
 
 
 @njit(cache=True)
 def full_ekf_update_mag(
     x: np.ndarray, P: np.ndarray, mag: np.ndarray, n_I: np.ndarray, r_mag: np.ndarray,
-    work: np.ndarray,
+    work: np.ndarray, innovations: Innovations | None = None, k: int = 0,
 ) -> bool:
     """Magnetometer update in place: the reading is normalised, h_m(x) = S^T n_I (unit NED
-    field), R = diag(r_mag). Returns False (no update) for a zero or non-finite reading."""
-    nrm = math.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
-    if not (nrm > 0.0) or nrm == np.inf:
-        return False
-    _fuse_body_vector(
-        x, P, mag[0] / nrm, mag[1] / nrm, mag[2] / nrm, n_I[0], n_I[1], n_I[2],
-        r_mag[0], r_mag[1], r_mag[2], work,
-    )
-    return True
+    field), R = diag(r_mag). Returns False (no update) for a zero or non-finite reading.
+    ``innovations``: record step k's there."""
+    return _update_mag(x, P, mag, n_I, r_mag, work, innovations, k)
+
+
+@njit(cache=True)
+def is_gap(dt: float, max_gap: float) -> bool:
+    """The offline runs' gap rule: a step longer than max_gap (> 0) is a gap in the log (a
+    dropout, an appended segment), not predicted over (:func:`restart_angle_covariance`)."""
+    return max_gap > 0.0 and dt > max_gap
+
+
+@njit(cache=True)
+def restart_angle_covariance(P: np.ndarray, P0: np.ndarray) -> None:
+    """After a gap: the angles' covariance restarts from P0's, uncorrelated with the biases
+    (the biases keep theirs); the measurements re-acquire the attitude."""
+    for i in range(3):
+        for j in range(6):
+            P[i, j] = 0.0
+            P[j, i] = 0.0
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = P0[i, j]
 
 
 @njit(cache=True)
@@ -324,115 +469,51 @@ def full_ekf_run(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
     r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
-    store_cov: bool = True,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Offline run. Step 0 updates (x0, P0); step k >= 1 predicts with gyro[k-1] over
-    dt = t[k] - t[k-1]; then the accelerometer update with accel[k], then the magnetometer
-    update with mag[k] where mag_mask[k]. Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) if
-    store_cov (else an empty (0, 6, 6) array) and the accelerometer R scale per step
-    (inf: skipped)."""
-    n = t.shape[0]
-    X = np.empty((n, 6))
-    PD = np.empty((n, 6))
-    PP = np.empty((n if store_cov else 0, 6, 6))
-    acc_scale = np.empty(n)
-    work = np.zeros((8, 6))
-    x = x0.copy()
-    P = P0.copy()
-    for k in range(n):
-        if k > 0:
-            full_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag, work)
-        acc_scale[k] = full_ekf_update_accel(
-            x, P, accel[k], g, r_acc, inflate_scale, gate, work)
-        if mag_mask[k]:
-            full_ekf_update_mag(x, P, mag[k], n_I, r_mag, work)
-        store_posterior(k, x, P, X, PD, PP, store_cov)
-    return X, PD, PP, acc_scale
-
-
-@njit(cache=True)
-def full_ekf_update_accel_aided(
-    x: np.ndarray, P: np.ndarray, f: np.ndarray, a_lin: np.ndarray, g: float,
-    r_acc: np.ndarray, inflate_scale: float, gate: float, work: np.ndarray,
-) -> float:
-    """Accelerometer update in place with a known linear acceleration ``a_lin`` (NED, m/s^2):
-    h_a(x) = S^T (a_lin - g_NED) (17), R = diag(r_acc) * scale, the scale from
-    e = | |f| - |a_lin - g_NED| | as in :func:`accel_r_scale` (``a_lin = 0`` gives exactly
-    :func:`full_ekf_update_accel`). Returns the scale used (inf: skipped by the gate)."""
-    n0, n1, n2 = a_lin[0], a_lin[1], a_lin[2] - g
-    e = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-            - math.sqrt(n0 * n0 + n1 * n1 + n2 * n2))
-    if gate > 0.0 and e > gate:
-        return np.inf
-    scale = 1.0
-    if inflate_scale > 0.0:
-        u = e / inflate_scale
-        scale = 1.0 + u * u
-    _fuse_body_vector(
-        x, P, f[0], f[1], f[2], n0, n1, n2,
-        r_acc[0] * scale, r_acc[1] * scale, r_acc[2] * scale, work,
-    )
-    return scale
-
-
-@njit(cache=True)
-def predict_or_reset_at_gap(x: np.ndarray, P: np.ndarray, P0: np.ndarray, gyro: np.ndarray,
-                            dt: float, q_diag: np.ndarray, max_gap: float,
-                            work: np.ndarray) -> bool:
-    """One offline step's prediction; across a gap in the log (dt > max_gap > 0) no
-    prediction, and the angles' covariance restarts from P0. True when it was a gap."""
-    if max_gap > 0.0 and dt > max_gap:
-        for i in range(3):
-            for j in range(6):
-                P[i, j] = 0.0
-                P[j, i] = 0.0
-        for i in range(3):
-            for j in range(3):
-                P[i, j] = P0[i, j]
-        return True
-    if dt > 0.0:
-        full_ekf_predict(x, P, gyro, dt, q_diag, work)
-    return False
-
-
-@njit(cache=True)
-def full_ekf_run_aided(
-    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-    mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
-    r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
-    a_lin: np.ndarray, a_lin_mask: np.ndarray, a_lin_var: np.ndarray, r_acc_aided: np.ndarray,
-    inflate_aided: float, gate_aided: float, max_gap: float, store_cov: bool = True,
+    store_cov: bool = True, aiding: AccelAiding | None = None, max_gap: float = 0.0,
+    accel_innovations: Innovations | None = None, mag_innovations: Innovations | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Offline run as :func:`full_ekf_run`, with the aided accelerometer update where
-    ``a_lin_mask[k]`` (R = r_acc_aided + a_lin_var[k] per axis, ``inflate_aided``/``gate_aided``
-    rule) and gaps: a step with dt > max_gap (> 0) is not predicted; the angle block of P is
-    reset to P0's. Without aided samples or gaps the result equals :func:`full_ekf_run`.
-    Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) or (0, 6, 6), the accelerometer R scale per
-    step (inf: skipped) and the number of gaps."""
+    """Offline run. Step 0 updates (x0, P0); step k >= 1 predicts with gyro[k-1] over
+    dt = t[k] - t[k-1] (not across a gap, :func:`is_gap`, nor over dt <= 0); then the
+    accelerometer update with accel[k] (the aided one where ``aiding.mask[k]``, with
+    R = aiding.r_acc + aiding.var[k] per axis and the aiding's |f| rule), then the
+    magnetometer update with mag[k] where mag_mask[k]. ``accel_innovations`` /
+    ``mag_innovations`` (``Innovations.empty(N, 3)``): filled with the groups' innovations
+    when given.
+
+    Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) if store_cov (else an empty (0, 6, 6)
+    array), the accelerometer R scale per step (inf: skipped) and the number of gaps."""
     n = t.shape[0]
     X = np.empty((n, 6))
     PD = np.empty((n, 6))
     PP = np.empty((n if store_cov else 0, 6, 6))
     acc_scale = np.empty(n)
     work = np.zeros((8, 6))
-    r_k = np.empty(3)
+    r_aided = np.empty(3)
     x = x0.copy()
     P = P0.copy()
     gaps = 0
     for k in range(n):
-        if k > 0 and predict_or_reset_at_gap(x, P, P0, gyro[k - 1], t[k] - t[k - 1], q_diag,
-                                             max_gap, work):
-            gaps += 1
-        if a_lin_mask[k]:
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            if is_gap(dt, max_gap):
+                restart_angle_covariance(P, P0)
+                gaps += 1
+            elif dt > 0.0:
+                full_ekf_predict(x, P, gyro[k - 1], dt, q_diag, work)
+        # the accelerometer (17): aided (a known) or plain (a = 0), through one update
+        if aiding is not None and aiding.mask[k]:
+            n_f, f_expected = _expected_specific_force(
+                aiding.a_lin[k, 0], aiding.a_lin[k, 1], aiding.a_lin[k, 2], g)
             for i in range(3):
-                r_k[i] = r_acc_aided[i] + a_lin_var[k]
-            acc_scale[k] = full_ekf_update_accel_aided(
-                x, P, accel[k], a_lin[k], g, r_k, inflate_aided, gate_aided, work)
+                r_aided[i] = aiding.r_acc[i] + aiding.var[k]
+            r_f, inflate_f, gate_f = r_aided, aiding.inflate_scale, aiding.gate
         else:
-            acc_scale[k] = full_ekf_update_accel(
-                x, P, accel[k], g, r_acc, inflate_scale, gate, work)
+            n_f, f_expected = (0.0, 0.0, -g), g
+            r_f, inflate_f, gate_f = r_acc, inflate_scale, gate
+        acc_scale[k] = _update_specific_force(x, P, accel[k], n_f, f_expected, r_f, inflate_f,
+                                              gate_f, work, accel_innovations, k)
         if mag_mask[k]:
-            full_ekf_update_mag(x, P, mag[k], n_I, r_mag, work)
+            _update_mag(x, P, mag[k], n_I, r_mag, work, mag_innovations, k)
         store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP, acc_scale, gaps
 
@@ -469,8 +550,7 @@ def full_initial_state(accel_f: np.ndarray, mag: np.ndarray, n_I: np.ndarray) ->
     lx, ly, _ = level_field(roll, pitch, m[0], m[1], m[2])
     n = np.asarray(n_I, dtype=np.float64)
     psi = math.atan2(-ly, lx) + math.atan2(n[1], n[0])
-    psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([roll, pitch, psi, 0.0, 0.0, 0.0])
+    return np.array([roll, pitch, float(wrap_angle(psi)), 0.0, 0.0, 0.0])
 
 
 # --------------------------------------------------------------------------------------------
@@ -499,7 +579,7 @@ class FullEkfConfig:
     p0: tuple[float, ...] = P0_FULL
     n_I: tuple[float, float, float] | None = None
     x0: tuple[float, ...] | None = None
-    g: float = G_DEFAULT
+    g: float = GRAVITY_M_S2
     inflate_scale: float = INFLATE_SCALE
     gate: float = ACCEL_GATE
     declination_rad: float = 0.0
@@ -598,10 +678,9 @@ def flight_weighting(
     fl = in_flight_mask(config, t, accel) & ~a_mask
     if not fl.any():
         return a_lin, a_mask, a_var, fl
-    e = np.abs(np.linalg.norm(accel, axis=1) - float(config.g))
-    if config.gate > 0.0:
-        fl &= e <= config.gate  # gated samples stay on the plain update (skipped)
-    scale = 1.0 + (e / config.inflate_scale) ** 2 if config.inflate_scale > 0.0 else 1.0
+    scale = accel_r_scales(np.ascontiguousarray(accel, dtype=np.float64), float(config.g),
+                           float(config.inflate_scale), float(config.gate))
+    fl &= np.isfinite(scale)  # gated samples stay on the plain update (skipped)
     var = np.maximum(float(config.r_acc_flight) * scale - min(config.r_acc_aided), 0.0)
     return (np.ascontiguousarray(np.where(fl[:, None], 0.0, a_lin)),
             np.ascontiguousarray(a_mask | fl), np.ascontiguousarray(np.where(fl, var, a_var)),
@@ -616,7 +695,8 @@ class FullEkfResult:
     the inputs that entered the filter, in order, from ("gyro", "accel", "mag", "velocity",
     "linear_accel"); aided (N,) bool: the samples with the aided accelerometer update, or
     None; gaps: the number of gaps in t (steps longer than max_gap_s); in_flight (N,) bool:
-    the unaided samples weighted as in flight (r_acc_flight), or None."""
+    the unaided samples weighted as in flight (r_acc_flight), or None; accel_innovations and
+    mag_innovations: the groups' innovations (module docstring), or None unless asked for."""
 
     t: np.ndarray
     x: np.ndarray
@@ -629,6 +709,8 @@ class FullEkfResult:
     aided: np.ndarray | None = None
     gaps: int = 0
     in_flight: np.ndarray | None = None
+    accel_innovations: Innovations | None = None
+    mag_innovations: Innovations | None = None
 
     @property
     def angles(self) -> np.ndarray:
@@ -657,6 +739,7 @@ def run_full_ekf(
     velocity_valid: np.ndarray | None = None, velocity_sigma: float | None = None,
     linear_accel_ned: np.ndarray | None = None, linear_accel_mask: np.ndarray | None = None,
     linear_accel_var: np.ndarray | None = None, gyro_interval_mean: bool = False,
+    innovations: bool = False,
 ) -> FullEkfResult:
     """Rerun the full EKF over IMU samples (t (N,) increasing, gyro/accel/mag (N, 3)).
     ``mag_mask`` (N,) bool marks the samples with a fresh magnetometer reading (default: all);
@@ -674,6 +757,9 @@ def run_full_ekf(
     ``gyro_interval_mean``: gyro[k] is the mean rate over (t[k-1], t[k]] (PX4 sensor_combined
     ``gyro_rad``, an integral over ``gyro_integral_dt`` divided by it); the step to t[k] then
     uses gyro[k] instead of the held previous sample gyro[k-1].
+
+    ``innovations``: record the accelerometer's and the magnetometer's innovations too
+    (:attr:`FullEkfResult.accel_innovations`, ``mag_innovations``).
 
     Without aiding, with increasing t, no gaps and no sample in flight (or
     ``flight_vibration <= 0``), the result equals :func:`full_ekf_run`."""
@@ -726,15 +812,23 @@ def run_full_ekf(
     aided = a_mask
     a_lin, a_mask, a_var, flying = flight_weighting(config, t, accel, a_lin, a_mask, a_var)
 
-    X, PD, P, scale, gaps = full_ekf_run_aided(
+    # always an aiding (its mask may be all False): one compiled run for both cases
+    aiding = AccelAiding(
+        np.ascontiguousarray(a_lin, dtype=np.float64), np.ascontiguousarray(a_mask),
+        np.ascontiguousarray(a_var, dtype=np.float64),
+        np.asarray(config.r_acc_aided, dtype=np.float64), float(config.aided_inflate_scale),
+        float(config.aided_gate))
+    acc_innov = Innovations.empty(n, 3) if innovations else None
+    mag_innov = Innovations.empty(n, 3) if innovations else None
+    X, PD, P, scale, gaps = full_ekf_run(
         x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, accel, mag, mask, n_I,
         float(config.g), np.asarray(config.q, dtype=np.float64),
         np.asarray(config.r_acc, dtype=np.float64), np.asarray(config.r_mag, dtype=np.float64),
-        float(config.inflate_scale), float(config.gate), a_lin, a_mask, a_var,
-        np.asarray(config.r_acc_aided, dtype=np.float64), float(config.aided_inflate_scale),
-        float(config.aided_gate), float(config.max_gap_s), bool(store_cov),
+        float(config.inflate_scale), float(config.gate), bool(store_cov), aiding,
+        float(config.max_gap_s), acc_innov, mag_innov,
     )
     return FullEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None,
                          accel_r_scale=scale, n_I=n_I, x0=x0, inputs_used=tuple(inputs),
                          aided=aided if aided.any() else None, gaps=int(gaps),
-                         in_flight=flying if flying.any() else None)
+                         in_flight=flying if flying.any() else None,
+                         accel_innovations=acc_innov, mag_innovations=mag_innov)

@@ -4,6 +4,10 @@ Conventions: body frame FRD, inertial frame NED, Euler angles ZYX ``[phi, theta,
 ``S = Rz(psi) Ry(theta) Rx(phi)`` maps body to NED (15); ``T(phi, theta)`` maps body rates to
 Euler-angle rates (16). Accelerometer values are specific force in body FRD (PX4: level and at
 rest it reads ``(0, 0, -g)``).
+
+The rotation S itself and angle wrapping are :mod:`analysis.model.frames`' (``dcm_entries``,
+``body_to_ned``, ``wrap_angle``); here are the estimators' measurement models built on (15),
+written out with their Jacobians so that the update kernels allocate nothing.
 """
 
 from __future__ import annotations
@@ -12,23 +16,6 @@ import math
 
 import numpy as np
 from numba import njit
-
-
-@njit(cache=True)
-def dcm_body_to_ned(phi: float, theta: float, psi: float, out: np.ndarray) -> None:
-    """Write S = Rz(psi) Ry(theta) Rx(phi) (15), body -> NED, into the 3x3 array ``out``."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    out[0, 0] = cp * ct
-    out[0, 1] = cp * st * sf - sp * cf
-    out[0, 2] = cp * st * cf + sp * sf
-    out[1, 0] = sp * ct
-    out[1, 1] = sp * st * sf + cp * cf
-    out[1, 2] = sp * st * cf - cp * sf
-    out[2, 0] = -st
-    out[2, 1] = ct * sf
-    out[2, 2] = ct * cf
 
 
 @njit(cache=True)
@@ -94,22 +81,3 @@ def tilt_compensated_heading(
     """
     lx, ly, _ = level_field(phi, theta, mx, my, mz)
     return math.atan2(-ly, lx) + declination
-
-
-def wrap_pi(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@njit(cache=True)
-def store_posterior(k: int, x: np.ndarray, P: np.ndarray, X: np.ndarray, PD: np.ndarray,
-                    PP: np.ndarray, store_cov: bool) -> None:
-    """Record step k of an offline run: the state, the variances and (if asked) P."""
-    n = x.shape[0]
-    for i in range(n):
-        X[k, i] = x[i]
-        PD[k, i] = P[i, i]
-    if store_cov:
-        for i in range(n):
-            for j in range(n):
-                PP[k, i, j] = P[i, j]

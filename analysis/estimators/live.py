@@ -35,6 +35,7 @@ from analysis.estimators import (
     seed_initial_state,
     seed_measurement_into,
 )
+from analysis.model.frames import wrap_angle
 from analysis.model.simulated_airframe import SensorReadings
 
 ESTIMATOR_KINDS = ("seed", "full")
@@ -187,7 +188,7 @@ class LiveEstimator:
 
     def _publish(self) -> None:
         self.attitude = self._x[:3].copy()
-        self.attitude[2] = (self.attitude[2] + math.pi) % (2 * math.pi) - math.pi
+        self.attitude[2] = wrap_angle(self.attitude[2])
         if self.config.kind == "full":
             self.gyro_bias = self._x[3:6].copy()
         self.altitude = self._kf_x.copy()

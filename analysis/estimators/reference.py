@@ -2,7 +2,9 @@
 
 These are written independently of the kernels, in numpy, with the textbook batch update of
 ``filterpy`` (all rows at once, Joseph form), so that agreement checks the kernels' algebra
-(sequential scalar updates, dropped gyro rows, structured predict).
+(sequential scalar updates, dropped gyro rows, structured predict). What is not algebra but
+a rule, the full EKF's accelerometer weighting and gate, is the filter's own
+(:func:`.full_ekf.accel_r_scale`), so that the twins apply the same rule.
 """
 
 from __future__ import annotations
@@ -11,6 +13,10 @@ import math
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+from analysis.model.airframe import GRAVITY_M_S2
+
+from .full_ekf import accel_r_scale
 
 
 # --------------------------------------------------------------------------------------------
@@ -34,7 +40,7 @@ def seed_jacobian(x: np.ndarray, g: float) -> np.ndarray:
 
 def run_seed_ekf_filterpy(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
-    q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81,
+    q_diag: np.ndarray, r_diag: np.ndarray, g: float = GRAVITY_M_S2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The seed EKF with filterpy's ExtendedKalmanFilter, same schedule as seed_ekf_run."""
     kf = ExtendedKalmanFilter(dim_x=3, dim_z=8)
@@ -162,18 +168,10 @@ def full_transition_jacobian(x: np.ndarray, omega: np.ndarray, dt: float) -> np.
     return np.eye(6) + dt * J
 
 
-def accel_scale_rule(f: np.ndarray, g: float, inflate_scale: float, gate: float) -> float:
-    """R multiplier of the accelerometer (module docstring of full_ekf), inf = skip."""
-    e = abs(float(np.linalg.norm(f)) - g)
-    if gate > 0.0 and e > gate:
-        return math.inf
-    return 1.0 + (e / inflate_scale) ** 2 if inflate_scale > 0.0 else 1.0
-
-
 class FullEkfFilterpy(ExtendedKalmanFilter):
     """The full-model EKF on filterpy: predict_x does the non-linear kinematics (16)."""
 
-    def __init__(self, x0: np.ndarray, P0: np.ndarray, n_I: np.ndarray, g: float = 9.81):
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, n_I: np.ndarray, g: float = GRAVITY_M_S2):
         super().__init__(dim_x=6, dim_z=3)
         self.x = np.array(x0, dtype=np.float64)
         self.P = np.array(P0, dtype=np.float64)
@@ -215,7 +213,7 @@ def run_full_ekf_filterpy(
     for k in range(n):
         if k > 0:
             kf.step_predict(gyro[k - 1], t[k] - t[k - 1], q_diag)
-        scale = accel_scale_rule(accel[k], g, inflate_scale, gate)
+        scale = accel_r_scale(accel[k], g, inflate_scale, gate)
         if np.isfinite(scale):
             kf.update_accel(accel[k], r_acc, scale)
         if mag_mask[k]:

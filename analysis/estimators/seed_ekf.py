@@ -48,10 +48,20 @@ residual is ``N_z - (h_8(x^-) + C_8 (x - x^-))`` with ``x`` the running estimate
 equals the batch EKF (checked against filterpy in the tests).
 
 * ``seed_ekf_predict(x, P, gyro, dt, q_diag)``: in place, (29).
-* ``seed_ekf_update(x, P, y, r_diag)``: in place, y (8,), r_diag (8,).
+* ``seed_ekf_update(x, P, y, r_diag, g=GRAVITY_M_S2, innovations=None, k=0)``: in place,
+  y (8,), r_diag (8,). A row whose measurement is NaN (e.g. no fresh magnetometer reading) is
+  not fused.
 * ``seed_measurement_into(y, accel_f, gyro, mag, alignment, declination_rad, g)``: y (8,).
-* ``seed_ekf_run(x0, P0, t, gyro, y, q_diag, r_diag, g=9.81, store_cov=True)
-  -> (X (N,3), P_diag (N,3), P (N,3,3) or (0,3,3))``: offline.
+* ``seed_ekf_run(x0, P0, t, gyro, y, q_diag, r_diag, g=GRAVITY_M_S2, store_cov=True,
+  innovations=None) -> (X (N,3), P_diag (N,3), P (N,3,3) or (0,3,3))``: offline.
+
+Innovations (:mod:`.outputs`): the 5 informative rows of (30) ``[a_x, a_y, phi_mag,
+theta_mag, N_z]`` (m = 5; the gyro rows of (31) are zero, their innovation ``g - u`` is 0 by
+construction and would only add 3 to the degrees of freedom). Rows whose measurement is NaN
+are not fused and dof is the number of rows fused. NIS is the sum of the sequential scalar
+terms ``nu_i^2 / s_i`` (each row linearised at the prior, as the update is), which equals
+``nu^T S^-1 nu`` of the batch update; ``log det S = sum log s_i``. ``nu`` and the diagonal of
+S are those of the batch update, at the prior.
 """
 
 from __future__ import annotations
@@ -62,9 +72,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .geometry import accel_roll_pitch, store_posterior, tilt_compensated_heading
+from analysis.model.airframe import GRAVITY_M_S2
 
-G_DEFAULT = 9.81
+from .geometry import accel_roll_pitch, tilt_compensated_heading
+from .outputs import Innovations, store_posterior
+
 Q_SEED = (0.02, 0.02, 5.0)  # (32a), rad^2 per step
 R_SEED = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)  # (32b)
 P0_SEED = (0.1, 0.1, 0.1)  # not in the seed: 0.1 rad^2 (18 deg) on each angle
@@ -139,7 +151,7 @@ def _alignment(alignment: np.ndarray | None) -> np.ndarray:
 
 def seed_measurement(
     accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray,
-    declination_rad: float = 0.0, g: float = G_DEFAULT, alignment: np.ndarray | None = None,
+    declination_rad: float = 0.0, g: float = GRAVITY_M_S2, alignment: np.ndarray | None = None,
 ) -> np.ndarray:
     """Measurement vector y (8,) of (30) from one sensor sample (see the module docstring)."""
     y = np.empty(8)
@@ -154,7 +166,7 @@ def seed_measurement(
 
 def seed_measurements(
     accel_f: np.ndarray, gyro: np.ndarray, mag: np.ndarray,
-    declination_rad: float = 0.0, g: float = G_DEFAULT, alignment: np.ndarray | None = None,
+    declination_rad: float = 0.0, g: float = GRAVITY_M_S2, alignment: np.ndarray | None = None,
 ) -> np.ndarray:
     """Vectorised :func:`seed_measurement`: (N, 3) arrays -> y (N, 8)."""
     a = np.ascontiguousarray(accel_f, dtype=np.float64).reshape(-1, 3)
@@ -194,10 +206,11 @@ def seed_ekf_predict(
 @njit(cache=True)
 def _scalar_update_1state(
     x: np.ndarray, P: np.ndarray, j: int, c: float, residual: float, r: float
-) -> None:
+) -> float:
     """Scalar update with a measurement row that is ``c`` on state ``j`` and zero elsewhere.
 
     s = c^2 P_jj + r, K = P[:, j] c / s, x += K residual, P -= K c P[j, :] (symmetric form).
+    Returns s.
     """
     p0j, p1j, p2j = P[0, j], P[1, j], P[2, j]
     s = c * c * P[j, j] + r
@@ -220,42 +233,95 @@ def _scalar_update_1state(
     v = b * p1j * p2j
     P[1, 2] -= v
     P[2, 1] = P[1, 2]
+    return s
+
+
+@njit(cache=True)
+def _add_terms(sums: tuple[float, float, float], residual: float, s: float
+               ) -> tuple[float, float, float]:
+    """One row's terms of the NIS, log det S and rows fused: residual^2 / s, log s, 1."""
+    return sums[0] + residual * residual / s, sums[1] + math.log(s), sums[2] + 1.0
+
+
+# The informative rows of (30)-(31), in the order they are fused: the index in y, the state
+# each one's C_k row touches.
+_Y_ROWS = (0, 1, 5, 6, 7)
+_STATE_OF_ROW = (1, 0, 0, 1, 2)
+
+
+@njit(cache=True)
+def _record_prior(innovations: Innovations, k: int, x: np.ndarray, P: np.ndarray,
+                  y: np.ndarray, r_diag: np.ndarray, g: float, c_psi: float) -> None:
+    """Step k's batch innovations at the prior, nu = y - h(x^-) and diag S = c^2 P^-_jj + r
+    (30)-(31), for the rows that will be fused."""
+    prior = (-g * x[1], g * x[0], x[0], x[1], -math.sin(x[2]))
+    coef = (-g, g, 1.0, 1.0, c_psi)
+    for i in range(5):
+        row, j = _Y_ROWS[i], _STATE_OF_ROW[i]
+        if not math.isnan(y[row]):
+            innovations.nu[k, i] = y[row] - prior[i]
+            innovations.s_diag[k, i] = coef[i] * coef[i] * P[j, j] + r_diag[row]
+
+
+# inline='always': merged into the run loop when numba compiles it (a call between kernels
+# costs reference counting on every array argument; the loop runs it once per sample)
+@njit(cache=True, inline='always')
+def _seed_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, r_diag: np.ndarray, g: float,
+                 innovations: Innovations | None, k: int) -> None:
+    """:func:`seed_ekf_update` (the run loop calls this one, merged into it)."""
+    psi_prior = x[2]
+    c_psi = -math.cos(psi_prior)  # row 8 of C_k (31), at the prior
+    if innovations is not None:
+        _record_prior(innovations, k, x, P, y, r_diag, g, c_psi)
+    sums = (0.0, 0.0, 0.0)  # of the rows' NIS terms (kept only when recording)
+    if not math.isnan(y[0]):  # a_x = -g theta (31, row 1)
+        res = y[0] - (-g * x[1])
+        sums = _add_terms(sums, res, _scalar_update_1state(x, P, 1, -g, res, r_diag[0]))
+    if not math.isnan(y[1]):  # a_y = g phi (31, row 2)
+        res = y[1] - g * x[0]
+        sums = _add_terms(sums, res, _scalar_update_1state(x, P, 0, g, res, r_diag[1]))
+    if not math.isnan(y[5]):  # phi_mag = phi (31, row 6)
+        res = y[5] - x[0]
+        sums = _add_terms(sums, res, _scalar_update_1state(x, P, 0, 1.0, res, r_diag[5]))
+    if not math.isnan(y[6]):  # theta_mag = theta (31, row 7)
+        res = y[6] - x[1]
+        sums = _add_terms(sums, res, _scalar_update_1state(x, P, 1, 1.0, res, r_diag[6]))
+    if not math.isnan(y[7]):  # N_z = -sin(psi) (31, row 8), linearised at the prior
+        res = y[7] - (-math.sin(psi_prior) + c_psi * (x[2] - psi_prior))
+        sums = _add_terms(sums, res, _scalar_update_1state(x, P, 2, c_psi, res, r_diag[7]))
+    if innovations is not None and sums[2] > 0.0:
+        innovations.nis[k] = sums[0]
+        innovations.logdet[k] = sums[1]
+        innovations.dof[k] = sums[2]
 
 
 @njit(cache=True)
 def seed_ekf_update(
-    x: np.ndarray, P: np.ndarray, y: np.ndarray, r_diag: np.ndarray, g: float = 9.81
+    x: np.ndarray, P: np.ndarray, y: np.ndarray, r_diag: np.ndarray, g: float = GRAVITY_M_S2,
+    innovations: Innovations | None = None, k: int = 0,
 ) -> None:
     """EKF update in place with y (8,) of (30), C_k of (31) at the prior, R = diag(r_diag).
 
     Sequential scalar updates (exact: R diagonal); the gyro rows (2-4) are skipped (zero rows
-    of C_k, zero gain). The N_z row is linearised at the prior psi^-.
+    of C_k, zero gain), and so is a row whose measurement is NaN (not measured). The N_z row
+    is linearised at the prior psi^-. ``innovations``: record step k's there (module
+    docstring).
     """
-    psi_prior = x[2]
-    # a_x = -g theta (31, row 1)
-    _scalar_update_1state(x, P, 1, -g, y[0] - (-g * x[1]), r_diag[0])
-    # a_y = g phi (31, row 2)
-    _scalar_update_1state(x, P, 0, g, y[1] - g * x[0], r_diag[1])
-    # phi_mag = phi (31, row 6)
-    _scalar_update_1state(x, P, 0, 1.0, y[5] - x[0], r_diag[5])
-    # theta_mag = theta (31, row 7)
-    _scalar_update_1state(x, P, 1, 1.0, y[6] - x[1], r_diag[6])
-    # N_z = -sin(psi), row -cos(psi^-) (31, row 8), linearised at the prior
-    c = -math.cos(psi_prior)
-    hz = -math.sin(psi_prior) + c * (x[2] - psi_prior)
-    _scalar_update_1state(x, P, 2, c, y[7] - hz, r_diag[7])
+    _seed_update(x, P, y, r_diag, g, innovations, k)
 
 
 @njit(cache=True)
 def seed_ekf_run(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, y: np.ndarray,
-    q_diag: np.ndarray, r_diag: np.ndarray, g: float = 9.81, store_cov: bool = True,
+    q_diag: np.ndarray, r_diag: np.ndarray, g: float = GRAVITY_M_S2, store_cov: bool = True,
+    innovations: Innovations | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offline run. Step 0: update the prior (x0, P0) with y[0]; step k >= 1: predict with
-    gyro[k-1] over dt = t[k] - t[k-1] (29), update with y[k].
+    gyro[k-1] over dt = t[k] - t[k-1] (29), update with y[k] (:func:`seed_ekf_update`).
 
     Returns the posteriors at each sample time: X (N, 3), the variances P_diag (N, 3) and,
-    if store_cov, the full covariances P (N, 3, 3) (else an empty (0, 3, 3) array)."""
+    if store_cov, the full covariances P (N, 3, 3) (else an empty (0, 3, 3) array); fills
+    ``innovations`` (``Innovations.empty(N, 5)``) if given."""
     n = t.shape[0]
     X = np.empty((n, 3))
     PD = np.empty((n, 3))
@@ -265,7 +331,7 @@ def seed_ekf_run(
     for k in range(n):
         if k > 0:
             seed_ekf_predict(x, P, gyro[k - 1], t[k] - t[k - 1], q_diag)
-        seed_ekf_update(x, P, y[k], r_diag, g)
+        _seed_update(x, P, y[k], r_diag, g, innovations, k)
         store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP
 
@@ -285,7 +351,7 @@ class SeedEkfConfig:
     r: tuple[float, ...] = R_SEED
     p0: tuple[float, float, float] = P0_SEED
     x0: tuple[float, float, float] | None = None
-    g: float = G_DEFAULT
+    g: float = GRAVITY_M_S2
     declination_rad: float = 0.0
     mag_calibration_samples: int = 50
 
@@ -294,7 +360,8 @@ class SeedEkfConfig:
 class SeedEkfResult:
     """Offline result: t (N,), x (N, 3) posterior [phi, theta, psi] (psi not wrapped),
     P_diag (N, 3) variances, P (N, 3, 3) covariances or None, y (N, 8) measurements, x0 (3,)
-    the initial state used."""
+    the initial state used; innovations: those of the 5 informative rows, or None unless asked
+    for."""
 
     t: np.ndarray
     x: np.ndarray
@@ -302,6 +369,7 @@ class SeedEkfResult:
     P: np.ndarray | None
     y: np.ndarray
     x0: np.ndarray
+    innovations: Innovations | None = None
 
     @property
     def phi(self) -> np.ndarray:
@@ -318,10 +386,11 @@ class SeedEkfResult:
 
 def run_seed_ekf(
     config: SeedEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-    mag: np.ndarray, store_cov: bool = True,
+    mag: np.ndarray, store_cov: bool = True, innovations: bool = False,
 ) -> SeedEkfResult:
     """Rerun the seed EKF over logged/simulated samples (all at the same time stamps t).
-    ``store_cov=False`` keeps only the variances (saves memory on long logs)."""
+    ``store_cov=False`` keeps only the variances (saves memory on long logs); ``innovations``:
+    record them too (:attr:`SeedEkfResult.innovations`)."""
     t = np.ascontiguousarray(t, dtype=np.float64)
     gyro = np.ascontiguousarray(gyro, dtype=np.float64)
     n_cal = min(config.mag_calibration_samples, len(mag))
@@ -334,9 +403,11 @@ def run_seed_ekf(
         x0 = seed_initial_state(accel[0], mag[0], config.declination_rad)
     else:
         x0 = np.asarray(config.x0, dtype=np.float64)
+    innov = Innovations.empty(t.shape[0], 5) if innovations else None
     X, PD, P = seed_ekf_run(
         x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, y,
         np.asarray(config.q, dtype=np.float64), np.asarray(config.r, dtype=np.float64),
-        float(config.g), bool(store_cov),
+        float(config.g), bool(store_cov), innov,
     )
-    return SeedEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None, y=y, x0=x0)
+    return SeedEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None, y=y, x0=x0,
+                         innovations=innov)

@@ -38,7 +38,7 @@ from analysis.estimators import (
     seed_measurement_into,
     seed_measurements,
 )
-from analysis.estimators.geometry import body_vector_and_jacobian, wrap_pi
+from analysis.estimators.geometry import body_vector_and_jacobian
 from analysis.estimators.reference import (
     body_hx,
     body_jacobian,
@@ -48,6 +48,7 @@ from analysis.estimators.reference import (
     run_full_ekf_filterpy,
     run_seed_ekf_filterpy,
 )
+from analysis.model.frames import wrap_angle
 
 G = 9.81
 DT = 0.004  # 250 Hz IMU
@@ -246,7 +247,7 @@ def test_seed_ekf_tracks_slow_motion_inclined_field_yaw():
     d = synth_attitude(n, amp=(0.15, 0.15), freq=(0.05, 0.04), yaw_amp=0.8,
                        n_I=earth_field(60.0), sig_acc=(0.305, 0.297, 0.3), seed=6)
     res = run_seed_ekf(SeedEkfConfig(), d["t"], d["gyro"], d["accel"], d["mag"])
-    err = np.degrees(wrap_pi(res.x - d["angles"]))
+    err = np.degrees(wrap_angle(res.x - d["angles"]))
     rms = np.sqrt(np.mean(err**2, axis=0))
     # measured over seeds 1-8: roll/pitch rms <= 1.74 deg, means -0.2 / -0.45 deg (the
     # magnetic angles' bias, attenuated), yaw rms 3.0-3.1 deg, yaw max 12-15 deg
@@ -355,8 +356,8 @@ def test_full_ekf_matches_filterpy():
     A = rng.normal(0, 0.05, (6, 6))
     P0 = np.diag(cfg.p0) + A @ A.T
     q, ra, rm, inflate, gate = _full_args(cfg)
-    X, PD, P, scale = full_ekf_run(x0, P0, d["t"], d["gyro"], accel, d["mag"], mask,
-                                   d["n_I"], G, q, ra, rm, inflate, gate, True)
+    X, PD, P, scale, _ = full_ekf_run(x0, P0, d["t"], d["gyro"], accel, d["mag"], mask,
+                                      d["n_I"], G, q, ra, rm, inflate, gate, True)
     assert np.isinf(scale).sum() >= 8  # the gate was exercised
     assert np.nanmax(scale[np.isfinite(scale)]) > 2.0  # and the inflation
     Xr, Pr = run_full_ekf_filterpy(x0, P0, d["t"], d["gyro"], accel, d["mag"], mask,
@@ -402,7 +403,7 @@ def test_full_ekf_tracks_inclined_field_and_gyro_bias():
     assert abs(np.degrees(np.arcsin(res.n_I[2])) - 50.0) < 0.5
     assert max_abs(np.degrees(res.x0[:3]), np.degrees(d["angles"][0])) < 1.0
     settled = d["t"] > 11.0
-    err = np.degrees(wrap_pi(res.angles - d["angles"]))[settled]
+    err = np.degrees(wrap_angle(res.angles - d["angles"]))[settled]
     rms = np.sqrt(np.mean(err**2, axis=0))
     assert np.all(rms < 0.3), rms
     assert np.all(np.max(np.abs(err), axis=0) < 1.0), np.max(np.abs(err), axis=0)
@@ -425,7 +426,7 @@ def test_full_ekf_is_consistent_when_noise_matches_defaults():
     res = run_full_ekf(FullEkfConfig(init_samples=250), d["t"], d["gyro"], d["accel"],
                        d["mag"], mask, store_cov=False)
     settled = d["t"] > 11.0
-    err = wrap_pi(res.angles - d["angles"])[settled]
+    err = wrap_angle(res.angles - d["angles"])[settled]
     z = np.sqrt(np.mean(err**2 / res.P_diag[settled, :3], axis=0))
     assert np.all((z[:2] > 0.65) & (z[:2] < 1.4)), z
     assert z[2] < 1.8, z
@@ -488,4 +489,4 @@ def test_step_kernels_callable_from_njit():
                             np.array(pc.q), np.array(pc.r), G, False)
     assert max_abs(xp, X) < 1e-12
     assert abs(xa[1] + 2.0) < 1e-6
-    assert max_abs(wrap_pi(xf[:3] - d["angles"][-1]), 0.0) < math.radians(2.0)
+    assert max_abs(wrap_angle(xf[:3] - d["angles"][-1]), 0.0) < math.radians(2.0)

@@ -1,9 +1,10 @@
 """The full EKF rerun on real PX4 logs, against PX4's own attitude estimate.
 
 The logs live in ``../shared/flights/ulog/`` beside the clone (never in the repository); the
-tests that need them skip when it is absent. :func:`load_px4_log` is the reusable reader:
-it turns a ULog into the arrays :func:`analysis.estimators.full_ekf.run_full_ekf` takes
-(the replay reader of the next issue will provide the same arrays).
+tests that need them are marked ``reallogs`` and skip only when that folder is absent.
+:func:`load_px4_log` is the reusable reader: it turns a ULog into the arrays
+:func:`analysis.estimators.full_ekf.run_full_ekf` takes (the replay reader of the next issue
+will provide the same arrays).
 
 What the figures mean. PX4's ``vehicle_attitude`` is PX4's estimate, not the truth: on the
 SITL logs it can be compared with the simulator's ground truth, and on
@@ -36,7 +37,6 @@ from analysis.estimators.attitude_compare import (
     AttitudeErrors,
     attitude_rmse,
     interp_quaternions,
-    quat_to_euler_zyx,
 )
 from analysis.estimators.full_ekf import (
     FullEkfConfig,
@@ -49,9 +49,9 @@ from analysis.estimators.full_ekf import (
     run_full_ekf,
 )
 from analysis.estimators.reference import FullEkfFilterpy, body_hx, body_jacobian, dcm
+from analysis.model.frames import quaternion_to_euler as quat_to_euler_zyx
+from tests.helpers import flight_path
 
-FLIGHTS = Path(__file__).resolve().parents[2].parent / "shared" / "flights"
-ULOG_DIR = FLIGHTS / "ulog"
 G = 9.81
 
 # Local-position velocity is PX4's smoothed output (sample-to-sample noise <= 0.02 m/s on
@@ -267,10 +267,7 @@ def vs_px4(log: LogInputs, res: FullEkfResult) -> AttitudeErrors:
 
 @functools.cache
 def _log(name: str) -> LogInputs:
-    path = ULOG_DIR / name
-    if not path.exists():
-        pytest.skip(f"{path} absent (real logs live in ../shared/flights beside the clone)")
-    return load_px4_log(path)
+    return load_px4_log(flight_path(f"ulog/{name}"))
 
 
 @functools.cache
@@ -357,7 +354,7 @@ def test_run_without_aiding_equals_plain_kernel():
     mask = np.zeros(len(d["t"]), dtype=np.bool_)
     mask[::5] = True
     res = run_full_ekf(cfg, d["t"], d["gyro"], d["accel"], d["mag"], mask)
-    X, PD, P, scale = full_ekf_run(
+    X, PD, P, scale, _ = full_ekf_run(
         res.x0, np.diag(cfg.p0), d["t"], d["gyro"], d["accel"], d["mag"], mask, res.n_I, G,
         np.array(cfg.q), np.array(cfg.r_acc), np.array(cfg.r_mag), cfg.inflate_scale, cfg.gate,
         True)
@@ -473,6 +470,7 @@ TARGET_LOGS = {
 }
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("name", list(TARGET_LOGS))
 def test_rerun_within_one_degree_of_px4(name):
     log = _log(name)
@@ -482,6 +480,7 @@ def test_rerun_within_one_degree_of_px4(name):
     assert err.roll <= expected[0] + 0.1 and err.pitch <= expected[1] + 0.1, err.rmse_deg
 
 
+@pytest.mark.reallogs
 def test_aiding_makes_the_difference_on_a_real_flight():
     """corrupt_unregistered_msg_id.ulg: a real 95 s flight (FMU-V6XRT) with a valid
     local-position velocity and accelerations up to ~3 m/s^2: 2-4 deg from PX4 on the
@@ -497,6 +496,7 @@ def test_aiding_makes_the_difference_on_a_real_flight():
     assert max(e_aided.roll, e_aided.pitch) < 1.0, e_aided.rmse_deg
 
 
+@pytest.mark.reallogs
 def test_quadrotor_local_within_one_degree():
     """Unaided, in flight (rotor vibration) the accelerometer is weighted with r_acc_flight
     (full_ekf module docstring): 0.79 / 0.63 deg from PX4 (1.18 / 1.38 with r_acc
@@ -512,6 +512,7 @@ def test_quadrotor_local_within_one_degree():
     assert e_off.roll > 1.0 and e_off.pitch > 1.0, e_off.rmse_deg
 
 
+@pytest.mark.reallogs
 def test_quadrotor_local_gap_to_px4():
     """quadrotor_local.ulg: no valid velocity (v_xy_valid never set, no GNSS fix), so the rerun
     is unaided: 0.79 / 0.63 deg from PX4 with the in-flight accelerometer weighting, 1.18 /
@@ -549,6 +550,7 @@ def test_quadrotor_local_gap_to_px4():
     assert abs(gyro_pitch) < 0.1
 
 
+@pytest.mark.reallogs
 def test_px4_is_not_the_truth_on_sitl():
     """The SITL logs carry the simulator's attitude: there the rerun is closer to the truth
     than PX4 is on 6ba1abc7 (PX4 1.7 deg off in pitch on the ground), and within 0.2 deg of it
@@ -564,6 +566,7 @@ def test_px4_is_not_the_truth_on_sitl():
         assert max(px4.roll, px4.pitch) >= px4_min, (name, px4.rmse_deg)
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("name", ["corrupt_format_not_utf8.ulg", "motor_failure.ulg",
                                   "sample_px4_events.ulg", "sample_unordered.ulg"])
 def test_awkward_logs_rerun_cleanly(name):
@@ -580,9 +583,8 @@ def test_awkward_logs_rerun_cleanly(name):
         assert log.imu_rate_hz < 10.0
 
 
+@pytest.mark.reallogs
 def test_logs_without_imu_say_so():
-    path = ULOG_DIR / "ekf_selector_whipsaw.ulg"
-    if not path.exists():
-        pytest.skip("logs absent")
+    path = flight_path("ulog/ekf_selector_whipsaw.ulg")
     with pytest.raises(ValueError, match="no sensor_combined"):
         load_px4_log(path)

@@ -1,9 +1,8 @@
 """``aliv estimate`` / ``aliv tune``: reruns with innovations, figures, tuning, outputs.
 
-Real logs come from ``../shared/flights/ulog`` (skipped when absent), read with the replay
-readers (``replay.formats.reader.open_log``) when they are in, else with :func:`ulog_flight` (built
-on the
-full-EKF tests' pyulog reader). The commands' ``load_flight`` is replaced by a dict of
+Real logs come from ``../shared/flights/ulog``, read with the replay readers
+(``replay.formats.reader.open_log``); the tests that read them are marked ``reallogs`` and skip
+only when that folder is absent. The commands' ``load_flight`` is replaced by a dict of
 in-memory flights where a test builds its own.
 """
 
@@ -21,98 +20,28 @@ import pytest
 from analysis.control.flight_params import PARAM_SPECS
 from analysis.estimators.aiding import linear_accel_from_velocity
 from analysis.estimators.altitude_kf import AltitudeKfConfig
-from analysis.estimators.attitude_compare import quat_to_euler_zyx
-from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
-from analysis.estimators.innovations import full_ekf_run_innov, seed_ekf_run_innov
+from analysis.estimators.full_ekf import AccelAiding, FullEkfConfig, full_ekf_run, run_full_ekf
+from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf, seed_ekf_run
 from groundstation.cli.main import main
 from groundstation.params import read_param_file
 from replay.config import load_configs
 from replay.estimate import estimate
+from replay.formats.reader import open_log
 from replay.metrics import reference_on, summarize
 from replay.rerun import Configs, preferred_reference, references, rerun, sensor_inputs
 from replay.synthetic import SimpleFlight, synthetic_flight
 from replay.tune import tune
-from tests.analysis.test_full_ekf_real_logs import _stamp, _topic, load_px4_log, monotonic
+from tests.helpers import flight_path
 
-FLIGHTS = Path(__file__).resolve().parents[2].parent / "shared" / "flights"
-ULOG_DIR = FLIGHTS / "ulog"
 MATCHED = Configs(full=FullEkfConfig(inflate_scale=0.0, gate=0.0),
                   altitude=AltitudeKfConfig(q=(1e-4, 1e-6), r_pa2=9.0))
 
 
-# --------------------------------------------------------------------------------------------
-# A ULog as a flight (until replay.formats.reader.open_log is in)
-# --------------------------------------------------------------------------------------------
-def _base(t: np.ndarray) -> dict[str, np.ndarray]:
-    return {"t": t, "t_boot_s": t, "sysid": np.ones(t.size)}
-
-
-def ulog_flight(path: Path) -> SimpleFlight:
-    """A PX4 ULog in the schema's topics: load_px4_log (sensor_combined, vehicle_magnetometer,
-    vehicle_attitude, the valid local-position velocity, the ground truth) plus the barometer
-    (vehicle_air_data) and local_position z; times in s from the first IMU sample."""
-    from pyulog import ULog
-
-    log = load_px4_log(path)
-    imu = _base(log.t)
-    for i, c in enumerate("xyz"):
-        imu[f"accel_{c}"], imu[f"gyro_{c}"] = log.accel[:, i], log.gyro[:, i]
-    topics: dict[str, dict[str, np.ndarray]] = {"imu": imu}
-    if log.mag is not None:
-        k = np.flatnonzero(log.mag_mask)
-        topics["mag"] = {**_base(log.t[k]),
-                         **{f"mag_{c}": log.mag[k, i] for i, c in enumerate("xyz")}}
-    for name, t, q in (("attitude", log.att_t, log.att_q), ("truth", log.truth_t, log.truth_q)):
-        if t is not None:
-            e = quat_to_euler_zyx(q)
-            topics[name] = {**_base(t), "roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2]}
-    ulog = ULog(str(path), ["sensor_combined", "vehicle_air_data", "vehicle_local_position"])
-    t0 = int(np.sort(np.asarray(_topic(ulog, "sensor_combined")["timestamp"],
-                                dtype=np.int64))[0])
-
-    def rel(us: np.ndarray) -> np.ndarray:
-        return (np.asarray(us, dtype=np.int64) - t0) * 1e-6
-
-    ad = _topic(ulog, "vehicle_air_data")
-    if ad is not None and "baro_pressure_pa" in ad:
-        tb, p = monotonic(_stamp(ad), np.asarray(ad["baro_pressure_pa"], dtype=np.float64))
-        topics["baro"] = {**_base(rel(tb)), "pressure_pa": p}
-    lp = _topic(ulog, "vehicle_local_position")
-    if lp is not None:
-        tl, z = monotonic(_stamp(lp), np.asarray(lp["z"], dtype=np.float64))
-        topics["local_position"] = {**_base(rel(tl)), "z": z}
-        if log.velocity_source == "vehicle_local_position":
-            ok = np.interp(rel(tl), log.velocity_t, log.velocity_valid.astype(float)) > 0.5
-            topics["local_position"].update(
-                {c: np.interp(rel(tl), log.velocity_t, log.velocity_ned[:, i])
-                 for i, c in enumerate(("vx", "vy", "vz"))}, v_xy_valid=ok.astype(float))
-    return SimpleFlight(topics=topics, format="ulog", path=Path(path),
-                        parameters={k: float(v) for k, v in ulog.initial_parameters.items()})
-
-
 @functools.cache
 def _flight(name: str):
-    """The log through replay.formats.reader.open_log (the readers), else through
-    :func:`ulog_flight`."""
-    path = ULOG_DIR / name
-    if not path.exists():
-        pytest.skip(f"{path} absent (real logs live in ../shared/flights beside the clone)")
-    import replay
-
-    open_log = getattr(replay, "open_log", None)
-    return open_log(path) if open_log is not None else ulog_flight(path)
-
-
-def test_ulog_flight_matches_the_readers():
-    """The stand-in reader gives the figures the replay readers give."""
-    name = "quadrotor_local.ulg"
-    a = sensor_inputs(_flight(name), name)
-    b = sensor_inputs(ulog_flight(ULOG_DIR / name), name)
-    ra, rb = (summarize(rerun(x, "full", altitude=False),
-                        references(f, x.t0)["onboard"]).attitude
-              for x, f in ((a, _flight(name)), (b, ulog_flight(ULOG_DIR / name))))
-    assert np.allclose(ra.rmse[:2], rb.rmse[:2], atol=0.02), (ra.rmse, rb.rmse)
+    """A real ULog through the replay readers (tests marked ``reallogs`` only)."""
+    return open_log(flight_path(f"ulog/{name}"))
 
 
 @functools.cache
@@ -149,16 +78,22 @@ def test_innovation_kernels_give_the_existing_estimates():
     assert np.array_equal(ours.angles, ref.angles)
     assert ours.inputs_used == ref.inputs_used == ("gyro", "accel", "mag", "velocity")
     la = linear_accel_from_velocity(inp.velocity_t, inp.velocity_ned, inp.t)
-    out = full_ekf_run_innov(
-        ref.x0, np.diag(cfg.p0), inp.t, inp.gyro, inp.accel, inp.mag, inp.mag_mask, ref.n_I,
-        cfg.g, np.array(cfg.q), np.array(cfg.r_acc), np.array(cfg.r_mag), cfg.inflate_scale,
-        cfg.gate, la.a, la.mask, la.var, np.array(cfg.r_acc_aided), 0.0, 0.0, cfg.max_gap_s)
-    assert np.array_equal(out[0], ref.x)
-    # seed EKF, magnetometer on every sample: exactly seed_ekf_run
+    aiding = AccelAiding(la.a, la.mask, la.var, np.array(cfg.r_acc_aided), 0.0, 0.0)
+    args = (ref.x0, np.diag(cfg.p0), inp.t, inp.gyro, inp.accel, inp.mag, inp.mag_mask,
+            ref.n_I, cfg.g, np.array(cfg.q), np.array(cfg.r_acc), np.array(cfg.r_mag),
+            cfg.inflate_scale, cfg.gate, False, aiding, cfg.max_gap_s)
+    acc_innov, mag_innov = Innovations.empty(inp.samples, 3), Innovations.empty(inp.samples, 3)
+    X, _, _, _, _ = full_ekf_run(*args, acc_innov, mag_innov)
+    assert np.array_equal(X, ref.x)
+    assert np.array_equal(X, full_ekf_run(*args)[0])  # the estimate without the innovations
+    assert np.array_equal(ours.groups["accel"].nis, acc_innov.nis[acc_innov.fused()])
+    # seed EKF, magnetometer on every sample: the same with and without the innovations
     pc = SeedEkfConfig()
     pr = run_seed_ekf(pc, inp.t, inp.gyro, inp.accel, inp.mag, store_cov=False)
-    X, _, nu, sd, nis, ld, dof = seed_ekf_run_innov(
-        pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q), np.array(pc.r), pc.g)
+    innov = Innovations.empty(inp.samples, 5)
+    X, _, _ = seed_ekf_run(pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q),
+                            np.array(pc.r), pc.g, False, innov)
+    nu, nis, ld, dof = innov.nu, innov.nis, innov.logdet, innov.dof
     X2, _, _ = seed_ekf_run(pr.x0, np.diag(pc.p0), inp.t, inp.gyro, pr.y, np.array(pc.q),
                              np.array(pc.r), pc.g, False)
     assert np.array_equal(X, X2) and np.all(dof == 5)
@@ -246,6 +181,7 @@ REAL_LOGS = {
 }
 
 
+@pytest.mark.reallogs
 @pytest.mark.parametrize("name", list(REAL_LOGS))
 def test_real_logs_within_one_degree_of_px4(name):
     fl = _flight(name)
@@ -259,6 +195,7 @@ def test_real_logs_within_one_degree_of_px4(name):
     assert seed.roll <= pr_ * 1.1 + 0.05 and seed.pitch <= pp * 1.1 + 0.05, seed.rmse
 
 
+@pytest.mark.reallogs
 def test_quadrotor_local_default_and_tuned():
     """No valid velocity, PX4 dead-reckoning (see test_full_ekf_real_logs): the default full
     EKF, with the unaided accelerometer weighted as in flight (r_acc_flight) while the rotors
@@ -284,6 +221,7 @@ def test_quadrotor_local_default_and_tuned():
     assert res.objective == "reference" and res.evaluations == 80
 
 
+@pytest.mark.reallogs
 def test_quadrotor_local_reference_leaves_the_accelerometer_in_the_held_back_part():
     """Why tuning against PX4 on the first 60 % does not carry over to the last 40 %: in
     flight, PX4's tilt stays within 0.7 deg of the mean of the accelerometer's tilt through
@@ -354,11 +292,10 @@ def test_tune_says_when_the_tuned_values_do_better_where_they_were_not_tuned(loa
         "the search found nothing better than the default on the tuning part")
 
 
+@pytest.mark.reallogs
 def test_tune_says_when_the_tuned_values_fit_the_tuning_part_only(capsys):
-    name = "quadrotor_local.ulg"
-    if not (ULOG_DIR / name).exists():
-        pytest.skip(f"{ULOG_DIR / name} absent (real logs live in ../shared/flights)")
-    assert main(["tune", str(ULOG_DIR / name), "--max-evaluations", "60"]) == 0
+    path = flight_path("ulog/quadrotor_local.ulg")
+    assert main(["tune", str(path), "--max-evaluations", "60"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
     assert last.startswith("held-back part: the tuned values do not do better"), last
     assert last.endswith("they fit the tuning part only: keep the default")
@@ -461,15 +398,10 @@ def test_missing_sensors_one_line_exit_2(loader, capsys):
     assert "no reference" in capsys.readouterr().err
 
 
-def test_open_log_when_available(tmp_path, capsys):
-    """Through the replay readers, once they are in."""
-    import replay
-
-    if getattr(replay, "open_log", None) is None:
-        pytest.skip("replay.formats.reader.open_log not available yet")
-    path = ULOG_DIR / "sample.ulg"
-    if not path.exists():
-        pytest.skip("logs absent")
+@pytest.mark.reallogs
+def test_estimate_reads_a_real_ulog(capsys):
+    """``aliv estimate`` on a file: through the replay readers."""
+    path = flight_path("ulog/sample.ulg")
     assert main(["estimate", str(path), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["attitude_rmse_deg"]["roll"] < 1.0 and s["attitude_rmse_deg"]["pitch"] < 1.0
