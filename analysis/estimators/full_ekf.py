@@ -90,14 +90,12 @@ the accelerometer also sees yaw (through the horizontal part of ``a``). On aided
 ``R = diag(r_acc_aided) + var(a)`` per axis, ``var(a)`` the variance the velocity derivative
 reports; the |f| inflation and gate are off by default there (``inflate_aided = gate_aided = 0``):
 with ``a`` known, ``| |f| - |a - g_NED| |`` is mostly vibration, and weighting samples by it
-biased the tilt on a strongly vibrating real flight (corrupt_unregistered_msg_id.ulg: 2.6 /
-2.0 deg roll / pitch rms from PX4 with it, 0.24 / 0.55 without). Samples without a known
-``a`` use the update above.
+biased the tilt on a strongly vibrating real flight (docs/lab-notes.md). Samples without a
+known ``a`` use the update above.
 
 * ``r_acc_aided = 1.0^2 (m/s^2)^2`` per axis: in flight the accelerometer's vibration is
   0.5-5 m/s^2 rms on the real logs; the derivative of a 10 Hz velocity over 0.5 s adds its
-  own error (reported in ``var(a)``). On the aided logs that reach 1 deg, 0.5-2 change the
-  figures by at most 0.07 deg.
+  own error (reported in ``var(a)``). The figures hardly depend on it (docs/lab-notes.md).
 
 Unaided accelerometer in flight (motors spinning)
 -------------------------------------------------
@@ -120,19 +118,17 @@ accelerometer's high-frequency vibration - the rms per axis of its sample-to-sam
 difference divided by sqrt(2), over the trailing ``flight_window_s`` (1 s) - exceeds
 ``flight_vibration`` (0.1 m/s^2) and 4 times (``FLIGHT_FLOOR_RATIO``) its value over the first
 window, at rest (the accelerometer's own noise floor: white sensor noise alone is not
-rotors). It is the signature of spinning rotors, which the log
-always carries (the armed flag does not say thrust: quadrotor_local.ulg is armed from its
-first sample with the motors off for 6 s, and corrupt_actuator_armed_wrong_size.ulg's armed
-flag is never set while it flies): at rest 0.02 m/s^2 on the real logs, motors spinning on the
-ground 0.25, flying 0.5-1.1, moved by hand (sample.ulg) below 0.1 for 95 % of the samples. On
+rotors). It is the signature of spinning rotors, which the log always carries; the armed
+flag does not say thrust (docs/lab-notes.md has the vibration levels measured at rest, on the
+ground, in flight and moved by hand, and the logs whose armed flag misleads). On
 unaided samples in flight the accelerometer R is ``r_acc_flight * (1 + (e / inflate_scale)^2)``
 per axis (same gate), ``r_acc_flight = 9 (m/s^2)^2``: sigma 3 m/s^2 (0.3 g), the size of a
 multirotor's unsensed manoeuvring accelerations plus vibration, 36 times ``r_acc``: the
 crossover goes from ~1 s to ~7 s. It is not made longer (tens of seconds, as PX4) because
 the magnetometer update (19) also constrains tilt, and in flight the motor currents disturb
 the field: with the accelerometer weighted much less the magnetometer's tilt dominates
-(quadrotor_local.ulg pitch vs PX4: 0.65 deg at 9-10, 1.45 at 20, 9.6 at 400); 6-12 all give
-<= 0.9 deg there. Aided samples are unaffected (``a`` known); ``flight_vibration <= 0`` turns
+(docs/lab-notes.md: the pitch error against PX4 for values from 9 to 400). Aided samples
+are unaffected (``a`` known); ``flight_vibration <= 0`` turns
 the rule off. In the kernels the in-flight samples take the aided update with ``a = 0`` and
 ``var(a) = r_acc_flight * scale - r_acc_aided`` (the same h, the R above).
 
