@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+from analysis.estimators.kinds import canonical_estimator
 from replay.metrics import summarize
 from replay.rerun import (
     Configs,
@@ -50,6 +51,7 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
              name: str = "", use_mag: bool = True, use_velocity: bool = True) -> Estimate:
     """Rerun ``estimator`` and the altitude KF over the flight and compare (module doc)."""
     started = time.perf_counter()
+    estimator = canonical_estimator(estimator)
     inputs = sensor_inputs(flight, name)
     refs = references(flight, inputs.t0)
     ref = preferred_reference(refs)

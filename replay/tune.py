@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 
+from analysis.estimators.kinds import canonical_estimator
 from replay.consistency import nll_per_sample
 from replay.metrics import Summary, compared_window, reference_on, summarize
 from replay.rerun import (
@@ -199,6 +200,7 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     ``objective`` None: "reference" when there is one, else "innovation". ``progress(n,
     best)`` is called after each evaluation."""
     started = time.perf_counter()
+    estimator = canonical_estimator(estimator)
     if estimator not in SPACES:
         raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(SPACES)}")
     if not 0.0 < holdout < 1.0:

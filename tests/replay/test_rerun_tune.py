@@ -425,3 +425,4 @@ def test_the_seed_filter_keeps_its_old_name_paper(tmp_path):
     assert load_configs(toml).seed.q == (0.01, 0.01, 1.0)
     inp = sensor_inputs(_synthetic())
     assert rerun(inp, "paper", altitude=False).estimator == "seed"
+    assert estimate(_synthetic(), "paper").summary["estimator"] == "seed"
