@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import io
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -65,12 +64,6 @@ DPR = 0.25
 #: The browsers run at this lower priority: they are the harness, and their software
 #: rendering would otherwise take the cores from the ground station being measured.
 NICE = 10
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _thread_cpu(thread: threading.Thread) -> float:
@@ -117,6 +110,7 @@ def run(quick: bool) -> dict:
     from playwright.sync_api import sync_playwright
 
     from groundstation.link.connection import LinkConfig
+    from groundstation.link.protocol import free_udp_port
     from groundstation.station import GroundStation, StationConfig
     from web.headless import PROBE_JS
     from web.scene import SceneConfig
@@ -124,7 +118,7 @@ def run(quick: bool) -> dict:
     from web.view import LiveView, ViewConfig
 
     warmup_s, window_s = (8.0, 6.0) if quick else (10.0, 15.0)
-    port = _free_udp_port()
+    port = free_udp_port()
     root = Path(__file__).resolve().parents[1]
     sim = subprocess.Popen(
         [sys.executable, "-m", "groundstation.cli.main", "sim", "--scenario", "demo", "--quiet",

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -82,13 +81,6 @@ def chromium_missing() -> str | None:
     if os.path.exists(CHROMIUM):
         return None
     return f"{CHROMIUM} is missing (apt-get install -y chromium; never `playwright install`)"
-
-
-def free_udp_port() -> int:
-    """A UDP port nobody on this machine is using now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(what: str | Callable[[], str], predicate: Callable[[], Any],

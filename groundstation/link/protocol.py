@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import socket
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -126,3 +127,10 @@ def px4_mode_name(custom_mode: int) -> str:
     if main == 4:
         name += "." + PX4_AUTO_SUB_MODES.get(sub, str(sub))
     return name
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody on this machine is using now (for a local pair of endpoints)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.model.frames import euler_to_quaternion as _euler_to_quaternion
+from analysis.model.frames import euler_to_quaternion
 from groundstation.recording.flight_layout import (
     FLIGHT_TOPIC_PREFIX,
     LOG_MESSAGE_SCHEMA,
@@ -90,7 +90,7 @@ def _poses(flight: Flight) -> Iterator[Item]:
         q = np.column_stack([att["q_w"], att["q_x"], att["q_y"], att["q_z"]])
     elif "attitude" in flight.topics:
         att = flight.topics["attitude"]
-        q = _euler_to_quaternion(att["roll"], att["pitch"], att["yaw"])
+        q = euler_to_quaternion(att["roll"], att["pitch"], att["yaw"])
     else:
         return
     t = att["t"]

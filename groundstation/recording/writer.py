@@ -427,19 +427,6 @@ RAW_CHANNEL_METADATA = {
 }
 
 
-def ned_to_world(position_ned: tuple[float, float, float]) -> tuple[float, float, float]:
-    """NED (x north, y east, z down) to ``world`` (x north, y west, z up): the turn C of
-    :func:`analysis.model.frames.ned_to_flu_scalar` (the web view's too)."""
-    return ned_to_flu_scalar(*position_ned)
-
-
-def frd_ned_to_flu_world(q_wxyz: tuple[float, float, float, float]
-                         ) -> tuple[float, float, float, float]:
-    """Body FRD -> NED quaternion to body FLU -> world (both frames turned 180 deg about x):
-    :func:`analysis.model.frames.quaternion_ned_to_flu_scalar`."""
-    return quaternion_ned_to_flu_scalar(*q_wxyz)
-
-
 # --- the file -------------------------------------------------------------------------------
 _write_fd = os.write  # module level, so that a test can make the disk "fill up"
 
@@ -651,8 +638,8 @@ class Recorder:
             return
         if not (log_time_ns.__class__ is int and 0 <= log_time_ns <= _U64_MAX):
             log_time_ns = _clean_time(log_time_ns)
-        px, py, pz = ned_to_world((n, e, d))
-        qw, qx, qy, qz = frd_ned_to_flu_world((w / norm, x / norm, y / norm, z / norm))
+        px, py, pz = ned_to_flu_scalar(n, e, d)  # world: x north, y west, z up
+        qw, qx, qy, qz = quaternion_ned_to_flu_scalar(w / norm, x / norm, y / norm, z / norm)
         sec, nsec = divmod(log_time_ns, 1_000_000_000)
         stamp = {"sec": sec, "nsec": nsec}
         position = {"x": px, "y": py, "z": pz}

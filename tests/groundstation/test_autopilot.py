@@ -16,7 +16,6 @@ import math
 import os
 import struct
 import threading
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -29,8 +28,8 @@ from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_
 from groundstation.autopilot.modes import PX4_AUTO, PX4_AUTO_LOITER, PX4_OFFBOARD
 from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
-from groundstation.link.protocol import mavlink, open_connection
-from tests.helpers import free_udp_port, wait_for
+from groundstation.link.protocol import free_udp_port, mavlink, open_connection
+from tests.helpers import wait_for
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -84,10 +83,10 @@ class Harness:
         """Wait until the endpoint has taken ``count`` more messages off the link."""
         ep = self.ep
         before = sum(ep.messages_received.values()) + ep.rejected_unsigned
-        deadline = time.monotonic() + LINK_TIMEOUT_S
-        while sum(ep.messages_received.values()) + ep.rejected_unsigned < before + count:
-            assert time.monotonic() < deadline, "timed out: the message never reached the endpoint"
-            ep.service_link(wait_s=0.05)
+        wait_for("the message to reach the endpoint",
+                 lambda: sum(ep.messages_received.values()) + ep.rejected_unsigned
+                 >= before + count,
+                 LINK_TIMEOUT_S, step=lambda: ep.service_link(wait_s=0.05))
 
     def pull(self) -> None:
         while (msg := self.gcs.recv_msg()) is not None:
@@ -95,16 +94,15 @@ class Harness:
                 self.inbox.append(msg)
 
     def expect(self, kind: str, cond=lambda m: True, timeout_s: float = LINK_TIMEOUT_S):
-        deadline = time.monotonic() + timeout_s
-        while True:
+        def found():
             self.pull()
             for i, msg in enumerate(self.inbox):
                 if msg.get_type() == kind and cond(msg):
-                    del self.inbox[i]
-                    return msg
-            assert time.monotonic() < deadline, \
-                f"timed out waiting for {kind} ({[m.get_type() for m in self.inbox]})"
-            self.gcs.select(0.05)
+                    return self.inbox.pop(i)
+            return None
+
+        return wait_for(lambda: f"{kind} ({[m.get_type() for m in self.inbox]})", found,
+                        timeout_s, step=lambda: self.gcs.select(0.05))
 
     def all_of(self, kind: str) -> list:
         self.pull()

@@ -19,7 +19,7 @@ import pytest
 from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
 from analysis.simulation.step_metrics import step_metrics
 from groundstation.hil.bridge import HilBridge, HilConfig
-from tests.helpers import free_udp_port
+from groundstation.link.protocol import free_udp_port
 
 pytestmark = pytest.mark.realtime
 ALIV = str(Path(sys.executable).with_name("aliv"))

@@ -10,9 +10,8 @@ import time
 import pytest
 
 from groundstation.cli.main import main
-from groundstation.link.protocol import mavlink, open_connection
+from groundstation.link.protocol import free_udp_port, mavlink, open_connection
 from groundstation.params import read_param_file
-from tests.helpers import free_udp_port
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32

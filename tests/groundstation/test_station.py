@@ -25,12 +25,12 @@ import pytest
 from groundstation.cli.main import main
 from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import LinkConfig
-from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
+from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_custom_mode
 from groundstation.recording.reader import redecode_raw, scan_recording
 from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import RingBuffer, TelemetryConfig
 from replay import schema
-from tests.helpers import ROOT, free_udp_port, wait_for
+from tests.helpers import ROOT, wait_for
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")
 G = 9.81

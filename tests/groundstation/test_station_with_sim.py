@@ -16,8 +16,9 @@ import pytest
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.cli.main import main
 from groundstation.link.connection import LinkConfig
+from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
-from tests.helpers import free_udp_port, wait_for
+from tests.helpers import wait_for
 
 pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("no_threads_left")]
 

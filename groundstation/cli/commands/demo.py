@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import math
 import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Callable
@@ -42,6 +41,7 @@ from groundstation.cli.commands.common import (
 )
 from groundstation.cli.commands.monitor import LineView, open_station, view_config
 from groundstation.link.connection import LinkConfig
+from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import TelemetryConfig
 
@@ -69,12 +69,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rec.add_argument("--no-record", action="store_true", help="record nothing")
     add_airframe_option(p)
     p.set_defaults(run=run)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child

@@ -34,7 +34,6 @@ import importlib
 import json
 import os
 import pkgutil
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -87,19 +86,14 @@ def expected_seconds(stage: str | None = None) -> float:
 
 
 # --- the stages ---------------------------------------------------------------------------
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _vehicle() -> None:
     """``aliv sim``'s own start (its warm-up flight included), for both onboard estimators.
     The link is opened and closed: nothing is sent."""
     from groundstation.autopilot.endpoint import SimSettings, build_simulation
+    from groundstation.link.protocol import free_udp_port
 
     for estimator in ("full", "seed"):
-        endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{_free_udp_port()}",
+        endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{free_udp_port()}",
                                                 estimator=estimator))
         endpoint.close()
 
