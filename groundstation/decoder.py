@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
-from groundstation.link.connection import drop_partial_frame
 from groundstation.link.protocol import mavlink
+from groundstation.link.transport import drop_partial_frame
 from groundstation.telemetry import (
     CLOCK_MS,
     CLOCK_US32,

@@ -1,10 +1,12 @@
 """The board half of HIL: the flight controller fed by HIL_SENSOR, answering with controls.
 
-What a Pixhawk with SYS_HITL=1 does, done by aliv's own
+What PX4 SITL does on its simulator link (``SimulatorMavlink.cpp``), done by aliv's own
 :class:`~analysis.control.flight_controller.FlightController`, so that the HIL bridge can be tested
 end to end without hardware: every new HIL_SENSOR sample is one controller step, answered by
-HIL_ACTUATOR_CONTROLS stamped with the sample's time and the lockstep flag; HIL_GPS gives the
-horizontal position and velocity the seed assumes known.
+HIL_ACTUATOR_CONTROLS stamped with the sample's time and the lockstep flag, its controls all 0
+while disarmed (``actuator_controls_from_outputs()`` copies them only when armed); HIL_GPS gives
+the horizontal position and velocity the seed assumes known. A sample sent again (its answer
+was lost) gets the same answer again, so a lost datagram costs time, not the trajectory.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class HilBoard:
         self.horizontal = HorizontalState()
         self.readings: SensorReadings | None = None
         self.last_sensor_usec = -1
+        self.last_answer: mavlink.MAVLink_hil_actuator_controls_message | None = None
         self.steps = 0
 
     def handle(self, msg, send) -> bool:
@@ -44,20 +47,24 @@ class HilBoard:
             self.horizontal = horizontal_from_hil_gps(msg, self.home)
         elif kind == "HIL_SENSOR":
             if msg.time_usec <= self.last_sensor_usec:
-                return False  # a repeat (the bridge offers its first sample until answered)
+                if msg.time_usec == self.last_sensor_usec and self.last_answer is not None:
+                    send(self.last_answer)  # the simulator did not get it: again, unchanged
+                return False
             self.last_sensor_usec = msg.time_usec
             self.readings = readings_from_hil_sensor(msg)
             pwm = self.controller.update(self.readings, self.horizontal)
             self.steps += 1
-            send(self.controls_message(pwm, msg.time_usec))
+            self.last_answer = self.controls_message(pwm, msg.time_usec)
+            send(self.last_answer)
             return True
         return False
 
     def controls_message(self, pwm,
                          time_usec: int) -> mavlink.MAVLink_hil_actuator_controls_message:
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        controls = [0.0] * 16
         if self.controller.armed:
             mode |= ARMED_FLAG
+            controls = pwm_to_controls(pwm, self.airframe)
         flags = LOCKSTEP_FLAG if self.lockstep else 0
-        return mavlink.MAVLink_hil_actuator_controls_message(
-            time_usec, pwm_to_controls(pwm, self.airframe), mode, flags)
+        return mavlink.MAVLink_hil_actuator_controls_message(time_usec, controls, mode, flags)

@@ -3,7 +3,11 @@ sensor readings arrive as HIL_SENSOR on their own link, and whose PWM goes back 
 HIL_ACTUATOR_CONTROLS (:class:`~groundstation.autopilot.hil_board.HilBoard`).
 
 It is paced by the simulator: one step per new HIL_SENSOR sample, so in lockstep the pair
-runs as fast as both can and the same seed gives the same flight.
+runs as fast as both can and the same seed gives the same flight. Like PX4 SITL, it announces
+itself with a HEARTBEAT when its link starts (``SimulatorMavlink::send()``: "to initiate the
+SITL simulator to start sending sensor data"); on UDP that may reach nobody, so it repeats it
+once a second until the first sample arrives, and never after, so that a simulator can read
+a later HEARTBEAT as a new board.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from analysis.model.airframe import ALIV3, GRAVITY_M_S2, Airframe
 from analysis.model.simulated_airframe import IMU_UPDATED, SensorReadings
 from groundstation.autopilot.hil_board import HilBoard
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import open_connection
+from groundstation.link.protocol import mavlink, open_connection
 
 BOARD_SYSID = 1
 BOARD_COMPID = 1
@@ -40,6 +44,7 @@ class HilSource:
         self._airframe = airframe
         self.wait_s = wait_s
         self.period_s = 1.0 / 250.0
+        self._next_heartbeat_s = 0.0
 
     @property
     def controller(self) -> FlightController:
@@ -67,7 +72,11 @@ class HilSource:
 
     def step(self) -> bool:
         """Handle what the simulator sent; True once a new sensor sample was acted on."""
-        deadline = time.monotonic() + self.wait_s
+        now = time.monotonic()
+        if self.board.readings is None and now >= self._next_heartbeat_s:
+            self._announce()
+            self._next_heartbeat_s = now + 1.0
+        deadline = now + self.wait_s
         while True:
             remaining = deadline - time.monotonic()
             msg = self.link.recv_match(blocking=remaining > 0, timeout=max(remaining, 0.0))
@@ -75,6 +84,12 @@ class HilSource:
                 return False
             if self.board.handle(msg, self.link.mav.send):
                 return True
+
+    def _announce(self) -> None:
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.controller.armed else 0
+        self.link.mav.heartbeat_send(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed, 0, mavlink.MAV_STATE_STANDBY)
 
     def close(self) -> None:
         self.link.close()

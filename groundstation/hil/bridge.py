@@ -1,187 +1,404 @@
-"""The HIL bridge: the ground station is the plant for a board running with SYS_HITL=1.
+"""The HIL bridge: aliv as the simulator that PX4 SITL and a HITL Pixhawk expect.
 
-It receives HIL_ACTUATOR_CONTROLS, steps the tilt-quadrotor model
-(:class:`~analysis.model.simulated_airframe.SimulatedAirframe`: plant, sensors, ground) one IMU
-period per control message, and sends HIL_SENSOR (every period, with ``fields_updated``),
-HIL_GPS (10 Hz) and HIL_STATE_QUATERNION (the truth).
+It follows PX4's simulator interface (``SimulatorMavlink.cpp`` for SITL, the mavlink module's
+HIL handling for HITL; docs/px4-simulator-interface.md has the citations). One run:
 
-Lockstep (PX4's, asked for by bit 0 of the controls' ``flags``): the simulation waits for the
-board's controls before each step, so simulated time runs only as fast as the pair can go,
-and two runs with one seed give the same trajectory. Without the flag it runs in real time
-with the latest controls. Until the first controls arrive it re-sends its first sensor
-message, so the board may start after the bridge.
+1. **Peer.** Wait until someone is there: a TCP client on ``tcpin`` (PX4 SITL connects to the
+   simulator's port 4560), a first datagram on ``udpin``; ``udpout``, ``tcp`` and serial have one
+   at once.
+2. **Freewheel.** Speak first: HEARTBEAT (1 Hz, which USB auto-start on a Pixhawk waits for),
+   then step the plant at real time with no controls and send HIL_SENSOR (first ``time_usec`` one
+   period above 0, growing every step), HIL_GPS and, if asked, HIL_STATE_QUATERNION. PX4 in
+   lockstep takes its clock from those samples and answers only once it runs and its modules
+   are up; Gazebo and jMAVSim step the same way until the first actuator message.
+3. **Flight.** At the first HIL_ACTUATOR_CONTROLS decide lockstep
+   (:func:`~groundstation.hil.lockstep.decide_lockstep`, or ``--lockstep``). In lockstep, wait
+   for the answer to each sample before the next step (PX4 SITL stamps its controls with the
+   sample's time), sending the sample again when an answer is lost; in real time, step at the
+   wall clock's pace with the latest controls.
+
+A run ends at its duration, when the board is silent for ``board_timeout_s``, or when the board
+goes away or restarts: a TCP hang-up, a serial device that vanished, a new HEARTBEAT from a
+PX4 SITL (it sends one only when its simulator link starts), or a board clock that went back
+(a HITL board rebooted). Then the next run starts with the vehicle back on the ground, as a
+restarted PX4 expects; ``runs`` bounds how many.
+
+The board's other traffic can be forwarded to a ground station (``forward``), as Gazebo
+forwards QGroundControl's in HITL.
 """
 
 from __future__ import annotations
 
-import hashlib
-import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from analysis.model.airframe import ALIV3, Airframe
-from analysis.model.sensors import SensorConfig
-from analysis.model.simulated_airframe import SimulatedAirframe
-from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
-from groundstation.link.hil_messages import (
-    ARMED_FLAG,
-    LOCKSTEP_FLAG,
-    Home,
-    controls_to_pwm,
-    hil_gps_message,
-    hil_sensor_message,
-    hil_state_message,
-)
-from groundstation.link.protocol import LinkError, mavlink, open_connection
+from groundstation.hil.lockstep import LockstepDecision, LockstepOption, decide_lockstep
+from groundstation.hil.plant import HilPlant, HilReport, PlantConfig
+from groundstation.link.protocol import LinkError, mavlink
+from groundstation.link.transport import Transport
 
 SIMULATOR_SYSID = 1
 SIMULATOR_COMPID = mavlink.MAV_COMP_ID_USER1  # not the autopilot (compid 1)
+HIL_STATE_QUATERNION_ID = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+#: a HITL board's controls carry its boot clock; going back more than this is a reboot
+CLOCK_BACK_S = 1.0
+#: how often a closed link (a TCP client's server gone, a serial device away) is tried again
+REOPEN_PERIOD_S = 0.5
 
 
 @dataclass(frozen=True)
 class HilConfig:
     seed: int = 0
+    #: each run stops after this much simulated time (None: until stopped)
     duration_s: float | None = None
+    #: stop after this many runs (None: 1 with a duration, else until stopped)
+    runs: int | None = None
+    lockstep: LockstepOption = LockstepOption.AUTO
     gps_rate_hz: float = 10.0
-    state_rate_hz: float = 50.0
-    #: how long to wait for the board's controls before giving up, wall seconds
+    #: HIL_STATE_QUATERNION rate; None: as the board asks (PX4 SITL asks 200 Hz; a HITL board
+    #: does not, and must not get it: PX4's HITL receiver publishes it as its own attitude)
+    state_rate_hz: float | None = None
+    #: wall seconds the board may be silent; also how long a first board may take to answer
     board_timeout_s: float = 10.0
-    #: keep the truth of every step in :attr:`HilBridge.trajectory` (for analysis, tests)
+    #: lockstep: wall seconds without an answer before the sample is sent again
+    resend_after_s: float = 1.0
+    heartbeat_period_s: float = 1.0
     keep_trajectory: bool = False
-    home: Home = field(default_factory=Home)
-    sensors: SensorConfig = field(default_factory=SensorConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+
+    def plant_config(self) -> PlantConfig:
+        cfg = self.plant
+        return PlantConfig(self.seed, self.gps_rate_hz, cfg.home, cfg.sensors,
+                           self.keep_trajectory)
+
+    @property
+    def max_runs(self) -> int | None:
+        if self.runs is not None:
+            return self.runs
+        return 1 if self.duration_s is not None else None
+
+
+class RunEnded(Exception):
+    """The present run is over (the board went away or restarted); the reason is the text."""
 
 
 @dataclass
-class HilReport:
-    sim_time_s: float = 0.0
-    steps: int = 0
-    lockstep: bool = False
-    max_abs_roll_deg: float = 0.0
-    max_abs_pitch_deg: float = 0.0
-    position_drift_m: float = 0.0
-    max_altitude_m: float = 0.0
-    armed_s: float = 0.0
-    trajectory_sha256: str = ""
-    stopped_because: str = ""
+class _Board:
+    """What has come from the board during a run."""
 
-    def as_dict(self) -> dict:
-        return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in vars(self).items()}
+    latest: mavlink.MAVLink_hil_actuator_controls_message | None = None
+    controls_received: int = 0
+    echoes_sample_time: bool = False
+    last_heard_s: float = 0.0
+    heartbeats: int = 0
+    decision: LockstepDecision | None = None
+    restarted: str = ""
 
 
 class HilBridge:
-    """The plant side of HIL over one MAVLink connection."""
+    """The plant side of HIL over one MAVLink connection, run after run."""
 
     def __init__(self, connection: str, config: HilConfig | None = None,
-                 airframe: Airframe = ALIV3, signing_key: bytes | None = None) -> None:
+                 airframe: Airframe = ALIV3, signing_key: bytes | None = None,
+                 forward: str | None = None, log: Callable[[str], None] | None = None) -> None:
         self.config = config or HilConfig()
         self.airframe = airframe
-        self.link = open_connection(connection, SIMULATOR_SYSID, SIMULATOR_COMPID, signing_key)
-        self.body = SimulatedAirframe(airframe, self.config.sensors, self.config.seed)
-        self.report = HilReport()
-        self._digest = hashlib.sha256()
-        self._next_gps_s = 0.0
-        self._next_state_s = 0.0
+        self.connection = connection
+        self._log = log or (lambda _line: None)
+        self.link = self._open(connection, signing_key)
+        try:
+            self.forward = (Transport(forward, SIMULATOR_SYSID, SIMULATOR_COMPID)
+                            if forward else None)
+        except LinkError:
+            self.link.close()
+            raise
+        self.runs: list[HilReport] = []
+        self.plant = HilPlant(airframe, self.config.plant_config())
         self._stop = False
-        self.trajectory: list[np.ndarray] = []  # [t, 12 truth states] per step, if kept
+        self._state_rate_asked: float | None = None
+        self._next_heartbeat_s = 0.0
+
+    def _open(self, connection: str, signing_key: bytes | None) -> Transport:
+        """Open the board's link; a TCP client retries until the server is up (as PX4 does)."""
+        deadline = time.monotonic() + self.config.board_timeout_s
+        while True:
+            try:
+                return Transport(connection, SIMULATOR_SYSID, SIMULATOR_COMPID, signing_key)
+            except LinkError:
+                if not connection.startswith("tcp:") or time.monotonic() > deadline:
+                    raise
+                time.sleep(REOPEN_PERIOD_S)
+
+    # --- the public face ---------------------------------------------------------------
+    @property
+    def report(self) -> HilReport:
+        """The present run's figures, or the last run's between runs."""
+        if self.runs and not self.plant.report.steps:
+            return self.runs[-1]
+        return self.plant.report
+
+    @property
+    def trajectory(self) -> list[np.ndarray]:
+        """The truth of every step of the latest run, if kept."""
+        return self.plant.trajectory
 
     def stop(self) -> None:
         self._stop = True
 
     def run(self) -> HilReport:
-        """Step until the duration is reached, the board goes silent, or :meth:`stop`."""
-        cfg = self.config
-        controls = self._first_controls()
-        self.report.lockstep = bool(controls.flags & LOCKSTEP_FLAG)
-        wall_start = time.monotonic()
+        """Serve runs until the run limit, :meth:`stop`, or a first board that never answers
+        (:class:`LinkError`). Returns the last run's figures; :attr:`runs` has them all."""
+        self._log(f"waiting for the board on {self.connection}")
         try:
             while not self._stop:
-                if cfg.duration_s is not None and self.body.time_s >= cfg.duration_s - 1e-9:
-                    self.report.stopped_because = "duration"
+                try:
+                    report = self._one_run()
+                except KeyboardInterrupt:
+                    if self.plant.report.steps:
+                        self.runs.append(self.plant.finish("stopped"))
+                    raise
+                if report is None:
                     break
-                armed = bool(controls.mode & ARMED_FLAG)
-                self._step(controls_to_pwm(controls.controls, armed, self.airframe), armed)
-                self._send_sensors()
-                if self.report.lockstep:
-                    controls = self._wait_controls(controls)
-                    if controls is None:
-                        self.report.stopped_because = "board silent"
-                        break
-                else:
-                    controls = self._latest_controls(controls)
-                    lag = self.body.time_s - (time.monotonic() - wall_start)
-                    if lag > 0:
-                        time.sleep(lag)
+                self.runs.append(report)
+                self._log(f"run {len(self.runs)} ended ({report.stopped_because}) at "
+                          f"{report.sim_time_s:.2f} s simulated, {report.steps} steps")
+                limit = self.config.max_runs
+                if report.stopped_because == "stopped" or (limit and len(self.runs) >= limit):
+                    break
+                if report.stopped_because == "board silent":
+                    self.link.forget_peer()  # speak again only to a board that speaks
+                self._state_rate_asked = None  # a new board asks for itself
+                self.plant = HilPlant(self.airframe, self.config.plant_config())
+                self._log("waiting for the board to come back")
         finally:
-            self.report.trajectory_sha256 = self._digest.hexdigest()
             self.link.close()
+            if self.forward is not None:
+                self.forward.close()
         return self.report
 
-    # --- one step --------------------------------------------------------------------------
-    def _step(self, pwm: np.ndarray, armed: bool) -> None:
-        self.body.advance(pwm)
-        truth = self.body.truth
-        self._digest.update(truth.tobytes())
-        if self.config.keep_trajectory:
-            self.trajectory.append(np.concatenate(([self.body.time_s], truth)))
-        r = self.report
-        r.steps += 1
-        r.sim_time_s = self.body.time_s
-        r.max_altitude_m = max(r.max_altitude_m, float(-truth[Z_POS]))
-        if armed:
-            r.armed_s += self.body.imu_period_s
-        if not self.body.on_ground:
-            r.max_abs_roll_deg = max(r.max_abs_roll_deg, abs(math.degrees(truth[PHI])))
-            r.max_abs_pitch_deg = max(r.max_abs_pitch_deg, abs(math.degrees(truth[THETA])))
-        r.position_drift_m = max(r.position_drift_m,
-                                 float(math.hypot(truth[X_POS], truth[Y_POS])))
+    # --- one run -----------------------------------------------------------------------
+    def _one_run(self) -> HilReport | None:
+        """Peer, freewheel, flight; None when stopped before the board ever answered."""
+        board = _Board()
+        if not self._wait_for_peer(board):
+            return None
+        peer_s = time.monotonic()
+        generation = self.link.peer_generation
+        plant = self.plant
+        plant.set_state_rate(self._state_rate())
+        try:
+            first = self._freewheel(plant, board, peer_s, generation)
+            if first is None:
+                return plant.finish("stopped") if self.runs else None
+            report = plant.report
+            report.first_controls_after_s = time.monotonic() - peer_s
+            decision = decide_lockstep(first.flags, first.mode, self.config.lockstep)
+            board.decision = decision
+            report.lockstep, report.lockstep_reason = decision.lockstep, decision.reason
+            self._log(f"first controls after {report.first_controls_after_s:.2f} s "
+                      f"({report.freewheel_steps} freewheel steps): "
+                      f"{'lockstep' if decision.lockstep else 'real time'}, because "
+                      f"{decision.reason}")
+            if decision.lockstep:
+                why = self._fly_lockstep(plant, board, generation)
+            else:
+                why = self._free_run(plant, board, generation, until_first_controls=False)
+        except RunEnded as ended:
+            why = str(ended)
+        return plant.finish(why)
 
-    def _send_sensors(self) -> None:
-        t = self.body.time_s
-        t_us = round(t * 1e6)
+    def _wait_for_peer(self, board: _Board) -> bool:
+        next_reopen = 0.0
+        while not self._stop:
+            if self.link.closed:
+                now = time.monotonic()
+                if now >= next_reopen:
+                    next_reopen = now + REOPEN_PERIOD_S
+                    self.link.reopen()
+                time.sleep(0.05)
+                continue
+            if self.link.has_peer:
+                return True
+            self._poll(board, 0.1, None)
+        return False
+
+    def _freewheel(self, plant: HilPlant, board: _Board, peer_s: float,
+                   generation: int) -> mavlink.MAVLink_hil_actuator_controls_message | None:
+        """Step at real time with no controls until the board's first controls arrive."""
+        why = self._free_run(plant, board, generation, until_first_controls=True,
+                             peer_s=peer_s)
+        if why == "first controls":
+            plant.report.freewheel_steps = plant.report.steps
+            return board.latest
+        if why == "stopped":
+            return None
+        raise RunEnded(why)
+
+    def _free_run(self, plant: HilPlant, board: _Board, generation: int,
+                  until_first_controls: bool, peer_s: float | None = None) -> str:
+        """Step at the wall clock's pace with the latest controls; returns why it stopped.
+
+        Falling behind by more than half a second (a suspended process) drops the lost time
+        rather than catching up in a burst."""
         cfg = self.config
-        if t + 1e-9 >= self._next_gps_s:
-            self.link.mav.send(hil_gps_message(cfg.home, self.body.state[X_POS:Z_POS + 1],
-                                               self.body.ned_velocity, t_us))
-            self._next_gps_s += 1.0 / cfg.gps_rate_hz
-        if t + 1e-9 >= self._next_state_s:
-            self.link.mav.send(hil_state_message(cfg.home, self.body.truth,
-                                                 self.body.ned_velocity,
-                                                 self.body.readings.accel_m_s2, t_us))
-            self._next_state_s += 1.0 / cfg.state_rate_hz
-        self.link.mav.send(hil_sensor_message(self.body.readings, t_us))
+        wall0 = time.monotonic()
+        sim0 = plant.time_s
+        while True:
+            if until_first_controls and board.latest is not None:
+                return "first controls"
+            why = self._should_end(plant, board, generation)
+            now = time.monotonic()
+            if until_first_controls and not self.runs and (
+                    why == "duration" or now - (peer_s or now) > cfg.board_timeout_s):
+                waited = min(now - (peer_s or now), cfg.board_timeout_s)
+                raise LinkError(
+                    f"no HIL_ACTUATOR_CONTROLS from the board in {waited:.1f} s of sending it "
+                    "sensors (is PX4 running with SYS_HITL=1, or SITL with the none model?)")
+            if why:
+                return why
+            if not until_first_controls and now - board.last_heard_s > cfg.board_timeout_s:
+                return "board silent"
+            due = wall0 + (plant.time_s - sim0)
+            if now < due:
+                self._poll(board, min(due - now, 0.02), plant)
+                continue
+            if now - due > 0.5:
+                wall0 += now - due
+            plant.step(board.latest)
+            self._send_step(plant, peer_s)
+            self._poll(board, 0.0, plant)
 
-    # --- receiving -------------------------------------------------------------------------
-    def _first_controls(self) -> mavlink.MAVLink_hil_actuator_controls_message:
-        """Offer the first sensor sample until the board answers."""
-        deadline = time.monotonic() + self.config.board_timeout_s
-        while time.monotonic() < deadline and not self._stop:
-            self._send_sensors_again()
-            msg = self.link.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=True, timeout=0.5)
-            if msg is not None:
-                return msg
-        raise LinkError(f"no HIL_ACTUATOR_CONTROLS from the board within "
-                        f"{self.config.board_timeout_s:g} s (is it running with SYS_HITL=1?)")
+    def _fly_lockstep(self, plant: HilPlant, board: _Board, generation: int) -> str:
+        """One step per answer: the sample just sent is answered before the next step."""
+        while True:
+            why = self._should_end(plant, board, generation)
+            if why:
+                return why
+            controls = self._answer(plant, board, generation)
+            plant.step(controls)
+            self._send_step(plant, None)
 
-    def _send_sensors_again(self) -> None:
-        self._next_gps_s = self._next_state_s = self.body.time_s
-        self._send_sensors()
+    def _answer(self, plant: HilPlant, board: _Board,
+                generation: int) -> mavlink.MAVLink_hil_actuator_controls_message:
+        """The controls that answer the present sample. PX4 SITL stamps them with the time
+        of the sample it acted on, so older ones (answers to freewheel samples) do not count;
+        a board that does not echo the time answers with any new message."""
+        cfg = self.config
+        sent_us = plant.time_usec
+        count = board.controls_received
+        asked_s = time.monotonic()
+        resend_s = asked_s + cfg.resend_after_s
+        while True:
+            latest = board.latest
+            if latest is not None and (latest.time_usec >= sent_us if board.echoes_sample_time
+                                       else board.controls_received > count):
+                return latest
+            why = self._should_end(plant, board, generation)
+            if why:
+                raise RunEnded(why)
+            now = time.monotonic()
+            if now - max(asked_s, board.last_heard_s) > cfg.board_timeout_s:
+                raise RunEnded("board silent")
+            if now >= resend_s:  # a lost sample or a lost answer: offer the sample again
+                self.link.send(plant.sensor_message())
+                plant.report.resent_samples += 1
+                resend_s = now + cfg.resend_after_s
+            self._poll(board, min(0.05, resend_s - now), plant)
 
-    def _wait_controls(self, previous):
-        """The controls that answer the sensor sample just sent (older answers are stale:
-        the board stamps its controls with the time of the sample it acted on)."""
-        sent_us = round(self.body.time_s * 1e6)
-        deadline = time.monotonic() + self.config.board_timeout_s
-        while time.monotonic() < deadline and not self._stop:
-            msg = self.link.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=True, timeout=0.2)
-            if msg is not None and msg.time_usec >= sent_us:
-                return msg
-        return None
+    def _should_end(self, plant: HilPlant, board: _Board, generation: int) -> str:
+        if self._stop:
+            return "stopped"
+        cfg = self.config
+        if cfg.duration_s is not None and plant.time_s >= cfg.duration_s - 1e-9:
+            return "duration"
+        if self.link.closed or self.link.peer_generation != generation or not \
+                self.link.has_peer:
+            return "board disconnected"
+        if board.restarted:
+            self._log(f"the board restarted ({board.restarted})")
+            return "board restarted"
+        return ""
 
-    def _latest_controls(self, previous):
-        latest = previous
-        while (msg := self.link.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=False)):
-            latest = msg
-        return latest
+    # --- sending -----------------------------------------------------------------------
+    def _send_step(self, plant: HilPlant, peer_s: float | None) -> None:
+        now = time.monotonic()
+        if now >= self._next_heartbeat_s:
+            self.link.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3))
+            self._next_heartbeat_s = now + self.config.heartbeat_period_s
+        for msg in plant.messages():
+            self.link.send(msg)
+        if plant.report.first_sensor_after_s is None and peer_s is not None:
+            plant.report.first_sensor_after_s = now - peer_s
+
+    def _state_rate(self) -> float:
+        if self.config.state_rate_hz is not None:
+            return self.config.state_rate_hz
+        return self._state_rate_asked or 0.0
+
+    # --- receiving ---------------------------------------------------------------------
+    def _poll(self, board: _Board, timeout: float, plant: HilPlant | None) -> None:
+        """Read what has come (waiting up to ``timeout``), forwarding both ways."""
+        if self.forward is not None:
+            self._forward_to_board()
+        if not self.link.wait(max(0.0, timeout)):
+            return
+        while chunk := self.link.read():
+            if self.forward is not None:
+                self.forward.write(chunk)
+            for msg in self.link.parse(chunk):
+                self._on_message(msg, board, plant)
+
+    def _forward_to_board(self) -> None:
+        assert self.forward is not None
+        if self.forward.wait(0.0):
+            while chunk := self.forward.read():
+                self.link.write(chunk)
+
+    def _on_message(self, msg: mavlink.MAVLink_message, board: _Board,
+                    plant: HilPlant | None) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._on_controls(msg, board, plant)
+        elif kind == "HEARTBEAT":
+            board.heartbeats += 1
+            d = board.decision
+            if d is not None and d.lockstep and d.px4_sitl:
+                board.restarted = "a HEARTBEAT after its first controls: a new PX4 SITL"
+        elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._on_set_interval(msg, plant)
+        else:
+            return
+        board.last_heard_s = time.monotonic()
+
+    def _on_controls(self, msg: mavlink.MAVLink_hil_actuator_controls_message, board: _Board,
+                     plant: HilPlant | None) -> None:
+        previous = board.latest
+        if previous is None and plant is not None:
+            # PX4 SITL answers with the time of a sample it was sent; a HITL board with its
+            # own boot clock, which has nothing to do with ours
+            board.echoes_sample_time = 0 < msg.time_usec <= plant.time_usec
+        elif previous is not None and msg.time_usec + CLOCK_BACK_S * 1e6 < previous.time_usec:
+            board.restarted = "its clock went back: the board rebooted"
+        board.latest = msg
+        board.controls_received += 1
+
+    def _on_set_interval(self, msg: mavlink.MAVLink_command_long_message,
+                         plant: HilPlant | None) -> None:
+        """PX4 SITL asks for ground truth: SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)."""
+        if round(msg.param1) != HIL_STATE_QUATERNION_ID:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        else:
+            interval_us = msg.param2
+            hz = 0.0 if interval_us < 0 else (50.0 if interval_us == 0 else 1e6 / interval_us)
+            self._state_rate_asked = hz
+            if plant is not None and self.config.state_rate_hz is None:
+                plant.set_state_rate(hz)
+            result = mavlink.MAV_RESULT_ACCEPTED
+        self.link.send(mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))

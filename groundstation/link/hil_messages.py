@@ -3,7 +3,9 @@
 Both halves of HIL use these conversions, so they agree by construction:
 - the board (PX4 with SYS_HITL=1, or ``aliv sim --hil``) sends HIL_ACTUATOR_CONTROLS:
   ``controls[16]`` in the autopilot's output order; motors 0..1 (0 = minimum PWM), servos
-  -1..1 about their centre; ``flags`` bit 0 asks for lockstep; ``mode`` carries the armed bit;
+  -1..1 about their centre, all 0 while disarmed (PX4 SITL sends them only when armed);
+  ``flags`` bit 0 is PX4 SITL's lockstep flag (a HITL board puts a motor bitmap there:
+  :mod:`groundstation.hil.lockstep`); ``mode`` carries the armed bit;
 - the simulator (``aliv hil``) sends HIL_SENSOR (SI units, body frame, ``fields_updated``
   bits; pressure in hPa), HIL_GPS and HIL_STATE_QUATERNION (the truth).
 Positions travel as latitude/longitude about a home point (flat-earth: metres are tiny here).
@@ -24,7 +26,7 @@ from analysis.model.state import PHI, PSI, THETA
 from groundstation.link.protocol import mavlink
 
 EARTH_RADIUS_M = 6_378_137.0
-LOCKSTEP_FLAG = 1
+LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 

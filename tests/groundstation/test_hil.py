@@ -8,6 +8,7 @@ whose numba cache is empty the board compiles its model first).
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -26,25 +27,33 @@ ALIV = str(Path(sys.executable).with_name("aliv"))
 
 
 def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
+    """The issue's direction: the board (``aliv sim --hil udpout``) speaks first, with a
+    HEARTBEAT once it is ready, and the plant (``udpin``) answers; so the board sees every
+    sample, whenever it started, and a seed gives one flight."""
     hil_port, gcs_port = free_udp_port(), free_udp_port()
+    bridge = HilBridge(f"udpin:127.0.0.1:{hil_port}",
+                       HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
+                                 board_timeout_s=300.0))
     board = subprocess.Popen(
-        [ALIV, "sim", "--hil", f"udpin:127.0.0.1:{hil_port}",
+        [ALIV, "sim", "--hil", f"udpout:127.0.0.1:{hil_port}",
          "--connect", f"udpout:127.0.0.1:{gcs_port}", "--scenario", "att-step-roll",
          "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        bridge = HilBridge(f"udpout:127.0.0.1:{hil_port}",
-                           HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
-                                     board_timeout_s=300.0))
         report = bridge.run()
     finally:
-        board.terminate()
-        try:
-            _, err = board.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            board.kill()
-            _, err = board.communicate()
+        err = stop(board)
     assert "Traceback" not in err, err
     return bridge, report.as_dict()
+
+
+def stop(process: subprocess.Popen) -> str:
+    process.terminate()
+    try:
+        _, err = process.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+    return err
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +64,11 @@ def flights() -> tuple[tuple[HilBridge, dict], tuple[HilBridge, dict]]:
 def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
     bridge, report = flights[0]
     assert report["lockstep"] is True
+    assert "PX4 SITL" in report["lockstep_reason"]
+    assert report["stopped_because"] == "duration"
+    # the plant spoke first with a running clock, and aliv's board answered its first sample
+    assert report["freewheel_steps"] >= 1 and report["first_sensor_after_s"] is not None
+    assert report["state_messages"] == 0  # aliv's board does not ask for the truth
     assert report["sim_time_s"] == pytest.approx(60.0)
     assert report["steps"] == 15000
     traj = np.array(bridge.trajectory)
@@ -83,15 +97,58 @@ def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
 
 
 def test_lockstep_makes_two_runs_with_one_seed_identical(flights):
+    """The freewheel before the first controls lasts as long as the board takes to answer
+    (wall time), yet the flights are identical: until it arms, the board's controls are all
+    0, as PX4 SITL's are, so the vehicle rests the same whichever step they begin at."""
     (a, report_a), (b, report_b) = flights
     assert report_a["trajectory_sha256"] == report_b["trajectory_sha256"]
     np.testing.assert_array_equal(np.array(a.trajectory), np.array(b.trajectory))
 
 
-def test_hil_cli_json_and_a_silent_board(tmp_path):
+def test_the_readme_direction_through_the_cli_holds_the_hover():
+    """``aliv hil udpout`` started first speaks to a board that is not there yet: it
+    freewheels until ``aliv sim --hil udpin`` is up and answers, then flies in lockstep."""
+    hil_port, gcs_port = free_udp_port(), free_udp_port()
+    plant = subprocess.Popen([ALIV, "hil", f"udpout:127.0.0.1:{hil_port}", "--seed", "5",
+                              "--duration", "20", "--board-timeout", "300", "--json"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    board = subprocess.Popen(
+        [ALIV, "sim", "--hil", f"udpin:127.0.0.1:{hil_port}",
+         "--connect", f"udpout:127.0.0.1:{gcs_port}", "--scenario", "att-step-roll",
+         "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = plant.communicate(timeout=300)
+    finally:
+        board_err = stop(board)
+    assert plant.returncode == 0, err
+    assert "Traceback" not in board_err, board_err
+    report = json.loads(out)
+    assert report["lockstep"] is True and report["stopped_because"] == "duration"
+    assert report["steps"] == 5000 and len(report["runs"]) == 1
+    assert report["freewheel_steps"] >= 1
+    assert 4.0 < report["max_abs_roll_deg"] < 6.5  # the 5 degree step, flown
+    assert report["max_abs_pitch_deg"] < 2.0 and report["position_drift_m"] < 1.0
+    assert 2.0 < report["max_altitude_m"] < 3.0
+    assert "first controls after" in err and "lockstep, because" in err
+
+
+def test_hil_cli_a_board_that_never_answers_is_a_one_line_error():
     port = free_udp_port()
     proc = subprocess.run([ALIV, "hil", f"udpout:127.0.0.1:{port}", "--duration", "1",
-                           "--board-timeout", "1", "--json"], capture_output=True, text=True,
-                          timeout=60)
+                           "--board-timeout", "1", "--json", "--quiet"], capture_output=True,
+                          text=True, timeout=60)
     assert proc.returncode == 2
+    assert proc.stdout == ""
     assert "HIL_ACTUATOR_CONTROLS" in proc.stderr and len(proc.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--runs", "0"], "--runs"), (["--board-timeout", "-1"], "--board-timeout"),
+    (["--state-rate", "nan"], "--state-rate"), (["--lockstep", "maybe"], "--lockstep"),
+    (["--duration", "0"], "--duration"),
+])
+def test_hil_cli_bad_options_are_one_line_errors(args, expected):
+    proc = subprocess.run([ALIV, "hil", "udpout:127.0.0.1:9", *args], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2
+    assert expected in proc.stderr and "Traceback" not in proc.stderr

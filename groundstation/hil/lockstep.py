@@ -1,0 +1,54 @@
+"""Lockstep or real time: decided from what the board really sends, as PX4's source defines it.
+
+PX4 SITL (``SimulatorMavlink::actuator_controls_from_outputs()``) sets ``flags = 1`` when it was
+built with the lockstep scheduler (``#if defined(ENABLE_LOCKSTEP_SCHEDULER) msg->flags |= 1``),
+and ``mode`` is only CUSTOM_MODE_ENABLED plus SAFETY_ARMED. A real board in HITL
+(``streams/HIL_ACTUATOR_CONTROLS.hpp``) never runs lockstep: its ``mode`` carries
+MAV_MODE_FLAG_HIL_ENABLED, and in newer PX4 ``flags`` is a bitmap of the outputs that are
+motors, so bit 0 is set whenever output 1 is a motor. Bit 0 alone is therefore not a lockstep
+test; bit 0 without the HIL mode flag is. docs/px4-simulator-interface.md has the citations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+from groundstation.link.hil_messages import LOCKSTEP_FLAG
+from groundstation.link.protocol import mavlink
+
+HIL_MODE_FLAG = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
+
+
+class LockstepOption(StrEnum):
+    AUTO = "auto"
+    ON = "on"
+    OFF = "off"
+
+
+@dataclass(frozen=True)
+class LockstepDecision:
+    lockstep: bool
+    reason: str
+    #: the board is PX4 SITL as its source describes it: its HEARTBEAT comes once, when its
+    #: simulator link starts, so a later one means a new PX4 (a restart)
+    px4_sitl: bool = False
+
+
+def decide_lockstep(flags: int, mode: int,
+                    option: LockstepOption = LockstepOption.AUTO) -> LockstepDecision:
+    """The decision for a board whose first HIL_ACTUATOR_CONTROLS had ``flags`` and ``mode``."""
+    sitl = bool(flags & LOCKSTEP_FLAG) and not mode & HIL_MODE_FLAG
+    if option is LockstepOption.ON:
+        return LockstepDecision(True, "--lockstep on", px4_sitl=sitl)
+    if option is LockstepOption.OFF:
+        return LockstepDecision(False, "--lockstep off")
+    if mode & HIL_MODE_FLAG:
+        return LockstepDecision(False, "mode has MAV_MODE_FLAG_HIL_ENABLED: a HITL board, "
+                                       "which runs on its own clock (real time)")
+    if flags & LOCKSTEP_FLAG:
+        return LockstepDecision(True, "flags bit 0 (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP) "
+                                      "without the HIL mode flag: PX4 SITL built with lockstep",
+                                px4_sitl=True)
+    return LockstepDecision(False, "flags bit 0 clear: the board does not run lockstep "
+                                   "(real time)")

@@ -1,0 +1,207 @@
+"""One MAVLink connection read as raw chunks, with its peer: the ground station's link and
+the HIL plant's link to the board both read through :class:`Transport`.
+
+Reading is done here rather than with pymavlink's ``recv_msg``/``recv_match``, which parse one
+message per call and hand out no bytes: :meth:`Transport.read` returns each chunk exactly as it
+came (a UDP datagram, or what a serial port or TCP socket had), so a recorder keeps garbage
+too, and :meth:`Transport.parse` decodes a chunk with ``mav.parse_buffer`` (robust parsing: bad
+bytes come back as BAD_DATA messages). UDP and serial are read through the connection's own
+``recv``; TCP sockets directly, because pymavlink's TCP ``recv`` prints to stdout on EOF and a
+closed ``tcpin`` peer would otherwise spin (the socket stays readable at EOF).
+
+Datagrams: PX4, ArduPilot and MAVProxy put whole frames in each UDP datagram, so a datagram
+that ends inside a frame holds a frame cut short. Its bytes are dropped and counted
+(``truncated``) rather than left in the parser, where they would swallow the start of the
+next, good datagram. Pass ``whole_frames_per_datagram=False`` for a serial-to-UDP bridge that
+splits frames across datagrams.
+
+The peer: who is at the other end, where the connection kind lets one tell. ``udpout``, ``tcp``
+and serial have one from the start; ``udpin`` once something arrived (replies go to the
+senders seen); ``tcpin`` while a client is connected (when it hangs up, the next one is
+accepted, and :attr:`Transport.peer_generation` counts them). A TCP client's hang-up, or a
+serial device that went away, sets :attr:`Transport.closed`; :meth:`Transport.reopen` tries
+again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import select
+import socket
+import time
+
+from groundstation.link.protocol import LinkError, mavlink, mavutil, open_connection
+
+
+class Transport:
+    """A MAVLink connection read chunk by chunk."""
+
+    def __init__(self, connection: str, source_system: int, source_component: int,
+                 signing_key: bytes | None = None, whole_frames_per_datagram: bool = True,
+                 read_size: int = 65536) -> None:
+        self.name = connection
+        self._source = (source_system, source_component)
+        self._signing_key = signing_key
+        self.whole_frames_per_datagram = whole_frames_per_datagram
+        self.read_size = read_size
+        self.closed = False  # a TCP peer hung up, or the serial device went away
+        self.truncated = 0
+        self.peer_generation = 0  # tcpin: clients accepted so far
+        self.conn = open_connection(connection, source_system, source_component, signing_key)
+        self._kind_of_connection()
+
+    def _kind_of_connection(self) -> None:
+        conn = self.conn
+        self.is_datagram = isinstance(conn, mavutil.mavudp)
+        self.listens = (isinstance(conn, mavutil.mavtcpin)
+                        or (self.is_datagram and conn.udp_server))
+        self._tcp_client = isinstance(conn, mavutil.mavtcp)
+        self._tcp_server = isinstance(conn, mavutil.mavtcpin)
+        self._serial = isinstance(conn, mavutil.mavserial)
+
+    @property
+    def mav(self) -> mavlink.MAVLink:
+        """pymavlink's protocol object: the parser and the encoder (signed if keyed)."""
+        return self.conn.mav
+
+    @property
+    def has_peer(self) -> bool:
+        """Whether what is sent now reaches someone (as far as the connection can tell)."""
+        if self.closed:
+            return False
+        if self._tcp_server:
+            return self.conn.port is not None
+        if self.listens:  # udpin
+            return bool(self.conn.clients)
+        return True
+
+    def forget_peer(self) -> None:
+        """Wait for a new peer: a ``udpin`` forgets the senders seen, a ``tcpin`` drops its
+        client. Other kinds keep theirs."""
+        if self._tcp_server and self.conn.port is not None:
+            self._drop_tcpin_client()
+        elif self.listens:
+            self.conn.clients.clear()
+            self.conn.clients_last_alive.clear()
+
+    # --- reading -----------------------------------------------------------------------
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for bytes (or a TCP client); True when some may be there."""
+        fd = self.conn.fd
+        if fd is None or self.closed:
+            time.sleep(max(0.0, timeout))
+            return False
+        try:
+            readable, _, _ = select.select([fd], [], [], max(0.0, timeout))
+        except (OSError, ValueError):
+            time.sleep(max(0.0, timeout))
+            return False
+        return bool(readable)
+
+    def read(self) -> bytes:
+        """One chunk exactly as received, b"" when nothing is waiting (never blocks)."""
+        if self.closed:
+            return b""
+        if self._tcp_client:
+            return self._read_socket(self.conn.port)
+        if self._tcp_server:
+            return self._read_tcpin()
+        try:
+            data = self.conn.recv(self.read_size)
+        except OSError:
+            if self._serial:
+                self.closed = True  # the device went away (a USB board rebooting)
+            return b""
+        return data if isinstance(data, bytes | bytearray) and data else b""
+
+    def _read_socket(self, sock: socket.socket) -> bytes:
+        try:
+            data = sock.recv(self.read_size)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:
+            self.closed = True  # EOF or reset: pymavlink was opened without autoreconnect
+        return data
+
+    def _read_tcpin(self) -> bytes:
+        c = self.conn
+        if c.port is None:
+            try:
+                c.port, _ = c.listen.accept()
+            except OSError:
+                return b""
+            c.port.setsockopt(socket.SOL_TCP, socket.TCP_NODELAY, 1)
+            c.port.setblocking(False)
+            c.fd = c.port.fileno()
+            self.peer_generation += 1
+        try:
+            data = c.port.recv(self.read_size)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the peer hung up: listen for the next one
+            self._drop_tcpin_client()
+        return data
+
+    def _drop_tcpin_client(self) -> None:
+        c = self.conn
+        with contextlib.suppress(OSError):
+            c.port.close()
+        c.port = None
+        c.fd = c.listen.fileno()
+
+    def parse(self, chunk: bytes) -> list:
+        """Decode a chunk: messages, BAD_DATA and UNKNOWN_* included, in order."""
+        mav = self.conn.mav
+        msgs = mav.parse_buffer(chunk) or []
+        if self.is_datagram and self.whole_frames_per_datagram and mav.buf_len():
+            drop_partial_frame(mav)
+            self.truncated += 1
+        return msgs
+
+    def receive(self, timeout: float) -> list:
+        """Wait up to ``timeout`` s, then decode everything waiting (possibly nothing)."""
+        msgs: list = []
+        if self.wait(timeout):
+            while chunk := self.read():
+                msgs.extend(self.parse(chunk))
+        return msgs
+
+    # --- sending -----------------------------------------------------------------------
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        self.conn.mav.send(msg)
+
+    def write(self, data: bytes) -> None:
+        """Raw bytes, as they are (forwarding)."""
+        if not self.closed:
+            with contextlib.suppress(OSError):
+                self.conn.write(data)
+
+    # --- life --------------------------------------------------------------------------
+    def reopen(self) -> bool:
+        """After :attr:`closed`: try once to open the connection again; True when open."""
+        if not self.closed:
+            return True
+        with contextlib.suppress(Exception):
+            self.conn.close()
+        try:
+            self.conn = open_connection(self.name, *self._source, self._signing_key)
+        except LinkError:
+            return False
+        self._kind_of_connection()
+        self.closed = False
+        return True
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):  # a dead port or socket: nothing left to do
+            self.conn.close()
+
+
+def drop_partial_frame(mav: mavlink.MAVLink) -> None:
+    """Empty the parser's buffer (the bytes of a frame that will never complete)."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
