@@ -13,7 +13,7 @@ import sys
 import time
 
 BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
-              "bench.rerun", "bench.replay", "bench.web")
+              "bench.rerun", "bench.replay", "bench.web", "bench.hil")
 
 
 def main(argv: list[str] | None = None) -> int:

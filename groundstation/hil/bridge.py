@@ -29,6 +29,7 @@ forwards QGroundControl's in HITL.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -64,7 +65,12 @@ class HilConfig:
     state_rate_hz: float | None = None
     #: wall seconds the board may be silent; also how long a first board may take to answer
     board_timeout_s: float = 10.0
-    #: lockstep: wall seconds without an answer before the sample is sent again
+    #: lockstep: simulated seconds per wall second at most (1: real time, as Gazebo runs
+    #: PX4 SITL, so that a pilot or QGroundControl sees a real-time vehicle; inf: as fast as
+    #: the board answers)
+    speed: float = 1.0
+    #: lockstep: wall seconds without an answer before the sample is sent again (a lost
+    #: sample); as long again, and the step is taken with the latest controls (a lost answer)
     resend_after_s: float = 1.0
     heartbeat_period_s: float = 1.0
     keep_trajectory: bool = False
@@ -109,6 +115,8 @@ class HilBridge:
         self.airframe = airframe
         self.connection = connection
         self._log = log or (lambda _line: None)
+        # the vehicle first, the link after: a board that connects is answered at once
+        self.plant = HilPlant(airframe, self.config.plant_config())
         self.link = self._open(connection, signing_key)
         try:
             self.forward = (Transport(forward, SIMULATOR_SYSID, SIMULATOR_COMPID)
@@ -117,7 +125,6 @@ class HilBridge:
             self.link.close()
             raise
         self.runs: list[HilReport] = []
-        self.plant = HilPlant(airframe, self.config.plant_config())
         self._stop = False
         self._state_rate_asked: float | None = None
         self._next_heartbeat_s = 0.0
@@ -172,13 +179,21 @@ class HilBridge:
                 if report.stopped_because == "board silent":
                     self.link.forget_peer()  # speak again only to a board that speaks
                 self._state_rate_asked = None  # a new board asks for itself
-                self.plant = HilPlant(self.airframe, self.config.plant_config())
+                self.plant = self._next_plant(report)
                 self._log("waiting for the board to come back")
         finally:
             self.link.close()
             if self.forward is not None:
                 self.forward.close()
         return self.report
+
+    def _next_plant(self, ended: HilReport) -> HilPlant:
+        """The vehicle of the next run, back on the ground. Its clock goes on from the last
+        run's, unless the board is a new TCP client (a new PX4 process, its clock unset)."""
+        offset = 0
+        if not (self.link.listens and not self.link.is_datagram):
+            offset = self.plant.time_usec + round(self.plant.period_s * 1e6)
+        return HilPlant(self.airframe, self.config.plant_config(), clock_offset_us=offset)
 
     # --- one run -----------------------------------------------------------------------
     def _one_run(self) -> HilReport | None:
@@ -273,12 +288,21 @@ class HilBridge:
             self._poll(board, 0.0, plant)
 
     def _fly_lockstep(self, plant: HilPlant, board: _Board, generation: int) -> str:
-        """One step per answer: the sample just sent is answered before the next step."""
+        """One step per answer: the sample just sent is answered before the next step, and
+        simulated time runs at most ``speed`` times the wall clock."""
+        speed = self.config.speed
+        wall0, sim0 = time.monotonic(), plant.time_s
         while True:
             why = self._should_end(plant, board, generation)
             if why:
                 return why
             controls = self._answer(plant, board, generation)
+            if math.isfinite(speed):
+                due = wall0 + (plant.time_s - sim0) / speed
+                while (now := time.monotonic()) < due:
+                    self._poll(board, min(due - now, 0.02), plant)
+                if now - due > 0.5:  # fell behind (a slow board): do not catch up in a burst
+                    wall0 += now - due
             plant.step(controls)
             self._send_step(plant, None)
 
@@ -292,6 +316,7 @@ class HilBridge:
         count = board.controls_received
         asked_s = time.monotonic()
         resend_s = asked_s + cfg.resend_after_s
+        resent = False
         while True:
             latest = board.latest
             if latest is not None and (latest.time_usec >= sent_us if board.echoes_sample_time
@@ -303,10 +328,15 @@ class HilBridge:
             now = time.monotonic()
             if now - max(asked_s, board.last_heard_s) > cfg.board_timeout_s:
                 raise RunEnded("board silent")
-            if now >= resend_s:  # a lost sample or a lost answer: offer the sample again
+            if now >= resend_s and resent and latest is not None:
+                # the answer is lost (PX4 does not answer a sample twice): step on with the
+                # latest controls, as a lost datagram in real time would
+                plant.report.unanswered_steps += 1
+                return latest
+            if now >= resend_s:  # a lost sample: offer it again (aliv's board re-answers)
                 self.link.send(plant.sensor_message())
                 plant.report.resent_samples += 1
-                resend_s = now + cfg.resend_after_s
+                resend_s, resent = now + cfg.resend_after_s, True
             self._poll(board, min(0.05, resend_s - now), plant)
 
     def _should_end(self, plant: HilPlant, board: _Board, generation: int) -> str:

@@ -5,7 +5,10 @@ The block knows nothing of links or clocks: :class:`~groundstation.hil.bridge.Hi
 when it steps (at real time while freewheeling, or once per answer in lockstep) and sends what
 :meth:`HilPlant.messages` returns. Simulated time starts at 0 and the first sample is taken
 after the first step, so PX4, which takes its clock from HIL_SENSOR ``time_usec`` in lockstep,
-never sees a clock at 0 (it sends no controls while its clock reads 0).
+never sees a clock at 0 (it sends no controls while its clock reads 0). A run that follows
+another on the same link starts its clock where the last one stopped (``clock_offset_us``):
+a board that restarted may already have set its clock from the old run's samples, and PX4
+takes whatever time it is given, backwards too.
 """
 
 from __future__ import annotations
@@ -56,8 +59,10 @@ class HilReport:
     #: the rate HIL_STATE_QUATERNION went at (0: not sent), and how many went
     state_rate_hz: float = 0.0
     state_messages: int = 0
-    #: lockstep: samples sent again because no answer came (a lost datagram)
+    #: lockstep: samples sent again because no answer came (a lost datagram), and steps
+    #: taken without an answer even then
     resent_samples: int = 0
+    unanswered_steps: int = 0
 
     def as_dict(self) -> dict:
         return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in vars(self).items()}
@@ -76,9 +81,11 @@ class PlantConfig:
 class HilPlant:
     """The vehicle of one run."""
 
-    def __init__(self, airframe: Airframe, config: PlantConfig, state_rate_hz: float = 0.0) -> None:
+    def __init__(self, airframe: Airframe, config: PlantConfig, state_rate_hz: float = 0.0,
+                 clock_offset_us: int = 0) -> None:
         self.airframe = airframe
         self.config = config
+        self.clock_offset_us = clock_offset_us
         self.body = SimulatedAirframe(airframe, config.sensors, config.seed)
         self.report = HilReport()
         self.trajectory: list[np.ndarray] = []  # [t, 12 truth states] per step, if kept
@@ -93,7 +100,8 @@ class HilPlant:
 
     @property
     def time_usec(self) -> int:
-        return round(self.body.time_s * 1e6)
+        """The clock the board is sent: simulated time, after the runs before on this link."""
+        return self.clock_offset_us + round(self.body.time_s * 1e6)
 
     @property
     def period_s(self) -> float:

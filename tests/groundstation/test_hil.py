@@ -33,7 +33,7 @@ def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
     hil_port, gcs_port = free_udp_port(), free_udp_port()
     bridge = HilBridge(f"udpin:127.0.0.1:{hil_port}",
                        HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
-                                 board_timeout_s=300.0))
+                                 board_timeout_s=300.0, speed=math.inf))
     board = subprocess.Popen(
         [ALIV, "sim", "--hil", f"udpout:127.0.0.1:{hil_port}",
          "--connect", f"udpout:127.0.0.1:{gcs_port}", "--scenario", "att-step-roll",
@@ -110,7 +110,8 @@ def test_the_readme_direction_through_the_cli_holds_the_hover():
     freewheels until ``aliv sim --hil udpin`` is up and answers, then flies in lockstep."""
     hil_port, gcs_port = free_udp_port(), free_udp_port()
     plant = subprocess.Popen([ALIV, "hil", f"udpout:127.0.0.1:{hil_port}", "--seed", "5",
-                              "--duration", "20", "--board-timeout", "300", "--json"],
+                              "--duration", "20", "--board-timeout", "300", "--speed", "inf",
+                              "--json"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     board = subprocess.Popen(
         [ALIV, "sim", "--hil", f"udpin:127.0.0.1:{hil_port}",
@@ -145,7 +146,7 @@ def test_hil_cli_a_board_that_never_answers_is_a_one_line_error():
 @pytest.mark.parametrize("args, expected", [
     (["--runs", "0"], "--runs"), (["--board-timeout", "-1"], "--board-timeout"),
     (["--state-rate", "nan"], "--state-rate"), (["--lockstep", "maybe"], "--lockstep"),
-    (["--duration", "0"], "--duration"),
+    (["--duration", "0"], "--duration"), (["--speed", "0"], "--speed"),
 ])
 def test_hil_cli_bad_options_are_one_line_errors(args, expected):
     proc = subprocess.run([ALIV, "hil", "udpout:127.0.0.1:9", *args], capture_output=True,

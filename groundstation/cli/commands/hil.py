@@ -35,6 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--lockstep", choices=[o.value for o in LockstepOption],
                         default="auto", help="auto (default): lockstep when the board's "
                         "controls carry PX4 SITL's lockstep flag, real time for a HITL board")
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+                        help="in lockstep, simulated seconds per wall second at most (default "
+                             "1: real time, as Gazebo runs PX4 SITL; inf: as fast as the board "
+                             "answers)")
     parser.add_argument("--board-timeout", type=float, default=10.0, metavar="S",
                         help="a run ends when the board is silent this long; the first board "
                              "must answer within it (default 10 s)")
@@ -60,12 +64,15 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
     if not (math.isfinite(args.board_timeout) and args.board_timeout > 0):
         raise ValueError(f"--board-timeout must be a positive number of seconds, got "
                          f"{args.board_timeout!r}")
+    if not args.speed > 0:  # nan too
+        raise ValueError(f"--speed must be positive (inf: as fast as possible), got "
+                         f"{args.speed!r}")
     if args.state_rate is not None and not (math.isfinite(args.state_rate)
                                             and 0 <= args.state_rate <= 1000):
         raise ValueError(f"--state-rate must be 0..1000 Hz, got {args.state_rate!r}")
     return HilConfig(seed=args.seed, duration_s=args.duration, runs=args.runs,
                      lockstep=LockstepOption(args.lockstep), state_rate_hz=args.state_rate,
-                     board_timeout_s=args.board_timeout)
+                     speed=args.speed, board_timeout_s=args.board_timeout)
 
 
 def run(args: argparse.Namespace) -> int:

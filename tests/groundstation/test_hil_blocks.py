@@ -1,0 +1,236 @@
+"""The HIL plant's pieces: the lockstep decision, the plant block, aliv's board half, the
+transport's peers; and the plant on a serial line (a pseudo-terminal) against a board that
+behaves as a HITL Pixhawk does (``streams/HIL_ACTUATOR_CONTROLS.hpp`` in PX4: its own boot
+clock, MAV_MODE_FLAG_HIL_ENABLED in ``mode``, a motor bitmap in ``flags``)."""
+
+from __future__ import annotations
+
+import os
+import pty
+import socket
+import threading
+import time
+import tty
+
+import numpy as np
+import pytest
+
+from analysis.control.flight_controller import FlightController
+from analysis.model.airframe import ALIV3
+from groundstation.autopilot.hil_board import HilBoard
+from groundstation.hil.bridge import HilBridge, HilConfig
+from groundstation.hil.lockstep import LockstepOption, decide_lockstep
+from groundstation.hil.plant import HilPlant, PlantConfig
+from groundstation.link.hil_messages import ARMED_FLAG, LOCKSTEP_FLAG
+from groundstation.link.protocol import free_udp_port, mavlink
+from groundstation.link.transport import Transport
+from tests.helpers import wait_for
+
+SITL_MODE = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # what SimulatorMavlink puts in mode
+HITL_MODE = SITL_MODE | mavlink.MAV_MODE_FLAG_HIL_ENABLED
+MOTORS_ON_OUTPUTS_1_TO_4 = 0b1111  # newer PX4's HITL flags: a motor bitmap
+
+
+# --- the lockstep decision -----------------------------------------------------------------
+def test_px4_sitl_with_lockstep_is_run_in_lockstep():
+    for mode in (SITL_MODE, SITL_MODE | ARMED_FLAG):
+        d = decide_lockstep(LOCKSTEP_FLAG, mode)
+        assert d.lockstep and d.px4_sitl and "PX4 SITL" in d.reason
+
+
+def test_a_hitl_board_runs_in_real_time_though_bit_0_is_set():
+    d = decide_lockstep(MOTORS_ON_OUTPUTS_1_TO_4, HITL_MODE | ARMED_FLAG)
+    assert not d.lockstep and not d.px4_sitl
+    assert "MAV_MODE_FLAG_HIL_ENABLED" in d.reason
+
+
+def test_flags_zero_is_real_time_and_the_option_overrides():
+    assert not decide_lockstep(0, SITL_MODE).lockstep  # PX4 SITL built without lockstep
+    assert not decide_lockstep(0, HITL_MODE).lockstep  # PX4 v1.13's HITL stream
+    forced = decide_lockstep(0, HITL_MODE, LockstepOption.ON)
+    assert forced.lockstep and forced.reason == "--lockstep on" and not forced.px4_sitl
+    off = decide_lockstep(LOCKSTEP_FLAG, SITL_MODE, LockstepOption.OFF)
+    assert not off.lockstep and off.reason == "--lockstep off"
+
+
+# --- the plant block -----------------------------------------------------------------------
+def test_the_plant_never_sends_a_clock_at_zero_and_honours_the_state_rate():
+    plant = HilPlant(ALIV3, PlantConfig(seed=1), state_rate_hz=200.0)
+    times, states = [], 0
+    for _ in range(250):  # one simulated second
+        plant.step(None)
+        for msg in plant.messages():
+            if msg.get_type() == "HIL_SENSOR":
+                times.append(msg.time_usec)
+            elif msg.get_type() == "HIL_STATE_QUATERNION":
+                states += 1
+    assert times[0] == 4000 and np.all(np.diff(times) == 4000)
+    assert abs(states - 200) <= 1 and states == plant.report.state_messages  # 200 Hz
+    plant.set_state_rate(0.0)
+    plant.step(None)
+    assert [m.get_type() for m in plant.messages()] == ["HIL_SENSOR"]
+
+
+def test_a_resting_vehicle_is_the_same_whatever_the_number_of_freewheel_steps():
+    """Why lockstep runs repeat although the freewheel lasts a wall-clock time: with the
+    board's disarmed controls (all 0) the vehicle rests exactly as with none."""
+    a, b = HilPlant(ALIV3, PlantConfig(seed=3)), HilPlant(ALIV3, PlantConfig(seed=3))
+    disarmed = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, SITL_MODE,
+                                                             LOCKSTEP_FLAG)
+    for i in range(100):
+        a.step(None)
+        b.step(None if i < 37 else disarmed)
+    np.testing.assert_array_equal(a.body.state, b.body.state)
+    assert a.sensor_message().xacc == b.sensor_message().xacc
+
+
+# --- aliv's board half ---------------------------------------------------------------------
+def sensor(plant: HilPlant) -> mavlink.MAVLink_hil_sensor_message:
+    return plant.sensor_message()
+
+
+def test_the_board_half_answers_like_px4_sitl():
+    board = HilBoard(FlightController(ALIV3))
+    plant = HilPlant(ALIV3, PlantConfig())
+    sent: list = []
+    plant.step(None)
+    first = sensor(plant)
+    assert board.handle(first, sent.append)
+    answer = sent[-1]
+    assert answer.time_usec == first.time_usec and answer.flags == LOCKSTEP_FLAG
+    assert not answer.mode & ARMED_FLAG and list(answer.controls) == [0.0] * 16
+    # a sample sent again (its answer was lost) gets the same answer, without a new step
+    assert not board.handle(first, sent.append)
+    assert sent[-1] is answer and board.steps == 1
+    plant.step(answer)
+    assert board.handle(sensor(plant), sent.append) and board.steps == 2
+
+
+# --- the transport's peers -----------------------------------------------------------------
+def test_udpin_has_a_peer_once_it_heard_one_and_can_forget_it():
+    port = free_udp_port()
+    link = Transport(f"udpin:127.0.0.1:{port}", 1, 25)
+    try:
+        assert link.listens and not link.has_peer
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+            peer.sendto(b"\xfd", ("127.0.0.1", port))
+            wait_for("the datagram", lambda: link.has_peer, 30.0,
+                     step=lambda: link.receive(0.05))
+        link.forget_peer()
+        assert not link.has_peer
+    finally:
+        link.close()
+
+
+def test_tcpin_counts_its_clients_and_sees_a_hang_up():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    link = Transport(f"tcpin:127.0.0.1:{port}", 1, 25)
+    try:
+        for generation in (1, 2):
+            client = socket.create_connection(("127.0.0.1", port))
+            wait_for("the client", lambda: link.has_peer, 30.0,
+                     step=lambda: link.receive(0.05))
+            assert link.peer_generation == generation
+            client.close()
+            wait_for("the hang-up", lambda: not link.has_peer, 30.0,
+                     step=lambda: link.receive(0.05))
+    finally:
+        link.close()
+
+
+# --- a HITL board on a serial line ---------------------------------------------------------
+class HitlBoard(threading.Thread):
+    """The board end of a pseudo-terminal, answering every HIL_SENSOR as a HITL Pixhawk
+    does: controls stamped with its own boot clock (it ignores the sample's time), ``mode``
+    with MAV_MODE_FLAG_HIL_ENABLED, ``flags`` the motor bitmap, and its own HEARTBEAT at
+    1 Hz. ``reboot_after_s``: its clock starts again from 0 then, as after a reboot."""
+
+    def __init__(self, master_fd: int, reboot_after_s: float | None = None) -> None:
+        super().__init__(daemon=True)
+        self.fd = master_fd
+        self.mav = mavlink.MAVLink(self, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.reboot_after_s = reboot_after_s
+        self.received: dict[str, int] = {}
+        self.stopping = threading.Event()
+        self.boot = time.monotonic() - 30.0  # booted half a minute ago
+
+    def write(self, data: bytes) -> None:  # pymavlink's file interface
+        os.write(self.fd, data)
+
+    def run(self) -> None:
+        next_heartbeat = 0.0
+        started = time.monotonic()
+        while not self.stopping.is_set():
+            now = time.monotonic()
+            if self.reboot_after_s is not None and now - started > self.reboot_after_s:
+                self.boot, self.reboot_after_s = now, None
+            if now >= next_heartbeat:
+                self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                        HITL_MODE, 0, mavlink.MAV_STATE_STANDBY)
+                next_heartbeat = now + 1.0
+            try:
+                data = os.read(self.fd, 4096)
+            except BlockingIOError:
+                time.sleep(0.001)
+                continue
+            except OSError:
+                return
+            for msg in self.mav.parse_buffer(data) or []:
+                kind = msg.get_type()
+                self.received[kind] = self.received.get(kind, 0) + 1
+                if kind == "HIL_SENSOR":
+                    clock_us = round((time.monotonic() - self.boot) * 1e6)
+                    self.mav.send(mavlink.MAVLink_hil_actuator_controls_message(
+                        clock_us, [0.0] * 16, HITL_MODE, MOTORS_ON_OUTPUTS_1_TO_4))
+
+
+@pytest.fixture
+def serial_line():
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    try:
+        yield master, os.ttyname(slave)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.realtime
+def test_a_hitl_board_on_a_serial_line_runs_in_real_time(serial_line):
+    master, device = serial_line
+    board = HitlBoard(master)
+    bridge = HilBridge(f"{device},921600", HilConfig(seed=2, duration_s=1.5))
+    board.start()
+    try:
+        report = bridge.run()
+    finally:
+        board.stopping.set()
+        board.join(5)
+    assert report.stopped_because == "duration" and not report.lockstep
+    assert "MAV_MODE_FLAG_HIL_ENABLED" in report.lockstep_reason
+    assert report.steps == 375
+    # the plant announced itself (USB auto-start waits for a HEARTBEAT) and did not send
+    # the truth, which PX4's HITL receiver would publish as the vehicle's own attitude
+    assert board.received.get("HEARTBEAT", 0) >= 1
+    assert board.received.get("HIL_GPS", 0) >= 10
+    assert "HIL_STATE_QUATERNION" not in board.received and report.state_messages == 0
+
+
+@pytest.mark.realtime
+def test_a_hitl_board_that_reboots_starts_a_new_run(serial_line):
+    master, device = serial_line
+    board = HitlBoard(master, reboot_after_s=1.0)
+    bridge = HilBridge(f"{device},921600", HilConfig(seed=2, duration_s=1.5, runs=2))
+    board.start()
+    try:
+        bridge.run()
+    finally:
+        board.stopping.set()
+        board.join(5)
+    first, second = bridge.runs
+    assert first.stopped_because == "board restarted"
+    assert second.stopped_because == "duration" and second.sim_time_s == pytest.approx(1.5)
