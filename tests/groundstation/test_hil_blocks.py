@@ -154,6 +154,7 @@ class HitlBoard(threading.Thread):
         self.mav.robust_parsing = True
         self.reboot_after_s = reboot_after_s
         self.received: dict[str, int] = {}
+        self.sample_times: list[int] = []
         self.stopping = threading.Event()
         self.boot = time.monotonic() - 30.0  # booted half a minute ago
 
@@ -182,6 +183,7 @@ class HitlBoard(threading.Thread):
                 kind = msg.get_type()
                 self.received[kind] = self.received.get(kind, 0) + 1
                 if kind == "HIL_SENSOR":
+                    self.sample_times.append(msg.time_usec)
                     clock_us = round((time.monotonic() - self.boot) * 1e6)
                     self.mav.send(mavlink.MAVLink_hil_actuator_controls_message(
                         clock_us, [0.0] * 16, HITL_MODE, MOTORS_ON_OUTPUTS_1_TO_4))
@@ -234,3 +236,7 @@ def test_a_hitl_board_that_reboots_starts_a_new_run(serial_line):
     first, second = bridge.runs
     assert first.stopped_because == "board restarted"
     assert second.stopped_because == "duration" and second.sim_time_s == pytest.approx(1.5)
+    # the vehicle started again, its clock did not: a board may have set its clock from the
+    # old run's samples, and PX4 would take a clock that goes back
+    assert np.all(np.diff(board.sample_times) > 0)
+    assert board.sample_times[-1] > 1.5e6 + first.sim_time_s * 1e6 - 1
