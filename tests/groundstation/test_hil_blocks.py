@@ -240,3 +240,50 @@ def test_a_hitl_board_that_reboots_starts_a_new_run(serial_line):
     # old run's samples, and PX4 would take a clock that goes back
     assert np.all(np.diff(board.sample_times) > 0)
     assert board.sample_times[-1] > 1.5e6 + first.sim_time_s * 1e6 - 1
+
+
+@pytest.mark.realtime
+def test_forward_passes_the_boards_other_traffic_to_a_ground_station_and_back(serial_line):
+    """HITL over USB leaves no port for QGroundControl: ``--forward`` makes aliv the gateway,
+    as Gazebo is in HITL."""
+    master, device = serial_line
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.2)
+    board = HitlBoard(master)
+    bridge = HilBridge(f"{device},921600", HilConfig(seed=2, duration_s=3.0),
+                       forward=f"udpout:127.0.0.1:{gcs.getsockname()[1]}")
+    runner = threading.Thread(target=bridge.run, daemon=True)
+    board.start()
+    runner.start()
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    seen: set[tuple[str, int]] = set()
+    try:
+        plant_address: list = []
+
+        def heard(kind: str) -> bool:
+            try:
+                data, address = gcs.recvfrom(65536)
+            except TimeoutError:
+                return False
+            plant_address[:] = [address]
+            for msg in parser.parse_buffer(data) or []:
+                seen.add((msg.get_type(), msg.get_srcComponent()))
+            return (kind, 1) in seen
+
+        wait_for("the board's HEARTBEAT at the ground station", lambda: heard("HEARTBEAT"), 30.0)
+        # everything the board says, as it said it: its HIL traffic too
+        wait_for("the board's controls at the ground station",
+                 lambda: heard("HIL_ACTUATOR_CONTROLS"), 30.0)
+        request = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.sendto(request.param_request_list_encode(1, 1).pack(request), plant_address[0])
+        wait_for("the ground station's request at the board",
+                 lambda: board.received.get("PARAM_REQUEST_LIST"), 30.0)
+    finally:
+        bridge.stop()
+        runner.join(10)
+        board.stopping.set()
+        board.join(5)
+        gcs.close()
+    assert not runner.is_alive()
