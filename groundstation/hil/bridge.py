@@ -143,10 +143,8 @@ class HilBridge:
     # --- the public face ---------------------------------------------------------------
     @property
     def report(self) -> HilReport:
-        """The present run's figures, or the last run's between runs."""
-        if self.runs and not self.plant.report.steps:
-            return self.runs[-1]
-        return self.plant.report
+        """The last run's figures (the present one's, before any run has ended)."""
+        return self.runs[-1] if self.runs else self.plant.report
 
     @property
     def trajectory(self) -> list[np.ndarray]:
@@ -165,10 +163,12 @@ class HilBridge:
                 try:
                     report = self._one_run()
                 except KeyboardInterrupt:
-                    if self.plant.report.steps:
+                    if self.plant.report.first_controls_after_s is not None or not self.runs:
                         self.runs.append(self.plant.finish("stopped"))
                     raise
-                if report is None:
+                if report is None:  # stopped before a board answered
+                    if not self.runs:
+                        self.runs.append(self.plant.finish("stopped"))
                     break
                 self.runs.append(report)
                 self._log(f"run {len(self.runs)} ended ({report.stopped_because}) at "
@@ -179,7 +179,7 @@ class HilBridge:
                 if report.stopped_because == "board silent":
                     self.link.forget_peer()  # speak again only to a board that speaks
                 self._state_rate_asked = None  # a new board asks for itself
-                self.plant = self._next_plant(report)
+                self.plant = self._next_plant()
                 self._log("waiting for the board to come back")
         finally:
             self.link.close()
@@ -187,7 +187,7 @@ class HilBridge:
                 self.forward.close()
         return self.report
 
-    def _next_plant(self, ended: HilReport) -> HilPlant:
+    def _next_plant(self) -> HilPlant:
         """The vehicle of the next run, back on the ground. Its clock goes on from the last
         run's, unless the board is a new TCP client (a new PX4 process, its clock unset)."""
         offset = 0
@@ -197,7 +197,7 @@ class HilBridge:
 
     # --- one run -----------------------------------------------------------------------
     def _one_run(self) -> HilReport | None:
-        """Peer, freewheel, flight; None when stopped before the board ever answered."""
+        """Peer, freewheel, flight; None when stopped before the board answered."""
         board = _Board()
         if not self._wait_for_peer(board):
             return None
@@ -208,7 +208,7 @@ class HilBridge:
         try:
             first = self._freewheel(plant, board, peer_s, generation)
             if first is None:
-                return plant.finish("stopped") if self.runs else None
+                return None
             report = plant.report
             report.first_controls_after_s = time.monotonic() - peer_s
             decision = decide_lockstep(first.flags, first.mode, self.config.lockstep)
