@@ -12,8 +12,13 @@ ArduPilot and most others send a float of the same value (C cast). The vehicle's
 autopilot decides. Nothing is sent to the vehicle but what the caller asks: listing and
 getting only read.
 
-Parameter files: ``NAME VALUE`` per line (``#`` starts a comment; ``NAME,VALUE`` also works),
-or QGroundControl's ``.params`` (tab-separated ``sysid compid name value type``).
+Parameter files (:mod:`groundstation.link.param_files`): QGroundControl's ``.params``
+(tab-separated ``sysid compid name value type`` under its header), MAVProxy's ``NAME VALUE``
+and Mission Planner's ``NAME,VALUE``, told apart by their content. :func:`target_problems`
+says when a QGroundControl file is meant for another system or component, :func:`push` refuses
+a file whose types are not the vehicle's (QGroundControl skips those lines), :func:`diff`
+compares a file with the vehicle, and :func:`params_file_text` writes QGroundControl's format
+with the vehicle's ids and types.
 """
 
 from __future__ import annotations
@@ -27,6 +32,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.link.connection import Link
+from groundstation.link.param_files import (
+    FileEntry,
+    ParamFile,
+    ParamFileError,
+    load_param_file,
+    qgc_text,
+    type_name,
+)
 from groundstation.link.param_values import (
     INT_TYPES,
     TYPE_NAMES,
@@ -38,8 +51,10 @@ from groundstation.link.param_values import (
 )
 from groundstation.link.protocol import mavlink
 
-__all__ = ["INT_TYPES", "TYPE_NAMES", "ParamClient", "ParamError", "decode_value",
-           "encode_value", "format_value", "same_value"]
+__all__ = ["INT_TYPES", "TYPE_NAMES", "DiffRow", "ParamClient", "ParamError", "ParamFile",
+           "decode_value", "diff", "encode_value", "format_value", "load_file",
+           "params_file_text", "push", "read_param_file", "same_value", "target_problems",
+           "type_problems"]
 
 class ParamError(ValueError):
     """A parameter problem for the user (unknown name, bad file, no answer): one line."""
@@ -89,44 +104,18 @@ def coerce_value(name: str, value: float, param_type: int) -> float:
 
 
 # --- files ----------------------------------------------------------------------------
+def load_file(path: str | Path) -> ParamFile:
+    """A parameter file in any of the three formats; ParamError (naming the file and the
+    line) if it is not one."""
+    try:
+        return load_param_file(path)
+    except ParamFileError as exc:
+        raise ParamError(str(exc)) from None
+
+
 def read_param_file(path: str | Path) -> list[tuple[str, float]]:
     """Entries of a parameter file in order; ParamError (with the line) if it is not one."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParamError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})"
-                         ) from None
-    entries: dict[str, float] = {}
-    for number, line in enumerate(text.splitlines(), 1):
-        body = line.split("#", 1)[0].strip()
-        if not body:
-            continue
-        fields = body.split()
-        if len(fields) == 1 and body.count(",") == 1:
-            fields = [f.strip() for f in body.split(",")]  # Mission Planner's NAME,VALUE
-        if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
-            name, value_text = fields[2], fields[3]  # QGroundControl: sysid compid name v t
-        elif len(fields) == 2:
-            name, value_text = fields
-        else:
-            raise ParamError(f"{path}:{number}: expected 'NAME VALUE' or QGroundControl's "
-                             f"'sysid compid name value type', got {body!r}")
-        if not 0 < len(name) <= 16 or not name.isascii():
-            raise ParamError(f"{path}:{number}: {name!r} is not a parameter name "
-                             "(1-16 ASCII characters)")
-        try:
-            value = float(value_text)
-        except ValueError:
-            raise ParamError(f"{path}:{number}: {value_text!r} is not a number") from None
-        if not math.isfinite(value):
-            raise ParamError(f"{path}:{number}: {value_text!r} is not a finite number")
-        if name in entries and entries[name] != value:
-            raise ParamError(f"{path}:{number}: {name} is given twice, with different values")
-        entries[name] = value
-    if not entries:
-        raise ParamError(f"{path}: no parameters in the file")
-    return list(entries.items())
+    return load_file(path).values()
 
 
 # --- the client -------------------------------------------------------------------------
@@ -289,17 +278,50 @@ class PushResult:
         return "unchanged" if same_value(self.before, self.wanted, self.param_type) else "set"
 
 
+def target_problems(pfile: ParamFile, target: Target) -> list[str]:
+    """Why a QGroundControl file is not meant for this vehicle: its lines name another
+    system (QGroundControl then refuses the whole file: "The parameters in the stream have
+    been saved from System Id %1, but the current vehicle has the System Id %2.") or another
+    component (QGroundControl then finds no such parameter and skips the line). Empty for
+    MAVProxy and Mission Planner files, which carry no ids."""
+    problems = []
+    other = [s for s in pfile.sysids if s != target.sysid]
+    if other:
+        problems.append(f"{pfile.path} is for system {', '.join(map(str, other))} (its "
+                        f"lines' first field) and the vehicle is system {target.sysid}")
+    other = [c for c in pfile.compids if c != target.compid]
+    if other:
+        problems.append(f"{pfile.path} is for component {', '.join(map(str, other))} (its "
+                        f"lines' second field) and the vehicle's autopilot is component "
+                        f"{target.compid}")
+    return problems
+
+
+def type_problems(current: dict[str, Param], types: dict[str, int]) -> list[str]:
+    """Names whose type in the file is not the vehicle's (QGroundControl skips them:
+    "Parameters not loaded due to type mismatch")."""
+    return [f"{name} is {type_name(kind)} in the file and {type_name(current[name].param_type)}"
+            " on the vehicle" for name, kind in types.items()
+            if name in current and current[name].param_type != kind]
+
+
 def push(client: ParamClient, entries: list[tuple[str, float]],
-         timeout_s: float | None = None) -> list[PushResult]:
+         timeout_s: float | None = None, types: dict[str, int] | None = None,
+         current: dict[str, Param] | None = None) -> list[PushResult]:
     """Set every entry that differs, then read every entry back and compare.
 
-    Checks the whole file against the vehicle's list first: an unknown name or a value its
-    type cannot hold raises ParamError before anything is sent."""
-    current = client.fetch_all(timeout_s)
+    Checks the whole file against the vehicle's list first (``current``, the vehicle's
+    parameters just fetched, or fetched here): an unknown name, a value its type cannot hold,
+    or (given ``types``, the file's MAV_PARAM_TYPE per name) a type that is not the vehicle's
+    raises ParamError before anything is sent."""
+    current = client.fetch_all(timeout_s) if current is None else current
     unknown = [name for name, _ in entries if name not in current]
     if unknown:
         raise ParamError("unknown parameter" + ("s" if len(unknown) > 1 else "") + ": "
                          + ", ".join(unknown))
+    wrong = type_problems(current, types or {})
+    if wrong:
+        raise ParamError("the file's types are not the vehicle's: " + "; ".join(wrong))
     wanted = [(name, coerce_value(name, value, current[name].param_type))
               for name, value in entries]
     for name, value in wanted:
@@ -316,3 +338,65 @@ def push(client: ParamClient, entries: list[tuple[str, float]],
             after = None
         results.append(PushResult(name, value, p.value, after, p.param_type))
     return results
+
+
+# --- comparing and saving -----------------------------------------------------------------
+@dataclass(frozen=True)
+class DiffRow:
+    """A parameter the file and the vehicle do not agree on."""
+
+    name: str
+    vehicle: Param | None  # None: not on the vehicle
+    file: FileEntry | None  # None: not in the file
+
+    @property
+    def status(self) -> str:
+        if self.vehicle is None:
+            return "not on the vehicle"
+        if self.file is None:
+            return "not in the file"
+        if not same_in_file(self.file.value, self.vehicle):
+            return "differs"
+        return "type differs"
+
+    @property
+    def counts(self) -> bool:
+        """Whether pushing the file would change or miss something (a parameter the file
+        leaves out does not count)."""
+        return self.file is not None
+
+
+def same_in_file(value: float, p: Param) -> bool:
+    """A file's value equals the vehicle's as the vehicle stores it (an integer type: the
+    same integer, not a fraction of one; REAL32: the same float32)."""
+    if p.is_integer:
+        return value == p.value
+    return same_value(value, p.value, p.param_type)
+
+
+def diff(current: dict[str, Param], pfile: ParamFile) -> list[DiffRow]:
+    """What differs between the vehicle's parameters and a file: the file's order first
+    (values or types that differ, names the vehicle lacks), then the vehicle's parameters the
+    file leaves out, by name."""
+    rows = []
+    in_file = pfile.by_name()
+    for entry in pfile.entries:
+        p = current.get(entry.name)
+        if p is None or not same_in_file(entry.value, p) or (
+                entry.param_type is not None and entry.param_type != p.param_type):
+            rows.append(DiffRow(entry.name, p, entry))
+    rows += [DiffRow(name, current[name], None) for name in sorted(current)
+             if name not in in_file]
+    return rows
+
+
+def params_file_text(params: dict[str, Param], target: Target,
+                     comments: list[str] | tuple[str, ...] = ()) -> str:
+    """The vehicle's parameters in QGroundControl's ``.params`` format, with its system and
+    component ids and the types it gave, sorted by name as QGroundControl saves them."""
+    rows = [(p.name, p.value, p.param_type) for p in sorted(params.values(),
+                                                            key=lambda p: p.name)]
+    try:
+        return qgc_text(rows, target.sysid, target.compid, comments)
+    except ParamFileError as exc:
+        raise ParamError(str(exc)) from None

@@ -141,10 +141,3 @@ def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
     a = configs.altitude
     out += [("KF_ALT_Q_VZ", a.q[0]), ("KF_ALT_Q_Z", a.q[1]), ("KF_ALT_R", a.r_pa2)]
     return [(name, check_param(name, float(v))) for name, v in out]
-
-
-def params_text(configs: Configs, estimator: str, header: str = "") -> str:
-    """A parameter file for ``aliv params push``: one ``NAME VALUE`` per line."""
-    lines = [f"# {line}" for line in header.splitlines()] if header else []
-    lines += [f"{name} {value:.9g}" for name, value in params_lines(configs, estimator)]
-    return "\n".join(lines) + "\n"

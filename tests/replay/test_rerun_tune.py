@@ -320,7 +320,7 @@ def test_tune_toml_round_trip_and_params_file(loader, tmp_path, capsys):
     assert names[:4] == ["FEKF_Q_ANG", "FEKF_Q_BIAS", "FEKF_R_ACC", "FEKF_R_MAG"]
     assert all(n in PARAM_SPECS for n in names)
     for line in toml.with_suffix(".params").read_text().splitlines():
-        assert line.startswith("#") or len(line.split()) == 2
+        assert line.startswith("#") or len(line.split("\t")) == 5  # QGroundControl's rows
     assert math.isclose(dict(entries)["FEKF_R_ACC"], cfg.full.r_acc[0], rel_tol=1e-8)
     # estimate --config reads it: same figures as the tuned run on the whole flight
     assert main(["estimate", "flight.ulg", "--config", str(toml), "--json"]) == 0

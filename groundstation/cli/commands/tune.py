@@ -2,8 +2,12 @@
 
 Tunes on the first part of the flight, judges on the held-back rest (``--holdout``, default
 the last 40 %), prints a before/after table; ``-o TUNED.toml`` writes the configuration that
-``aliv estimate --config`` reads and, beside it, ``TUNED.params`` (one ``NAME VALUE`` per line)
-for ``aliv params push``.
+``aliv estimate --config`` reads and, beside it, ``TUNED.params`` in QGroundControl's format
+(:func:`groundstation.link.param_files.qgc_text`: its header and a
+``sysid<TAB>compid<TAB>name<TAB>value<TAB>type`` line per parameter, REAL32 for the noise
+values), which QGroundControl loads and ``aliv params push`` sends. Its system id is the
+log's vehicle's (``--sysid`` to choose another; QGroundControl refuses a file saved for
+another system), its component id the log's autopilot's (1 when the log does not say).
 """
 
 from __future__ import annotations
@@ -38,8 +42,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="reruns at most (default 150)")
     p.add_argument("-o", "--output", metavar="TUNED.toml",
                    help="write the tuned configuration, and TUNED.params beside it")
+    p.add_argument("--sysid", type=int, metavar="N",
+                   help="the system id TUNED.params is for (default: the log's vehicle's, "
+                        "else 1); QGroundControl loads it only into that system")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=run)
+
+
+def _file_ids(flight, sysid: int | None) -> tuple[int, int]:
+    """(sysid, compid) for TUNED.params: ``--sysid``, else the log's vehicle's; the log's
+    autopilot component, else 1 (MAV_COMP_ID_AUTOPILOT1)."""
+    def number(text: object, low: int) -> int | None:
+        try:
+            value = int(str(text))
+        except ValueError:
+            return None
+        return value if low <= value <= 255 else None
+
+    vehicle = getattr(flight, "vehicle", None) or {}
+    if sysid is None:
+        sysid = number(vehicle.get("sysid"), 1) or 1
+    compid = number(vehicle.get("compid"), 1) or 1
+    return sysid, compid
 
 
 def _f(v: float | None, digits: int = 3) -> str:
@@ -47,7 +71,8 @@ def _f(v: float | None, digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from replay.config import dump_configs, params_text
+    from groundstation.link.param_files import aliv3_param_type, qgc_text
+    from replay.config import dump_configs, params_lines
     from replay.consistency import rounded
     from replay.progress import Progress
     from replay.rerun import preferred_reference, references, sensor_inputs
@@ -57,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--holdout {args.holdout}: expected a fraction between 0 and 1")
     if args.max_evaluations < 1:
         raise ValueError("--max-evaluations: expected at least 1")
+    if args.sysid is not None and not 1 <= args.sysid <= 255:
+        raise ValueError(f"--sysid {args.sysid}: expected a MAVLink system id, 1-255")
     out = Path(args.output) if args.output else None
     if out is not None and (out.suffix.lower() != ".toml" or not out.parent.is_dir()):
         raise ValueError(f"-o {args.output}: expected a .toml file in an existing directory")
@@ -95,9 +122,12 @@ def run(args: argparse.Namespace) -> int:
         out.write_text(dump_configs(result.configs, (args.estimator,), keys, header),
                        encoding="utf-8")
         params = out.with_suffix(".params")
-        params.write_text(params_text(result.configs, args.estimator, header),
-                          encoding="utf-8")
+        sysid, compid = _file_ids(flight, args.sysid)
+        rows = [(n, v, aliv3_param_type(n)) for n, v in params_lines(result.configs,
+                                                                      args.estimator)]
+        params.write_text(qgc_text(rows, sysid, compid, [header]), encoding="utf-8")
         data["written"] = [str(out), str(params)]
+        data["params_file"] = {"sysid": sysid, "compid": compid, "format": "qgc"}
     if args.json:
         print_json(data)
         return 0
@@ -118,7 +148,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{k:24}{b:>10.3g}{a:>10.3g}")
     print(_verdict(result))
     if out is not None:
-        print(f"wrote {out} and {out.with_suffix('.params')}")
+        sysid, compid = data["params_file"]["sysid"], data["params_file"]["compid"]
+        print(f"wrote {out} and {out.with_suffix('.params')} (QGroundControl's format, for "
+              f"system {sysid}, component {compid})")
     return 0
 
 
