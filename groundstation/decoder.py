@@ -28,6 +28,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
@@ -42,6 +43,42 @@ from groundstation.telemetry import (
 )
 from groundstation.timesync import ClockSync, TimeSyncConfig
 
+#: HEARTBEAT types that are not vehicles: ground stations, peripherals, companions.
+NOT_VEHICLE_TYPES = frozenset({
+    mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB,
+    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_CAMERA,
+    mavlink.MAV_TYPE_ANTENNA_TRACKER, mavlink.MAV_TYPE_SERVO, mavlink.MAV_TYPE_FLARM,
+    mavlink.MAV_TYPE_BATTERY, mavlink.MAV_TYPE_PARACHUTE, mavlink.MAV_TYPE_LOG,
+    mavlink.MAV_TYPE_OSD, mavlink.MAV_TYPE_IMU, mavlink.MAV_TYPE_GPS,
+    mavlink.MAV_TYPE_WINCH, mavlink.MAV_TYPE_GENERIC, mavlink.MAV_TYPE_ODID,
+})
+
+
+class SystemKind(StrEnum):
+    """What a system id is, from what it says of itself."""
+
+    UNKNOWN = "unknown"  # no HEARTBEAT yet (listed as a vehicle until it says otherwise)
+    VEHICLE = "vehicle"  # a HEARTBEAT of an airframe type from an autopilot
+    GCS = "gcs"  # QGroundControl, MAVProxy, aliv itself: MAV_TYPE_GCS
+    RADIO = "radio"  # a telemetry radio (RADIO_STATUS from MAV_COMP_ID_TELEMETRY_RADIO)
+    COMPANION = "companion"  # an onboard computer with a system id of its own
+    PERIPHERAL = "peripheral"  # a gimbal, camera, ADS-B receiver... on its own system id
+
+
+def is_vehicle_heartbeat(msg: Any) -> bool:
+    """A HEARTBEAT from an autopilot of an airframe (not a GCS, a camera, a radio)."""
+    return msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+
+
+def heartbeat_kind(msg: Any) -> SystemKind:
+    if is_vehicle_heartbeat(msg):
+        return SystemKind.VEHICLE
+    if msg.type == mavlink.MAV_TYPE_GCS:
+        return SystemKind.GCS
+    if msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER:
+        return SystemKind.COMPANION
+    return SystemKind.PERIPHERAL
+
 
 @dataclass(frozen=True)
 class DecoderConfig:
@@ -54,6 +91,9 @@ class DecoderConfig:
     #: Treat each ingested chunk as a datagram (whole frames): a partial frame left at the end
     #: of a chunk is dropped and counted, not joined to the next chunk.
     datagrams: bool = True
+
+
+CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
 
 
 @dataclass(frozen=True)
@@ -80,6 +120,22 @@ class VehicleState:
         self.clocks: dict[int, ClockSync] = {}
         self._timesync = timesync
         self.reboots = 0
+        self.kind = SystemKind.UNKNOWN
+
+    @property
+    def listed(self) -> bool:
+        """Shown and summarised as a vehicle: one, or nothing known to the contrary."""
+        return self.kind in (SystemKind.VEHICLE, SystemKind.UNKNOWN)
+
+    def classify(self, msg: Any, compid: int) -> None:
+        """Learn what the system is from a HEARTBEAT or RADIO_STATUS. A vehicle stays one:
+        its camera or companion computer may share its system id."""
+        if self.kind is SystemKind.VEHICLE:
+            return
+        if msg._type == "HEARTBEAT":
+            self.kind = heartbeat_kind(msg)
+        elif compid == mavlink.MAV_COMP_ID_TELEMETRY_RADIO and self.kind is SystemKind.UNKNOWN:
+            self.kind = SystemKind.RADIO
 
     def clock(self, compid: int) -> ClockSync:
         c = self.clocks.get(compid)
@@ -136,6 +192,8 @@ class MavlinkDecoder:
             health = self.health.component(sysid, compid, t)
         elif health.link_lost:
             self._regained(vehicle, health, t)
+        if mtype in CLASSIFYING:
+            vehicle.classify(msg, compid)
         entry = DECODERS.get(mtype)
         tg, tb = t, math.nan
         if entry is not None:
@@ -185,6 +243,10 @@ class MavlinkDecoder:
             health.counts[mtype] += 1
             health.bytes += len(buf)
             health.last_t = t
+
+    def vehicle_ids(self) -> list[int]:
+        """The system ids that are vehicles (not ground stations, radios, companions)."""
+        return sorted(s for s, v in self.vehicles.items() if v.listed)
 
     # --- points where a subclass adds behaviour ------------------------------------------
     def _raw(self, data: bytes, t_ns: int) -> None:

@@ -29,19 +29,26 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from groundstation.decoder import DecoderConfig, Event, MavlinkDecoder, VehicleState
+from groundstation.decoder import (
+    DecoderConfig,
+    Event,
+    MavlinkDecoder,
+    VehicleState,
+    is_vehicle_heartbeat,
+)
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
 from groundstation.health import ComponentHealth, HealthConfig
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns, mavlink
+from groundstation.link.transport import Transport
+from groundstation.param_fetch import ParamFetch, ParamFetchConfig
 from groundstation.telemetry import RingBuffer, TelemetryConfig
 from groundstation.timesync import TimeSyncConfig
 
 __all__ = ["Event", "GroundStation", "StationConfig", "Vehicle"]
 
-#: HEARTBEAT types that are not vehicles (no streams are asked of them).
-NOT_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL,
-                               mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_ONBOARD_CONTROLLER})
+#: The system id aliv's forwarding connections would sign as (they only pass bytes on).
+GCS_FORWARD_SYSID = 255
 STREAM_RETRY_S = 3.0
 STREAM_RETRIES = 3
 
@@ -74,6 +81,11 @@ class StationConfig:
     event_history: int = 1000
     #: Without a link: treat each ingested chunk as a datagram (whole frames).
     datagrams: bool = True
+    #: Fetch each vehicle's parameters when it appears (and after a reboot).
+    params: ParamFetchConfig = field(default_factory=ParamFetchConfig)
+    #: Connections to forward to, as MAVProxy's ``--out``: every chunk from the vehicle goes
+    #: to each, as received (signatures and all), and what they send goes to the vehicle.
+    outs: tuple[str, ...] = ()
 
 
 class Vehicle(VehicleState):
@@ -85,10 +97,12 @@ class Vehicle(VehicleState):
         self.estimate = (GroundEstimate(sysid, config.ground_estimate)
                          if config.ground_estimate is not None else None)
         self.autopilot_compid: int | None = None  # the component asked for telemetry
+        self.autopilot: int | None = None  # its MAV_AUTOPILOT
         self.stream_requests = 0
         self.last_stream_request_t = -math.inf
         self.last_pose_t = -math.inf
         self.stream_acks: Counter[str] = Counter()  # COMMAND_ACKs of SET_MESSAGE_INTERVAL
+        self.params: ParamFetch | None = None
 
 
 class GroundStation(MavlinkDecoder):
@@ -117,6 +131,14 @@ class GroundStation(MavlinkDecoder):
         self._closed = False
         self._fields: dict[str, tuple[str, ...]] = {}
         self._pose_period = 1.0 / config.pose_rate_hz if config.pose_rate_hz > 0 else math.inf
+        self.outs: list[Transport] = []
+        try:
+            for connection in config.outs:
+                self.outs.append(Transport(connection, GCS_FORWARD_SYSID, 0))
+        except BaseException:
+            self.close()
+            raise
+        self.forwarded = Counter()  # chunks: "to_outs", "from_outs"
 
     # --- the loop ----------------------------------------------------------------------
     def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
@@ -129,10 +151,31 @@ class GroundStation(MavlinkDecoder):
                 data = link.read()
                 if not data:
                     break
+                for out in self.outs:
+                    out.write(data)
+                    self.forwarded["to_outs"] += 1
                 self.ingest(data, self.clock())
                 chunks += 1
+        for out in self.outs:
+            self._from_out(out)
         self.periodic(self.clock() * 1e-9)
         return chunks
+
+    def _from_out(self, out: Transport) -> None:
+        """What a forwarded peer sends goes to the vehicle as it is, and into the
+        recording under the peer's name (it is not decoded: it is not the vehicle's)."""
+        if self.link is None or not out.wait(0.0):
+            return
+        while data := out.read():
+            self.link.write(data)
+            self.forwarded["from_outs"] += 1
+            rec = self.recorder
+            if rec is not None:
+                t_ns = self.clock()
+                try:
+                    rec.raw(t_ns, data, link=out.name)
+                except Exception as exc:
+                    self._recording_failed(exc, t_ns)
 
     def run(self, duration_s: float | None = None,
             on_tick: Callable[[GroundStation], None] | None = None) -> None:
@@ -166,6 +209,8 @@ class GroundStation(MavlinkDecoder):
         finally:
             if self.link is not None:
                 self.link.close()
+            for out in self.outs:
+                out.close()
 
     def __enter__(self) -> GroundStation:
         return self
@@ -204,11 +249,30 @@ class GroundStation(MavlinkDecoder):
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
                    tb: float, t_ns: int) -> None:
         health.last_heartbeat_t = tg
-        is_vehicle = (msg.type not in NOT_VEHICLE_TYPES
-                      and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
-        if is_vehicle and vehicle.autopilot_compid is None:
+        if is_vehicle_heartbeat(msg) and vehicle.autopilot_compid is None:
             vehicle.autopilot_compid = health.compid
+            vehicle.autopilot = msg.autopilot
             self._request_streams(vehicle, tg, "vehicle appeared")
+            self._fetch_params(vehicle, tg)
+
+    def _param_value(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                     tb: float, t_ns: int) -> None:
+        fetch = vehicle.params
+        if fetch is None or health.compid != fetch.compid:
+            return
+        fetch.take(msg, tg)
+        if fetch.table.complete and not fetch.reported:
+            fetch.reported = True
+            self._event("parameters_fetched", tg, vehicle.sysid, fetch.compid,
+                        count=fetch.table.count, seconds=round(tg - fetch.started_t, 3))
+
+    def _fetch_params(self, vehicle: Vehicle, t: float) -> None:
+        cfg = self.config.params
+        if self.link is None or not cfg.enabled or vehicle.autopilot_compid is None:
+            return
+        vehicle.params = ParamFetch(vehicle.sysid, vehicle.autopilot_compid,
+                                    vehicle.autopilot, cfg, t)
+        vehicle.params.service(self.link.mav.send, t)
 
     def _imu(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
              t_ns: int) -> None:
@@ -251,6 +315,7 @@ class GroundStation(MavlinkDecoder):
         if vehicle.autopilot_compid == health.compid:
             vehicle.stream_requests = 0
             self._request_streams(vehicle, t, "vehicle rebooted")
+            self._fetch_params(vehicle, t)  # a reboot may come with new parameters
 
     def _regained(self, vehicle: Vehicle, health: ComponentHealth, t: float) -> None:
         super()._regained(vehicle, health, t)
@@ -259,7 +324,10 @@ class GroundStation(MavlinkDecoder):
             self._request_streams(vehicle, t, "link regained")
 
     def _request_streams(self, vehicle: Vehicle, t: float, why: str) -> None:
-        if self.link is None or vehicle.autopilot_compid is None:
+        """Ask for the configured rates, if any were configured (by default none are: the
+        vehicle keeps the rates it has, which its own ground station may rely on)."""
+        if self.link is None or vehicle.autopilot_compid is None or \
+                not self.link.config.rates_hz:
             return
         n = self.link.request_streams(vehicle.sysid, vehicle.autopilot_compid)
         vehicle.stream_requests += 1
@@ -283,6 +351,7 @@ class GroundStation(MavlinkDecoder):
         for h in self.health.check_silence(now):
             self._event("link_lost", now, h.sysid, h.compid,
                         silent_s=round(now - h.last_t, 3))
+        self._service_params(now)
         if now < self._next_tick:
             return
         self._next_tick = now + self.config.tick_period_s
@@ -297,6 +366,22 @@ class GroundStation(MavlinkDecoder):
                 now, math.nan, sysid, compid, h.msgs_per_s, h.bytes_per_s, h.loss_pct,
                 h.recent_loss_pct, now - h.last_t, since_hb, float(h.link_lost), bad))
         self._retry_streams(now)
+
+    def _service_params(self, now: float) -> None:
+        if self.link is None:
+            return
+        for vehicle in self.vehicles.values():
+            fetch = vehicle.params
+            if fetch is None or fetch.done:
+                continue
+            h = self.health.components.get((vehicle.sysid, fetch.compid))
+            if h is not None and h.link_lost:
+                continue  # nobody to ask; the fetch goes on when the link is back
+            fetch.service(self.link.mav.send, now)
+            if fetch.gave_up and not fetch.reported:
+                fetch.reported = True
+                self._event("parameters_incomplete", now, vehicle.sysid, fetch.compid,
+                            **fetch.status())
 
     def _retry_streams(self, now: float) -> None:
         """Ask again when none of the asked-for telemetry came (the request was lost)."""
@@ -359,7 +444,8 @@ class GroundStation(MavlinkDecoder):
         """Live state of every vehicle and of the link, JSON-ready."""
         now = self.clock() * 1e-9
         vehicles = {}
-        for sysid, vehicle in sorted(self.vehicles.items()):
+        for sysid in self.vehicle_ids():
+            vehicle = self.vehicles[sysid]
             comps = [h for (s, _), h in self.health.components.items() if s == sysid]
             tel = vehicle.telemetry
             rates: dict[str, float] = {}
@@ -382,6 +468,7 @@ class GroundStation(MavlinkDecoder):
                 "link_lost": any(h.link_lost for h in comps),
                 "reboots": vehicle.reboots,
                 "stream_acks": dict(vehicle.stream_acks),
+                "parameters": vehicle.params.status() if vehicle.params else None,
                 "invalid_values": dict(tel.invalid_values),
                 "attitude": _angles(self.latest(sysid, "attitude")),
                 "ground_attitude": {kind: _angles(self.latest(sysid, f"ground_estimate_{kind}"))
@@ -392,10 +479,15 @@ class GroundStation(MavlinkDecoder):
 
     def summary(self) -> dict[str, Any]:
         """The end-of-run summary (``aliv monitor --json``)."""
-        vehicles = {}
+        vehicles, others = {}, {}
         for sysid, comps in self.health.by_vehicle().items():
             vehicle = self.vehicles.get(sysid)
             if vehicle is None:
+                continue
+            if not vehicle.listed:
+                others[str(sysid)] = {"kind": str(vehicle.kind),
+                                      "components": [h.compid for h in comps],
+                                      "messages": sum(sum(h.counts.values()) for h in comps)}
                 continue
             messages: dict[str, int] = {}
             rates: dict[str, float] = {}
@@ -418,14 +510,17 @@ class GroundStation(MavlinkDecoder):
                 "out_of_order": sum(h.out_of_order for h in comps),
                 "invalid_values": dict(vehicle.telemetry.invalid_values),
                 "components": [h.compid for h in comps],
+                "parameters": vehicle.params.status() if vehicle.params else None,
             }
         counters = self.health.counters
         return {
             "duration_s": round(self.clock() * 1e-9 - self.started_t, 3),
             "vehicles": vehicles,
+            "other_systems": others,
             "bad_frames": counters.bad_frames,
             "link_errors": counters.as_dict(),
             "events": self.event_count,
+            "forwarded_chunks": dict(self.forwarded),
             "recording": self.recording,
             "recorder_error": self.recorder_error,
         }
@@ -445,4 +540,5 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "ATTITUDE": GroundStation._attitude,
     "ATTITUDE_QUATERNION": GroundStation._attitude,
     "COMMAND_ACK": GroundStation._command_ack,
+    "PARAM_VALUE": GroundStation._param_value,
 }

@@ -6,10 +6,15 @@ estimate that follows slow clock drift. The minimum is kept over a sliding windo
 half-window buckets (O(1) per sample, no allocation): the estimate is the minimum over the
 last half to full window.
 
-A reboot restarts the boot clock: a stamp that goes backwards by more than
-``reboot_backstep_s`` (or an offset that jumps by more than ``reboot_offset_jump_s``, a reboot
-hidden by a long outage) resets the estimate and is reported to the caller, who emits a
-"vehicle_rebooted" event. One :class:`ClockSync` per component: each has its own boot clock.
+A reboot restarts the boot clock near zero: a stamp that goes backwards by more than
+``reboot_backstep_s`` *to* a boot time near zero (below ``reboot_near_zero_s`` and half the
+time it came back from), or, from a stamp that did not go back, an offset that jumps by more
+than ``reboot_offset_jump_s`` (a reboot hidden by a long outage), resets the estimate and is
+reported to the caller, who emits a "vehicle_rebooted" event. Smaller steps back are not
+reboots: PX4 stamps some messages with the time their data was taken, and over a radio
+ATTITUDE's time_boot_ms steps back by about 100 ms now and then; ArduPilot's
+GLOBAL_POSITION_INT lags its ATTITUDE by as much.
+One :class:`ClockSync` per component: each has its own boot clock.
 
 Stamps that already are Unix time (> ``EPOCH_THRESHOLD_S``, i.e. after 2001: some senders fill
 ``time_usec`` with it) are passed through unchanged and never taken for a reboot.
@@ -28,6 +33,7 @@ UINT32_US_WRAP_S = 2**32 * 1e-6
 class TimeSyncConfig:
     window_s: float = 20.0
     reboot_backstep_s: float = 1.0
+    reboot_near_zero_s: float = 120.0
     reboot_offset_jump_s: float = 30.0
 
 
@@ -57,8 +63,12 @@ class ClockSync:
         delta = ground_s - boot_s
         cfg = self.config
         rebooted = False
-        if self.samples and (boot_s < self.last_boot_s - cfg.reboot_backstep_s
-                             or delta - self.offset_s > cfg.reboot_offset_jump_s):
+        went_back = boot_s < self.last_boot_s - cfg.reboot_backstep_s
+        restarted = went_back and boot_s < min(cfg.reboot_near_zero_s, 0.5 * self.last_boot_s)
+        # a stamp that went forward far less than the ground clock did: a reboot during an
+        # outage long enough for the new boot clock to pass the old one
+        hidden = not went_back and delta - self.offset_s > cfg.reboot_offset_jump_s
+        if self.samples and (restarted or hidden):
             self.reset()
             rebooted = True
         half = 0.5 * cfg.window_s

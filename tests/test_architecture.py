@@ -20,7 +20,8 @@ LINK = ("groundstation.link",)
 DECODING = ("groundstation.decoder", "groundstation.telemetry", "groundstation.timesync",
             "groundstation.health")
 RECORDING = ("groundstation.recording",)
-STATION = ("groundstation.station", "groundstation.ground_estimate", "groundstation.params")
+STATION = ("groundstation.station", "groundstation.ground_estimate", "groundstation.params",
+           "groundstation.param_fetch")
 
 #: room -> the rooms it may import (its own always). Longest prefix wins.
 RULES: dict[tuple[str, ...], tuple[str, ...]] = {

@@ -199,7 +199,7 @@ class LiveView:
     def _vehicle(self) -> LiveSource | None:
         """The vehicle shown: the lowest system id with an autopilot (not a GCS, a camera),
         else the lowest; kept once chosen unless an autopilot turns up."""
-        vehicles = self.station.vehicles
+        vehicles = {s: self.station.vehicles[s] for s in self.station.vehicle_ids()}
         current = vehicles.get(self.sysid) if self.sysid is not None else None
         if current is None or current.autopilot_compid is None:
             ids = sorted(vehicles, key=lambda s: (vehicles[s].autopilot_compid is None, s))

@@ -15,18 +15,34 @@ from groundstation.link.transport import Transport
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, what QGroundControl uses
 
-#: Telemetry the ground station asks for (Hz). HIGHRES_IMU at 250 Hz feeds the ground EKF.
-DEFAULT_RATES_HZ: dict[str, float] = {
-    "ATTITUDE": 50.0,
-    "ATTITUDE_QUATERNION": 50.0,
-    "HIGHRES_IMU": 250.0,
-    "SCALED_PRESSURE": 20.0,
-    "SERVO_OUTPUT_RAW": 50.0,
-    "LOCAL_POSITION_NED": 30.0,
-    "ATTITUDE_TARGET": 20.0,
-    "POSITION_TARGET_LOCAL_NED": 10.0,
-    "SYS_STATUS": 1.0,
-    "ACTUATOR_OUTPUT_STATUS": 10.0,
+#: Named sets of telemetry rates (Hz) the ground station asks for when told to
+#: (``aliv monitor --rates NAME``); by default it asks for none, and the vehicle keeps the
+#: rates it has. PX4 keeps a rate it was asked for until it reboots, so a request over a
+#: telemetry radio costs the pilot's own ground station its share of the link.
+RATE_PROFILES: dict[str, dict[str, float]] = {
+    # a USB cable or a local UDP link: everything the live view and the ground EKF use,
+    # HIGHRES_IMU at 250 Hz among it (about 700 messages/s, 40 kB/s)
+    "usb": {
+        "ATTITUDE": 50.0,
+        "ATTITUDE_QUATERNION": 50.0,
+        "HIGHRES_IMU": 250.0,
+        "SCALED_PRESSURE": 20.0,
+        "SERVO_OUTPUT_RAW": 50.0,
+        "LOCAL_POSITION_NED": 30.0,
+        "ATTITUDE_TARGET": 20.0,
+        "POSITION_TARGET_LOCAL_NED": 10.0,
+        "SYS_STATUS": 1.0,
+        "ACTUATOR_OUTPUT_STATUS": 10.0,
+    },
+    # a 57600-baud telemetry radio (about 5 kB/s, shared with QGroundControl): the attitude,
+    # the outputs and the position at a few hertz, about 1 kB/s; no raw IMU
+    "radio": {
+        "ATTITUDE": 10.0,
+        "SERVO_OUTPUT_RAW": 4.0,
+        "LOCAL_POSITION_NED": 4.0,
+        "SCALED_PRESSURE": 2.0,
+        "SYS_STATUS": 1.0,
+    },
 }
 
 
@@ -45,7 +61,8 @@ class LinkConfig:
     source_component: int = GCS_COMPONENT_ID
     signing_key: bytes | None = None
     #: Message name -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL; 0 stops it.
-    rates_hz: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
+    #: Empty (the default): nothing is asked, the vehicle's rates are left as they are.
+    rates_hz: Mapping[str, float] = field(default_factory=dict)
     heartbeat_period_s: float = 1.0
     whole_frames_per_datagram: bool = True
     read_size: int = 65536
@@ -57,9 +74,16 @@ class LinkConfig:
                 raise ValueError(f"rate of {name}: {hz} is not a rate in Hz (0 stops it)")
 
 
-def parse_rate_options(options: list[str] | None) -> dict[str, float]:
-    """``MSG=HZ`` options over the defaults (``--rate HIGHRES_IMU=100``)."""
-    rates = dict(DEFAULT_RATES_HZ)
+def parse_rate_options(options: list[str] | None,
+                       profile: str | None = None) -> dict[str, float]:
+    """The rates to ask for: a named profile (``--rates usb``), then ``MSG=HZ`` options
+    over it (``--rate HIGHRES_IMU=100``); empty when neither is given."""
+    if profile is None:
+        rates: dict[str, float] = {}
+    elif profile in RATE_PROFILES:
+        rates = dict(RATE_PROFILES[profile])
+    else:
+        raise ValueError(f"--rates {profile!r}: one of {', '.join(RATE_PROFILES)}")
     for option in options or ():
         name, sep, value = option.partition("=")
         if not sep:
@@ -108,5 +132,5 @@ class Link(Transport):
         return sent
 
 
-__all__ = ["DEFAULT_RATES_HZ", "Link", "LinkConfig", "LinkError", "message_id",
+__all__ = ["RATE_PROFILES", "Link", "LinkConfig", "LinkError", "message_id",
            "parse_rate_options"]

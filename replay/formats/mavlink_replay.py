@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.decoder import DecoderConfig, MavlinkDecoder
+from groundstation.decoder import DecoderConfig, MavlinkDecoder, is_vehicle_heartbeat
 from groundstation.link.param_values import decode_value
 from groundstation.link.protocol import mavlink
 from groundstation.telemetry import TelemetryConfig
@@ -35,8 +35,6 @@ from replay.topics import Table, concat, sort_by_time, table
 
 #: Ring-buffer rows per topic; drained at half of it.
 CAPACITY = 8192
-NOT_VEHICLES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL,
-                          mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_ONBOARD_CONTROLLER})
 SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 #: Messages the hook keeps beyond the topics.
 HOOKED = frozenset({"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "AUTOPILOT_VERSION"})
@@ -117,7 +115,7 @@ class StationReplay:
         if mtype == "HEARTBEAT":
             facts = self.systems[sysid]
             facts.heartbeats += 1
-            if msg.type not in NOT_VEHICLES and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+            if is_vehicle_heartbeat(msg):
                 facts.autopilot, facts.vehicle_type = msg.autopilot, msg.type
                 facts.compid = msg._header.srcComponent
             elif facts.vehicle_type is None:

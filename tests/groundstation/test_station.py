@@ -24,7 +24,8 @@ import pytest
 
 from groundstation.cli.main import main
 from groundstation.ground_estimate import GroundEstimateConfig
-from groundstation.link.connection import LinkConfig
+from groundstation.link.connection import RATE_PROFILES, LinkConfig
+from groundstation.link.param_values import encode_value
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_custom_mode
 from groundstation.recording.reader import redecode_raw, scan_recording
 from groundstation.station import GroundStation, StationConfig
@@ -108,9 +109,10 @@ def live():
     rec = FakeRecorder()
     made = []
 
-    def make(**config):
+    def make(link_rates: dict[str, float] | None = None, **config):
         station = GroundStation(StationConfig(
-            link=LinkConfig(f"udpin:127.0.0.1:{port}"), **config), recorder=rec)
+            link=LinkConfig(f"udpin:127.0.0.1:{port}", rates_hz=link_rates or {}), **config),
+            recorder=rec)
         vehicle = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
         made.append((station, vehicle))
         return station, vehicle, rec, port
@@ -177,12 +179,106 @@ def test_decoding_units_and_output_mapping(live):
     assert ss["battery_voltage_v"] == pytest.approx(12.6)
     assert ss["battery_current_a"] == pytest.approx(12.5)
     assert ss["load_pct"] == pytest.approx(25.5)
-    # the station asked for the telemetry, as the GCS (255/190), and recorded everything
-    assert [e for e, _ in rec.events][:2] == ["new_vehicle", "streams_requested"]
-    got = v.recv_match(type="COMMAND_LONG", blocking=True, timeout=30)
-    assert got.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-    assert (got.get_srcSystem(), got.get_srcComponent()) == (255, 190)
+    # the station asked for no telemetry rates (the vehicle keeps its own), fetched the
+    # parameters as the GCS (255/190), and recorded everything
+    assert "streams_requested" not in [e for e, _ in rec.events]
+    sent = sent_by_station(v, until="PARAM_REQUEST_LIST")
+    assert (sent[-1].get_srcSystem(), sent[-1].get_srcComponent()) == (255, 190)
+    assert not [m for m in sent if m.get_type() in ("COMMAND_LONG", "REQUEST_DATA_STREAM")]
     assert {t for t, *_ in rec.messages} >= {"HEARTBEAT", "ATTITUDE", "HIGHRES_IMU"}
+
+
+def sent_by_station(vehicle, until: str) -> list:
+    """What the station sent the fake vehicle, up to and with the first ``until``."""
+    sent: list = []
+
+    def arrived() -> bool:
+        m = vehicle.recv_match(blocking=True, timeout=0.1)
+        if m is not None:
+            sent.append(m)
+        return bool(sent) and sent[-1].get_type() == until
+
+    wait_for(f"{until} from the station", arrived, 30.0, step=lambda: None)
+    return sent
+
+
+def test_the_station_asks_for_rates_only_when_told(live):
+    station, v, rec, _ = live(link_rates=RATE_PROFILES["radio"])
+    v.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4)
+    pump(station, lambda: "streams_requested" in [e for e, _ in rec.events])
+    asked = {}
+
+    def all_asked() -> bool:
+        station.poll(0.01)
+        m = v.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.1)
+        if m is not None and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            asked[round(m.param1)] = 1e6 / m.param2
+        return len(asked) == len(RATE_PROFILES["radio"])
+
+    wait_for("the radio profile's requests", all_asked, 30.0, step=lambda: None)
+    assert asked[mavlink.MAVLINK_MSG_ID_ATTITUDE] == pytest.approx(10.0)
+    assert mavlink.MAVLINK_MSG_ID_HIGHRES_IMU not in asked  # no raw IMU over a radio
+
+
+def test_parameters_are_fetched_missing_ones_by_index_and_reported(live):
+    station, v, rec, _ = live()
+    m = v.mav
+    m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4)
+    sent_by_station_polling(station, v, "PARAM_REQUEST_LIST")
+    # the vehicle answers the list but two of its five values are lost on the way
+    params = [("MC_ROLL_P", 6.5, 9), ("SYS_AUTOSTART", 4001, 6), ("A", 1.0, 9),
+              ("B", 2.0, 9), ("C", 3.0, 9)]
+    for i, (name, value, kind) in enumerate(params):
+        if i in (1, 3):
+            continue
+        raw = encode_value(value, kind, bytewise=True)
+        m.param_value_send(name.encode(), raw, kind, len(params), i)
+    asked = sent_by_station_polling(station, v, "PARAM_REQUEST_READ", count=2)
+    assert sorted(a.param_index for a in asked) == [1, 3]
+    for i in (1, 3):
+        name, value, kind = params[i]
+        m.param_value_send(name.encode(), encode_value(value, kind, True), kind, len(params), i)
+    pump(station, lambda: "parameters_fetched" in [e for e, _ in rec.events])
+    got = station.status()["vehicles"][1]["parameters"]
+    assert got == {"received": 5, "count": 5, "complete": True, "gave_up": False}
+    table = station.vehicles[1].params.table
+    assert table.by_name["SYS_AUTOSTART"].value == 4001  # PX4's byte-wise integer, decoded
+
+
+def sent_by_station_polling(station, vehicle, kind: str, count: int = 1) -> list:
+    got: list = []
+
+    def arrived() -> bool:
+        station.poll(0.01)
+        m = vehicle.recv_match(type=kind, blocking=True, timeout=0.05)
+        if m is not None:
+            got.append(m)
+        return len(got) >= count
+
+    wait_for(f"{count} {kind} from the station", arrived, 30.0, step=lambda: None)
+    return got
+
+
+def test_ground_stations_and_radios_are_not_vehicles():
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    for sysid, compid, msg in (
+            (255, 190, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
+                                                         mavlink.MAV_AUTOPILOT_INVALID,
+                                                         0, 0, 0, 3)),
+            (51, 68, mavlink.MAVLink_radio_status_message(200, 190, 100, 40, 35, 0, 0)),
+            (1, 1, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR,
+                                                     mavlink.MAV_AUTOPILOT_PX4, 128, 0, 4, 3)),
+            (1, 100, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_CAMERA,
+                                                       mavlink.MAV_AUTOPILOT_INVALID,
+                                                       0, 0, 0, 3))):
+        station.ingest(frame(encoder(sysid, compid), msg), clock())
+    assert station.vehicle_ids() == [1]
+    assert list(station.status()["vehicles"]) == [1]
+    summary = station.summary()
+    assert list(summary["vehicles"]) == ["1"]
+    assert summary["other_systems"]["255"]["kind"] == "gcs"
+    assert summary["other_systems"]["51"]["kind"] == "radio"
 
 
 def test_attitude_from_quaternion_when_no_attitude_message():
@@ -317,6 +413,26 @@ def test_boot_time_offset_rejects_jitter_and_survives_a_reboot():
     last = station.latest(1, "attitude")
     assert last["t"] == pytest.approx(t_boot1 + last["t_boot_s"], abs=0.004)
     assert station.summary()["vehicles"]["1"]["reboots"] == 1
+
+
+@pytest.mark.parametrize("back_to_s, reboot", [
+    (299.9, False),  # PX4's ATTITUDE now and then, over a radio: a tenth of a second back
+    (295.0, False),  # a stamp five seconds old (a message that lagged): not near zero
+    (140.0, False),  # far back, but not to a boot time near zero
+    (4.0, True),  # a boot clock that started again
+])
+def test_a_reboot_is_a_boot_clock_back_near_zero(back_to_s, reboot):
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    mav = encoder()
+    t_boot0 = clock() * 1e-9 - 300.0
+    for boot in (299.0, 299.5, 300.0, back_to_s, 300.1):
+        clock.ns = int((t_boot0 + max(boot, 300.0) + 0.01) * 1e9)
+        station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+            round(boot * 1000), 0, 0, 0, 0, 0, 0)), clock())
+        if boot == back_to_s:
+            break
+    assert station.vehicles[1].reboots == int(reboot)
 
 
 def test_servo_output_raw_32_bit_time_unwraps():

@@ -15,7 +15,7 @@ import pytest
 
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.cli.main import main
-from groundstation.link.connection import LinkConfig
+from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
 from tests.helpers import wait_for
@@ -38,7 +38,9 @@ def sim():
 
 def test_monitor_and_params_on_the_simulated_vehicle(sim, capsys):
     port = sim
-    station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}")))
+    # asked for the USB profile: the raw IMU at 250 Hz (by default nothing is asked)
+    station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
+                                                          rates_hz=RATE_PROFILES["usb"])))
     try:
         def estimated() -> bool:
             buf = station.buffer(1, "ground_estimate_full")

@@ -3,7 +3,7 @@ in the browser.
 
 Three parts on one machine:
 
-* the vehicle: ``aliv sim --scenario demo`` in a child process (its own interpreter: the
+* the vehicle: ``aliv sim --scenario demo --truth`` in a child process (its own interpreter: the
   plant, estimators and LQR run at 250 Hz without sharing the GIL with the ground station),
   sending to a loopback UDP port;
 * the ground station listening there (``udpin:127.0.0.1:PORT``), recording to ``./recordings``
@@ -40,7 +40,7 @@ from groundstation.cli.commands.common import (
     airframe_from_args,
 )
 from groundstation.cli.commands.monitor import LineView, open_station, view_config
-from groundstation.link.connection import LinkConfig
+from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import TelemetryConfig
@@ -82,8 +82,11 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
 
 
 def start_vehicle(args: argparse.Namespace, port: int) -> subprocess.Popen:
+    # --truth: the recording carries the simulator's truth, which `aliv estimate` compares
+    # the estimators with (aliv sim sends none by default, as PX4)
     cmd = [sys.executable, "-m", "groundstation.cli.main", "sim", "--scenario", "demo",
-           "--seed", str(args.seed), "--connect", f"udpout:127.0.0.1:{port}", "--quiet"]
+           "--seed", str(args.seed), "--connect", f"udpout:127.0.0.1:{port}", "--truth",
+           "--quiet"]
     if args.airframe:
         cmd += ["--airframe", str(args.airframe)]
     if args.duration is not None:
@@ -136,7 +139,7 @@ class VehicleStart:
         if self.first_frame is not None:
             return False
         now = self.clock()
-        if station.vehicles:
+        if station.vehicle_ids():
             self.first_frame = now
             out.write(f"aliv demo: the simulated vehicle is sending (after "
                       f"{now - self.started:.1f} s)\n")
@@ -152,7 +155,7 @@ class VehicleStart:
 
 def vehicle_time(station: GroundStation) -> float | None:
     """The vehicle's own clock: its newest ATTITUDE's boot time (s), None before one came."""
-    for sysid in sorted(station.vehicles):
+    for sysid in station.vehicle_ids():
         row = station.latest(sysid, "attitude")
         if row is not None and math.isfinite(row["t_boot_s"]):
             return float(row["t_boot_s"])
@@ -183,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
     check_host(args.host)
     view_settings = view_config(args, airframe)
     port = free_udp_port()
-    config = StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}"),
+    config = StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
+                                           rates_hz=RATE_PROFILES["usb"]),
                            telemetry=TelemetryConfig(output_mapping=airframe.output_mapping))
     station = open_station(config, args)
     vehicle = None

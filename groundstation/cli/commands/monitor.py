@@ -23,8 +23,9 @@ from groundstation.cli.commands.common import (
     airframe_from_args,
     print_json,
 )
-from groundstation.link.connection import Link, LinkConfig, parse_rate_options
+from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
 from groundstation.link.protocol import load_signing_key
+from groundstation.param_fetch import ParamFetchConfig
 from groundstation.station import GroundStation, StationConfig
 from groundstation.telemetry import TelemetryConfig
 
@@ -48,9 +49,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing passphrase file: sign everything sent, accept "
                         "only correctly signed messages")
+    p.add_argument("--rates", choices=sorted(RATE_PROFILES), metavar="PROFILE",
+                   help="ask the vehicle for a set of telemetry rates: usb (everything the "
+                        "live view and the ground EKF use, HIGHRES_IMU at 250 Hz) or radio "
+                        "(a few hertz, about 1 kB/s). By default none is asked: the vehicle "
+                        "keeps its rates (PX4 keeps an asked rate until it reboots)")
     p.add_argument("--rate", action="append", metavar="MSG=HZ",
-                   help="telemetry rate to ask for, e.g. HIGHRES_IMU=100 (0 stops it); "
-                        "repeatable")
+                   help="a telemetry rate to ask for, e.g. HIGHRES_IMU=100 (0 stops it); "
+                        "repeatable, over --rates")
+    p.add_argument("--out", action="append", default=[], metavar="CONN",
+                   help="forward everything both ways to CONN, as MAVProxy's --out, so that "
+                        "QGroundControl or MAVSDK can share the vehicle, e.g. "
+                        "udpout:127.0.0.1:14551; repeatable")
+    p.add_argument("--no-params", action="store_true",
+                   help="do not fetch the vehicle's parameters (fetched by default, as "
+                        "QGroundControl does, and so recorded)")
     add_airframe_option(p)
     p.add_argument("--json", action="store_true",
                    help="print a JSON summary at the end (the status goes to stderr)")
@@ -123,11 +136,13 @@ class _Both:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
-    rates = parse_rate_options(args.rate)
+    rates = parse_rate_options(args.rate, args.rates)
     airframe = airframe_from_args(args)
     key = load_signing_key(args.signing_key) if args.signing_key else None
     config = StationConfig(link=LinkConfig(args.connection, signing_key=key, rates_hz=rates),
-                           telemetry=TelemetryConfig(output_mapping=airframe.output_mapping))
+                           telemetry=TelemetryConfig(output_mapping=airframe.output_mapping),
+                           params=ParamFetchConfig(enabled=not args.no_params),
+                           outs=tuple(args.out))
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
     view = (None if args.headless else browser_view(args, station)) or text_view(stream)

@@ -1,0 +1,102 @@
+"""``aliv monitor`` on real vehicles' traffic: the tlogs of ../shared/flights/tlog played onto
+UDP at a multiple of their recorded pace, one frame per datagram as a radio bridge sends them.
+
+flight.tlog is a real ArduCopter over a telemetry radio, recorded by its ground station: beside
+the vehicle (system 1) it carries the ground station's own heartbeats (system 255,
+MAV_TYPE_GCS) and the radio's RADIO_STATUS (system 51, component 68), as a PX4 link recorded
+by QGroundControl does. The monitor must list the vehicle and only the vehicle, see its one
+real reboot and no other in its stamps (which step back by a tenth of a second between
+messages), and record every byte it was sent.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from groundstation.link.protocol import free_udp_port
+from groundstation.recording.reader import read_recording
+from groundstation.recording.writer import RAW_TOPIC
+from replay.formats.tlog import split_records
+from tests.helpers import OutputLines, flight_path, wait_for
+
+pytestmark = [pytest.mark.realtime, pytest.mark.reallogs]
+ALIV = str(Path(sys.executable).with_name("aliv"))
+#: faster than recorded: the 23 minutes of flight.tlog in about 46 s, 1,700 datagrams/s
+PACE = 30.0
+#: but no faster than a link could carry them: the log's stamps put a parameter download's
+#: hundreds of frames at one instant, which no radio delivers (and a burst of them would
+#: overflow the socket's buffer before any reader could take it)
+MAX_DATAGRAMS_PER_S = 2500.0
+
+
+def play(frames: list[bytes], stamps_us: list[int], port: int) -> None:
+    """Send each frame in its own datagram at ``PACE`` times its recorded timing."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        t0, s0 = time.monotonic(), stamps_us[0]
+        next_free = t0
+        for stamp, data in zip(stamps_us, frames, strict=True):
+            due = max(t0 + (stamp - s0) * 1e-6 / PACE, next_free)
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            sock.sendto(data, ("127.0.0.1", port))
+            next_free = due + 1.0 / MAX_DATAGRAMS_PER_S
+
+
+def monitor(port: int, folder: Path) -> tuple[subprocess.Popen, OutputLines]:
+    proc = subprocess.Popen([ALIV, "monitor", f"udpin:127.0.0.1:{port}", "--headless",
+                             "--json", "--record", str(folder)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err = OutputLines(proc.stderr)
+    err.wait_for(r"waiting for a vehicle on udpin", timeout_s=120)  # bound: ready
+    return proc, err
+
+
+def settled(err: OutputLines) -> None:
+    """Wait until the monitor has taken all that was sent: its once-a-second link line
+    (frames, bad bytes, unknown ids) reads the same twice after the playback ended."""
+    seen = len(err.lines)
+
+    def same_twice() -> bool:
+        links = [line for line in err.lines[seen:] if line.startswith("link: ")]
+        return len(links) >= 2 and links[-1] == links[-2]
+
+    wait_for("the monitor's counts to settle", same_twice, 120.0, poll_s=0.2)
+
+
+def stop(proc: subprocess.Popen) -> dict:
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    return json.loads(out)
+
+
+def test_a_real_radio_link_shows_the_vehicle_only_no_false_reboot_and_records_every_byte(
+        tmp_path):
+    records = split_records(flight_path("tlog/flight.tlog").read_bytes())
+    port = free_udp_port()
+    proc, err = monitor(port, tmp_path)
+    try:
+        play(records.frames, records.stamps_us, port)
+        settled(err)
+    finally:
+        summary = stop(proc)
+    assert list(summary["vehicles"]) == ["1"], summary["vehicles"].keys()
+    # one reboot, the real one: after 18 s of silence the ArduCopter's boot clock starts
+    # again at 19 s (from 279 s), in every message; none of the 0.1 s steps back between
+    # its messages' stamps counts
+    assert summary["vehicles"]["1"]["reboots"] == 1
+    others = summary["other_systems"]
+    assert others["255"]["kind"] == "gcs" and others["51"]["kind"] == "radio"
+    recorded = b"".join(payload for topic, _, payload in read_recording(
+        next(tmp_path.glob("*.mcap"))) if topic == RAW_TOPIC)
+    assert recorded == b"".join(records.frames)
