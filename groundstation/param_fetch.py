@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from groundstation.link.param_values import decode_value, param_name
+from groundstation.link.param_values import INT_TYPES, decode_value, format_value, param_name
 from groundstation.link.protocol import mavlink
 
 NO_INDEX = 0xFFFF  # PARAM_VALUE's param_index for a value not sent by index
@@ -33,26 +33,37 @@ class ParamFetchConfig:
 
 
 @dataclass(frozen=True)
-class ParamEntry:
+class Param:
+    """One parameter as the vehicle reported it."""
+
     name: str
-    value: float
+    value: float  # decoded: an integer type holds an integral float
     param_type: int
     index: int
+    count: int
+
+    @property
+    def is_integer(self) -> bool:
+        return self.param_type in INT_TYPES
+
+    @property
+    def text(self) -> str:
+        return format_value(self.value, self.param_type)
 
 
 class ParamTable:
-    """The parameters heard from one vehicle."""
+    """The parameters heard from one vehicle (the station's fetch and ``aliv params``)."""
 
     def __init__(self, bytewise: bool) -> None:
         self.bytewise = bytewise  # PX4 packs integers' bytes into PARAM_VALUE's float
-        self.by_name: dict[str, ParamEntry] = {}
+        self.by_name: dict[str, Param] = {}
         self.by_index: dict[int, str] = {}
         self.count: int | None = None
 
-    def take(self, msg: Any) -> ParamEntry:
+    def take(self, msg: Any) -> Param:
         name = param_name(msg.param_id)
         value = decode_value(msg.param_value, msg.param_type, self.bytewise)
-        entry = ParamEntry(name, value, msg.param_type, msg.param_index)
+        entry = Param(name, value, msg.param_type, msg.param_index, msg.param_count)
         self.by_name[name] = entry
         if 0 < msg.param_count < NO_INDEX:
             self.count = msg.param_count
@@ -65,6 +76,7 @@ class ParamTable:
         return self.count is not None and len(self.by_index) >= self.count
 
     def missing(self) -> list[int]:
+        """The indices not heard yet (none known before the count is)."""
         return [] if self.count is None else [
             i for i in range(self.count) if i not in self.by_index]
 

@@ -46,35 +46,18 @@ from groundstation.link.param_values import (
     decode_value,
     encode_value,
     format_value,
-    param_name,
     same_value,
 )
 from groundstation.link.protocol import mavlink
+from groundstation.param_fetch import Param, ParamTable
 
-__all__ = ["INT_TYPES", "TYPE_NAMES", "DiffRow", "ParamClient", "ParamError", "ParamFile",
+__all__ = ["INT_TYPES", "TYPE_NAMES", "DiffRow", "Param", "ParamClient", "ParamError", "ParamFile",
            "decode_value", "diff", "encode_value", "format_value", "load_file",
            "params_file_text", "push", "read_param_file", "same_value", "target_problems",
            "type_problems"]
 
 class ParamError(ValueError):
     """A parameter problem for the user (unknown name, bad file, no answer): one line."""
-
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    value: float  # decoded: an integer type holds an integral float
-    param_type: int
-    index: int
-    count: int
-
-    @property
-    def is_integer(self) -> bool:
-        return self.param_type in INT_TYPES
-
-    @property
-    def text(self) -> str:
-        return format_value(self.value, self.param_type)
 
 
 @dataclass(frozen=True)
@@ -157,10 +140,16 @@ class ParamClient:
         self.target = target
         self.config = config or ParamsConfig()
         self.clock = clock
-        self.params: dict[str, Param] = {}  # everything heard so far
-        self.by_index: dict[int, str] = {}
-        self.count: int | None = None
+        self.table = ParamTable(target.bytewise)  # everything heard so far
         self._heard: dict[str, int] = {}  # name -> PARAM_VALUEs received (for echoes)
+
+    @property
+    def params(self) -> dict[str, Param]:
+        return self.table.by_name
+
+    @property
+    def count(self) -> int | None:
+        return self.table.count
 
     # --- receiving ---------------------------------------------------------------------
     def _pump(self, timeout: float) -> int:
@@ -177,15 +166,8 @@ class ParamClient:
         return got
 
     def _on_value(self, m) -> None:
-        name = param_name(m.param_id)
-        value = decode_value(m.param_value, m.param_type, self.target.bytewise)
-        p = Param(name, value, m.param_type, m.param_index, m.param_count)
-        self.params[name] = p
+        name = self.table.take(m).name
         self._heard[name] = self._heard.get(name, 0) + 1
-        if 0 < m.param_count < 0xFFFF:
-            self.count = m.param_count
-        if 0 <= m.param_index < (self.count or 0xFFFF) and m.param_index != 0xFFFF:
-            self.by_index[m.param_index] = name
 
     # --- requests ----------------------------------------------------------------------
     def fetch_all(self, timeout_s: float | None = None) -> dict[str, Param]:
@@ -197,7 +179,7 @@ class ParamClient:
         mav.param_request_list_send(tgt.sysid, tgt.compid)
         last_news = self.clock()
         while self.clock() < deadline:
-            if self.count is not None and len(self.by_index) >= self.count:
+            if self.table.complete:
                 return dict(self.params)
             if self._pump(0.02):
                 last_news = self.clock()
@@ -205,11 +187,10 @@ class ParamClient:
                 if self.count is None:
                     mav.param_request_list_send(tgt.sysid, tgt.compid)
                 else:
-                    missing = [i for i in range(self.count) if i not in self.by_index]
-                    for i in missing[:cfg.missing_per_round]:
+                    for i in self.table.missing()[:cfg.missing_per_round]:
                         mav.param_request_read_send(tgt.sysid, tgt.compid, b"", i)
                 last_news = self.clock()
-        have = len(self.by_index)
+        have = len(self.table.by_index)
         raise ParamError(f"received {have} of {self.count if self.count else '?'} parameters "
                          f"within {timeout_s:g} s")
 
