@@ -9,6 +9,7 @@ fixed time.
 from __future__ import annotations
 
 import _thread
+import contextlib
 import json
 import math
 import os
@@ -718,3 +719,51 @@ def test_monitor_ctrl_c_closes_the_recording(tmp_path):
     assert scan_recording(path).complete  # finished properly: summary and footer
     recorded = [m for m in redecode_raw(path) if m.get_type() == "ATTITUDE"]
     assert len(recorded) == 50
+
+
+def test_forwarding_passes_frames_unchanged_signatures_and_all(live):
+    """``--out``: every datagram from the vehicle goes to each peer as it came (a signed
+    frame keeps its signature), and what a peer sends reaches the vehicle."""
+    out_port = free_udp_port()
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", out_port))
+    peer.settimeout(0.05)
+    station, v, rec, _ = live(outs=(f"udpout:127.0.0.1:{out_port}",))
+    try:
+        signed = encoder()
+        signed.signing.secret_key = b"s" * 32
+        signed.signing.sign_outgoing = True
+        signed.signing.link_id = 1
+        datagrams = [
+            frame(encoder(), mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)),
+            bytes(mavlink.MAVLink_attitude_message(1000, 0.1, 0, 0, 0, 0, 0).pack(signed)),
+        ]
+        for d in datagrams:
+            v.write(d)
+        got: list[bytes] = []
+
+        def forwarded() -> bool:
+            station.poll(0.01)
+            with contextlib.suppress(TimeoutError):
+                got.append(peer.recv(65536))
+            return len(got) >= len(datagrams)
+
+        wait_for("the forwarded datagrams", forwarded, 30.0, step=lambda: None)
+        assert got[:2] == datagrams
+        assert got[1][2] & mavlink.MAVLINK_IFLAG_SIGNED  # still signed
+        # and back: the peer's command reaches the vehicle
+        gcs = encoder(245, 190)
+        peer.sendto(frame(gcs, mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)),
+            station.outs[0].conn.port.getsockname())
+
+        def arrived():
+            station.poll(0.01)
+            return v.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.05)
+
+        cmd = wait_for("the peer's command at the vehicle", arrived, 30.0, step=lambda: None)
+        assert cmd.get_srcSystem() == 245 and cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        assert station.summary()["forwarded_chunks"]["from_outs"] >= 1
+    finally:
+        peer.close()
