@@ -206,6 +206,14 @@ def _deg(angles: dict[str, float | None] | None) -> str:
                     for k in ("roll", "pitch", "yaw"))
 
 
+def _params(fetch: dict[str, Any] | None) -> str:
+    """`` params 42/42`` while and once fetched (`` params 12/42?`` when given up)."""
+    if not fetch:
+        return ""
+    count = "?" if fetch["count"] is None else fetch["count"]
+    return f" params {fetch['received']}/{count}{'?' if fetch['gave_up'] else ''}"
+
+
 def status_lines(status: dict[str, Any]) -> list[str]:
     """One line per vehicle and one for the link: what the text views print."""
     lines = []
@@ -217,7 +225,7 @@ def status_lines(status: dict[str, Any]) -> list[str]:
             f"{' LINK LOST' if v['link_lost'] else ''} | {v['msgs_per_s']:.0f} msg/s "
             f"{v['bytes_per_s'] / 1000:.1f} kB/s loss {v['loss_pct']:.1f}% "
             f"(now {v['recent_loss_pct']:.1f}%) hb {'-' if hb is None else f'{hb:.1f}s'}"
-            f" reboots {v['reboots']} | att {_deg(v['attitude'])} ground "
+            f" reboots {v['reboots']}{_params(v['parameters'])} | att {_deg(v['attitude'])} ground "
             f"{_deg(v['ground_attitude']['full'])} deg | "
             + " ".join(f"{k} {r:.0f}" for k, r in top))
     link = status["link"]
