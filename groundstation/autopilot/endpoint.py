@@ -1,14 +1,24 @@
 """A simulated ALIV3 that speaks MAVLink like PX4: the endpoint of ``aliv sim``.
 
 :class:`SimVehicleEndpoint` puts a :class:`~groundstation.autopilot.sources.VehicleSource` (the
-flight controller and whatever feeds it) behind one MAVLink link, as system 1 component 1,
-MAV_AUTOPILOT_PX4:
+flight controller and whatever feeds it) behind its MAVLink links, as system 1 component 1,
+MAV_AUTOPILOT_PX4. Like PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) it
+serves two links at once, each with its own streams and protocol state (PX4 runs one
+MAVLink instance per link): the ground-station link (``--connect``, UDP 14550 by default,
+PX4's "normal" streams) and the API/offboard link (``--api``, UDP 14540, PX4's "onboard"
+streams) where MAVSDK and offboard programs connect. On each:
 
 - HEARTBEAT every wall-clock second (liveness is a matter of the link, whatever the speed);
   the telemetry streams of :mod:`groundstation.autopilot.streams` on simulated time;
 - the parameter protocol (:mod:`groundstation.autopilot.params_server`), commands with COMMAND_ACK
   (:mod:`groundstation.autopilot.commands`), offboard setpoints with PX4's loss failsafe
-  (:mod:`groundstation.autopilot.offboard`), the controller's events as STATUSTEXT;
+  (:mod:`groundstation.autopilot.offboard`), the mission protocol
+  (:mod:`groundstation.autopilot.mission`, the vehicle's one mission store shared by both
+  links) flown by :mod:`groundstation.autopilot.navigator`, MAVLink FTP answered as PX4 does
+  for files it has not (:mod:`groundstation.autopilot.ftp`), the controller's and the
+  navigator's events as STATUSTEXT (on every link, as PX4's);
+- an operator's flight command (a mode change, Hold, a reposition, Return, land, take-off,
+  arm or disarm) stops the scenario pilot: the operator's command wins;
 - MAVLink 2 signing: ``signing_key`` signs everything sent; ``require_signing`` drops
   unsigned or wrongly signed commands, parameter requests and setpoints, counts them and says
   so (a STATUSTEXT at most once a second).
@@ -42,18 +52,23 @@ from analysis.model.sensors import SensorConfig
 from analysis.model.state import PHI, PSI, THETA, Z_POS
 from analysis.simulation.vehicle import SimulatedVehicle
 from groundstation.autopilot.commands import Command, CommandHandler, CommandOutcome
+from groundstation.autopilot.ftp import FtpServer
 from groundstation.autopilot.hil_source import HilSource
-from groundstation.autopilot.modes import custom_mode_of
+from groundstation.autopilot.mission import TYPE_NAMES, MissionManager, MissionStore
+from groundstation.autopilot.modes import custom_mode_of_nav
+from groundstation.autopilot.navigator import Navigator
 from groundstation.autopilot.offboard import OffboardConfig, OffboardSetpoints
 from groundstation.autopilot.params_server import ParamServer
 from groundstation.autopilot.scenario_pilot import PilotConfig, ScenarioPilot
 from groundstation.autopilot.sources import SimulatedSource, VehicleSource
 from groundstation.autopilot.streams import (
     HEARTBEAT_PERIOD_S,
+    TRUTH_RATE_HZ,
     AutopilotIdentity,
     StreamSchedule,
     TelemetryBuilder,
 )
+from groundstation.autopilot.trajectory import MoveLimits
 from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import mavlink, open_connection, px4_mode_name, require_signing
 
@@ -61,24 +76,30 @@ if TYPE_CHECKING:  # pymavlink must be imported through mavlink_io (MAVLink 2 fi
     from pymavlink.mavutil import mavfile
 
 DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # where PX4 SITL sends to a ground station
+DEFAULT_API_CONNECTION = "udpout:127.0.0.1:14540"  # PX4 SITL's API/offboard link (MAVSDK)
 
 #: Messages that change or read the vehicle's configuration or flight: with
 #: ``require_signing`` they must be signed with the key. Everything else (HEARTBEAT,
 #: TIMESYNC, ...) is accepted unsigned, so that a ground station still sees the vehicle.
-_PROTECTED_NAMES = ("COMMAND_LONG", "COMMAND_INT", "PARAM_SET", "PARAM_EXT_SET")
+_PROTECTED_NAMES = ("COMMAND_LONG", "COMMAND_INT", "PARAM_SET", "PARAM_EXT_SET",
+                    "FILE_TRANSFER_PROTOCOL")
 PROTECTED_IDS = frozenset(
     msg_id for msg_id, cls in mavlink.mavlink_map.items()
     if cls.msgname in _PROTECTED_NAMES or cls.msgname.startswith(
-        ("SET_", "PARAM_REQUEST_", "PARAM_EXT_REQUEST_")))
+        ("SET_", "PARAM_REQUEST_", "PARAM_EXT_REQUEST_", "MISSION_")))
 ALL_IDS = frozenset(mavlink.mavlink_map)
 
 _STATUSTEXT_LEN = 50
 _MAX_MESSAGES_PER_SERVICE = 200  # a flood on the link cannot starve the simulation
+_MISSION_MESSAGES = frozenset(("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
+                               "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
+                               "MISSION_ACK", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT"))
 
 
 @dataclass(frozen=True)
 class EndpointConfig:
-    rates_hz: tuple[tuple[str, float], ...] = ()  # stream rates other than the defaults
+    rates_hz: tuple[tuple[str, float], ...] = ()  # ground-station stream rates (not default)
+    api_rates_hz: tuple[tuple[str, float], ...] = ()  # the same on the API link
     site: Home = field(default_factory=Home)  # the NED origin: Lisbon, 100 m AMSL
     signing_key: bytes | None = None
     require_signing: bool = False
@@ -88,13 +109,20 @@ class EndpointConfig:
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     identity: AutopilotIdentity = field(default_factory=AutopilotIdentity)
     rejection_notice_s: float = 1.0  # at most one "rejected unsigned" STATUSTEXT this often
+    #: the simulator's truth (HIL_STATE_QUATERNION) to the ground station, TRUTH_RATE_HZ;
+    #: PX4 sends none unless asked, so neither does the simulated vehicle by default
+    truth: bool = False
+    moves: MoveLimits = field(default_factory=MoveLimits)
 
 
 @dataclass(frozen=True)
 class SimSettings:
-    """Everything ``aliv sim`` needs to build a simulated vehicle and its link."""
+    """Everything ``aliv sim`` needs to build a simulated vehicle and its links."""
 
     connect: str = DEFAULT_CONNECTION
+    #: the API/offboard link (``aliv sim`` opens DEFAULT_API_CONNECTION unless ``--api
+    #: none``); None: the ground-station link only
+    api: str | None = None
     seed: int = 0
     estimator: str = "full"  # full, seed (the seed's EKF) or truth
     airframe: Airframe = ALIV3
@@ -105,27 +133,68 @@ class SimSettings:
     hil: str | None = None
 
 
+class VehicleLink:
+    """One of the vehicle's MAVLink links: its connection, streams and protocol state."""
+
+    def __init__(self, name: str, index: int, conn: mavfile, schedule: StreamSchedule,
+                 connection: str = "") -> None:
+        self.name = name
+        self.index = index
+        self.conn = conn
+        self.mav: mavlink.MAVLink = conn.mav
+        self.schedule = schedule
+        self.connection = connection
+        self.messages_sent: Counter[str] = Counter()
+        self.messages_received: Counter[str] = Counter()
+        self.mission: MissionManager | None = None
+        self.ftp: FtpServer | None = None
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        self.mav.send(msg)
+        self.messages_sent[msg.get_type()] += 1
+
+
 class SimVehicleEndpoint:
-    """One vehicle on one link. :meth:`step` advances it; :meth:`run` paces the steps."""
+    """One vehicle on its links. :meth:`step` advances it; :meth:`run` paces the steps."""
 
     def __init__(self, conn: mavfile, source: VehicleSource,
                  config: EndpointConfig | None = None,
-                 pilot: ScenarioPilot | None = None) -> None:
-        self.conn = conn
-        self.mav: mavlink.MAVLink = conn.mav
+                 pilot: ScenarioPilot | None = None,
+                 api_conn: mavfile | None = None,
+                 connections: tuple[str, str] = ("", "")) -> None:
         self.source = source
         self.config = config or EndpointConfig()
         self.pilot = pilot
         cfg = self.config
+        rates = dict(cfg.rates_hz)
+        if cfg.truth:
+            rates.setdefault("HIL_STATE_QUATERNION", TRUTH_RATE_HZ)
+        self.links = [VehicleLink("gcs", 0, conn, StreamSchedule(rates), connections[0])]
+        if api_conn is not None:
+            self.links.append(VehicleLink("api", 1, api_conn,
+                                          StreamSchedule(dict(cfg.api_rates_hz), "onboard"),
+                                          connections[1]))
+        self.conn = conn  # the ground-station link's, as before there were two
+        self.mav: mavlink.MAVLink = conn.mav
+        self.schedule = self.links[0].schedule
         self.battery = SimulatedBattery(cfg.battery)
-        self.schedule = StreamSchedule(dict(cfg.rates_hz))
         self.telemetry = TelemetryBuilder(self.mav, source, cfg.site, self.battery,
                                           cfg.identity)
+        self.store = MissionStore()
+        self.navigator = Navigator(source, self.telemetry, self.store, cfg.moves, self.say)
+        self.telemetry.nav_state = self.navigator.nav_state
+        self.telemetry.armable = self.navigator.armable
         self.offboard = OffboardSetpoints(source.controller, cfg.offboard)
-        self.commands = CommandHandler(source, self.telemetry, self.schedule, self.offboard)
-        self.params = ParamServer(self.mav, source.controller, self.send, self.say)
+        self.commands = CommandHandler(source, self.telemetry, self.schedule, self.offboard,
+                                       self.navigator)
+        self._current = self.links[0]  # the link whose message is being handled
+        self.params = ParamServer(self.mav, source.controller, self.send, self.say,
+                                  broadcast=self.broadcast)
+        for link in self.links:
+            link.mission = MissionManager(self.store, link.mav, link.send, self.say,
+                                          cfg.system_id, cfg.component_id)
+            link.ftp = FtpServer(link.mav, link.send, cfg.system_id, cfg.component_id)
         self.steps = 0
-        self.messages_sent: Counter[str] = Counter()
         self.messages_received: Counter[str] = Counter()
         self.commands_received: Counter[str] = Counter()
         self.command_results: Counter[str] = Counter()
@@ -139,6 +208,7 @@ class SimVehicleEndpoint:
         self.run_wall_s = 0.0
         self.run_cpu_s = 0.0
         self._events_sent = 0
+        self._texts_sent = 0
         self._last_heartbeat = -math.inf
         self._rejected_noticed = 0
         self._last_notice = -math.inf
@@ -156,15 +226,25 @@ class SimVehicleEndpoint:
             "TIMESYNC": self._on_timesync,
         }
 
+    @property
+    def messages_sent(self) -> Counter[str]:
+        """What went out on the ground-station link (per link: ``links[i].messages_sent``)."""
+        return self.links[0].messages_sent
+
+    @property
+    def api(self) -> VehicleLink | None:
+        return self.links[1] if len(self.links) > 1 else None
+
     # --- signing -------------------------------------------------------------------------
     def _setup_signing(self) -> None:
         key = self.config.signing_key
         if key is None:
             return
-        if self.config.require_signing:
-            require_signing(self.conn, key, ALL_IDS - PROTECTED_IDS, self._on_rejected)
-        else:  # sign what we send, take everything (a key alone must not lock a GCS out)
-            require_signing(self.conn, key, ALL_IDS)
+        for link in self.links:
+            if self.config.require_signing:
+                require_signing(link.conn, key, ALL_IDS - PROTECTED_IDS, self._on_rejected)
+            else:  # sign what we send, take everything (a key alone must not lock a GCS out)
+                require_signing(link.conn, key, ALL_IDS)
 
     def _on_rejected(self, msg_id: int) -> None:
         self.rejected_unsigned += 1
@@ -173,28 +253,35 @@ class SimVehicleEndpoint:
 
     # --- sending -------------------------------------------------------------------------
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        self.mav.send(msg)
-        self.messages_sent[msg.get_type()] += 1
+        """To the link whose message is being answered (the ground station's otherwise)."""
+        self._current.send(msg)
+
+    def broadcast(self, msg: mavlink.MAVLink_message) -> None:
+        """To every link."""
+        for link in self.links:
+            link.send(msg)
 
     def say(self, severity: int, text: str) -> None:
-        """STATUSTEXT; a long text goes in 50-character chunks sharing an id (MAVLink 2)."""
+        """STATUSTEXT on every link; a long text goes in 50-character chunks sharing an id
+        (MAVLink 2)."""
         data = text.encode("ascii", errors="replace")
+        self._texts_sent += 1
         if len(data) <= _STATUSTEXT_LEN:
-            self.send(self.mav.statustext_encode(severity, data))
+            self.broadcast(self.mav.statustext_encode(severity, data))
             return
-        text_id = (self.messages_sent["STATUSTEXT"] % 65535) + 1
+        text_id = (self._texts_sent % 65535) + 1
         chunks = [data[i:i + _STATUSTEXT_LEN] for i in range(0, len(data), _STATUSTEXT_LEN)]
         for seq, chunk in enumerate(chunks):
-            self.send(self.mav.statustext_encode(severity, chunk, text_id, seq))
+            self.broadcast(self.mav.statustext_encode(severity, chunk, text_id, seq))
 
     def send_heartbeat(self) -> None:
-        self.send(self.telemetry.heartbeat())
+        self.broadcast(self.telemetry.heartbeat())
         self._last_heartbeat = time.monotonic()
 
     # --- stepping ------------------------------------------------------------------------
     def step(self) -> bool:
-        """One control period: pilot, vehicle, link in, telemetry out. False if the source
-        had no input for a step yet (HIL)."""
+        """One control period: pilot, vehicle, navigator, links in, telemetry out. False if
+        the source had no input for a step yet (HIL)."""
         started = time.perf_counter()
         source = self.source
         if self.pilot is not None and self.pilot.active:
@@ -212,12 +299,21 @@ class SimVehicleEndpoint:
         lost = self.offboard.check_stream(now)
         if lost:
             self.say(mavlink.MAV_SEVERITY_WARNING, lost)
+        self.navigator.update(now)
         self._forward_events()
         self.service_link()
-        for name in self.schedule.due(now):
-            msg = self.telemetry.build(name)
-            if msg is not None:
-                self.send(msg)
+        built: dict[str, mavlink.MAVLink_message | None] = {}
+        for link in self.links:
+            for name in link.schedule.due(now):
+                if name == "HIGHRES_IMU":  # its fields_updated are per link
+                    msg = self.telemetry.build(name, link.index)
+                else:
+                    if name not in built:
+                        built[name] = self.telemetry.build(name, link.index)
+                    msg = built[name]
+                if msg is not None:
+                    link.send(msg)
+            link.mission.tick(now, self.navigator.progress)
         self._housekeeping()
         spent = time.perf_counter() - started
         self.step_time_s += spent
@@ -246,46 +342,59 @@ class SimVehicleEndpoint:
 
     # --- receiving -----------------------------------------------------------------------
     def service_link(self, wait_s: float = 0.0) -> int:
-        """Handle what has arrived (waiting up to ``wait_s`` for something); how many."""
+        """Handle what has arrived on the links (waiting up to ``wait_s`` for something);
+        how many."""
         if wait_s > 0 and not self._readable(wait_s):
             return 0
         handled = 0
-        for _ in range(_MAX_MESSAGES_PER_SERVICE):
-            try:
-                msg = self.conn.recv_msg()
-            except (OSError, mavlink.MAVError, struct.error, ValueError, IndexError):
-                self.bad_data += 1  # whatever the parser chokes on is bad data
-                continue
-            if msg is None:
-                break
-            handled += 1
-            self._dispatch(msg)
+        for link in self.links:
+            for _ in range(_MAX_MESSAGES_PER_SERVICE):
+                try:
+                    msg = link.conn.recv_msg()
+                except (OSError, mavlink.MAVError, struct.error, ValueError, IndexError):
+                    self.bad_data += 1  # whatever the parser chokes on is bad data
+                    continue
+                if msg is None:
+                    break
+                handled += 1
+                self._current = link
+                try:
+                    self._dispatch(msg, link)
+                finally:
+                    self._current = self.links[0]
         return handled
 
     def _readable(self, timeout_s: float) -> bool:
-        fd = getattr(self.conn, "fd", None)
-        if fd is None:
+        fds = [getattr(link.conn, "fd", None) for link in self.links]
+        if any(fd is None for fd in fds):
             time.sleep(timeout_s)
             return True
         try:
-            return bool(select.select([fd], [], [], timeout_s)[0])
+            return bool(select.select(fds, [], [], timeout_s)[0])
         except (OSError, ValueError):
             return False
 
-    def _dispatch(self, msg: mavlink.MAVLink_message) -> None:
+    def _dispatch(self, msg: mavlink.MAVLink_message, link: VehicleLink) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             if "signature" not in str(getattr(msg, "reason", "")):  # counted when rejected
                 self.bad_data += 1
             return
         self.messages_received[kind] += 1
-        handler = self._handlers.get(kind)
-        if handler is None:
-            return
-        if not self._for_us(msg):
-            self.not_for_us += 1
-            return
+        link.messages_received[kind] += 1
         try:
+            if kind in _MISSION_MESSAGES:
+                link.mission.handle(msg)  # its own addressing rules (PX4's)
+                return
+            if kind == "FILE_TRANSFER_PROTOCOL":
+                link.ftp.handle(msg)
+                return
+            handler = self._handlers.get(kind)
+            if handler is None:
+                return
+            if not self._for_us(msg):
+                self.not_for_us += 1
+                return
             handler(msg)
         except (ValueError, TypeError, OverflowError, struct.error):
             self.bad_messages += 1  # a field that makes no sense (NaN index, say)
@@ -303,7 +412,7 @@ class SimVehicleEndpoint:
         command = Command.from_message(msg)
         self.commands_received[command.name] += 1
         try:
-            outcome = self.commands.handle(command)
+            outcome = self.commands.handle(command, self._current.schedule, self._current.index)
         except (ValueError, OverflowError):  # NaN where an integer was wanted, say
             outcome = CommandOutcome(mavlink.MAV_RESULT_DENIED, f"{command.name}: bad params")
         result_name = mavlink.enums["MAV_RESULT"][outcome.result].name
@@ -316,6 +425,15 @@ class SimVehicleEndpoint:
                                               msg.get_srcSystem(), msg.get_srcComponent()))
         for reply in outcome.follow_up:
             self.send(reply)
+        self._operator(outcome)
+
+    def _operator(self, outcome: CommandOutcome) -> None:
+        """An operator's flight command: the scenario pilot stops."""
+        if outcome.operator and outcome.result == mavlink.MAV_RESULT_ACCEPTED \
+                and self.pilot is not None:
+            announce = self.pilot.take_over()
+            if announce:
+                self.say(mavlink.MAV_SEVERITY_INFO, announce)
 
     def _on_set_mode(self, msg: mavlink.MAVLink_message) -> None:
         """The old SET_MODE message, as DO_SET_MODE (no ACK is defined for it)."""
@@ -323,9 +441,10 @@ class SimVehicleEndpoint:
         command = Command(mavlink.MAV_CMD_DO_SET_MODE,
                           (float(msg.base_mode), float((custom >> 16) & 0xFF),
                            float((custom >> 24) & 0xFF), 0.0, 0.0, 0.0, 0.0))
-        outcome = self.commands.handle(command)
+        outcome = self.commands.handle(command, self._current.schedule, self._current.index)
         if outcome.text:
             self.say(mavlink.MAV_SEVERITY_WARNING, outcome.text)
+        self._operator(outcome)
 
     def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
         """Answer a ping request (target 0) as PX4 does; MAVSDK measures latency with it."""
@@ -387,14 +506,19 @@ class SimVehicleEndpoint:
             self.run_cpu_s += time.process_time() - cpu0
 
     # --- reporting -----------------------------------------------------------------------
+    def px4_mode(self) -> str:
+        return px4_mode_name(custom_mode_of_nav(self.navigator.nav_state()))
+
     def status_line(self) -> str:
         c = self.source.controller
         x = c.estimate
         deg = 180.0 / math.pi
-        line = (f"t={self.source.time_s:7.2f}s {px4_mode_name(custom_mode_of(c.mode)):13s} "
+        line = (f"t={self.source.time_s:7.2f}s {self.px4_mode():13s} "
                 f"{'ARMED' if c.armed else 'disarmed':8s} alt {-x[Z_POS]:6.2f} m  "
                 f"roll {x[PHI] * deg:6.1f} pitch {x[THETA] * deg:6.1f} "
                 f"yaw {x[PSI] * deg:6.1f} deg  batt {self.battery.voltage_v:4.1f} V")
+        if self.store.count(0):
+            line += f"  wp {self.navigator.progress.current}/{self.store.count(0)}"
         if self.rejected_unsigned:
             line += f"  rejected unsigned {self.rejected_unsigned}"
         return line
@@ -403,16 +527,22 @@ class SimVehicleEndpoint:
         c = self.source.controller
         wall = self.run_wall_s
         sim = self.source.time_s
+        nav = self.navigator
         return {
             "sim_time_s": round(sim, 6),
             "steps": self.steps,
             "armed": bool(c.armed),
             "mode": c.mode,
-            "px4_mode": px4_mode_name(custom_mode_of(c.mode)),
+            "px4_mode": self.px4_mode(),
             "estimator_ready": bool(c.estimator.ready),
             "altitude_m": round(float(-c.estimate[Z_POS]), 4),
             "messages_sent": dict(sorted(self.messages_sent.items())),
             "messages_received": dict(sorted(self.messages_received.items())),
+            "links": {link.name: {
+                "connection": link.connection,
+                "messages_sent": dict(sorted(link.messages_sent.items())),
+                "messages_received": dict(sorted(link.messages_received.items())),
+            } for link in self.links},
             "commands": dict(sorted(self.commands_received.items())),
             "command_results": dict(sorted(self.command_results.items())),
             "rejected_unsigned": self.rejected_unsigned,
@@ -422,6 +552,15 @@ class SimVehicleEndpoint:
             "param_sets": {"accepted": self.params.sets_accepted,
                            "refused": self.params.sets_refused},
             "setpoints": {"accepted": self.offboard.accepted, "ignored": self.offboard.ignored},
+            "mission": {
+                **{TYPE_NAMES[kind]: len(items) for kind, items in self.store.lists.items()},
+                "uploads": sum(link.mission.uploads for link in self.links),
+                "downloads": sum(link.mission.downloads for link in self.links),
+                "current": nav.progress.current,
+                "reached": nav.progress.reached,
+            },
+            "ftp": {"requests": sum(link.ftp.requests for link in self.links),
+                    "naks": sum(link.ftp.naks for link in self.links)},
             "battery": {"voltage_v": round(self.battery.voltage_v, 3),
                         "remaining": round(self.battery.remaining, 4)},
             "events": list(c.events),
@@ -436,7 +575,8 @@ class SimVehicleEndpoint:
 
     def close(self) -> None:
         self.source.close()
-        self.conn.close()
+        for link in self.links:
+            link.conn.close()
 
 
 def controller_config(estimator: str, sensors: SensorConfig) -> FlightControllerConfig:
@@ -480,17 +620,25 @@ def build_simulation(settings: SimSettings) -> SimVehicleEndpoint:
     else:
         source = SimulatedSource(SimulatedVehicle(settings.airframe, sensors, settings.seed,
                                                   config))
+    conns = []
     try:
-        conn = open_connection(settings.connect, settings.endpoint.system_id,
-                               settings.endpoint.component_id)
+        for connection in (settings.connect, settings.api):
+            if connection is not None:
+                conns.append(open_connection(connection, settings.endpoint.system_id,
+                                             settings.endpoint.component_id))
     except Exception:
+        for conn in conns:
+            conn.close()
         source.close()
         raise
     pilot = (ScenarioPilot(source.controller, pilot_config) if pilot_config is not None
              else None)
     try:
-        return SimVehicleEndpoint(conn, source, settings.endpoint, pilot)
+        return SimVehicleEndpoint(conns[0], source, settings.endpoint, pilot,
+                                  conns[1] if len(conns) > 1 else None,
+                                  (settings.connect, settings.api or ""))
     except Exception:
-        conn.close()
+        for conn in conns:
+            conn.close()
         source.close()
         raise

@@ -6,7 +6,9 @@ PARAM_REQUEST_READ answers one by name or index, PARAM_SET validates the value
 :meth:`~analysis.control.flight_controller.FlightController.set_param` so that it takes effect in
 flight (new LQR weights redesign the gains at once) and answers with the stored value; a
 value that is refused is answered with the unchanged one and a STATUSTEXT saying why, which
-is what PX4 does.
+is what PX4 does. With several links (PX4 runs one MAVLink instance per link) the answers go
+to the link that asked, and a value that changed goes out on every link, as PX4's parameter
+manager sends each changed parameter on each instance (``mavlink_parameters.cpp``).
 
 Integer parameters travel as PX4 sends them: MAV_PARAM_TYPE_INT32 with the integer's bytes
 in the float field (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), not a float of the same
@@ -39,11 +41,13 @@ class ParamServer:
 
     def __init__(self, mav: mavlink.MAVLink, controller: FlightController,
                  send: Callable[[mavlink.MAVLink_message], None],
-                 say: Callable[[int, str], None]) -> None:
+                 say: Callable[[int, str], None],
+                 broadcast: Callable[[mavlink.MAVLink_message], None] | None = None) -> None:
         self.mav = mav
         self.controller = controller
         self.send = send
         self.say = say
+        self.broadcast = broadcast or send
         self.names = [p.name for p in PARAMS]
         self.index_of = {name: i for i, name in enumerate(self.names)}
         self.sets_accepted = 0
@@ -85,6 +89,9 @@ class ParamServer:
             except ValueError as exc:
                 self.sets_refused += 1
                 self.say(mavlink.MAV_SEVERITY_WARNING, f"param set: {exc}")
+            else:
+                self.broadcast(self.param_value(name))  # changed: every link hears it
+                return
         self.send(self.param_value(name))
 
 

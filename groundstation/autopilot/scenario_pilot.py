@@ -6,7 +6,9 @@ scenarios are written about a hover at 10 m) through
 :meth:`~analysis.control.flight_controller.FlightController.start_manoeuvre`, holding for a while
 between them so that each starts from rest. ``demo`` loops through the figure-4..7 scenarios
 until stopped. If a ground station takes over (lands, switches to offboard, disarms), the
-pilot stops and leaves the vehicle to it.
+pilot stops and leaves the vehicle to it: the endpoint calls :meth:`ScenarioPilot.take_over`
+for any flight command an operator sends (a mode change, Hold, a reposition, Return, land),
+so the operator's command wins, and a Hold is not read as the end of a manoeuvre.
 """
 
 from __future__ import annotations
@@ -146,6 +148,13 @@ class ScenarioPilot:
             return None
         self.state = "flying"
         return f"scenario pilot: {name}"
+
+    def take_over(self) -> str | None:
+        """An operator's command: the pilot stops flying (a line to announce, or None if it
+        had already stopped)."""
+        if not self.active:
+            return None
+        return self._hand_over()
 
     def _hand_over(self, why: str = "scenario pilot: ground station took over") -> str:
         self.state = "handed-over"

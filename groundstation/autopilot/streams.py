@@ -10,12 +10,19 @@ the seed assumes known), not the simulator's truth.
 
 Streams run on simulated time, as PX4's do in SITL lockstep: at ``--speed 2`` a 50 Hz stream
 is 100 messages per wall-clock second.
+
+Each link has its own schedule, as each of PX4's MAVLink instances has its own streams: the
+ground-station link starts from PX4's "normal" mode with the rates PX4 SITL raises on it
+(``streams_mode_normal`` in ``src/modules/mavlink/mavlink_main.cpp``, the ``mavlink stream
+-r 50`` lines of ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``), plus the raw IMU and
+barometer that aliv's ground station filters; the API link starts from the "onboard" mode
+(``streams_mode_onboard``), as PX4 SITL's link on 14540 does.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +34,7 @@ from analysis.model.state import PHI, PSI, THETA, U_VEL, V_VEL, W_VEL, X_POS, Y_
 from groundstation.autopilot.modes import (
     base_mode_of,
     custom_mode_of,
+    custom_mode_of_nav,
     landed_state_of,
     system_status_of,
 )
@@ -38,30 +46,40 @@ from groundstation.link.protocol import mavlink
 @dataclass(frozen=True)
 class StreamSpec:
     name: str  # the MAVLink message
-    default_hz: float
+    default_hz: float  # on the ground-station link
     max_hz: float
+    onboard_hz: float = 0.0  # on the API link (PX4's "onboard" mode)
 
 
-#: The streamed messages and their default rates (PX4's "normal" and "onboard" profiles,
-#: rounded; the attitude at 50 Hz, the raw IMU at 50 Hz of the 250 Hz available).
+#: The streamed messages and their default rates on the ground-station link (PX4 SITL's:
+#: "normal" mode with px4-rc.mavlink's 50 Hz attitude, positions, targets and outputs) and
+#: on the API link (PX4's "onboard" mode; its "unlimited" GPS_RAW_INT is every fix, 10 Hz).
 STREAMS: dict[str, StreamSpec] = {s.name: s for s in (
-    StreamSpec("SYS_STATUS", 1.0, 10.0),
-    StreamSpec("EXTENDED_SYS_STATE", 2.0, 50.0),
-    StreamSpec("HOME_POSITION", 0.0, 10.0),  # sent on request and after arming
-    StreamSpec("ATTITUDE", 50.0, 250.0),
-    StreamSpec("ATTITUDE_QUATERNION", 50.0, 250.0),
-    StreamSpec("HIGHRES_IMU", 50.0, 250.0),
-    StreamSpec("SCALED_PRESSURE", 20.0, 50.0),
-    StreamSpec("SERVO_OUTPUT_RAW", 50.0, 250.0),
-    StreamSpec("ACTUATOR_OUTPUT_STATUS", 10.0, 250.0),
-    StreamSpec("LOCAL_POSITION_NED", 30.0, 250.0),
-    StreamSpec("GLOBAL_POSITION_INT", 10.0, 250.0),
-    StreamSpec("ATTITUDE_TARGET", 20.0, 250.0),
-    StreamSpec("POSITION_TARGET_LOCAL_NED", 20.0, 250.0),
-    # The simulator's ground truth, as HIL sends it: so that a recording of the simulated
-    # vehicle carries what the estimators are judged against (not sent in HIL: no truth).
-    StreamSpec("HIL_STATE_QUATERNION", 25.0, 250.0),
+    StreamSpec("SYS_STATUS", 1.0, 10.0, 5.0),
+    StreamSpec("EXTENDED_SYS_STATE", 1.0, 50.0, 5.0),
+    StreamSpec("HOME_POSITION", 0.5, 10.0, 0.5),
+    StreamSpec("GPS_RAW_INT", 5.0, 50.0, 10.0),
+    StreamSpec("VFR_HUD", 4.0, 50.0, 10.0),
+    StreamSpec("BATTERY_STATUS", 0.5, 10.0, 0.5),
+    StreamSpec("ATTITUDE", 50.0, 250.0, 100.0),
+    StreamSpec("ATTITUDE_QUATERNION", 50.0, 250.0, 50.0),
+    # aliv's ground station runs its own filters on the raw IMU and the barometer
+    StreamSpec("HIGHRES_IMU", 50.0, 250.0, 50.0),
+    StreamSpec("SCALED_PRESSURE", 20.0, 50.0, 1.0),
+    StreamSpec("SERVO_OUTPUT_RAW", 50.0, 250.0, 10.0),
+    StreamSpec("ACTUATOR_OUTPUT_STATUS", 10.0, 250.0, 0.0),
+    StreamSpec("LOCAL_POSITION_NED", 30.0, 250.0, 30.0),
+    StreamSpec("GLOBAL_POSITION_INT", 10.0, 250.0, 50.0),
+    StreamSpec("ATTITUDE_TARGET", 20.0, 250.0, 10.0),
+    StreamSpec("POSITION_TARGET_LOCAL_NED", 20.0, 250.0, 10.0),
+    # The simulator's ground truth, as PX4 SITL's HIL_STATE_QUATERNION stream sends it when
+    # asked (px4-rc.mavlink asks for it on SIH's display link only): off unless asked for
+    # (``aliv sim --truth`` asks for TRUTH_RATE_HZ on the ground-station link). Never in HIL.
+    StreamSpec("HIL_STATE_QUATERNION", 0.0, 250.0, 0.0),
 )}
+
+#: HIL_STATE_QUATERNION's rate with ``aliv sim --truth``.
+TRUTH_RATE_HZ = 25.0
 
 STREAM_OF_ID: dict[int, str] = {
     getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in STREAMS
@@ -70,19 +88,19 @@ STREAM_OF_ID: dict[int, str] = {
 HEARTBEAT_PERIOD_S = 1.0
 
 
-def parse_rate(text: str) -> tuple[str, float]:
+def parse_rate(text: str, option: str = "--rate") -> tuple[str, float]:
     """``MSG=HZ`` of ``--rate`` (MSG any case); ValueError naming what is wrong."""
     name, sep, hz_text = text.partition("=")
     name = name.strip().upper()
     if not sep or not name:
-        raise ValueError(f"--rate {text!r}: expected MSG=HZ, e.g. ATTITUDE=100")
+        raise ValueError(f"{option} {text!r}: expected MSG=HZ, e.g. ATTITUDE=100")
     if name not in STREAMS:
-        raise ValueError(f"--rate {text!r}: {name} is not streamed; one of: "
+        raise ValueError(f"{option} {text!r}: {name} is not streamed; one of: "
                          + ", ".join(STREAMS))
     try:
         hz = float(hz_text)
     except ValueError:
-        raise ValueError(f"--rate {text!r}: {hz_text!r} is not a number") from None
+        raise ValueError(f"{option} {text!r}: {hz_text!r} is not a number") from None
     check_rate(name, hz)
     return name, hz
 
@@ -97,18 +115,24 @@ def check_rate(name: str, hz: float) -> float:
 class StreamSchedule:
     """Which streams are due, on simulated time; a stream is at most once per step."""
 
-    def __init__(self, rates_hz: Mapping[str, float] | None = None) -> None:
-        self.rates_hz = {name: spec.default_hz for name, spec in STREAMS.items()}
+    def __init__(self, rates_hz: Mapping[str, float] | None = None,
+                 profile: str = "normal") -> None:
+        self.profile = profile
+        self.rates_hz = {name: self.default_hz(name) for name in STREAMS}
         for name, hz in (rates_hz or {}).items():
             self.rates_hz[name] = check_rate(name, hz)
         self._next_s = dict.fromkeys(STREAMS, 0.0)
+
+    def default_hz(self, name: str) -> float:
+        spec = STREAMS[name]
+        return spec.onboard_hz if self.profile == "onboard" else spec.default_hz
 
     def set_rate(self, name: str, hz: float, now_s: float) -> None:
         self.rates_hz[name] = check_rate(name, hz)
         self._next_s[name] = now_s  # the new rate starts now, not after the old interval
 
     def reset(self, name: str, now_s: float) -> None:
-        self.set_rate(name, STREAMS[name].default_hz, now_s)
+        self.set_rate(name, self.default_hz(name), now_s)
 
     def interval_us(self, name: str) -> int:
         """MESSAGE_INTERVAL's value: the interval, or -1 when the stream is off."""
@@ -129,31 +153,49 @@ class StreamSchedule:
 
 @dataclass(frozen=True)
 class AutopilotIdentity:
-    """What AUTOPILOT_VERSION says about the autopilot."""
+    """What AUTOPILOT_VERSION says about the autopilot.
 
-    #: MAJOR.MINOR.PATCH of aliv, with PX4's release-type byte (255 = official)
-    version: tuple[int, int, int] = (0, 1, 0)
+    The flight software version is PX4's, encoded as PX4 does (``px4_firmware_version()``
+    in ``src/lib/version/version.c``: major, minor and patch in the upper three bytes, the
+    release type in the lowest, 255 for an official release tag such as ``v1.14.3``).
+    QGroundControl's PX4 plugin warns about any version below 1.4.1
+    (``PX4FirmwarePlugin::_handleAutopilotVersion``).
+    """
+
+    version: tuple[int, int, int] = (1, 14, 3)
+    release_type: int = 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+    os_version: tuple[int, int, int] = (6, 1, 0)  # SITL runs on Linux
     uid: int = int.from_bytes(b"ALIV3SIM", "big")
-    custom_version: bytes = b"aliv\0\0\0\0"
+    custom_version: bytes = b"aliv\0\0\0\0"  # PX4 puts its git hash here
 
 
-#: The capability bits MAVSDK and ground stations look at: MAVLink 2, the parameter
-#: protocol with PX4's byte-wise encoding of integers, COMMAND_INT, the offboard setpoints.
-#: No FTP (a client would try to fetch component metadata over it) and no mission protocol
-#: (MISSION_INT is set because MAVSDK expects it of PX4; missions are refused at upload).
+def encode_version(version: tuple[int, int, int], release_type: int = 255) -> int:
+    major, minor, patch = version
+    return (major << 24) | (minor << 16) | (patch << 8) | release_type
+
+
+#: The capability bits PX4 sets (``Mavlink::send_autopilot_capabilities()``), less
+#: SET_ACTUATOR_TARGET: MAVLink 2, both mission protocols with fence and rally lists (stored,
+#: not enforced), the parameter protocol with PX4's byte-wise encoding of integers,
+#: COMMAND_INT, the offboard setpoints, and FTP (answered; there are no files to give).
 CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_FTP
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 )
 
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
 _ESTIMATION = mavlink.MAV_SYS_STATUS_AHRS
 _CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -161,6 +203,9 @@ _CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 _BATTERY = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+#: Health bits that say nothing is wrong with what the vehicle does not have: no geofence is
+#: breached (MAVProxy's fence module reads a clear GEOFENCE health bit as a breach).
+_NOTHING_WRONG = mavlink.MAV_SYS_STATUS_GEOFENCE
 
 # type_mask bits of the *_TARGET reports: which fields carry nothing
 _ATT_TARGET_RATES_IGNORED = 0b111
@@ -168,9 +213,19 @@ _POS_TARGET_ONLY_POSITION_YAW = (0b111 << 3) | (0b111 << 6) | (1 << 11)
 
 STANDARD_SEA_LEVEL_PA = 101325.0
 
+# what HIL_GPS says of the simulated receiver (groundstation.link.hil_messages)
+GPS_EPH_CM = 50
+GPS_EPV_CM = 80
+GPS_SATELLITES = 12
+
 
 class TelemetryBuilder:
-    """The MAVLink messages that describe the vehicle now."""
+    """The MAVLink messages that describe the vehicle now.
+
+    ``nav_state`` (set by the endpoint) gives PX4's navigation state for HEARTBEAT; without
+    it the controller's mode says. ``armable`` says whether an arm command would pass
+    (SYS_STATUS's PREARM_CHECK health bit, MAVSDK's ``is_armable``).
+    """
 
     def __init__(self, mav: mavlink.MAVLink, source: VehicleSource, home: Home,
                  battery: SimulatedBattery, identity: AutopilotIdentity | None = None,
@@ -181,33 +236,54 @@ class TelemetryBuilder:
         self.battery = battery
         self.identity = identity or AutopilotIdentity()
         self.home_ned = np.zeros(3)  # set at arming, as PX4 does
+        self.home_yaw = 0.0
         self.load = 0.0  # fraction of the step period spent working (SYS_STATUS load)
-        self._imu_updated = 0  # HIGHRES_IMU fields_updated since the last one sent
+        self.nav_state: Callable[[], str] | None = None
+        self.armable: Callable[[], bool] | None = None
+        self._imu_updated: dict[int, int] = {0: 0}  # HIGHRES_IMU fields_updated, per link
+        self._link = 0
         # actuators (seed order) -> outputs: outputs[output_to_actuator] = actuators
         self._output_to_actuator = source.airframe.output_to_actuator
         self._builders = {name: getattr(self, f"_{name.lower()}") for name in STREAMS}
 
     def note_step(self) -> None:
         """Called after every step: gather which sensors were new for HIGHRES_IMU."""
-        self._imu_updated |= self.source.readings.updated
+        updated = self.source.readings.updated
+        for link in self._imu_updated:
+            self._imu_updated[link] |= updated
 
-    def build(self, name: str) -> mavlink.MAVLink_message | None:
-        """The message of stream ``name`` now, or None when there is nothing to send."""
+    def build(self, name: str, link: int = 0) -> mavlink.MAVLink_message | None:
+        """The message of stream ``name`` now (for link ``link``: HIGHRES_IMU's
+        ``fields_updated`` is since that link's last one), or None when there is nothing to
+        send."""
+        self._link = link
+        self._imu_updated.setdefault(link, 0)
         return self._builders[name]()
+
+    def set_home(self) -> None:
+        """Home where the vehicle is now, as PX4 sets it at arming (HomePosition.cpp)."""
+        x = self.source.controller.estimate
+        self.home_ned = np.array(x[X_POS:Z_POS + 1])
+        self.home_yaw = float(x[PSI])
+
+    def home_amsl_m(self) -> float:
+        return self.site.alt_m - float(self.home_ned[2])
 
     # --- on request ----------------------------------------------------------------------
     def heartbeat(self) -> mavlink.MAVLink_message:
         c = self.source.controller
+        nav = self.nav_state() if self.nav_state is not None else None
+        custom = custom_mode_of(c.mode) if nav is None else custom_mode_of_nav(nav)
         return self.mav.heartbeat_encode(
             mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-            base_mode_of(c.mode, c.armed), custom_mode_of(c.mode), system_status_of(c.armed))
+            base_mode_of(c.mode, c.armed, nav), custom, system_status_of(c.armed))
 
     def autopilot_version(self) -> mavlink.MAVLink_message:
         ident = self.identity
-        major, minor, patch = ident.version
-        sw = (major << 24) | (minor << 16) | (patch << 8) | 255
+        sw = encode_version(ident.version, ident.release_type)
+        os_sw = encode_version(ident.os_version, ident.release_type)
         return self.mav.autopilot_version_encode(
-            CAPABILITIES, sw, 0, 0, 0, list(ident.custom_version), [0] * 8, [0] * 8,
+            CAPABILITIES, sw, sw, os_sw, 0, list(ident.custom_version), [0] * 8, [0] * 8,
             0, 0, ident.uid)
 
     # --- streams -------------------------------------------------------------------------
@@ -218,15 +294,20 @@ class TelemetryBuilder:
         return int(self.source.time_s * 1e6)
 
     def _sys_status(self) -> mavlink.MAVLink_message:
+        """As PX4's SYS_STATUS stream: a sensor present is enabled, healthy unless it has an
+        error; PREARM_CHECK healthy when arming would pass (``streams/SYS_STATUS.hpp``)."""
         c = self.source.controller
         ready = c.estimator.ready
         present = _SENSORS | _ESTIMATION | _CONTROL | _BATTERY
         enabled = _SENSORS | _ESTIMATION | _BATTERY | (_CONTROL if c.armed else 0)
-        health = _SENSORS | _CONTROL | _BATTERY | (_ESTIMATION if ready else 0)
+        health = _SENSORS | _CONTROL | _BATTERY | _NOTHING_WRONG | (_ESTIMATION if ready else 0)
+        armable = self.armable() if self.armable is not None else (ready and not c.armed)
+        if armable:
+            health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
         b = self.battery
         return self.mav.sys_status_encode(
             present, enabled, health, min(1000, round(self.load * 1000)),
-            round(b.voltage_v * 1000), round(b.current_a * 100), round(b.remaining * 100),
+            round(b.voltage_v * 1000), round(b.current_a * 100), math.ceil(b.remaining * 100),
             0, 0, 0, 0, 0, 0)
 
     def _extended_sys_state(self) -> mavlink.MAVLink_message:
@@ -234,11 +315,53 @@ class TelemetryBuilder:
         return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                   landed_state_of(c.mode, c.armed))
 
+    def _battery_status(self) -> mavlink.MAVLink_message:
+        """As PX4's BATTERY_STATUS stream without cell voltages: the pack's voltage in the
+        first cell, the others UINT16_MAX (``streams/BATTERY_STATUS.hpp``)."""
+        b = self.battery
+        voltages = [65535] * 10
+        voltages[0] = min(65534, round(b.voltage_v * 1000))
+        remaining = b.remaining
+        state = (mavlink.MAV_BATTERY_CHARGE_STATE_OK if remaining > 0.15
+                 else mavlink.MAV_BATTERY_CHARGE_STATE_LOW if remaining > 0.07
+                 else mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        return self.mav.battery_status_encode(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
+            round(b.current_a * 100), round(b.used_ah * 1000), -1, round(remaining * 100), 0,
+            state, [0, 0, 0, 0], mavlink.MAV_BATTERY_MODE_UNKNOWN, 0)
+
     def _home_position(self) -> mavlink.MAVLink_message:
         lat, lon, alt = self.site.to_geodetic(*self.home_ned)
         x, y, z = (float(v) for v in self.home_ned)
-        return self.mav.home_position_encode(lat, lon, alt, x, y, z, [1.0, 0, 0, 0],
-            0.0, 0.0, 0.0, self._time_us())
+        half = self.home_yaw / 2.0
+        return self.mav.home_position_encode(lat, lon, alt, x, y, z,
+                                             [math.cos(half), 0.0, 0.0, math.sin(half)],
+                                             0.0, 0.0, 0.0, self._time_us())
+
+    def _gps_raw_int(self) -> mavlink.MAVLink_message:
+        """The receiver's fix: the horizontal position and velocity the controller is given
+        (the seed assumes them known, as from GPS) and the estimated altitude, with the
+        accuracy HIL_GPS reports."""
+        x = self.source.controller.estimate
+        lat, lon, alt = self.site.to_geodetic(x[X_POS], x[Y_POS], x[Z_POS])
+        vn, ve, _ = self._ned_velocity()
+        speed = math.hypot(vn, ve)
+        cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) if speed > 0.05 else 65535
+        return self.mav.gps_raw_int_encode(
+            self._time_us(), mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, GPS_EPH_CM, GPS_EPV_CM,
+            round(speed * 100), cog, GPS_SATELLITES, alt, GPS_EPH_CM * 10, GPS_EPV_CM * 10,
+            100, 0, 0)
+
+    def _vfr_hud(self) -> mavlink.MAVLink_message:
+        """No airspeed sensor: the airspeed is the ground speed, as PX4 reports it for a
+        multicopter without one (``streams/VFR_HUD.hpp``)."""
+        x = self.source.controller.estimate
+        vn, ve, vd = self._ned_velocity()
+        speed = math.hypot(vn, ve)
+        heading = round(math.degrees(x[PSI])) % 360
+        throttle = round(self.thrust_fraction() * 100) if self.source.controller.armed else 0
+        return self.mav.vfr_hud_encode(speed, speed, heading, throttle,
+                                       self.site.alt_m - x[Z_POS], -vd)
 
     def _attitude(self) -> mavlink.MAVLink_message:
         x = self.source.controller.estimate
@@ -252,7 +375,8 @@ class TelemetryBuilder:
 
     def _highres_imu(self) -> mavlink.MAVLink_message:
         r = self.source.readings
-        updated, self._imu_updated = self._imu_updated | r.updated, 0
+        updated = self._imu_updated[self._link] | r.updated
+        self._imu_updated[self._link] = 0
         hpa = r.pressure_pa / 100.0
         return self.mav.highres_imu_encode(
             self._time_us(), *r.accel_m_s2, *r.gyro_rad_s, *r.mag_gauss, hpa, 0.0,

@@ -243,7 +243,9 @@ def test_mavsdk_flies_the_simulated_vehicle():
             action.arm()
             _wait("armed", lambda: latest.get("armed") is True)
             action.takeoff()
-            _wait("hold after take-off", lambda: latest.get("mode") == FlightMode.HOLD)
+            # Hold on the ground too, as PX4: the take-off is over when the vehicle holds
+            _wait("hold after take-off",
+                  lambda: c.mode == "hold" and latest.get("mode") == FlightMode.HOLD)
             _wait("in air", lambda: latest.get("in_air") is True)
             held_at = ep.source.time_s
             _wait("3 s simulated into the hold (as measured)",

@@ -3,7 +3,7 @@ in the browser.
 
 Three parts on one machine:
 
-* the vehicle: ``aliv sim --scenario demo`` in a child process (its own interpreter: the
+* the vehicle: ``aliv sim --scenario demo --truth`` in a child process (its own interpreter: the
   plant, estimators and LQR run at 250 Hz without sharing the GIL with the ground station),
   sending to a loopback UDP port;
 * the ground station listening there (``udpin:127.0.0.1:PORT``), recording to ``./recordings``
@@ -82,8 +82,10 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
 
 
 def start_vehicle(args: argparse.Namespace, port: int) -> subprocess.Popen:
+    # --truth: the recording carries the simulator's truth, which `aliv estimate` compares
+    # the estimators with (aliv sim sends none by default, as PX4)
     cmd = [sys.executable, "-m", "groundstation.cli.main", "sim", "--scenario", "demo",
-           "--seed", str(args.seed), "--connect", f"udpout:127.0.0.1:{port}",
+           "--seed", str(args.seed), "--connect", f"udpout:127.0.0.1:{port}", "--truth",
            "--quiet"]
     if args.airframe:
         cmd += ["--airframe", str(args.airframe)]

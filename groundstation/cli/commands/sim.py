@@ -2,9 +2,11 @@
 
 The nonlinear plant, estimators and LQR controller of ``analysis/`` behind a MAVLink
 endpoint (:mod:`groundstation.autopilot.endpoint`): QGroundControl, MAVSDK or ``aliv`` itself
-connect
-to it as to a PX4 vehicle. By default it sends to udp 127.0.0.1:14550, where a ground station
-listens, and waits on the ground for commands.
+connect to it as to a PX4 vehicle. Like PX4 SITL it serves two links: a ground station on
+``--connect`` (udp 127.0.0.1:14550 by default) and an API/offboard program (MAVSDK) on
+``--api`` (udp 127.0.0.1:14540; ``none`` turns it off). It waits on the ground, in Hold, for
+commands, a mission, or flies a ``--scenario`` until an operator takes over. It sends the
+simulator's truth (HIL_STATE_QUATERNION) only with ``--truth``, as PX4 sends none.
 """
 
 from __future__ import annotations
@@ -17,12 +19,13 @@ import threading
 
 from analysis.estimators.kinds import canonical_estimator
 from groundstation.autopilot.endpoint import (
+    DEFAULT_API_CONNECTION,
     DEFAULT_CONNECTION,
     EndpointConfig,
     SimSettings,
     build_simulation,
 )
-from groundstation.autopilot.streams import STREAMS, parse_rate
+from groundstation.autopilot.streams import STREAMS, TRUTH_RATE_HZ, parse_rate
 from groundstation.cli.commands.common import add_airframe_option, airframe_from_args, print_json
 from groundstation.link.protocol import load_signing_key
 
@@ -36,6 +39,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help=f"MAVLink connection (default {DEFAULT_CONNECTION}, where a "
                              "ground station listens; udpin:HOST:PORT, tcpin:..., a serial "
                              "device)")
+    parser.add_argument("--api", metavar="CONN|none", default=DEFAULT_API_CONNECTION,
+                        help=f"the API/offboard link, as PX4 SITL's (default "
+                             f"{DEFAULT_API_CONNECTION}, where MAVSDK listens); 'none': the "
+                             "ground-station link only")
+    parser.add_argument("--truth", action="store_true",
+                        help=f"send the simulator's truth (HIL_STATE_QUATERNION, "
+                             f"{TRUTH_RATE_HZ:g} Hz) to the ground station, for recordings "
+                             "that `aliv estimate` compares with it (PX4 sends none: off by "
+                             "default)")
     parser.add_argument("--hil", metavar="CONNECTION",
                         help="the board half of HIL: run only the estimators and controller, "
                              "fed by HIL_SENSOR from `aliv hil` on CONNECTION, answering with "
@@ -54,8 +66,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="what the controller is fed: the full-model EKF (default), the "
                              "seed's EKF, or the simulator's truth")
     parser.add_argument("--rate", action="append", default=[], metavar="MSG=HZ",
-                        help="stream rate of a message (0 turns it off); repeatable. Streams: "
+                        help="stream rate of a message on the ground-station link (0 turns "
+                             "it off); repeatable. Streams (default Hz): "
                              + ", ".join(f"{s.name} ({s.default_hz:g})" for s in STREAMS.values()))
+    parser.add_argument("--api-rate", action="append", default=[], metavar="MSG=HZ",
+                        help="the same on the API link (defaults: PX4's onboard mode: "
+                             + ", ".join(f"{s.name} {s.onboard_hz:g}" for s in STREAMS.values()
+                                         if s.onboard_hz) + ")")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing: sign everything sent with the key in FILE "
                              "(a passphrase)")
@@ -78,12 +95,16 @@ def settings_from_args(args: argparse.Namespace) -> SimSettings:
         raise ValueError(f"--duration must be a positive number of seconds, got "
                          f"{args.duration!r}")
     rates = tuple(parse_rate(text) for text in args.rate)
+    api_rates = tuple(parse_rate(text, "--api-rate") for text in args.api_rate)
+    api = None if args.api.strip().lower() in ("none", "off", "") else args.api
+    if api is not None and api == args.connect:
+        raise ValueError(f"--api {api}: the same connection as --connect")
     key = load_signing_key(args.signing_key) if args.signing_key else None
     return SimSettings(
-        connect=args.connect, seed=args.seed, estimator=args.estimator,
+        connect=args.connect, api=api, seed=args.seed, estimator=args.estimator,
         airframe=airframe_from_args(args), scenario=args.scenario, hil=args.hil,
-        endpoint=EndpointConfig(rates_hz=rates, signing_key=key,
-                                require_signing=args.require_signing),
+        endpoint=EndpointConfig(rates_hz=rates, api_rates_hz=api_rates, signing_key=key,
+                                require_signing=args.require_signing, truth=args.truth),
     )
 
 
