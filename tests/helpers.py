@@ -18,7 +18,7 @@ import os
 import re
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -153,3 +153,17 @@ class SimulatedMonotonic:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(time, name)
+
+
+def closing_factory(make: Callable[..., Any]) -> Iterator[Callable[..., Any]]:
+    """The body of a fixture that hands the test a factory: every object ``make(**kwargs)``
+    made is closed (``.close()``) after the test, in the order made."""
+    made: list[Any] = []
+
+    def factory(**kwargs: Any) -> Any:
+        made.append(make(**kwargs))
+        return made[-1]
+
+    yield factory
+    for thing in made:
+        thing.close()

@@ -29,7 +29,7 @@ from groundstation.autopilot.modes import PX4_AUTO, PX4_AUTO_LOITER, PX4_OFFBOAR
 from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection
-from tests.helpers import wait_for
+from tests.helpers import closing_factory, wait_for
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -150,15 +150,7 @@ class Harness:
 
 @pytest.fixture
 def harness():
-    made: list[Harness] = []
-
-    def make(**kwargs) -> Harness:
-        made.append(Harness(**kwargs))
-        return made[-1]
-
-    yield make
-    for h in made:
-        h.close()
+    yield from closing_factory(Harness)
 
 
 # --- MAVSDK --------------------------------------------------------------------------------

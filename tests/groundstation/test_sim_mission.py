@@ -43,7 +43,7 @@ from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
 from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_mode_name
-from tests.helpers import wait_for
+from tests.helpers import closing_factory, wait_for
 
 LINK_TIMEOUT_S = 30.0  # ends a test that would hang; never a measurement
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -200,15 +200,7 @@ class Sim:
 
 @pytest.fixture
 def sim():
-    made: list[Sim] = []
-
-    def make(**kwargs) -> Sim:
-        made.append(Sim(**kwargs))
-        return made[-1]
-
-    yield make
-    for s in made:
-        s.close()
+    yield from closing_factory(Sim)
 
 
 def latlon(north_m: float, east_m: float) -> tuple[int, int]:
