@@ -8,6 +8,14 @@ are new. The barometer is SCALED_PRESSURE when the vehicle streams it (each new 
 once, at the next IMU sample), else HIGHRES_IMU's ``abs_pressure``. Sample times are the
 vehicle's ``time_usec`` in seconds, so link jitter does not enter the filters.
 
+Velocity aiding: when the vehicle streams LOCAL_POSITION_NED, the full EKF takes the linear
+acceleration out of the accelerometer, as the offline full EKF does from a log's velocities
+(:mod:`analysis.estimators.aiding`) and as PX4's estimator does: a multirotor's accelerometer
+reads thrust, not gravity, while it accelerates, and an unaided tilt is off by about
+``|a_horizontal| / g`` rad (3-4 degrees in the demo's x-step). Live, the derivative must be
+causal: the least-squares slope of the velocities of the last ``velocity_window_s`` (the
+offline one is centred, zero phase), used while the newest velocity is fresh.
+
 A sample with a NaN or infinite accelerometer or gyroscope value is skipped (counted in
 ``skipped``); a bad magnetometer or pressure value is treated as "not updated". A vehicle
 reboot restarts the filters (they initialise again on the next ``init_samples`` samples).
@@ -16,6 +24,7 @@ reboot restarts the filters (they initialise again on the next ``init_samples`` 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +46,11 @@ BARO_STALE_S = 2.0
 class GroundEstimateConfig:
     kinds: tuple[str, ...] = ("seed", "full")
     init_samples: int = 50
+    #: velocity aiding: the velocities the slope is fitted over (s), at least this many of
+    #: them, and how old the newest may be (s); None turns the aiding off
+    velocity_window_s: float | None = 0.3
+    velocity_min_samples: int = 3
+    velocity_stale_s: float = 0.2
 
     def __post_init__(self) -> None:
         for kind in self.kinds:
@@ -63,7 +77,34 @@ class GroundEstimate:
         self._baro_t = -math.inf
         self._new_baro = False
         self.samples = 0
+        self._velocities: deque[tuple[float, np.ndarray]] = deque(maxlen=256)
+        self.aided_samples = 0  # IMU samples the full EKF took with a linear acceleration
 
+    def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
+        """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""
+        if math.isfinite(t_boot + v_ned[0] + v_ned[1] + v_ned[2]):
+            if self._velocities and t_boot <= self._velocities[-1][0]:
+                return  # an older or repeated sample adds nothing to a causal slope
+            self._velocities.append((t_boot, np.array(v_ned, dtype=float)))
+
+    def _linear_accel(self, t_boot: float) -> np.ndarray | None:
+        """dv/dt (NED m/s^2) at ``t_boot`` from the velocities just before it, or None."""
+        cfg = self.config
+        window = cfg.velocity_window_s
+        vel = self._velocities
+        if window is None or not vel or t_boot - vel[-1][0] > cfg.velocity_stale_s:
+            return None
+        while vel and vel[0][0] < t_boot - window:
+            vel.popleft()
+        if len(vel) < cfg.velocity_min_samples:
+            return None
+        t = np.fromiter((s[0] for s in vel), dtype=float, count=len(vel))
+        v = np.stack([s[1] for s in vel])
+        tc = t - t.mean()
+        sxx = float(tc @ tc)
+        if sxx <= 1e-12:
+            return None
+        return tc @ (v - v.mean(axis=0)) / sxx  # the least-squares slope
     def pressure(self, pressure_pa: float, t_ground: float) -> None:
         """A SCALED_PRESSURE reading (Pa)."""
         if math.isfinite(pressure_pa) and pressure_pa > 0:
@@ -101,8 +142,11 @@ class GroundEstimate:
                                   else 101325.0, m.temperature, updated)
         self.samples += 1
         rows = []
+        accel_ned = self._linear_accel(t_boot) if "full" in self.estimators else None
+        if accel_ned is not None:
+            self.aided_samples += 1
         for kind, est in self.estimators.items():
-            est.update(readings)
+            est.update(readings, accel_ned if kind == "full" else None)
             if est.ready:
                 a, z = est.attitude, est.altitude
                 rows.append((self.topics[kind], (t_ground, t_boot, self.sysid, float(a[0]),

@@ -280,6 +280,11 @@ class GroundStation(MavlinkDecoder):
             for name, row in vehicle.estimate.imu(msg, tg, tb):
                 vehicle.telemetry.append(name, row)
 
+    def _velocity(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+                  t_ns: int) -> None:
+        if vehicle.estimate is not None:
+            vehicle.estimate.velocity(tb, (msg.vx, msg.vy, msg.vz))
+
     def _pressure(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
                   t_ns: int) -> None:
         if vehicle.estimate is not None:
@@ -537,6 +542,7 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "HIGHRES_IMU": GroundStation._imu,
     "HIL_SENSOR": GroundStation._imu,
     "SCALED_PRESSURE": GroundStation._pressure,
+    "LOCAL_POSITION_NED": GroundStation._velocity,
     "ATTITUDE": GroundStation._attitude,
     "ATTITUDE_QUATERNION": GroundStation._attitude,
     "COMMAND_ACK": GroundStation._command_ack,
