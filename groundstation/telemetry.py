@@ -227,7 +227,10 @@ class VehicleTelemetry:
 
     def attitude(self, m, t: float, tb: float) -> None:
         self.last_attitude_msg_t = t
-        self.quaternion = euler_to_quaternion_scalar(m.roll, m.pitch, m.yaw)
+        # a non-finite angle (anyone may send one: unsigned links take every frame) gives no
+        # pose; its row is stored with NaN and counted, as every out-of-range value is
+        if math.isfinite(m.roll + m.pitch + m.yaw):
+            self.quaternion = euler_to_quaternion_scalar(m.roll, m.pitch, m.yaw)
         self.append("attitude", (t, tb, self.sysid, m.roll, m.pitch, m.yaw, m.rollspeed,
                                  m.pitchspeed, m.yawspeed, 0.0))
 

@@ -767,3 +767,35 @@ def test_forwarding_passes_frames_unchanged_signatures_and_all(live):
         assert station.summary()["forwarded_chunks"]["from_outs"] >= 1
     finally:
         peer.close()
+
+
+@pytest.mark.parametrize("angles", [(0.1, 0.0, math.inf), (math.nan, 0.0, 0.0),
+                                    (0.0, -math.inf, 0.0)])
+def test_a_non_finite_attitude_neither_stops_the_station_nor_poisons_its_recording(
+        tmp_path, capsys, angles):
+    """Issue 14: one valid ATTITUDE frame with yaw = +inf ended ``aliv monitor`` with "math
+    domain error", and the recording could not be opened (``aliv info`` replays its raw
+    frames through the same decoder)."""
+    from groundstation.recording.writer import Recorder
+
+    clock = FakeClock()
+    rec = Recorder(tmp_path)
+    station = GroundStation(StationConfig(), recorder=rec, clock=clock)
+    mav = encoder()
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0, 0, 0)),
+                   clock())
+    clock.ns += 20_000_000
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(1020, *angles, 0, 0, 0)), clock())
+    clock.ns += 20_000_000
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(1040, 0.1, 0.2, 0.4, 0, 0, 0)),
+                   clock())
+    rows = station.buffer(1, "attitude").all()
+    assert rows["yaw"][2] == pytest.approx(0.4) and len(rows["yaw"]) == 3
+    bad = [k for k, v in zip(("roll", "pitch", "yaw"), angles, strict=True)
+           if not math.isfinite(v)]
+    assert all(math.isnan(rows[k][1]) for k in bad)
+    assert station.status()["vehicles"][1]["invalid_values"]["attitude"] >= 1
+    station.close()
+    capsys.readouterr()
+    assert main(["info", str(rec.paths[0]), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)
