@@ -211,7 +211,7 @@ class MavlinkDecoder:
                     if rebooted:
                         self._rebooted(vehicle, health, tb, t)
             decoder(vehicle.telemetry, msg, tg, tb)
-        health.sequence(header.seq)
+        health.sequence(header.seq, t)
         health.counts[mtype] += 1
         health.bytes += len(msg._msgbuf)
         health.last_t = t
@@ -239,7 +239,7 @@ class MavlinkDecoder:
         counters.unknown_ids[msg_id] += 1
         health = self.health.components.get((sysid, compid))
         if health is not None:
-            health.sequence(seq)
+            health.sequence(seq, t)
             health.counts[mtype] += 1
             health.bytes += len(buf)
             health.last_t = t

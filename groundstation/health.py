@@ -2,10 +2,15 @@
 
 Per component (sysid, compid), because each has its own sequence counter:
 
-* loss from the MAVLink sequence number (a uint8, so gaps are taken modulo 256). A backward
-  step (a gap of 128 or more) is a duplicate or reordered frame: counted as out of order, not
-  as loss. After a reboot or a lost link the count restarts (the gap over an outage says
-  nothing: it may have wrapped any number of times).
+* loss from the MAVLink sequence number, as RTP receivers count it: the 8-bit number is
+  unwrapped into a running count, lost = (highest - first + 1) - frames received. A frame
+  that comes late (behind the highest, within the last 256) is received, not lost: it fills
+  the hole its absence made, and is counted as out of order; a repeat is a duplicate. So
+  reordering and jitter cost no loss (the first version counted every late frame as lost).
+  A step of 128 or more is ambiguous in 8 bits (late, or a burst of lost frames): it is read
+  as a burst when the silence before it held that many frames at the component's own rate,
+  with as many wraps as the silence held. After a reboot or a lost link the count restarts
+  (the gap over an outage says nothing: it may have wrapped any number of times).
 * "link lost" after ``lost_after_s`` (3 s) without any message from a component that has
   sent a heartbeat (a component that never heartbeats cannot be judged by its silence), and
   "regained" at its next message.
@@ -21,6 +26,8 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 
+WINDOW_MASK = (1 << 256) - 1  # the 256 frames behind the highest that 8 bits can tell apart
+
 
 @dataclass(frozen=True)
 class HealthConfig:
@@ -34,11 +41,16 @@ class ComponentHealth:
         self.sysid = sysid
         self.compid = compid
         self.counts: Counter[str] = Counter()
-        self.received = 0  # frames with a sequence number (known and unknown ids)
-        self.lost = 0
-        self.out_of_order = 0
+        self.received = 0  # frames with a sequence number (known and unknown ids), repeats not
+        self.out_of_order = 0  # frames that came after a later one
+        self.duplicates = 0
         self.bytes = 0
         self.last_seq = -1
+        self._first_ext = 0  # the unwrapped sequence numbers: the first and the highest
+        self._max_ext = -1
+        self._window = 0  # bit i: frame (highest - i) was received
+        self._received_since = 0  # frames counted since the sequence (re)started
+        self._lost_before = 0  # lost in the stretches before the last restart
         self.first_t = t
         self.last_t = t
         self.last_heartbeat_t = math.nan
@@ -53,20 +65,71 @@ class ComponentHealth:
         self.recent_loss_pct = 0.0
         self._prev: tuple[float, Counter[str], int, int, int] = (t, Counter(), 0, 0, 0)
 
-    def sequence(self, seq: int) -> None:
-        last = self.last_seq
-        if last >= 0:
-            gap = (seq - last - 1) & 0xFF
-            if gap:
-                if gap < 128:
-                    self.lost += gap
-                else:
-                    self.out_of_order += 1
+    def sequence(self, seq: int, t: float | None = None) -> None:
+        """Take the sequence number of a frame that arrived at ``t`` (s; the previous frame's
+        time is :attr:`last_t`, still unchanged)."""
         self.last_seq = seq
+        if self._max_ext < 0:
+            self._first_ext = self._max_ext = seq
+            self._window = 1
+            self._count()
+            return
+        ahead = (seq - self._max_ext) & 0xFF
+        silent = self._frames_in_silence(t)
+        if silent >= 128:  # a burst went by unseen: forward, by as many wraps as it held
+            step = ahead + 256 * max(0, round((silent - ahead) / 256))
+        elif ahead == 0:
+            self.duplicates += 1
+            return
+        elif ahead < 128:
+            step = ahead
+        else:  # behind the highest by 256 - ahead: a late frame, or a repeat
+            back = 256 - ahead
+            bit = 1 << back
+            if self._window & bit:
+                self.duplicates += 1
+                return
+            self._window |= bit
+            self._first_ext = min(self._first_ext, self._max_ext - back)  # before the first
+            self.out_of_order += 1
+            self._count()
+            return
+        if step == 0:
+            self.duplicates += 1
+            return
+        self._max_ext += step
+        self._window = ((self._window << step) | 1) & WINDOW_MASK
+        self._count()
+
+    def _count(self) -> None:
         self.received += 1
+        self._received_since += 1
+
+    def _frames_in_silence(self, t: float | None) -> float:
+        """How many frames the silence before this one held, at the component's own rate
+        (0 without the history to tell)."""
+        if t is None or self._received_since < 32:
+            return 0.0
+        span = self.last_t - self.first_t
+        return (t - self.last_t) * self._received_since / span if span > 0 else 0.0
 
     def restart_sequence(self) -> None:
+        self._lost_before += self._lost_now()
         self.last_seq = -1
+        self._max_ext = -1
+        self._window = 0
+        self._received_since = 0
+
+    def _lost_now(self) -> int:
+        if self._max_ext < 0:
+            return 0
+        expected = self._max_ext - self._first_ext + 1
+        return max(0, expected - self._received_since)
+
+    @property
+    def lost(self) -> int:
+        """Frames never received, over every stretch the sequence was followed."""
+        return self._lost_before + self._lost_now()
 
     @property
     def loss_pct(self) -> float:
@@ -86,6 +149,7 @@ class ComponentHealth:
         self.msgs_per_s = sum(self.counts.values()) - sum(counts0.values())
         self.msgs_per_s /= dt
         self.bytes_per_s = (self.bytes - bytes0) / dt
+        lost = max(0, lost)  # late frames of the last interval fill earlier holes
         self.recent_loss_pct = 100.0 * lost / (received + lost) if received + lost else 0.0
         self._prev = (now, Counter(self.counts), self.bytes, self.received, self.lost)
 
