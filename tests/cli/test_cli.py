@@ -113,6 +113,8 @@ def test_bad_airframe_is_one_line_exit_2(tmp_path, content, named):
         ["scenario", "x-step", "--airframe", "/no/such/file.toml"],
         ["scenario", "x-step", "--plot", "/no/such/dir/out.png"],
         ["frobnicate"],
+        ["monitor", "udpin:127.0.0.1:9", "--headless", "--record", "/dev/null"],  # issue 14
+        ["monitor", "udpin:127.0.0.1:9", "--headless", "--rates", "satellite"],
     ],
 )
 def test_bad_arguments_are_one_line_exit_2(argv):

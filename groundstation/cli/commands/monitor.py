@@ -159,6 +159,10 @@ def run(args: argparse.Namespace) -> int:
             view.close()
     if args.json:
         print_json(_finite(station.summary()))
+    if station.recorder_error:  # monitoring went on; what was recorded before is kept
+        print(f"aliv monitor: the recording stopped: {station.recorder_error}",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -176,15 +180,18 @@ def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStati
 
 def open_recorder(folder: Path) -> Any:
     try:
-        from groundstation.recording.writer import Recorder
+        from groundstation.recording.writer import Recorder, RecordingError
     except ImportError as exc:
         raise ValueError(f"recording needs groundstation.recording.writer ({exc}); use --no-record"
                          ) from None
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--record {folder}: not a folder (it names the folder the "
+                         "recordings go in)")
     try:
         return Recorder(folder)
-    except OSError as exc:
-        raise ValueError(f"--record {folder}: cannot record there ({exc.strerror or exc})"
-                         ) from None
+    except (OSError, RecordingError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
+        raise ValueError(f"--record {folder}: cannot record there ({why})") from None
 
 
 def _finite(value: Any) -> Any:
