@@ -16,6 +16,7 @@ from groundstation.cli.commands import (
     demo,
     estimate,
     hil,
+    identify,
     info,
     model,
     monitor,
@@ -42,7 +43,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert,
-            warmup)
+            warmup, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:
