@@ -100,7 +100,8 @@ def _vehicle() -> None:
 
 def _ground_station() -> None:
     """The ground station's estimate (``aliv monitor``, ``aliv demo``): one second of a level
-    vehicle's HIGHRES_IMU and SCALED_PRESSURE through the station's ingest."""
+    vehicle's HIGHRES_IMU, SCALED_PRESSURE and LOCAL_POSITION_NED (the velocity aiding)
+    through the station's ingest."""
     from groundstation.link.protocol import mavlink
     from groundstation.station import GroundStation, StationConfig
 
@@ -113,6 +114,9 @@ def _ground_station() -> None:
             20.0, 0x3F | (0x1C0 if i % 5 == 0 else 0) | 0x200, 0)]
         if i % 5 == 0:
             frames.append(mavlink.MAVLink_scaled_pressure_message(4 * i, 1013.25, 0.0, 2000, 0))
+        if i % 8 == 0:
+            frames.append(mavlink.MAVLink_local_position_ned_message(
+                4 * i + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         station.ingest(b"".join(bytes(f.pack(mav)) for f in frames), t_ns + 4_000_000 * i)
     station.close()
 
