@@ -58,8 +58,38 @@ class LinearModel:
         return controllability_rank(self.A, self.B)
 
 
-def seed_model(airframe: Airframe = ALIV3) -> LinearModel:
-    """The seed's (22)-(23), with the airframe's hover trim."""
+class SeedModelError(ValueError):
+    """(22)-(23) asked for an airframe they do not describe."""
+
+
+#: How far (relative to the largest entry of B) an airframe's hover B may be from ALIV3's and
+#: still count as ALIV3: far above finite-difference noise (1e-9), far below any physical
+#: change (a 1 % heavier vehicle moves the w' row by 1 %).
+SEED_AIRFRAME_TOLERANCE = 1e-6
+
+
+def seed_describes(airframe: Airframe) -> bool:
+    """Whether (22)-(23) describe ``airframe``: its hover linearisation is ALIV3's.
+
+    Compared through B (the one place the physical parameters enter (23)), so a change
+    that (23) cannot see (time constants, PWM limits, output mapping) is still ALIV3.
+    """
+    if airframe == ALIV3:
+        return True
+    b, b_aliv3 = linearize_hover(airframe).B, linearize_hover(ALIV3).B
+    return bool(np.max(np.abs(b - b_aliv3)) <= SEED_AIRFRAME_TOLERANCE * np.max(np.abs(b_aliv3)))
+
+
+def seed_model(airframe: Airframe = ALIV3, strict: bool = False) -> LinearModel:
+    """The seed's (22)-(23), with the airframe's hover trim.
+
+    (23) is ALIV3's B: with ``strict`` another airframe is refused (:class:`SeedModelError`)
+    rather than given ALIV3's matrices. Not strict, the caller takes (23) as an
+    approximation on purpose (e.g. the same gains on a g = 11 airframe in the tests).
+    """
+    if strict and not seed_describes(airframe):
+        raise SeedModelError("the seed's (22)-(23) describe ALIV3 only; for this airframe "
+                             "design on its own linearisation (--from model)")
     return LinearModel(A=SEED_A.copy(), B=SEED_B.copy(), trim_pwm_us=airframe.trim_pwm_us)
 
 

@@ -4,7 +4,11 @@ State ``x = [z_dot, z]`` with ``z`` the NED *down* position (m) and ``z_dot`` it
 so the estimate plugs straight into the controller's state (21).
 
 * predict (33): ``F = [[1, 0], [tau, 1]]`` (``z_k = z_{k-1} + tau z_dot_{k-1}``),
-  ``P = F P F^T + Q``; ``Q`` is per step, (35a) ``diag(45, 0.5)`` in (m/s)^2 and m^2.
+  ``P = F P F^T + Q``. The kernels take ``Q`` per step; the default reads (35a)
+  ``diag(45, 0.5)`` as a continuous density ((m/s)^2/s and m^2/s) discretised as ``Q dt`` at
+  the KF's assumed rate, ``ALT_KF_RATE_HZ`` = 50 Hz (the barometer's): ``Q_ALT = (0.9, 0.01)``.
+  Read per step, the velocity estimate is noise (0.6 m/s RMS on a still vehicle); as a
+  density it lags the truth by about 0.26 s with little noise, as fig 9 says (docs/model.md).
 * measurement (34): ``H = [0, 1]``, the barometer converted to ``z`` through (20):
   ``h = 44330 (1 - (p / p0)^(1 / 5.255))``, ``z = -(h - h_ref)`` (:func:`baro_to_z`).
 * ``R`` (35b) is 400 Pa^2. It is converted to m^2 with the local slope of (20) at the
@@ -43,7 +47,11 @@ from .outputs import Innovations, store_posterior
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
 BARO_EXPONENT = 5.255  # (20)
 BARO_SCALE_M = 44330.0  # (20)
-Q_ALT = (45.0, 0.5)  # (35a): (m/s)^2, m^2 per step
+Q_ALT_PRINTED = (45.0, 0.5)  # (35a) as printed: (m/s)^2, m^2
+#: Assumption (the seed gives no rate): the KF steps on every barometer sample, 50 Hz.
+ALT_KF_RATE_HZ = 50.0
+#: (35a) read as a density, Q dt per step at ALT_KF_RATE_HZ.
+Q_ALT = tuple(q / ALT_KF_RATE_HZ for q in Q_ALT_PRINTED)
 R_ALT_PA2 = 400.0  # (35b): Pa^2
 P0_ALT = (1.0, 1.0)  # (35c)
 
@@ -146,7 +154,8 @@ def alt_kf_run(
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AltitudeKfConfig:
-    """Configuration of the altitude KF. q: diag Q per step (35a); r_pa2: R in Pa^2 (35b);
+    """Configuration of the altitude KF. q: diag Q per step (default: (35a) as a density,
+    times 1/ALT_KF_RATE_HZ); r_pa2: R in Pa^2 (35b);
     p0: diag P0 (35c); p_sea: p0 of (20) in Pa; h_ref: altitude (m above p_sea) of the NED
     origin, None = mean pressure altitude of the first ``init_samples`` samples; z0: initial
     z, None = first measured z (x0 = [0, z0] as in the seed)."""

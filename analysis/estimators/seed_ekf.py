@@ -6,7 +6,11 @@ State ``x = [phi, theta, psi]`` (rad), input ``u = gyro`` (rad/s, body):
 
 * predict (29): ``x_k = x_{k-1} + tau u_{k-1}``, ``F = I``, ``P = P + Q``. ``tau`` is the sample
   period (taken from the time stamps). This treats body rates as Euler-angle rates, the seed's
-  near-hover simplification. ``Q`` is *per step* (rad^2), as in (32a).
+  near-hover simplification. The kernels take ``Q`` *per step* (rad^2). The default reads
+  (32a) as a continuous density (rad^2/s) discretised as ``Q dt`` at the EKF's assumed rate,
+  ``SEED_EKF_RATE_HZ`` = 250 Hz (the IMU's): ``Q_SEED = Q_SEED_PRINTED / 250``. Read per
+  step instead, the filter passes its measurements through (gain 0.96 on roll and pitch,
+  0.99 on yaw); docs/model.md compares the readings.
 * measurement (30): ``y = [a_x, a_y, g_x, g_y, g_z, phi_mag, theta_mag, N_z]`` with the
   predicted measurement ``h(x) + D u``, ``D = [0_2x3; I_3; 0_3x3]`` and
   ``h(x) = [-g theta, g phi, 0, 0, 0, phi, theta, -sin(psi)]``, whose Jacobian at the prior
@@ -77,7 +81,11 @@ from analysis.model.airframe import GRAVITY_M_S2
 from .geometry import accel_roll_pitch, tilt_compensated_heading
 from .outputs import Innovations, store_posterior
 
-Q_SEED = (0.02, 0.02, 5.0)  # (32a), rad^2 per step
+Q_SEED_PRINTED = (0.02, 0.02, 5.0)  # (32a) as printed
+#: Assumption (the seed gives no rate): the EKF steps on every IMU sample, 250 Hz.
+SEED_EKF_RATE_HZ = 250.0
+#: (32a) read as a density, Q dt per step at SEED_EKF_RATE_HZ (rad^2 per step).
+Q_SEED = tuple(q / SEED_EKF_RATE_HZ for q in Q_SEED_PRINTED)
 R_SEED = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)  # (32b)
 P0_SEED = (0.1, 0.1, 0.1)  # not in the seed: 0.1 rad^2 (18 deg) on each angle
 
@@ -341,7 +349,8 @@ def seed_ekf_run(
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SeedEkfConfig:
-    """Configuration of the seed attitude EKF. q: diag Q per step (32a), rad^2; r: diag R
+    """Configuration of the seed attitude EKF. q: diag Q per step, rad^2 (default: (32a) as a
+    density, times 1/SEED_EKF_RATE_HZ); r: diag R
     (32b), 8 entries in y's order; p0: diag P0 (not in the seed; 0.1 rad^2); x0: initial
     [phi, theta, psi] or None (accelerometer roll/pitch and tilt-compensated heading of the
     first sample); mag_calibration_samples: how many first magnetometer samples (taken as

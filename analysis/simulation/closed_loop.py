@@ -127,6 +127,11 @@ class ClosedLoopLog:
     estimate: np.ndarray  # (N, 12) what the controller was fed
     reference: np.ndarray  # (N, 12)
     pwm_us: np.ndarray  # (N, 8) commands, seed input order, after saturation
+    #: what the sensors read at each IMU sample (M, 12): accel (specific force) 0:3, gyro 3:6,
+    #: the latest magnetometer 6:9 and pressure 9, and whether the magnetometer (10) and the
+    #: barometer (11) gave a new sample then (1.0) or not (0.0)
+    sensors: np.ndarray = field(default_factory=lambda: np.empty((0, 12)))
+    imu_time_s: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
 @njit(cache=True)
@@ -142,6 +147,7 @@ def _closed_loop_kernel(
     mag_alignment: np.ndarray, declination: float,
     kf_x: np.ndarray, kf_p: np.ndarray, kf_q: np.ndarray, kf_r_m2: float, baro_h_ref: float,
     log_truth: np.ndarray, log_estimate: np.ndarray, log_pwm: np.ndarray,
+    log_sensors: np.ndarray, pwm_offset: np.ndarray,
 ) -> None:
     g = params[P_GRAVITY]
     lo = params[P_PWM_MIN:P_PWM_MIN + 8]
@@ -168,7 +174,8 @@ def _closed_loop_kernel(
             read_imu(state, params, lever_arm, False, sigma[0], sigma[1], noise_accel[i_imu],
                      noise_gyro[i_imu], accel, gyro, deriv, wrench)
             i_imu += 1
-            if k >= next_mag:
+            new_mag = k >= next_mag
+            if new_mag:
                 read_mag(state, field_ned, sigma[2], noise_mag[i_mag], mag)
                 i_mag += 1
                 next_mag += div_mag
@@ -178,6 +185,14 @@ def _closed_loop_kernel(
                                      noise_baro[i_baro])
                 i_baro += 1
                 next_baro += div_baro
+            # what was read, for the estimators run open loop afterwards (est-* scenarios)
+            row = log_sensors[i_imu - 1]
+            row[0:3] = accel
+            row[3:6] = gyro
+            row[6:9] = mag
+            row[9] = pressure
+            row[10] = 1.0 if new_mag else 0.0
+            row[11] = 1.0 if new_baro else 0.0
             # --- estimators, as the live estimator steps them ------------------------
             # (the first sample only starts them; predict with the previous gyro, (29))
             if feedback == 1 and k > 0:
@@ -204,7 +219,8 @@ def _closed_loop_kernel(
             log_truth[j] = state
             log_estimate[j] = x_fb
             log_pwm[j] = pwm
-        plant_step(state, pwm, params, plant_dt, 1)
+        # a fault the controller does not know of (trim-fault): the actuators see pwm + offset
+        plant_step(state, pwm + pwm_offset, params, plant_dt, 1)
 
 
 def run_closed_loop(
@@ -217,11 +233,14 @@ def run_closed_loop(
     seed: int = 0,
     config: SimulationConfig | None = None,
     position_loop: bool = True,
+    pwm_offset_us: np.ndarray | None = None,
 ) -> ClosedLoopLog:
     """Fly ``duration_s`` seconds from hover at ``start_altitude_m`` following ``reference``.
 
     ``reference(t)`` gives the 12-state reference (N x 12) at the control instants ``t``.
     ``position_loop=False`` leaves x and y uncontrolled (to show what the position loop does).
+    ``pwm_offset_us`` (8,): what the actuators add to every command, unknown to the
+    controller (a servo whose trim point is off, seed 4.2); the log keeps the commands.
     """
     config = config or SimulationConfig()
     if feedback not in FEEDBACK_MODES:
@@ -260,6 +279,8 @@ def run_closed_loop(
     log_truth = np.empty((n_log, N_STATE))
     log_estimate = np.empty((n_log, N_RIGID))
     log_pwm = np.empty((n_log, 8))
+    n_imu = (n_steps + div_imu - 1) // div_imu
+    log_sensors = np.empty((n_imu, 12))
     _closed_loop_kernel(
         state, airframe.as_array(), plant_dt, n_steps, div_control, div_imu, div_mag,
         div_baro, ref, np.ascontiguousarray(gains.attitude.K),
@@ -271,6 +292,8 @@ def run_closed_loop(
         ekf_x, ekf_p, np.array(ekf.q, dtype=float), np.array(ekf.r, dtype=float),
         mag_alignment, declination,
         kf_x, kf_p, np.array(kf.q, dtype=float), r_m2, h_ref,
-        log_truth, log_estimate, log_pwm,
+        log_truth, log_estimate, log_pwm, log_sensors,
+        np.zeros(8) if pwm_offset_us is None else np.asarray(pwm_offset_us, dtype=float),
     )
-    return ClosedLoopLog(time_s, log_truth, log_estimate, ref, log_pwm)
+    return ClosedLoopLog(time_s, log_truth, log_estimate, ref, log_pwm, log_sensors,
+                         np.arange(n_imu) * div_imu * plant_dt)

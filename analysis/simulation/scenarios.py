@@ -1,8 +1,15 @@
-"""The seed's simulation scenarios (figs 4-7 and 10), closed loop on the nonlinear plant.
+"""The seed's simulation scenarios (figs 4-10) and flight tests (4.2) on the nonlinear plant.
 
 Each scenario is a reference schedule, a feedback wiring and a weight set; running it gives
 the trajectories and the step figures of each signal. All scenarios start in hover 10 m above
 the origin, with actuator dynamics and sensor noise, deterministic for a seed.
+
+* ``est-attitude`` and ``est-altitude`` (figs 8, 9) fly on the truth and rerun the seed's
+  estimators open loop over the sensors read on the way (:mod:`.estimator_figures`).
+* ``trim-fault``, ``yaw-90`` and ``yaw-360`` are the flight test of 4.2: flown, as the real
+  ALIV3 was, on the attitude and altitude loops only (no position loop; the prototype's
+  horizontal control was not flown). ``trim-fault`` adds a servo trim error the controller
+  does not know of (``trim_error_us``, on s_phi2 by default).
 """
 
 from __future__ import annotations
@@ -16,7 +23,9 @@ from analysis.control.linear_model import linearize_hover, seed_model
 from analysis.control.lqr import WEIGHT_SETS, ControllerGains, design_controller
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
+from analysis.simulation import flight_tests
 from analysis.simulation.closed_loop import ClosedLoopLog, SimulationConfig, run_closed_loop
+from analysis.simulation.estimator_figures import OpenLoopEstimates, run_estimators_open_loop
 from analysis.simulation.step_metrics import SETTLING_BAND, StepMetrics, step_metrics
 
 DEG = math.pi / 180.0
@@ -50,6 +59,7 @@ class Scenario:
     steps: tuple[Step, ...]
     feedback: str = "truth"
     weights: str = "design"
+    position_loop: bool = True
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """The 12-state reference at times ``t`` (N x 12, SI units)."""
@@ -84,8 +94,34 @@ SCENARIOS: dict[str, Scenario] = {
                  (Step("roll_deg", 2.0, 5.0), Step("pitch_deg", 10.0, 5.0),
                   Step("yaw_deg", 18.0, 5.0)),
                  feedback="estimators", weights="simulation"),
+        Scenario("est-attitude",
+                 "roll, pitch and yaw out and back, then a 1 m x step, flown on the truth; "
+                 "the seed's EKF rerun open loop over the sensors", "fig 8", 24.0,
+                 (Step("roll_deg", 1.0, 10.0), Step("roll_deg", 4.0, -10.0),
+                  Step("pitch_deg", 6.0, 10.0), Step("pitch_deg", 9.0, -10.0),
+                  Step("yaw_deg", 11.0, 30.0), Step("yaw_deg", 15.0, -30.0),
+                  Step("x_m", 18.0, 1.0))),
+        Scenario("est-altitude",
+                 "2 m climb, 2 m descent, 1 m climb, flown on the truth; the seed's altitude "
+                 "KF rerun open loop over the barometer", "fig 9", 22.0,
+                 (Step("z_m", 2.0, -2.0), Step("z_m", 10.0, 2.0), Step("z_m", 16.0, -1.0))),
+        Scenario("trim-fault",
+                 "a servo trim error (--trim-error-us) makes it drift left; the roll that "
+                 "holds position, measured", "sec 4.2", 12.0, (),
+                 position_loop=False),
+        Scenario("yaw-90", "a 90 degree yaw command quickly reversed", "fig 11c", 8.0,
+                 (Step("yaw_deg", 1.0, 90.0), Step("yaw_deg", 2.5, -90.0)),
+                 position_loop=False),
+        Scenario("yaw-360", "a full turn in three quick 120 degree commands", "fig 11c", 9.0,
+                 (Step("yaw_deg", 1.0, 120.0), Step("yaw_deg", 2.5, 120.0),
+                  Step("yaw_deg", 4.0, 120.0)),
+                 position_loop=False),
     )
 }
+
+#: trim-fault's default servo trim error, us, and the servo it is on (seed input order)
+TRIM_ERROR_US = -30.0
+TRIM_FAULT_SERVO = 4  # s_phi2: a lower PWM tilts rotor 2 to push the vehicle left (-y)
 
 
 @dataclass
@@ -98,6 +134,7 @@ class ScenarioResult:
     gains: ControllerGains
     config: SimulationConfig
     extra: dict[str, float | bool] = field(default_factory=dict)
+    open_loop: OpenLoopEstimates | None = None  # est-*: the estimators rerun open loop
 
     def signal(self, name: str, source: str = "truth") -> np.ndarray:
         index, scale = SIGNALS[name]
@@ -119,14 +156,23 @@ class ScenarioResult:
         return out
 
 
+def trim_offset(trim_error_us: float) -> np.ndarray:
+    """The PWM the actuators add for trim-fault's servo trim error."""
+    offset = np.zeros(8)
+    offset[TRIM_FAULT_SERVO] = trim_error_us
+    return offset
+
+
 def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                  gains_from: str = "seed", config: SimulationConfig | None = None,
-                 ) -> ScenarioResult:
-    """Run a named scenario; ``gains_from`` is "seed" ((22)-(23)) or "model" (our linearisation)."""
+                 trim_error_us: float = TRIM_ERROR_US) -> ScenarioResult:
+    """Run a named scenario; ``gains_from`` is "seed" ((22)-(23)) or "model" (our
+    linearisation); ``trim_error_us`` is trim-fault's servo trim error (ignored elsewhere)."""
     scenario = SCENARIOS[name]
     model = seed_model(airframe) if gains_from == "seed" else linearize_hover(airframe)
     gains = design_controller(model, WEIGHT_SETS[scenario.weights])
     config = config or SimulationConfig()
+    offset = trim_offset(trim_error_us) if name == "trim-fault" else None
     log = run_closed_loop(
         airframe=airframe,
         gains=gains,
@@ -136,6 +182,8 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
         feedback=scenario.feedback,
         seed=seed,
         config=config,
+        position_loop=scenario.position_loop,
+        pwm_offset_us=offset,
     )
     steps = {s.signal: s for s in scenario.steps}
     metrics: dict[str, StepMetrics] = {}
@@ -151,6 +199,23 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                                        r_after=float(r[-1]))
     result = ScenarioResult(scenario, seed, log, metrics, airframe, gains, config)
     result.extra.update(_scenario_extras(result))
+    if name.startswith("est-"):
+        result.open_loop = run_estimators_open_loop(
+            log, airframe, config.sensors, config.attitude_ekf, config.altitude_kf,
+            seed_accelerometer=False, seed=seed)
+        figures = result.open_loop.figures()
+        keep = ("roll", "pitch", "yaw") if name == "est-attitude" else ("z", "w")
+        result.extra.update({k: v for k, v in figures.items() if k.split("_")[0] in keep})
+        if name == "est-attitude":  # the same, with the seed's accelerometer (17)
+            seed17 = run_estimators_open_loop(
+                log, airframe, config.sensors, config.attitude_ekf, config.altitude_kf,
+                seed_accelerometer=True, seed=seed).figures()
+            result.extra.update({f"seed17_{k}": v for k, v in seed17.items()
+                                 if k.split("_")[0] in keep})
+    if name == "trim-fault":
+        result.extra.update(flight_tests.trim_fault_figures(result, trim_error_us))
+    if name in ("yaw-90", "yaw-360"):
+        result.extra.update(flight_tests.yaw_figures(result))
     return result
 
 

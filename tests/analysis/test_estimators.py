@@ -48,6 +48,7 @@ from analysis.estimators.reference import (
     run_full_ekf_filterpy,
     run_seed_ekf_filterpy,
 )
+from analysis.estimators.seed_ekf import Q_SEED_PRINTED
 from analysis.model.frames import wrap_angle
 
 G = 9.81
@@ -216,16 +217,21 @@ def test_seed_ekf_matches_filterpy():
 
 def test_seed_ekf_tracks_slow_motion_vertical_field():
     """Roll and pitch on the seed's calibrated (vertical) field, accelerometer noise matching
-    (32b): sqrt(0.093), sqrt(0.088) m/s^2. The seed's Q (0.02 rad^2 per step) makes the
-    filter nearly memoryless, so the error is the accelerometer noise over g, about 1.7 deg
-    rms, which is what its own P says: the test checks both. (Yaw is unobservable from a
-    vertical field; see the inclined-field test.)"""
+    (32b): sqrt(0.093), sqrt(0.088) m/s^2. (32a) read per step (0.02 rad^2 at 250 Hz) makes
+    the filter nearly memoryless, so the error is the accelerometer noise over g, about 1.7
+    deg rms, which is what its own P says: the test checks both. The default reads (32a) as
+    a density (Q dt, issue 13): the same filter then averages the noise down by half or more.
+    (Yaw is unobservable from a vertical field; see the inclined-field test.)"""
     n = 12_000
     d = synth_attitude(n, amp=(0.15, 0.15), freq=(0.05, 0.04), yaw_amp=0.5,
                        n_I=[0.0, 0.0, 1.0], sig_acc=(0.305, 0.297, 0.3), seed=5)
     # the field is already the calibrated one: no calibration of our own
-    res = run_seed_ekf(SeedEkfConfig(mag_calibration_samples=0), d["t"], d["gyro"],
-                        d["accel"], d["mag"])
+    default = run_seed_ekf(SeedEkfConfig(mag_calibration_samples=0), d["t"], d["gyro"],
+                           d["accel"], d["mag"])
+    res = run_seed_ekf(SeedEkfConfig(q=Q_SEED_PRINTED, mag_calibration_samples=0), d["t"],
+                       d["gyro"], d["accel"], d["mag"])
+    default_rms = np.sqrt(np.mean((default.x[:, :2] - d["angles"][:, :2]) ** 2, axis=0))
+    assert np.all(np.degrees(default_rms) < 0.8), np.degrees(default_rms)
     err = res.x[:, :2] - d["angles"][:, :2]
     sig = np.sqrt(res.P_diag[:, :2])
     rms_deg = np.degrees(np.sqrt(np.mean(err**2, axis=0)))

@@ -20,7 +20,9 @@ def result(name: str, seed: int = 0) -> ScenarioResult:
 def test_each_stepped_signal_settles_within_5_percent(name):
     res = result(name)
     assert res.extra["stable"]
-    for step in res.scenario.steps:
+    # a signal stepped more than once (out and back) is judged on its last step
+    last = {step.signal: step for step in res.scenario.steps}
+    for step in last.values():
         m = res.metrics[step.signal]
         assert m.step == pytest.approx(step.size)
         assert m.steady_state_error < 0.05 * abs(step.size), step.signal

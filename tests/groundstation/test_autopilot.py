@@ -586,7 +586,7 @@ def test_scenario_flies_by_itself_then_holds():
 
     ep.source.step = recording_step
     try:
-        ep.run(speed=math.inf, duration_s=22.0)
+        ep.run(speed=math.inf, duration_s=30.0)
     finally:
         ep.close()
     assert ep.pilot.state == "done" and ep.pilot.flown == 1

@@ -99,7 +99,10 @@ def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
 def test_lockstep_makes_two_runs_with_one_seed_identical(flights):
     """The freewheel before the first controls lasts as long as the board takes to answer
     (wall time), yet the flights are identical: until it arms, the board's controls are all
-    0, as PX4 SITL's are, so the vehicle rests the same whichever step they begin at."""
+    0, as PX4 SITL's are, so the vehicle rests the same whichever step they begin at. That
+    holds while the board answers its first sample before its pilot arms (0.2 s of its clock):
+    the board warms its kernels before it says hello, and scripts/in-venv fills the numba
+    cache; a board still compiling then would arm in a world it did not control."""
     (a, report_a), (b, report_b) = flights
     assert report_a["trajectory_sha256"] == report_b["trajectory_sha256"]
     np.testing.assert_array_equal(np.array(a.trajectory), np.array(b.trajectory))

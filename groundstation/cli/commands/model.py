@@ -37,7 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     lqr.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="design",
                      help="design: (24)-(26); simulation: (36) (default: design)")
     lqr.add_argument("--from", dest="source", choices=("seed", "model"), default="seed",
-                     help="seed: design on (22)-(23); model: on our linearisation (default: seed)")
+                     help="seed: design on (22)-(23), ALIV3 only; model: on the airframe's own "
+                          "linearisation (default: seed)")
     lqr.add_argument("--json", action="store_true", help="print JSON")
     lqr.set_defaults(run=run_lqr)
 
@@ -70,8 +71,9 @@ def run_linearize(args: argparse.Namespace) -> int:
 
 def run_lqr(args: argparse.Namespace) -> int:
     airframe = airframe_from_args(args)
-    model: LinearModel = seed_model(airframe) if args.source == "seed" else linearize_hover(
-        airframe)
+    # (23) is ALIV3's: another airframe gets a one-line refusal, never ALIV3's gains
+    model: LinearModel = (seed_model(airframe, strict=True) if args.source == "seed"
+                          else linearize_hover(airframe))
     gains = design_controller(model, WEIGHT_SETS[args.weights])
     data = {
         loop.name: {

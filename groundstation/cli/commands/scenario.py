@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from analysis.simulation.scenarios import SCENARIOS, run_scenario
+from analysis.control.linear_model import seed_describes
+from analysis.simulation.scenarios import SCENARIOS, TRIM_ERROR_US, run_scenario
 from groundstation.cli.commands.common import add_airframe_option, airframe_from_args, print_json
 
 
@@ -17,6 +18,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--plot", metavar="OUT.png", help="write the responses as a figure")
     parser.add_argument("--gains-from", choices=("seed", "model"), default="seed",
                         help="design the LQR on the seed's (22)-(23) or on our linearisation")
+    parser.add_argument("--trim-error-us", type=float, default=TRIM_ERROR_US, metavar="US",
+                        help="trim-fault: the servo trim error on s_phi2, us (default "
+                             f"{TRIM_ERROR_US:g}; negative drifts left)")
     parser.add_argument("--json", action="store_true", help="print JSON")
     add_airframe_option(parser)
     parser.set_defaults(run=run)
@@ -35,12 +39,17 @@ def run(args: argparse.Namespace) -> int:
     if plot_path is not None and not plot_path.parent.exists():
         raise ValueError(f"--plot: folder {plot_path.parent} does not exist")
     airframe = airframe_from_args(args)
+    if args.gains_from == "seed" and not seed_describes(airframe):
+        raise ValueError("--gains-from seed: the seed's (22)-(23) describe ALIV3 only; for "
+                         "this airframe use --gains-from model")
+    if not abs(args.trim_error_us) <= 200.0:
+        raise ValueError(f"--trim-error-us: {args.trim_error_us:g} outside -200..200 us")
     result = run_scenario(args.name, seed=args.seed, airframe=airframe,
-                          gains_from=args.gains_from)
+                          gains_from=args.gains_from, trim_error_us=args.trim_error_us)
     if plot_path is not None:
         from analysis.simulation.figures import scenario_figure
 
-        fig = scenario_figure(result)
+        fig = scenario_figure(result)  # est-*: the estimates against the truth
         try:
             fig.savefig(plot_path, dpi=110)
         except OSError as exc:

@@ -1,0 +1,108 @@
+"""The flight test of seed section 4.2 as figures: the drift to the left and the roll that holds
+position (``trim-fault``), the yaw manoeuvres' rates and the theta servos' symmetry
+(``yaw-90``, ``yaw-360``).
+
+The real ALIV3 flew on its attitude (and altitude) controller with the pilot correcting
+position by attitude commands, so these scenarios fly without the position loop, and the
+"small positive tilt required to maintain position" is found as the roll reference that
+stops the lateral drift: a secant search on the lateral velocity over the last seconds.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from analysis.model.state import PHI, PSI, R_RATE, Y_POS
+from analysis.simulation.closed_loop import run_closed_loop
+
+if TYPE_CHECKING:
+    from analysis.simulation.scenarios import ScenarioResult
+
+DEG = np.pi / 180.0
+DRIFT_WINDOW_S = 4.0  # the lateral velocity is judged over the run's last seconds
+SEARCH_ITERATIONS = 4
+S_THETA2, S_THETA4 = 6, 7  # servos 3 and 4 of the seed (the theta tilts), input order
+
+
+def _lateral_velocity(t: np.ndarray, y: np.ndarray) -> float:
+    last = t >= t[-1] - DRIFT_WINDOW_S
+    return float(np.polyfit(t[last], y[last], 1)[0])
+
+
+def trim_fault_figures(result: ScenarioResult, trim_error_us: float) -> dict[str, float]:
+    """Drift with a level reference, and the roll (reference and flown) that holds y."""
+    log = result.log
+    t = log.time_s
+    drift_v = _lateral_velocity(t, log.truth[:, Y_POS])
+    base_ref = log.reference[0].copy()
+
+    def fly(roll_ref_rad: float):
+        def reference(times: np.ndarray) -> np.ndarray:
+            ref = np.tile(base_ref, (times.size, 1))
+            ref[:, PHI] = np.where(times >= 1.0, roll_ref_rad, 0.0)
+            return ref
+        flown = run_closed_loop(
+            airframe=result.airframe, gains=result.gains, reference=reference,
+            duration_s=result.scenario.duration_s, start_altitude_m=-base_ref[11],
+            feedback=result.scenario.feedback, seed=result.seed, config=result.config,
+            position_loop=False, pwm_offset_us=log_offset(trim_error_us))
+        return flown, _lateral_velocity(flown.time_s, flown.truth[:, Y_POS])
+
+    # secant on the lateral velocity: it is close to linear in the roll reference
+    r0, v0 = 0.0, drift_v
+    r1 = 1.0 * DEG if v0 <= 0 else -1.0 * DEG
+    flown, v1 = fly(r1)
+    for _ in range(SEARCH_ITERATIONS):
+        if v1 == v0:
+            break
+        r0, v0, r1 = r1, v1, r1 - v1 * (r1 - r0) / (v1 - v0)
+        flown, v1 = fly(r1)
+    last = flown.time_s >= flown.time_s[-1] - DRIFT_WINDOW_S
+    return {
+        "trim_error_us": float(trim_error_us),
+        "drift_velocity_level_m_s": drift_v,  # negative: to the left (-y, body y is right)
+        "drift_y_level_m": float(log.truth[-1, Y_POS] - log.truth[0, Y_POS]),
+        "drifts_left": bool(drift_v < 0),
+        "hold_roll_reference_deg": float(r1 / DEG),
+        "hold_roll_deg": float(np.mean(flown.truth[last, PHI]) / DEG),
+        "hold_drift_velocity_m_s": v1,
+    }
+
+
+def log_offset(trim_error_us: float) -> np.ndarray:
+    from analysis.simulation.scenarios import trim_offset  # the fault's one definition
+
+    return trim_offset(trim_error_us)
+
+
+def yaw_figures(result: ScenarioResult) -> dict[str, float]:
+    """Peak yaw rate, and how servos 3 and 4 (the theta tilts) follow the yaw rate."""
+    log = result.log
+    r = log.truth[:, R_RATE]
+    trim = np.asarray(result.gains.trim_pwm_us, dtype=float)
+    s3 = log.pwm_us[:, S_THETA2] - trim[S_THETA2]
+    s4 = log.pwm_us[:, S_THETA4] - trim[S_THETA4]
+    psi = log.truth[:, PSI]
+    yaw_error = psi - log.reference[:, PSI]
+    return {
+        "peak_yaw_rate_deg_s": float(np.max(np.abs(r)) / DEG),
+        "yaw_turned_deg": float((psi[-1] - psi[0]) / DEG),
+        "peak_yaw_excursion_deg": float(np.max(np.abs(psi - psi[0])) / DEG),
+        "servo3_yaw_rate_correlation": _corr(s3, r),
+        "servo4_yaw_rate_correlation": _corr(s4, r),
+        # the seed saw the servo signals follow the yaw angle (fig 11c, 12c-d): the LQR
+        # commands them from the yaw error, so that is where the correlation is
+        "servo3_yaw_error_correlation": _corr(s3, yaw_error),
+        "servo4_yaw_error_correlation": _corr(s4, yaw_error),
+        "servo3_servo4_correlation": _corr(s3, s4),
+        "servo3_servo4_amplitude_ratio": float(np.std(s3) / np.std(s4)) if np.std(s4) else
+        float("nan"),
+    }
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    if np.std(a) == 0 or np.std(b) == 0:
+        return 0.0
+    return float(np.corrcoef(a, b)[0, 1])
