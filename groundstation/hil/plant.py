@@ -108,9 +108,13 @@ class HilPlant:
         return self.body.imu_period_s
 
     def set_state_rate(self, hz: float) -> None:
-        """HIL_STATE_QUATERNION from now on at ``hz`` (0: none)."""
-        self.report.state_rate_hz = max(0.0, float(hz))
-        self._next_state_s = self.body.time_s
+        """HIL_STATE_QUATERNION from now on at ``hz`` (0: none), on a grid of simulated time
+        from 0: the request comes at a wall-clock moment, and a schedule started then would
+        put the samples at other steps in each run."""
+        hz = max(0.0, float(hz))
+        self.report.state_rate_hz = hz
+        if hz > 0:
+            self._next_state_s = math.ceil(self.body.time_s * hz - 1e-9) / hz
 
     # --- stepping ----------------------------------------------------------------------
     def step(self, controls: mavlink.MAVLink_hil_actuator_controls_message | None) -> None:

@@ -497,8 +497,10 @@ def test_return_by_mode_as_mavsdk_asks_and_landing_is_overridden(sim):
     assert s.gcs.set_mode(4, 5).result == mavlink.MAV_RESULT_ACCEPTED  # AUTO.RTL
     heights: list[float] = []
     s.run_while(lambda: s.c.armed, 60.0, lambda: heights.append(-s.truth[Z_POS]))
-    # back up to the return altitude (MIS_TAKEOFF_ALT above home) before landing again
-    assert low < 2.2 and max(heights) > low + 0.2
+    # back up towards the return altitude (MIS_TAKEOFF_ALT above home) before landing again;
+    # it counts as reached within NAV_MC_ALT_RAD (0.8 m), as PX4's does, so how far the climb
+    # goes before the leg home depends on how the descent was caught
+    assert low < 2.2 and max(heights) > low + 0.1
     assert max(heights) == pytest.approx(2.5, abs=0.4)
     assert math.hypot(*s.truth[[X_POS, Y_POS]]) < 0.5
 
