@@ -22,7 +22,15 @@ Inputs taken from the flight
   where vel_valid and a 3D fix, at >= 2 Hz (the receiver's median speed accuracy, else
   0.1 m/s). Optional.
 * ``gyro_interval_mean`` for ULog (PX4 sensor_combined's gyro is the mean over the interval
-  ending at its stamp), declination from EKF2_MAG_DECL (deg) or COMPASS_DEC (rad).
+  ending at its stamp).
+* the earth field, as PX4 gets it: at the first 3D GNSS fix the World Magnetic Model's
+  field there, on the fix's date (:func:`analysis.estimators.aiding.earth_field_wmm`); its
+  declination is used unless the log's EKF2_DECL_TYPE clears bit 0 (geo lookup off). Without
+  a fix: EKF2_MAG_DECL (deg, PX4's saved value) or COMPASS_DEC (rad, ArduPilot), else 0.
+  ``declination_source`` says which. PX4's logged ``vehicle_magnetometer`` is already
+  calibrated (CAL_MAG*: not applied again); on PX4 1.11-1.12 the learned hard iron is saved
+  apart, as EKF2_MAGBIAS_X/Y/Z for the sensor EKF2_MAGBIAS_ID: the start of the full EKF's
+  magnetometer bias states there.
 
 Times are seconds from the first IMU sample (``t0`` in the flight's own time base).
 """
@@ -35,10 +43,17 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from analysis.estimators.aiding import hold_onto
+from analysis.estimators.aiding import (
+    EarthField,
+    decimal_year,
+    earth_field_wmm,
+    geodetic_to_ned,
+    hold_onto,
+)
 from analysis.estimators.aiding import monotonic as _sorted_unique
-from analysis.estimators.altitude_kf import AltitudeKfConfig, run_altitude_kf
+from analysis.estimators.altitude_kf import AltitudeKfConfig, baro_to_z, run_altitude_kf
 from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
+from analysis.estimators.height_kf import HeightKfConfig, run_height_kf
 from analysis.estimators.kinds import canonical_estimator
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import (
@@ -53,6 +68,9 @@ ESTIMATORS = ("full", "seed")
 SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
 MIN_VELOCITY_RATE_HZ = 2.0
+#: deg: a calibrated magnetometer measures the WMM's dip to about a degree (the model's own
+#: error is ~0.2 deg); more than this says the reading is not the site's field
+INCLINATION_MISMATCH_DEG = 2.0
 ACC = ("accel_x", "accel_y", "accel_z")
 GYRO = ("gyro_x", "gyro_y", "gyro_z")
 MAG = ("mag_x", "mag_y", "mag_z")
@@ -89,6 +107,7 @@ class Configs:
     seed: SeedEkfConfig = field(default_factory=SeedEkfConfig)
     full: FullEkfConfig = field(default_factory=FullEkfConfig)
     altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
+    height: HeightKfConfig = field(default_factory=HeightKfConfig)
 
 
 @dataclass(frozen=True)
@@ -113,6 +132,13 @@ class SensorInputs:
     gyro_interval_mean: bool
     declination_rad: float
     notes: tuple[str, ...] = ()
+    declination_source: str = "none"
+    earth_field: EarthField | None = None
+    position: tuple[float, float, float] | None = None
+    mag_bias0_gauss: tuple[float, float, float] | None = None
+    gps_height_t: np.ndarray | None = None
+    gps_height_z: np.ndarray | None = None
+    gps_height_sigma: np.ndarray | None = None
 
     @property
     def samples(self) -> int:
@@ -130,11 +156,13 @@ class SensorInputs:
 
         bt, bp = cut(self.baro_t, self.pressure_pa)
         vt, vv, vok = cut(self.velocity_t, self.velocity_ned, self.velocity_valid)
+        gt, gz, gs = cut(self.gps_height_t, self.gps_height_z, self.gps_height_sigma)
         return replace(self, t=self.t[:k], gyro=self.gyro[:k], accel=self.accel[:k],
                        mag=None if self.mag is None else self.mag[:k],
                        mag_mask=None if self.mag_mask is None else self.mag_mask[:k],
                        baro_t=bt, pressure_pa=bp, velocity_t=vt, velocity_ned=vv,
-                       velocity_valid=vok)
+                       velocity_valid=vok, gps_height_t=gt, gps_height_z=gz,
+                       gps_height_sigma=gs)
 
 
 @dataclass(frozen=True)
@@ -333,17 +361,89 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
             notes.append(f"velocity aiding from the GNSS velocity ({vel_sigma:.2f} m/s)")
 
     params = flight.parameters or {}
-    if "EKF2_MAG_DECL" in params:
-        decl = math.radians(float(params["EKF2_MAG_DECL"]))
+    position, utc = first_fix(flight)
+    field = None
+    if position is not None:
+        year = None if utc is None else decimal_year(utc)
+        field = earth_field_wmm(*position, year)
+        notes.append(f"earth field: {field.model} at {position[0]:.4f}, {position[1]:.4f} "
+                     f"({'no date in the log: ' if year is None else ''}{field.year:.1f}): "
+                     f"declination {math.degrees(field.declination_rad):.2f} deg, inclination "
+                     f"{math.degrees(field.inclination_rad):.1f} deg, "
+                     f"{field.total_gauss:.3f} G")
+    geo_lookup = "EKF2_DECL_TYPE" not in params or int(params["EKF2_DECL_TYPE"]) & 1 == 1
+    if field is not None and geo_lookup:
+        decl, decl_source = field.declination_rad, "wmm"
+    elif "EKF2_MAG_DECL" in params:
+        decl, decl_source = math.radians(float(params["EKF2_MAG_DECL"])), "EKF2_MAG_DECL"
     elif "COMPASS_DEC" in params:
-        decl = float(params["COMPASS_DEC"])
+        decl, decl_source = float(params["COMPASS_DEC"]), "COMPASS_DEC"
     else:
-        decl = 0.0
+        decl, decl_source = 0.0, "none"
+    bias0 = None
+    if mag_source is not None and int(params.get("EKF2_MAGBIAS_ID", 0) or 0) != 0:
+        b = tuple(float(params.get(f"EKF2_MAGBIAS_{a}", 0.0)) for a in "XYZ")
+        if all(math.isfinite(v) for v in b) and any(v != 0.0 for v in b):
+            bias0 = b
+            notes.append("mag: PX4's saved hard iron EKF2_MAGBIAS_X/Y/Z "
+                         f"({b[0]:.3f}, {b[1]:.3f}, {b[2]:.3f}) G starts the bias states")
+    gh_t = gh_z = gh_s = None
+    if position is not None:
+        gh_t, gh_z, gh_s = gnss_height(flight, position)
+        if gh_t is not None:
+            gh_t = gh_t - t0
     return SensorInputs(
         t0=t0, t=trel, gyro=np.ascontiguousarray(gyr), accel=np.ascontiguousarray(acc),
         mag=mag, mag_mask=mag_mask, mag_source=mag_source, baro_t=baro_t, pressure_pa=pressure,
         velocity_t=vel_t, velocity_ned=vel, velocity_valid=vel_ok, velocity_sigma=vel_sigma,
-        gyro_interval_mean=flight.format == "ulog", declination_rad=decl, notes=tuple(notes))
+        gyro_interval_mean=flight.format == "ulog", declination_rad=decl, notes=tuple(notes),
+        declination_source=decl_source, earth_field=field, position=position,
+        mag_bias0_gauss=bias0, gps_height_t=gh_t, gps_height_z=gh_z, gps_height_sigma=gh_s)
+
+
+def gnss_height(flight: FlightLike, origin: tuple[float, float, float]
+                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The 3D fixes' height as NED down (m) about ``origin`` (WGS-84, pymap3d), with their
+    times (the flight's time base) and vertical accuracy (epv, NaN where absent); Nones
+    without two fixes."""
+    if not flight.has("gps", "alt_m"):
+        return None, None, None
+    lat, lon = _col(flight, "gps", "lat_deg"), _col(flight, "gps", "lon_deg")
+    alt, tg = _col(flight, "gps", "alt_m"), _col(flight, "gps", "t")
+    ok = (np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt) & np.isfinite(tg)
+          & ((lat != 0) | (lon != 0)))
+    if flight.has("gps", "fix_type"):
+        ok &= _col(flight, "gps", "fix_type") >= 3
+    epv = _col(flight, "gps", "epv_m") if flight.has("gps", "epv_m") else np.full(
+        lat.shape, np.nan)
+    if np.count_nonzero(ok) < 2:
+        return None, None, None
+    tg, lat, lon, alt, epv = monotonic(tg[ok], lat[ok], lon[ok], alt[ok], epv[ok])
+    ned = geodetic_to_ned(lat, lon, alt, *origin)
+    return tg, ned[:, 2], epv
+
+
+def first_fix(flight: FlightLike) -> tuple[tuple[float, float, float] | None, float | None]:
+    """The first 3D GNSS fix: ((lat deg, lon deg, alt m), its UTC time in s or None), or
+    (None, None). A fix is fix_type >= 3 (where the log says), finite and not (0, 0)."""
+    if not flight.has("gps", "lat_deg", "lon_deg"):
+        return None, None
+    lat, lon = _col(flight, "gps", "lat_deg"), _col(flight, "gps", "lon_deg")
+    alt = _col(flight, "gps", "alt_m") if flight.has("gps", "alt_m") else np.zeros(lat.shape)
+    ok = np.isfinite(lat) & np.isfinite(lon) & ((lat != 0) | (lon != 0)) & (np.abs(lat) <= 90)
+    if flight.has("gps", "fix_type"):
+        ok &= _col(flight, "gps", "fix_type") >= 3
+    k = np.flatnonzero(ok)
+    if k.size == 0:
+        return None, None
+    i = int(k[0])
+    a = float(alt[i]) if math.isfinite(alt[i]) else 0.0
+    utc = None
+    if flight.has("gps", "time_utc_s"):
+        u = _col(flight, "gps", "time_utc_s")[k]
+        u = u[np.isfinite(u) & (u > 1e9)]  # after 2001: a real date
+        utc = float(u[0]) if u.size else None
+    return (float(lat[i]), float(lon[i]), a), utc
 
 
 def _euler_reference(flight: FlightLike, topic: str, t0: float
@@ -404,6 +504,8 @@ def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True
     on the flight's inputs."""
     cfg = replace(config, declination_rad=inputs.declination_rad) if (
         config.declination_rad == 0.0) else config
+    if cfg.mag_bias0_gauss is None and inputs.mag_bias0_gauss is not None:
+        cfg = replace(cfg, mag_bias0_gauss=inputs.mag_bias0_gauss)
     t = inputs.t
     have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
     velocity = use_velocity and inputs.velocity_ned is not None
@@ -425,6 +527,14 @@ def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True
              if res.gaps else [])
     if not have_mag:
         notes.append("full EKF: no magnetometer, yaw from the gyro alone (starts at 0)")
+    elif inputs.earth_field is not None and cfg.n_I is None and cfg.inclination_rad is None:
+        measured = math.degrees(math.asin(max(-1.0, min(1.0, float(res.n_I[2])))))
+        wmm = math.degrees(inputs.earth_field.inclination_rad)
+        if abs(measured - wmm) > INCLINATION_MISMATCH_DEG:
+            notes.append(f"mag: the field's inclination at rest is {measured:.1f} deg, the WMM's "
+                         f"at the fix {wmm:.1f} deg: the magnetometer does not read the site's "
+                         "field (calibration, mounting, or a simulator's own field), so the "
+                         "heading against true north is uncertain")
     if "velocity" in res.inputs_used:
         notes.append(f"full EKF: velocity aiding on {100 * res.aided_fraction:.0f} % of the "
                      "samples")
@@ -488,14 +598,42 @@ def rerun_seed(inputs: SensorInputs, config: SeedEkfConfig, use_mag: bool = True
 
 
 def rerun_altitude(inputs: SensorInputs, config: AltitudeKfConfig
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, InnovationGroup] | None:
-    """The altitude KF over the barometer: (t, z, z_dot, innovations) or None without one."""
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, InnovationGroup]
+                              ] | None:
+    """The altitude KF over the barometer: (t, z, z_dot, {"baro": innovations}) or None
+    without one."""
     if inputs.pressure_pa is None or inputs.pressure_pa.size < 2:
         return None
     res = run_altitude_kf(config, inputs.baro_t, inputs.pressure_pa, store_cov=False,
                           innovations=True)
     group = InnovationGroup.fused("baro", res.t, res.innovations, ("z",))
-    return res.t, res.z, res.z_dot, group
+    return res.t, res.z, res.z_dot, {"baro": group}
+
+
+AltitudeRun = tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, InnovationGroup]]
+
+
+def rerun_height(inputs: SensorInputs, config: HeightKfConfig, altitude: AltitudeKfConfig,
+                 use_velocity: bool = True) -> AltitudeRun | None:
+    """The height filter (:mod:`analysis.estimators.height_kf`: barometer, GNSS height and
+    the barometer's bias) where the flight has both, else None. The barometric z is (20)
+    about the mean of the first ``altitude.init_samples`` readings, as the altitude KF's."""
+    if (inputs.pressure_pa is None or inputs.pressure_pa.size < 2
+            or inputs.gps_height_t is None or inputs.gps_height_t.size < 2):
+        return None
+    p = inputs.pressure_pa
+    h_ref = -float(np.mean(baro_to_z(p[:max(1, altitude.init_samples)], altitude.p_sea)))
+    bz = baro_to_z(p, altitude.p_sea, h_ref)
+    vz_t = vz = None
+    if use_velocity and inputs.velocity_ned is not None and inputs.velocity_valid is not None:
+        ok = inputs.velocity_valid & np.isfinite(inputs.velocity_ned[:, 2])
+        vz_t, vz = inputs.velocity_t[ok], inputs.velocity_ned[ok, 2]
+    res = run_height_kf(config, inputs.baro_t, bz, inputs.gps_height_t, inputs.gps_height_z,
+                        inputs.gps_height_sigma, vz_t, vz)
+    groups = {"baro": InnovationGroup.fused("baro", res.t, res.baro_innovations, ("z",)),
+              "gps_height": InnovationGroup.fused("gps_height", res.gps_t,
+                                                  res.gps_innovations, ("z",))}
+    return res.t, res.z, res.z_dot, groups
 
 
 def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,
@@ -509,13 +647,20 @@ def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,
         res = rerun_seed(inputs, configs.seed, use_mag)
     else:
         raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}")
-    alt = rerun_altitude(inputs, configs.altitude) if altitude else None
+    alt = None
+    if altitude and estimator == "full":
+        alt = rerun_height(inputs, configs.height, configs.altitude, use_velocity)
+    if altitude and alt is None:
+        alt = rerun_altitude(inputs, configs.altitude)
     if alt is None:
         notes = res.notes + (("altitude KF: no barometer in the log",) if altitude else ())
         return replace(res, notes=notes)
-    zt, z, zd, group = alt
-    return replace(res, z_t=zt, z=z, z_dot=zd, groups={**res.groups, "baro": group},
-                   inputs_used=res.inputs_used + ("baro",))
+    zt, z, zd, groups = alt
+    used = ("baro", "gps_height") if "gps_height" in groups else ("baro",)
+    notes = res.notes + (("height: barometer with its bias on the GNSS height (WGS-84)",)
+                         if "gps_height" in groups else ())
+    return replace(res, z_t=zt, z=z, z_dot=zd, groups={**res.groups, **groups},
+                   inputs_used=res.inputs_used + used, notes=notes)
 
 
 def describe_inputs(inputs: SensorInputs) -> dict[str, Any]:
@@ -529,4 +674,9 @@ def describe_inputs(inputs: SensorInputs) -> dict[str, Any]:
     return {"imu_hz": rate(inputs.t), "mag_hz": rate(mag_t), "mag_source": inputs.mag_source,
             "baro_hz": rate(inputs.baro_t), "velocity_hz": rate(inputs.velocity_t),
             "gyro_interval_mean": inputs.gyro_interval_mean,
-            "declination_deg": round(math.degrees(inputs.declination_rad), 3)}
+            "declination_deg": round(math.degrees(inputs.declination_rad), 3),
+            "declination_source": inputs.declination_source,
+            "inclination_deg": None if inputs.earth_field is None else round(
+                math.degrees(inputs.earth_field.inclination_rad), 2),
+            "position": None if inputs.position is None else [round(v, 6)
+                                                              for v in inputs.position]}

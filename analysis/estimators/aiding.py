@@ -15,6 +15,11 @@ takes out (:func:`analysis.estimators.full_ekf.full_ekf_update_accel_aided`).
   the velocity samples within +-window/2 of each velocity sample (a first-derivative
   Savitzky-Golay filter on irregular samples: zero phase, so no lag), linearly interpolated
   onto the IMU times, with the slope's variance for the EKF's R.
+* :func:`earth_field_wmm`: the earth field (direction, declination, inclination, intensity)
+  at a position and date from the World Magnetic Model (pygeomag), as PX4 looks it up from
+  its GNSS position (EKF2_DECL_TYPE bit 0).
+* :func:`geodetic_to_ned`: GNSS positions as NED metres about a reference point on the
+  WGS-84 ellipsoid (pymap3d), for the height aiding (:mod:`.height_kf`).
 
 Slope variance. With white velocity noise sigma_v per sample the least-squares slope has
 variance ``sigma_v^2 / sum_i (t_i - t_mean)^2``. Its error is common to all accelerometer
@@ -29,9 +34,12 @@ one, gives a derivative good to only about 2 m/s^2: docs/lab-notes.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pymap3d
+from pygeomag import GeoMag
 
 VELOCITY_WINDOW_S = 0.5
 VELOCITY_SIGMA = 0.02  # m/s per sample: PX4's local-position velocity (GNSS: ~0.1)
@@ -152,3 +160,68 @@ def linear_accel_from_velocity(
     a[~mask] = 0.0
     var_t = np.where(mask, var_t * per_window, 0.0)
     return LinearAccel(a=a, mask=mask, var=var_t)
+
+
+# --------------------------------------------------------------------------------------------
+# Earth field (World Magnetic Model) and geodesy
+# --------------------------------------------------------------------------------------------
+#: The WMM coefficient files pygeomag ships, by epoch (each valid for five years).
+WMM_MODELS = ((2010.0, "wmm/WMM_2010.COF"), (2015.0, "wmm/WMM_2015v2.COF"),
+              (2020.0, "wmm/WMM_2020.COF"), (2025.0, "wmm/WMM_2025.COF"))
+#: Used when the log has no date (no GNSS time): the newest model at its epoch. Secular
+#: variation is at most a few tenths of a degree per year at mid latitudes.
+WMM_DEFAULT_YEAR = 2025.0
+
+
+@dataclass(frozen=True)
+class EarthField:
+    """The earth field at a site: ``n_I`` (3,) unit vector in NED; declination (positive
+    east) and inclination (positive down) in rad; total intensity in gauss; the model
+    (file) and the decimal year used."""
+
+    n_I: np.ndarray
+    declination_rad: float
+    inclination_rad: float
+    total_gauss: float
+    model: str
+    year: float
+
+    @property
+    def ned_gauss(self) -> np.ndarray:
+        return self.n_I * self.total_gauss
+
+
+def decimal_year(unix_s: float) -> float:
+    """A UNIX time (s) as a decimal year (days / 365.25 from 1970: ample for the field)."""
+    return 1970.0 + float(unix_s) / (365.25 * 86400.0)
+
+
+def earth_field_wmm(lat_deg: float, lon_deg: float, alt_m: float = 0.0,
+                    year: float | None = None) -> EarthField:
+    """The WMM field at a geodetic position (alt above the ellipsoid or MSL, m: the
+    difference is far below the model's error) and decimal ``year`` (None:
+    :data:`WMM_DEFAULT_YEAR`). The model is the one whose five years hold the date, else the
+    nearest (extrapolated with its secular variation)."""
+    yr = WMM_DEFAULT_YEAR if year is None or not math.isfinite(year) else float(year)
+    model = WMM_MODELS[0][1]
+    for epoch, name in WMM_MODELS:
+        if yr >= epoch:
+            model = name
+    res = GeoMag(coefficients_file=model).calculate(
+        glat=float(lat_deg), glon=float(lon_deg), alt=float(alt_m) / 1000.0, time=yr,
+        allow_date_outside_lifespan=True)
+    d, i = math.radians(res.d), math.radians(res.i)
+    n_I = np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+    return EarthField(n_I, d, i, float(res.f) * 1e-5, model.split("/")[-1], yr)  # nT -> G
+
+
+def geodetic_to_ned(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray,
+                    lat0_deg: float, lon0_deg: float, alt0_m: float) -> np.ndarray:
+    """Geodetic positions (deg, deg, m) as NED metres (N, 3) about (lat0, lon0, alt0) on the
+    WGS-84 ellipsoid (pymap3d.geodetic2ned: the earth's curvature kept, so a GNSS height is
+    not bent by a flat-earth approximation over long legs)."""
+    n, e, d = pymap3d.geodetic2ned(np.asarray(lat_deg, dtype=np.float64),
+                                   np.asarray(lon_deg, dtype=np.float64),
+                                   np.asarray(alt_m, dtype=np.float64),
+                                   float(lat0_deg), float(lon0_deg), float(alt0_m))
+    return np.column_stack([np.atleast_1d(n), np.atleast_1d(e), np.atleast_1d(d)])

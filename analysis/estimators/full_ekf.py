@@ -56,7 +56,7 @@ Defaults (:class:`FullEkfConfig`)
 * ``p0 = [0.1^2] * 3 + [0.05^2] * 3``: initial angles from the first sample are good to a few
   degrees; MEMS turn-on gyro bias is a few deg/s (0.05 rad/s = 2.9 deg/s).
 
-Kernels (all in place, float64, ``work`` is scratch of shape (8, 6) from
+Kernels (all in place, float64, ``work`` is scratch of shape (8, 9) from
 :func:`full_ekf_workspace`, allocated once by the caller)
 ----------------------------------------------------------------------------------------
 * ``full_ekf_predict(x, P, gyro, dt, q_diag, work)``
@@ -65,7 +65,9 @@ Kernels (all in place, float64, ``work`` is scratch of shape (8, 6) from
   k=0) -> float`` (scale used)
 * ``full_ekf_update_accel_aided(x, P, f, a_lin, g, r_acc, inflate_scale, gate, work,
   innovations=None, k=0) -> float``
-* ``full_ekf_update_mag(x, P, mag, n_I, r_mag, work, innovations=None, k=0) -> bool``
+* ``full_ekf_update_mag(x, P, mag, n_I, r_mag, work, innovations=None, k=0,
+  field_scale=0.0) -> bool`` (x of 6 states, or 9 with the magnetometer biases; every
+  kernel takes either)
 * ``is_gap(dt, max_gap) -> bool`` and ``restart_angle_covariance(P, P0)``: the gap rule
 * ``full_ekf_run(x0, P0, t, gyro, accel, mag, mag_mask, n_I, g, q_diag, r_acc, r_mag,
   inflate_scale, gate, store_cov=True, aiding=None, max_gap=0.0, accel_innovations=None,
@@ -132,6 +134,28 @@ are unaffected (``a`` known); ``flight_vibration <= 0`` turns
 the rule off. In the kernels the in-flight samples take the aided update with ``a = 0`` and
 ``var(a) = r_acc_flight * scale - r_acc_aided`` (the same h, the R above).
 
+Earth field and magnetometer biases (hard iron)
+-----------------------------------------------
+``n_I``'s declination is the site's: ``aliv estimate`` takes it, as PX4 does, from the World
+Magnetic Model at the first GNSS fix (:func:`.aiding.earth_field_wmm`), else from the log's
+EKF2_MAG_DECL; the inclination stays the one the calibrated sensor measures at rest
+(``inclination_rad`` gives the WMM's instead: on the real logs it changed no figure by more
+than 0.3 deg, docs/lab-notes.md). With ``p0_mag_bias > 0`` :func:`run_full_ekf` adds three
+states b (the hard iron, in units of the field strength B, ``field_gauss``):
+
+* magnetometer (19) with a bias: ``z = m / B``, ``h_m(x) = S(x)^T n_I + b``,
+  ``H = [H_a, 0, I]`` (the same sequential scalar fusion; the innovations' S is the full
+  ``H P H^T + R``); predict: ``b_k = b_{k-1}``, ``Q_b = q_mag_bias tau`` per axis;
+  ``x0_b = mag_bias0_gauss / B`` (PX4 1.11's saved EKF2_MAGBIAS_*, else 0).
+* ``q_mag_bias = 4e-8 /s`` (PX4's EKF2_MAG_B_NOISE of 1e-4 G/s on a 0.5 G field),
+  ``p0_mag_bias`` (0.01 = 0.05 G, PX4's EKF2_MAG_NOISE, when on).
+
+The default is ``p0_mag_bias = 0``: no states, the saved hard iron (if any) taken out of the
+readings. On the real logs the states moved the yaw against PX4 both ways (better on three,
+worse on three) and cost 0.2-0.4 deg of roll and pitch on quadrotor_local, where the
+magnetometer's tilt information, which the bias states partly absorb, is what keeps the
+unaided filter within 1 deg of PX4 (docs/lab-notes.md). The live filter keeps 6 states.
+
 Gaps (log dropouts, appended segments): a step longer than ``max_gap`` (s, 0.5 by default in
 :class:`FullEkfConfig`) is not predicted over (:func:`is_gap`); the angle block of P is reset
 to P0's (the biases are kept, :func:`restart_angle_covariance`) and the measurements
@@ -173,11 +197,15 @@ R_ACC_FLIGHT = 9.0
 FLIGHT_VIBRATION = 0.1
 FLIGHT_WINDOW_S = 1.0
 FLIGHT_FLOOR_RATIO = 4.0
+MAG_BIAS_INDEX = 6
+Q_MAG_BIAS = 4e-8
+P0_MAG_BIAS = 0.0
 
 
 def full_ekf_workspace() -> np.ndarray:
-    """Scratch array for the full-EKF step kernels (allocate once, reuse)."""
-    return np.zeros((8, 6))
+    """Scratch array for the full-EKF step kernels (allocate once, reuse); wide enough for the
+    9 states with the magnetometer biases."""
+    return np.zeros((8, 9))
 
 
 #: A 3-vector as the update kernels pass it on: a tuple (no allocation, kept in registers).
@@ -206,7 +234,9 @@ def full_ekf_predict(
     x: np.ndarray, P: np.ndarray, gyro: np.ndarray, dt: float, q_diag: np.ndarray,
     work: np.ndarray,
 ) -> None:
-    """Predict in place: Phi += dt T(phi, theta) (omega - b) (16); P = F P F^T + Q dt."""
+    """Predict in place: Phi += dt T(phi, theta) (omega - b) (16); P = F P F^T + Q dt.
+    x has 6 states, or 9 with the magnetometer biases (random walks: F = I there)."""
+    nx = x.shape[0]
     cf, sf = math.cos(x[0]), math.sin(x[0])
     ct, st = math.cos(x[1]), math.sin(x[1])
     sec = 1.0 / ct
@@ -234,19 +264,22 @@ def full_ekf_predict(
     F[0, 3], F[0, 4], F[0, 5] = -dt, -dt * t01, -dt * t02
     F[1, 3], F[1, 4], F[1, 5] = 0.0, -dt * t11, -dt * t12
     F[2, 3], F[2, 4], F[2, 5] = 0.0, -dt * t21, -dt * t22
+    for i in range(3):
+        for j in range(6, nx):
+            F[i, j] = 0.0
     # state (16)
     x[0] += dt * (w0 + t01 * w1 + t02 * w2)
     x[1] += dt * (t11 * w1 + t12 * w2)
     x[2] += dt * (t21 * w1 + t22 * w2)
-    # G = F_angles P (3 x 6)
+    # G = F_angles P (3 x nx)
     G = work[3:6]
     for i in range(3):
-        for m in range(6):
+        for m in range(nx):
             acc = 0.0
             for ll in range(6):
                 acc += F[i, ll] * P[ll, m]
             G[i, m] = acc
-    # angle-angle block G F^T, angle-bias block G[:, 3:], bias block unchanged
+    # angle-angle block G F^T, angle-bias blocks G[:, 3:], bias blocks unchanged
     for i in range(3):
         for j in range(i, 3):
             acc = 0.0
@@ -254,10 +287,10 @@ def full_ekf_predict(
                 acc += G[i, ll] * F[j, ll]
             P[i, j] = acc
             P[j, i] = acc
-        for j in range(3, 6):
+        for j in range(3, nx):
             P[i, j] = G[i, j]
             P[j, i] = G[i, j]
-    for i in range(6):
+    for i in range(nx):
         P[i, i] += q_diag[i] * dt
 
 
@@ -267,10 +300,10 @@ def full_ekf_predict(
 @njit(cache=True, inline='always')
 def _record_body_innovation(innovations: Innovations, k: int, P: np.ndarray, z: Vector3,
                             h: np.ndarray, H: np.ndarray, r: Vector3,
-                            scratch: np.ndarray) -> None:
-    """Step k's innovations of z = S(x)^T n + v at the prior: nu = z - h(x^-),
-    S = H P_aa H^T + R (3 x 3; H is zero on the biases), NIS = nu^T S^-1 nu, log det S
-    (``scratch``: 3 x 6)."""
+                            scratch: np.ndarray, nb: int) -> None:
+    """Step k's innovations of z = S(x)^T n + b + v at the prior: nu = z - h(x^-) (h with
+    the bias b at x[nb:nb + 3] when nb > 0), S = H P H^T + R (3 x 3; H = [H_a, 0, I] with
+    the bias, [H_a, 0] without), NIS = nu^T S^-1 nu, log det S (``scratch``: 3 x >= 6)."""
     nu = innovations.nu[k]
     for i in range(3):
         nu[i] = z[i] - h[i]
@@ -282,6 +315,10 @@ def _record_body_innovation(innovations: Innovations, k: int, P: np.ndarray, z: 
     for i in range(3):
         for j in range(i, 3):
             v = hp[i, 0] * H[j, 0] + hp[i, 1] * H[j, 1] + hp[i, 2] * H[j, 2]
+            if nb > 0:  # + H_a P_ab + P_ba H_a^T + P_bb
+                for a in range(3):
+                    v += H[i, a] * P[a, nb + j] + P[nb + i, a] * H[j, a]
+                v += P[nb + i, nb + j]
             s[i, j] = v
             s[j, i] = v
     for i in range(3):
@@ -306,32 +343,46 @@ def _record_body_innovation(innovations: Innovations, k: int, P: np.ndarray, z: 
 @njit(cache=True, inline='always')
 def _fuse_body_vector(
     x: np.ndarray, P: np.ndarray, z: Vector3, n: Vector3, r: Vector3, work: np.ndarray,
-    innovations: Innovations | None, k: int,
+    innovations: Innovations | None, k: int, nb: int = 0,
 ) -> None:
-    """EKF update with z = S(x)^T n + v, R = diag(r), linearised at the prior, fused as three
-    exact sequential scalar updates. ``innovations``: record step k's there (at the prior,
-    before the update)."""
+    """EKF update with z = S(x)^T n + b + v, R = diag(r), linearised at the prior, fused as
+    three exact sequential scalar updates; b = x[nb:nb + 3] when nb > 0 (the magnetometer's
+    bias states), else none. ``innovations``: record step k's there (at the prior, before
+    the update)."""
+    nx = x.shape[0]
     H = work[0:3]
     h = work[3]
     pht = work[4]
     phi0, th0, psi0 = x[0], x[1], x[2]
     body_vector_and_jacobian(phi0, th0, psi0, n[0], n[1], n[2], h, H)
+    b_prior = (0.0, 0.0, 0.0)
+    if nb > 0:
+        b_prior = (x[nb], x[nb + 1], x[nb + 2])
+        for i in range(3):
+            h[i] += b_prior[i]
     if innovations is not None:
-        _record_body_innovation(innovations, k, P, z, h, H, r, work[5:8])
+        _record_body_innovation(innovations, k, P, z, h, H, r, work[5:8], nb)
     for i in range(3):
         zi, ri = z[i], r[i]
         hi0, hi1, hi2 = H[i, 0], H[i, 1], H[i, 2]
+        # h(x^-) + H (x - x^-); the bias part of h is linear: its current value
         pred = h[i] + hi0 * (x[0] - phi0) + hi1 * (x[1] - th0) + hi2 * (x[2] - psi0)
+        if nb > 0:  # h holds b^-: the bias part moves by x_b - b^-
+            pred += x[nb + i] - b_prior[i]
         res = zi - pred
-        for m in range(6):
+        for m in range(nx):
             pht[m] = P[m, 0] * hi0 + P[m, 1] * hi1 + P[m, 2] * hi2
+            if nb > 0:
+                pht[m] += P[m, nb + i]
         s = hi0 * pht[0] + hi1 * pht[1] + hi2 * pht[2] + ri
+        if nb > 0:
+            s += pht[nb + i]
         inv_s = 1.0 / s
-        for m in range(6):
+        for m in range(nx):
             x[m] += pht[m] * inv_s * res
-        for m in range(6):
+        for m in range(nx):
             km = pht[m] * inv_s
-            for ll in range(m, 6):
+            for ll in range(m, nx):
                 v = P[m, ll] - km * pht[ll]
                 P[m, ll] = v
                 P[ll, m] = v
@@ -390,14 +441,19 @@ def _update_specific_force(
 @njit(cache=True, inline='always')
 def _update_mag(x: np.ndarray, P: np.ndarray, mag: np.ndarray, n_I: np.ndarray,
                 r_mag: np.ndarray, work: np.ndarray, innovations: Innovations | None,
-                k: int) -> bool:
-    """(19) on the normalised reading; False (no update) for a zero or non-finite one."""
+                k: int, field_scale: float) -> bool:
+    """(19): with 6 states on the normalised reading, h = S^T n_I; with the 9 of the
+    magnetometer biases on the reading divided by ``field_scale`` (gauss; <= 0: by its own
+    norm), h = S^T n_I + b (hard iron, in units of the field). False (no update) for a zero
+    or non-finite reading."""
     nrm = math.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
     if not (nrm > 0.0) or nrm == np.inf:
         return False
-    z = (mag[0] / nrm, mag[1] / nrm, mag[2] / nrm)
+    nb = MAG_BIAS_INDEX if x.shape[0] >= MAG_BIAS_INDEX + 3 else 0
+    d = field_scale if nb > 0 and field_scale > 0.0 else nrm
+    z = (mag[0] / d, mag[1] / d, mag[2] / d)
     _fuse_body_vector(x, P, z, (n_I[0], n_I[1], n_I[2]), (r_mag[0], r_mag[1], r_mag[2]), work,
-                      innovations, k)
+                      innovations, k, nb)
     return True
 
 
@@ -433,11 +489,13 @@ def full_ekf_update_accel_aided(
 def full_ekf_update_mag(
     x: np.ndarray, P: np.ndarray, mag: np.ndarray, n_I: np.ndarray, r_mag: np.ndarray,
     work: np.ndarray, innovations: Innovations | None = None, k: int = 0,
+    field_scale: float = 0.0,
 ) -> bool:
-    """Magnetometer update in place: the reading is normalised, h_m(x) = S^T n_I (unit NED
-    field), R = diag(r_mag). Returns False (no update) for a zero or non-finite reading.
-    ``innovations``: record step k's there."""
-    return _update_mag(x, P, mag, n_I, r_mag, work, innovations, k)
+    """Magnetometer update in place, R = diag(r_mag): with 6 states the reading is
+    normalised and h_m(x) = S^T n_I (unit NED field); with 9 (magnetometer biases, module
+    docstring) it is divided by ``field_scale`` and h_m(x) = S^T n_I + b. Returns False (no
+    update) for a zero or non-finite reading. ``innovations``: record step k's there."""
+    return _update_mag(x, P, mag, n_I, r_mag, work, innovations, k, field_scale)
 
 
 @njit(cache=True)
@@ -452,7 +510,7 @@ def restart_angle_covariance(P: np.ndarray, P0: np.ndarray) -> None:
     """After a gap: the angles' covariance restarts from P0's, uncorrelated with the biases
     (the biases keep theirs); the measurements re-acquire the attitude."""
     for i in range(3):
-        for j in range(6):
+        for j in range(P.shape[0]):
             P[i, j] = 0.0
             P[j, i] = 0.0
     for i in range(3):
@@ -467,6 +525,7 @@ def full_ekf_run(
     r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
     store_cov: bool = True, aiding: AccelAiding | None = None, max_gap: float = 0.0,
     accel_innovations: Innovations | None = None, mag_innovations: Innovations | None = None,
+    field_scale: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Offline run. Step 0 updates (x0, P0); step k >= 1 predicts with gyro[k-1] over
     dt = t[k] - t[k-1] (not across a gap, :func:`is_gap`, nor over dt <= 0); then the
@@ -474,16 +533,19 @@ def full_ekf_run(
     R = aiding.r_acc + aiding.var[k] per axis and the aiding's |f| rule), then the
     magnetometer update with mag[k] where mag_mask[k]. ``accel_innovations`` /
     ``mag_innovations`` (``Innovations.empty(N, 3)``): filled with the groups' innovations
-    when given.
+    when given. x0 of 9 states: with the magnetometer biases (``field_scale``: the reading's
+    divisor, :func:`full_ekf_update_mag`).
 
-    Returns X (N, 6), P_diag (N, 6), P (N, 6, 6) if store_cov (else an empty (0, 6, 6)
-    array), the accelerometer R scale per step (inf: skipped) and the number of gaps."""
+    Returns X (N, nx), P_diag (N, nx), P (N, nx, nx) if store_cov (else an empty (0, nx, nx)
+    array), the accelerometer R scale per step (inf: skipped) and the number of gaps
+    (nx = 6 or 9, x0's)."""
     n = t.shape[0]
-    X = np.empty((n, 6))
-    PD = np.empty((n, 6))
-    PP = np.empty((n if store_cov else 0, 6, 6))
+    nx = x0.shape[0]
+    X = np.empty((n, nx))
+    PD = np.empty((n, nx))
+    PP = np.empty((n if store_cov else 0, nx, nx))
     acc_scale = np.empty(n)
-    work = np.zeros((8, 6))
+    work = np.zeros((8, nx))
     r_aided = np.empty(3)
     x = x0.copy()
     P = P0.copy()
@@ -509,7 +571,7 @@ def full_ekf_run(
         acc_scale[k] = _update_specific_force(x, P, accel[k], n_f, f_expected, r_f, inflate_f,
                                               gate_f, work, accel_innovations, k)
         if mag_mask[k]:
-            _update_mag(x, P, mag[k], n_I, r_mag, work, mag_innovations, k)
+            _update_mag(x, P, mag[k], n_I, r_mag, work, mag_innovations, k, field_scale)
         store_posterior(k, x, P, X, PD, PP, store_cov)
     return X, PD, PP, acc_scale, gaps
 
@@ -567,7 +629,15 @@ class FullEkfConfig:
     rule (aided_inflate_scale, aided_gate; 0 = off); velocity_window_s (s), velocity_sigma
     (m/s per sample), velocity_delay_s (s) and velocity_max_accel_sigma (m/s^2) for the
     velocity derivative (:func:`.aiding.linear_accel_from_velocity`); max_gap_s: a longer
-    step is a gap (no predict, angle covariance reset; <= 0: never)."""
+    step is a gap (no predict, angle covariance reset; <= 0: never).
+
+    Magnetometer biases (hard iron; :func:`run_full_ekf` only, the live filter keeps 6
+    states): p0_mag_bias > 0 adds the three states b (in units of the field strength);
+    q_mag_bias their random walk (1/s), mag_bias0_gauss their start (gauss, e.g. PX4's
+    saved EKF2_MAGBIAS_*; None: 0); field_gauss the field strength the reading is divided
+    by (0: the mean norm of the first readings). inclination_rad: the field's dip (WMM at
+    the flight's position, :func:`.aiding.earth_field_wmm`); None: measured from the first
+    samples (:func:`estimate_earth_field`)."""
 
     q: tuple[float, ...] = Q_FULL
     r_acc: tuple[float, float, float] = R_ACC
@@ -591,6 +661,11 @@ class FullEkfConfig:
     r_acc_flight: float = R_ACC_FLIGHT
     flight_vibration: float = FLIGHT_VIBRATION
     flight_window_s: float = FLIGHT_WINDOW_S
+    q_mag_bias: float = Q_MAG_BIAS
+    p0_mag_bias: float = P0_MAG_BIAS
+    mag_bias0_gauss: tuple[float, float, float] | None = None
+    field_gauss: float = 0.0
+    inclination_rad: float | None = None
 
 
 def initial_field_and_state(config: FullEkfConfig, accel: np.ndarray, mag: np.ndarray,
@@ -608,6 +683,10 @@ def initial_field_and_state(config: FullEkfConfig, accel: np.ndarray, mag: np.nd
     if config.n_I is not None:
         n_I = np.asarray(config.n_I, dtype=np.float64)
         n_I = n_I / np.linalg.norm(n_I)
+    elif has_mag and config.inclination_rad is not None:
+        inc, d = float(config.inclination_rad), float(config.declination_rad)
+        n_I = np.array([math.cos(inc) * math.cos(d), math.cos(inc) * math.sin(d),
+                        math.sin(inc)])
     elif has_mag:
         n_I = estimate_earth_field(accel[a_idx], mag[m_idx], config.declination_rad)
     else:
@@ -620,6 +699,19 @@ def initial_field_and_state(config: FullEkfConfig, accel: np.ndarray, mag: np.nd
         f = accel[a_idx].mean(axis=0)
         x0 = np.array([*accel_roll_pitch(f[0], f[1], f[2]), 0.0, 0.0, 0.0, 0.0])
     return n_I, x0
+
+
+def mean_field_norm(mag: np.ndarray, mask: np.ndarray, init_samples: int) -> float:
+    """The field strength (gauss) the biased filter divides the readings by: the mean norm of
+    the fresh readings among the first ``init_samples`` IMU samples (at rest, as n_I and x0),
+    else of the first five anywhere."""
+    fresh = np.flatnonzero(mask)
+    first = fresh[fresh < max(1, init_samples)]
+    if first.size == 0:
+        first = fresh[:5]
+    norms = np.linalg.norm(mag[first], axis=1)
+    norms = norms[np.isfinite(norms) & (norms > 0)]
+    return float(norms.mean()) if norms.size else 1.0
 
 
 def accel_vibration(t: np.ndarray, accel: np.ndarray, window_s: float = FLIGHT_WINDOW_S
@@ -686,8 +778,10 @@ def flight_weighting(
 @dataclass(frozen=True)
 class FullEkfResult:
     """Offline result: t (N,), x (N, 6) = [phi, theta, psi, b_gx, b_gy, b_gz] (psi is not
-    wrapped), P_diag (N, 6), P (N, 6, 6) or None, accel_r_scale (N,) (inf = accelerometer
-    skipped), n_I (3,) the earth field used, x0 (6,) the initial state used; inputs_used:
+    wrapped), or (N, 9) with the magnetometer biases [b_mx, b_my, b_mz] (units of
+    field_gauss, the field strength the readings were divided by; :attr:`mag_bias_gauss`),
+    P_diag (N, nx), P (N, nx, nx) or None, accel_r_scale (N,) (inf = accelerometer
+    skipped), n_I (3,) the earth field used, x0 (nx,) the initial state used; inputs_used:
     the inputs that entered the filter, in order, from ("gyro", "accel", "mag", "velocity",
     "linear_accel"); aided (N,) bool: the samples with the aided accelerometer update, or
     None; gaps: the number of gaps in t (steps longer than max_gap_s); in_flight (N,) bool:
@@ -707,6 +801,7 @@ class FullEkfResult:
     in_flight: np.ndarray | None = None
     accel_innovations: Innovations | None = None
     mag_innovations: Innovations | None = None
+    field_gauss: float = 0.0
 
     @property
     def angles(self) -> np.ndarray:
@@ -715,6 +810,13 @@ class FullEkfResult:
     @property
     def gyro_bias(self) -> np.ndarray:
         return self.x[:, 3:6]
+
+    @property
+    def mag_bias_gauss(self) -> np.ndarray | None:
+        """The magnetometer's hard-iron estimate (N, 3) in gauss, or None (6 states)."""
+        if self.x.shape[1] < MAG_BIAS_INDEX + 3:
+            return None
+        return self.x[:, MAG_BIAS_INDEX:MAG_BIAS_INDEX + 3] * self.field_gauss
 
     @property
     def aided_fraction(self) -> float:
@@ -775,7 +877,22 @@ def run_full_ekf(
         mask = np.ones(n, dtype=np.bool_) if mag_mask is None else np.ascontiguousarray(
             mag_mask, dtype=np.bool_)
     has_mag = bool(mask.any())
-    n_I, x0 = initial_field_and_state(config, accel, mag, mask)
+    mag_bias = has_mag and config.p0_mag_bias > 0.0
+    b0 = np.zeros(3) if config.mag_bias0_gauss is None else np.asarray(
+        config.mag_bias0_gauss, dtype=np.float64)
+    if has_mag and not mag_bias and np.any(b0 != 0.0):
+        mag = np.ascontiguousarray(mag - b0)  # a known hard iron, no states: taken out
+    n_I, x0 = initial_field_and_state(config, accel, mag - b0 if mag_bias else mag, mask)
+    q = np.asarray(config.q, dtype=np.float64)
+    p0 = np.asarray(config.p0, dtype=np.float64)
+    field = 0.0
+    if mag_bias:  # the hard-iron states (module docstring): x = [angles, b_g, b_m]
+        field = float(config.field_gauss) if config.field_gauss > 0.0 else mean_field_norm(
+            mag - b0, mask, config.init_samples)
+        if x0.shape[0] == 6:
+            x0 = np.concatenate([x0, b0 / field])
+        q = np.concatenate([q, np.full(3, float(config.q_mag_bias))])
+        p0 = np.concatenate([p0, np.full(3, float(config.p0_mag_bias))])
 
     inputs = ["gyro", "accel"] + (["mag"] if has_mag else [])
     a_lin = np.zeros((n, 3))
@@ -817,14 +934,15 @@ def run_full_ekf(
     acc_innov = Innovations.empty(n, 3) if innovations else None
     mag_innov = Innovations.empty(n, 3) if innovations else None
     X, PD, P, scale, gaps = full_ekf_run(
-        x0, np.diag(np.asarray(config.p0, dtype=np.float64)), t, gyro, accel, mag, mask, n_I,
-        float(config.g), np.asarray(config.q, dtype=np.float64),
-        np.asarray(config.r_acc, dtype=np.float64), np.asarray(config.r_mag, dtype=np.float64),
-        float(config.inflate_scale), float(config.gate), bool(store_cov), aiding,
-        float(config.max_gap_s), acc_innov, mag_innov,
+        np.ascontiguousarray(x0, dtype=np.float64), np.diag(p0), t, gyro, accel, mag, mask,
+        n_I, float(config.g), q, np.asarray(config.r_acc, dtype=np.float64),
+        np.asarray(config.r_mag, dtype=np.float64), float(config.inflate_scale),
+        float(config.gate), bool(store_cov), aiding, float(config.max_gap_s), acc_innov,
+        mag_innov, field,
     )
     return FullEkfResult(t=t, x=X, P_diag=PD, P=P if store_cov else None,
                          accel_r_scale=scale, n_I=n_I, x0=x0, inputs_used=tuple(inputs),
                          aided=aided if aided.any() else None, gaps=int(gaps),
                          in_flight=flying if flying.any() else None,
-                         accel_innovations=acc_innov, mag_innovations=mag_innov)
+                         accel_innovations=acc_innov, mag_innovations=mag_innov,
+                         field_gauss=field)

@@ -140,9 +140,9 @@ def body_hx(x: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 def body_jacobian(x: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """d (S^T n) / d x, 3 x 6 (zero on the biases), by the product rule on (15)."""
+    """d (S^T n) / d x, 3 x len(x) (zero on the biases), by the product rule on (15)."""
     phi, theta, psi = x[0], x[1], x[2]
-    H = np.zeros((3, 6))
+    H = np.zeros((3, len(x)))
     H[:, 0] = (_rz(psi) @ _ry(theta) @ _drx(phi)).T @ n
     H[:, 1] = (_rz(psi) @ _dry(theta) @ _rx(phi)).T @ n
     H[:, 2] = (_drz(psi) @ _ry(theta) @ _rx(phi)).T @ n
@@ -158,21 +158,23 @@ def full_transition_jacobian(x: np.ndarray, omega: np.ndarray, dt: float) -> np.
     sec = 1.0 / ct
     a = sf * w[1] + cf * w[2]
     b = cf * w[1] - sf * w[2]
-    J = np.zeros((6, 6))
+    J = np.zeros((len(x), len(x)))  # 6 states, or 9 with the magnetometer biases (F = I)
     J[0, 0] = st * sec * b
     J[0, 1] = a * sec**2
     J[1, 0] = -a
     J[2, 0] = b * sec
     J[2, 1] = a * st * sec**2
     J[0:3, 3:6] = -euler_T(phi, theta)
-    return np.eye(6) + dt * J
+    return np.eye(len(x)) + dt * J
 
 
 class FullEkfFilterpy(ExtendedKalmanFilter):
     """The full-model EKF on filterpy: predict_x does the non-linear kinematics (16)."""
 
-    def __init__(self, x0: np.ndarray, P0: np.ndarray, n_I: np.ndarray, g: float = GRAVITY_M_S2):
-        super().__init__(dim_x=6, dim_z=3)
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, n_I: np.ndarray, g: float = GRAVITY_M_S2,
+                 field_scale: float = 0.0):
+        super().__init__(dim_x=len(x0), dim_z=3)
+        self.field_scale = field_scale
         self.x = np.array(x0, dtype=np.float64)
         self.P = np.array(P0, dtype=np.float64)
         self.n_I = np.asarray(n_I, dtype=np.float64)
@@ -195,21 +197,41 @@ class FullEkfFilterpy(ExtendedKalmanFilter):
                     hx_args=(n,))
 
     def update_mag(self, mag: np.ndarray, r_mag: np.ndarray) -> None:
+        if len(self.x) == 9:  # hard iron: z = m / |B|, h = S^T n_I + b, H = [H_a, 0, I]
+            d = self.field_scale if self.field_scale > 0 else np.linalg.norm(mag)
+            self.update(mag / d, mag_bias_jacobian, mag_bias_hx, R=np.diag(r_mag),
+                        args=(self.n_I,), hx_args=(self.n_I,))
+            return
         m = mag / np.linalg.norm(mag)
         self.update(m, body_jacobian, body_hx, R=np.diag(r_mag), args=(self.n_I,),
                     hx_args=(self.n_I,))
+
+
+def mag_bias_hx(x: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """S(x)^T n + b, b = x[6:9] (the magnetometer's hard iron, units of the field)."""
+    return body_hx(x, n) + x[6:9]
+
+
+def mag_bias_jacobian(x: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d (S^T n + b) / d x, 3 x 9: the body-vector Jacobian and I on b."""
+    H = body_jacobian(x, n)
+    H[:, 6:9] = np.eye(3)
+    return H
 
 
 def run_full_ekf_filterpy(
     x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     mag: np.ndarray, mag_mask: np.ndarray, n_I: np.ndarray, g: float, q_diag: np.ndarray,
     r_acc: np.ndarray, r_mag: np.ndarray, inflate_scale: float, gate: float,
+    field_scale: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The full EKF on filterpy, same schedule and arguments as full_ekf_run."""
-    kf = FullEkfFilterpy(x0, P0, n_I, g)
+    """The full EKF on filterpy, same schedule and arguments as full_ekf_run (x0 of 6
+    states, or 9 with the magnetometer biases)."""
+    kf = FullEkfFilterpy(x0, P0, n_I, g, field_scale)
     n = len(t)
-    X = np.empty((n, 6))
-    PP = np.empty((n, 6, 6))
+    nx = len(x0)
+    X = np.empty((n, nx))
+    PP = np.empty((n, nx, nx))
     for k in range(n):
         if k > 0:
             kf.step_predict(gyro[k - 1], t[k] - t[k - 1], q_diag)
@@ -218,6 +240,40 @@ def run_full_ekf_filterpy(
             kf.update_accel(accel[k], r_acc, scale)
         if mag_mask[k]:
             kf.update_mag(mag[k], r_mag)
+        X[k] = kf.x
+        PP[k] = kf.P
+    return X, PP
+
+
+# --------------------------------------------------------------------------------------------
+# Height filter (barometer, GNSS height, barometer bias)
+# --------------------------------------------------------------------------------------------
+#: Measurement rows of the height filter, by kind (BARO, GNSS, VZ of .height_kf).
+HEIGHT_ROWS = np.array([[1.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def run_height_kf_filterpy(
+    x0: np.ndarray, P0: np.ndarray, t: np.ndarray, y: np.ndarray, kind: np.ndarray,
+    r: np.ndarray, q_w: float, q_b: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The height filter with filterpy's KalmanFilter, same schedule as height_kf_run:
+    F = [[1, dt, 0], [0, 1, 0], [0, 0, 1]], Q from the white-acceleration densities."""
+    kf = KalmanFilter(dim_x=3, dim_z=1)
+    kf.x = np.array(x0, dtype=np.float64)
+    kf.P = np.array(P0, dtype=np.float64)
+    n = len(t)
+    X = np.empty((n, 3))
+    PP = np.empty((n, 3, 3))
+    for k in range(n):
+        dt = t[k] - t[k - 1] if k > 0 else 0.0
+        if dt > 0:
+            kf.F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+            kf.Q = np.array([[q_w * dt**3 / 3, q_w * dt**2 / 2, 0.0],
+                             [q_w * dt**2 / 2, q_w * dt, 0.0], [0.0, 0.0, q_b * dt]])
+            kf.predict()
+        if np.isfinite(y[k]):
+            kf.update(np.array([y[k]]), R=np.array([[r[k]]]),
+                      H=HEIGHT_ROWS[int(kind[k])].reshape(1, 3))
         X[k] = kf.x
         PP[k] = kf.P
     return X, PP

@@ -35,8 +35,12 @@ def earth_field_ned(total_gauss: float, inclination_deg: float,
     return (horizontal * math.cos(dec), horizontal * math.sin(dec), total_gauss * math.sin(inc))
 
 
-#: Lisbon (where ALIV was built), IGRF-13 for 2018, rounded: 0.435 G, dip 51.5 deg, decl. -2 deg.
-LISBON_FIELD_NED_GAUSS = earth_field_ned(0.435, 51.5, -2.0)
+#: Lisbon (where ALIV was built): the World Magnetic Model WMM-2025 at the simulator's home
+#: (38.7369 N, 9.1395 W, 100 m; groundstation.link.hil_messages) for 2026.0, rounded:
+#: 0.4403 G, dip 52.66 deg, declination -1.01 deg. It is what PX4 (and ``aliv estimate``)
+#: looks up from the GNSS position, so a recording's heading and the simulated field agree
+#: (tests/analysis/test_full_ekf_wmm.py checks it against pygeomag).
+LISBON_FIELD_NED_GAUSS = earth_field_ned(0.4403, 52.66, -1.01)
 
 
 @dataclass(frozen=True)

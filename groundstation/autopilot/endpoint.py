@@ -584,7 +584,7 @@ def controller_config(estimator: str, sensors: SensorConfig) -> FlightController
 
     PX4 takes the declination from its world magnetic model at the GPS position; without it
     the heading estimate is magnetic, off true north (the simulator's yaw) by the declination
-    (2 degrees at Lisbon).
+    (1 degree at Lisbon, WMM-2025).
     """
     field_ned = sensors.field_ned
     declination = math.atan2(field_ned[1], field_ned[0])
