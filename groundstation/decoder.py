@@ -236,7 +236,7 @@ class MavlinkDecoder:
         else:
             counters.other_errors += 1
             return
-        counters.unknown_ids[msg_id] += 1
+        counters.unknown_id(msg_id)
         health = self.health.components.get((sysid, compid))
         if health is not None:
             health.sequence(seq, t)

@@ -26,6 +26,8 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 
+#: Distinct unknown message ids tallied one by one; frames of further ids only counted.
+MAX_UNKNOWN_IDS = 64
 WINDOW_MASK = (1 << 256) - 1  # the 256 frames behind the highest that 8 bits can tell apart
 
 
@@ -174,7 +176,15 @@ class LinkCounters:
     length_errors: int = 0
     truncated_frames: int = 0  # a datagram ending inside a frame
     other_errors: int = 0
-    unknown_ids: Counter[int] = field(default_factory=Counter)
+    unknown_ids: Counter[int] = field(default_factory=Counter)  # at most MAX_UNKNOWN_IDS keys
+    unknown_ids_other: int = 0  # frames of ids beyond those (a junk flood invents thousands)
+
+    def unknown_id(self, msg_id: int) -> None:
+        """A well-formed frame of an id the dialect lacks (the tally stays bounded)."""
+        if msg_id in self.unknown_ids or len(self.unknown_ids) < MAX_UNKNOWN_IDS:
+            self.unknown_ids[msg_id] += 1
+        else:
+            self.unknown_ids_other += 1
 
     @property
     def bad_frames(self) -> int:
@@ -203,6 +213,7 @@ class LinkCounters:
             "length_errors": self.length_errors, "truncated_frames": self.truncated_frames,
             "other_errors": self.other_errors,
             "unknown_ids": {str(k): v for k, v in sorted(self.unknown_ids.items())},
+            "unknown_ids_other": self.unknown_ids_other,
         }
 
 

@@ -59,3 +59,18 @@ def test_a_burst_of_128_lost_frames_or_more_is_read_from_the_silence(burst):
     order = np.concatenate([np.arange(1000), np.arange(1000 + burst, 3000)])
     h = feed(order, order / RATE_HZ)
     assert h.lost == burst and h.out_of_order == 0
+
+
+def test_the_tally_of_unknown_message_ids_stays_bounded():
+    """A junk flood invented 2,158 message ids in one summary: the first 64 are tallied one
+    by one, frames of any further id are only counted."""
+    from groundstation.health import MAX_UNKNOWN_IDS, LinkCounters
+
+    c = LinkCounters()
+    for msg_id in range(2000, 4158):
+        c.unknown_id(msg_id)
+    c.unknown_id(2000)  # an id already tallied keeps its own count
+    assert len(c.unknown_ids) == MAX_UNKNOWN_IDS and c.unknown_ids[2000] == 2
+    assert c.unknown_ids_other == 2158 - MAX_UNKNOWN_IDS
+    d = c.as_dict()
+    assert sum(d["unknown_ids"].values()) + d["unknown_ids_other"] == 2159

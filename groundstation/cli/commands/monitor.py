@@ -239,7 +239,7 @@ def status_lines(status: dict[str, Any]) -> list[str]:
     lines.append(f"link: {link['frames']} frames, {link['bad_frames']} bad (crc "
                  f"{link['crc_errors']}, garbage {link['garbage_bytes']} B, sig "
                  f"{link['signature_rejects']}, cut {link['truncated_frames']}), unknown ids "
-                 f"{sum(link['unknown_ids'].values())}"
+                 f"{sum(link['unknown_ids'].values()) + link['unknown_ids_other']}"
                  + (f" | recording {status['recording'][-1]}" if status["recording"] else "")
                  + (f" | RECORDING FAILED: {status['recorder_error']}"
                     if status["recorder_error"] else ""))
