@@ -91,6 +91,10 @@ class DecoderConfig:
     #: Treat each ingested chunk as a datagram (whole frames): a partial frame left at the end
     #: of a chunk is dropped and counted, not joined to the next chunk.
     datagrams: bool = True
+    #: At most this many system ids are decoded before they send a HEARTBEAT; frames from
+    #: further ones are only counted (``unheard_systems``), so that a flood of invented
+    #: system ids cannot fill memory with per-vehicle buffers. A HEARTBEAT always counts.
+    max_unheard_systems: int = 16
 
 
 CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
@@ -158,6 +162,7 @@ class MavlinkDecoder:
         self.health = LinkHealth(config.health)
         self.events: deque[Event] = deque(maxlen=config.event_history)
         self.event_count = 0
+        self._unheard = 0  # VehicleStates of kind UNKNOWN
         self.message_hooks: list[Callable[[Any, float], None]] = []
 
     # --- the hot path ------------------------------------------------------------------
@@ -186,14 +191,21 @@ class MavlinkDecoder:
         sysid, compid = header.srcSystem, header.srcComponent
         vehicle = self.vehicles.get(sysid)
         if vehicle is None:
+            if mtype != "HEARTBEAT" and self._unheard >= self.decoder_config.max_unheard_systems:
+                self.health.counters.unheard_system(sysid)
+                return
             vehicle = self._new_vehicle(sysid, compid, mtype, t)
+            self._unheard += 1
         health = self.health.components.get((sysid, compid))
         if health is None:
             health = self.health.component(sysid, compid, t)
         elif health.link_lost:
             self._regained(vehicle, health, t)
-        if mtype in CLASSIFYING:
+        if mtype in CLASSIFYING and vehicle.kind is not SystemKind.VEHICLE:
+            was_unheard = vehicle.kind is SystemKind.UNKNOWN
             vehicle.classify(msg, compid)
+            if was_unheard and vehicle.kind is not SystemKind.UNKNOWN:
+                self._unheard -= 1
         entry = DECODERS.get(mtype)
         tg, tb = t, math.nan
         if entry is not None:
@@ -245,8 +257,19 @@ class MavlinkDecoder:
             health.last_t = t
 
     def vehicle_ids(self) -> list[int]:
-        """The system ids that are vehicles (not ground stations, radios, companions)."""
-        return sorted(s for s, v in self.vehicles.items() if v.listed)
+        """The system ids that are vehicles (not ground stations, radios, companions).
+
+        Those that sent a vehicle's HEARTBEAT; only while none has, the systems not heard
+        in any HEARTBEAT yet (a recording without heartbeats still shows its vehicle), so
+        that frames from invented system ids beside a real vehicle are never listed."""
+        heard = sorted(s for s, v in self.vehicles.items() if v.kind is SystemKind.VEHICLE)
+        return heard or sorted(s for s, v in self.vehicles.items() if v.listed)
+
+    def is_listed(self, vehicle: VehicleState) -> bool:
+        """Whether :meth:`vehicle_ids` lists this system."""
+        return vehicle.kind is SystemKind.VEHICLE or (
+            vehicle.listed and not any(v.kind is SystemKind.VEHICLE
+                                       for v in self.vehicles.values()))
 
     # --- points where a subclass adds behaviour ------------------------------------------
     def _raw(self, data: bytes, t_ns: int) -> None:

@@ -178,6 +178,17 @@ class LinkCounters:
     other_errors: int = 0
     unknown_ids: Counter[int] = field(default_factory=Counter)  # at most MAX_UNKNOWN_IDS keys
     unknown_ids_other: int = 0  # frames of ids beyond those (a junk flood invents thousands)
+    #: frames from system ids beyond the decoder's budget of systems never heard in a
+    #: HEARTBEAT (not decoded), the first MAX_UNKNOWN_IDS such ids one by one
+    unheard_systems: Counter[int] = field(default_factory=Counter)
+    unheard_systems_other: int = 0
+
+    def unheard_system(self, sysid: int) -> None:
+        """A frame from a system over the budget of systems without a HEARTBEAT."""
+        if sysid in self.unheard_systems or len(self.unheard_systems) < MAX_UNKNOWN_IDS:
+            self.unheard_systems[sysid] += 1
+        else:
+            self.unheard_systems_other += 1
 
     def unknown_id(self, msg_id: int) -> None:
         """A well-formed frame of an id the dialect lacks (the tally stays bounded)."""
@@ -214,6 +225,8 @@ class LinkCounters:
             "other_errors": self.other_errors,
             "unknown_ids": {str(k): v for k, v in sorted(self.unknown_ids.items())},
             "unknown_ids_other": self.unknown_ids_other,
+            "unheard_systems": {str(k): v for k, v in sorted(self.unheard_systems.items())},
+            "unheard_systems_other": self.unheard_systems_other,
         }
 
 

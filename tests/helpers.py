@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import re
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -167,3 +168,14 @@ def closing_factory(make: Callable[..., Any]) -> Iterator[Callable[..., Any]]:
     yield factory
     for thing in made:
         thing.close()
+
+
+def stop_process(process: subprocess.Popen) -> str:
+    """Terminate ``process`` (kill it if it does not end within 20 s) and return its stderr."""
+    process.terminate()
+    try:
+        _, err = process.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+    return err

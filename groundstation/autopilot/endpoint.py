@@ -496,8 +496,10 @@ class SimVehicleEndpoint:
                     if now - due > 0.5:
                         wall0 += now - due
                         self.overruns += 1
-                if not self.step():
+                if not self.step() and not source.externally_paced:
                     self.service_link(wait_s=0.002)  # nothing to step on yet: do not spin
+                # (an HIL source has already waited on its own link: a sample sent again
+                # for a lost one must be answered at once, not after a wait on the others)
                 if status is not None and now >= next_status:
                     next_status = now + 1.0
                     status(self.status_line())

@@ -37,7 +37,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from analysis.model.airframe import ALIV3, Airframe
-from groundstation.hil.lockstep import LockstepDecision, LockstepOption, decide_lockstep
+from groundstation.hil.lockstep import (
+    LockstepDecision,
+    LockstepOption,
+    ResendTimer,
+    decide_lockstep,
+)
 from groundstation.hil.plant import HilPlant, HilReport, PlantConfig
 from groundstation.link.protocol import LinkError, mavlink
 from groundstation.link.transport import Transport
@@ -69,9 +74,19 @@ class HilConfig:
     #: PX4 SITL, so that a pilot or QGroundControl sees a real-time vehicle; inf: as fast as
     #: the board answers)
     speed: float = 1.0
-    #: lockstep: wall seconds without an answer before the sample is sent again (a lost
-    #: sample); as long again, and the step is taken with the latest controls (a lost answer)
+    #: lockstep: the longest wait for an answer before the sample is sent again (a lost
+    #: sample or answer; aliv's board answers a sample again, PX4 SITL does not). On a
+    #: datagram link the wait adapts to the measured round trip
+    #: (:class:`~groundstation.hil.lockstep.ResendTimer`), never below ``resend_floor_s``,
+    #: doubling at each resend; a stream (TCP) loses nothing, so there it is this ceiling.
     resend_after_s: float = 1.0
+    resend_floor_s: float = 0.005
+    #: lockstep on a datagram link: wall seconds after a sample without an answer, even to
+    #: its resends, before the step is taken with the latest controls (a lost answer from a
+    #: board that does not answer twice). Long beside a round trip, so that a board only
+    #: held up by a busy machine is waited for and a seed still gives one flight; on a
+    #: stream it is twice ``resend_after_s``.
+    step_on_after_s: float = 0.25
     heartbeat_period_s: float = 1.0
     keep_trajectory: bool = False
     plant: PlantConfig = field(default_factory=PlantConfig)
@@ -128,6 +143,7 @@ class HilBridge:
         self._stop = False
         self._state_rate_asked: float | None = None
         self._next_heartbeat_s = 0.0
+        self._resend = self._resend_timer()
 
     def _open(self, connection: str, signing_key: bytes | None) -> Transport:
         """Open the board's link; a TCP client retries until the server is up (as PX4 does)."""
@@ -139,6 +155,11 @@ class HilBridge:
                 if not connection.startswith("tcp:") or time.monotonic() > deadline:
                     raise
                 time.sleep(REOPEN_PERIOD_S)
+
+    def _resend_timer(self) -> ResendTimer:
+        cfg = self.config
+        floor = cfg.resend_floor_s if self.link.is_datagram else cfg.resend_after_s
+        return ResendTimer(floor, cfg.resend_after_s)
 
     # --- the public face ---------------------------------------------------------------
     @property
@@ -204,6 +225,7 @@ class HilBridge:
         peer_s = time.monotonic()
         generation = self.link.peer_generation
         plant = self.plant
+        self._resend = self._resend_timer()  # a new board: its round trip is not known yet
         plant.set_state_rate(self._state_rate())
         try:
             first = self._freewheel(plant, board, peer_s, generation)
@@ -224,6 +246,9 @@ class HilBridge:
                 why = self._free_run(plant, board, generation, until_first_controls=False)
         except RunEnded as ended:
             why = str(ended)
+        report = plant.report
+        report.round_trip_ms = (self._resend.smoothed_s or 0.0) * 1e3
+        report.resend_after_ms = self._resend.timeout_s * 1e3
         return plant.finish(why)
 
     def _wait_for_peer(self, board: _Board) -> bool:
@@ -310,34 +335,54 @@ class HilBridge:
                 generation: int) -> mavlink.MAVLink_hil_actuator_controls_message:
         """The controls that answer the present sample. PX4 SITL stamps them with the time
         of the sample it acted on, so older ones (answers to freewheel samples) do not count;
-        a board that does not echo the time answers with any new message."""
+        a board that does not echo the time answers with any new message.
+
+        An answer that does not come within the resend timer's wait is taken as lost: the
+        sample is sent again, after doubled waits again and again (aliv's board answers it
+        again; PX4 SITL answers it only if the sample itself was lost), and once
+        ``step_on_after_s`` has passed with no answer the step is taken with the latest
+        controls."""
         cfg = self.config
+        timer = self._resend
         sent_us = plant.time_usec
         count = board.controls_received
         asked_s = time.monotonic()
-        resend_s = asked_s + cfg.resend_after_s
+        wait_s = timer.timeout_s
+        resend_s = asked_s + wait_s
+        step_on_s = asked_s + (cfg.step_on_after_s if self.link.is_datagram
+                               else 2 * cfg.resend_after_s)
         resent = False
         while True:
             latest = board.latest
             if latest is not None and (latest.time_usec >= sent_us if board.echoes_sample_time
                                        else board.controls_received > count):
+                if resent:
+                    plant.report.recovery_wait_s += time.monotonic() - asked_s
+                else:
+                    timer.observe(time.monotonic() - asked_s)
                 return latest
             why = self._should_end(plant, board, generation)
             if why:
                 raise RunEnded(why)
             now = time.monotonic()
-            if now - max(asked_s, board.last_heard_s) > cfg.board_timeout_s:
+            # silence since the board last spoke, not since this sample: steps taken on the
+            # latest controls do not make a silent board heard
+            if now - board.last_heard_s > cfg.board_timeout_s:
                 raise RunEnded("board silent")
-            if now >= resend_s and resent and latest is not None:
+            if now >= step_on_s and resent and latest is not None:
                 # the answer is lost (PX4 does not answer a sample twice): step on with the
                 # latest controls, as a lost datagram in real time would
                 plant.report.unanswered_steps += 1
+                plant.report.recovery_wait_s += now - asked_s
                 return latest
             if now >= resend_s:  # a lost sample: offer it again (aliv's board re-answers)
                 self.link.send(plant.sensor_message())
                 plant.report.resent_samples += 1
-                resend_s, resent = now + cfg.resend_after_s, True
-            self._poll(board, min(0.05, resend_s - now), plant)
+                wait_s = timer.backed_off(wait_s)
+                resend_s, resent = now + wait_s, True
+                step_on_s = max(step_on_s, resend_s)  # each resend is given its wait
+            until = min(resend_s, step_on_s) if resent else resend_s
+            self._poll(board, min(0.05, max(0.0, until - now)), plant)
 
     def _should_end(self, plant: HilPlant, board: _Board, generation: int) -> str:
         if self._stop:

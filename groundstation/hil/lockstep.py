@@ -52,3 +52,38 @@ def decide_lockstep(flags: int, mode: int,
                                 px4_sitl=True)
     return LockstepDecision(False, "flags bit 0 clear: the board does not run lockstep "
                                    "(real time)")
+
+
+class ResendTimer:
+    """How long to wait for the answer to a lockstep sample before it counts as lost.
+
+    TCP's retransmission timer (RFC 6298) over the round trips of answered samples: the
+    smoothed round trip plus four times its mean deviation, held between ``floor_s`` and
+    ``ceiling_s``. A round trip of a sample that was sent again is not measured (Karn's rule:
+    whose answer came is unknown), and every wait after a resend is twice the last (the
+    backoff), so a board that is only slow for a moment is not taken for a lost datagram.
+    Before the first answered sample the wait is the ceiling.
+    """
+
+    def __init__(self, floor_s: float, ceiling_s: float) -> None:
+        self.floor_s = floor_s
+        self.ceiling_s = max(floor_s, ceiling_s)
+        self.smoothed_s: float | None = None
+        self.deviation_s = 0.0
+
+    def observe(self, round_trip_s: float) -> None:
+        if self.smoothed_s is None:
+            self.smoothed_s, self.deviation_s = round_trip_s, round_trip_s / 2
+            return
+        self.deviation_s += (abs(self.smoothed_s - round_trip_s) - self.deviation_s) / 4
+        self.smoothed_s += (round_trip_s - self.smoothed_s) / 8
+
+    @property
+    def timeout_s(self) -> float:
+        if self.smoothed_s is None:
+            return self.ceiling_s
+        wait = self.smoothed_s + 4 * self.deviation_s
+        return min(self.ceiling_s, max(self.floor_s, wait))
+
+    def backed_off(self, wait_s: float) -> float:
+        return min(self.ceiling_s, 2 * wait_s)

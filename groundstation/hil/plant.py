@@ -63,6 +63,11 @@ class HilReport:
     #: taken without an answer even then
     resent_samples: int = 0
     unanswered_steps: int = 0
+    #: lockstep: wall seconds spent on the steps whose answer was late or lost, the smoothed
+    #: round trip of a sample and its answer, and the wait for an answer it gave at the end
+    recovery_wait_s: float = 0.0
+    round_trip_ms: float = 0.0
+    resend_after_ms: float = 0.0
 
     def as_dict(self) -> dict:
         return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in vars(self).items()}

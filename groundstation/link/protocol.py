@@ -13,6 +13,7 @@ setup`` makes it.
 from __future__ import annotations
 
 import hashlib
+import ipaddress
 import os
 import socket
 import time
@@ -60,9 +61,30 @@ def open_connection(connection: str, source_system: int, source_component: int,
     except Exception as exc:  # pymavlink raises socket, serial and plain exceptions alike
         raise LinkError(f"{connection}: cannot open ({_reason(exc)})") from None
     conn.mav.robust_parsing = True  # bad bytes are skipped and counted, never fatal
+    if kind == "udpout":
+        _bind_loopback_sender(conn, connection)
     if signing_key is not None:
         conn.setup_signing(signing_key, sign_outgoing=True)
     return conn
+
+
+def _bind_loopback_sender(conn: mavutil.mavfile, connection: str) -> None:
+    """A ``udpout`` socket speaks from an unbound port, which the kernel puts on every
+    interface (0.0.0.0) at the first send: anyone on the network could then send to it. To a
+    peer on this machine it speaks from loopback only; to another host, from whatever
+    interface reaches it (the host given says where the link goes)."""
+    host = connection.split(":")[1]
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: resolved by the kernel, left alone
+        loopback = False
+    if loopback:
+        try:
+            conn.port.bind(("127.0.0.1", 0))
+        except OSError as exc:
+            conn.close()
+            raise LinkError(f"{connection}: cannot bind a loopback port ({_reason(exc)})") \
+                from None
 
 
 def _reason(exc: BaseException) -> str:

@@ -32,6 +32,15 @@ import time
 
 from groundstation.link.protocol import LinkError, mavlink, mavutil, open_connection
 
+#: the kernel receive buffer asked for on datagram links (capped by net.core.rmem_max)
+RECEIVE_BUFFER_BYTES = 4 * 2**20
+#: a ``udpin`` link answers at most this many senders (pymavlink sends everything to every
+#: sender it ever heard: a flood from many ports would be answered many times over)
+MAX_UDP_PEERS = 8
+#: the first byte of a MAVLink 1 or 2 frame: a sender whose datagram starts otherwise is
+#: read, never answered
+MAVLINK_START_BYTES = frozenset({0xFE, 0xFD})
+
 
 class Transport:
     """A MAVLink connection read chunk by chunk."""
@@ -46,9 +55,11 @@ class Transport:
         self.read_size = read_size
         self.closed = False  # a TCP peer hung up, or the serial device went away
         self.truncated = 0
+        self.unanswered_senders = 0  # udpin datagrams from senders not taken as peers
         self.peer_generation = 0  # tcpin: clients accepted so far
         self.conn = open_connection(connection, source_system, source_component, signing_key)
         self._kind_of_connection()
+        self._enlarge_receive_buffer()
 
     def _kind_of_connection(self) -> None:
         conn = self.conn
@@ -58,6 +69,16 @@ class Transport:
         self._tcp_client = isinstance(conn, mavutil.mavtcp)
         self._tcp_server = isinstance(conn, mavutil.mavtcpin)
         self._serial = isinstance(conn, mavutil.mavserial)
+
+    def _enlarge_receive_buffer(self) -> None:
+        """A datagram socket's kernel buffer holds what arrives while the station is busy
+        (a recording flush, a burst of junk): Linux's default, about 200 KiB, is two seconds
+        of a 921600-baud link, gone in one stall; ask for RECEIVE_BUFFER_BYTES (the kernel
+        caps it at net.core.rmem_max, 4 MiB here)."""
+        sock = getattr(self.conn, "port", None)
+        if self.is_datagram and isinstance(sock, socket.socket):
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
 
     @property
     def mav(self) -> mavlink.MAVLink:
@@ -106,6 +127,8 @@ class Transport:
             return self._read_socket(self.conn.port)
         if self._tcp_server:
             return self._read_tcpin()
+        if self.listens:  # udpin
+            return self._read_udpin()
         try:
             data = self.conn.recv(self.read_size)
         except OSError:
@@ -113,6 +136,26 @@ class Transport:
                 self.closed = True  # the device went away (a USB board rebooting)
             return b""
         return data if isinstance(data, bytes | bytearray) and data else b""
+
+    def _read_udpin(self) -> bytes:
+        """pymavlink's ``mavudp.recv``, but a sender becomes a peer (one that is answered)
+        only if its datagram starts as a MAVLink frame and fewer than MAX_UDP_PEERS are
+        known; a known peer stays one."""
+        c = self.conn
+        try:
+            data, sender = c.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return b""
+        except OSError:
+            return b""
+        if sender in c.clients:
+            c.clients_last_alive[sender] = time.time()
+        elif data and data[0] in MAVLINK_START_BYTES and len(c.clients) < MAX_UDP_PEERS:
+            c.clients.add(sender)
+            c.clients_last_alive[sender] = time.time()
+        else:
+            self.unanswered_senders += 1
+        return data
 
     def _read_socket(self, sock: socket.socket) -> bytes:
         try:

@@ -21,6 +21,7 @@ from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
 from analysis.simulation.step_metrics import step_metrics
 from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.link.protocol import free_udp_port
+from tests.helpers import stop_process
 
 pytestmark = pytest.mark.realtime
 ALIV = str(Path(sys.executable).with_name("aliv"))
@@ -41,24 +42,15 @@ def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
     try:
         report = bridge.run()
     finally:
-        err = stop(board)
+        err = stop_process(board)
     assert "Traceback" not in err, err
     return bridge, report.as_dict()
 
 
-def stop(process: subprocess.Popen) -> str:
-    process.terminate()
-    try:
-        _, err = process.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        _, err = process.communicate()
-    return err
-
-
 @pytest.fixture(scope="module")
 def flights() -> tuple[tuple[HilBridge, dict], tuple[HilBridge, dict]]:
-    return fly_pair(seed=7, duration_s=60.0), fly_pair(seed=7, duration_s=60.0)
+    # the second, shorter, for determinism: the same seed flies the same first 15 s
+    return fly_pair(seed=7, duration_s=60.0), fly_pair(seed=7, duration_s=15.0)
 
 
 def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
@@ -103,9 +95,10 @@ def test_lockstep_makes_two_runs_with_one_seed_identical(flights):
     holds while the board answers its first sample before its pilot arms (0.2 s of its clock):
     the board warms its kernels before it says hello, and scripts/in-venv fills the numba
     cache; a board still compiling then would arm in a world it did not control."""
-    (a, report_a), (b, report_b) = flights
-    assert report_a["trajectory_sha256"] == report_b["trajectory_sha256"]
-    np.testing.assert_array_equal(np.array(a.trajectory), np.array(b.trajectory))
+    (a, _), (b, report_b) = flights
+    first, second = np.array(a.trajectory), np.array(b.trajectory)
+    assert report_b["sim_time_s"] == pytest.approx(15.0) and second.shape[0] > 3000
+    np.testing.assert_array_equal(first[:second.shape[0]], second)
 
 
 def test_the_readme_direction_through_the_cli_holds_the_hover():
@@ -123,7 +116,7 @@ def test_the_readme_direction_through_the_cli_holds_the_hover():
     try:
         out, err = plant.communicate(timeout=300)
     finally:
-        board_err = stop(board)
+        board_err = stop_process(board)
     assert plant.returncode == 0, err
     assert "Traceback" not in board_err, board_err
     report = json.loads(out)

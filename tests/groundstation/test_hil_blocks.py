@@ -179,14 +179,32 @@ class HitlBoard(threading.Thread):
                 continue
             except OSError:
                 return
-            for msg in self.mav.parse_buffer(data) or []:
-                kind = msg.get_type()
-                self.received[kind] = self.received.get(kind, 0) + 1
-                if kind == "HIL_SENSOR":
-                    self.sample_times.append(msg.time_usec)
-                    clock_us = round((time.monotonic() - self.boot) * 1e6)
-                    self.mav.send(mavlink.MAVLink_hil_actuator_controls_message(
-                        clock_us, [0.0] * 16, HITL_MODE, MOTORS_ON_OUTPUTS_1_TO_4))
+            self._take(data)
+        self._drain()
+
+    def _drain(self) -> None:
+        """Read what the bridge wrote before it returned: it is all in the pty's buffer, and a
+        loaded machine may not have let this thread read it yet."""
+        while True:
+            try:
+                data = os.read(self.fd, 4096)
+            except OSError:  # BlockingIOError included: nothing left
+                return
+            if not data:
+                return
+            self._take(data)
+
+    def _take(self, data: bytes) -> None:
+        for msg in self.mav.parse_buffer(data) or []:
+            kind = msg.get_type()
+            self.received[kind] = self.received.get(kind, 0) + 1
+            if kind == "HIL_SENSOR":
+                self.sample_times.append(msg.time_usec)
+                if self.stopping.is_set():
+                    continue  # draining: the bridge has gone
+                clock_us = round((time.monotonic() - self.boot) * 1e6)
+                self.mav.send(mavlink.MAVLink_hil_actuator_controls_message(
+                    clock_us, [0.0] * 16, HITL_MODE, MOTORS_ON_OUTPUTS_1_TO_4))
 
 
 @pytest.fixture

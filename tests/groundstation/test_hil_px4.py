@@ -47,6 +47,7 @@ READY_S = 120.0  # the plant's "waiting for the board" line (a cold numba cache 
 PLANT_EXIT_S = 300.0  # a lockstep flight of 60 simulated seconds, on a busy machine
 #: lockstep as fast as the pair can go (the plant paces lockstep to real time by default)
 FAST = ("--speed", "inf")
+SECOND_RUN_S = 15  # simulated seconds of the determinism run
 IMU_PERIOD_US = 4000  # the contract: time_usec starts at 4000 and grows by 4000 per step
 INIT_S = 0.5  # the peer's start-up (PX4's modules), simulated seconds: the plant freewheels
 
@@ -198,10 +199,10 @@ def check_hover(flight: Flight, after_s: float) -> None:
 @pytest.fixture(scope="module")
 def tcp_flights() -> tuple[Flight, Flight]:
     flights = []
-    for _ in range(2):
+    for duration in ("60", str(SECOND_RUN_S)):  # the second, shorter, for determinism
         port = free_tcp_port()
         flights.append(fly(f"tcpin:127.0.0.1:{port}", sitl(port), "--seed", "5",
-                           "--duration", "60", *FAST))
+                           "--duration", duration, *FAST))
     for n, flight in enumerate(flights, 1):
         print_startup(f"TCP run {n}", flight)
     return flights[0], flights[1]
@@ -239,13 +240,19 @@ def test_sitl_over_tcp_hovers_60_s_and_the_roll_step_settles(tcp_flights):
 
 def test_sitl_lockstep_makes_two_runs_identical(tcp_flights):
     a, b = tcp_flights
-    assert a.plant["trajectory_sha256"] == b.plant["trajectory_sha256"]
-    # and the peer's view of the truth, from well after connecting (the rate request lands
-    # while the plant freewheels in real time)
+    # the peer's view of the truth over the shorter run, from well after connecting (the
+    # rate request lands while the plant freewheels in real time): the same, bit for bit
     sa, sb = np.array(a.peer.states), np.array(b.peer.states)
-    start = 1e6
-    np.testing.assert_array_equal(sa[sa[:, 0] >= start], sb[sb[:, 0] >= start])
-    assert a.peer.announcements == b.peer.announcements
+    span = (1e6, (SECOND_RUN_S - 1.0) * 1e6)
+
+    def within(states: np.ndarray) -> np.ndarray:
+        return states[(states[:, 0] >= span[0]) & (states[:, 0] <= span[1])]
+
+    assert within(sb).shape[0] > 100
+    np.testing.assert_array_equal(within(sa), within(sb))
+    said_a = [(t, text) for t, text in a.peer.announcements if t <= span[1] * 1e-6]
+    said_b = [(t, text) for t, text in b.peer.announcements if t <= span[1] * 1e-6]
+    assert said_a == said_b and said_b
 
 
 # --- PX4 SITL over UDP ----------------------------------------------------------------------

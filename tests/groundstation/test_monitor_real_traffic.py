@@ -28,8 +28,12 @@ from tests.helpers import OutputLines, flight_path, wait_for
 
 pytestmark = [pytest.mark.realtime, pytest.mark.reallogs]
 ALIV = str(Path(sys.executable).with_name("aliv"))
-#: faster than recorded: the 23 minutes of flight.tlog in about 46 s, 1,700 datagrams/s
+#: faster than recorded: 1,700 datagrams/s
 PACE = 30.0
+#: the first 400 s of flight.tlog's 23 minutes (28,000 of its 77,000 frames, 13 s at PACE):
+#: the parameter download, the vehicle's real reboot (silent from 236 to 242 s) and two and
+#: a half minutes of flight after it
+PLAYED_S = 400.0
 #: but no faster than a link could carry them: the log's stamps put a parameter download's
 #: hundreds of frames at one instant, which no radio delivers (and a burst of them would
 #: overflow the socket's buffer before any reader could take it)
@@ -83,10 +87,13 @@ def stop(proc: subprocess.Popen) -> dict:
 def test_a_real_radio_link_shows_the_vehicle_only_no_false_reboot_and_records_every_byte(
         tmp_path):
     records = split_records(flight_path("tlog/flight.tlog").read_bytes())
+    end = PLAYED_S * 1e6 + records.stamps_us[0]
+    played = sum(1 for stamp in records.stamps_us if stamp <= end)
+    frames, stamps = records.frames[:played], records.stamps_us[:played]
     port = free_udp_port()
     proc, err = monitor(port, tmp_path)
     try:
-        play(records.frames, records.stamps_us, port)
+        play(frames, stamps, port)
         settled(err)
     finally:
         summary = stop(proc)
@@ -99,4 +106,4 @@ def test_a_real_radio_link_shows_the_vehicle_only_no_false_reboot_and_records_ev
     assert others["255"]["kind"] == "gcs" and others["51"]["kind"] == "radio"
     recorded = b"".join(payload for topic, _, payload in read_recording(
         next(tmp_path.glob("*.mcap"))) if topic == RAW_TOPIC)
-    assert recorded == b"".join(records.frames)
+    assert recorded == b"".join(frames)

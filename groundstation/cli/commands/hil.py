@@ -10,6 +10,7 @@ import sys
 from groundstation.cli.commands.common import add_airframe_option, airframe_from_args, print_json
 from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.hil.lockstep import LockstepOption
+from groundstation.hil.plant import HilReport
 from groundstation.link.protocol import load_signing_key
 
 
@@ -89,15 +90,31 @@ def run(args: argparse.Namespace) -> int:
         report = bridge.report
     finally:
         signal.signal(signal.SIGTERM, previous)
+    stall = _stall(config, report)
     if args.json:
-        print_json({**report.as_dict(), "runs": [r.as_dict() for r in bridge.runs]})
+        print_json({**report.as_dict(), "runs": [r.as_dict() for r in bridge.runs],
+                    "completed": stall is None})
     elif log is not None:
         log(f"{report.sim_time_s:.1f} s simulated in {report.steps} steps, "
             f"{'lockstep' if report.lockstep else 'real time'}; max |roll| "
             f"{report.max_abs_roll_deg:.2f} deg, max |pitch| {report.max_abs_pitch_deg:.2f} "
             f"deg, drift {report.position_drift_m:.3f} m "
             f"({report.stopped_because or 'stopped'})")
+    if stall is not None:
+        _log(stall)  # an error, so printed even with --quiet
+        return 1
     return 0
+
+
+def _stall(config: HilConfig, last: HilReport) -> str | None:
+    """Why a run with a ``--duration`` could not finish it, or None. Only the last run
+    counts: with ``--runs N`` the ones before may end as the board restarts; a stop asked
+    for (Ctrl-C, SIGTERM) is no failure."""
+    if config.duration_s is None or last.stopped_because in ("duration", "stopped"):
+        return None
+    return (f"the run could not finish: {last.stopped_because} at {last.sim_time_s:.2f} s "
+            f"of {config.duration_s:g} s simulated ({last.resent_samples} samples resent, "
+            f"{last.unanswered_steps} steps without an answer)")
 
 
 def _log(line: str) -> None:
