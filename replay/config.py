@@ -124,13 +124,15 @@ def dump_configs(configs: Configs, tables: tuple[str, ...] = TABLES,
 
 def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
     """The estimator's Q and R as vehicle parameters (PX4-style names, checked against their
-    limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG (one value for the
-    three axes: the first); seed EKF EKF_Q_PHI.. and EKF_R_AX..; altitude KF KF_ALT_*."""
+    limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG, FEKF_R_ACC_AID,
+    FEKF_R_ACC_FLT (one value for the three axes: the first); seed EKF EKF_Q_PHI.. and
+    EKF_R_AX..; altitude KF KF_ALT_*."""
     out: list[tuple[str, float]] = []
     if estimator == "full":
         c = configs.full
         out += [("FEKF_Q_ANG", c.q[0]), ("FEKF_Q_BIAS", c.q[3]), ("FEKF_R_ACC", c.r_acc[0]),
-                ("FEKF_R_MAG", c.r_mag[0])]
+                ("FEKF_R_MAG", c.r_mag[0]), ("FEKF_R_ACC_AID", c.r_acc_aided[0]),
+                ("FEKF_R_ACC_FLT", c.r_acc_flight)]
     elif estimator == "seed":
         c = configs.seed
         out += [(f"EKF_Q_{s}", v) for s, v in zip(("PHI", "THE", "PSI"), c.q, strict=True)]

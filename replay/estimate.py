@@ -10,8 +10,11 @@ own estimate, else none). Its ``summary`` is the JSON of the command:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
+
+import numpy as np
 
 from analysis.estimators.kinds import canonical_estimator
 from replay.metrics import summarize
@@ -47,6 +50,19 @@ class Estimate:
     summary: dict
 
 
+def onboard_yaw_resets(flight: FlightLike, t0: float) -> list[dict[str, float]]:
+    """The vehicle's own yaw resets (``attitude.yaw_reset``, ULogs): ``{"t": s from t0,
+    "yaw_deg"}`` each."""
+    if not flight.has("attitude", "yaw_reset"):
+        return []
+    att = flight.topics["attitude"]
+    step = np.asarray(att["yaw_reset"], dtype=np.float64)
+    at = np.flatnonzero(np.isfinite(step) & (step != 0.0))
+    t = np.asarray(att["t"], dtype=np.float64)
+    return [{"t": round(float(t[i] - t0), 3), "yaw_deg": round(math.degrees(step[i]), 2)}
+            for i in at]
+
+
 def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | None = None,
              name: str = "", use_mag: bool = True, use_velocity: bool = True) -> Estimate:
     """Rerun ``estimator`` and the altitude KF over the flight and compare (module doc)."""
@@ -61,6 +77,16 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
     others = {kind: summarize(res, r, lags=False).as_json() for kind, r in refs.items()
               if ref is not None and kind != ref.kind}
     warnings = [*flight.warnings, *inputs.notes, *res.notes]
+    resets = onboard_yaw_resets(flight, inputs.t0)
+    if resets:
+        inside = [r for r in resets if summ.attitude is None
+                  or summ.attitude.t_from <= r["t"] <= summ.attitude.t_to]
+        if inside and ref is not None and ref.kind == "onboard":
+            sizes = ", ".join(f"{r['yaw_deg']:+.1f}" for r in inside[:6])
+            times = "once" if len(inside) == 1 else f"{len(inside)} times"
+            warnings.append(f"the vehicle's estimate reset its yaw {times} in the compared "
+                            f"window ({sizes} deg): it jumps there, and the yaw figures "
+                            "against it include the jumps")
     if ref is None:
         warnings.append("no reference (neither truth nor the vehicle's own attitude): errors "
                         "are null")
@@ -68,7 +94,7 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
         elapsed_s=round(time.perf_counter() - started, 3),
         log=name or None, duration_s=round(float(inputs.t[-1] - inputs.t[0]), 3),
         inputs_used=list(res.inputs_used), inputs=describe_inputs(inputs),
-        nis_groups=NIS_NOTE[estimator],
+        nis_groups=NIS_NOTE[estimator], onboard_yaw_resets=resets,
         other_references={k: {key: v[key] for key in (
             "attitude_rmse_deg", "attitude_max_deg", "altitude_rmse_m")}
             for k, v in others.items()},

@@ -216,6 +216,10 @@ class Rerun:
     groups: dict[str, InnovationGroup]
     inputs_used: tuple[str, ...]
     notes: tuple[str, ...] = ()
+    #: full EKF: the fraction of IMU samples whose accelerometer was weighted by each of its
+    #: noise settings (``r_acc``: unaided on the ground, ``r_acc_aided``: with the velocity
+    #: aiding, ``r_acc_flight``: unaided in flight); empty for the other filters.
+    accel_weighting: dict[str, float] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------------
@@ -517,6 +521,12 @@ def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True
         velocity_valid=inputs.velocity_valid if velocity else None,
         velocity_sigma=inputs.velocity_sigma, gyro_interval_mean=inputs.gyro_interval_mean,
         innovations=True)
+    n = t.size
+    aided = res.aided if res.aided is not None else np.zeros(n, dtype=bool)
+    flying = (res.in_flight if res.in_flight is not None else np.zeros(n, dtype=bool)) & ~aided
+    weighting = {"r_acc": float(np.mean(~aided & ~flying)) if n else 0.0,
+                 "r_acc_aided": float(np.mean(aided)) if n else 0.0,
+                 "r_acc_flight": float(np.mean(flying)) if n else 0.0}
     groups = {}
     for gname, innov, labels in (("accel", res.accel_innovations, ("f_x", "f_y", "f_z")),
                                  ("mag", res.mag_innovations, ("m_x", "m_y", "m_z"))):
@@ -543,7 +553,7 @@ def rerun_full(inputs: SensorInputs, config: FullEkfConfig, use_mag: bool = True
                      f"{100 * res.in_flight.mean():.0f} % of the samples: accelerometer R "
                      f"{cfg.r_acc_flight:g} (m/s^2)^2")
     return Rerun("full", t, res.angles, res.gyro_bias, None, None, None, groups,
-                 res.inputs_used, tuple(notes))
+                 res.inputs_used, tuple(notes), weighting)
 
 
 def seed_measurement_rows(inputs: SensorInputs, config: SeedEkfConfig,

@@ -166,7 +166,10 @@ N_SERVOS = 8
 TOPICS: tuple[Topic, ...] = (
     _topic("attitude", "the vehicle's attitude estimate", ("ATTITUDE", "ATTITUDE_QUATERNION"),
            *_euler(), *_rates(),
-           Column("from_quaternion", "", "1 if derived from ATTITUDE_QUATERNION (no ATTITUDE)")),
+           Column("from_quaternion", "", "1 if derived from ATTITUDE_QUATERNION (no ATTITUDE)"),
+           log_columns=(Column("yaw_reset", "rad", "the yaw step of the estimator's reset at "
+                               "this sample (PX4 vehicle_attitude quat_reset_counter and "
+                               "delta_q_reset, ULog), else 0"),)),
     _topic("attitude_quaternion", "the vehicle's attitude estimate as a quaternion",
            ("ATTITUDE_QUATERNION",), *_quaternion("attitude"), *_rates()),
     _topic("imu", "inertial sensors: specific force (FRD), body rates, magnetic field",

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -58,22 +58,59 @@ BAD = 1e6  # objective of a diverged run
 
 @dataclass(frozen=True)
 class Knob:
-    """One searched number: its name, the config indices it sets, its bounds (linear)."""
+    """One searched number: its name, the config indices it sets, its bounds (linear), and
+    where the bounds come from."""
 
     name: str
     field: str
     indices: tuple[int, ...]
     lower: float
     upper: float
+    why: str = ""
+
+
+#: The full EKF's knobs, bounded by what the sensors of a Pixhawk-class vehicle can be. Lower
+#: bounds: the quietest MEMS parts (ICM-42688-P: gyro 0.0028 deg/s/sqrt(Hz) = 4.9e-5
+#: rad/s/sqrt(Hz), i.e. 2.4e-9 rad^2/s; accelerometer 70 ug/sqrt(Hz) over PX4's ~30 Hz
+#: accelerometer filter, 0.004 m/s^2; magnetometer ~1.5 mG on a 0.5 G field), and a bias that
+#: wanders a degree per second in 500 hours. Upper bounds: in-flight vibration of 5 m/s^2 rms
+#: (well past Flight Review's "bad" level), a compass 30 deg off through motor currents, a
+#: gyro bias that changes by 0.6 deg/s within a second.
+FULL_KNOBS: tuple[Knob, ...] = (
+    Knob("q_angle", "q", (0, 1, 2), 1e-9, 1e-2,
+         "gyro white noise as an angle random walk: ICM-42688-P's 2.4e-9 rad^2/s up to "
+         "6 deg/sqrt(s) of vibration and integration error"),
+    Knob("q_bias", "q", (3, 4, 5), 1e-12, 1e-4,
+         "gyro-bias random walk: from 1 deg/s in 500 h to 0.6 deg/s within a second"),
+    Knob("r_acc", "r_acc", (0, 1, 2), 1e-5, 25.0,
+         "accelerometer noise unaided: 0.003 m/s^2 (ICM-42688-P) to 5 m/s^2 of vibration"),
+    Knob("r_acc_aided", "r_acc_aided", (0, 1, 2), 1e-5, 25.0,
+         "accelerometer noise with the velocity aiding (the velocity derivative's own "
+         "variance is added to it): as r_acc"),
+    Knob("r_acc_flight", "r_acc_flight", (), 1e-2, 100.0,
+         "accelerometer noise in flight without a velocity (its readings are then thrust "
+         "and drag over mass, not gravity): 0.1 m/s^2 to 10 m/s^2"),
+    Knob("r_mag", "r_mag", (0, 1, 2), 1e-6, 0.25,
+         "normalised magnetometer noise: 1.5 mG on 0.5 G to a 30 deg disturbance"),
+)
+
+#: Regularisation of the "reference" objective: a knob moves one decade from where the
+#: search starts (the defaults or the user's --config) only when that buys this fraction of
+#: the objective. Without it the reference objective, a few hundredths of a degree on a
+#: simulated flight, is minimised on the corners of any box (a noiseless gyro is best when
+#: the simulator's gyro has no bias drift): the tuned values would fit the flight, not the
+#: vehicle. With it they move as far as the data pays for.
+REGULARISATION_PER_DECADE2 = 0.01
+#: A knob is reported on a bound when its tuned log10 value is this close to it.
+ON_BOUND_DECADES = 0.05
+#: A knob whose weighting is used on fewer than this fraction of the samples is not searched
+#: (it cannot change the objective: r_acc on a flight aided throughout, r_acc_aided without a
+#: velocity), so the search does not wander along a flat direction into a bound.
+MIN_KNOB_USE = 0.2
 
 
 SPACES: dict[str, tuple[Knob, ...]] = {
-    "full": (
-        Knob("q_angle", "q", (0, 1, 2), 1e-9, 1e-1),
-        Knob("q_bias", "q", (3, 4, 5), 1e-13, 1e-3),
-        Knob("r_acc", "r_acc", (0, 1, 2), 1e-4, 1e2),
-        Knob("r_mag", "r_mag", (0, 1, 2), 1e-6, 1.0),
-    ),
+    "full": FULL_KNOBS,
     "seed": (
         Knob("q_phi", "q", (0,), 1e-6, 10.0),
         Knob("q_theta", "q", (1,), 1e-6, 10.0),
@@ -87,21 +124,28 @@ SPACES: dict[str, tuple[Knob, ...]] = {
 }
 
 
-def knob_values(configs: Configs, estimator: str) -> np.ndarray:
+def knob_values(configs: Configs, estimator: str,
+                knobs: tuple[Knob, ...] | None = None) -> np.ndarray:
     cfg = getattr(configs, estimator)
-    return np.array([getattr(cfg, k.field)[k.indices[0]] for k in SPACES[estimator]])
+    return np.array([getattr(cfg, k.field)[k.indices[0]] if k.indices
+                     else getattr(cfg, k.field) for k in (knobs or SPACES[estimator])])
 
 
-def with_knobs(configs: Configs, estimator: str, values: np.ndarray) -> Configs:
-    """The configurations with the estimator's knobs set to ``values`` (linear)."""
+def with_knobs(configs: Configs, estimator: str, values: np.ndarray,
+               knobs: tuple[Knob, ...] | None = None) -> Configs:
+    """The configurations with the knobs (default: all the estimator's) set to ``values``
+    (linear)."""
     cfg = getattr(configs, estimator)
-    fields: dict[str, list[float]] = {}
-    for k, v in zip(SPACES[estimator], values, strict=True):
-        arr = fields.setdefault(k.field, list(getattr(cfg, k.field)))
+    fields: dict[str, float | tuple[float, ...]] = {}
+    for k, v in zip(knobs or SPACES[estimator], values, strict=True):
+        if not k.indices:  # a scalar setting
+            fields[k.field] = float(v)
+            continue
+        arr = list(fields.get(k.field, getattr(cfg, k.field)))
         for i in k.indices:
             arr[i] = float(v)
-    return replace(configs, **{estimator: replace(cfg, **{f: tuple(a)
-                                                          for f, a in fields.items()})})
+        fields[k.field] = tuple(arr)
+    return replace(configs, **{estimator: replace(cfg, **fields)})
 
 
 def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]]:
@@ -130,6 +174,12 @@ class TuneResult:
     #: The objective on the held-back part, default and tuned (NaN: not computable there).
     held_back_before: float
     held_back_after: float
+    #: The search box of each knob searched (linear), and the knobs whose tuned value lies
+    #: on its box (within :data:`ON_BOUND_DECADES`): the data would take them further.
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    on_bound: tuple[str, ...] = ()
+    #: :data:`REGULARISATION_PER_DECADE2` when the search was regularised (reference), else 0.
+    regularisation: float = 0.0
 
     @property
     def unchanged(self) -> bool:
@@ -151,12 +201,25 @@ def attitude_nll(run: Rerun, t_from: float) -> float:
     return nll_per_sample([g for name, g in run.groups.items() if name != "baro"], t_from)
 
 
+def searched_knobs(inputs: SensorInputs, estimator: str, base: Configs) -> tuple[Knob, ...]:
+    """The knobs worth searching on this flight: the full EKF's accelerometer settings only
+    where the flight uses them (:data:`MIN_KNOB_USE`, from one run with ``base``)."""
+    knobs = SPACES[estimator]
+    if estimator != "full":
+        return knobs
+    used = rerun_full(inputs, base.full).accel_weighting
+    return tuple(k for k in knobs
+                 if k.field not in used or used[k.field] >= MIN_KNOB_USE)
+
+
 class Objective:
     """The objective on the tuning part (module docstring), one rerun per call."""
 
     def __init__(self, inputs: SensorInputs, estimator: str, objective: str,
-                 reference: Reference | None, base: Configs) -> None:
+                 reference: Reference | None, base: Configs,
+                 knobs: tuple[Knob, ...] | None = None) -> None:
         self.inputs, self.estimator, self.objective, self.base = inputs, estimator, objective, base
+        self.knobs = knobs or SPACES[estimator]
         self.evaluations = 0
         if objective == "reference":
             if reference is None or reference.angles is None:
@@ -173,7 +236,8 @@ class Objective:
             self.t_from = t0 + min(5.0, 0.2 * (inputs.t[-1] - t0))
 
     def configs(self, log_values: np.ndarray) -> Configs:
-        return with_knobs(self.base, self.estimator, 10.0 ** np.asarray(log_values))
+        return with_knobs(self.base, self.estimator, 10.0 ** np.asarray(log_values),
+                          self.knobs)
 
     def value(self, configs: Configs) -> float:
         self.evaluations += 1
@@ -216,35 +280,48 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     part = inputs.window(t_split)
     if part.samples < 100:
         raise ValueError(f"the tuning part ({part.samples} IMU samples) is too short")
-    fn = Objective(part, estimator, objective, reference, base)
-    knobs = SPACES[estimator]
+    knobs = searched_knobs(part, estimator, base)
+    fn = Objective(part, estimator, objective, reference, base, knobs)
     lo = np.log10([k.lower for k in knobs])
     hi = np.log10([k.upper for k in knobs])
-    x0 = np.clip(np.log10(knob_values(base, estimator)), lo, hi)
+    x0 = np.clip(np.log10(knob_values(base, estimator, knobs)), lo, hi)
     simplex = [x0]
     for i in range(x0.size):
         step = np.zeros(x0.size)
         step[i] = 1.0 if x0[i] + 1.0 <= hi[i] else -1.0
         simplex.append(np.clip(x0 + step, lo, hi))
     best = [math.inf]
+    raw: dict[bytes, float] = {}  # the objective itself at each point searched
+    regularise = objective == "reference"
 
-    def wrapped(x: np.ndarray) -> float:
-        v = fn(np.clip(x, lo, hi))
+    def searched(x: np.ndarray) -> float:
+        x = np.clip(x, lo, hi)
+        v = raw.get(x.tobytes())
+        if v is None:
+            v = raw[x.tobytes()] = fn(x)
+        if regularise and v < BAD:  # relative to the start, plus the prior (module docs)
+            v = v / max(f0_raw[0], 1e-12) + REGULARISATION_PER_DECADE2 * float(
+                np.sum((x - x0) ** 2))
         best[0] = min(best[0], v)
         if progress is not None:
             progress(fn.evaluations, best[0])
         return v
 
-    f0 = wrapped(x0)
-    opt = minimize(wrapped, x0, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
-                   options={"maxfev": max(1, max_evaluations - 1),
+    f0_raw = [fn(x0)]
+    raw[x0.tobytes()] = f0_raw[0]
+    s0 = searched(x0)
+    opt = minimize(searched, x0, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
+                   options={"maxfev": max(1, max_evaluations),
                             "initial_simplex": np.array(simplex), "xatol": 1e-4,
                             "fatol": 1e-7})
     x_best = np.clip(opt.x, lo, hi)
-    f_best = float(opt.fun)
-    found = f_best < f0
+    found = float(opt.fun) < s0
     if not found:  # never worse than where it started
-        x_best, f_best = x0, f0
+        x_best = x0
+    f0 = f0_raw[0]
+    f_best = raw.get(x_best.tobytes(), math.nan) if found else f0
+    if not math.isfinite(f_best):
+        f_best = fn(x_best)
     tuned = fn.configs(x_best) if found else base  # nothing better: the start, exactly
     full_before = rerun(inputs, estimator, base)
     full_after = rerun(inputs, estimator, tuned) if found else full_before
@@ -253,7 +330,11 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     after = summarize(full_after, reference, window, align_from=None) if found else before
     held = [_held_back_objective(objective, s, r, t_split)
             for s, r in ((before, full_before), (after, full_after))]
-    values_before, values_after = knob_values(base, estimator), knob_values(tuned, estimator)
+    values_before = knob_values(base, estimator, knobs)
+    values_after = knob_values(tuned, estimator, knobs)
+    x_after = np.log10(values_after)
+    on_bound = tuple(k.name for k, x, a, b in zip(knobs, x_after, lo, hi, strict=True)
+                     if found and min(x - a, b - x) < ON_BOUND_DECADES)
     return TuneResult(
         estimator=estimator, objective=objective, holdout=holdout, t_split=t_split,
         configs=tuned, before=before, after=after, objective_before=f0,
@@ -261,7 +342,9 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
         elapsed_s=time.perf_counter() - started,
         knobs={k.name: (float(b), float(a))
                for k, b, a in zip(knobs, values_before, values_after, strict=True)},
-        held_back_before=held[0], held_back_after=held[1])
+        held_back_before=held[0], held_back_after=held[1],
+        bounds={k.name: (k.lower, k.upper) for k in knobs}, on_bound=on_bound,
+        regularisation=REGULARISATION_PER_DECADE2 if regularise else 0.0)
 
 
 def _held_back_objective(objective: str, summary: Summary, run: Rerun, t_split: float

@@ -12,7 +12,14 @@ from dataclasses import dataclass, replace
 from analysis.control.lqr import SIMULATION_WEIGHTS, LoopWeights, LqrWeights
 from analysis.estimators import AltitudeKfConfig, FullEkfConfig, SeedEkfConfig
 from analysis.estimators.altitude_kf import Q_ALT, R_ALT_PA2
-from analysis.estimators.full_ekf import Q_ANGLE, Q_BIAS, R_ACC, R_MAG
+from analysis.estimators.full_ekf import (
+    Q_ANGLE,
+    Q_BIAS,
+    R_ACC,
+    R_ACC_AIDED,
+    R_ACC_FLIGHT,
+    R_MAG,
+)
 from analysis.estimators.seed_ekf import Q_SEED, R_SEED
 
 
@@ -53,6 +60,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("FEKF_Q_ANG", Q_ANGLE, 1e-12, 1.0, "full EKF angle process density, rad^2/s"),
     ParamSpec("FEKF_Q_BIAS", Q_BIAS, 1e-14, 1.0, "full EKF gyro-bias density, (rad/s)^2/s"),
     ParamSpec("FEKF_R_ACC", R_ACC[0], 1e-6, 1e3, "full EKF accelerometer noise, (m/s^2)^2"),
+    ParamSpec("FEKF_R_ACC_AID", R_ACC_AIDED[0], 1e-6, 1e3,
+              "full EKF accelerometer noise with velocity aiding, (m/s^2)^2"),
+    ParamSpec("FEKF_R_ACC_FLT", R_ACC_FLIGHT, 1e-6, 1e3,
+              "full EKF accelerometer noise in flight without velocity, (m/s^2)^2"),
     ParamSpec("FEKF_R_MAG", R_MAG[0], 1e-8, 10.0, "full EKF magnetometer noise (unit field)"),
     *[ParamSpec(f"TRIM_{s}", 0.0, -200.0, 200.0, f"servo trim of {s.lower()}, us")
       for s in ("PHI2", "PHI4", "THE2", "THE4")],
@@ -109,7 +120,8 @@ def seed_ekf_config(params: dict[str, float], base: SeedEkfConfig) -> SeedEkfCon
 def full_ekf_config(params: dict[str, float], base: FullEkfConfig) -> FullEkfConfig:
     q_ang, q_bias = params["FEKF_Q_ANG"], params["FEKF_Q_BIAS"]
     return replace(base, q=(q_ang,) * 3 + (q_bias,) * 3, r_acc=(params["FEKF_R_ACC"],) * 3,
-                   r_mag=(params["FEKF_R_MAG"],) * 3)
+                   r_acc_aided=(params["FEKF_R_ACC_AID"],) * 3,
+                   r_acc_flight=params["FEKF_R_ACC_FLT"], r_mag=(params["FEKF_R_MAG"],) * 3)
 
 
 def altitude_kf_config(params: dict[str, float], base: AltitudeKfConfig) -> AltitudeKfConfig:

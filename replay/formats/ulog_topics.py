@@ -15,6 +15,7 @@ One function per schema topic; each takes a :class:`UlogData` and returns the to
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -284,10 +285,26 @@ def attitude(data: UlogData) -> tuple[Table, Table] | None:
              "yaw_rate": col(d, "yawspeed", order)}
     times = data.times(us)
     att = table("attitude", {**times, "roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2],
-                             **rates, "from_quaternion": 1.0})
+                             **rates, "from_quaternion": 1.0,
+                             "yaw_reset": _yaw_resets(d, order)})
     quat = table("attitude_quaternion", {**times, "q_w": q[0], "q_x": q[1], "q_y": q[2],
                                          "q_z": q[3], **rates})
     return att, quat
+
+
+def _yaw_resets(d: dict[str, np.ndarray], order: np.ndarray) -> np.ndarray | float:
+    """The yaw step of each of PX4's attitude resets at the sample where its
+    ``quat_reset_counter`` changes (``delta_q_reset``: the rotation applied), else 0; NaN
+    when the log does not say."""
+    counter = col(d, "quat_reset_counter", order)
+    dq = cols(d, "delta_q_reset[{}]", 4, order)
+    if counter is None or dq is None:
+        return math.nan
+    steps = np.zeros(counter.size)
+    at = np.flatnonzero(np.diff(counter) != 0) + 1
+    w, x, y, z = (q[at] for q in dq)
+    steps[at] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return steps
 
 
 def local_position(data: UlogData) -> Table | None:

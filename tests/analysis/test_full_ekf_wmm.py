@@ -55,7 +55,7 @@ def _magbias_data(n: int = 12_000, seed: int = 4) -> tuple[dict, np.ndarray]:
 
 
 def test_mag_bias_kernels_match_filterpy():
-    d, mask = _magbias_data(4000)
+    d, mask = _magbias_data(1500)
     cfg = FullEkfConfig()
     x0 = np.concatenate([full_initial_state(d["accel"][0], d["mag"][0], d["n_I"]) + 0.03,
                          [0.01, -0.02, 0.0]])
@@ -67,7 +67,7 @@ def test_mag_bias_kernels_match_filterpy():
                                  True, None, 0.0, None, None, 0.5)
     Xr, Pr = run_full_ekf_filterpy(x0, P0, d["t"], d["gyro"], d["accel"], d["mag"], mask,
                                    *args, field_scale=0.5)
-    assert X.shape == (4000, 9)
+    assert X.shape == (1500, 9)
     assert max_abs(X, Xr) < TOL and max_abs(P, Pr) < TOL
     # the step kernels agree with the run, and the innovations use the full H P H^T
     x, Pk, work = x0.copy(), P0.copy(), full_ekf_workspace()

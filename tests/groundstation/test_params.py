@@ -351,6 +351,6 @@ def test_tune_output_pushes_to_the_simulated_vehicle(capsys, sim_port, tmp_path,
     code, out, _ = sim_params(capsys, sim_port, "diff", str(tuned))
     assert code == 1 and "FEKF_Q_ANG" in out  # the tuned values are not the defaults
     code, out, _ = sim_params(capsys, sim_port, "push", str(tuned))
-    assert code == 0 and "7 of 7 parameters verified" in out
+    assert code == 0 and "9 of 9 parameters verified" in out
     code, out, _ = sim_params(capsys, sim_port, "diff", str(tuned))
-    assert code == 0 and "7 the same" in out
+    assert code == 0 and "9 the same" in out

@@ -10,11 +10,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from analysis.estimators.aiding import earth_field_wmm
 from analysis.model.sensors import LISBON_FIELD_NED_GAUSS
 from replay.estimate import estimate
 from replay.rerun import sensor_inputs
+from tests.helpers import flight_path
 
 HOME = (38.7369, -9.1395, 100.0)
 UTC_2026 = 1767225600.0  # 2026-01-01
@@ -99,3 +101,19 @@ def test_gnss_height_on_wgs84_and_the_height_filter():
     assert np.max(np.abs(inp.gps_height_z + climb)) < 1e-3
     assert "gps_height" in e.rerun.inputs_used and "gps_height" in e.rerun.groups
     assert abs(e.rerun.z[-1] + 3.0) < 0.3
+
+
+@pytest.mark.reallogs
+def test_the_vehicles_own_yaw_resets_are_named():
+    """PX4 resets its yaw when it aligns the heading in flight (quadrotor_local: -6.3 deg at
+    20.6 s, vehicle_attitude's quat_reset_counter and delta_q_reset); the figures against
+    its estimate include the jump, and aliv estimate says so."""
+    from groundstation.cli.commands.common import load_flight
+
+    est = estimate(load_flight(flight_path("ulog/quadrotor_local.ulg")), "full")
+    resets = est.summary["onboard_yaw_resets"]
+    assert len(resets) == 1
+    assert resets[0]["t"] == pytest.approx(20.6, abs=0.1)
+    assert resets[0]["yaw_deg"] == pytest.approx(-6.3, abs=0.1)
+    assert any("reset its yaw once in the compared window (-6.3 deg)" in w
+               for w in est.summary["warnings"])

@@ -278,6 +278,46 @@ def test_tune_is_deterministic_and_improves():
     assert nll.improved == (nll.held_back_after < nll.held_back_before)
 
 
+def test_tune_stays_inside_a_physical_box_and_searches_only_what_the_flight_uses():
+    from replay.tune import FULL_KNOBS
+
+    fl = synthetic_flight(40.0, seed=7, accel_sigma=0.8)
+    inp = sensor_inputs(fl)
+    res = tune(inp, "full", preferred_reference(references(fl, inp.t0)), max_evaluations=40)
+    # the flight's velocity aids the accelerometer throughout: its unaided weightings are
+    # never used, so they are not searched (a flat direction would wander into a bound)
+    assert set(res.knobs) == {"q_angle", "q_bias", "r_acc_aided", "r_mag"}
+    fl.topics.pop("local_position")
+    plain = sensor_inputs(fl)
+    assert plain.velocity_ned is None
+    no_velocity = tune(plain, "full", preferred_reference(references(fl, plain.t0)),
+                       max_evaluations=2)
+    assert "r_acc_aided" not in no_velocity.knobs and "r_acc" in no_velocity.knobs
+    assert res.regularisation > 0 and res.on_bound == ()
+    box = {k.name: (k.lower, k.upper) for k in FULL_KNOBS}
+    for name, (_, after) in res.knobs.items():
+        lo, hi = box[name]
+        assert res.bounds[name] == (lo, hi)
+        assert lo * 10 ** 0.05 < after < hi / 10 ** 0.05, (name, after)
+
+
+def test_tune_says_when_its_optimum_lies_on_a_bound(loader, capsys, monkeypatch):
+    import replay.tune as tuning
+
+    # a box too tight for the data (q_angle may only go down by a hair): the search ends on it
+    tight = tuple(replace(k, lower=0.999e-5, upper=1.0e-5) if k.name == "q_angle" else k
+                  for k in tuning.FULL_KNOBS)
+    monkeypatch.setitem(tuning.SPACES, "full", tight)
+    monkeypatch.setattr(tuning, "REGULARISATION_PER_DECADE2", 0.0)
+    loader["flight.ulg"] = synthetic_flight(40.0, seed=8, accel_sigma=0.8)
+    assert main(["tune", "flight.ulg", "--max-evaluations", "30", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert "q_angle" in data["on_bound"] and data["parameters"]["q_angle"]["on_bound"]
+    assert data["parameters"]["q_angle"]["bounds"] == [0.999e-5, 1.0e-5]
+    assert main(["tune", "flight.ulg", "--max-evaluations", "30"]) == 0
+    assert "on a bound of the search: q_angle" in capsys.readouterr().out
+
+
 def test_tune_says_when_the_tuned_values_do_better_where_they_were_not_tuned(loader, capsys):
     loader["flight.ulg"] = synthetic_flight(40.0, seed=8, accel_sigma=0.8)
     assert main(["tune", "flight.ulg", "--max-evaluations", "30"]) == 0
