@@ -39,9 +39,11 @@ from groundstation.decoder import (
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
 from groundstation.health import ComponentHealth, HealthConfig
 from groundstation.link.connection import Link, LinkConfig
+from groundstation.link.param_values import param_name
 from groundstation.link.protocol import ground_time_ns, mavlink
 from groundstation.link.transport import Transport
 from groundstation.param_fetch import ParamFetch, ParamFetchConfig
+from groundstation.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
 from groundstation.telemetry import RingBuffer, TelemetryConfig
 from groundstation.timesync import TimeSyncConfig
 
@@ -123,6 +125,10 @@ class GroundStation(MavlinkDecoder):
         super().__init__(DecoderConfig(config.telemetry, config.timesync, config.health,
                                        config.event_history, datagrams), parser)
         self.recorder = recorder
+        # Foxglove's map, log panel, vehicle model and parameter channels, when the recorder
+        # can write JSON channels of its own (groundstation.recording.foxglove).
+        self.foxglove = (LiveFoxglove(recorder) if hasattr(recorder, "json_message")
+                         else None)
         self.recorder_error: str | None = None
         self.started_t = clock() * 1e-9
         self._next_tick = self.started_t + config.tick_period_s
@@ -244,6 +250,12 @@ class GroundStation(MavlinkDecoder):
                             header.srcSystem, header.srcComponent)
             except Exception as exc:
                 self._recording_failed(exc, t_ns)
+        if mtype in LIVE_MESSAGES and self.foxglove is not None and self.recorder is not None:
+            try:
+                header = msg._header
+                self.foxglove.message(t_ns, mtype, msg, header.srcSystem, header.srcComponent)
+            except Exception as exc:
+                self._recording_failed(exc, t_ns)
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -261,6 +273,17 @@ class GroundStation(MavlinkDecoder):
         if fetch is None or health.compid != fetch.compid:
             return
         fetch.take(msg, tg)
+        fox = self.foxglove if self.recorder is not None else None
+        if fox is not None:  # the value as the fetch decoded it (PX4 packs integers' bytes)
+            entry = fetch.table.by_name.get(param_name(msg.param_id))
+            try:
+                if entry is not None:
+                    fox.parameter(t_ns, vehicle.sysid, health.compid, entry.name, entry.value,
+                                  entry.param_type, entry.index, entry.count)
+                if fetch.table.complete and not fetch.reported:
+                    fox.parameter_set(t_ns, vehicle.sysid, health.compid, fetch.table.values())
+            except Exception as exc:
+                self._recording_failed(exc, t_ns)
         if fetch.table.complete and not fetch.reported:
             fetch.reported = True
             self._event("parameters_fetched", tg, vehicle.sysid, fetch.compid,
@@ -299,6 +322,10 @@ class GroundStation(MavlinkDecoder):
         vehicle.last_pose_t = tg
         try:
             rec.pose(t_ns, vehicle.sysid, vehicle.telemetry.position_ned, q)
+            fox = self.foxglove
+            if fox is not None and fox.model_due(vehicle.sysid, tg):
+                fox.vehicle_model(t_ns, vehicle.sysid, tg,
+                                  self.latest(vehicle.sysid, "actuator_outputs"))
         except Exception as exc:
             self._recording_failed(exc, t_ns)
 
@@ -409,6 +436,9 @@ class GroundStation(MavlinkDecoder):
         if rec is not None:
             try:
                 rec.event(int(t * 1e9), kind, sysid=sysid, compid=compid, **details)
+                if self.foxglove is not None:
+                    self.foxglove.event(int(t * 1e9), kind,
+                                        {"sysid": sysid, "compid": compid, **details})
             except Exception as exc:
                 self._recording_failed(exc, int(t * 1e9))
 
@@ -489,7 +519,7 @@ class GroundStation(MavlinkDecoder):
             vehicle = self.vehicles.get(sysid)
             if vehicle is None:
                 continue
-            if not vehicle.listed:
+            if not self.is_listed(vehicle):
                 others[str(sysid)] = {"kind": str(vehicle.kind),
                                       "components": [h.compid for h in comps],
                                       "messages": sum(sum(h.counts.values()) for h in comps)}

@@ -128,8 +128,10 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def render(summary: dict, res: Rerun, ref: Reference | None, title: str) -> str:
-    """The report as HTML text."""
+def render(summary: dict, res: Rerun, ref: Reference | None, title: str,
+           vibration: dict | None = None) -> str:
+    """The report as HTML text; ``vibration``: a :func:`replay.vibration.vibration_report`
+    to add its section."""
     rows = [(k, _fmt(summary.get(k))) for k in (
         "estimator", "samples", "reference", "attitude_rmse_deg", "attitude_max_deg",
         "attitude_mean_deg", "altitude_rmse_m", "altitude_max_m", "lag_ms", "nis_inside_95",
@@ -156,11 +158,20 @@ def render(summary: dict, res: Rerun, ref: Reference | None, title: str) -> str:
             "<th>samples</th><th>mean NIS</th><th>95 % bounds</th><th>inside</th>"
             f"<th>above</th><th>below</th></tr>{nis_rows}</table>"
             + (f"<h2>Notes</h2><ul>{notes}</ul>" if notes else "")
-            + f"{figs}<h2>Figures as JSON</h2><pre>{raw}</pre></body></html>")
+            + f"{figs}{_vibration_section(vibration)}<h2>Figures as JSON</h2><pre>{raw}</pre>"
+            "</body></html>")
+
+
+def _vibration_section(vibration: dict | None) -> str:
+    if vibration is None:
+        return ""
+    from replay.vibration import html_section
+
+    return html_section(vibration)
 
 
 def write_report(path: str | Path, summary: dict, res: Rerun, ref: Reference | None,
-                 title: str) -> Path:
+                 title: str, vibration: dict | None = None) -> Path:
     path = Path(path)
-    path.write_text(render(summary, res, ref, title), encoding="utf-8")
+    path.write_text(render(summary, res, ref, title, vibration), encoding="utf-8")
     return path

@@ -25,6 +25,13 @@ from web.frames import attitude_wxyz, frd_to_viser, ned_to_viser
 
 MOTORS = ("m1", "m2", "m3", "m4")
 SERVOS = ("s_phi2", "s_phi4", "s_theta2", "s_theta4")
+#: A generic quadrotor in PX4's "quadrotor x" order (r_i / d, body FRD): motor 1 front
+#: right, 2 back left, 3 front left, 4 back right.
+QUAD_X_POSITIONS_PER_ARM = np.array(
+    [[1.0, 1.0, 0.0], [-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]]) / math.sqrt(2.0)
+#: Spin of each rotor (+1 one way, -1 the other): the ALIV3's (SCIENCE.md) and PX4's quad x.
+ALIV3_SPINS = (1, -1, -1, 1)
+QUAD_X_SPINS = (1, 1, -1, -1)
 
 
 @dataclass(frozen=True)
@@ -42,6 +49,32 @@ class VehicleModel:
     rotor_radius_m: float = 0.12  # drawn only (a 9.5 inch propeller)
     #: Drawn arrow length per newton: hover thrust (4.7 N) is a 0.28 m arrow, about one arm.
     arrow_m_per_n: float = 0.06
+    #: What the title and the panel call it.
+    name: str = "ALIV3"
+    #: "plus": the ALIV3's rotors front, left, back, right, 2 and 4 tilting on their servos;
+    #: "x": a generic quadrotor (PX4's quad x order), no servos.
+    layout: str = "plus"
+    #: The actuator_outputs columns of motors 1..4.
+    motor_columns: tuple[str, str, str, str] = MOTORS
+
+    @classmethod
+    def generic_quad(cls, motor_columns: tuple[str, ...] | None = None,
+                     name: str = "quadrotor") -> VehicleModel:
+        """A quadrotor that is not an ALIV3: the ALIV3's sizes and motor curve (only drawn),
+        quad x layout, no tilting rotors."""
+        columns = tuple(motor_columns) if motor_columns else MOTORS
+        if len(columns) != 4:
+            raise ValueError(f"a quadrotor has 4 motors, got columns {columns!r}")
+        return cls(name=name, layout="x", motor_columns=columns)  # type: ignore[arg-type]
+
+    @property
+    def tilting(self) -> bool:
+        """Rotors 2 and 4 tilt on the servos (the ALIV3)."""
+        return self.layout == "plus"
+
+    @property
+    def spins(self) -> tuple[int, ...]:
+        return ALIV3_SPINS if self.tilting else QUAD_X_SPINS
 
     @classmethod
     def from_airframe(cls, airframe: Airframe, **drawing: float) -> VehicleModel:
@@ -56,7 +89,8 @@ class VehicleModel:
     @property
     def rotor_positions_frd(self) -> np.ndarray:
         """r_1..r_4 (4 x 3), body FRD, m."""
-        return ROTOR_POSITIONS_PER_ARM * self.arm_m
+        per_arm = ROTOR_POSITIONS_PER_ARM if self.tilting else QUAD_X_POSITIONS_PER_ARM
+        return per_arm * self.arm_m
 
 
 @dataclass(frozen=True)
@@ -103,10 +137,19 @@ def rotor_state(model: VehicleModel, outputs: Mapping[str, float] | None) -> Rot
     if outputs is None:
         return IDLE
     nan = math.nan
-    t1, t2, t3, t4 = (motor_thrust(model, float(outputs.get(m, nan))) for m in MOTORS)
+    t1, t2, t3, t4 = (motor_thrust(model, float(outputs.get(m, nan)))
+                      for m in model.motor_columns)
+    if not model.tilting:
+        return RotorState((t1, t2, t3, t4), (0.0,) * 4, (0.0,) * 4)
     phi2, phi4, theta2, theta4 = (servo_angle(model, float(outputs.get(s, nan)))
                                   for s in SERVOS)
     return RotorState((t1, t2, t3, t4), (0.0, phi2, 0.0, phi4), (0.0, theta2, 0.0, theta4))
+
+
+def servo_angles_deg(state: RotorState) -> dict[str, float]:
+    """The four servo angles of an ALIV3 frame, degrees, by servo name."""
+    return {"phi2": math.degrees(state.tilt_phi[1]), "theta2": math.degrees(state.tilt_theta[1]),
+            "phi4": math.degrees(state.tilt_phi[3]), "theta4": math.degrees(state.tilt_theta[3])}
 
 
 @dataclass(frozen=True)

@@ -67,14 +67,22 @@ def render_status(status: Status) -> str:
     return "".join(parts)
 
 
-def render_sample(t_sample: float, t_origin: float, sent: float | None = None) -> str:
-    """The displayed sample's time: shown as seconds since ``t_origin``, stamped exactly."""
+def render_sample(t_sample: float, t_origin: float, sent: float | None = None,
+                  servos_deg: dict[str, float] | None = None) -> str:
+    """The displayed sample's time: shown as seconds since ``t_origin``, stamped exactly;
+    and the servo angles drawn (an ALIV3), degrees."""
     sent = time.time() if sent is None else sent
     shown = "-" if not math.isfinite(t_sample) else f"{t_sample - t_origin:8.2f} s"
     stamp = f"{t_sample:.6f}" if math.isfinite(t_sample) else "nan"
+    servos = ""
+    if servos_deg:
+        names = {"phi2": "&phi;2", "theta2": "&theta;2", "phi4": "&phi;4", "theta4": "&theta;4"}
+        servos = ('<div id="aliv-servos">servos '
+                  + " ".join(f"{names.get(k, html.escape(k))} {v:+5.1f}&deg;"
+                             for k, v in servos_deg.items()) + "</div>")
     return (f'<div id="{SAMPLE_ELEMENT_ID}" data-t="{stamp}" data-sent="{sent:.6f}" '
             f'style="font-family:monospace;font-size:0.8em;color:#495057">3D at t = {shown}'
-            "</div>")
+            f"{servos}</div>")
 
 
 class LivePanel:
@@ -91,5 +99,6 @@ class LivePanel:
             self._last_status = content
             self.status_html.content = content
 
-    def show_sample(self, t_sample: float, t_origin: float) -> None:
-        self.sample_html.content = render_sample(t_sample, t_origin)
+    def show_sample(self, t_sample: float, t_origin: float,
+                    servos_deg: dict[str, float] | None = None) -> None:
+        self.sample_html.content = render_sample(t_sample, t_origin, servos_deg=servos_deg)

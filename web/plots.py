@@ -39,7 +39,8 @@ class Series:
     scale: float = 1.0  # plotted = scale * value (degrees, altitude up = -z)
     max_gap_s: float = 0.5
     axis: str = "y"  # the uPlot scale it is drawn on
-    dash: bool = False
+    #: uPlot's dash pattern (px on, px off, ...); () a solid line
+    dash: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,10 @@ class Plot:
 
 
 MOTOR_COLORS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e")
+#: The four motors' traces often lie on top of each other in hover: each has its own colour
+#: and its own dash, so that one hidden under another still shows through its gaps.
+MOTOR_DASHES: tuple[tuple[float, ...], ...] = ((), (8.0, 4.0), (2.0, 3.0), (10.0, 3.0, 2.0, 3.0))
+DASHED = (6.0, 4.0)
 SERVO_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf")
 VEHICLE, GROUND, SETPOINT = "#1f77b4", "#ff7f0e", "#2ca02c"
 
@@ -59,15 +64,15 @@ def _attitude(name: str) -> Plot:
     return Plot(f"{name.capitalize()} (deg)", (
         Series("vehicle", "attitude", name, VEHICLE, DEG),
         Series("ground EKF", "ground_estimate_full", name, GROUND, DEG),
-        Series("setpoint", "attitude_setpoint", name, SETPOINT, DEG, max_gap_s=1.0, dash=True),
+        Series("setpoint", "attitude_setpoint", name, SETPOINT, DEG, max_gap_s=1.0, dash=DASHED),
     ))
 
 
 #: What the view plots, top to bottom.
 PLOTS: tuple[Plot, ...] = (
-    Plot("Motors (us)", tuple(Series(m, "actuator_outputs", m, c)
-                              for m, c in zip(("m1", "m2", "m3", "m4"), MOTOR_COLORS,
-                                              strict=True))),
+    Plot("Motors (us)", tuple(Series(m, "actuator_outputs", m, c, dash=d)
+                              for m, c, d in zip(("m1", "m2", "m3", "m4"), MOTOR_COLORS,
+                                                 MOTOR_DASHES, strict=True))),
     Plot("Servos (us)", tuple(Series(s, "actuator_outputs", s, c)
                               for s, c in zip(("s_phi2", "s_phi4", "s_theta2", "s_theta4"),
                                               SERVO_COLORS, strict=True))),
@@ -75,7 +80,7 @@ PLOTS: tuple[Plot, ...] = (
     Plot("Altitude (m)", (
         Series("vehicle", "local_position", "z", VEHICLE, -1.0),
         Series("ground KF", "ground_estimate_full", "z", GROUND, -1.0),
-        Series("setpoint", "position_setpoint", "z", SETPOINT, -1.0, max_gap_s=1.0, dash=True),
+        Series("setpoint", "position_setpoint", "z", SETPOINT, -1.0, max_gap_s=1.0, dash=DASHED),
     )),
     Plot("Link", (
         Series("msg/s", "link", "msgs_per_s", VEHICLE, max_gap_s=2.5),
@@ -157,6 +162,29 @@ def series_data(source: DataSource, plot: Plot, grid: np.ndarray,
     return out
 
 
+def uplot_series(plot: Plot, x_label: str) -> tuple[uplot.Series, ...]:
+    """uPlot's series options of ``plot``: x first, then one per series."""
+    series: list[uplot.Series] = [{"label": x_label}]
+    for s in plot.series:
+        entry: uplot.Series = {"label": s.label, "stroke": s.color, "width": 1.5,
+                               "scale": s.axis, "spanGaps": False}
+        if s.dash:
+            entry["dash"] = list(s.dash)
+        series.append(entry)
+    return tuple(series)
+
+
+def uplot_axes(plot: Plot) -> tuple[uplot.Axis, ...]:
+    """The x axis, then ``plot.axes``: the first on the left, a second on the right."""
+    axes: list[uplot.Axis] = [{}]
+    for i, (scale, label) in enumerate(plot.axes):
+        axis: uplot.Axis = {"scale": scale, "label": label, "size": 50}
+        if i:
+            axis.update({"side": 1, "grid": {"show": False}})
+        axes.append(axis)
+    return tuple(axes)
+
+
 class PlotPanel:
     """The uPlot charts of :data:`PLOTS`, as GUI elements of the current container."""
 
@@ -174,23 +202,11 @@ class PlotPanel:
         self.handles: dict[str, viser.GuiUplotHandle] = {}
         self.ranges: dict[str, dict[str, tuple[float, float]]] = {}
         for plot in self.plots:
-            series: list[uplot.Series] = [{"label": "s before now"}]
-            for s in plot.series:
-                entry: uplot.Series = {"label": s.label, "stroke": s.color, "width": 1.5,
-                                       "scale": s.axis, "spanGaps": False}
-                if s.dash:
-                    entry["dash"] = [6, 4]
-                series.append(entry)
-            axes: list[uplot.Axis] = [{}]
-            for i, (scale, label) in enumerate(plot.axes):
-                axis: uplot.Axis = {"scale": scale, "label": label, "size": 50}
-                if i:
-                    axis.update({"side": 1, "grid": {"show": False}})
-                axes.append(axis)
             self.ranges[plot.title] = {scale: (0.0, 1.0) for scale, _ in plot.axes}
             self.handles[plot.title] = server.gui.add_uplot(
-                data=(x, *([empty] * len(plot.series))), series=tuple(series),
-                scales=self._scales(plot), axes=tuple(axes), title=plot.title,
+                data=(x, *([empty] * len(plot.series))),
+                series=uplot_series(plot, "s before now"),
+                scales=self._scales(plot), axes=uplot_axes(plot), title=plot.title,
                 height=cfg.height_px, cursor={"show": True}, padding=(12, 12, 0, 0),
                 legend={"show": True, "live": False})
 

@@ -25,18 +25,22 @@ browser the time of a frame did not measurably change (it is the pixels).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import viser
 
+from web.frames import frd_to_viser
 from web.geometry import IDLE, NodePose, RotorState, VehicleModel, rotor_poses, thrust_arrows
 
 CORE_COLOR = (70, 80, 95)
 NOSE_COLOR = (214, 39, 40)
 ARM_COLOR = (120, 128, 140)
-#: Spin directions s = (+1, -1, -1, +1): one colour per direction.
-DISC_COLORS = ((90, 160, 230), (240, 170, 60), (240, 170, 60), (90, 160, 230))
+#: One colour per spin direction (+1, -1).
+SPIN_COLORS = {1: (90, 160, 230), -1: (240, 170, 60)}
+#: The tilting rotors' axis: a mast through the hub shows the tilt with the motor stopped.
+MAST_COLOR = (214, 39, 40)
 THRUST_COLOR = (255, 120, 0)
 GHOST_COLOR = (46, 160, 67)
 TRAIL_COLOR = (130, 60, 200)
@@ -45,9 +49,16 @@ TRAIL_COLOR = (130, 60, 200)
 @dataclass(frozen=True)
 class SceneConfig:
     grid_m: float = 20.0
-    #: South-west of the origin and above: the demo flies at 2-4 m over it.
-    camera_position: tuple[float, float, float] = (-2.6, 2.3, 3.4)
+    #: The grid's cells (a section line every five).
+    cell_m: float = 1.0
+    #: Where the camera looks first (the demo flies at 2-4 m over the origin) and from where,
+    #: relative to it: behind the vehicle's left and above, about 1.9 m away, so that the
+    #: 0.5 m vehicle fills a good part of the view.
     camera_look_at: tuple[float, float, float] = (0.0, 0.0, 2.2)
+    camera_offset: tuple[float, float, float] = (-1.3, 1.1, 0.8)
+    #: The camera follows the vehicle (moving with it, keeping the user's angle and
+    #: distance) when the vehicle has moved this far from where it looks (m).
+    follow_step_m: float = 0.02
     trail_points: int = 600
     #: Thrust arrows are redrawn only when an end moves by this much (m): each redraw
     #: rebuilds the arrow in the browser, and the motor PWM's jitter in hover would otherwise
@@ -79,10 +90,11 @@ class VehicleScene:
         d = model.arm_m
         scene.configure_default_lights(cast_shadow=cfg.shadows)
         self.ground = scene.add_grid("/ground", width=cfg.grid_m, height=cfg.grid_m,
-                                     cell_size=1.0, section_size=5.0, plane="xy")
+                                     cell_size=cfg.cell_m, section_size=5.0 * cfg.cell_m,
+                                     plane="xy")
         scene.add_label("/north", "N (x)", position=(cfg.grid_m / 2, 0.0, 0.0))
         scene.add_label("/east", "E", position=(0.0, -cfg.grid_m / 2, 0.0))
-        server.initial_camera.position = cfg.camera_position
+        server.initial_camera.position = tuple(np.add(cfg.camera_look_at, cfg.camera_offset))
         server.initial_camera.look_at = cfg.camera_look_at
 
         self.body = scene.add_frame("/vehicle", show_axes=False)
@@ -99,10 +111,14 @@ class VehicleScene:
             rotor = scene.add_frame(f"/vehicle/rotor{i + 1}", show_axes=False,
                                     position=pose.position, wxyz=pose.wxyz)
             scene.add_cylinder(f"/vehicle/rotor{i + 1}/disc", radius=model.rotor_radius_m,
-                               height=0.012, color=DISC_COLORS[i], opacity=0.75,
+                               height=0.012, color=SPIN_COLORS[model.spins[i]], opacity=0.75,
                                radial_segments=24)
             scene.add_cylinder(f"/vehicle/rotor{i + 1}/hub", radius=0.018, height=0.05,
                                color=CORE_COLOR)
+            if model.tilting and i in (1, 3):  # rotors 2 and 4 tilt on their servos
+                scene.add_cylinder(f"/vehicle/rotor{i + 1}/mast", radius=0.006, height=0.16,
+                                   position=(0.0, 0.0, 0.04), color=MAST_COLOR,
+                                   radial_segments=8)
             self.rotors.append(rotor)
         self.thrust = scene.add_arrows("/vehicle/thrust", thrust_arrows(model, IDLE),
                                        THRUST_COLOR, shaft_radius=0.008, head_radius=0.02,
@@ -119,14 +135,14 @@ class VehicleScene:
         scene = self.server.scene
         scene.add_box(f"{parent}/core", dimensions=(0.18, 0.12, 0.07),
                       color=color or CORE_COLOR, opacity=opacity)
-        # viser body: +x forward (rotor 1), +y left (rotor 2), -x back (3), -y right (4)
-        for name, centre, dims, arm_color in (
-                ("arm_front", (d / 2, 0, 0), (d, 0.03, 0.02), NOSE_COLOR),
-                ("arm_back", (-d / 2, 0, 0), (d, 0.03, 0.02), ARM_COLOR),
-                ("arm_left", (0, d / 2, 0), (0.03, d, 0.02), ARM_COLOR),
-                ("arm_right", (0, -d / 2, 0), (0.03, d, 0.02), ARM_COLOR)):
-            scene.add_box(f"{parent}/{name}", dimensions=dims, position=centre,
-                          color=color or arm_color, opacity=opacity)
+        # one arm from the core to each rotor (viser body: x forward, y left); the arms to
+        # the front are red, so that the nose reads from any angle
+        for i, r in enumerate(frd_to_viser(self.model.rotor_positions_frd)):
+            yaw = math.atan2(r[1], r[0])
+            front = r[0] > 0.05 * d
+            scene.add_box(f"{parent}/arm{i + 1}", dimensions=(d, 0.03, 0.02),
+                          position=tuple(r / 2), wxyz=(math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)),
+                          color=color or (NOSE_COLOR if front else ARM_COLOR), opacity=opacity)
 
     def show(self, frame: SceneFrame) -> None:
         """Apply one frame (pose, rotors, setpoint ghost, trail) atomically."""
@@ -165,3 +181,38 @@ class VehicleScene:
             points = points[np.linspace(0, len(points) - 1, n).round().astype(int)]
         self.trail.points = np.stack([points[:-1], points[1:]], axis=1)
         self.trail.visible = True
+
+
+class CameraFollow:
+    """Moves every client's camera with the vehicle: camera and look-at point by the same
+    step (viser's ``camera.position`` setter moves both), so the user's angle and distance,
+    orbited or zoomed in the browser, are kept. A client that has not reported its camera yet
+    is left alone."""
+
+    def __init__(self, server: viser.ViserServer, step_m: float, enabled: bool = True) -> None:
+        self.server = server
+        self.step_m = step_m
+        self.enabled = enabled
+        # a client whose tab closed stays in get_clients() a moment: moving its camera then
+        # makes viser warn of a message on a closed connection
+        self._gone: set[int] = set()
+        server.on_client_disconnect(lambda client: self._gone.add(client.client_id))
+
+    def follow(self, target: np.ndarray) -> int:
+        """Point the cameras at ``target`` (viser world); how many moved."""
+        if not self.enabled or not np.isfinite(target).all():
+            return 0
+        moved = 0
+        for client in self.server.get_clients().values():
+            if client.client_id in self._gone:
+                continue
+            camera = client.camera
+            try:
+                delta = np.asarray(target, dtype=float) - camera.look_at
+                if float(np.linalg.norm(delta)) < self.step_m:
+                    continue
+                camera.position = camera.position + delta
+            except (AssertionError, ValueError):  # no camera state from that client yet
+                continue
+            moved += 1
+        return moved

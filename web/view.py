@@ -5,8 +5,13 @@
   station's thread after every poll (``station.run(on_tick=view.update)``), where the ring
   buffers can be read without locks, and does work only when a throttle is due.
 * :class:`ReplayView` shows a replayed log (``aliv replay``) at a cursor that plays, pauses,
-  changes speed and steps (:mod:`web.playback`, :mod:`web.replay_controls`); 3D and plots are
-  drawn from the same cursor time.
+  changes speed and steps (:mod:`web.playback`, :mod:`web.replay_controls`); its plots are a
+  timeline over the whole flight (or the range zoomed to) with the cursor drawn in each, and
+  an events strip (:mod:`web.timeline`, :mod:`web.events`); the 3D is drawn at the cursor.
+  The cursor starts where the vehicle first arms.
+
+Both views draw the vehicle at a readable size with the cameras following it (a toggle:
+:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel.
 
 Rates: the 3D at up to ``scene_hz`` (the pose is small: a few numbers per node), live as each
 new attitude sample arrives; the plots at ``plot_hz`` (each update sends whole windows; live,
@@ -19,23 +24,26 @@ Both views are read-only: they are never given the link.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 import numpy as np
 import viser
 
+from web.events import Event, describe_vehicle, first_armed_s, flies_aliv3, flight_events
 from web.frames import attitude_wxyz, ned_to_viser
-from web.geometry import NodePose, VehicleModel, body_pose, rotor_state
+from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
 from web.playback import PlaybackClock, PlaybackConfig
-from web.plots import PlotConfig, PlotPanel
+from web.plots import PlotConfig, PlotPanel, nice_step
 from web.replay_controls import ReplayControls
-from web.scene import SceneConfig, SceneFrame, VehicleScene
+from web.scene import CameraFollow, SceneConfig, SceneFrame, VehicleScene
 from web.server import (
     ServerConfig,
     announce,
@@ -45,6 +53,7 @@ from web.server import (
     stop_server,
 )
 from web.sources import DataSource, FlightLike, FlightSource, LiveSource
+from web.timeline import TimelineConfig, TimelinePlots, render_events
 
 
 @dataclass(frozen=True)
@@ -61,6 +70,12 @@ class ViewConfig:
     scene_hz: float = 60.0
     scene_idle_s: float = 0.5
     plot_hz: float = 10.0
+    #: The cameras follow the vehicle at most this often (each move is two messages to each
+    #: browser; the vehicle moves little in a tenth of a second).
+    follow_hz: float = 10.0
+    timeline: TimelineConfig = field(default_factory=TimelineConfig)
+    #: The live events list keeps the newest this many.
+    live_events: int = 50
     status_hz: float = 4.0
     trail_hz: float = 4.0
     trail_s: float = 30.0
@@ -139,10 +154,11 @@ def bin_means(t: np.ndarray, values: np.ndarray, bin_s: float) -> np.ndarray:
 
 
 class _Layout:
-    """The viser server and the parts every view has: status panel, 3D scene, plots."""
+    """The viser server and the parts every view has: status panel, 3D scene, plots, and the
+    camera's "follow" toggle."""
 
-    def __init__(self, config: ViewConfig, source: DataSource | None,
-                 stream: TextIO, what: str) -> None:
+    def __init__(self, config: ViewConfig, stream: TextIO, what: str,
+                 make_plots: Callable[[viser.ViserServer], Any]) -> None:
         self.config = config
         self.server = start_server(config.server)
         try:
@@ -152,10 +168,13 @@ class _Layout:
             main.dock_left()
             main.set_width(config.panel_width_px)
             self.panel = LivePanel(self.server)
+            self.follow_box = gui.add_checkbox("camera follows the vehicle", True)
             self.scene = VehicleScene(self.server, config.model, config.scene)
+            self.camera = CameraFollow(self.server, config.scene.follow_step_m)
+            self.follow_box.on_update(self._toggle_follow)
             plots = gui.add_panel()
             with plots.add_tab("Plots", viser.Icon.CHART_LINE):
-                self.plots = PlotPanel(self.server, config.plots, source)
+                self.plots = make_plots(self.server)
             plots.dock_right()
             plots.set_width(config.plots_width_px)
         except BaseException:
@@ -164,6 +183,13 @@ class _Layout:
         announce(self.url, stream, what)
         if config.server.open_browser:
             open_in_browser(self.url)
+
+    def _toggle_follow(self, _: viser.GuiEvent) -> None:
+        self.camera.enabled = bool(self.follow_box.value)
+
+    def servos_deg(self, frame: SceneFrame) -> dict[str, float] | None:
+        """The servo angles the frame draws (an ALIV3), else None."""
+        return servo_angles_deg(frame.rotors) if self.config.model.tilting else None
 
     def close(self) -> None:
         stop_server(self.server)
@@ -176,7 +202,10 @@ class LiveView:
                  stream: TextIO | None = None, what: str = "aliv view") -> None:
         self.config = config or ViewConfig()
         self.station = station
-        self.layout = _Layout(self.config, None, stream or sys.stdout, what)
+        self.events: list[Event] = []  # arming and mode changes seen, oldest first
+        self._events_html: viser.GuiHtmlHandle | None = None
+        self._last_state: tuple[bool | None, str | None] = (None, None)
+        self.layout = _Layout(self.config, stream or sys.stdout, what, self._make_plots)
         self.server = self.layout.server
         self.url = self.layout.url
         self.scene = self.layout.scene
@@ -191,10 +220,34 @@ class LiveView:
         self._scene_due = Throttle(cfg.scene_hz)
         self._plot_due = Throttle(cfg.plot_hz * max(self._plot_count, 1))
         self._status_due, self._trail_due = Throttle(cfg.status_hz), Throttle(cfg.trail_hz)
+        self._follow_due = Throttle(cfg.follow_hz)
         self.frames = 0  # 3D frames sent
         self.update_cpu_s = 0.0  # thread CPU time spent in update(): the view's own cost
         self._attitude_samples = -1  # the attitude sample count at the last frame
         self._last_frame = -math.inf  # time.monotonic() of the last frame
+
+    def _make_plots(self, server: viser.ViserServer) -> PlotPanel:
+        plots = PlotPanel(server, self.config.plots, None)
+        # under the plots, what happened: live, the arming and mode changes (the station
+        # keeps no STATUSTEXT to list)
+        self._events_html = server.gui.add_html(render_events((), None))
+        return plots
+
+    def _note_events(self, status: Status, t_s: float) -> None:
+        """Append an event for each change of armed state or mode, and show the list."""
+        armed, mode = self._last_state
+        new = []
+        if status.armed is not None and armed is not None and status.armed != armed:
+            new.append(Event(t_s, "arming", "armed" if status.armed else "disarmed"))
+        elif status.armed and armed is None:
+            new.append(Event(t_s, "arming", "armed"))
+        if status.mode and status.mode != mode:
+            new.append(Event(t_s, "mode", f"mode {status.mode}"))
+        self._last_state = (status.armed if status.armed is not None else armed,
+                            status.mode or mode)
+        if new and self._events_html is not None:
+            self.events = (self.events + new)[-self.config.live_events:]
+            self._events_html.content = render_events(self.events, len(self.events) - 1)
 
     def _vehicle(self) -> LiveSource | None:
         """The vehicle shown: the lowest system id with an autopilot (not a GCS, a camera),
@@ -237,7 +290,10 @@ class LiveView:
                                           with_trail=self._trail_due.due(now))
             with self.server.atomic():
                 self.scene.show(frame)
-                self.layout.panel.show_sample(t_sample, station.started_t)
+                self.layout.panel.show_sample(t_sample, station.started_t,
+                                              self.layout.servos_deg(frame))
+                if frame.body is not None and self._follow_due.due(now):
+                    self.layout.camera.follow(frame.body.position)
             self.server.flush()  # send the frame now, not at the end of viser's 1/60 s window
             self.frames += 1
         if scene:
@@ -247,7 +303,10 @@ class LiveView:
                 self.layout.plots.update(source, t_now, (self._next_plot,))
             self._next_plot = (self._next_plot + 1) % self._plot_count
         if status:
-            self.layout.panel.show(self.status(station))
+            shown = self.status(station)
+            self.layout.panel.show(shown)
+            if shown.vehicle is not None:
+                self._note_events(shown, t_now - station.started_t)
         self.update_cpu_s += time.thread_time() - cpu0
 
     def status(self, station: Any) -> Status:
@@ -262,22 +321,14 @@ class LiveView:
                  f"{v['loss_pct']:.1f}% (now {v['recent_loss_pct']:.1f}%)"]
         if others:
             lines.append("other systems: " + ", ".join(others))
-        return Status(vehicle=f"system {self.sysid}", armed=bool(v["armed"]), mode=v["mode"],
+        return Status(title=self.config.model.name, vehicle=f"system {self.sysid}",
+                      armed=bool(v["armed"]), mode=v["mode"],
                       link_lost=bool(v["link_lost"]),
                       rates_hz=tuple((k, float(r)) for k, r in top),
                       lines=tuple(lines + _recording_lines(st)))
 
     def close(self) -> None:
         self.layout.close()
-
-
-def _describe_vehicle(vehicle: Any) -> str:
-    """Flight.vehicle (what the log says of it: a dict of names) in a few words."""
-    if not vehicle:
-        return "-"
-    if isinstance(vehicle, dict):
-        return ", ".join(f"{v}" for v in list(vehicle.values())[:3] if v) or "-"
-    return str(vehicle)
 
 
 def _recording_lines(status: dict[str, Any]) -> list[str]:
@@ -289,21 +340,64 @@ def _recording_lines(status: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _flight_scene(source: FlightSource, config: SceneConfig, start_s: float) -> SceneConfig:
+    """The scene for a replayed flight: the camera on the vehicle where the cursor starts,
+    and a grid that holds the whole path flown (a real flight goes further than the demo)."""
+    cols = source.topics.get("local_position")
+    look_at, grid, cell = config.camera_look_at, config.grid_m, config.cell_m
+    if cols is None or not {"x", "y", "z"} <= set(cols):
+        return config
+    # the position at the cursor, else the first one (the log may start before it)
+    pos = (_finite(source.row("local_position", source.t_start + start_s), "x", "y", "z")
+           or _finite({k: float(v[0]) for k, v in cols.items() if k in "xyzt"}, "x", "y", "z"))
+    if pos is not None:
+        look_at = tuple(float(v) for v in ned_to_viser((pos["x"], pos["y"], pos["z"])))
+    reach = float(np.nanmax(np.abs(np.r_[cols["x"], cols["y"], 0.0])))
+    if math.isfinite(reach) and 2.2 * reach > grid:
+        grid = 10.0 * math.ceil(2.2 * reach / 10.0)
+        # about 50 cells across: 1 m cells over a kilometre are a grey blur
+        cell = max(cell, nice_step(grid / 12.5))
+    return dataclasses.replace(config, camera_look_at=look_at, grid_m=grid, cell_m=cell)
+
+
 class ReplayView:
-    """A replayed flight at a cursor; :meth:`run` draws until stopped."""
+    """A replayed flight at a cursor; :meth:`run` draws until stopped.
+
+    The plots show the whole flight with the cursor (:mod:`web.timeline`); the cursor starts
+    where the vehicle first arms (else at the start), and that instant is drawn at once, before
+    any browser connects (viser gives a new client the scene as it is)."""
 
     def __init__(self, flight: FlightLike, config: ViewConfig | None = None,
                  stream: TextIO | None = None, what: str = "aliv replay",
                  name: str = "") -> None:
-        self.config = cfg = config or ViewConfig()
+        cfg = config or ViewConfig()
         self.flight = flight
         self.name = name
         self.source = FlightSource(flight)
+        self.events = flight_events(self.source.topics, getattr(flight, "messages", ()),
+                                    self.source.t_start)
+        # where the vehicle first arms; a log that starts armed: its first attitude, so that
+        # the 3D shows the vehicle at once (the log's first rows may come before any)
+        self.start_s = first_armed_s(self.events, self.source.duration_s)
+        attitude = self.source.topics.get("attitude")
+        if attitude is not None:
+            first_attitude = float(attitude["t"][0]) - self.source.t_start
+            if self.start_s < first_attitude <= self.source.duration_s:
+                self.start_s = first_attitude
+        self.config = cfg = dataclasses.replace(
+            cfg, scene=_flight_scene(self.source, cfg.scene, self.start_s))
+        vehicle = getattr(flight, "vehicle", None)
+        vehicle = vehicle if isinstance(vehicle, dict) else {}
+        self.title, self.firmware = describe_vehicle(vehicle, flies_aliv3(vehicle))
         self.clock = PlaybackClock(self.source.duration_s, cfg.playback)
-        self.layout = _Layout(cfg, self.source, stream or sys.stdout, what)
+        self.clock.seek(self.start_s)
+        motors = cfg.model.motor_columns if not cfg.model.tilting else None
+        self.layout = _Layout(cfg, stream or sys.stdout, what, lambda server: TimelinePlots(
+            server, self.source, self.events, cfg.timeline, motor_channels=motors))
         self.server = self.layout.server
         self.url = self.layout.url
         self.scene = self.layout.scene
+        self.timeline: TimelinePlots = self.layout.plots
         try:
             with self.server.gui.add_folder("replay"):
                 self.controls = ReplayControls(self.server, self.clock)
@@ -315,21 +409,25 @@ class ReplayView:
         self.cursor_shown: float | None = None  # log seconds of the last frame drawn
         self._plots_at: float | None = None  # ... of the plots drawn
         self._trail_at: float | None = None  # ... of the trail drawn
+        self.draw(self.start_s)
+        self.layout.panel.show(self.status(self.start_s))
 
     @property
     def t_origin(self) -> float:
         return self.source.t_start
 
     def draw(self, cursor_s: float, plots: bool = True, trail: bool = True) -> None:
-        """Draw the 3D (and the plots, the trail) at ``cursor_s`` log seconds from the start,
-        in one atomic update: a client gets them together."""
+        """Draw the 3D (and the plots' cursor, the trail) at ``cursor_s`` log seconds from the
+        start, in one atomic update: a client gets them together."""
         t = self.t_origin + cursor_s
         frame, t_sample = scene_frame(self.source, t, self.config, with_trail=trail)
         with self.server.atomic():
             self.scene.show(frame)
-            self.layout.panel.show_sample(t_sample, self.t_origin)
+            self.layout.panel.show_sample(t_sample, self.t_origin, self.layout.servos_deg(frame))
+            if frame.body is not None:
+                self.layout.camera.follow(frame.body.position)
             if plots:
-                self.layout.plots.update(self.source, t)
+                self.timeline.show_cursor(cursor_s)
         self.server.flush()
         self.cursor_shown = cursor_s
         if plots:
@@ -342,12 +440,11 @@ class ReplayView:
         t = self.t_origin + cursor_s
         st = self.source.row("status", t)
         flight = self.flight
-        vehicle = _describe_vehicle(getattr(flight, "vehicle", None))
         lines = [f"{self.name or 'log'}: {getattr(flight, 'format', '?')}, "
                  f"{self.source.duration_s:.1f} s",
                  f"cursor {cursor_s:.2f} s, {self.clock.speed:g}x"
                  + (" (playing)" if self.clock.playing else " (paused)")]
-        return Status(vehicle=vehicle,
+        return Status(title=self.title, vehicle=self.firmware,
                       armed=None if st is None else bool(st.get("armed")),
                       mode=None if st is None else str(st.get("mode") or "-"),
                       lines=tuple(lines),
@@ -367,10 +464,15 @@ class ReplayView:
                 break
             user = self.controls.changed.is_set()
             self.controls.changed.clear()
+            zoom = self.controls.take_zoom()
+            if zoom is not None:
+                with self.server.atomic():  # the new ranges arrive with their data
+                    self.timeline.set_range(*zoom)
             cursor = self.clock.position()
-            # the 3D follows every move; plots and trail at their own rates while the cursor
-            # moves, at once after a user's action, and always end up at the cursor
-            plots = cursor != self._plots_at and (user or plot_due.due(now))
+            # the 3D follows every move; the trail at its own rate while the cursor moves, at
+            # once after a user's action; the plots' cursor (every chart's whole data) at
+            # plot_hz, also while a slider is dragged; both always end up at the cursor
+            plots = cursor != self._plots_at and plot_due.due(now)
             trail = cursor != self._trail_at and (user or trail_due.due(now))
             if cursor != self.cursor_shown or user or plots or trail:
                 self.draw(cursor, plots=plots, trail=trail)

@@ -7,6 +7,10 @@ A converted file is a recording (:mod:`groundstation.recording.writer`: metadata
   fields (NaN as null), with a jsonschema made from :mod:`replay.schema` (units in the
   descriptions); log time = the row's ``t``;
 * ``/log/messages``: the log's messages, ``{"t", "level", "text"}``;
+* Foxglove's map, log panel, vehicle model and the parameters
+  (:mod:`groundstation.recording.foxglove`: ``/location/gps``, ``/location``,
+  ``/location/home``, ``/location/truth``, ``/log``, ``/vehicle/model``, ``/parameters``,
+  ``/parameters/set``), written but not read back: the flight is in the channels above;
 * in the ``aliv`` metadata: ``converted_from``, ``source_format``, ``time_base`` and, as JSON
   text, ``vehicle``, ``parameters``, ``parameter_changes``, ``warnings``, ``sources``.
 

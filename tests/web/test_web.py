@@ -10,6 +10,7 @@ for a time. Screenshots go to $ALIV_SCREENSHOT_DIR, by default <tmp>/aliv-web-te
 
 from __future__ import annotations
 
+import argparse
 import io
 import math
 import os
@@ -27,6 +28,7 @@ import pytest
 from analysis.model.actuators import rotor_thrust, saturate_pwm
 from analysis.model.airframe import ALIV3
 from analysis.model.frames import body_to_ned, quaternion_to_matrix
+from groundstation.cli.commands.replay import vehicle_model
 from groundstation.cli.main import main
 from groundstation.link.protocol import mavlink, px4_custom_mode
 from groundstation.station import GroundStation, StationConfig
@@ -48,7 +50,7 @@ from web.geometry import (
     thrust_arrows,
 )
 from web.playback import PlaybackClock, PlaybackConfig
-from web.plots import hold, stable_range, time_grid
+from web.plots import MOTOR_COLORS, hold, stable_range, time_grid
 from web.server import ServerConfig
 from web.sources import FlightSource
 
@@ -768,14 +770,113 @@ def test_replay_slider_moves_the_vehicle(browser):
         view.controls.timeline.value = 5.0
         assert _wait(lambda: view.cursor_shown == 5.0)
         assert np.allclose(view.scene.body.wxyz, _expected_body(flight, 5.0).wxyz)
-        motors = view.layout.plots.handles["Motors (us)"].data
-        assert math.isclose(motors[1][-1], 1100.0 + 200 * 0.5, abs_tol=1.0)
+        motors = view.layout.plots.handles["Motors (us)"]  # the cursor line there
+        assert _wait(lambda: list(motors.data[0][motors.data[-1] == 1.0]) == [5.0])
         # play, at 10x, from the page's button
         view.controls.speed.value = "10x"
         assert view.clock.speed == 10.0
         page.get_by_role("button", name="Play").click()
         assert _wait(lambda: view.clock.playing and view.cursor_shown > 6.0)
         assert _wait(lambda: not view.clock.playing and view.cursor_shown == 10.0)
+        page.close()
+    finally:
+        view.close()
+        loop.join(5)
+    assert not loop.is_alive()
+
+
+def _plot_area(page, title: str) -> dict:
+    """The drawing area of the chart titled ``title``, CSS pixels: uPlot's ``.u-over`` (whose
+    width viser leaves at 0) to the canvas's right edge less the 12 px of right padding."""
+    return page.evaluate("""(title) => {
+        const u = Array.from(document.querySelectorAll('.uplot'))
+            .find(p => p.querySelector('.u-title').textContent === title);
+        const r = u.querySelector('.u-over').getBoundingClientRect();
+        const c = u.querySelector('canvas').getBoundingClientRect();
+        return {x: r.x, y: r.y, width: c.right - 12 - r.x, height: r.height};
+    }""", title)
+
+
+def _clip(page, box: dict) -> np.ndarray:
+    """The pixels of ``box`` only (a screenshot of that clip: cheaper than the page's)."""
+    from PIL import Image
+
+    png = page.screenshot(clip={k: box[k] for k in ("x", "y", "width", "height")})
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def _columns_of(pixels: np.ndarray, rgb: tuple[int, int, int], tol: int = 40,
+                min_rows: int = 1) -> np.ndarray:
+    """The x of the pixel columns with at least ``min_rows`` pixels of about that colour."""
+    near = (np.abs(pixels - np.array(rgb)).max(axis=2) <= tol).sum(axis=0)
+    return np.flatnonzero(near >= min_rows)
+
+
+def test_replay_of_a_real_flight_spans_it_and_seeks(browser, flights):
+    """``aliv replay quadrotor_local.ulg`` (its view, in this process): every plot shows the
+    whole 92 s flight as the page opens, and seeking to 50 s from the page moves the cursor
+    line of each plot there and the vehicle to where it was at 50 s."""
+    from replay.formats.reader import open_log
+    from web.timeline import CURSOR_COLOR
+    from web.view import ReplayView, ViewConfig
+
+    flight = open_log(flights / "ulog" / "quadrotor_local.ulg")
+    args = argparse.Namespace(airframe=None)
+    view = ReplayView(flight, ViewConfig(server=ServerConfig(port=0, open_browser=False),
+                                         model=vehicle_model(flight, args)),
+                      stream=io.StringIO())
+    loop = threading.Thread(target=view.run, daemon=True)
+    loop.start()
+    try:
+        duration = view.source.duration_s
+        assert 90 < duration < 95
+        assert view.title == "quadrotor PX4_FMU_V6C"  # not "ALIV3"
+        titles = list(view.timeline.handles)
+        page = browser.new_page()  # no latency probe: nothing here is timed
+        page.goto(view.url)
+        # polled on a timer: the default (each animation frame) waits on the software 3D
+        page.wait_for_function(f"document.querySelectorAll('.uplot').length >= {len(titles) + 1}",
+                               timeout=30_000, polling=100)
+        page.wait_for_selector("#aliv-sample", timeout=30_000)
+        assert "quadrotor PX4_FMU_V6C" in page.inner_text("#aliv-status")
+        cursor_rgb = tuple(int(CURSOR_COLOR[i:i + 2], 16) for i in (1, 3, 5))
+        box = _plot_area(page, "Motors (us)")
+        motor_rgbs = [tuple(int(c[i:i + 2], 16) for i in (1, 3, 5)) for c in MOTOR_COLORS]
+
+        def motor_columns() -> np.ndarray:
+            pixels = _clip(page, box)
+            return np.unique(np.concatenate([_columns_of(pixels, rgb) for rgb in motor_rgbs]))
+
+        def cursor_x() -> float | None:
+            pixels = _clip(page, box)
+            cols = _columns_of(pixels, cursor_rgb, 30, min_rows=int(0.8 * box["height"]))
+            return float(cols.mean()) / box["width"] if len(cols) else None
+
+        # the motors' traces from the first seconds to the last (the whole flight, not 20 s)
+        assert _wait(lambda: len(motor_columns()) > 0.9 * box["width"]), len(motor_columns())
+        trace = motor_columns()
+        assert trace.min() < 0.05 * box["width"] and trace.max() > 0.95 * box["width"]
+        _pixels(page, {"x": 0, "y": 0, "width": 1400, "height": 900},
+                SCREENSHOTS / "replay_opened.png")
+        assert cursor_x() is None or cursor_x() < 0.02  # at the start (0.07 s), on the axis
+        # seek from the page: type 50 in the timeline's box
+        box_input = page.locator("input.mantine-NumberInput-input").first
+        box_input.fill("50")
+        box_input.press("Enter")
+        assert _wait(lambda: view.cursor_shown == 50.0), view.cursor_shown
+        want = 50.0 / duration
+        assert _wait(lambda: (c := cursor_x()) is not None and abs(c - want) < 0.02), \
+            (cursor_x(), want)
+        for title in titles[1:]:  # the same in every plot
+            box = _plot_area(page, title)
+            assert _wait(lambda: (c := cursor_x()) is not None and abs(c - want) < 0.02), title
+        pos = view.source.row("local_position", view.source.t_start + 50.0)
+        assert np.allclose(view.scene.body.position,
+                           ned_to_viser((pos["x"], pos["y"], pos["z"])), atol=1e-6)
+        shown = float(page.inner_text("#aliv-sample").split("=")[1].split()[0])
+        assert 49.8 < shown <= 50.0  # the attitude sample at or before 50 s, on the page
+        _pixels(page, {"x": 0, "y": 0, "width": 1400, "height": 900},
+                SCREENSHOTS / "replay_50s.png")
         page.close()
     finally:
         view.close()

@@ -90,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     from replay.output import estimate_table, write_csv, write_mcap
     from replay.progress import Progress
     from replay.report import write_report
+    from replay.vibration import vibration_report
 
     out = _output_path(args.output) if args.output else None
     if args.report and not Path(args.report).parent.is_dir():
@@ -119,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
         if args.report:
             prog.stage(f"writing {Path(args.report).name}")
             write_report(args.report, summary, est.rerun, est.reference,
-                         f"aliv estimate: {name} ({args.estimator} EKF)")
+                         f"aliv estimate: {name} ({args.estimator} EKF)",
+                         vibration=vibration_report(flight))
     if args.json:
         print_json(summary)
     else:
