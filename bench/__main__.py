@@ -13,7 +13,8 @@ import sys
 import time
 
 BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
-              "bench.rerun", "bench.replay", "bench.web", "bench.hil")
+              "bench.rerun", "bench.replay", "bench.web", "bench.hil", "bench.batch",
+              "bench.hostile")
 
 
 def main(argv: list[str] | None = None) -> int:

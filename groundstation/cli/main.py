@@ -12,6 +12,8 @@ from collections.abc import Sequence
 
 from analysis.model.airframe import AirframeError
 from groundstation.cli.commands import (
+    batch,
+    catalogue,
     convert,
     demo,
     estimate,
@@ -25,6 +27,7 @@ from groundstation.cli.commands import (
     scenario,
     sim,
     tune,
+    vibration,
     warmup,
 )
 from groundstation.link.protocol import LinkError
@@ -43,7 +46,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert,
-            warmup, identify)
+            warmup, identify, batch, catalogue, vibration)
 
 
 def build_parser() -> argparse.ArgumentParser:

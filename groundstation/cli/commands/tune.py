@@ -27,7 +27,8 @@ if TYPE_CHECKING:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
-    p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
+    p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
+                   "recording (or --across)")
     p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
                    help="full (q_angle, q_bias, r_acc, r_mag) or seed (3 Q, 5 informative R) "
                         "(default: full)")
@@ -45,6 +46,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sysid", type=int, metavar="N",
                    help="the system id TUNED.params is for (default: the log's vehicle's, "
                         "else 1); QGroundControl loads it only into that system")
+    p.add_argument("--across", metavar="PATTERN", action="append",
+                   help="tune one Q/R over several flights (files, folders, quoted globs; may "
+                        "be repeated), the objective summed over them on a Dask cluster, "
+                        "judged on the held-back last --holdout of the flights")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="--across: an existing Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="--across: local worker processes (default: one per core)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=run)
 
@@ -73,11 +82,17 @@ def _f(v: float | None, digits: int = 3) -> str:
 def run(args: argparse.Namespace) -> int:
     from groundstation.link.param_files import aliv3_param_type, qgc_text
     from replay.config import dump_configs, params_lines
-    from replay.consistency import rounded
     from replay.progress import Progress
     from replay.rerun import preferred_reference, references, sensor_inputs
-    from replay.tune import qr_lists, tune
+    from replay.tune import tune
+    from replay.tune_json import tune_json
 
+    if args.across:
+        from groundstation.cli.commands.batch import run_across
+
+        return run_across(args)
+    if not args.log:
+        raise ValueError("a LOG to tune on, or --across PATTERN")
     if not 0.0 < args.holdout < 1.0:
         raise ValueError(f"--holdout {args.holdout}: expected a fraction between 0 and 1")
     if args.max_evaluations < 1:
@@ -96,29 +111,14 @@ def run(args: argparse.Namespace) -> int:
         result = tune(inputs, args.estimator, ref, args.objective, args.holdout, base,
                       args.max_evaluations,
                       progress=lambda n, best: prog.update(n, f"best {best:.4g}"))
-    Q, R = qr_lists(result.configs, args.estimator)
-    before, after = result.before.as_json(), result.after.as_json()
-    data = {
-        "estimator": args.estimator, "log": name, "objective": result.objective,
-        "objective_definition": (
-            "sqrt((RMSE_roll^2 + RMSE_pitch^2) / 2) in deg against the "
-            f"{ref.kind if ref else '-'} reference" if result.objective == "reference"
-            else "negative log-likelihood of the attitude filter's innovations per sample"),
-        "holdout": result.holdout, "held_back_s": [round(result.t_split, 3),
-                                                   round(float(inputs.t[-1]), 3)],
-        "objective_before": result.objective_before, "objective_after": result.objective_after,
-        "before": before, "after": after, "Q": Q, "R": R,
-        "parameters": {k: {"before": b, "after": a} for k, (b, a) in result.knobs.items()},
-        "evaluations": result.evaluations, "elapsed_s": round(result.elapsed_s, 3),
-        "held_back_objective": {"before": rounded(result.held_back_before, 6),
-                                "after": rounded(result.held_back_after, 6)},
-        "improved": result.improved,
-    }
+    data = tune_json(result, inputs, ref, name)
+    before, after = data["before"], data["after"]
     if out is not None:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
                   f"tuned on the first {100 * (1 - result.holdout):.0f} % "
                   f"({result.evaluations} reruns)")
-        keys = {"full": ("q", "r_acc", "r_mag"), "seed": ("q", "r")}
+        keys = {"full": ("q", "r_acc", "r_acc_aided", "r_acc_flight", "r_mag"),
+                "seed": ("q", "r")}
         out.write_text(dump_configs(result.configs, (args.estimator,), keys, header),
                        encoding="utf-8")
         params = out.with_suffix(".params")
@@ -146,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{label:24}{_f(get(before)):>10}{_f(get(after)):>10}")
     for k, (b, a) in result.knobs.items():
         print(f"{k:24}{b:>10.3g}{a:>10.3g}")
+    if result.on_bound:
+        print(f"on a bound of the search: {', '.join(result.on_bound)} (the data would take "
+              "them further than a Pixhawk-class sensor goes: a model error, not noise)")
     print(_verdict(result))
     if out is not None:
         sysid, compid = data["params_file"]["sysid"], data["params_file"]["compid"]
