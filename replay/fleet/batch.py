@@ -2,13 +2,13 @@
 
 The cluster is a :class:`distributed.LocalCluster` with one single-threaded worker process
 per core (or ``workers``), or an existing one given by its scheduler's address
-(``tcp://host:8786``). Only paths and small rows cross the wire: each worker hashes the file
-(:func:`replay.fleet.tasks.hash_file`), and the log's tasks are submitted only when the
-catalogue has no row with the same content hash, aliv version and options
-(:func:`replay.fleet.catalogue.resume_key`), unless ``redo``. A bad log comes back as rows with
-their errors. A worker that dies has its logs rescheduled by the scheduler, and a task that
-raises is retried (``retries``); a log that still cannot be done is named in
-:attr:`BatchResult.lost` and gets no row, so the next run tries it again.
+(``tcp://host:8786``). Only paths and small rows cross the wire: one task per log
+(:func:`replay.fleet.tasks.hash_and_process`) hashes the file on its worker and runs the
+log's tasks that the catalogue has no row for with the same content hash, aliv version and
+options (:func:`replay.fleet.catalogue.resume_key`; all of them with ``redo``). A bad log
+comes back as rows with their errors. A worker that dies has its logs rescheduled by the
+scheduler, and a task that raises is retried (``retries``); a log that still cannot be done
+is named in :attr:`BatchResult.lost` and gets no row, so the next run tries it again.
 """
 
 from __future__ import annotations
@@ -24,7 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from replay.fleet import catalogue
-from replay.fleet.tasks import TaskOptions, aliv_version, hash_file, process_log
+from replay.fleet.tasks import (
+    TaskOptions,
+    aliv_version,
+    hash_and_process,
+    hash_file,
+    process_log,
+)
 
 RETRIES = 2
 #: how long a batch waits for the first worker of an existing cluster
@@ -168,49 +174,36 @@ def run_batch(paths: list[str] | tuple[str, ...], tasks: tuple[str, ...], option
             raise ValueError(f"--scheduler {cluster.scheduler}: no worker joined in "
                              f"{WORKER_WAIT_S:.0f} s") from None
         result.workers = len(client.scheduler_info(n_workers=-1)["workers"])
-        what: dict[str, tuple[str, str]] = {}
-        futures = []
+        futures = {}
         token = uuid.uuid4().hex[:12]  # keys of this batch only, on a shared cluster
-        index = {p: i for i, p in enumerate(paths)}
         for i, path in enumerate(paths):
-            f = client.submit(hash_file, path, key=f"aliv-hash-{token}-{i}", pure=False,
-                              retries=RETRIES)
-            what[f.key] = ("hash", path)
-            futures.append(f)
-        pending = as_completed(futures)
-        for future in pending:
-            kind, path = what[future.key]
+            done_before = frozenset(
+                (sha, task) for (p, sha, task, v, opts) in known
+                if p == path and v == version and opts == options.key(task)) if not redo \
+                else frozenset()
+            # the largest logs first: the last log to finish is then a small one, and the
+            # workers end together (longest processing time first)
+            f = client.submit(hash_and_process, path, tasks, options, done_before,
+                              key=f"aliv-log-{token}-{i}", pure=False, retries=RETRIES,
+                              priority=_size(path))
+            futures[f.key] = (f, path)
+        for future in as_completed([f for f, _ in futures.values()]):
+            _, path = futures[future.key]
             if future.status != "finished":
                 result.lost.append(path)
                 result.why_lost[path] = _why(future)
-            elif kind == "hash":
-                sha, size, error = future.result()
-                if error is not None:
-                    rows = [{"path": path, "name": Path(path).name, "sha256": "", "task": t,
-                             "status": "error", "error": error, "aliv_version": version,
-                             "options": options.key(t)} for t in tasks]
-                    result.rows += rows
-                    result.failed += 1
-                else:
-                    hashes[path] = sha
-                    todo = tuple(t for t in tasks if redo or (
-                        path, sha, t, version, options.key(t)) not in known)
-                    if not todo:
-                        result.skipped += 1
-                    else:
-                        f = client.submit(process_log, path, sha, size, todo, options,
-                                          key=f"aliv-log-{token}-{index[path]}", pure=False,
-                                          retries=RETRIES)
-                        what[f.key] = ("log", path)
-                        pending.add(f)
-                        continue
             else:
-                rows = future.result()
-                result.rows += rows
-                if all(r["status"] == "ok" for r in rows):
-                    result.done += 1
+                outcome = future.result()
+                if outcome.sha256:
+                    hashes[path] = outcome.sha256
+                if outcome.skipped:
+                    result.skipped += 1
                 else:
-                    result.failed += 1
+                    result.rows += outcome.rows
+                    if all(r["status"] == "ok" for r in outcome.rows):
+                        result.done += 1
+                    else:
+                        result.failed += 1
             bar.update(result)
             if on_log is not None:
                 on_log(result, client)
@@ -225,6 +218,14 @@ def run_batch(paths: list[str] | tuple[str, ...], tasks: tuple[str, ...], option
             local.close()
     result.elapsed_s = time.perf_counter() - started
     return result
+
+
+def _size(path: str) -> int:
+    """The file's size where this machine sees it (a priority only: 0 when it does not)."""
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
 
 
 def run_sequential(paths: list[str] | tuple[str, ...], tasks: tuple[str, ...],

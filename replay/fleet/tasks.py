@@ -335,6 +335,34 @@ def process_log(path: str, sha256: str, size: int, tasks: tuple[str, ...],
     return rows
 
 
+@dataclass(frozen=True)
+class LogOutcome:
+    """What one log's batch task sends back: its content hash (empty when unreadable), the
+    rows it made, and whether every task was already done (nothing run)."""
+
+    sha256: str
+    rows: list[dict[str, Any]]
+    skipped: bool = False
+
+
+def hash_and_process(path: str, tasks: tuple[str, ...], options: TaskOptions,
+                     done_before: frozenset[tuple[str, str]] = frozenset()) -> LogOutcome:
+    """The batch's one task per log, on its worker: hash the file, then run the ``tasks``
+    not already done for that content (``done_before``: (sha256, task) pairs the catalogue
+    holds with this aliv version and options). An unreadable file is a row per task with
+    its error."""
+    sha, size, error = hash_file(path)
+    if error is not None:
+        return LogOutcome("", [{"path": path, "name": Path(path).name, "sha256": "",
+                                "task": t, "status": "error", "error": error,
+                                "aliv_version": aliv_version(), "options": options.key(t)}
+                               for t in tasks])
+    todo = tuple(t for t in tasks if (sha, t) not in done_before)
+    if not todo:
+        return LogOutcome(sha, [], skipped=True)
+    return LogOutcome(sha, process_log(path, sha, size, todo, options))
+
+
 def hash_file(path: str) -> tuple[str, int, str | None]:
     """(sha256, size, None), or ("", 0, the one-line error) for a file that cannot be read."""
     try:

@@ -9,7 +9,7 @@ from groundstation.health import MAX_UNKNOWN_IDS
 from groundstation.link.protocol import mavlink
 from tests.groundstation.test_station import FakeClock, encoder, frame, heartbeat, offline_station
 
-FUZZ_DATAGRAMS = 20_000
+FUZZ_DATAGRAMS = 50_000  # the issue's figure
 
 
 def attitude(i: int) -> mavlink.MAVLink_attitude_message:
@@ -47,7 +47,7 @@ def test_without_any_heartbeat_the_systems_heard_are_still_listed():
 
 
 def test_a_seeded_fuzz_campaign_leaves_the_vehicle_decoded_and_recorded(tmp_path):
-    """20,000 fuzzed datagrams here (``python -m bench`` runs 50,000: key
+    """50,000 fuzzed datagrams, as the issue asks (``python -m bench`` measures their rate:
     ``fuzz_datagrams_per_s_survived``), one valid frame of the vehicle per 25 of them."""
     result = fuzz_campaign(tmp_path, FUZZ_DATAGRAMS)
     assert result.problems() == []
