@@ -29,6 +29,8 @@ from replay import schema
 from replay.schema import TOPICS_BY_NAME, Topic
 
 NAN = math.nan
+#: A GPS time stamp above this (2001-09-09 in microseconds) is UNIX time, not time since boot.
+UNIX_EPOCH_US_FLOOR = 1e15
 
 #: Default history kept per topic and vehicle, in rows: about a minute at the default rates.
 DEFAULT_CAPACITY = 4096
@@ -292,6 +294,26 @@ class VehicleTelemetry:
         self.position_ned = (m.x, m.y, m.z)
         self.append("local_position", (t, tb, self.sysid, m.x, m.y, m.z, m.vx, m.vy, m.vz))
 
+    def gps_raw_int(self, m, t: float, tb: float) -> None:
+        """GPS_RAW_INT into the gps topic: the receiver's fix as the vehicle sends it (the
+        rerun takes the earth field's declination at the first 3D fix, and the GNSS height,
+        from it). The message carries ground speed and course, not a NED velocity: vn and
+        ve come from them, vd is unknown, so the velocity is not marked valid for aiding."""
+        speed = NAN if m.vel == 0xFFFF else m.vel * 1e-2
+        course = NAN if m.cog == 0xFFFF else math.radians(m.cog * 1e-2)
+
+        def accuracy_m(name: str) -> float:  # MAVLink 2 extensions (mm, mm/s), 0: unknown
+            value = getattr(m, name, 0) or 0
+            return value * 1e-3 if value > 0 else NAN
+
+        stamp = float(m.time_usec)
+        utc = stamp * 1e-6 if stamp > UNIX_EPOCH_US_FLOOR else NAN
+        self.append("gps", (t, tb, self.sysid, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
+                            speed * math.cos(course), speed * math.sin(course), NAN, 0.0,
+                            accuracy_m("vel_acc"), accuracy_m("h_acc"), accuracy_m("v_acc"), float(m.fix_type),
+                            NAN if m.satellites_visible == 255 else float(m.satellites_visible),
+                            utc))
+
     def attitude_target(self, m, t: float, tb: float) -> None:
         q = m.q
         roll, pitch, yaw = quaternion_to_euler_scalar(q[0], q[1], q[2], q[3])
@@ -344,6 +366,8 @@ DECODERS: dict[str, tuple[Decoder, str | None]] = {
     "SERVO_OUTPUT_RAW": (VehicleTelemetry.servo_output_raw, CLOCK_US32),
     "ACTUATOR_OUTPUT_STATUS": (VehicleTelemetry.actuator_output_status, CLOCK_US),
     "LOCAL_POSITION_NED": (VehicleTelemetry.local_position_ned, CLOCK_MS),
+    # time_usec is "UNIX epoch or time since boot": not a boot clock to map
+    "GPS_RAW_INT": (VehicleTelemetry.gps_raw_int, None),
     "ATTITUDE_TARGET": (VehicleTelemetry.attitude_target, CLOCK_MS),
     "POSITION_TARGET_LOCAL_NED": (VehicleTelemetry.position_target_local_ned, CLOCK_MS),
     "SYS_STATUS": (VehicleTelemetry.sys_status, None),

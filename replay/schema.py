@@ -282,7 +282,7 @@ TOPICS: tuple[Topic, ...] = (
            Column("mag_id", "", "sensor instance"),
            Column("calibrated", "", "1: calibrated (PX4 vehicle_magnetometer), 0: raw "
                   "sensor output (sensor_mag), NaN: not known (MAVLink)")),
-    _topic("gps", "GNSS receiver: position, NED velocity and their accuracy (ULog)", (),
+    _topic("gps", "GNSS receiver: position, NED velocity and their accuracy", ("GPS_RAW_INT",),
            Column("lat_deg", "deg", "latitude"), Column("lon_deg", "deg", "longitude"),
            Column("alt_m", "m", "altitude above mean sea level"),
            Column("vn", "m/s", "north velocity"), Column("ve", "m/s", "east velocity"),

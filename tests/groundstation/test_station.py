@@ -145,6 +145,8 @@ def test_decoding_units_and_output_mapping(live):
     m.scaled_pressure_send(12_010, 1013.25, 0.5, 2150, 0)
     m.servo_output_raw_send(12_012_000, 0, *range(1101, 1117))
     m.local_position_ned_send(12_014, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
+    m.gps_raw_int_send(1_766_000_000_000_000, 3, 387_369_000, -91_395_000, 100_500, 80, 120,
+                       500, 9_000, 12, 0, 700, 1_100, 250)
     m.attitude_target_send(12_016, 0, [math.cos(0.05), math.sin(0.05), 0.0, 0.0],
                            0.1, 0.2, 0.3, 0.6)
     m.sys_status_send(0, 0, 0, 255, 12_600, 1_250, 77, 10, 0, 0, 0, 0, 0)
@@ -174,6 +176,15 @@ def test_decoding_units_and_output_mapping(live):
     assert out["s_phi2"] == 1108
     pos = station.latest(1, "local_position")
     assert (pos["x"], pos["z"], pos["vz"]) == pytest.approx((1.0, -3.0, -0.3))
+    gps = station.latest(1, "gps")  # 5 m/s on a course of 90 deg: east
+    assert (gps["lat_deg"], gps["lon_deg"], gps["alt_m"]) == pytest.approx(
+        (38.7369, -9.1395, 100.5))
+    assert (gps["vn"], gps["ve"]) == pytest.approx((0.0, 5.0), abs=1e-9)
+    assert math.isnan(gps["vd"]) and gps["vel_valid"] == 0.0  # no NED velocity to aid with
+    assert (gps["eph_m"], gps["epv_m"], gps["speed_accuracy_m_s"]) == pytest.approx(
+        (0.7, 1.1, 0.25))
+    assert gps["fix_type"] == 3 and gps["satellites"] == 12
+    assert gps["time_utc_s"] == pytest.approx(1_766_000_000.0)
     sp = station.latest(1, "attitude_setpoint")
     assert sp["roll"] == pytest.approx(0.1, abs=1e-6) and sp["thrust"] == pytest.approx(0.6)
     ss = station.latest(1, "sys_status")
