@@ -352,7 +352,33 @@ def truth(data: UlogData) -> Table | None:
             if v is not None:
                 out[key] = np.interp(t, gus.astype(np.float64), v, left=np.nan, right=np.nan)
         data.sources["truth"] += f" + {name} (interpolated)"
+    if _altitude_against_its_own_velocity(out):
+        out["alt_m"] = -out["alt_m"]
+        data.notes.append("truth: vehicle_global_position_groundtruth.alt falls as its own "
+                          "vel_d says it climbs (PX4 1.7's simulator): its sign is flipped")
     return table("truth", out)
+
+
+def _altitude_against_its_own_velocity(out: dict[str, Any]) -> bool:
+    """The ground truth's altitude runs against its own vertical velocity: alt - alt_0
+    follows +integral(vd) (down) rather than -integral(vd), over a climb of a metre or more.
+    Old PX4 SITL logs (1.7) wrote the simulator's z with the wrong sign."""
+    alt, vd = out.get("alt_m"), out.get("vd")
+    if not isinstance(alt, np.ndarray) or not isinstance(vd, np.ndarray):
+        return False
+    t = out["t"] if isinstance(out.get("t"), np.ndarray) else None
+    if t is None:
+        return False
+    ok = np.isfinite(alt) & np.isfinite(vd) & np.isfinite(t)
+    if np.count_nonzero(ok) < 10:
+        return False
+    tt, a, v = t[ok], alt[ok], vd[ok]
+    down = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(tt))])
+    rise = a - a[0]
+    if np.ptp(rise) < 1.0 or np.ptp(down) < 1.0:
+        return False
+    return float(np.corrcoef(rise, down)[0, 1]) > 0.9
+
 
 
 # --- control ---------------------------------------------------------------------------------

@@ -562,3 +562,18 @@ def test_schema_additions_leave_the_live_columns_alone():
     for name in ("mag", "gps", "actuator_motors", "actuator_servos"):
         assert name in schema.TOPICS_BY_NAME
     assert "(logs)" in schema.describe()
+
+
+@pytest.mark.reallogs
+def test_an_old_sitl_truth_altitude_that_runs_against_its_own_velocity_is_turned_over():
+    """PX4 1.7's simulator logged its ground-truth z with the wrong sign: on 14_19_29.ulg the
+    truth's altitude falls by 2.48 m while its own vel_d (and the vehicle's estimate) says
+    it climbs. The reader turns it over and says so; the newer SITL logs keep theirs."""
+    old = open_log(flight_path("ulog/14_19_29.ulg"))
+    truth, est = old.topics["truth"], old.topics["local_position"]
+    top = int(np.nanargmax(truth["alt_m"]))
+    assert truth["alt_m"][top] == pytest.approx(2.48, abs=0.02)  # up, as -z of the estimate
+    assert np.nanmin(est["z"]) == pytest.approx(-2.49, abs=0.05)
+    assert any("its sign is flipped" in w for w in old.warnings)
+    newer = open_log(flight_path("ulog/6ba1abc7-b433-4029-b8f5-3b2bb12d3b6c.ulg"))
+    assert not any("its sign is flipped" in w for w in newer.warnings)
