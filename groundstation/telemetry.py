@@ -310,7 +310,8 @@ class VehicleTelemetry:
         utc = stamp * 1e-6 if stamp > UNIX_EPOCH_US_FLOOR else NAN
         self.append("gps", (t, tb, self.sysid, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
                             speed * math.cos(course), speed * math.sin(course), NAN, 0.0,
-                            accuracy_m("vel_acc"), accuracy_m("h_acc"), accuracy_m("v_acc"), float(m.fix_type),
+                            accuracy_m("vel_acc"), accuracy_m("h_acc"), accuracy_m("v_acc"),
+                            float(m.fix_type),
                             NAN if m.satellites_visible == 255 else float(m.satellites_visible),
                             utc))
 
