@@ -7,9 +7,17 @@
   them (what is due in one 4 ms loop), fed through ``GroundStation.ingest`` - the code path
   of the live loop after ``recv``: raw recording, parse_buffer, decode, ring buffers, time
   sync, health and the recording of every decoded message and pose with the real MCAP
-  :class:`~groundstation.recording.writer.Recorder`. One core. Also given: the same with the ground
-  estimate (both EKFs and the KF on every IMU sample), without recording, in 4 KiB stream
-  chunks (serial/TCP), and pymavlink's ``parse_buffer`` alone on the same bytes, for scale.
+  :class:`~groundstation.recording.writer.Recorder`, timed until the recorder's last chunk is
+  written (``flush()``: every message is in the file; not the file's final fsync). One core.
+  Also given: the same with the ground estimate (both EKFs and the KF on every IMU sample),
+  without recording, in 4 KiB stream chunks (serial/TCP), with the recorder in a writer
+  process (:class:`~groundstation.recording.process.RecorderProcess`, two cores, timed until
+  the child has written everything), and pymavlink's ``parse_buffer`` alone on the same
+  bytes, for scale.
+* ``live_vs_parse_ratio``: ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s`` in the
+  same run (the issue's target is 0.8); ``live_vs_parse_ratio_no_recording`` is the ceiling
+  any recorder design can reach (decoding, health and ring buffers alone), and
+  ``live_vs_parse_ratio_writer_process`` the writer process's.
 * ``live_latency_p99_ms``: a sender process sends HIGHRES_IMU at 250 Hz (with ATTITUDE and
   SERVO_OUTPUT_RAW at 50 Hz) over loopback UDP, each stamped with its Unix send time; the
   station's receive loop takes the difference when the sample has been decoded and stored.
@@ -95,21 +103,31 @@ def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
 
 
 def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
-                datagrams: bool = True, record: bool = True) -> float:
+                datagrams: bool = True, record: bool = True,
+                writer_process: bool = False) -> float:
+    from groundstation.recording.process import RecorderProcess
     from groundstation.recording.writer import Recorder
 
     with tempfile.TemporaryDirectory() as folder:
         config = StationConfig(datagrams=datagrams,
                                ground_estimate=GroundEstimateConfig() if ground_estimate
                                else None)
-        station = GroundStation(config, recorder=Recorder(folder) if record else None)
+        recorder = None
+        if record:
+            recorder = RecorderProcess(folder) if writer_process else Recorder(folder)
+        station = GroundStation(config, recorder=recorder)
         t_ns = time.time_ns()
         t0 = time.perf_counter()
         decoded = 0
         for i, chunk in enumerate(chunks):
             decoded += station.ingest(chunk, t_ns + i * 4_000_000)
+        if recorder is not None:  # timed: every message is written (a writer process's too),
+            recorder.flush()  # but not the file's end, whose fsync is not throughput
         elapsed = time.perf_counter() - t0
         station.close()
+        assert station.recorder_error is None, station.recorder_error
+        if recorder is not None:
+            assert recorder.message_count >= n_msgs, (recorder.message_count, n_msgs)
     assert decoded == n_msgs, (decoded, n_msgs)
     return n_msgs / elapsed
 
@@ -203,7 +221,14 @@ def run(quick: bool = False) -> dict[str, float]:
     out["live_msgs_per_s_with_ground_estimate"] = best(ground_estimate=True)
     out["live_msgs_per_s_no_recording"] = best(record=False)
     out["live_msgs_per_s_4k_chunks"] = best(chunks=chunks, datagrams=False)
-    out["parse_buffer_only_msgs_per_s"] = round(_parse_only(datagrams, n))
+    out["live_msgs_per_s_writer_process"] = best(writer_process=True)
+    parse = max(_parse_only(datagrams, n) for _ in range(repeats))
+    out["parse_buffer_only_msgs_per_s"] = round(parse)
+    out["live_vs_parse_ratio"] = round(out["live_msgs_per_s"] / parse, 3)
+    out["live_vs_parse_ratio_no_recording"] = round(out["live_msgs_per_s_no_recording"] / parse,
+                                                    3)
+    out["live_vs_parse_ratio_writer_process"] = round(
+        out["live_msgs_per_s_writer_process"] / parse, 3)
     out.update(_latency(3.0 if quick else 10.0))
     return out
 

@@ -63,6 +63,9 @@ class RecorderLike(Protocol):
     def raw(self, log_time_ns: int, data: bytes, link: str = "") -> None: ...
     def message(self, log_time_ns: int, msg_type: str, fields: dict, sysid: int,
                 compid: int) -> None: ...
+    # Optional, preferred when present: mavlink_message(log_time_ns, msg) takes the decoded
+    # pymavlink message itself (Recorder builds its record in one pass, RecorderProcess
+    # passes the frame's bytes to its writer process).
     def event(self, log_time_ns: int, kind: str, **details: Any) -> None: ...
     def pose(self, log_time_ns: int, sysid: int, position_ned_m, quaternion_wxyz) -> None: ...
     def flush(self) -> None: ...
@@ -241,13 +244,17 @@ class GroundStation(MavlinkDecoder):
             extra(self, vehicle, health, msg, tg, tb, t_ns)
         rec = self.recorder
         if rec is not None and self.config.record_messages:
-            names = self._fields.get(mtype)
-            if names is None:
-                names = self._fields[mtype] = tuple(msg._fieldnames)
             try:
-                header = msg._header
-                rec.message(t_ns, mtype, {n: getattr(msg, n) for n in names},
-                            header.srcSystem, header.srcComponent)
+                record = getattr(rec, "mavlink_message", None)
+                if record is not None:  # the recorder takes the message itself (one pass)
+                    record(t_ns, msg)
+                else:
+                    names = self._fields.get(mtype)
+                    if names is None:
+                        names = self._fields[mtype] = tuple(msg._fieldnames)
+                    header = msg._header
+                    rec.message(t_ns, mtype, {n: getattr(msg, n) for n in names},
+                                header.srcSystem, header.srcComponent)
             except Exception as exc:
                 self._recording_failed(exc, t_ns)
         if mtype in LIVE_MESSAGES and self.foxglove is not None and self.recorder is not None:

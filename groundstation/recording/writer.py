@@ -28,10 +28,12 @@ y west, z up** and the child frame ``base_link_<sysid>`` is **x forward, y left,
 body convention). Then a position (n, e, d) is (n, -e, -d) and a quaternion (w, x, y, z) is
 (w, x, -y, -z). North stays the x axis, so plots of x agree with NED plots.
 
-Crash safety: the mcap Writer keeps the open chunk in memory and writes a chunk only when it is
-full or at the end, so a killed process loses the open chunk. Every write call here ends the
-open chunk once it is older than ``max_chunk_age_s`` (``mcap.Writer.flush()``), and the Writer
-writes straight to the file descriptor (no user-space buffer), so a SIGKILL loses at most
+Crash safety: the chunk writer (:mod:`groundstation.recording.mcap_chunks`, the mcap library's
+records with a fast message path) keeps the open chunk in memory and writes a chunk only when
+it is full or at the end, so a killed process loses the open chunk. Every write call here ends
+the open chunk once it is older than ``max_chunk_age_s`` (``ChunkWriter.flush()``), and the
+writer writes each chunk with its message indexes in one call straight to the file descriptor
+(no user-space buffer), so a SIGKILL loses at most
 ``max_chunk_age_s`` plus one message interval. ``os.fsync`` (at most every
 ``fsync_interval_s``, about 0.3 ms a call here) covers a power cut or an OS crash as well. When
 the link goes quiet, call :meth:`Recorder.poll` from the idle loop so that the last chunk does
@@ -39,7 +41,8 @@ not wait for the next message.
 
 A cut-off file (no summary, no footer) reads back up to its last complete chunk with
 :mod:`groundstation.recording.reader`. The recorder is not thread-safe: call it from one
-thread.
+thread. :class:`groundstation.recording.process.RecorderProcess` runs it in a writer process
+(the same files), so that the receive path only hands over bytes.
 """
 
 from __future__ import annotations
@@ -57,9 +60,10 @@ from importlib import metadata as _importlib_metadata
 from pathlib import Path
 from typing import Any, NoReturn
 
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER
 
 from analysis.model.frames import ned_to_flu_scalar, quaternion_ned_to_flu_scalar
+from groundstation.recording.mcap_chunks import ChunkWriter
 
 try:  # about 10x faster than the standard library here; optional
     import orjson
@@ -78,8 +82,7 @@ METADATA_NAME = "aliv"
 PROFILE = ""  # no MCAP profile: the channels use the well-known "json" encoding and our own one
 
 _U64_MAX = 2**64 - 1
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}
+_COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}  # config name -> MCAP's name
 
 
 def _software_version() -> str:
@@ -432,12 +435,11 @@ _write_fd = os.write  # module level, so that a test can make the disk "fill up"
 
 
 class _FileSink:
-    """The stream the mcap Writer writes to: straight to the file descriptor.
+    """The stream the chunk writer writes to: straight to the file descriptor.
 
-    No user-space buffer, so a chunk the Writer has handed over is in the OS as soon as it is
+    No user-space buffer, so a chunk the writer has handed over is in the OS as soon as it is
     written (a SIGKILL cannot lose it); short writes are completed; the position is counted
-    here, so ``tell()`` is free. Not an ``io.RawIOBase``, so the Writer does not wrap it in a
-    BufferedWriter.
+    here, so ``tell()`` is free.
     """
 
     def __init__(self, fd: int):
@@ -554,6 +556,7 @@ class Recorder:
         self._closed = False
         self._dead = True  # until a file is open
         self._seq = 0
+        self._field_names: dict[str, tuple[str, ...]] = {}  # by message type, for all files
         self._max_age_ns = int(config.max_chunk_age_s * 1e9)
         self._fsync_ns = (None if config.fsync_interval_s is None
                           else int(config.fsync_interval_s * 1e9))
@@ -593,6 +596,25 @@ class Recorder:
             payload = {"_value": fields, "_sysid": sysid, "_compid": compid}
         payload.pop("mavpackettype", None)  # pymavlink's to_dict() adds it; it is the topic
         self._put(channel_id, log_time_ns, to_json(payload))
+
+    def mavlink_message(self, log_time_ns: int, msg: Any) -> None:
+        """A decoded pymavlink message: the same record as :meth:`message` with its fields
+        (``msg._fieldnames``) and its header's ids (the station's call per message)."""
+        if self._dead:
+            self.dropped += 1
+            return
+        msg_type = msg._type
+        names = self._field_names.get(msg_type)
+        if names is None:
+            names = self._field_names[msg_type] = tuple(msg._fieldnames)
+        fields = {n: getattr(msg, n) for n in names}
+        channel_id = self._message_channels.get(msg_type)
+        if channel_id is None:
+            channel_id = self._register_message(msg_type, fields)
+        header = msg._header
+        fields["_sysid"] = header.srcSystem
+        fields["_compid"] = header.srcComponent
+        self._put(channel_id, log_time_ns, to_json(fields))
 
     def event(self, log_time_ns: int, kind: str, **details: Any) -> None:
         """A link event (``link_lost``, ``vehicle_rebooted``, ``bad_frame``...) with details."""
@@ -714,11 +736,11 @@ class Recorder:
         self._seq = (seq + 1) & 0xFFFFFFFF
         try:
             self._add_message(channel_id, log_time_ns, data, log_time_ns, seq)
-        except OSError as exc:  # the Writer wrote a full chunk and the write failed
+        except OSError as exc:  # the writer wrote a full chunk and the write failed
             self._fail(exc, "writing")
         self.message_count += 1
         position = self._sink.position
-        if position != self._position:  # the Writer has just written a full chunk
+        if position != self._position:  # the writer has just written a full chunk
             self._chunk_written(position, force_sync=False)
             return
         now = time.monotonic_ns()
@@ -729,7 +751,7 @@ class Recorder:
 
     def _end_chunk(self, force_sync: bool) -> None:
         try:
-            _close_chunk(self._writer)
+            self._writer.flush()
         except OSError as exc:
             self._fail(exc, "writing")
         self._chunk_written(self._sink.position, force_sync)
@@ -762,8 +784,8 @@ class Recorder:
         self.path = path
         self.paths.append(path)
         self._sink = _FileSink(fd)
-        self._writer = Writer(self._sink, chunk_size=config.chunk_bytes,
-                              compression=self._compression)
+        self._writer = ChunkWriter(self._sink, chunk_bytes=config.chunk_bytes,
+                                   compression=self._compression)
         self._add_message = self._writer.add_message
         # A recorder dropped or left open at interpreter exit still gets its footer.
         self._finalizer = weakref.finalize(self, _finish_quietly, self._writer, fd)
@@ -842,22 +864,12 @@ class Recorder:
                   "written before stays readable up to its last complete chunk") from exc
 
 
-def _finish_quietly(writer: Writer, fd: int) -> None:
+def _finish_quietly(writer: ChunkWriter, fd: int) -> None:
     """Finish a file nobody closed (at exit or garbage collection); errors: nothing to do."""
     with contextlib.suppress(Exception):
         writer.finish()
     with contextlib.suppress(OSError):
         os.close(fd)
-
-
-def _close_chunk(writer: Writer) -> None:
-    """End the writer's open chunk (mcap >= 1.6 has ``Writer.flush()``; older: its private
-    finaliser, as flush() does it)."""
-    flush = getattr(writer, "flush", None)
-    if flush is not None:
-        flush()
-    else:  # pragma: no cover - mcap < 1.6
-        writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
 
 
 def recording_files(folder: Path | str, prefix: str = "aliv") -> list[Path]:

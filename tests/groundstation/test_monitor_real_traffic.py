@@ -57,8 +57,10 @@ def play(frames: list[bytes], stamps_us: list[int], port: int) -> None:
 
 
 def monitor(port: int, folder: Path) -> tuple[subprocess.Popen, OutputLines]:
+    # the writer process records here (a real radio's traffic, every byte compared); the
+    # other monitor tests record inline
     proc = subprocess.Popen([ALIV, "monitor", f"udpin:127.0.0.1:{port}", "--headless",
-                             "--json", "--record", str(folder)],
+                             "--json", "--record", str(folder), "--record-writer", "process"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     err = OutputLines(proc.stderr)
     err.wait_for(r"waiting for a vehicle on udpin", timeout_s=120)  # bound: ready
