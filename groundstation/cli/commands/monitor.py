@@ -177,7 +177,8 @@ def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStati
     link = Link(config.link)
     try:
         recorder = None if args.no_record else open_recorder(
-            Path(args.record), in_process=args.record_writer == "inline")
+            Path(args.record),
+            in_process=getattr(args, "record_writer", "inline") == "inline")  # demo: inline
     except BaseException:
         link.close()
         raise
