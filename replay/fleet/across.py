@@ -7,10 +7,14 @@ and the held-back last ``holdout`` of them (at least one each). The objective of
 ``innovation``: the attitude filter's innovation NLL per sample) is taken over each whole
 tuning flight and averaged; each evaluation runs the flights in parallel on the cluster
 (:func:`flight_objective`: a worker reads a log once and keeps its inputs for the next
-evaluations). The search is the one :func:`replay.tune.tune` does (Nelder-Mead in the bounded
-log space of :data:`replay.tune.SPACES`, from the default, one decade per axis), and the
-tuned values are judged on the held-back flights: ``improved`` when their objective, summed,
-is lower than with the default. Only paths and the knob vector cross the wire.
+evaluations). The search is the one :func:`replay.tune.tune` does: Nelder-Mead in the
+bounded log space of :data:`replay.tune.SPACES`, from the default, one decade per axis, over
+the knobs any tuning flight uses (:func:`replay.tune.searched_knobs`), the reference objective
+regularised as there (relative to the default, plus
+:data:`replay.tune.REGULARISATION_PER_DECADE2` per squared decade), a value on its bound
+named (``on_bound``). The tuned values are judged on the held-back flights: ``improved``
+when their objective, summed, is lower than with the default. Only paths and the knob vector
+cross the wire.
 
 :func:`carry_over` takes each flight's own tuned values (the catalogue's ``tune`` rows) and
 evaluates them on every other flight: the matrix the fleet report shows.
@@ -41,41 +45,64 @@ def _objective(path: str, estimator: str, objective: str) -> Any:
     return Objective(inputs, estimator, objective, ref, Configs())
 
 
+def _knobs(estimator: str, names: tuple[str, ...] | None = None) -> tuple[Any, ...]:
+    """The estimator's knobs (:data:`replay.tune.SPACES`), those named only, in its order."""
+    from replay.tune import SPACES
+
+    return tuple(k for k in SPACES[estimator] if names is None or k.name in names)
+
+
 def flight_objective(path: str, estimator: str, objective: str,
-                     log_values: list[float] | None) -> float | str:
-    """The objective of one flight at ``log_values`` (log10 of the knobs; None: the default),
-    or the one-line reason the flight cannot give it."""
+                     log_values: list[float] | None,
+                     knob_names: tuple[str, ...] | None = None) -> float | str:
+    """The objective of one flight at ``log_values`` (log10 of the knobs ``knob_names``, all
+    of the estimator's when None; None: the default), or the one-line reason the flight
+    cannot give it."""
+    from replay.rerun import Configs
+    from replay.tune import with_knobs
+
     try:
         fn = _objective(path, estimator, objective)
         if log_values is None:
-            from replay.rerun import Configs
-
             return float(fn.value(Configs()))
-        return float(fn(np.asarray(log_values, dtype=float)))
+        configs = with_knobs(Configs(), estimator, 10.0 ** np.asarray(log_values, dtype=float),
+                             _knobs(estimator, knob_names))
+        return float(fn.value(configs))
     except Exception as exc:  # a flight that cannot be judged says why, in one line
         return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def _bounds(estimator: str) -> tuple[np.ndarray, np.ndarray]:
-    from replay.tune import SPACES
+def knobs_used(path: str, estimator: str, objective: str) -> tuple[str, ...]:
+    """The knobs worth searching on this flight (:func:`replay.tune.searched_knobs`: the
+    accelerometer weightings it uses)."""
+    from replay.rerun import Configs
+    from replay.tune import searched_knobs
 
-    knobs = SPACES[estimator]
+    try:
+        fn = _objective(path, estimator, objective)
+    except Exception:  # the flight's objective says why; it is left out there
+        return ()
+    return tuple(k.name for k in searched_knobs(fn.inputs, estimator, Configs()))
+
+
+def _bounds(knobs: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray]:
     return np.log10([k.lower for k in knobs]), np.log10([k.upper for k in knobs])
 
 
-def _start(estimator: str) -> np.ndarray:
+def _start(estimator: str, knobs: tuple[Any, ...]) -> np.ndarray:
     from replay.rerun import Configs
     from replay.tune import knob_values
 
-    lo, hi = _bounds(estimator)
-    return np.clip(np.log10(knob_values(Configs(), estimator)), lo, hi)
+    lo, hi = _bounds(knobs)
+    return np.clip(np.log10(knob_values(Configs(), estimator, knobs)), lo, hi)
 
 
 def _on_all(client: Any, paths: list[str], estimator: str, objective: str,
-            log_values: list[float] | None) -> list[float | str]:
-    futures = client.map(flight_objective, paths, [estimator] * len(paths),
-                         [objective] * len(paths), [log_values] * len(paths), pure=False,
-                         retries=2)
+            log_values: list[float] | None,
+            knob_names: tuple[str, ...] | None = None) -> list[float | str]:
+    n = len(paths)
+    futures = client.map(flight_objective, paths, [estimator] * n, [objective] * n,
+                         [log_values] * n, [knob_names] * n, pure=False, retries=2)
     return client.gather(futures)
 
 
@@ -86,7 +113,7 @@ def tune_across(client: Any, paths: list[str], estimator: str = "full",
     from scipy.optimize import minimize
 
     from replay.rerun import Configs
-    from replay.tune import SPACES, qr_lists, with_knobs
+    from replay.tune import ON_BOUND_DECADES, REGULARISATION_PER_DECADE2, qr_lists, with_knobs
 
     started = time.perf_counter()
     defaults = _on_all(client, list(paths), estimator, objective, None)
@@ -100,18 +127,30 @@ def tune_across(client: Any, paths: list[str], estimator: str = "full",
                                                if left_out else ""))
     held_n = min(len(usable) - 1, max(1, round(holdout * len(usable))))
     tuning, held = usable[:-held_n], usable[-held_n:]
-    lo, hi = _bounds(estimator)
-    x0 = _start(estimator)
+    # the knobs any tuning flight uses, as aliv tune searches them on one flight
+    used = set().union(*client.gather(client.map(
+        knobs_used, tuning, [estimator] * len(tuning), [objective] * len(tuning),
+        pure=False, retries=2)))
+    knobs = _knobs(estimator, tuple(used)) or _knobs(estimator)
+    names = tuple(k.name for k in knobs)
+    lo, hi = _bounds(knobs)
+    x0 = _start(estimator, knobs)
     evaluations = [0]
-    best = [math.inf]
+    raw: dict[bytes, float] = {}  # the mean objective itself at each point searched
+    regularise = objective == "reference"
 
     def mean_objective(x: np.ndarray) -> float:
-        values = _on_all(client, tuning, estimator, objective,
-                         [float(v) for v in np.clip(x, lo, hi)])
-        evaluations[0] += 1
-        nums = [v for v in values if isinstance(v, float)]
-        v = float(np.mean(nums)) if len(nums) == len(values) else 1e6
-        best[0] = min(best[0], v)
+        x = np.clip(x, lo, hi)
+        v = raw.get(x.tobytes())
+        if v is None:
+            values = _on_all(client, tuning, estimator, objective, [float(u) for u in x],
+                             names)
+            evaluations[0] += 1
+            nums = [u for u in values if isinstance(u, float)]
+            v = raw[x.tobytes()] = float(np.mean(nums)) if len(nums) == len(values) else 1e6
+        if regularise and v < 1e6 and x0_raw:  # as replay.tune regularises one flight
+            v = v / max(x0_raw[0], 1e-12) + REGULARISATION_PER_DECADE2 * float(
+                np.sum((x - x0) ** 2))
         return v
 
     simplex = [x0]
@@ -119,28 +158,33 @@ def tune_across(client: Any, paths: list[str], estimator: str = "full",
         step = np.zeros(x0.size)
         step[i] = 1.0 if x0[i] + 1.0 <= hi[i] else -1.0
         simplex.append(np.clip(x0 + step, lo, hi))
-    f0 = mean_objective(x0)
+    x0_raw: list[float] = []
+    x0_raw.append(mean_objective(x0))
+    s0 = mean_objective(x0) if regularise else x0_raw[0]
+    f0 = x0_raw[0]
     opt = minimize(mean_objective, x0, method="Nelder-Mead", bounds=list(zip(lo, hi,
                                                                               strict=True)),
                    options={"maxfev": max(1, max_evaluations - 1),
                             "initial_simplex": np.array(simplex), "xatol": 1e-4,
                             "fatol": 1e-7})
-    found = float(opt.fun) < f0
+    found = float(opt.fun) < s0
     x_best = np.clip(opt.x, lo, hi) if found else x0
-    tuned = with_knobs(Configs(), estimator, 10.0 ** x_best) if found else Configs()
+    f_best = raw.get(x_best.tobytes(), f0) if found else f0
+    tuned = with_knobs(Configs(), estimator, 10.0 ** x_best, knobs) if found else Configs()
+    on_bound = [k.name for k, x, a, b in zip(knobs, x_best, lo, hi, strict=True)
+                if found and min(x - a, b - x) < ON_BOUND_DECADES]
     judged_before = dict(zip(held, _on_all(client, held, estimator, objective,
-                                           [float(v) for v in x0]), strict=True))
+                                           [float(v) for v in x0], names), strict=True))
     judged_after = dict(zip(held, _on_all(client, held, estimator, objective,
-                                          [float(v) for v in x_best]), strict=True))
+                                          [float(v) for v in x_best], names), strict=True))
     before = [judged_before[p] for p in held if isinstance(judged_before[p], float)]
     after = [judged_after[p] for p in held if isinstance(judged_after[p], float)]
     Q, R = qr_lists(tuned, estimator)
-    knobs = SPACES[estimator]
     return {
         "estimator": estimator, "objective": objective,
         "tuned_on": [Path(p).name for p in tuning], "held_back": [Path(p).name for p in held],
         "left_out": left_out, "objective_before": f0,
-        "objective_after": float(opt.fun) if found else f0,
+        "objective_after": f_best,
         "held_back_objective": {
             Path(p).name: {"before": judged_before[p], "after": judged_after[p]}
             for p in held},
@@ -149,8 +193,11 @@ def tune_across(client: Any, paths: list[str], estimator: str = "full",
         "improved": (bool(np.mean(after) < np.mean(before))
                      if before and len(after) == len(before) else None),
         "Q": Q, "R": R,
-        "parameters": {k.name: {"before": float(10.0 ** b), "after": float(10.0 ** a)}
+        "parameters": {k.name: {"before": float(10.0 ** b), "after": float(10.0 ** a),
+                                "bounds": [k.lower, k.upper], "on_bound": k.name in on_bound}
                        for k, b, a in zip(knobs, x0, x_best, strict=True)},
+        "on_bound": on_bound,
+        "regularisation_per_decade2": REGULARISATION_PER_DECADE2 if regularise else 0.0,
         "configs": tuned,
         "evaluations": evaluations[0], "elapsed_s": round(time.perf_counter() - started, 3),
     }
@@ -160,16 +207,14 @@ def carry_over(client: Any, tuned: dict[str, dict[str, float]], paths: dict[str,
                estimator: str = "full", objective: str = "reference") -> dict[str, Any]:
     """``matrix[i][j]``: flight i's tuned knobs (``tuned``: name -> knob -> value) on flight
     j (``paths``: name -> path); ``default[j]``: flight j with the default."""
-    from replay.tune import SPACES
-
     names = [n for n in tuned if n in paths]
-    knobs = SPACES[estimator]
-    lo, hi = _bounds(estimator)
+    knobs = _knobs(estimator)
+    lo, hi = _bounds(knobs)
     default = _on_all(client, [paths[n] for n in names], estimator, objective, None)
     matrix = []
     for name in names:
         x = [math.log10(tuned[name][k.name]) if tuned[name].get(k.name) else float(s)
-             for k, s in zip(knobs, _start(estimator), strict=True)]
+             for k, s in zip(knobs, _start(estimator, knobs), strict=True)]
         x = [float(v) for v in np.clip(x, lo, hi)]
         matrix.append(_on_all(client, [paths[n] for n in names], estimator, objective, x))
     num = [[v if isinstance(v, float) else None for v in row] for row in matrix]
