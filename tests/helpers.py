@@ -179,3 +179,59 @@ def stop_process(process: subprocess.Popen) -> str:
         process.kill()
         _, err = process.communicate()
     return err
+
+
+class MavlinkInbox:
+    """Mixin for the tests' pymavlink peers of the simulated vehicle: what ``inbox_conn``
+    received, kept in ``inbox`` and taken out by type. ``serve()`` runs before each look (a
+    peer that has to step the vehicle's link itself); ``idle()`` waits between looks."""
+
+    inbox: list
+    inbox_conn: Any
+    #: ends a wait that would hang; never a measurement
+    expect_timeout_s = 30.0
+
+    def serve(self) -> None:
+        pass
+
+    def idle(self) -> None:
+        self.inbox_conn.select(0.05)
+
+    def pull(self) -> None:
+        while (msg := self.inbox_conn.recv_msg()) is not None:
+            if msg.get_type() != "BAD_DATA":
+                self.inbox.append(msg)
+
+    def expect(self, kind: str, cond: Callable[[Any], bool] = lambda m: True,
+               timeout_s: float | None = None) -> Any:
+        """The first ``kind`` message for which ``cond`` holds, taken out of the inbox."""
+        def found() -> Any:
+            self.serve()
+            self.pull()
+            for i, msg in enumerate(self.inbox):
+                if msg.get_type() == kind and cond(msg):
+                    return self.inbox.pop(i)
+            return None
+
+        return wait_for(lambda: f"{kind} ({sorted({m.get_type() for m in self.inbox})})",
+                        found, timeout_s or self.expect_timeout_s, step=self.idle)
+
+    def all_of(self, kind: str) -> list:
+        """Every ``kind`` message received so far, taken out of the inbox."""
+        self.pull()
+        found = [m for m in self.inbox if m.get_type() == kind]
+        self.inbox = [m for m in self.inbox if m.get_type() != kind]
+        return found
+
+    def texts(self) -> list[str]:
+        """The STATUSTEXTs received so far, long ones put together from their chunks."""
+        texts: list[str] = []
+        chunks: dict[int, str] = {}
+        for m in self.all_of("STATUSTEXT"):
+            if m.id == 0:
+                texts.append(m.text)
+                continue
+            chunks[m.id] = chunks.get(m.id, "") + m.text
+            if len(m.text) < 50:  # the last chunk is the short one
+                texts.append(chunks.pop(m.id))
+        return texts + list(chunks.values())

@@ -29,7 +29,7 @@ from groundstation.autopilot.modes import PX4_AUTO, PX4_AUTO_LOITER, PX4_OFFBOAR
 from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection
-from tests.helpers import closing_factory, wait_for
+from tests.helpers import MavlinkInbox, closing_factory, wait_for
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -41,7 +41,7 @@ CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 LINK_TIMEOUT_S = 30.0
 
 
-class Harness:
+class Harness(MavlinkInbox):
     """A simulated vehicle stepped by the test, and a pymavlink ground station on its link."""
 
     def __init__(self, seed: int = 0, streams: dict[str, float] | None = None,
@@ -88,40 +88,9 @@ class Harness:
                  >= before + count,
                  LINK_TIMEOUT_S, step=lambda: ep.service_link(wait_s=0.05))
 
-    def pull(self) -> None:
-        while (msg := self.gcs.recv_msg()) is not None:
-            if msg.get_type() != "BAD_DATA":
-                self.inbox.append(msg)
-
-    def expect(self, kind: str, cond=lambda m: True, timeout_s: float = LINK_TIMEOUT_S):
-        def found():
-            self.pull()
-            for i, msg in enumerate(self.inbox):
-                if msg.get_type() == kind and cond(msg):
-                    return self.inbox.pop(i)
-            return None
-
-        return wait_for(lambda: f"{kind} ({[m.get_type() for m in self.inbox]})", found,
-                        timeout_s, step=lambda: self.gcs.select(0.05))
-
-    def all_of(self, kind: str) -> list:
-        self.pull()
-        found = [m for m in self.inbox if m.get_type() == kind]
-        self.inbox = [m for m in self.inbox if m.get_type() != kind]
-        return found
-
-    def texts(self) -> list[str]:
-        """The STATUSTEXTs received so far, long ones put together from their chunks."""
-        texts: list[str] = []
-        chunks: dict[int, str] = {}
-        for m in self.all_of("STATUSTEXT"):
-            if m.id == 0:
-                texts.append(m.text)
-                continue
-            chunks[m.id] = chunks.get(m.id, "") + m.text
-            if len(m.text) < 50:  # the last chunk is the short one
-                texts.append(chunks.pop(m.id))
-        return texts + list(chunks.values())
+    @property
+    def inbox_conn(self):
+        return self.gcs
 
     def command(self, command: int, *params: float, expect_ack: bool = True):
         p = list(params) + [math.nan] * (7 - len(params))  # unused parameters: NaN, as MAVSDK

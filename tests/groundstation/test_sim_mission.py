@@ -43,7 +43,7 @@ from groundstation.autopilot.streams import STREAMS
 from groundstation.cli.main import main
 from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_mode_name
-from tests.helpers import closing_factory, wait_for
+from tests.helpers import MavlinkInbox, closing_factory, wait_for
 
 LINK_TIMEOUT_S = 30.0  # ends a test that would hang; never a measurement
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -52,39 +52,19 @@ SITE = Home()
 QUIET = dict.fromkeys(STREAMS, 0.0)  # a test turns on what it measures
 
 
-class Peer:
+class Peer(MavlinkInbox):
     """A pymavlink ground station (or API program) on one of the vehicle's links."""
 
     def __init__(self, sim: Sim, conn) -> None:
         self.sim = sim
-        self.conn = conn
+        self.conn = self.inbox_conn = conn
         self.inbox: list = []
 
-    def pull(self) -> None:
-        while (msg := self.conn.recv_msg()) is not None:
-            if msg.get_type() != "BAD_DATA":
-                self.inbox.append(msg)
+    def serve(self) -> None:  # the test steps the vehicle's links itself
+        self.sim.ep.service_link(wait_s=0.002)
 
-    def expect(self, kind: str, cond=lambda m: True):
-        def found():
-            self.sim.ep.service_link(wait_s=0.002)
-            self.pull()
-            for i, msg in enumerate(self.inbox):
-                if msg.get_type() == kind and cond(msg):
-                    return self.inbox.pop(i)
-            return None
-
-        return wait_for(lambda: f"{kind} ({sorted({m.get_type() for m in self.inbox})})",
-                        found, LINK_TIMEOUT_S, step=lambda: self.conn.select(0.01))
-
-    def all_of(self, kind: str) -> list:
-        self.pull()
-        found = [m for m in self.inbox if m.get_type() == kind]
-        self.inbox = [m for m in self.inbox if m.get_type() != kind]
-        return found
-
-    def texts(self) -> list[str]:
-        return [m.text for m in self.all_of("STATUSTEXT")]
+    def idle(self) -> None:
+        self.conn.select(0.01)
 
     @property
     def mav(self):
