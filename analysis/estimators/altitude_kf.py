@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .outputs import Innovations, store_posterior
+from .outputs import Innovations, record_scalar, store_posterior
 
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
 BARO_EXPONENT = 5.255  # (20)
@@ -109,11 +109,7 @@ def alt_kf_update(x: np.ndarray, P: np.ndarray, z_meas: float, r_m2: float,
     k1 = P[1, 1] / s
     res = z_meas - x[1]
     if innovations is not None:
-        innovations.nu[k, 0] = res
-        innovations.s_diag[k, 0] = s
-        innovations.nis[k] = res * res / s
-        innovations.logdet[k] = math.log(s)
-        innovations.dof[k] = 1.0
+        record_scalar(innovations, k, res, s)
     x[0] += k0 * res
     x[1] += k1 * res
     a, b, c = P[0, 0], P[0, 1], P[1, 1]

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .outputs import Innovations
+from .outputs import Innovations, record_scalar
 
 Q_W = 0.5
 Q_B = 1e-3
@@ -95,11 +95,7 @@ def height_kf_update(x: np.ndarray, P: np.ndarray, y: float, h: np.ndarray, r: f
     s = h[0] * pht0 + h[1] * pht1 + h[2] * pht2 + r
     nu = y - (h[0] * x[0] + h[1] * x[1] + h[2] * x[2])
     if innovations is not None:
-        innovations.nu[k, 0] = nu
-        innovations.s_diag[k, 0] = s
-        innovations.nis[k] = nu * nu / s
-        innovations.logdet[k] = math.log(s)
-        innovations.dof[k] = 1.0
+        record_scalar(innovations, k, nu, s)
     pht = (pht0, pht1, pht2)
     for i in range(3):
         x[i] += pht[i] / s * nu

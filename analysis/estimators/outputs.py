@@ -19,6 +19,7 @@ them. What each filter records is in its module's docstring.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -61,3 +62,13 @@ def store_posterior(k: int, x: np.ndarray, P: np.ndarray, X: np.ndarray, PD: np.
         for i in range(n):
             for j in range(n):
                 PP[k, i, j] = P[i, j]
+
+
+@njit(cache=True)
+def record_scalar(innovations: Innovations, k: int, nu: float, s: float) -> None:
+    """Record step k's innovation of a one-row update: nu, S (a scalar), NIS nu^2 / S."""
+    innovations.nu[k, 0] = nu
+    innovations.s_diag[k, 0] = s
+    innovations.nis[k] = nu * nu / s
+    innovations.logdet[k] = math.log(s)
+    innovations.dof[k] = 1.0
