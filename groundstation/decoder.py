@@ -37,7 +37,9 @@ from groundstation.link.transport import drop_partial_frame
 from groundstation.telemetry import (
     CLOCK_MS,
     CLOCK_US32,
+    CLOCK_US_OR_UNIX,
     DECODERS,
+    UNIX_EPOCH_US_FLOOR,
     TelemetryConfig,
     VehicleTelemetry,
 )
@@ -214,6 +216,12 @@ class MavlinkDecoder:
                 tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
                 if tb == 0.0:  # an unset stamp: no boot time
                     tb = math.nan
+                elif clock is CLOCK_US_OR_UNIX:
+                    if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
+                        tb = math.nan
+                    else:
+                        sync = vehicle.clock(compid)
+                        tg = sync.to_ground(tb) if sync.synced else t
                 elif clock is CLOCK_US32:
                     sync = vehicle.clock(compid)
                     tb = sync.unwrap_us32(tb)

@@ -351,8 +351,11 @@ class VehicleTelemetry:
 
 
 #: How each message's boot time stamp reads: "ms" (time_boot_ms), "us" (time_usec, 64 bit),
-#: "us32" (SERVO_OUTPUT_RAW's time_usec is 32 bit and wraps every 71.6 min), None (no stamp).
-CLOCK_MS, CLOCK_US, CLOCK_US32 = "ms", "us", "us32"
+#: "us32" (SERVO_OUTPUT_RAW's time_usec is 32 bit and wraps every 71.6 min), "us_or_unix"
+#: (GPS_RAW_INT's time_usec, "UNIX epoch or time since boot": a boot stamp when it is below
+#: UNIX_EPOCH_US_FLOOR, mapped with the clock the other messages keep but not fed to it, since a
+#: receiver's stamp is its fix's time, older than the message), None (no stamp).
+CLOCK_MS, CLOCK_US, CLOCK_US32, CLOCK_US_OR_UNIX = "ms", "us", "us32", "us_or_unix"
 
 #: Message name -> (decoder, clock).
 DECODERS: dict[str, tuple[Decoder, str | None]] = {
@@ -367,8 +370,7 @@ DECODERS: dict[str, tuple[Decoder, str | None]] = {
     "SERVO_OUTPUT_RAW": (VehicleTelemetry.servo_output_raw, CLOCK_US32),
     "ACTUATOR_OUTPUT_STATUS": (VehicleTelemetry.actuator_output_status, CLOCK_US),
     "LOCAL_POSITION_NED": (VehicleTelemetry.local_position_ned, CLOCK_MS),
-    # time_usec is "UNIX epoch or time since boot": not a boot clock to map
-    "GPS_RAW_INT": (VehicleTelemetry.gps_raw_int, None),
+    "GPS_RAW_INT": (VehicleTelemetry.gps_raw_int, CLOCK_US_OR_UNIX),
     "ATTITUDE_TARGET": (VehicleTelemetry.attitude_target, CLOCK_MS),
     "POSITION_TARGET_LOCAL_NED": (VehicleTelemetry.position_target_local_ned, CLOCK_MS),
     "SYS_STATUS": (VehicleTelemetry.sys_status, None),

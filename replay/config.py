@@ -1,11 +1,13 @@
 """Estimator configuration files (TOML): what ``aliv tune -o`` writes, ``aliv estimate --config``
 reads.
 
-Tables ``[seed]``, ``[full]`` and ``[altitude]``; their keys are the field names of
+Tables ``[seed]``, ``[full]``, ``[altitude]`` and ``[ins]``; their keys are the field names of
 :class:`~analysis.estimators.seed_ekf.SeedEkfConfig`,
-:class:`~analysis.estimators.full_ekf.FullEkfConfig` and
-:class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
-``r_pa2``, ...), arrays for the tuple fields. A field left out keeps its default; an unknown
+:class:`~analysis.estimators.full_ekf.FullEkfConfig`,
+:class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` and
+:class:`~analysis.estimators.ins_ekf.InsEkfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
+``r_pa2``, ``accel_noise``, ...), arrays for the tuple fields. The ``[ins]`` keys a file sets
+win over the log's own EKF2 parameters. A field left out keeps its default; an unknown
 table or key is an error naming it. Example::
 
     [full]
@@ -28,7 +30,7 @@ from analysis.control.flight_params import check_param
 from analysis.estimators.kinds import FORMER_NAMES
 from replay.rerun import Configs
 
-TABLES = ("seed", "full", "altitude")
+TABLES = ("seed", "full", "altitude", "ins")
 
 
 class ConfigError(ValueError):
@@ -90,6 +92,8 @@ def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
                 raise ConfigError(f"{path}: [{table}] unknown key {key!r} (known: "
                                   f"{', '.join(fields)})")
             changes[key] = _convert(path, table, fields[key], value)
+        if table == "ins" and changes:  # what the file sets, a log's EKF2_* does not replace
+            changes["fixed"] = tuple(sorted(set(cfg.fixed) | set(changes)))
         out[table] = dataclasses.replace(cfg, **changes)
     return Configs(**out)
 
@@ -111,7 +115,8 @@ def dump_configs(configs: Configs, tables: tuple[str, ...] = TABLES,
     lines = [f"# {line}" for line in header.splitlines()] if header else []
     for table in tables:
         cfg = getattr(configs, table)
-        names = (keys or {}).get(table) or tuple(f.name for f in dataclasses.fields(cfg))
+        names = (keys or {}).get(table) or tuple(f.name for f in dataclasses.fields(cfg)
+                                                 if f.name != "fixed")
         if lines:
             lines.append("")
         lines.append(f"[{table}]")

@@ -38,6 +38,9 @@ NIS_NOTE = {
     "seed": "NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
              "theta_mag, N_z] (5 dof; 2 where no fresh magnetometer reading), barometer "
              "(1 dof); the 3 gyro rows are left out: zero rows of C (31), innovation 0",
+    "ins": "NIS groups: velocity (3 dof; 2 where the receiver gives no down velocity), "
+           "barometer (1 dof, with its bias state), GNSS height (1 dof), magnetometer (3 dof, "
+           "in gauss); the accelerometer and gyro are the prediction's input, not measured",
 }
 
 

@@ -54,7 +54,8 @@ from analysis.estimators.aiding import monotonic as _sorted_unique
 from analysis.estimators.altitude_kf import AltitudeKfConfig, baro_to_z, run_altitude_kf
 from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
 from analysis.estimators.height_kf import HeightKfConfig, run_height_kf
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.ins_ekf import InsEkfConfig
+from analysis.estimators.kinds import ESTIMATORS, INS, canonical_estimator
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import (
     SeedEkfConfig,
@@ -64,10 +65,11 @@ from analysis.estimators.seed_ekf import (
     seed_measurements,
 )
 
-ESTIMATORS = ("full", "seed")
 SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
 MIN_VELOCITY_RATE_HZ = 2.0
+#: s: the GNSS heights are taken about the mean of the fixes in this first span (gnss_height)
+GNSS_HEIGHT_ORIGIN_S = 5.0
 #: deg: a calibrated magnetometer measures the WMM's dip to about a degree (the model's own
 #: error is ~0.2 deg); more than this says the reading is not the site's field
 INCLINATION_MISMATCH_DEG = 2.0
@@ -108,6 +110,7 @@ class Configs:
     full: FullEkfConfig = field(default_factory=FullEkfConfig)
     altitude: AltitudeKfConfig = field(default_factory=AltitudeKfConfig)
     height: HeightKfConfig = field(default_factory=HeightKfConfig)
+    ins: InsEkfConfig = field(default_factory=InsEkfConfig)
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,14 @@ class SensorInputs:
     gps_height_t: np.ndarray | None = None
     gps_height_z: np.ndarray | None = None
     gps_height_sigma: np.ndarray | None = None
+    #: The receiver's own velocity (the INS EKF's measurement): times, NED (M, 3) with vd NaN
+    #: where the receiver gives only ground speed and course (GPS_RAW_INT), and the accuracy
+    #: it reports (M,) (NaN: none). None without a 3D fix with a velocity.
+    gnss_velocity_t: np.ndarray | None = None
+    gnss_velocity_ned: np.ndarray | None = None
+    gnss_velocity_sigma: np.ndarray | None = None
+    #: The log's PX4 EKF2 noise parameters (``EKF2_*``), which the INS EKF starts from.
+    ekf2_params: dict[str, float] = field(default_factory=dict)
 
     @property
     def samples(self) -> int:
@@ -157,12 +168,15 @@ class SensorInputs:
         bt, bp = cut(self.baro_t, self.pressure_pa)
         vt, vv, vok = cut(self.velocity_t, self.velocity_ned, self.velocity_valid)
         gt, gz, gs = cut(self.gps_height_t, self.gps_height_z, self.gps_height_sigma)
+        gvt, gv, gvs = cut(self.gnss_velocity_t, self.gnss_velocity_ned,
+                           self.gnss_velocity_sigma)
         return replace(self, t=self.t[:k], gyro=self.gyro[:k], accel=self.accel[:k],
                        mag=None if self.mag is None else self.mag[:k],
                        mag_mask=None if self.mag_mask is None else self.mag_mask[:k],
                        baro_t=bt, pressure_pa=bp, velocity_t=vt, velocity_ned=vv,
                        velocity_valid=vok, gps_height_t=gt, gps_height_z=gz,
-                       gps_height_sigma=gs)
+                       gps_height_sigma=gs, gnss_velocity_t=gvt, gnss_velocity_ned=gv,
+                       gnss_velocity_sigma=gvs)
 
 
 @dataclass(frozen=True)
@@ -396,20 +410,50 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
         gh_t, gh_z, gh_s = gnss_height(flight, position)
         if gh_t is not None:
             gh_t = gh_t - t0
+    gv_t, gv, gv_s = gnss_velocity(flight)
+    ekf2 = {k: float(v) for k, v in params.items() if str(k).startswith("EKF2_")
+            and isinstance(v, int | float)}
     return SensorInputs(
         t0=t0, t=trel, gyro=np.ascontiguousarray(gyr), accel=np.ascontiguousarray(acc),
         mag=mag, mag_mask=mag_mask, mag_source=mag_source, baro_t=baro_t, pressure_pa=pressure,
         velocity_t=vel_t, velocity_ned=vel, velocity_valid=vel_ok, velocity_sigma=vel_sigma,
         gyro_interval_mean=flight.format == "ulog", declination_rad=decl, notes=tuple(notes),
         declination_source=decl_source, earth_field=field, position=position,
-        mag_bias0_gauss=bias0, gps_height_t=gh_t, gps_height_z=gh_z, gps_height_sigma=gh_s)
+        mag_bias0_gauss=bias0, gps_height_t=gh_t, gps_height_z=gh_z, gps_height_sigma=gh_s,
+        gnss_velocity_t=None if gv_t is None else gv_t - t0, gnss_velocity_ned=gv,
+        gnss_velocity_sigma=gv_s, ekf2_params=ekf2)
+
+
+def gnss_velocity(flight: FlightLike
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The receiver's velocity on its 3D fixes: times (the flight's time base), NED (M, 3)
+    (vd NaN where the log has only ground speed and course, i.e. ``vel_valid`` 0) and the
+    reported speed accuracy (M,), NaN where none; Nones without ten such fixes."""
+    if not flight.has("gps", "vn", "ve"):
+        return None, None, None
+    tg = _col(flight, "gps", "t")
+    v = np.column_stack([_col(flight, "gps", c) if flight.has("gps", c) else
+                         np.full(tg.shape, np.nan) for c in ("vn", "ve", "vd")])
+    ok = np.isfinite(tg) & np.isfinite(v[:, 0]) & np.isfinite(v[:, 1])
+    if flight.has("gps", "fix_type"):
+        ok &= _col(flight, "gps", "fix_type") >= 3
+    if flight.has("gps", "vel_valid"):
+        v[_col(flight, "gps", "vel_valid") <= 0, 2] = np.nan
+    acc = (_col(flight, "gps", "speed_accuracy_m_s") if flight.has("gps", "speed_accuracy_m_s")
+           else np.full(tg.shape, np.nan))
+    acc = np.where(np.isfinite(acc) & (acc > 0), acc, np.nan)
+    if np.count_nonzero(ok) < 10:
+        return None, None, None
+    tg, v, acc = _sorted_unique(tg[ok], v[ok], acc[ok])
+    return tg, v, acc
 
 
 def gnss_height(flight: FlightLike, origin: tuple[float, float, float]
                 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """The 3D fixes' height as NED down (m) about ``origin`` (WGS-84, pymap3d), with their
     times (the flight's time base) and vertical accuracy (epv, NaN where absent); Nones
-    without two fixes."""
+    without two fixes. The height filters put them in the barometer's frame
+    (:func:`gnss_heights_on_baro`)."""
     if not flight.has("gps", "alt_m"):
         return None, None, None
     lat, lon = _col(flight, "gps", "lat_deg"), _col(flight, "gps", "lon_deg")
@@ -425,6 +469,41 @@ def gnss_height(flight: FlightLike, origin: tuple[float, float, float]
     tg, lat, lon, alt, epv = monotonic(tg[ok], lat[ok], lon[ok], alt[ok], epv[ok])
     ned = geodetic_to_ned(lat, lon, alt, *origin)
     return tg, ned[:, 2], epv
+
+
+def baro_heights(inputs: SensorInputs, altitude: AltitudeKfConfig
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The barometric heights (20) as NED z about the mean of the first
+    ``altitude.init_samples`` readings, at the barometer's times; None without a barometer."""
+    if inputs.pressure_pa is None or inputs.pressure_pa.size < 2:
+        return None
+    p = inputs.pressure_pa
+    h_ref = -float(np.mean(baro_to_z(p[:max(1, altitude.init_samples)], altitude.p_sea)))
+    return inputs.baro_t, baro_to_z(p, altitude.p_sea, h_ref)
+
+
+def gnss_heights_on_baro(inputs: SensorInputs, baro: tuple[np.ndarray, np.ndarray] | None
+                         ) -> np.ndarray | None:
+    """The GNSS heights shifted into the barometer's frame: by the median of their difference
+    over the first :data:`GNSS_HEIGHT_ORIGIN_S` of fixes (None without GNSS heights).
+
+    Both are relative heights and the filters take them as one frame at the start. About the
+    first fix alone, that fix's own error (about a metre vertically, on a 0.8 m epv) would put
+    the frames that far apart, which the barometer's bias state then takes seconds to absorb
+    (and the start of a comparison with a reference with it). The difference, not the heights,
+    is averaged, so that a vehicle already climbing does not shift them. PX4 sets its GNSS
+    height origin from its current height for the same reason."""
+    if inputs.gps_height_t is None or inputs.gps_height_t.size < 2:
+        return None
+    z = inputs.gps_height_z
+    if baro is None:
+        return z
+    bt, bz = baro
+    tg = inputs.gps_height_t
+    first = (tg <= tg[0] + GNSS_HEIGHT_ORIGIN_S) & (tg >= bt[0]) & (tg <= bt[-1])
+    if not first.any():
+        return z
+    return z - float(np.median(z[first] - np.interp(tg[first], bt, bz)))
 
 
 def first_fix(flight: FlightLike) -> tuple[tuple[float, float, float] | None, float | None]:
@@ -627,18 +706,18 @@ def rerun_height(inputs: SensorInputs, config: HeightKfConfig, altitude: Altitud
                  use_velocity: bool = True) -> AltitudeRun | None:
     """The height filter (:mod:`analysis.estimators.height_kf`: barometer, GNSS height and
     the barometer's bias) where the flight has both, else None. The barometric z is (20)
-    about the mean of the first ``altitude.init_samples`` readings, as the altitude KF's."""
-    if (inputs.pressure_pa is None or inputs.pressure_pa.size < 2
-            or inputs.gps_height_t is None or inputs.gps_height_t.size < 2):
+    about the mean of the first ``altitude.init_samples`` readings, as the altitude KF's, and
+    the GNSS heights are put in its frame (:func:`gnss_heights_on_baro`)."""
+    baro = baro_heights(inputs, altitude)
+    gnss_z = gnss_heights_on_baro(inputs, baro)
+    if baro is None or gnss_z is None:
         return None
-    p = inputs.pressure_pa
-    h_ref = -float(np.mean(baro_to_z(p[:max(1, altitude.init_samples)], altitude.p_sea)))
-    bz = baro_to_z(p, altitude.p_sea, h_ref)
+    bz = baro[1]
     vz_t = vz = None
     if use_velocity and inputs.velocity_ned is not None and inputs.velocity_valid is not None:
         ok = inputs.velocity_valid & np.isfinite(inputs.velocity_ned[:, 2])
         vz_t, vz = inputs.velocity_t[ok], inputs.velocity_ned[ok, 2]
-    res = run_height_kf(config, inputs.baro_t, bz, inputs.gps_height_t, inputs.gps_height_z,
+    res = run_height_kf(config, inputs.baro_t, bz, inputs.gps_height_t, gnss_z,
                         inputs.gps_height_sigma, vz_t, vz)
     groups = {"baro": InnovationGroup.fused("baro", res.t, res.baro_innovations, ("z",)),
               "gps_height": InnovationGroup.fused("gps_height", res.gps_t,
@@ -648,9 +727,14 @@ def rerun_height(inputs: SensorInputs, config: HeightKfConfig, altitude: Altitud
 
 def rerun(inputs: SensorInputs, estimator: str, configs: Configs | None = None,
           use_mag: bool = True, use_velocity: bool = True, altitude: bool = True) -> Rerun:
-    """The attitude EKF ``estimator`` ("full" or "seed") and the altitude KF."""
+    """The attitude EKF ``estimator`` ("full" or "seed") and the altitude KF, or the INS EKF
+    ("ins"), which estimates the height itself."""
     configs = configs or Configs()
     estimator = canonical_estimator(estimator)
+    if estimator == INS:
+        from replay.rerun_ins import rerun_ins  # it builds on this module's types
+
+        return rerun_ins(inputs, configs.ins, configs.altitude, use_mag, use_velocity)
     if estimator == "full":
         res = rerun_full(inputs, configs.full, use_mag, use_velocity)
     elif estimator == "seed":

@@ -21,6 +21,7 @@ from analysis.estimators.full_ekf import (
     R_MAG,
 )
 from analysis.estimators.seed_ekf import Q_SEED, R_SEED
+from analysis.model.sensors import GNSS_H_ACC_M, GNSS_VEL_ACC_M_S, SensorConfig
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,34 @@ def _weights(prefix: str, labels: tuple[str, ...], values: tuple[float, ...],
              what: str) -> list[ParamSpec]:
     return [ParamSpec(f"{prefix}{label}", float(v), 1e-6, 1e9, f"{what} {label.lower()}")
             for label, v in zip(labels, values, strict=True)]
+
+
+#: The simulated IMU has no bias: its walks and initial uncertainties are small ones (not 0:
+#: the filter that reads them needs some).
+SIM_GYRO_BIAS_NOISE = 1e-5
+SIM_ACCEL_BIAS_NOISE = 1e-4
+SIM_GYRO_BIAS_INIT = 0.01
+SIM_ACCEL_BIAS_INIT = 0.05
+SENSOR_NOISE_MEANING = {
+    "EKF2_GYR_NOISE": "gyro noise, rad/s", "EKF2_ACC_NOISE": "accelerometer noise, m/s^2",
+    "EKF2_GYR_B_NOISE": "gyro bias random walk, rad/s^2",
+    "EKF2_ACC_B_NOISE": "accelerometer bias random walk, m/s^3",
+    "EKF2_GBIAS_INIT": "initial gyro bias uncertainty, rad/s",
+    "EKF2_ABIAS_INIT": "initial accelerometer bias uncertainty, m/s^2",
+    "EKF2_MAG_NOISE": "magnetometer noise, gauss", "EKF2_BARO_NOISE": "barometer noise, m",
+    "EKF2_GPS_V_NOISE": "GNSS velocity noise, m/s", "EKF2_GPS_P_NOISE": "GNSS position noise, m",
+}
+
+
+def sensor_noise_params(sensors: SensorConfig) -> dict[str, float]:
+    """The simulated sensors as PX4's EKF2 parameters describe a vehicle's sensors: what a
+    PX4 tuned to them would hold, so that a recording says what its sensors' noise was."""
+    return {"EKF2_GYR_NOISE": sensors.gyro_noise_rad_s,
+            "EKF2_ACC_NOISE": sensors.accel_noise_m_s2,
+            "EKF2_GYR_B_NOISE": SIM_GYRO_BIAS_NOISE, "EKF2_ACC_B_NOISE": SIM_ACCEL_BIAS_NOISE,
+            "EKF2_GBIAS_INIT": SIM_GYRO_BIAS_INIT, "EKF2_ABIAS_INIT": SIM_ACCEL_BIAS_INIT,
+            "EKF2_MAG_NOISE": sensors.mag_noise_gauss, "EKF2_BARO_NOISE": sensors.baro_noise_m,
+            "EKF2_GPS_V_NOISE": GNSS_VEL_ACC_M_S, "EKF2_GPS_P_NOISE": GNSS_H_ACC_M}
 
 
 _ATT = SIMULATION_WEIGHTS.attitude
@@ -71,6 +100,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_LAND_SPEED", 0.7, 0.1, 3.0, "landing descent speed, m/s"),
     ParamSpec("MPC_Z_VEL_MAX_UP", 1.0, 0.1, 5.0, "climb speed in takeoff, m/s"),
     ParamSpec("SYS_HITL", 0, 0, 1, "hardware in the loop (read only here)", integer=True),
+    *(ParamSpec(name, value, 0.0, 10.0, f"{SENSOR_NOISE_MEANING[name]} (the simulated "
+                "sensors'; PX4 EKF2's name; read by `aliv estimate --estimator ins`, not used "
+                "on board)")
+      for name, value in sensor_noise_params(SensorConfig()).items()),
 )
 
 PARAM_SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMS}

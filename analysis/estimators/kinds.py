@@ -1,7 +1,9 @@
 """The names of the attitude estimators, one spelling each.
 
 ``"seed"`` is the seed's attitude EKF (27)-(32) with its altitude KF (33)-(35); ``"full"`` is
-the full-model EKF with gyro biases (and, offline, velocity aiding). Earlier versions called
+the full-model EKF with gyro biases (and, offline, velocity aiding); ``"ins"`` the inertial
+EKF (offline), whose input is the IMU and whose measurements are the GNSS velocity, the
+heights and the magnetometer, as PX4's EKF2. Earlier versions called
 the seed's filter ``"paper"``; :func:`canonical_estimator` still takes that spelling, so
 command lines and configuration files written then keep working.
 """
@@ -10,6 +12,10 @@ from __future__ import annotations
 
 SEED = "seed"
 FULL = "full"
+INS = "ins"
+#: Every attitude estimator ``aliv estimate`` reruns, and those ``aliv tune`` can tune.
+ESTIMATORS = (FULL, SEED, INS)
+TUNABLE = (FULL, SEED)
 #: Old spellings a user may have typed, and the name they mean now.
 FORMER_NAMES = {"paper": SEED}
 

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from scipy.spatial.transform import Rotation
 
 from analysis.model.airframe import GRAVITY_M_S2
 
@@ -277,3 +278,112 @@ def run_height_kf_filterpy(
         X[k] = kf.x
         PP[k] = kf.P
     return X, PP
+
+
+# --------------------------------------------------------------------------------------------
+# Inertial EKF (error state, accelerometer and gyro as inputs)
+# --------------------------------------------------------------------------------------------
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v x]: skew(v) @ u == np.cross(v, u)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def ins_transition(S: np.ndarray, f_corrected: np.ndarray, dt: float) -> np.ndarray:
+    """F = I + dt A of the 16 error states [dtheta, dv, dp, db_g, db_a, db_baro] from the
+    inertial EKF's docstring: dtheta' = -S db_g, dv' = -[S f' x] dtheta - S db_a, dp' = dv."""
+    A = np.zeros((16, 16))
+    A[0:3, 9:12] = -S
+    A[3:6, 0:3] = -skew(S @ f_corrected)
+    A[3:6, 12:15] = -S
+    A[6:9, 3:6] = np.eye(3)
+    return np.eye(16) + dt * A
+
+
+def ins_process_noise(noise: np.ndarray, dt: float) -> np.ndarray:
+    """Q per step, PX4 EKF2's way, for noise = [sigma_g, sigma_a, sigma_bg, sigma_ba,
+    nsd_baro]: (sigma dt)^2 on the angles, velocities, gyro and accel biases (standard
+    deviations per IMU sample), nsd^2 dt on the baro bias (a spectral density)."""
+    sg, sa, sbg, sba = (float(s) * dt for s in noise[:4])
+    d = np.concatenate([np.full(3, sg**2), np.full(3, sa**2), np.zeros(3), np.full(3, sbg**2),
+                        np.full(3, sba**2), [float(noise[4]) ** 2 * dt]])
+    return np.diag(d)
+
+
+class InsEkfFilterpy:
+    """The inertial EKF with scipy's rotations for the nominal state and filterpy's
+    KalmanFilter on the error state (x = 0 before each step, injected and reset after each
+    update): the kernels' twin, written from the module docstring of :mod:`.ins_ekf`."""
+
+    def __init__(self, x0: np.ndarray, P0: np.ndarray):
+        x0 = np.asarray(x0, dtype=np.float64)
+        self.attitude = Rotation.from_quat(x0[[1, 2, 3, 0]])  # scipy: scalar last
+        self.v = x0[4:7].copy()
+        self.p = x0[7:10].copy()
+        self.b_g = x0[10:13].copy()
+        self.b_a = x0[13:16].copy()
+        self.b_baro = float(x0[16])
+        self.kf = KalmanFilter(dim_x=16, dim_z=3)
+        self.kf.P = np.array(P0, dtype=np.float64)
+
+    @property
+    def S(self) -> np.ndarray:
+        """Body to NED."""
+        return self.attitude.as_matrix()
+
+    def state(self) -> np.ndarray:
+        """The nominal state in the kernels' layout (quaternion w, x, y, z with w >= 0)."""
+        q = self.attitude.as_quat()
+        q = np.array([q[3], q[0], q[1], q[2]])
+        if q[0] < 0:
+            q = -q
+        return np.concatenate([q, self.v, self.p, self.b_g, self.b_a, [self.b_baro]])
+
+    def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float, g: float,
+                noise: np.ndarray) -> None:
+        """Strapdown over dt with one IMU sample, and P through filterpy's predict."""
+        S = self.S
+        f = np.asarray(accel) - self.b_a
+        a = S @ f + np.array([0.0, 0.0, g])
+        self.p = self.p + self.v * dt + a * dt**2 / 2
+        self.v = self.v + a * dt
+        self.attitude = self.attitude * Rotation.from_rotvec((gyro - self.b_g) * dt)
+        self.kf.x = np.zeros(16)
+        self.kf.predict(F=ins_transition(S, f, dt), Q=ins_process_noise(noise, dt))
+
+    def update(self, nu: np.ndarray, H: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
+        """filterpy's batch update of the error state (z = the innovation, at x = 0), then
+        the injection; returns dx."""
+        self.kf.x = np.zeros(16)
+        self.kf.update(np.asarray(nu, dtype=np.float64), R=np.diag(r_diag), H=H)
+        dx = self.kf.x.copy()
+        self.attitude = Rotation.from_rotvec(dx[0:3]) * self.attitude  # NED-frame error
+        self.v = self.v + dx[3:6]
+        self.p = self.p + dx[6:9]
+        self.b_g = self.b_g + dx[9:12]
+        self.b_a = self.b_a + dx[12:15]
+        self.b_baro += dx[15]
+        self.kf.x = np.zeros(16)
+        return dx
+
+    def velocity_rows(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """nu, H of a NED velocity: its finite rows only (a NaN down velocity: two rows)."""
+        rows = np.flatnonzero(np.isfinite(v))
+        H = np.zeros((3, 16))
+        H[:, 3:6] = np.eye(3)
+        return (np.asarray(v) - self.v)[rows], H[rows]
+
+    def height_rows(self, z: float, with_bias: bool) -> tuple[np.ndarray, np.ndarray]:
+        """nu, H of a height (NED z): p_z + b_baro for the barometer, p_z for the GNSS."""
+        H = np.zeros((1, 16))
+        H[0, 8] = 1.0
+        if with_bias:
+            H[0, 15] = 1.0
+        return np.array([z - self.p[2] - (self.b_baro if with_bias else 0.0)]), H
+
+    def mag_rows(self, m: np.ndarray, field_I: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """nu, H of a magnetometer reading: h = S^T B_I; S_true = (I + [dtheta x]) S gives
+        h = S^T (B_I - dtheta x B_I) = S^T B_I + S^T [B_I x] dtheta."""
+        S = self.S
+        H = np.zeros((3, 16))
+        H[:, 0:3] = S.T @ skew(field_I)
+        return np.asarray(m) - S.T @ field_I, H

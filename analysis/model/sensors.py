@@ -43,6 +43,13 @@ def earth_field_ned(total_gauss: float, inclination_deg: float,
 LISBON_FIELD_NED_GAUSS = earth_field_ned(0.4403, 52.66, -1.01)
 
 
+#: The simulated GNSS receiver's 1-sigma noise per axis, which its GPS_RAW_INT reports as
+#: h_acc, v_acc and vel_acc (a u-blox M8/M9 class receiver in the open sky).
+GNSS_H_ACC_M = 0.5
+GNSS_V_ACC_M = 0.8
+GNSS_VEL_ACC_M_S = 0.1
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """Rates, noise and site of the simulated sensors."""
@@ -77,6 +84,14 @@ class SensorConfig:
     @property
     def lever_arm(self) -> np.ndarray:
         return np.array(self.imu_lever_arm_m, dtype=float)
+
+    @property
+    def baro_noise_m(self) -> float:
+        """The barometer's noise as a height (m): its Pa over dp/dh of (20) at the site."""
+        h = self.site_altitude_m
+        dp_dh = (self.sea_level_pressure_pa * 5.255 / 44330.0
+                 * (1.0 - h / 44330.0) ** 4.255)
+        return self.baro_noise_pa / dp_dh
 
 
 @njit(cache=True)

@@ -24,6 +24,7 @@ from analysis.control.flight_controller import (
     FlightControllerConfig,
     HorizontalState,
 )
+from analysis.control.flight_params import sensor_noise_params
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.sensors import SensorConfig
 from analysis.model.simulated_airframe import SensorReadings, SimulatedAirframe
@@ -41,6 +42,9 @@ class SimulatedVehicle:
     def __post_init__(self) -> None:
         self.body = SimulatedAirframe(self.airframe, self.sensors, self.seed)
         self.controller = FlightController(self.airframe, self.controller_config, self.params)
+        for name, value in sensor_noise_params(self.sensors).items():  # this vehicle's sensors
+            if self.params is None or name not in self.params:
+                self.controller.params[name] = value
         self.period_s = self.body.imu_period_s
 
     @property

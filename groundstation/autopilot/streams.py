@@ -6,7 +6,9 @@ MAV_CMD_SET_MESSAGE_INTERVAL), and :class:`TelemetryBuilder` builds each message
 :class:`~groundstation.autopilot.sources.VehicleSource`. What PX4 reports as its state estimate is
 the
 controller's estimate (attitude EKF, altitude KF, and the horizontal position and velocity
-the seed assumes known), not the simulator's truth.
+the seed assumes known), not the simulator's truth. GPS_RAW_INT is the receiver's reading,
+as PX4's is its ``sensor_gps``: the truth with the receiver's noise
+(:meth:`TelemetryBuilder._gps_raw_int`).
 
 Streams run on simulated time, as PX4's do in SITL lockstep: at ``--speed 2`` a 50 Hz stream
 is 100 messages per wall-clock second.
@@ -30,6 +32,7 @@ import numpy as np
 from analysis.model.airframe import ACTUATOR_NAMES
 from analysis.model.battery import SimulatedBattery
 from analysis.model.frames import body_to_ned, euler_to_quaternion
+from analysis.model.sensors import GNSS_H_ACC_M, GNSS_V_ACC_M, GNSS_VEL_ACC_M_S
 from analysis.model.state import PHI, PSI, THETA, U_VEL, V_VEL, W_VEL, X_POS, Y_POS, Z_POS
 from groundstation.autopilot.modes import (
     base_mode_of,
@@ -217,6 +220,7 @@ STANDARD_SEA_LEVEL_PA = 101325.0
 GPS_EPH_CM = 50
 GPS_EPV_CM = 80
 GPS_SATELLITES = 12
+GPS_NOISE_SEED = 0x6E55
 
 
 class TelemetryBuilder:
@@ -339,18 +343,30 @@ class TelemetryBuilder:
                                              0.0, 0.0, 0.0, self._time_us())
 
     def _gps_raw_int(self) -> mavlink.MAVLink_message:
-        """The receiver's fix: the horizontal position and velocity the controller is given
-        (the seed assumes them known, as from GPS) and the estimated altitude, with the
-        accuracy HIL_GPS reports."""
-        x = self.source.controller.estimate
-        lat, lon, alt = self.site.to_geodetic(x[X_POS], x[Y_POS], x[Z_POS])
-        vn, ve, _ = self._ned_velocity()
+        """The receiver's fix, as PX4 streams its ``sensor_gps``: the true position and
+        velocity (the estimate's where the source knows no truth, in HIL) with white noise of
+        the accuracy the message reports (h_acc and v_acc per axis, vel_acc per velocity
+        axis). The noise is drawn from the fix's own time stamp, so every link and every run
+        of the same flight sees the same fix."""
+        time_us = self._time_us()
+        truth = self.source.truth
+        if truth is None:
+            x = self.source.controller.estimate
+            ned = np.array([x[X_POS], x[Y_POS], x[Z_POS]])
+            vel = np.array(self._ned_velocity())
+        else:
+            ned = truth[X_POS:Z_POS + 1].copy()
+            vel = body_to_ned(truth[PHI], truth[THETA], truth[PSI]) @ truth[U_VEL:W_VEL + 1]
+        noise = np.random.default_rng((GPS_NOISE_SEED, time_us)).standard_normal(5)
+        ned = ned + noise[:3] * (GNSS_H_ACC_M, GNSS_H_ACC_M, GNSS_V_ACC_M)
+        vn, ve = vel[0] + GNSS_VEL_ACC_M_S * noise[3], vel[1] + GNSS_VEL_ACC_M_S * noise[4]
+        lat, lon, alt = self.site.to_geodetic(*ned)
         speed = math.hypot(vn, ve)
         cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) if speed > 0.05 else 65535
         return self.mav.gps_raw_int_encode(
-            self._time_us(), mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, GPS_EPH_CM, GPS_EPV_CM,
-            round(speed * 100), cog, GPS_SATELLITES, alt, GPS_EPH_CM * 10, GPS_EPV_CM * 10,
-            100, 0, 0)
+            time_us, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, GPS_EPH_CM, GPS_EPV_CM,
+            round(speed * 100), cog, GPS_SATELLITES, alt, round(GNSS_H_ACC_M * 1000),
+            round(GNSS_V_ACC_M * 1000), round(GNSS_VEL_ACC_M_S * 1000), 0, 0)
 
     def _vfr_hud(self) -> mavlink.MAVLink_message:
         """No airspeed sensor: the airspeed is the ground speed, as PX4 reports it for a

@@ -14,10 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.kinds import ESTIMATORS, TUNABLE, canonical_estimator
 from groundstation.cli.commands.common import print_json
-
-ESTIMATORS = ("full", "seed")
 
 
 def _tasks(text: str) -> tuple[str, ...]:
@@ -82,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
                         or not Path(args.report).parent.is_dir()):
         raise ValueError(f"--report {args.report}: expected an .html file in an existing "
                          "directory")
+    if "tune" in args.do and args.estimator not in TUNABLE:
+        raise ValueError(f"--estimator {args.estimator}: tune tunes {' or '.join(TUNABLE)} "
+                         "only; run the tune task with one of them")
     if "vibration" in args.do:
         vibration_function()  # a clear line now rather than a row of errors per log
     found = find_logs(args.patterns)

@@ -15,10 +15,8 @@ import math
 import sys
 from pathlib import Path
 
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
 from groundstation.cli.commands.common import load_flight, print_json
-
-ESTIMATORS = ("full", "seed")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,10 +25,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
     p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
                    help="full: full-model EKF with gyro biases and velocity aiding; seed: "
-                        "the seed's EKF (27)-(32) (default: full)")
+                        "the seed's EKF (27)-(32); ins: the inertial EKF (IMU as input; GNSS "
+                        "velocity, heights and magnetometer as measurements, PX4 EKF2's noise "
+                        "parameters from the log) (default: full)")
     p.add_argument("--config", metavar="FILE.toml",
-                   help="estimator configuration: tables [seed], [full], [altitude] with the "
-                        "config fields (q, r, r_acc, r_mag, r_pa2...), as `aliv tune -o` writes")
+                   help="estimator configuration: tables [seed], [full], [altitude], [ins] "
+                        "with the config fields (q, r, r_acc, r_mag, r_pa2, accel_noise...), "
+                        "as `aliv tune -o` writes")
     p.add_argument("-o", "--output", metavar="OUT",
                    help="write the estimates and the reference: OUT.csv or OUT.mcap")
     p.add_argument("--output-rate", type=float, metavar="HZ",

@@ -17,9 +17,9 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.kinds import TUNABLE, canonical_estimator
 from groundstation.cli.commands.common import load_flight, print_json
-from groundstation.cli.commands.estimate import ESTIMATORS, load_configs_arg
+from groundstation.cli.commands.estimate import load_configs_arg
 
 if TYPE_CHECKING:
     from replay.tune import TuneResult
@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
     p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
                    "recording (or --across)")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
+    p.add_argument("--estimator", choices=TUNABLE, default="full", type=canonical_estimator,
                    help="full (q_angle, q_bias, r_acc, r_mag) or seed (3 Q, 5 informative R) "
                         "(default: full)")
     p.add_argument("--objective", choices=("reference", "innovation"),

@@ -1,0 +1,616 @@
+"""Inertial navigation EKF: the accelerometer as an input, as PX4's EKF2 uses it.
+
+Why a second full-model filter
+------------------------------
+The full EKF (:mod:`.full_ekf`) fuses the accelerometer as a *measurement* of gravity (17),
+with the vehicle's acceleration taken out from the derivative of a logged velocity. What
+that R has to cover (the vehicle's unsensed accelerations, vibration, the derivative's
+error) is neither white nor Gaussian, so its innovations cannot be consistent (issue 13,
+docs/lab-notes.md: NIS inside its 95 % bounds 5-37 % of the time). Here the accelerometer
+and the gyro drive the prediction (strapdown mechanisation), and what is measured are the
+sensors whose errors *are* close to white: the NED velocity, the barometric and GNSS
+heights and the magnetometer. The vehicle's accelerations are then modelled, not noise.
+
+State (nominal ``x``, 17 values; error state ``dx``, 16)
+-----------------------------------------------------------
+``x = [q (4, body to NED, w x y z), v (3, NED m/s), p (3, NED m), b_g (3, rad/s),
+b_a (3, m/s^2), b_baro (1, m)]``;
+``dx = [dtheta (3, rad, NED frame), dv (3), dp (3), db_g (3), db_a (3), db_baro (1)]`` with
+the attitude error defined in the NED frame: ``S_true = (I + [dtheta x]) S``.
+
+Predict, from IMU sample k-1 to k (``tau = t_k - t_{k-1}``; the input of sample k-1, as
+the full EKF's forward Euler):
+
+* ``omega' = omega - b_g``, ``f' = f - b_a``, ``a = S f' + (0, 0, g)`` (17 solved for a);
+* ``p += v tau + a tau^2 / 2``, ``v += a tau``, ``q = q (x) exp(omega' tau / 2)`` (16);
+* ``F = I + tau A``: ``dtheta' = -S db_g``, ``dv' = -[S f' x] dtheta - S db_a``,
+  ``dp' = dv``; biases random walks;
+* ``Q`` per step, as PX4's EKF2 sets it from its parameters (``EKF2_GYR_NOISE`` etc.: a
+  standard deviation per IMU sample, multiplied by the step): ``(sigma_g tau)^2`` on each
+  angle, ``(sigma_a tau)^2`` on each velocity, ``(sigma_bg tau)^2``, ``(sigma_ba tau)^2`` on
+  the IMU biases (``EKF/covariance.cpp``, ``predictCovariance``) and ``nsd^2 tau`` on the
+  barometer's (EKF2's height bias estimator).
+
+Measurements (each a batch EKF update at the prior, Joseph form; the error state is then
+injected into the nominal state and set back to zero):
+
+* velocity (NED, 3, or the 2 horizontal rows where the down velocity is NaN, as from
+  GPS_RAW_INT's ground speed and course): ``h = v``, ``R = sigma_v^2 I``;
+* barometric height (z down, about the first readings' mean, (20)): ``h = p_z + b_baro``;
+* GNSS height (z down about the first fix, WGS-84): ``h = p_z``;
+* magnetometer (3, in gauss, (19)): ``h = S^T B_I``, ``H_dtheta = S^T [B_I x]``, with
+  ``B_I = |B| n_I`` (the field strength the first readings measure). Not normalised: a
+  normalised reading has lost its noise along the field, so with ``R = sigma^2 I`` its NIS has
+  two degrees of freedom, not three (measured: mean NIS 0.67 per row on a demo recording);
+* where no velocity has come for ``noaid_after_s``, a zero velocity with
+  ``sigma_noaid`` holds the velocity (PX4's EKF2 does the same with a fake position when it has
+  no aiding): on the ground before the estimator's velocity is valid, in a dropout.
+
+A measurement is rejected when one of its rows has a test ratio ``nu_i^2 / (gate^2 S_ii)``
+over 1 (its innovation is still recorded), as EKF2 rejects the whole vector
+(``updateAidSourceStatus`` in ``EKF/ekf.h``; gates ``EKF2_*_GATE``).
+
+Observation noise as EKF2 forms it (``aid_sources/gnss/gps_control.cpp``,
+``gnss_height_control.cpp``, ``mag_control.cpp``): velocity ``max(sacc, EKF2_GPS_V_NOISE)``
+per axis, the down axis times 1.5; GNSS height ``max(epv, 1.5 EKF2_GPS_P_NOISE)``;
+magnetometer ``EKF2_MAG_NOISE`` per axis (EKF2 also floors it at 0.01 G; here not, so that
+a quieter sensor, such as the simulator's 0.002 G, is weighted as it is).
+
+Kernels (``@njit(cache=True)``, in place, float64)
+--------------------------------------------------
+* ``ins_predict(x, P, gyro, accel, dt, g, noise)``: ``noise`` = [sigma_g, sigma_a,
+  sigma_bg, sigma_ba, nsd_bb] (per-sample standard deviations, bias walks, the barometer
+  bias's density);
+* ``ins_update(x, P, nu, H, r_diag, gate, innovations, k) -> bool`` (fused or gated);
+* ``ins_velocity_h``, ``ins_height_h``, ``ins_mag_h``: the measurement models;
+* ``ins_run(...)``: the offline loop, recording the innovations per group.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numba import njit
+
+from analysis.estimators.outputs import Innovations
+from analysis.model.airframe import GRAVITY_M_S2
+
+N_NOMINAL = 17
+N_ERROR = 16
+#: error-state offsets
+ATT, VEL, POS, BG, BA, BB = 0, 3, 6, 9, 12, 15
+
+#: PX4 EKF2's parameter defaults (src/modules/ekf2/module.yaml, v1.14-1.16), which
+#: :meth:`InsEkfConfig.from_px4_params` replaces by a log's own values.
+GYRO_NOISE = 0.015  # EKF2_GYR_NOISE, rad/s
+ACCEL_NOISE = 0.35  # EKF2_ACC_NOISE, m/s^2
+GYRO_BIAS_NOISE = 0.001  # EKF2_GYR_B_NOISE, rad/s^2
+ACCEL_BIAS_NOISE = 0.003  # EKF2_ACC_B_NOISE, m/s^3
+MAG_NOISE_GAUSS = 0.05  # EKF2_MAG_NOISE
+BARO_NOISE_M = 3.5  # EKF2_BARO_NOISE
+GPS_VEL_NOISE = 0.3  # EKF2_GPS_V_NOISE, m/s (a floor under the receiver's own accuracy)
+GPS_POS_NOISE = 0.5  # EKF2_GPS_P_NOISE, m (a floor under epv)
+BARO_BIAS_NSD = 0.13  # m/s/sqrt(Hz): EKF2's baro_bias_nsd (EKF/common.h, no parameter)
+VERTICAL_VELOCITY_RATIO = 1.5  # EKF2: the GNSS down velocity's sigma is 1.5 times the horizontal
+GNSS_HEIGHT_FLOOR_RATIO = 1.5  # EKF2: "1.5 as a typical ratio of vacc/hacc" on EKF2_GPS_P_NOISE
+RESET_AFTER_S = 5.0  # s: a group rejected this long resets its states (EKF2: 5-7 s timeouts)
+GATE_SIGMAS = 5.0  # EKF2_GPS_V_GATE, EKF2_BARO_GATE; the magnetometer's (EKF2_MAG_GATE) is 3
+
+PX4_PARAMS = {
+    "gyro_noise": "EKF2_GYR_NOISE", "accel_noise": "EKF2_ACC_NOISE",
+    "gyro_bias_noise": "EKF2_GYR_B_NOISE", "accel_bias_noise": "EKF2_ACC_B_NOISE",
+    "mag_noise_gauss": "EKF2_MAG_NOISE", "baro_noise_m": "EKF2_BARO_NOISE",
+    "gps_vel_noise": "EKF2_GPS_V_NOISE", "gps_pos_noise": "EKF2_GPS_P_NOISE",
+}
+#: The initial bias uncertainties, entries of :attr:`InsEkfConfig.p0`.
+P0_PX4_PARAMS = {4: "EKF2_GBIAS_INIT", 5: "EKF2_ABIAS_INIT"}
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry (quaternion w, x, y, z; body to NED)
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def quat_to_dcm(q: np.ndarray, S: np.ndarray) -> None:
+    """S (3, 3) body to NED from the unit quaternion q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    S[0, 0] = 1 - 2 * (y * y + z * z)
+    S[0, 1] = 2 * (x * y - w * z)
+    S[0, 2] = 2 * (x * z + w * y)
+    S[1, 0] = 2 * (x * y + w * z)
+    S[1, 1] = 1 - 2 * (x * x + z * z)
+    S[1, 2] = 2 * (y * z - w * x)
+    S[2, 0] = 2 * (x * z - w * y)
+    S[2, 1] = 2 * (y * z + w * x)
+    S[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def _quat_mul_rotvec(q: np.ndarray, r0: float, r1: float, r2: float, left: bool) -> None:
+    """q <- q (x) exp(r / 2) (``left`` False: a body-frame rotation r) or exp(r / 2) (x) q
+    (``left`` True: an NED-frame rotation), normalised."""
+    angle = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    if angle > 1e-12:
+        s = math.sin(angle / 2) / angle
+        dw, dx, dy, dz = math.cos(angle / 2), r0 * s, r1 * s, r2 * s
+    else:
+        dw, dx, dy, dz = 1.0, r0 / 2, r1 / 2, r2 / 2
+    if left:
+        aw, ax, ay, az, bw, bx, by, bz = dw, dx, dy, dz, q[0], q[1], q[2], q[3]
+    else:
+        aw, ax, ay, az, bw, bx, by, bz = q[0], q[1], q[2], q[3], dw, dx, dy, dz
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0:  # one sign: the scalar part non-negative
+        n = -n
+    q[0], q[1], q[2], q[3] = w / n, x / n, y / n, z / n
+
+
+@njit(cache=True)
+def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw) of q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2 * (w * y - x * z)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+# --------------------------------------------------------------------------------------------
+# Predict and update
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def ins_predict(x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
+                g: float, noise: np.ndarray) -> None:
+    """Strapdown mechanisation over ``dt`` with the IMU sample (gyro, accel), and
+    ``P = F P F^T + Q`` (module docstring)."""
+    q = x[0:4]
+    S = np.empty((3, 3))
+    quat_to_dcm(q, S)
+    w0, w1, w2 = gyro[0] - x[10], gyro[1] - x[11], gyro[2] - x[12]
+    f = np.empty(3)
+    f[0], f[1], f[2] = accel[0] - x[13], accel[1] - x[14], accel[2] - x[15]
+    a = S @ f
+    a[2] += g
+    for i in range(3):
+        x[7 + i] += x[4 + i] * dt + 0.5 * a[i] * dt * dt
+        x[4 + i] += a[i] * dt
+    _quat_mul_rotvec(x, w0 * dt, w1 * dt, w2 * dt, False)
+    # F = I + dt A (error state)
+    F = np.eye(N_ERROR)
+    sf = S @ f
+    for i in range(3):
+        for j in range(3):
+            F[ATT + i, BG + j] = -S[i, j] * dt
+            F[VEL + i, BA + j] = -S[i, j] * dt
+        F[POS + i, VEL + i] = dt
+    # -[sf x] dtheta
+    F[VEL + 0, ATT + 1] = sf[2] * dt
+    F[VEL + 0, ATT + 2] = -sf[1] * dt
+    F[VEL + 1, ATT + 0] = -sf[2] * dt
+    F[VEL + 1, ATT + 2] = sf[0] * dt
+    F[VEL + 2, ATT + 0] = sf[1] * dt
+    F[VEL + 2, ATT + 1] = -sf[0] * dt
+    P[:, :] = F @ P @ F.T
+    d_ang = (noise[0] * dt) ** 2
+    d_vel = (noise[1] * dt) ** 2
+    d_bg = (noise[2] * dt) ** 2
+    d_ba = (noise[3] * dt) ** 2
+    for i in range(3):
+        P[ATT + i, ATT + i] += d_ang
+        P[VEL + i, VEL + i] += d_vel
+        P[BG + i, BG + i] += d_bg
+        P[BA + i, BA + i] += d_ba
+    P[BB, BB] += noise[4] ** 2 * dt  # a spectral density, as EKF2's baro_bias_nsd
+
+
+@njit(cache=True)
+def inject(x: np.ndarray, dx: np.ndarray) -> None:
+    """Add the error state to the nominal state (the attitude error is an NED rotation)."""
+    _quat_mul_rotvec(x, dx[0], dx[1], dx[2], True)
+    for i in range(3, N_ERROR):
+        x[i + 1] += dx[i]
+
+
+@njit(cache=True)
+def ins_update(x: np.ndarray, P: np.ndarray, nu: np.ndarray, H: np.ndarray,
+               r_diag: np.ndarray, gate: float, innovations: Innovations | None,
+               k: int) -> bool:
+    """One batch EKF update of m rows (``nu = z - h(x^-)``, H (m, 16), R diagonal), recorded
+    at step k; skipped (returns False) when a row's test ratio ``nu_i^2 / (gate^2 S_ii)``
+    exceeds 1 (gate <= 0: never)."""
+    m = nu.shape[0]
+    PHt = P @ H.T
+    Smat = H @ PHt
+    for i in range(m):
+        Smat[i, i] += r_diag[i]
+    Sinv = np.linalg.inv(Smat)
+    nis = 0.0
+    for i in range(m):
+        for j in range(m):
+            nis += nu[i] * Sinv[i, j] * nu[j]
+    if innovations is not None:
+        for i in range(m):
+            innovations.nu[k, i] = nu[i]
+            innovations.s_diag[k, i] = Smat[i, i]
+        innovations.nis[k] = nis
+        innovations.logdet[k] = math.log(np.linalg.det(Smat))
+        innovations.dof[k] = m
+    if gate > 0.0:  # EKF2's test ratio nu_i^2 / (gate^2 S_ii): one row over 1 rejects all
+        for i in range(m):
+            if nu[i] * nu[i] > gate * gate * Smat[i, i]:
+                return False
+    K = PHt @ Sinv
+    dx = K @ nu
+    IKH = np.eye(N_ERROR) - K @ H
+    P[:, :] = IKH @ P @ IKH.T + (K * r_diag) @ K.T
+    inject(x, dx)
+    return True
+
+
+@njit(cache=True)
+def ins_velocity_h(x: np.ndarray, v: np.ndarray, nu: np.ndarray, H: np.ndarray) -> None:
+    """Velocity NED: nu = v_meas - v, H = [0 I 0 0 0 0]."""
+    H[:, :] = 0.0
+    for i in range(3):
+        nu[i] = v[i] - x[4 + i]
+        H[i, VEL + i] = 1.0
+
+
+@njit(cache=True)
+def ins_height_h(x: np.ndarray, z: float, with_bias: bool, nu: np.ndarray,
+                 H: np.ndarray) -> None:
+    """A height as NED z: ``p_z + b_baro`` (barometer, ``with_bias``) or ``p_z`` (GNSS)."""
+    H[:, :] = 0.0
+    H[0, POS + 2] = 1.0
+    pred = x[9]
+    if with_bias:
+        H[0, BB] = 1.0
+        pred += x[16]
+    nu[0] = z - pred
+
+
+@njit(cache=True)
+def ins_mag_h(x: np.ndarray, m: np.ndarray, n_I: np.ndarray, nu: np.ndarray,
+              H: np.ndarray) -> None:
+    """Magnetometer (19): h = S^T n_I, H_dtheta = S^T [n_I x] (n_I the earth field in the
+    reading's unit)."""
+    S = np.empty((3, 3))
+    quat_to_dcm(x[0:4], S)
+    h = S.T @ n_I
+    nx = np.zeros((3, 3))
+    nx[0, 1], nx[0, 2] = -n_I[2], n_I[1]
+    nx[1, 0], nx[1, 2] = n_I[2], -n_I[0]
+    nx[2, 0], nx[2, 1] = -n_I[1], n_I[0]
+    Hd = S.T @ nx
+    H[:, :] = 0.0
+    for i in range(3):
+        nu[i] = m[i] - h[i]
+        for j in range(3):
+            H[i, ATT + j] = Hd[i, j]
+
+
+@njit(cache=True)
+def reset_state(x: np.ndarray, P: np.ndarray, error_index: int, value: float,
+                variance: float) -> None:
+    """Set one state to ``value`` (nominal index = error index + 1: the quaternion has four
+    entries for three errors) with ``variance`` and no correlation to the others: EKF2's reset
+    of a state whose measurements its gate has rejected for too long."""
+    x[error_index + 1] = value
+    for j in range(N_ERROR):
+        P[error_index, j] = 0.0
+        P[j, error_index] = 0.0
+    P[error_index, error_index] = variance
+
+
+@njit(cache=True)
+def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
+            accel: np.ndarray, g: float, noise: np.ndarray,
+            vel: np.ndarray, vel_mask: np.ndarray, r_vel: np.ndarray,
+            baro_z: np.ndarray, baro_mask: np.ndarray, r_baro: float,
+            gnss_z: np.ndarray, gnss_mask: np.ndarray, r_gnss: np.ndarray,
+            mag: np.ndarray, mag_mask: np.ndarray, field_I: np.ndarray, r_mag: float,
+            gates: np.ndarray, noaid_after_s: float, sigma_noaid: float, max_gap: float,
+            reset_after_s: float,
+            vel_innov: Innovations | None, baro_innov: Innovations | None,
+            gnss_innov: Innovations | None, mag_innov: Innovations | None,
+            ) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """The offline run over N IMU samples. Measurements are on the IMU time base with masks
+    of their fresh samples: vel (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,),
+    gnss_z (N,) with r_gnss (N,), mag (N, 3) in the unit of ``field_I`` (the earth field,
+    NED). gates: [velocity, baro, gnss, mag] in sigmas. A step longer than ``max_gap``
+    (> 0) is not integrated (the state is held and the attitude and velocity variances grow
+    by a second's noise). A group rejected for longer than ``reset_after_s`` (> 0) since it
+    last passed resets its states to the measurement: the velocity, the barometer's bias, the
+    height (EKF2 does so after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``).
+
+    Returns (X (N, 17) the posteriors, PD (N, 16) their variances, gaps, rejected, resets)."""
+    n = t.shape[0]
+    X = np.empty((n, N_NOMINAL))
+    PD = np.empty((n, N_ERROR))
+    x = x0.copy()
+    P = P0.copy()
+    nu3 = np.empty(3)
+    nu1 = np.empty(1)
+    H3 = np.empty((3, N_ERROR))
+    H1 = np.empty((1, N_ERROR))
+    r3 = np.empty(3)
+    r1 = np.empty(1)
+    zero3 = np.zeros(3)
+    last_vel_t = -1e300
+    last_noaid_t = -1e300
+    passed = np.full(3, t[0] if n else 0.0)  # velocity, baro, gnss: last accepted (or start)
+    gaps = 0
+    rejected = 0
+    resets = 0
+    for k in range(n):
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            if max_gap > 0.0 and dt > max_gap:
+                gaps += 1
+                for i in range(3):
+                    P[ATT + i, ATT + i] += noise[0] ** 2
+                    P[VEL + i, VEL + i] += noise[1] ** 2
+            elif dt > 0.0:
+                ins_predict(x, P, gyro[k - 1], accel[k - 1], dt, g, noise)
+        if vel_mask[k]:
+            ins_velocity_h(x, vel[k], nu3, H3)
+            r3[:] = r_vel[k]
+            if math.isfinite(vel[k, 2]):
+                fused = ins_update(x, P, nu3, H3, r3, gates[0], vel_innov, k)
+            else:  # a receiver that gives ground speed and course: the horizontal rows only
+                fused = ins_update(x, P, nu3[:2], H3[:2], r3[:2], gates[0], vel_innov, k)
+            if fused:
+                passed[0] = t[k]
+            else:
+                rejected += 1
+                if reset_after_s > 0.0 and t[k] - passed[0] > reset_after_s:
+                    for i in range(3 if math.isfinite(vel[k, 2]) else 2):
+                        reset_state(x, P, VEL + i, vel[k, i], r3[i])
+                    passed[0] = t[k]
+                    resets += 1
+            last_vel_t = t[k]
+        elif t[k] - last_vel_t > noaid_after_s and t[k] - last_noaid_t >= 0.1:
+            ins_velocity_h(x, zero3, nu3, H3)
+            r3[:] = sigma_noaid * sigma_noaid
+            ins_update(x, P, nu3, H3, r3, 0.0, None, k)
+            last_noaid_t = t[k]
+        if baro_mask[k]:
+            ins_height_h(x, baro_z[k], True, nu1, H1)
+            r1[0] = r_baro
+            if ins_update(x, P, nu1, H1, r1, gates[1], baro_innov, k):
+                passed[1] = t[k]
+            else:
+                rejected += 1
+                if reset_after_s > 0.0 and t[k] - passed[1] > reset_after_s:
+                    reset_state(x, P, BB, baro_z[k] - x[9], r_baro)
+                    passed[1] = t[k]
+                    resets += 1
+        if gnss_mask[k]:
+            ins_height_h(x, gnss_z[k], False, nu1, H1)
+            r1[0] = r_gnss[k]
+            if ins_update(x, P, nu1, H1, r1, gates[2], gnss_innov, k):
+                passed[2] = t[k]
+            else:
+                rejected += 1
+                if reset_after_s > 0.0 and t[k] - passed[2] > reset_after_s:
+                    reset_state(x, P, POS + 2, gnss_z[k], r_gnss[k])
+                    passed[2] = t[k]
+                    resets += 1
+        if mag_mask[k]:
+            ins_mag_h(x, mag[k], field_I, nu3, H3)
+            r3[:] = r_mag
+            if not ins_update(x, P, nu3, H3, r3, gates[3], mag_innov, k):
+                rejected += 1
+        for i in range(N_NOMINAL):
+            X[k, i] = x[i]
+        for i in range(N_ERROR):
+            PD[k, i] = P[i, i]
+    return X, PD, gaps, rejected, resets
+
+
+# --------------------------------------------------------------------------------------------
+# Typed Python API
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class InsEkfConfig:
+    """Noise of the inertial EKF, in PX4 EKF2's terms and units (its defaults; a log's own
+    ``EKF2_*`` values through :meth:`from_px4_params`).
+
+    gyro_noise (rad/s), accel_noise (m/s^2): standard deviation per IMU sample (Q of the
+    prediction); gyro_bias_noise (rad/s^2), accel_bias_noise (m/s^3): the biases' random
+    walks, per step ``(noise tau)^2``; baro_bias_nsd (m/s/sqrt(Hz)): the barometer bias's
+    density, per step ``nsd^2 tau``; mag_noise_gauss: per axis; baro_noise_m, gps_vel_noise
+    (m/s, a floor under the log's own velocity accuracy), gps_pos_noise (m, 1.5 times it is
+    the floor under epv); gates in sigmas; p0: the initial
+    standard deviations [tilt (rad), yaw (rad), velocity (m/s), height (m), gyro bias (rad/s),
+    accel bias (m/s^2), baro bias (m)]; noaid_after_s / sigma_noaid: the zero-velocity
+    constraint without aiding."""
+
+    gyro_noise: float = GYRO_NOISE
+    accel_noise: float = ACCEL_NOISE
+    gyro_bias_noise: float = GYRO_BIAS_NOISE
+    accel_bias_noise: float = ACCEL_BIAS_NOISE
+    baro_bias_nsd: float = BARO_BIAS_NSD
+    mag_noise_gauss: float = MAG_NOISE_GAUSS
+    baro_noise_m: float = BARO_NOISE_M
+    gps_vel_noise: float = GPS_VEL_NOISE
+    gps_pos_noise: float = GPS_POS_NOISE
+    velocity_gate: float = GATE_SIGMAS
+    baro_gate: float = GATE_SIGMAS
+    gnss_gate: float = GATE_SIGMAS
+    mag_gate: float = 3.0
+    p0: tuple[float, ...] = (0.1, 0.5, 0.5, 1.0, 0.02, 0.2, 1.0)
+    noaid_after_s: float = 0.5
+    sigma_noaid: float = 1.0
+    max_gap_s: float = 0.5
+    reset_after_s: float = RESET_AFTER_S
+    g: float = GRAVITY_M_S2
+    init_samples: int = 50
+
+    #: Fields set on purpose (a configuration file's ``[ins]`` keys): a log's parameters do
+    #: not replace them.
+    fixed: tuple[str, ...] = ()
+
+    @classmethod
+    def from_px4_params(cls, params: dict[str, float], base: InsEkfConfig | None = None,
+                        keep: tuple[str, ...] = ()) -> tuple[InsEkfConfig, tuple[str, ...]]:
+        """``base`` (default: PX4's defaults) with the log's ``EKF2_*`` noise values where it
+        has them (finite and positive), except the fields ``keep`` names; returns the config
+        and the parameters taken."""
+        base = base or cls()
+        taken: dict[str, float] = {}
+        names = []
+        for field_name, param in PX4_PARAMS.items():
+            value = params.get(param)
+            if field_name in keep or value is None:
+                continue
+            if math.isfinite(float(value)) and float(value) > 0:
+                taken[field_name] = float(value)
+                names.append(param)
+        p0 = list(base.p0)
+        for index, param in P0_PX4_PARAMS.items():
+            value = params.get(param)
+            if "p0" not in keep and value is not None and math.isfinite(float(value)) and (
+                    float(value) > 0):
+                p0[index] = float(value)
+                names.append(param)
+        return replace(base, **taken, p0=tuple(p0)), tuple(names)
+
+    def noise_vector(self) -> np.ndarray:
+        return np.array([self.gyro_noise, self.accel_noise, self.gyro_bias_noise,
+                         self.accel_bias_noise, self.baro_bias_nsd])
+
+    def p0_matrix(self) -> np.ndarray:
+        tilt, yaw, vel, hgt, bg, ba, bb = self.p0
+        d = np.zeros(N_ERROR)
+        d[ATT:ATT + 2] = tilt ** 2
+        d[ATT + 2] = yaw ** 2
+        d[VEL:VEL + 3] = vel ** 2
+        d[POS:POS + 2] = 1.0
+        d[POS + 2] = hgt ** 2
+        d[BG:BG + 3] = bg ** 2
+        d[BA:BA + 3] = ba ** 2
+        d[BB] = bb ** 2
+        return np.diag(d)
+
+
+@dataclass(frozen=True)
+class InsEkfResult:
+    """angles (N, 3) roll, pitch, yaw (rad, yaw unwrapped), velocity (N, 3), z (N,) NED down,
+    gyro_bias, accel_bias (N, 3), baro_bias (N,), variances (N, 16), the innovation groups that
+    were fused (velocity, baro, gnss_height, mag), gaps, rejected and reset counts."""
+
+    t: np.ndarray
+    angles: np.ndarray
+    velocity: np.ndarray
+    z: np.ndarray
+    gyro_bias: np.ndarray
+    accel_bias: np.ndarray
+    baro_bias: np.ndarray
+    variances: np.ndarray
+    innovations: dict[str, Innovations]
+    gaps: int
+    rejected: int
+    resets: int = 0
+
+
+def initial_state(accel: np.ndarray, mag_unit: np.ndarray | None, n_I: np.ndarray,
+                  v0: np.ndarray, z0: float) -> np.ndarray:
+    """x0 from samples at rest: roll and pitch from the mean specific force, yaw turning the
+    levelled field onto n_I (0 without a magnetometer), the first velocity and height."""
+    from analysis.estimators.full_ekf import full_initial_state
+    from analysis.model.frames import euler_to_quaternion
+
+    if mag_unit is not None:
+        roll, pitch, yaw = full_initial_state(accel, mag_unit, n_I)[:3]
+    else:
+        f = np.asarray(accel).reshape(-1, 3).mean(axis=0)
+        roll, pitch = math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2]))
+        yaw = 0.0
+    x0 = np.zeros(N_NOMINAL)
+    x0[0:4] = euler_to_quaternion(roll, pitch, yaw)
+    if x0[0] < 0:
+        x0[0:4] = -x0[0:4]
+    x0[4:7] = v0
+    x0[9] = z0
+    return x0
+
+
+def euler_of(X: np.ndarray) -> np.ndarray:
+    """(N, 3) roll, pitch, yaw (unwrapped) of the posteriors' quaternions."""
+    out = np.empty((X.shape[0], 3))
+    for k in range(X.shape[0]):
+        out[k] = quat_to_euler(X[k, 0:4])
+    out[:, 2] = np.unwrap(out[:, 2])
+    return out
+
+
+def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+                n_I: np.ndarray, *, vel: np.ndarray, vel_mask: np.ndarray, vel_sigma: np.ndarray,
+                baro_z: np.ndarray | None = None, baro_mask: np.ndarray | None = None,
+                gnss_z: np.ndarray | None = None, gnss_mask: np.ndarray | None = None,
+                gnss_sigma: np.ndarray | None = None, mag: np.ndarray | None = None,
+                mag_mask: np.ndarray | None = None, field_gauss: float = 0.0,
+                x0: np.ndarray | None = None) -> InsEkfResult:
+    """The inertial EKF over a flight's arrays, all on the IMU times ``t`` (N,) (s): gyro,
+    accel (N, 3); vel (N, 3) NED with vel_mask its fresh samples and vel_sigma (N,) their
+    accuracy (m/s; the config's floor applies); baro_z, gnss_z (N,) NED down with masks and
+    gnss_sigma (N,) (NaN: the floor); mag (N, 3) raw with mag_mask; n_I the unit earth
+    field; field_gauss the field strength for R (0: the mean norm of the readings)."""
+    n = t.shape[0]
+    none = np.zeros(n, dtype=np.bool_)
+    zeros = np.zeros(n)
+    baro_mask = none if baro_mask is None else baro_mask
+    gnss_mask = none if gnss_mask is None else gnss_mask
+    mag_mask = none if mag_mask is None or mag is None else mag_mask
+    baro_z = zeros if baro_z is None else baro_z
+    gnss_z = zeros if gnss_z is None else gnss_z
+    mag = np.zeros((n, 3)) if mag is None else mag
+    gsig = np.full(n, np.nan) if gnss_sigma is None else gnss_sigma
+    gnss_floor = GNSS_HEIGHT_FLOOR_RATIO * config.gps_pos_noise
+    r_gnss = np.maximum(np.nan_to_num(gsig, nan=gnss_floor), gnss_floor) ** 2
+    r_vel_axis = np.maximum(np.nan_to_num(vel_sigma, nan=config.gps_vel_noise),
+                            config.gps_vel_noise) ** 2
+    r_vel = np.column_stack([r_vel_axis, r_vel_axis,
+                             VERTICAL_VELOCITY_RATIO ** 2 * r_vel_axis])
+    fresh_mag = np.flatnonzero(mag_mask)
+    if field_gauss <= 0.0 and fresh_mag.size:
+        field_gauss = float(np.mean(np.linalg.norm(mag[fresh_mag[:50]], axis=1)))
+    r_mag = config.mag_noise_gauss ** 2
+    field_I = np.asarray(n_I, dtype=np.float64) * (field_gauss if field_gauss > 0 else 1.0)
+    if x0 is None:
+        k_init = np.arange(min(n, config.init_samples))
+        m_init = fresh_mag[fresh_mag < max(config.init_samples, 1)]
+        if m_init.size == 0:
+            m_init = fresh_mag[:1]
+        fv = np.flatnonzero(vel_mask)
+        v0 = (np.nan_to_num(vel[fv[0]]) if fv.size and fv[0] < config.init_samples
+              else np.zeros(3))
+        fb = np.flatnonzero(baro_mask)
+        z0 = float(baro_z[fb[0]]) if fb.size else 0.0
+        x0 = initial_state(accel[k_init], mag[m_init] if m_init.size else None, n_I, v0, z0)
+    innov = {"velocity": Innovations.empty(n, 3), "baro": Innovations.empty(n, 1),
+             "gnss_height": Innovations.empty(n, 1), "mag": Innovations.empty(n, 3)}
+    gates = np.array([config.velocity_gate, config.baro_gate, config.gnss_gate,
+                      config.mag_gate])
+    X, PD, gaps, rejected, resets = ins_run(
+        np.asarray(x0, dtype=np.float64), config.p0_matrix(), np.asarray(t, dtype=np.float64),
+        np.ascontiguousarray(gyro, dtype=np.float64),
+        np.ascontiguousarray(accel, dtype=np.float64), float(config.g),
+        config.noise_vector(), np.ascontiguousarray(vel, dtype=np.float64),
+        np.asarray(vel_mask, dtype=np.bool_), r_vel, np.asarray(baro_z, dtype=np.float64),
+        np.asarray(baro_mask, dtype=np.bool_), config.baro_noise_m ** 2,
+        np.asarray(gnss_z, dtype=np.float64), np.asarray(gnss_mask, dtype=np.bool_), r_gnss,
+        np.ascontiguousarray(mag, dtype=np.float64), np.asarray(mag_mask, dtype=np.bool_),
+        field_I, float(r_mag), gates, float(config.noaid_after_s),
+        float(config.sigma_noaid), float(config.max_gap_s), float(config.reset_after_s),
+        innov["velocity"],
+        innov["baro"], innov["gnss_height"], innov["mag"])
+    return InsEkfResult(t, euler_of(X), X[:, 4:7], X[:, 9], X[:, 10:13], X[:, 13:16],
+                        X[:, 16], PD, innov, int(gaps), int(rejected), int(resets))

@@ -1,0 +1,134 @@
+"""Rerun the inertial EKF (:mod:`analysis.estimators.ins_ekf`) over a flight's inputs.
+
+What it fuses, from :class:`~replay.rerun.SensorInputs`:
+
+* the IMU as its input (the accelerometer is not a measurement here);
+* the velocity: the GNSS receiver's own (``gps`` vn, ve and, where the receiver gives it,
+  vd; its reported speed accuracy with ``gps_vel_noise`` as the floor), as PX4's EKF2 fuses
+  it; without a receiver velocity, ``local_position``'s (the vehicle's own estimate, which is
+  not a measurement: its errors are the onboard filter's, correlated, so that group's NIS
+  says little);
+* the barometric height (20) about the mean of the first readings, with a bias state, and the
+  GNSS height on WGS-84 about the first fix (epv, with ``gps_pos_noise`` as the floor);
+* the magnetometer in its own unit against the earth field the first readings measure
+  (direction: the declination the inputs chose, the inclination measured at rest, as the full
+  EKF).
+
+Noise: the log's own ``EKF2_*`` parameters where it has them (:meth:`InsEkfConfig.from_px4_params`;
+a config file's ``[ins]`` keys win over the log: ``InsEkfConfig.fixed``), else PX4's defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from analysis.estimators.aiding import hold_onto
+from analysis.estimators.altitude_kf import AltitudeKfConfig
+from analysis.estimators.full_ekf import FullEkfConfig, initial_field_and_state
+from analysis.estimators.ins_ekf import InsEkfConfig, run_ins_ekf
+from analysis.estimators.kinds import INS
+from replay.rerun import (
+    SIGMA_LOCAL_POSITION,
+    InnovationGroup,
+    Rerun,
+    SensorInputs,
+    baro_heights,
+    gnss_heights_on_baro,
+)
+
+GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gnss_height": ("z",),
+                "mag": ("m_x", "m_y", "m_z")}
+
+
+def ins_config(inputs: SensorInputs, base: InsEkfConfig) -> tuple[InsEkfConfig, tuple[str, ...]]:
+    """``base`` with the log's EKF2 noise parameters, except the fields ``base.fixed`` names."""
+    params = dict(inputs.ekf2_params)
+    config, taken = InsEkfConfig.from_px4_params(params, base, keep=base.fixed)
+    return config, taken
+
+
+def _velocity(inputs: SensorInputs, use_velocity: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
+    """The velocity on the IMU times (N, 3), its fresh mask and accuracy (N,), and its
+    source ("gps", "local_position" or None)."""
+    t = inputs.t
+    n = t.size
+    if use_velocity and inputs.gnss_velocity_t is not None:
+        vel, mask = hold_onto(t, inputs.gnss_velocity_t, inputs.gnss_velocity_ned)
+        sigma, _ = hold_onto(t, inputs.gnss_velocity_t, inputs.gnss_velocity_sigma)
+        if mask.any():
+            return vel, mask, sigma, "gps"
+    if use_velocity and inputs.velocity_t is not None and inputs.velocity_valid is not None:
+        ok = inputs.velocity_valid
+        vel, mask = hold_onto(t, inputs.velocity_t[ok], inputs.velocity_ned[ok])
+        if mask.any():
+            return vel, mask, np.full(n, SIGMA_LOCAL_POSITION), "local_position"
+    return np.zeros((n, 3)), np.zeros(n, dtype=bool), np.full(n, np.nan), None
+
+
+def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConfig,
+              use_mag: bool = True, use_velocity: bool = True) -> Rerun:
+    """The INS EKF over the flight's inputs, with its innovations per sensor."""
+    config, taken = ins_config(inputs, base)
+    t = inputs.t
+    n = t.size
+    notes: list[str] = []
+    used = ["gyro", "accel"]
+    vel, vel_mask, vel_sigma, source = _velocity(inputs, use_velocity)
+    if source is None:
+        notes.append("INS EKF: no velocity (GNSS or local position): it holds a zero velocity "
+                     f"(sigma {config.sigma_noaid:g} m/s), so in flight its attitude is not "
+                     "to be trusted")
+    else:
+        used.append("velocity")
+        if source == "local_position":
+            notes.append("INS EKF: velocity from local_position, the vehicle's own estimate "
+                         "(no receiver velocity in the log): its errors are the onboard "
+                         "filter's, so the velocity NIS says little")
+        elif not np.isfinite(vel[vel_mask, 2]).any():
+            notes.append("INS EKF: the receiver gives ground speed and course only: the "
+                         "horizontal velocity is fused, the vertical comes from the heights")
+    baro_z = baro_mask = None
+    baro = baro_heights(inputs, altitude)
+    if baro is not None:
+        baro_z, baro_mask = hold_onto(t, *baro)
+        used.append("baro")
+    gnss_z = gnss_mask = gnss_sigma = None
+    gnss_on_baro = gnss_heights_on_baro(inputs, baro)
+    if gnss_on_baro is not None:
+        gnss_z, gnss_mask = hold_onto(t, inputs.gps_height_t, gnss_on_baro)
+        gnss_sigma, _ = hold_onto(t, inputs.gps_height_t, inputs.gps_height_sigma)
+        used.append("gps_height")
+    have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
+    mag = inputs.mag if have_mag else np.zeros((n, 3))
+    mag_mask = inputs.mag_mask if have_mag else np.zeros(n, dtype=bool)
+    field_cfg = replace(FullEkfConfig(), declination_rad=inputs.declination_rad,
+                        init_samples=config.init_samples)
+    n_I, _ = initial_field_and_state(field_cfg, inputs.accel, mag, mag_mask)
+    if have_mag:
+        used.append("mag")
+    else:
+        notes.append("INS EKF: no magnetometer: yaw only from the velocity (when the vehicle "
+                     "accelerates), from 0 at the start")
+    res = run_ins_ekf(config, t, inputs.gyro, inputs.accel, n_I, vel=vel, vel_mask=vel_mask,
+                      vel_sigma=vel_sigma, baro_z=baro_z, baro_mask=baro_mask, gnss_z=gnss_z,
+                      gnss_mask=gnss_mask, gnss_sigma=gnss_sigma, mag=mag if have_mag else None,
+                      mag_mask=mag_mask if have_mag else None)
+    if taken:
+        notes.append(f"INS EKF: the log's own noise parameters {', '.join(taken)}")
+    if res.rejected:
+        notes.append(f"INS EKF: {res.rejected} measurements rejected by their innovation gates")
+    if res.resets:
+        notes.append(f"INS EKF: {res.resets} resets of a state to its measurement after "
+                     f"{config.reset_after_s:g} s of rejections (the filter had left it)")
+    if res.gaps:
+        notes.append(f"INS EKF: {res.gaps} gaps in the IMU times (> {config.max_gap_s:g} s)")
+    groups = {}
+    for name, innov in res.innovations.items():
+        group = InnovationGroup.fused(name, t, innov, GROUP_LABELS[name])
+        if group.t.size:
+            groups[name] = group
+    return Rerun(INS, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
+                 tuple(used), tuple(notes))
