@@ -126,13 +126,14 @@ def _reruns() -> None:
     offline runs, on a short synthetic flight."""
     from analysis.estimators.altitude_kf import AltitudeKfConfig, run_altitude_kf
     from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
+    from analysis.estimators.kinds import ESTIMATORS
     from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf
     from replay.estimate import estimate
     from replay.rerun import sensor_inputs
     from replay.synthetic import synthetic_flight
 
     flight = synthetic_flight(5.0)
-    for estimator in ("full", "seed"):
+    for estimator in ESTIMATORS:
         estimate(flight, estimator)
     inp = sensor_inputs(flight)
     for store_cov in (False, True):

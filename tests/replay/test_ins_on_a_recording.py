@@ -1,0 +1,88 @@
+"""The inertial EKF on an aliv recording: the whole live chain (the simulated vehicle's
+telemetry over UDP, the ground station, the MCAP recorder, the reader), then
+``aliv estimate --estimator ins``. The simulator's sensor noise is known, and the vehicle
+says it as PX4's EKF2 parameters (EKF2_GYR_NOISE..), so the filter's innovations must be
+consistent: each sensor's NIS inside its 95 % bounds about 95 % of the time.
+
+In real time: a recording's time base is the ground's clock, so a simulator run faster than
+real time would give the filters its IMU samples closer together than they were taken (the
+boot clock is kept beside it, in t_boot_s, but the reruns read t)."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+
+from analysis.control.flight_params import sensor_noise_params
+from analysis.model.sensors import SensorConfig
+from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
+from groundstation.link.connection import RATE_PROFILES, LinkConfig
+from groundstation.link.protocol import free_udp_port
+from groundstation.recording.writer import Recorder
+from groundstation.station import GroundStation, StationConfig
+from replay.estimate import estimate
+from replay.formats.reader import open_log
+from tests.helpers import wait_for
+
+FLIGHT_S = 30.0  # simulated: the demo's takeoff, its first steps and turn
+SPEED = 1.0  # in real time: the recording's clock is the ground's (see the note below)
+
+
+def _params_fetched(station: GroundStation) -> bool:
+    vehicle = station.vehicles.get(1)
+    return vehicle is not None and vehicle.params is not None and vehicle.params.table.complete
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, float]]:
+    """The recording, and the simulated vehicle's EKF2_* parameters."""
+    folder = tmp_path_factory.mktemp("ins_recording")
+    port = free_udp_port()
+    endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{port}",
+                                            scenario="demo", seed=3,
+                                            endpoint=EndpointConfig(truth=True)))
+    stop = threading.Event()
+    thread = threading.Thread(target=endpoint.run, kwargs={"speed": SPEED, "stop": stop})
+    recorder = Recorder(folder)
+    station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
+                                                          rates_hz=RATE_PROFILES["usb"])),
+                            recorder=recorder)
+    thread.start()
+    try:
+        wait_for(lambda: f"{FLIGHT_S:g} s of simulated flight (at "
+                 f"{endpoint.source.time_s:.1f} s)",
+                 lambda: endpoint.source.time_s >= FLIGHT_S and _params_fetched(station),
+                 FLIGHT_S / SPEED * 20, step=lambda: station.poll(0.05))
+    finally:
+        station.close()
+        stop.set()
+        thread.join()
+        endpoint.close()
+    assert station.recorder_error is None
+    params = endpoint.source.controller.params
+    return recorder.path, {k: params[k] for k in sensor_noise_params(SensorConfig())}
+
+
+@pytest.mark.realtime
+def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
+        recording: tuple[Path, dict[str, float]]) -> None:
+    path, noise = recording
+    flight = open_log(path)
+    assert {k: flight.parameters[k] for k in noise} == pytest.approx(noise, rel=1e-6)
+    assert noise["EKF2_GYR_NOISE"] == SensorConfig().gyro_noise_rad_s
+    e = estimate(flight, "ins")
+    s = e.summary
+    assert s["reference"] == "truth"
+    assert set(s["inputs_used"]) >= {"velocity", "baro", "gps_height", "mag"}
+    assert any("the log's own noise parameters EKF2_GYR_NOISE" in w for w in s["warnings"])
+    for group in ("velocity", "baro", "gnss_height", "mag"):
+        stats = s["nis"][group]
+        assert 0.88 <= stats["inside_95"] <= 0.99, (group, stats)
+    assert 0.9 <= s["nis_inside_95"] <= 0.99
+    # the receiver gives ground speed and course: two rows
+    assert s["nis"]["velocity"]["dof"] == 2
+    att = s["attitude_rmse_deg"]
+    assert att["roll"] < 0.5 and att["pitch"] < 0.5 and att["yaw"] < 1.0
+    assert s["altitude_rmse_m"] < 0.5
