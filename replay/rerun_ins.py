@@ -26,7 +26,7 @@ import numpy as np
 
 from analysis.estimators.aiding import hold_onto
 from analysis.estimators.altitude_kf import AltitudeKfConfig
-from analysis.estimators.full_ekf import FullEkfConfig, initial_field_and_state
+from analysis.estimators.full_ekf import FullEkfConfig, in_flight_mask, initial_field_and_state
 from analysis.estimators.ins_ekf import InsEkfConfig, run_ins_ekf
 from analysis.estimators.kinds import INS
 from replay.rerun import (
@@ -78,9 +78,10 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     used = ["gyro", "accel"]
     vel, vel_mask, vel_sigma, source = _velocity(inputs, use_velocity)
     if source is None:
-        notes.append("INS EKF: no velocity (GNSS or local position): it holds a zero velocity "
-                     f"(sigma {config.sigma_noaid:g} m/s), so in flight its attitude is not "
-                     "to be trusted")
+        notes.append("INS EKF: no velocity (GNSS or local position): a fake position holds "
+                     f"it ({config.noaid_ground_m:g} m on the ground, {config.noaid_noise:g} m "
+                     "in flight, as PX4's EKF2 without aiding), so its velocity drifts and "
+                     "its tilt rests on the magnetometer and that fake position")
     else:
         used.append("velocity")
         if source == "local_position":
@@ -112,10 +113,11 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     else:
         notes.append("INS EKF: no magnetometer: yaw only from the velocity (when the vehicle "
                      "accelerates), from 0 at the start")
+    flying = in_flight_mask(FullEkfConfig(), t, inputs.accel)
     res = run_ins_ekf(config, t, inputs.gyro, inputs.accel, n_I, vel=vel, vel_mask=vel_mask,
                       vel_sigma=vel_sigma, baro_z=baro_z, baro_mask=baro_mask, gnss_z=gnss_z,
                       gnss_mask=gnss_mask, gnss_sigma=gnss_sigma, mag=mag if have_mag else None,
-                      mag_mask=mag_mask if have_mag else None)
+                      mag_mask=mag_mask if have_mag else None, flying=flying)
     if taken:
         notes.append(f"INS EKF: the log's own noise parameters {', '.join(taken)}")
     if res.rejected:
@@ -130,5 +132,9 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
         group = InnovationGroup.fused(name, t, innov, GROUP_LABELS[name])
         if group.t.size:
             groups[name] = group
+    if baro is None and gnss_on_baro is None:  # no height measured: z is the IMU's integral
+        notes.append("INS EKF: no barometer or GNSS height: no altitude estimate")
+        return Rerun(INS, t, res.angles, res.gyro_bias, None, None, None, groups,
+                     tuple(used), tuple(notes))
     return Rerun(INS, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
                  tuple(used), tuple(notes))

@@ -42,9 +42,12 @@ injected into the nominal state and set back to zero):
   ``B_I = |B| n_I`` (the field strength the first readings measure). Not normalised: a
   normalised reading has lost its noise along the field, so with ``R = sigma^2 I`` its NIS has
   two degrees of freedom, not three (measured: mean NIS 0.67 per row on a demo recording);
-* where no velocity has come for ``noaid_after_s``, a zero velocity with
-  ``sigma_noaid`` holds the velocity (PX4's EKF2 does the same with a fake position when it has
-  no aiding): on the ground before the estimator's velocity is valid, in a dropout.
+* where no velocity has come for ``noaid_after_s``, a fake horizontal position, held where the
+  aiding stopped, every 0.2 s, as PX4's EKF2 does without aiding (``fake_pos_control.cpp``):
+  sigma 0.5 m on the ground, ``EKF2_NOAID_NOISE`` (10 m) in flight (``flying``, the rotors'
+  vibration, :func:`.full_ekf.in_flight_mask`). It bounds the velocity's drift without
+  holding a moving vehicle still: on the ground before the velocity is valid, in a dropout,
+  on a flight with no velocity at all.
 
 A measurement is rejected when one of its rows has a test ratio ``nu_i^2 / (gate^2 S_ii)``
 over 1 (its innovation is still recorded), as EKF2 rejects the whole vector
@@ -95,6 +98,10 @@ GPS_POS_NOISE = 0.5  # EKF2_GPS_P_NOISE, m (a floor under epv)
 BARO_BIAS_NSD = 0.13  # m/s/sqrt(Hz): EKF2's baro_bias_nsd (EKF/common.h, no parameter)
 VERTICAL_VELOCITY_RATIO = 1.5  # EKF2: the GNSS down velocity's sigma is 1.5 times the horizontal
 GNSS_HEIGHT_FLOOR_RATIO = 1.5  # EKF2: "1.5 as a typical ratio of vacc/hacc" on EKF2_GPS_P_NOISE
+NOAID_AFTER_S = 5.0  # EKF2_NOAID_TOUT (5 s): dead reckoning this long, then the fake position
+NOAID_NOISE_M = 10.0  # EKF2_NOAID_NOISE: the fake position's sigma in flight
+NOAID_GROUND_M = 0.5  # EKF2's fake position on the ground (not at rest: 0.5 m)
+NOAID_PERIOD_S = 0.2  # EKF2 fuses its fake position every 0.2 s
 RESET_AFTER_S = 5.0  # s: a group rejected this long resets its states (EKF2: 5-7 s timeouts)
 GATE_SIGMAS = 5.0  # EKF2_GPS_V_GATE, EKF2_BARO_GATE; the magnetometer's (EKF2_MAG_GATE) is 3
 
@@ -103,6 +110,7 @@ PX4_PARAMS = {
     "gyro_bias_noise": "EKF2_GYR_B_NOISE", "accel_bias_noise": "EKF2_ACC_B_NOISE",
     "mag_noise_gauss": "EKF2_MAG_NOISE", "baro_noise_m": "EKF2_BARO_NOISE",
     "gps_vel_noise": "EKF2_GPS_V_NOISE", "gps_pos_noise": "EKF2_GPS_P_NOISE",
+    "noaid_noise": "EKF2_NOAID_NOISE",
 }
 #: The initial bias uncertainties, entries of :attr:`InsEkfConfig.p0`.
 P0_PX4_PARAMS = {4: "EKF2_GBIAS_INIT", 5: "EKF2_ABIAS_INIT"}
@@ -315,7 +323,8 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
             baro_z: np.ndarray, baro_mask: np.ndarray, r_baro: float,
             gnss_z: np.ndarray, gnss_mask: np.ndarray, r_gnss: np.ndarray,
             mag: np.ndarray, mag_mask: np.ndarray, field_I: np.ndarray, r_mag: float,
-            gates: np.ndarray, noaid_after_s: float, sigma_noaid: float, max_gap: float,
+            gates: np.ndarray, noaid_after_s: float, flying: np.ndarray,
+            noaid_ground: float, noaid_flight: float, max_gap: float,
             reset_after_s: float,
             vel_innov: Innovations | None, baro_innov: Innovations | None,
             gnss_innov: Innovations | None, mag_innov: Innovations | None,
@@ -341,7 +350,10 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
     H1 = np.empty((1, N_ERROR))
     r3 = np.empty(3)
     r1 = np.empty(1)
-    zero3 = np.zeros(3)
+    H2 = np.empty((2, N_ERROR))
+    nu2 = np.empty(2)
+    r2 = np.empty(2)
+    held = np.zeros(2)  # the fake position: where the aiding stopped
     last_vel_t = -1e300
     last_noaid_t = -1e300
     passed = np.full(3, t[0] if n else 0.0)  # velocity, baro, gnss: last accepted (or start)
@@ -375,10 +387,15 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
                     passed[0] = t[k]
                     resets += 1
             last_vel_t = t[k]
-        elif t[k] - last_vel_t > noaid_after_s and t[k] - last_noaid_t >= 0.1:
-            ins_velocity_h(x, zero3, nu3, H3)
-            r3[:] = sigma_noaid * sigma_noaid
-            ins_update(x, P, nu3, H3, r3, 0.0, None, k)
+        elif t[k] - last_vel_t > noaid_after_s and t[k] - last_noaid_t >= NOAID_PERIOD_S:
+            if last_noaid_t < last_vel_t or last_noaid_t < -1e299:  # aiding just stopped
+                held[0], held[1] = x[7], x[8]
+            H2[:, :] = 0.0
+            H2[0, POS], H2[1, POS + 1] = 1.0, 1.0
+            nu2[0], nu2[1] = held[0] - x[7], held[1] - x[8]
+            sigma = noaid_flight if flying[k] else noaid_ground
+            r2[:] = sigma * sigma
+            ins_update(x, P, nu2, H2, r2, 0.0, None, k)
             last_noaid_t = t[k]
         if baro_mask[k]:
             ins_height_h(x, baro_z[k], True, nu1, H1)
@@ -429,8 +446,8 @@ class InsEkfConfig:
     (m/s, a floor under the log's own velocity accuracy), gps_pos_noise (m, 1.5 times it is
     the floor under epv); gates in sigmas; p0: the initial
     standard deviations [tilt (rad), yaw (rad), velocity (m/s), height (m), gyro bias (rad/s),
-    accel bias (m/s^2), baro bias (m)]; noaid_after_s / sigma_noaid: the zero-velocity
-    constraint without aiding."""
+    accel bias (m/s^2), baro bias (m)]; noaid_after_s, noaid_ground_m, noaid_noise (m,
+    EKF2_NOAID_NOISE): the fake position without aiding (module docstring)."""
 
     gyro_noise: float = GYRO_NOISE
     accel_noise: float = ACCEL_NOISE
@@ -446,8 +463,9 @@ class InsEkfConfig:
     gnss_gate: float = GATE_SIGMAS
     mag_gate: float = 3.0
     p0: tuple[float, ...] = (0.1, 0.5, 0.5, 1.0, 0.02, 0.2, 1.0)
-    noaid_after_s: float = 0.5
-    sigma_noaid: float = 1.0
+    noaid_after_s: float = NOAID_AFTER_S
+    noaid_ground_m: float = NOAID_GROUND_M
+    noaid_noise: float = NOAID_NOISE_M
     max_gap_s: float = 0.5
     reset_after_s: float = RESET_AFTER_S
     g: float = GRAVITY_M_S2
@@ -557,12 +575,14 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
                 gnss_z: np.ndarray | None = None, gnss_mask: np.ndarray | None = None,
                 gnss_sigma: np.ndarray | None = None, mag: np.ndarray | None = None,
                 mag_mask: np.ndarray | None = None, field_gauss: float = 0.0,
-                x0: np.ndarray | None = None) -> InsEkfResult:
+                x0: np.ndarray | None = None, flying: np.ndarray | None = None
+                ) -> InsEkfResult:
     """The inertial EKF over a flight's arrays, all on the IMU times ``t`` (N,) (s): gyro,
     accel (N, 3); vel (N, 3) NED with vel_mask its fresh samples and vel_sigma (N,) their
     accuracy (m/s; the config's floor applies); baro_z, gnss_z (N,) NED down with masks and
     gnss_sigma (N,) (NaN: the floor); mag (N, 3) raw with mag_mask; n_I the unit earth
-    field; field_gauss the field strength for R (0: the mean norm of the readings)."""
+    field; field_gauss the field strength for R (0: the mean norm of the readings); flying
+    (N,) where the rotors spin (the fake position's sigma without aiding; None: nowhere)."""
     n = t.shape[0]
     none = np.zeros(n, dtype=np.bool_)
     zeros = np.zeros(n)
@@ -609,7 +629,9 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
         np.asarray(gnss_z, dtype=np.float64), np.asarray(gnss_mask, dtype=np.bool_), r_gnss,
         np.ascontiguousarray(mag, dtype=np.float64), np.asarray(mag_mask, dtype=np.bool_),
         field_I, float(r_mag), gates, float(config.noaid_after_s),
-        float(config.sigma_noaid), float(config.max_gap_s), float(config.reset_after_s),
+        np.zeros(n, dtype=np.bool_) if flying is None else np.asarray(flying, dtype=np.bool_),
+        float(config.noaid_ground_m), float(config.noaid_noise), float(config.max_gap_s),
+        float(config.reset_after_s),
         innov["velocity"],
         innov["baro"], innov["gnss_height"], innov["mag"])
     return InsEkfResult(t, euler_of(X), X[:, 4:7], X[:, 9], X[:, 10:13], X[:, 13:16],
