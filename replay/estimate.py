@@ -29,6 +29,7 @@ from replay.rerun import (
     references,
     rerun,
     sensor_inputs,
+    topic_times,
 )
 
 NIS_NOTE = {
@@ -61,7 +62,7 @@ def onboard_yaw_resets(flight: FlightLike, t0: float) -> list[dict[str, float]]:
     att = flight.topics["attitude"]
     step = np.asarray(att["yaw_reset"], dtype=np.float64)
     at = np.flatnonzero(np.isfinite(step) & (step != 0.0))
-    t = np.asarray(att["t"], dtype=np.float64)
+    t = topic_times(flight, "attitude")
     return [{"t": round(float(t[i] - t0), 3), "yaw_deg": round(math.degrees(step[i]), 2)}
             for i in at]
 

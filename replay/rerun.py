@@ -68,6 +68,8 @@ from analysis.estimators.seed_ekf import (
 SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
 MIN_VELOCITY_RATE_HZ = 2.0
+#: the boot clock's rate against the flight's t beyond which the estimators read the boot clock
+CLOCK_RATE_TOLERANCE = 0.02
 #: s: the GNSS heights are taken about the mean of the fixes in this first span (gnss_height)
 GNSS_HEIGHT_ORIGIN_S = 5.0
 #: deg: a calibrated magnetometer measures the WMM's dip to about a degree (the model's own
@@ -240,7 +242,53 @@ class Rerun:
 # Flight -> inputs
 # --------------------------------------------------------------------------------------------
 def _col(flight: FlightLike, topic: str, name: str) -> np.ndarray:
+    if name == "t":
+        return topic_times(flight, topic)
     return np.asarray(flight.topics[topic][name], dtype=np.float64)
+
+
+def boot_clock_rate(flight: FlightLike) -> float | None:
+    """How fast the vehicle's boot clock ran against the flight's time base ``t``, on the IMU
+    rows, when the two differ by more than :data:`CLOCK_RATE_TOLERANCE` (else None).
+
+    A recording's ``t`` is the ground's clock; a simulator run faster than real time (``aliv
+    sim --speed 4``) stamps its samples on its own, faster, boot clock, which the recording
+    keeps in ``t_boot_s``. The estimators integrate the IMU over the time between samples, so
+    they must read the clock the samples were taken on. A real vehicle's clock drifts by parts
+    per million, and a reboot (the boot clock going back) leaves ``t`` in charge."""
+    imu = flight.topics.get("imu")
+    if imu is None or "t_boot_s" not in imu:
+        return None
+    t = np.asarray(imu["t"], dtype=np.float64)
+    tb = np.asarray(imu["t_boot_s"], dtype=np.float64)
+    ok = np.isfinite(t) & np.isfinite(tb)
+    if np.count_nonzero(ok) < 2 or np.count_nonzero(ok) < 0.99 * ok.size:
+        return None
+    t, tb = t[ok], tb[ok]
+    if np.any(np.diff(tb) < 0) or t[-1] <= t[0]:
+        return None
+    rate = float((tb[-1] - tb[0]) / (t[-1] - t[0]))
+    return rate if abs(rate - 1.0) > CLOCK_RATE_TOLERANCE else None
+
+
+def topic_times(flight: FlightLike, topic: str) -> np.ndarray:
+    """A topic's times for the estimators: ``t``, or the vehicle's boot clock where it ran at
+    another rate (:func:`boot_clock_rate`): ``t_boot_s``, and for rows without one (messages
+    with no stamp) ``t`` carried onto the boot clock through the IMU's rows."""
+    t = np.asarray(flight.topics[topic]["t"], dtype=np.float64)
+    if boot_clock_rate(flight) is None:
+        return t
+    imu = flight.topics["imu"]
+    it = np.asarray(imu["t"], dtype=np.float64)
+    itb = np.asarray(imu["t_boot_s"], dtype=np.float64)
+    ok = np.isfinite(it) & np.isfinite(itb)
+    it, itb = _sorted_unique(it[ok], itb[ok])
+    carried = np.interp(t, it, itb)
+    tb = flight.topics[topic].get("t_boot_s")
+    if tb is None:
+        return carried
+    tb = np.asarray(tb, dtype=np.float64)
+    return np.where(np.isfinite(tb), tb, carried)
 
 
 def _xyz(flight: FlightLike, topic: str, names: tuple[str, ...]) -> np.ndarray:
@@ -285,6 +333,11 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
                else "")
         raise MissingSensors(f"{label}missing topics: imu has no rows with SI accelerometer "
                              f"and gyroscope values{why}")
+    rate = boot_clock_rate(flight)
+    if rate is not None:
+        notes.append(f"time: the vehicle's boot clock ran {rate:.2f} times the recording's "
+                     "(a simulator faster or slower than real time): the estimators read the "
+                     "boot clock")
     rows = np.flatnonzero(keep)
     ts, acc, gyr, rows = monotonic(t[rows], acc[rows], gyr[rows], rows)
     t0 = float(ts[0])

@@ -4,9 +4,10 @@ telemetry over UDP, the ground station, the MCAP recorder, the reader), then
 says it as PX4's EKF2 parameters (EKF2_GYR_NOISE..), so the filter's innovations must be
 consistent: each sensor's NIS inside its 95 % bounds about 95 % of the time.
 
-In real time: a recording's time base is the ground's clock, so a simulator run faster than
-real time would give the filters its IMU samples closer together than they were taken (the
-boot clock is kept beside it, in t_boot_s, but the reruns read t)."""
+Four times faster than real time: a recording's time base is the ground's clock, and the
+reruns read the vehicle's boot clock (t_boot_s) when the two ran at different rates
+(replay.rerun.boot_clock_rate); on the ground's clock the IMU samples would be integrated over
+a quarter of the time they span."""
 
 from __future__ import annotations
 
@@ -26,8 +27,8 @@ from replay.estimate import estimate
 from replay.formats.reader import open_log
 from tests.helpers import wait_for
 
-FLIGHT_S = 30.0  # simulated: the demo's takeoff, its first steps and turn
-SPEED = 1.0  # in real time: the recording's clock is the ground's (see the note below)
+FLIGHT_S = 40.0  # simulated: the demo's takeoff, steps and turns
+SPEED = 4.0  # simulated seconds per wall-clock second
 
 
 def _params_fetched(station: GroundStation) -> bool:
@@ -77,6 +78,7 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     assert s["reference"] == "truth"
     assert set(s["inputs_used"]) >= {"velocity", "baro", "gps_height", "mag"}
     assert any("the log's own noise parameters EKF2_GYR_NOISE" in w for w in s["warnings"])
+    assert any("boot clock ran 4.00 times the recording's" in w for w in s["warnings"])
     for group in ("velocity", "baro", "gnss_height", "mag"):
         stats = s["nis"][group]
         assert 0.88 <= stats["inside_95"] <= 0.99, (group, stats)
