@@ -69,8 +69,9 @@ SIGMA_LOCAL_POSITION = 0.02  # m/s per sample (analysis.estimators.aiding)
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
 MIN_VELOCITY_RATE_HZ = 2.0
 #: the boot clock's rate against the flight's t beyond which the estimators read the boot clock
-CLOCK_RATE_TOLERANCE = 0.02
-#: s: the GNSS heights are taken about the mean of the fixes in this first span (gnss_height)
+#: (a real vehicle's drifts by parts per million; a busy demo's simulator ran at 0.97)
+CLOCK_RATE_TOLERANCE = 0.005
+#: s: the GNSS heights go into the barometer's frame over this first span (gnss_heights_on_baro)
 GNSS_HEIGHT_ORIGIN_S = 5.0
 #: deg: a calibrated magnetometer measures the WMM's dip to about a degree (the model's own
 #: error is ~0.2 deg); more than this says the reading is not the site's field

@@ -38,7 +38,7 @@ from replay.rerun import (
     gnss_heights_on_baro,
 )
 
-GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gnss_height": ("z",),
+GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gps_height": ("z",),
                 "mag": ("m_x", "m_y", "m_z")}
 
 
@@ -78,10 +78,12 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     used = ["gyro", "accel"]
     vel, vel_mask, vel_sigma, source = _velocity(inputs, use_velocity)
     if source is None:
-        notes.append("INS EKF: no velocity (GNSS or local position): a fake position holds "
-                     f"it ({config.noaid_ground_m:g} m on the ground, {config.noaid_noise:g} m "
-                     "in flight, as PX4's EKF2 without aiding), so its velocity drifts and "
-                     "its tilt rests on the magnetometer and that fake position")
+        what = ("velocity left out (--no-velocity)" if not use_velocity
+                else "no velocity (GNSS or local position)")
+        notes.append(f"INS EKF: {what}: a fake position holds it ({config.noaid_ground_m:g} m "
+                     f"on the ground, {config.noaid_noise:g} m in flight, as PX4's EKF2 "
+                     "without aiding), so its velocity drifts and its tilt rests on the "
+                     "magnetometer and that fake position")
     else:
         used.append("velocity")
         if source == "local_position":
@@ -91,6 +93,10 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
         elif not np.isfinite(vel[vel_mask, 2]).any():
             notes.append("INS EKF: the receiver gives ground speed and course only: the "
                          "horizontal velocity is fused, the vertical comes from the heights")
+        else:
+            notes.append("INS EKF: velocity from the GNSS receiver (vn, ve, vd; its speed "
+                         f"accuracy, at least {config.gps_vel_noise:g} m/s, the down axis "
+                         "1.5 times)")
     baro_z = baro_mask = None
     baro = baro_heights(inputs, altitude)
     if baro is not None:

@@ -100,7 +100,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_LAND_SPEED", 0.7, 0.1, 3.0, "landing descent speed, m/s"),
     ParamSpec("MPC_Z_VEL_MAX_UP", 1.0, 0.1, 5.0, "climb speed in takeoff, m/s"),
     ParamSpec("SYS_HITL", 0, 0, 1, "hardware in the loop (read only here)", integer=True),
-    *(ParamSpec(name, value, 0.0, 10.0, f"{SENSOR_NOISE_MEANING[name]} (the simulated "
+    *(ParamSpec(name, value, 0.0, 1e3, f"{SENSOR_NOISE_MEANING[name]} (the simulated "
                 "sensors'; PX4 EKF2's name; read by `aliv estimate --estimator ins`, not used "
                 "on board)")
       for name, value in sensor_noise_params(SensorConfig()).items()),

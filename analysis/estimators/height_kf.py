@@ -27,10 +27,15 @@ barometer's own, as (33)-(35).
 
 Defaults (:class:`HeightKfConfig`)
 ---------------------------------
-* ``q_w = 0.5 (m/s)^2/s``: a multirotor's vertical accelerations in normal flight, ~0.7 m/s^2
-  rms over a second.
-* ``q_b = 1e-3 m^2/s``: the bias wanders ~0.3 m in 100 s (PX4's ``EKF2_BARO_NOISE`` and its
-  bias learning take minutes; the downwash steps by tenths of a metre at take-off).
+* ``q_w = 4 (m/s)^2/s``: a multirotor's vertical accelerations, 2 m/s^2 rms over a second
+  (take-offs, altitude steps, a crash's last seconds). Measured against PX4's height on the
+  real logs with a fix (docs/lab-notes.md, "Height filter"): 0.5 lagged in the climbs, and
+  q_w from 0.5 to 8 moved corrupt_unregistered_msg_id from 0.59 to 0.39 m, sample_px4_events
+  from 0.09 to 0.03 m, the others by at most 0.05 m.
+* ``q_b = 0.13^2 m^2/s``: the barometer bias's density PX4's EKF2 uses (``baro_bias_nsd`` =
+  0.13 m/s/sqrt(Hz), ``EKF/common.h``, no parameter): the bias wanders ~1.3 m in 100 s, so the
+  GNSS height holds the long term (the downwash steps by tenths of a metre at take-off, and
+  the barometer drifts with temperature). It was 1e-3 (0.3 m in 100 s).
 * ``r_baro = 0.3^2 m^2``: MEMS barometer noise at 5-50 Hz (MS5611 ~0.1-0.3 m rms); PX4's
   3.5 m ``EKF2_BARO_NOISE`` also covers its ground effect, which this filter does not model.
 * ``r_gps = 1.5^2 m^2`` where the fix reports no accuracy, ``r_gps_min = 0.5 m`` (PX4's
@@ -58,8 +63,8 @@ import numpy as np
 
 from .outputs import Innovations, record_scalar
 
-Q_W = 0.5
-Q_B = 1e-3
+Q_W = 4.0
+Q_B = 0.13**2  # PX4's baro_bias_nsd (EKF/common.h), squared
 R_BARO = 0.09
 R_GPS = 2.25
 R_GPS_MIN_M = 0.5

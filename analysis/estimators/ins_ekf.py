@@ -522,7 +522,7 @@ class InsEkfConfig:
 class InsEkfResult:
     """angles (N, 3) roll, pitch, yaw (rad, yaw unwrapped), velocity (N, 3), z (N,) NED down,
     gyro_bias, accel_bias (N, 3), baro_bias (N,), variances (N, 16), the innovation groups that
-    were fused (velocity, baro, gnss_height, mag), gaps, rejected and reset counts."""
+    were fused (velocity, baro, gps_height, mag), gaps, rejected and reset counts."""
 
     t: np.ndarray
     angles: np.ndarray
@@ -616,7 +616,7 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
         z0 = float(baro_z[fb[0]]) if fb.size else 0.0
         x0 = initial_state(accel[k_init], mag[m_init] if m_init.size else None, n_I, v0, z0)
     innov = {"velocity": Innovations.empty(n, 3), "baro": Innovations.empty(n, 1),
-             "gnss_height": Innovations.empty(n, 1), "mag": Innovations.empty(n, 3)}
+             "gps_height": Innovations.empty(n, 1), "mag": Innovations.empty(n, 3)}
     gates = np.array([config.velocity_gate, config.baro_gate, config.gnss_gate,
                       config.mag_gate])
     X, PD, gaps, rejected, resets = ins_run(
@@ -633,6 +633,6 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
         float(config.noaid_ground_m), float(config.noaid_noise), float(config.max_gap_s),
         float(config.reset_after_s),
         innov["velocity"],
-        innov["baro"], innov["gnss_height"], innov["mag"])
+        innov["baro"], innov["gps_height"], innov["mag"])
     return InsEkfResult(t, euler_of(X), X[:, 4:7], X[:, 9], X[:, 10:13], X[:, 13:16],
                         X[:, 16], PD, innov, int(gaps), int(rejected), int(resets))

@@ -340,7 +340,7 @@ def consistent_run(flight: Flight) -> InsEkfResult:
 WARMUP = 5 * RATE_HZ  # the first seconds: the initial errors linearised (yaw 0.3 rad)
 
 
-@pytest.mark.parametrize("group,dof", [("velocity", 3), ("baro", 1), ("gnss_height", 1),
+@pytest.mark.parametrize("group,dof", [("velocity", 3), ("baro", 1), ("gps_height", 1),
                                        ("mag", 3)])
 def test_innovations_are_consistent_when_the_sensors_follow_the_model(
         consistent_run: InsEkfResult, group: str, dof: int):
@@ -356,7 +356,7 @@ def test_only_the_rows_beyond_their_gates_are_rejected(consistent_run: InsEkfRes
     about 0.8 % of its vectors (1 - 0.9973^3), the 5-sigma gates next to nothing."""
     res = consistent_run
     gates = {"velocity": SIM.velocity_gate, "baro": SIM.baro_gate,
-             "gnss_height": SIM.gnss_gate, "mag": SIM.mag_gate}
+             "gps_height": SIM.gnss_gate, "mag": SIM.mag_gate}
     beyond = {}
     for group, gate in gates.items():
         innov = res.innovations[group]
@@ -364,7 +364,7 @@ def test_only_the_rows_beyond_their_gates_are_rejected(consistent_run: InsEkfRes
         beyond[group] = int(np.any(innov.nu[k] ** 2 > gate**2 * innov.s_diag[k], axis=1).sum())
     assert res.gaps == 0 and res.rejected == sum(beyond.values())
     assert beyond["mag"] <= 0.02 * res.innovations["mag"].fused().size
-    assert beyond["velocity"] + beyond["baro"] + beyond["gnss_height"] <= 2
+    assert beyond["velocity"] + beyond["baro"] + beyond["gps_height"] <= 2
 
 
 def test_attitude_errors_match_their_variances(flight: Flight, consistent_run: InsEkfResult):

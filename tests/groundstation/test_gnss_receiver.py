@@ -27,7 +27,7 @@ import pytest
 from analysis.control.flight_params import PARAM_SPECS, sensor_noise_params
 from analysis.model.battery import SimulatedBattery
 from analysis.model.sensors import GNSS_H_ACC_M, GNSS_V_ACC_M, GNSS_VEL_ACC_M_S, SensorConfig
-from analysis.model.state import X_POS, Y_POS, Z_POS
+from analysis.model.state import X_POS, Z_POS
 from analysis.simulation.vehicle import SimulatedVehicle
 from groundstation.autopilot.sources import SimulatedSource
 from groundstation.autopilot.streams import TelemetryBuilder
@@ -293,3 +293,9 @@ def test_the_callers_params_win_over_the_vehicles_sensors():
     assert p["EKF2_GYR_NOISE"] == pytest.approx(0.007)  # named: the caller's
     assert p["EKF2_BARO_NOISE"] == pytest.approx(noisy.baro_noise_m)  # not named: the sensors'
     assert p["MPC_LAND_SPEED"] == pytest.approx(0.5)
+
+
+def test_the_stated_noise_can_be_set_back():
+    vehicle = SimulatedVehicle(sensors=SensorConfig(baro_noise_pa=150.0), seed=1)
+    value = vehicle.controller.params["EKF2_BARO_NOISE"]
+    assert vehicle.controller.set_param("EKF2_BARO_NOISE", value) == pytest.approx(value)

@@ -79,7 +79,7 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     assert set(s["inputs_used"]) >= {"velocity", "baro", "gps_height", "mag"}
     assert any("the log's own noise parameters EKF2_GYR_NOISE" in w for w in s["warnings"])
     assert any("boot clock ran 4.00 times the recording's" in w for w in s["warnings"])
-    for group in ("velocity", "baro", "gnss_height", "mag"):
+    for group in ("velocity", "baro", "gps_height", "mag"):
         stats = s["nis"][group]
         assert 0.88 <= stats["inside_95"] <= 0.99, (group, stats)
     assert 0.9 <= s["nis_inside_95"] <= 0.99

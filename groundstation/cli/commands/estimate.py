@@ -40,7 +40,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", metavar="OUT.html", help="write a self-contained HTML report")
     p.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
     p.add_argument("--no-velocity", action="store_true",
-                   help="leave the velocity aiding out (full EKF)")
+                   help="leave the velocity out (the full EKF's aiding, the INS EKF's "
+                        "measurement)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=run)
 

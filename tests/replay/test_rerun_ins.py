@@ -1,0 +1,207 @@
+"""The INS EKF rerun (``aliv estimate --estimator ins``, :mod:`replay.rerun_ins`): which
+velocity it fuses and what its notes say of it, the flight without a velocity or without a
+height, whose noise parameters win (a config file's ``[ins]`` keys over the log's ``EKF2_*``,
+the log's over PX4's defaults), and the command line.
+
+The flights are built in memory (:func:`replay.synthetic.synthetic_flight`, plus a GNSS
+receiver's ``gps`` topic made here from its truth); one test reads a real log (reallogs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from analysis.estimators.ins_ekf import InsEkfConfig
+from groundstation.cli.main import main
+from replay.config import load_configs
+from replay.estimate import estimate
+from replay.rerun import Configs, Rerun, rerun, sensor_inputs
+from replay.rerun_ins import ins_config
+from replay.synthetic import SimpleFlight, synthetic_flight
+from tests import helpers
+
+DURATION_S = 20.0
+GPS_HZ = 5.0  # half local_position's 10 Hz: the velocity group's size says which was fused
+SITE = (38.7369, -9.1395)
+EARTH_RADIUS_M = 6_371_000.0
+
+
+def _flight(seed: int = 1) -> SimpleFlight:
+    return synthetic_flight(DURATION_S, seed=seed)
+
+
+def with_gps(flight: SimpleFlight, vertical: bool = True, seed: int = 0) -> SimpleFlight:
+    """``flight`` with a receiver's gps topic at GPS_HZ: the truth with the noise it reports
+    (0.1 m/s, 0.5 m, 0.8 m); ``vertical`` False: ground speed and course only (no vd, as in
+    GPS_RAW_INT)."""
+    rng = np.random.default_rng(seed)
+    truth, lp = flight.topics["truth"], flight.topics["local_position"]
+    every = round(len(truth["t"]) / (DURATION_S * GPS_HZ))
+    k = np.arange(0, len(truth["t"]), every)
+    t, n = truth["t"][k], k.size
+    x, y = (np.interp(t, lp["t"], lp[c]) + 0.5 * rng.standard_normal(n) for c in ("x", "y"))
+    vel = {c: truth[c][k] + 0.1 * rng.standard_normal(n) for c in ("vn", "ve", "vd")}
+    if not vertical:
+        vel["vd"] = np.full(n, np.nan)
+    gps = {"t": t, "t_boot_s": truth["t_boot_s"][k], "sysid": np.ones(n),
+           "lat_deg": SITE[0] + np.degrees(x / EARTH_RADIUS_M),
+           "lon_deg": SITE[1] + np.degrees(y / (EARTH_RADIUS_M * math.cos(math.radians(SITE[0])))),
+           "alt_m": truth["alt_m"][k] + 0.8 * rng.standard_normal(n), **vel,
+           "vel_valid": np.full(n, 1.0 if vertical else 0.0),
+           "speed_accuracy_m_s": np.full(n, 0.1), "eph_m": np.full(n, 0.5),
+           "epv_m": np.full(n, 0.8), "fix_type": np.full(n, 3.0), "satellites": np.full(n, 12.0),
+           "time_utc_s": np.full(n, np.nan)}
+    return replace(flight, topics={**flight.topics, "gps": gps})
+
+
+def without(flight: SimpleFlight, topic: str, *columns: str) -> SimpleFlight:
+    """``flight`` less ``topic`` (all of it, or only ``columns`` of it)."""
+    topics = dict(flight.topics)
+    if columns:
+        topics[topic] = {k: v for k, v in topics[topic].items() if k not in columns}
+    else:
+        del topics[topic]
+    return replace(flight, topics=topics)
+
+
+def ins(flight: SimpleFlight, configs: Configs | None = None) -> Rerun:
+    return rerun(sensor_inputs(flight), "ins", configs)
+
+
+def notes_about(res: Rerun, text: str) -> list[str]:
+    return [n for n in res.notes if text in n]
+
+
+# --- which velocity ------------------------------------------------------------------------
+def test_the_receivers_velocity_is_preferred_over_local_position():
+    flight = with_gps(_flight())  # local_position has its velocity too (10 Hz)
+    res = ins(flight)
+    assert "velocity" in res.inputs_used
+    assert not notes_about(res, "local_position")
+    vel = res.groups["velocity"]
+    fixes = len(flight.topics["gps"]["t"])
+    assert fixes - 2 <= vel.t.size <= fixes  # the receiver's fixes, not local_position's
+    assert np.all(vel.dof == 3)  # its down velocity too
+
+
+def test_a_note_names_the_receivers_velocity_when_it_is_fused():
+    res = ins(with_gps(_flight()))
+    assert notes_about(res, "GNSS") or notes_about(res, "receiver"), res.notes
+
+
+def test_a_receiver_with_ground_speed_only_fuses_two_rows_and_says_so():
+    flight = with_gps(_flight(), vertical=False)
+    res = ins(flight)
+    assert notes_about(res, "ground speed and course only")
+    assert not notes_about(res, "local_position")
+    vel = res.groups["velocity"]
+    assert vel.t.size <= len(flight.topics["gps"]["t"]) and np.all(vel.dof == 2)
+
+
+def test_only_local_position_says_it_is_the_vehicles_own_estimate():
+    res = ins(_flight())  # synthetic flights have no gps topic
+    (note,) = notes_about(res, "velocity from local_position")
+    assert "the vehicle's own estimate" in note
+    vel = res.groups["velocity"]
+    assert vel.t.size >= 0.9 * DURATION_S * 10  # local_position's 10 Hz
+    assert "velocity" in res.inputs_used
+
+
+def test_no_velocity_says_so_and_holds_a_fake_position():
+    res = ins(without(_flight(), "local_position", "vx", "vy", "vz"))
+    (note,) = notes_about(res, "no velocity")
+    assert "fake position" in note
+    assert "velocity" not in res.inputs_used and "velocity" not in res.groups
+    assert np.all(np.isfinite(res.angles))
+    assert res.z is not None  # the barometer still gives the height
+
+
+def test_no_barometer_and_no_gnss_height_gives_no_altitude():
+    flight = without(_flight(), "baro")
+    res = ins(flight)
+    assert res.z is None and res.z_t is None and res.z_dot is None
+    assert notes_about(res, "no barometer or GNSS height: no altitude estimate")
+    assert not {"baro", "gps_height"} & set(res.inputs_used)
+    summary = estimate(flight, "ins").summary
+    assert summary["altitude_rmse_m"] is None  # the truth has an altitude: none to compare
+    assert summary["attitude_rmse_deg"]["roll"] is not None
+    assert json.loads(json.dumps(summary))["altitude_rmse_m"] is None  # null in the JSON
+
+
+def test_a_gnss_height_alone_gives_an_altitude():
+    res = ins(without(with_gps(_flight()), "baro"))
+    assert res.z is not None and "gps_height" in res.inputs_used
+    assert "gps_height" in res.groups and "baro" not in res.groups
+    assert not notes_about(res, "no altitude estimate")
+
+
+# --- whose noise parameters --------------------------------------------------------------
+LOG_PARAMS = {"EKF2_GYR_NOISE": 0.03, "EKF2_ACC_NOISE": 0.5, "EKF2_GBIAS_INIT": 0.2}
+
+
+def test_a_config_files_ins_keys_win_over_the_logs_and_the_logs_over_the_defaults(tmp_path):
+    toml = tmp_path / "ins.toml"
+    toml.write_text("[ins]\ngyro_noise = 0.02\n")
+    configs = load_configs(toml)
+    assert configs.ins.fixed == ("gyro_noise",)
+    flight = replace(_flight(), parameters=dict(LOG_PARAMS))
+    inputs = sensor_inputs(flight)
+    config, taken = ins_config(inputs, configs.ins)
+    defaults = InsEkfConfig()
+    assert config.gyro_noise == 0.02  # the file's
+    assert config.accel_noise == 0.5 != defaults.accel_noise  # the log's
+    assert config.p0[4] == 0.2 != defaults.p0[4]  # the log's EKF2_GBIAS_INIT
+    assert config.baro_noise_m == defaults.baro_noise_m  # neither names it: PX4's default
+    assert set(taken) == {"EKF2_ACC_NOISE", "EKF2_GBIAS_INIT"}
+    res = ins(flight, configs)
+    (note,) = notes_about(res, "the log's own noise parameters")
+    assert "EKF2_ACC_NOISE" in note and "EKF2_GYR_NOISE" not in note
+    # the rerun is the one of a log that never had the parameter the file overrides
+    params = {k: v for k, v in LOG_PARAMS.items() if k != "EKF2_GYR_NOISE"}
+    same = ins(replace(flight, parameters=params), configs)
+    assert np.array_equal(res.angles, same.angles) and np.array_equal(res.z, same.z)
+
+
+def test_without_a_config_file_the_logs_parameters_change_the_rerun():
+    flight = _flight()
+    plain = ins(flight)
+    logged = ins(replace(flight, parameters=dict(LOG_PARAMS)))
+    assert not notes_about(plain, "the log's own noise parameters")
+    assert notes_about(logged, "EKF2_GYR_NOISE")
+    assert not np.array_equal(plain.angles, logged.angles)
+
+
+# --- the command line ----------------------------------------------------------------------
+@pytest.mark.reallogs
+def test_estimate_ins_on_a_real_log_gives_the_nis_per_sensor(capsys):
+    log = helpers.flight_path("ulog/sample_px4_events.ulg")
+    assert main(["estimate", str(log), "--estimator", "ins", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["estimator"] == "ins"
+    assert set(summary["nis"]) == {"velocity", "baro", "gps_height", "mag"}
+    assert all(group["samples"] > 0 for group in summary["nis"].values())
+    assert summary["nis"]["velocity"]["dof"] == 3  # PX4 logs the receiver's NED velocity
+    assert not [w for w in summary["warnings"] if "local_position" in w]
+    assert summary["altitude_rmse_m"] is not None
+
+
+def test_tune_refuses_the_ins_estimator_in_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["tune", "flight.ulg", "--estimator", "ins"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--estimator" in err and "ins" in err and err.count("\n") == 1, err
+
+
+def test_batch_tune_with_the_ins_estimator_is_one_line(tmp_path, capsys):
+    argv = ["batch", str(tmp_path), "--do", "tune", "--estimator", "ins", "-o",
+            str(tmp_path / "catalogue.parquet")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--estimator ins" in err and "tune" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "catalogue.parquet").exists()
