@@ -14,6 +14,7 @@ waited for; it is never a measurement.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import subprocess
@@ -154,6 +155,23 @@ class SimulatedMonotonic:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(time, name)
+
+
+@contextlib.contextmanager
+def flying(endpoint: Any, station: Any, speed: float = 1.0) -> Iterator[None]:
+    """The simulated vehicle ``endpoint`` run in a thread at ``speed`` while the body polls
+    ``station``; then the station, the vehicle's thread and the endpoint closed, in that
+    order (the station first, so that it records nothing the vehicle sends while stopping)."""
+    stop = threading.Event()
+    thread = threading.Thread(target=endpoint.run, kwargs={"speed": speed, "stop": stop})
+    thread.start()
+    try:
+        yield
+    finally:
+        station.close()
+        stop.set()
+        thread.join()
+        endpoint.close()
 
 
 def closing_factory(make: Callable[..., Any]) -> Iterator[Callable[..., Any]]:

@@ -21,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from analysis.control.flight_params import PARAMS
+from analysis.control.flight_params import PARAMS, SENSOR_NOISE_MEANING
 from analysis.model.airframe import ACTUATOR_NAMES, ALIV3
 from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
@@ -278,7 +278,11 @@ def test_param_list_read_and_set_round_trip(harness):
             assert struct.unpack("<i", struct.pack("<f", v.param_value))[0] == spec.default
         else:
             assert v.param_type == mavlink.MAV_PARAM_TYPE_REAL32
-            assert v.param_value == pytest.approx(spec.default, rel=1e-6)
+            # the sensors' EKF2_* noise is this vehicle's (its barometer's metres depend on the
+            # site's altitude); the others are the defaults
+            expected = h.controller.params[spec.name] if spec.name in SENSOR_NOISE_MEANING \
+                else spec.default
+            assert v.param_value == pytest.approx(expected, rel=1e-6)
 
     h.gcs.mav.param_request_read_send(1, 1, b"LQR_ATT_Q_PHI", -1)
     h.deliver()

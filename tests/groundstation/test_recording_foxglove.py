@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,7 @@ from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
 from replay.flight import Flight
 from replay.formats.reader import open_log
-from tests.helpers import flight_path, wait_for
+from tests.helpers import flight_path, flying, wait_for
 
 #: The channels whose every message is validated (by schema name).
 CHECKED_SCHEMAS = ("foxglove.", "aliv.Parameter")
@@ -223,13 +222,10 @@ def test_a_live_recording_validates_on_every_foxglove_channel(tmp_path: Path) ->
     # the demo scenario arms and takes off: STATUSTEXT, motors running
     endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{port}",
                                             scenario="demo"))
-    stop = threading.Event()
-    thread = threading.Thread(target=endpoint.run, kwargs={"speed": 1.0, "stop": stop})
-    thread.start()
     recorder = Recorder(tmp_path)
     station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}")),
                             recorder=recorder)
-    try:
+    with flying(endpoint, station):
         counts = station.foxglove.counts
         models_since_running: list[int] = []  # the model count when the motors first ran
 
@@ -247,11 +243,6 @@ def test_a_live_recording_validates_on_every_foxglove_channel(tmp_path: Path) ->
 
         wait_for(lambda: f"every Foxglove channel (so far {counts})", everything_seen, 120.0,
                  step=lambda: station.poll(0.05))
-    finally:
-        station.close()
-        stop.set()
-        thread.join()
-        endpoint.close()
     assert station.recorder_error is None
     got = _foxglove_messages(recorder.path)
     assert {name for topic in got for name, _ in got[topic]} == {

@@ -11,7 +11,6 @@ a quarter of the time they span."""
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import pytest
@@ -25,7 +24,7 @@ from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
 from replay.estimate import estimate
 from replay.formats.reader import open_log
-from tests.helpers import wait_for
+from tests.helpers import flying, wait_for
 
 FLIGHT_S = 40.0  # simulated: the demo's takeoff, steps and turns
 SPEED = 4.0  # simulated seconds per wall-clock second
@@ -44,23 +43,15 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str,
     endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{port}",
                                             scenario="demo", seed=3,
                                             endpoint=EndpointConfig(truth=True)))
-    stop = threading.Event()
-    thread = threading.Thread(target=endpoint.run, kwargs={"speed": SPEED, "stop": stop})
     recorder = Recorder(folder)
     station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
                                                           rates_hz=RATE_PROFILES["usb"])),
                             recorder=recorder)
-    thread.start()
-    try:
+    with flying(endpoint, station, SPEED):
         wait_for(lambda: f"{FLIGHT_S:g} s of simulated flight (at "
                  f"{endpoint.source.time_s:.1f} s)",
                  lambda: endpoint.source.time_s >= FLIGHT_S and _params_fetched(station),
                  FLIGHT_S / SPEED * 20, step=lambda: station.poll(0.05))
-    finally:
-        station.close()
-        stop.set()
-        thread.join()
-        endpoint.close()
     assert station.recorder_error is None
     params = endpoint.source.controller.params
     return recorder.path, {k: params[k] for k in sensor_noise_params(SensorConfig())}
