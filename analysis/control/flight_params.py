@@ -7,6 +7,7 @@ it used with the estimators in the loop (4.1); EKF weights (32); altitude KF wei
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 from analysis.control.lqr import SIMULATION_WEIGHTS, LoopWeights, LqrWeights
@@ -46,7 +47,9 @@ SIM_GYRO_BIAS_NOISE = 1e-5
 SIM_ACCEL_BIAS_NOISE = 1e-4
 SIM_GYRO_BIAS_INIT = 0.01
 SIM_ACCEL_BIAS_INIT = 0.05
+EKF2_PREDICT_S = 0.01  # PX4's EKF2_PREDICT_US default
 SENSOR_NOISE_MEANING = {
+    "EKF2_PREDICT_US": "the period the IMU noises are per step of, us",
     "EKF2_GYR_NOISE": "gyro noise, rad/s", "EKF2_ACC_NOISE": "accelerometer noise, m/s^2",
     "EKF2_GYR_B_NOISE": "gyro bias random walk, rad/s^2",
     "EKF2_ACC_B_NOISE": "accelerometer bias random walk, m/s^3",
@@ -59,9 +62,15 @@ SENSOR_NOISE_MEANING = {
 
 def sensor_noise_params(sensors: SensorConfig) -> dict[str, float]:
     """The simulated sensors as PX4's EKF2 parameters describe a vehicle's sensors: what a
-    PX4 tuned to them would hold, so that a recording says what its sensors' noise was."""
-    return {"EKF2_GYR_NOISE": sensors.gyro_noise_rad_s,
-            "EKF2_ACC_NOISE": sensors.accel_noise_m_s2,
+    PX4 tuned to them would hold, so that a recording says what its sensors' noise was.
+
+    EKF2's IMU noises are per step of its own period (EKF2_PREDICT_US, 10 ms), densities
+    ``sigma^2 T``: the simulated IMU's white noise per sample at ``imu_rate_hz`` is stated as
+    ``sigma sqrt(tau_IMU / T)`` (0.005 rad/s per 4 ms sample: 0.0032 rad/s)."""
+    per_period = math.sqrt(1.0 / sensors.imu_rate_hz / EKF2_PREDICT_S)
+    return {"EKF2_GYR_NOISE": sensors.gyro_noise_rad_s * per_period,
+            "EKF2_ACC_NOISE": sensors.accel_noise_m_s2 * per_period,
+            "EKF2_PREDICT_US": EKF2_PREDICT_S * 1e6,
             "EKF2_GYR_B_NOISE": SIM_GYRO_BIAS_NOISE, "EKF2_ACC_B_NOISE": SIM_ACCEL_BIAS_NOISE,
             "EKF2_GBIAS_INIT": SIM_GYRO_BIAS_INIT, "EKF2_ABIAS_INIT": SIM_ACCEL_BIAS_INIT,
             "EKF2_MAG_NOISE": sensors.mag_noise_gauss, "EKF2_BARO_NOISE": sensors.baro_noise_m,
@@ -100,9 +109,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_LAND_SPEED", 0.7, 0.1, 3.0, "landing descent speed, m/s"),
     ParamSpec("MPC_Z_VEL_MAX_UP", 1.0, 0.1, 5.0, "climb speed in takeoff, m/s"),
     ParamSpec("SYS_HITL", 0, 0, 1, "hardware in the loop (read only here)", integer=True),
-    *(ParamSpec(name, value, 0.0, 1e3, f"{SENSOR_NOISE_MEANING[name]} (the simulated "
-                "sensors'; PX4 EKF2's name; read by `aliv estimate --estimator ins`, not used "
-                "on board)")
+    *(ParamSpec(name, value, 0.0, 1e3 if name != "EKF2_PREDICT_US" else 1e5,
+                f"{SENSOR_NOISE_MEANING[name]} (the simulated sensors'; PX4 EKF2's name; "
+                "read by `aliv estimate --estimator ins`, not used on board)",
+                integer=name == "EKF2_PREDICT_US")
       for name, value in sensor_noise_params(SensorConfig()).items()),
 )
 

@@ -26,7 +26,10 @@ the full EKF's forward Euler):
 * ``F = I + tau A``: ``dtheta' = -S db_g``, ``dv' = -[S f' x] dtheta - S db_a``,
   ``dp' = dv``; biases random walks;
 * ``Q`` per step, as PX4's EKF2 sets it from its parameters (``EKF2_GYR_NOISE`` etc.: a
-  standard deviation per IMU sample, multiplied by the step): ``(sigma_g tau)^2`` on each
+  standard deviation per step of EKF2's own filter period, ``EKF2_PREDICT_US``, 10 ms; so a
+  density ``sigma^2 T``, applied here as ``sigma' = sigma sqrt(T / tau_IMU)`` per IMU step
+  of the log, so that the values mean what they mean on the vehicle and can be pushed back
+  to it): ``(sigma_g tau)^2`` on each
   angle, ``(sigma_a tau)^2`` on each velocity, ``(sigma_bg tau)^2``, ``(sigma_ba tau)^2`` on
   the IMU biases (``EKF/covariance.cpp``, ``predictCovariance``) and ``nsd^2 tau`` on the
   barometer's (EKF2's height bias estimator).
@@ -102,6 +105,7 @@ NOAID_AFTER_S = 5.0  # EKF2_NOAID_TOUT (5 s): dead reckoning this long, then the
 NOAID_NOISE_M = 10.0  # EKF2_NOAID_NOISE: the fake position's sigma in flight
 NOAID_GROUND_M = 0.5  # EKF2's fake position on the ground (not at rest: 0.5 m)
 NOAID_PERIOD_S = 0.2  # EKF2 fuses its fake position every 0.2 s
+FILTER_PERIOD_S = 0.01  # EKF2_PREDICT_US = 10000: EKF2 steps at 100 Hz on a downsampled IMU
 RESET_AFTER_S = 5.0  # s: a group rejected this long resets its states (EKF2: 5-7 s timeouts)
 GATE_SIGMAS = 5.0  # EKF2_GPS_V_GATE, EKF2_BARO_GATE; the magnetometer's (EKF2_MAG_GATE) is 3
 
@@ -468,6 +472,9 @@ class InsEkfConfig:
     noaid_noise: float = NOAID_NOISE_M
     max_gap_s: float = 0.5
     reset_after_s: float = RESET_AFTER_S
+    #: s: EKF2_PREDICT_US, the period the noise parameters are per step of (None: the log's
+    #: IMU period, i.e. per sample)
+    filter_period_s: float | None = FILTER_PERIOD_S
     g: float = GRAVITY_M_S2
     init_samples: int = 50
 
@@ -491,6 +498,11 @@ class InsEkfConfig:
             if math.isfinite(float(value)) and float(value) > 0:
                 taken[field_name] = float(value)
                 names.append(param)
+        period = params.get("EKF2_PREDICT_US")
+        if ("filter_period_s" not in keep and period is not None
+                and math.isfinite(float(period)) and float(period) > 0):
+            taken["filter_period_s"] = float(period) * 1e-6
+            names.append("EKF2_PREDICT_US")
         p0 = list(base.p0)
         for index, param in P0_PX4_PARAMS.items():
             value = params.get(param)
@@ -500,9 +512,16 @@ class InsEkfConfig:
                 names.append(param)
         return replace(base, **taken, p0=tuple(p0)), tuple(names)
 
-    def noise_vector(self) -> np.ndarray:
-        return np.array([self.gyro_noise, self.accel_noise, self.gyro_bias_noise,
-                         self.accel_bias_noise, self.baro_bias_nsd])
+    def noise_vector(self, imu_period_s: float | None = None) -> np.ndarray:
+        """[gyro, accel, gyro bias, accel bias] per IMU step of ``imu_period_s`` (EKF2's
+        densities: each times sqrt(filter period / IMU period)), and the barometer bias's
+        density."""
+        scale = 1.0
+        if self.filter_period_s is not None and imu_period_s is not None and imu_period_s > 0:
+            scale = math.sqrt(self.filter_period_s / imu_period_s)
+        return np.array([self.gyro_noise * scale, self.accel_noise * scale,
+                         self.gyro_bias_noise * scale, self.accel_bias_noise * scale,
+                         self.baro_bias_nsd])
 
     def p0_matrix(self) -> np.ndarray:
         tilt, yaw, vel, hgt, bg, ba, bb = self.p0
@@ -558,6 +577,13 @@ def initial_state(accel: np.ndarray, mag_unit: np.ndarray | None, n_I: np.ndarra
     x0[4:7] = v0
     x0[9] = z0
     return x0
+
+
+def imu_period(t: np.ndarray) -> float | None:
+    """The IMU's period: the median step of ``t`` (None with fewer than two samples)."""
+    steps = np.diff(np.asarray(t, dtype=np.float64))
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if steps.size else None
 
 
 def euler_of(X: np.ndarray) -> np.ndarray:
@@ -623,7 +649,7 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
         np.asarray(x0, dtype=np.float64), config.p0_matrix(), np.asarray(t, dtype=np.float64),
         np.ascontiguousarray(gyro, dtype=np.float64),
         np.ascontiguousarray(accel, dtype=np.float64), float(config.g),
-        config.noise_vector(), np.ascontiguousarray(vel, dtype=np.float64),
+        config.noise_vector(imu_period(t)), np.ascontiguousarray(vel, dtype=np.float64),
         np.asarray(vel_mask, dtype=np.bool_), r_vel, np.asarray(baro_z, dtype=np.float64),
         np.asarray(baro_mask, dtype=np.bool_), config.baro_noise_m ** 2,
         np.asarray(gnss_z, dtype=np.float64), np.asarray(gnss_mask, dtype=np.bool_), r_gnss,

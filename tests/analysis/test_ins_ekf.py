@@ -213,7 +213,8 @@ FIELD_GAUSS = 0.5
 SIM = InsEkfConfig(gyro_noise=0.015, accel_noise=0.35, gyro_bias_noise=0.001,
                    accel_bias_noise=0.003, baro_bias_nsd=0.02, mag_noise_gauss=0.01,
                    baro_noise_m=0.4, gps_vel_noise=0.2, gps_pos_noise=0.4,
-                   p0=(0.05, 0.3, 0.3, 1.0, 0.02, 0.2, 1.5))
+                   p0=(0.05, 0.3, 0.3, 1.0, 0.02, 0.2, 1.5),
+                   filter_period_s=None)  # the noise per IMU sample, as simulated here
 VEL_SIGMA = np.array([1.0, 1.0, VERTICAL_VELOCITY_RATIO]) * SIM.gps_vel_noise  # EKF2's R
 GNSS_HEIGHT_SIGMA = 0.8  # the receiver's epv, over EKF2's floor of 1.5 EKF2_GPS_P_NOISE
 

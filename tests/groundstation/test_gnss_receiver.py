@@ -276,8 +276,12 @@ def test_a_noisier_vehicle_states_its_larger_sensor_noise():
                                  accel_noise_m_s2=0.4)
     noisy = SimulatedVehicle(sensors=noisy_sensors, seed=1)
     q, n = quiet.controller.params, noisy.controller.params
-    assert n["EKF2_GYR_NOISE"] == pytest.approx(0.02) and q["EKF2_GYR_NOISE"] < 0.02
-    assert n["EKF2_ACC_NOISE"] == pytest.approx(0.4) and q["EKF2_ACC_NOISE"] < 0.4
+    # per step of EKF2's 10 ms (EKF2_PREDICT_US) from a 250 Hz IMU's noise per sample
+    per_period = (1.0 / noisy_sensors.imu_rate_hz / (n["EKF2_PREDICT_US"] * 1e-6)) ** 0.5
+    assert per_period == pytest.approx(0.4 ** 0.5)
+    assert n["EKF2_GYR_NOISE"] == pytest.approx(0.02 * per_period)
+    assert n["EKF2_ACC_NOISE"] == pytest.approx(0.4 * per_period)
+    assert q["EKF2_GYR_NOISE"] < n["EKF2_GYR_NOISE"] and q["EKF2_ACC_NOISE"] < n["EKF2_ACC_NOISE"]
     assert n["EKF2_BARO_NOISE"] == pytest.approx(3.0 * q["EKF2_BARO_NOISE"])
     assert n["EKF2_BARO_NOISE"] == pytest.approx(noisy_sensors.baro_noise_m)
     # the default vehicle's values are the parameters' defaults

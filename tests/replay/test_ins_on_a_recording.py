@@ -63,7 +63,8 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     path, noise = recording
     flight = open_log(path)
     assert {k: flight.parameters[k] for k in noise} == pytest.approx(noise, rel=1e-6)
-    assert noise["EKF2_GYR_NOISE"] == SensorConfig().gyro_noise_rad_s
+    # per step of EKF2's 10 ms: the 250 Hz gyro's 0.005 rad/s per sample is 0.0032
+    assert noise["EKF2_GYR_NOISE"] == pytest.approx(SensorConfig().gyro_noise_rad_s * 0.4**0.5)
     e = estimate(flight, "ins")
     s = e.summary
     assert s["reference"] == "truth"
