@@ -131,13 +131,20 @@ def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
     """The estimator's Q and R as vehicle parameters (PX4-style names, checked against their
     limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG, FEKF_R_ACC_AID,
     FEKF_R_ACC_FLT (one value for the three axes: the first); seed EKF EKF_Q_PHI.. and
-    EKF_R_AX..; altitude KF KF_ALT_*."""
+    EKF_R_AX..; altitude KF KF_ALT_*; INS EKF: PX4's EKF2_GYR_NOISE, EKF2_ACC_NOISE,
+    EKF2_MAG_NOISE, EKF2_BARO_NOISE, EKF2_GPS_V_NOISE (it has its own height, so no KF_ALT_*)."""
     out: list[tuple[str, float]] = []
     if estimator == "full":
         c = configs.full
         out += [("FEKF_Q_ANG", c.q[0]), ("FEKF_Q_BIAS", c.q[3]), ("FEKF_R_ACC", c.r_acc[0]),
                 ("FEKF_R_MAG", c.r_mag[0]), ("FEKF_R_ACC_AID", c.r_acc_aided[0]),
                 ("FEKF_R_ACC_FLT", c.r_acc_flight)]
+    elif estimator == "ins":  # PX4's own EKF2 parameters: a real PX4 takes them as they are
+        c = configs.ins
+        out += [("EKF2_GYR_NOISE", c.gyro_noise), ("EKF2_ACC_NOISE", c.accel_noise),
+                ("EKF2_MAG_NOISE", c.mag_noise_gauss), ("EKF2_BARO_NOISE", c.baro_noise_m),
+                ("EKF2_GPS_V_NOISE", c.gps_vel_noise)]
+        return [(name, check_param(name, float(v))) for name, v in out]
     elif estimator == "seed":
         c = configs.seed
         out += [(f"EKF_Q_{s}", v) for s, v in zip(("PHI", "THE", "PSI"), c.q, strict=True)]

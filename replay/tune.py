@@ -16,7 +16,14 @@ after the convergence window (``min(5 s, 20 %)``):
   (truth if the log has it, else the vehicle's own estimate);
 * ``innovation``: the negative log-likelihood of the attitude filter's innovations per
   sample, ``1/(K) sum_k 1/2 (NIS_k + log det S_k + m_k log 2 pi)`` over all its groups
-  (:mod:`replay.consistency`), for logs without a reference.
+  (:mod:`replay.consistency`), for logs without a reference, and the default for the INS
+  EKF: its innovations are consistent, and on a demo recording the likelihood recovers the
+  simulator's known noise (docs/lab-notes.md), where the reference objective trades the
+  consistency away for hundredths of a degree.
+
+INS EKF: its knobs are PX4's EKF2 parameters within PX4's ranges (:data:`INS_KNOBS`), the
+search starts from the log's own values, and the tuned values are written as EKF2_*
+parameters for a PX4 to take (:func:`replay.config.params_lines`).
 
 Optimiser: Nelder-Mead (scipy) in the bounded log space, from the current configuration, with an
 initial simplex one decade along each axis (towards the inside of the bounds); deterministic
@@ -37,7 +44,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.kinds import INS, canonical_estimator
 from replay.consistency import nll_per_sample
 from replay.metrics import Summary, compared_window, reference_on, summarize
 from replay.rerun import (
@@ -49,11 +56,13 @@ from replay.rerun import (
     rerun_full,
     rerun_seed,
 )
+from replay.rerun_ins import ins_config, rerun_ins
 
 HOLDOUT = 0.4
 MAX_EVALUATIONS = 150
 OBJECTIVES = ("reference", "innovation")
 BAD = 1e6  # objective of a diverged run
+HEIGHT_GROUPS = ("baro", "gps_height")
 
 
 @dataclass(frozen=True)
@@ -109,8 +118,25 @@ ON_BOUND_DECADES = 0.05
 MIN_KNOB_USE = 0.2
 
 
+#: The inertial EKF's knobs: PX4's own EKF2 parameters, in their own units and within the
+#: ranges PX4 allows (src/modules/ekf2/module.yaml, params_magnetometer.yaml,
+#: params_barometer.yaml, params_gnss.yaml), so that the tuned values can be pushed to a PX4.
+INS_KNOBS: tuple[Knob, ...] = (
+    Knob("gyro_noise", "gyro_noise", (), 1e-4, 0.1, "EKF2_GYR_NOISE, rad/s: PX4's range"),
+    Knob("accel_noise", "accel_noise", (), 0.01, 1.0, "EKF2_ACC_NOISE, m/s^2: PX4's range"),
+    Knob("mag_noise_gauss", "mag_noise_gauss", (), 1e-3, 1.0,
+         "EKF2_MAG_NOISE, gauss: PX4's range"),
+    Knob("baro_noise_m", "baro_noise_m", (), 0.01, 15.0, "EKF2_BARO_NOISE, m: PX4's range"),
+    Knob("gps_vel_noise", "gps_vel_noise", (), 0.01, 5.0, "EKF2_GPS_V_NOISE, m/s: PX4's range"),
+)
+#: The INS EKF's knobs and the innovation group each needs: a knob whose sensor the flight
+#: lacks is not searched.
+INS_KNOB_GROUPS = {"mag_noise_gauss": "mag", "baro_noise_m": "baro", "gps_vel_noise": "velocity"}
+
+
 SPACES: dict[str, tuple[Knob, ...]] = {
     "full": FULL_KNOBS,
+    "ins": INS_KNOBS,
     "seed": (
         Knob("q_phi", "q", (0,), 1e-6, 10.0),
         Knob("q_theta", "q", (1,), 1e-6, 10.0),
@@ -122,6 +148,15 @@ SPACES: dict[str, tuple[Knob, ...]] = {
         Knob("r_nz", "r", (7,), 1e-6, 1e3),
     ),
 }
+
+
+def default_objective(estimator: str, reference: Reference | None = None) -> str:
+    """The objective ``aliv tune`` uses when none is asked for: the reference's roll and pitch
+    where the log has a reference attitude, else the innovations' likelihood; for the INS EKF
+    always the likelihood (module docstring)."""
+    if estimator != INS and (reference is None or reference.angles is not None):
+        return "reference"
+    return "innovation"
 
 
 def knob_values(configs: Configs, estimator: str,
@@ -145,14 +180,22 @@ def with_knobs(configs: Configs, estimator: str, values: np.ndarray,
         for i in k.indices:
             arr[i] = float(v)
         fields[k.field] = tuple(arr)
+    if estimator == INS:  # a searched value is the search's: a log's EKF2_* does not replace it
+        fields["fixed"] = tuple(sorted(set(cfg.fixed) | {k.field for k in knobs or INS_KNOBS}))
     return replace(configs, **{estimator: replace(cfg, **fields)})
 
 
 def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]]:
-    """Diagonal Q and R of the estimator (full: q (6); r_acc then r_mag (6))."""
+    """Diagonal Q and R of the estimator (full: q (6); r_acc then r_mag (6); ins: the
+    standard deviations PX4 names, Q [gyro, accel, gyro bias, accel bias], R [magnetometer,
+    barometer, GNSS velocity, GNSS position])."""
     if estimator == "full":
         c = configs.full
         return list(c.q), list(c.r_acc) + list(c.r_mag)
+    if estimator == INS:
+        i = configs.ins
+        return ([i.gyro_noise, i.accel_noise, i.gyro_bias_noise, i.accel_bias_noise],
+                [i.mag_noise_gauss, i.baro_noise_m, i.gps_vel_noise, i.gps_pos_noise])
     c = configs.seed
     return list(c.q), list(c.r)
 
@@ -197,14 +240,20 @@ class TuneResult:
 
 def attitude_nll(run: Rerun, t_from: float) -> float:
     """The attitude filter's innovation NLL per sample from ``t_from`` on (the innovation
-    objective; the altitude KF's barometer group is not the attitude filter's)."""
-    return nll_per_sample([g for name, g in run.groups.items() if name != "baro"], t_from)
+    objective; the height filter's barometer and GNSS height groups are not the attitude
+    filter's, except in the INS EKF, which fuses them itself)."""
+    return nll_per_sample([g for name, g in run.groups.items()
+                           if run.estimator == INS or name not in HEIGHT_GROUPS], t_from)
 
 
 def searched_knobs(inputs: SensorInputs, estimator: str, base: Configs) -> tuple[Knob, ...]:
     """The knobs worth searching on this flight: the full EKF's accelerometer settings only
     where the flight uses them (:data:`MIN_KNOB_USE`, from one run with ``base``)."""
     knobs = SPACES[estimator]
+    if estimator == INS:
+        groups = rerun_ins(inputs, base.ins, base.altitude).groups
+        return tuple(k for k in knobs
+                     if k.field not in INS_KNOB_GROUPS or INS_KNOB_GROUPS[k.field] in groups)
     if estimator != "full":
         return knobs
     used = rerun_full(inputs, base.full).accel_weighting
@@ -243,6 +292,8 @@ class Objective:
         self.evaluations += 1
         if self.estimator == "full":
             res = rerun_full(self.inputs, configs.full)
+        elif self.estimator == INS:
+            res = rerun_ins(self.inputs, configs.ins, configs.altitude)
         else:
             res = rerun_seed(self.inputs, configs.seed)
         if self.objective == "reference":
@@ -270,9 +321,13 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     if not 0.0 < holdout < 1.0:
         raise ValueError(f"--holdout {holdout}: expected a fraction between 0 and 1")
     base = base or Configs()
+    if estimator == INS:  # start from the log's own EKF2 values, which the search then owns
+        start, _ = ins_config(inputs, base.ins)
+        owned = {k.field for k in INS_KNOBS} | {"filter_period_s", "p0"} | set(start.fixed)
+        base = replace(base, ins=replace(start, fixed=tuple(sorted(owned))))
     if objective is None:
-        objective = ("reference" if reference is not None and reference.angles is not None
-                     else "innovation")
+        objective = default_objective(estimator, reference) if reference is not None else (
+            "innovation")
     if objective not in OBJECTIVES:
         raise ValueError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     t = inputs.t

@@ -13,9 +13,8 @@ from __future__ import annotations
 SEED = "seed"
 FULL = "full"
 INS = "ins"
-#: Every attitude estimator ``aliv estimate`` reruns, and those ``aliv tune`` can tune.
+#: Every attitude estimator ``aliv estimate`` reruns and ``aliv tune`` tunes.
 ESTIMATORS = (FULL, SEED, INS)
-TUNABLE = (FULL, SEED)
 #: Old spellings a user may have typed, and the name they mean now.
 FORMER_NAMES = {"paper": SEED}
 

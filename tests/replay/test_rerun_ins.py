@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from analysis.estimators.ins_ekf import InsEkfConfig
 from groundstation.cli.main import main
 from replay.config import load_configs
 from replay.estimate import estimate
+from replay.formats.reader import open_log
 from replay.rerun import Configs, Rerun, rerun, sensor_inputs
 from replay.rerun_ins import ins_config
 from replay.synthetic import SimpleFlight, synthetic_flight
@@ -190,18 +192,36 @@ def test_estimate_ins_on_a_real_log_gives_the_nis_per_sensor(capsys):
     assert summary["altitude_rmse_m"] is not None
 
 
-def test_tune_refuses_the_ins_estimator_in_one_line(capsys):
-    with pytest.raises(SystemExit) as exit_:
-        main(["tune", "flight.ulg", "--estimator", "ins"])
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err
-    assert "--estimator" in err and "ins" in err and err.count("\n") == 1, err
+@pytest.mark.reallogs
+def test_tune_ins_writes_px4s_own_parameters_that_estimate_then_uses(tmp_path, capsys):
+    """``aliv tune --estimator ins``: PX4's EKF2 noise parameters, searched within PX4's ranges
+    from the log's own values by the innovations' likelihood, written as a TOML and as
+    EKF2_* parameters a PX4 takes; ``aliv estimate --config`` then runs with them, not with
+    the log's."""
+    log = str(helpers.flight_path("ulog/sample_px4_events.ulg"))
+    out = tmp_path / "tuned.toml"
+    assert main(["tune", log, "--estimator", "ins", "--max-evaluations", "30", "-o", str(out),
+                 "--json"]) == 0
+    tuned = json.loads(capsys.readouterr().out)
+    assert tuned["estimator"] == "ins" and tuned["objective"] == "innovation"
+    params = tuned["parameters"]
+    assert set(params) == {"gyro_noise", "accel_noise", "mag_noise_gauss", "baro_noise_m",
+                           "gps_vel_noise"}
+    for knob in params.values():
+        low, high = knob["bounds"]
+        assert low <= knob["after"] <= high
+    assert params["gyro_noise"]["before"] == pytest.approx(
+        sensor_inputs(open_log(Path(log))).ekf2_params["EKF2_GYR_NOISE"])  # the log's own
+    rows = [line.split("\t") for line in out.with_suffix(".params").read_text().splitlines()
+            if line and not line.startswith("#")]
+    written = {name: float(value) for _, _, name, value, _ in rows}
+    assert written == pytest.approx({"EKF2_GYR_NOISE": params["gyro_noise"]["after"],
+                                     "EKF2_ACC_NOISE": params["accel_noise"]["after"],
+                                     "EKF2_MAG_NOISE": params["mag_noise_gauss"]["after"],
+                                     "EKF2_BARO_NOISE": params["baro_noise_m"]["after"],
+                                     "EKF2_GPS_V_NOISE": params["gps_vel_noise"]["after"]})
+    assert main(["estimate", log, "--estimator", "ins", "--config", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    taken = " ".join(w for w in summary["warnings"] if "noise parameters" in w)
+    assert "EKF2_GYR_NOISE" not in taken and "EKF2_GYR_B_NOISE" in taken
 
-
-def test_batch_tune_with_the_ins_estimator_is_one_line(tmp_path, capsys):
-    argv = ["batch", str(tmp_path), "--do", "tune", "--estimator", "ins", "-o",
-            str(tmp_path / "catalogue.parquet")]
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "--estimator ins" in err and "tune" in err and err.count("\n") == 1, err
-    assert not (tmp_path / "catalogue.parquet").exists()

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.estimators.kinds import ESTIMATORS, TUNABLE, canonical_estimator
+from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
 from groundstation.cli.commands.common import print_json
 
 
@@ -80,9 +80,6 @@ def run(args: argparse.Namespace) -> int:
                         or not Path(args.report).parent.is_dir()):
         raise ValueError(f"--report {args.report}: expected an .html file in an existing "
                          "directory")
-    if "tune" in args.do and args.estimator not in TUNABLE:
-        raise ValueError(f"--estimator {args.estimator}: tune tunes {' or '.join(TUNABLE)} "
-                         "only; run the tune task with one of them")
     if "vibration" in args.do:
         vibration_function()  # a clear line now rather than a row of errors per log
     found = find_logs(args.patterns)
@@ -147,7 +144,7 @@ def run_across(args: argparse.Namespace) -> int:
     from replay.fleet.across import tune_across
     from replay.fleet.batch import ClusterSpec, open_client
     from replay.fleet.discover import find_logs
-    from replay.tune import SPACES
+    from replay.tune import SPACES, default_objective
 
     if args.log:
         raise ValueError("give either a LOG or --across PATTERN, not both")
@@ -166,7 +163,8 @@ def run_across(args: argparse.Namespace) -> int:
         raise ValueError(f"--across: {len(found.paths)} log(s) found; at least 2 are needed")
     with open_client(ClusterSpec(args.scheduler, args.workers)) as client:
         data = tune_across(client, list(found.paths), args.estimator,
-                           args.objective or "reference", args.holdout, args.max_evaluations)
+                           args.objective or default_objective(args.estimator), args.holdout,
+                           args.max_evaluations)
     configs = data.pop("configs")
     if out is not None:
         header = (f"aliv tune --across: {args.estimator} EKF, objective {data['objective']}, "

@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from analysis.estimators.kinds import TUNABLE, canonical_estimator
+from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
 from groundstation.cli.commands.common import load_flight, print_json
 from groundstation.cli.commands.estimate import load_configs_arg
 
@@ -29,13 +29,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
     p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
                    "recording (or --across)")
-    p.add_argument("--estimator", choices=TUNABLE, default="full", type=canonical_estimator,
+    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
                    help="full (q_angle, q_bias, r_acc, r_mag) or seed (3 Q, 5 informative R) "
                         "(default: full)")
     p.add_argument("--objective", choices=("reference", "innovation"),
                    help="reference: RMS of the roll and pitch errors against the truth or "
                         "the vehicle's estimate; innovation: negative log-likelihood of the "
-                        "innovations (default: reference when the log has one)")
+                        "innovations (default: reference when the log has one; innovation for "
+                        "ins, whose innovations are consistent)")
     p.add_argument("--holdout", type=float, default=0.4, metavar="FRACTION",
                    help="the last FRACTION of the flight is held back to judge (default 0.4)")
     p.add_argument("--config", metavar="FILE.toml", help="start from this configuration")
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     from replay.config import dump_configs, params_lines
     from replay.progress import Progress
     from replay.rerun import preferred_reference, references, sensor_inputs
-    from replay.tune import tune
+    from replay.tune import SPACES, tune
     from replay.tune_json import tune_json
 
     if args.across:
@@ -117,10 +118,9 @@ def run(args: argparse.Namespace) -> int:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
                   f"tuned on the first {100 * (1 - result.holdout):.0f} % "
                   f"({result.evaluations} reruns)")
-        keys = {"full": ("q", "r_acc", "r_acc_aided", "r_acc_flight", "r_mag"),
-                "seed": ("q", "r")}
-        out.write_text(dump_configs(result.configs, (args.estimator,), keys, header),
-                       encoding="utf-8")
+        fields = tuple(dict.fromkeys(k.field for k in SPACES[args.estimator]))
+        out.write_text(dump_configs(result.configs, (args.estimator,),
+                                    {args.estimator: fields}, header), encoding="utf-8")
         params = out.with_suffix(".params")
         sysid, compid = _file_ids(flight, args.sysid)
         rows = [(n, v, aliv3_param_type(n)) for n, v in params_lines(result.configs,
