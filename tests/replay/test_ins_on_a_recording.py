@@ -11,6 +11,7 @@ a quarter of the time they span."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -18,6 +19,7 @@ import pytest
 from analysis.control.flight_params import sensor_noise_params
 from analysis.model.sensors import SensorConfig
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
+from groundstation.cli.main import main
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.recording.writer import Recorder
@@ -80,3 +82,26 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     att = s["attitude_rmse_deg"]
     assert att["roll"] < 0.5 and att["pitch"] < 0.5 and att["yaw"] < 1.0
     assert s["altitude_rmse_m"] < 0.5
+
+
+@pytest.mark.realtime
+def test_the_likelihood_finds_the_sensors_noise_from_px4s_defaults(
+        recording: tuple[Path, dict[str, float]], tmp_path: Path, capsys) -> None:
+    """``aliv tune --estimator ins`` started from PX4's defaults (a config file, which wins
+    over the recording's own EKF2_* values): the innovations' likelihood finds the simulator's
+    magnetometer, barometer and GNSS velocity noise, and the innovations become consistent.
+    (The gyro's and the accelerometer's are weakly observable: the velocity's R dominates what
+    they do to the innovations; measured 0.0021 for 0.0032 and 0.076 for 0.063.)"""
+    path, noise = recording
+    start = tmp_path / "px4_defaults.toml"
+    start.write_text("[ins]\ngyro_noise = 0.015\naccel_noise = 0.35\nmag_noise_gauss = 0.05\n"
+                     "baro_noise_m = 3.5\ngps_vel_noise = 0.3\n", encoding="utf-8")
+    assert main(["tune", str(path), "--estimator", "ins", "--config", str(start),
+                 "--json"]) == 0
+    tuned = json.loads(capsys.readouterr().out)
+    assert tuned["objective"] == "innovation" and tuned["improved"] is True
+    after = {k: v["after"] for k, v in tuned["parameters"].items()}
+    assert after["mag_noise_gauss"] == pytest.approx(noise["EKF2_MAG_NOISE"], rel=0.1)
+    assert after["baro_noise_m"] == pytest.approx(noise["EKF2_BARO_NOISE"], rel=0.15)
+    assert after["gps_vel_noise"] == pytest.approx(noise["EKF2_GPS_V_NOISE"], rel=0.25)
+    assert tuned["before"]["nis_inside_95"] < 0.5 < 0.9 < tuned["after"]["nis_inside_95"]
