@@ -70,6 +70,7 @@ from scipy import optimize, signal
 from analysis.control.linear_model import linearize_hover
 from analysis.model.airframe import ACTUATOR_NAMES, ALIV3, Airframe
 from replay.identify_wrench import body_accelerations
+from replay.rerun import on_vehicle_clock
 
 SERVO_NAMES: tuple[str, ...] = ACTUATOR_NAMES[4:]
 TRIM_PARAMS: dict[str, str] = {"s_phi2": "TRIM_PHI2", "s_phi4": "TRIM_PHI4",
@@ -309,6 +310,7 @@ def identify(flight: FlightLike, airframe: Airframe = ALIV3,
     """Identify the servo trims and the actuator effectiveness of ``flight`` against
     ``airframe``; everything the log cannot support says why (never raises for that)."""
     cfg = config or IdentifyConfig()
+    flight = on_vehicle_clock(flight)  # derivatives over the time the samples were taken in
     result = Identification(
         log=source, format=str(getattr(flight, "format", "")),
         airframe_reference="ALIV3" if airframe == ALIV3 else "the given airframe")

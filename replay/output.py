@@ -18,6 +18,7 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,13 +31,15 @@ COLUMNS = ("t_s", "t_log_s", "roll_rad", "pitch_rad", "yaw_rad", "z_m", "z_dot_m
            "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad", "ref_z_m")
 
 
-def estimate_table(res: Rerun, ref: Reference | None, t0: float, step: int = 1,
-                   z_offset: float = 0.0) -> np.ndarray:
-    """The rows (M, len(COLUMNS))."""
+def estimate_table(res: Rerun, ref: Reference | None, log_time: Callable[[np.ndarray], np.ndarray],
+                   step: int = 1, z_offset: float = 0.0) -> np.ndarray:
+    """The rows (M, len(COLUMNS)); ``log_time`` maps the rerun's times onto the log's own
+    time base (:meth:`replay.rerun.SensorInputs.log_time`: the log's clock even where the
+    rerun ran on the vehicle's)."""
     k = np.arange(0, res.t.size, max(1, step))
     t = res.t[k]
     out = np.full((k.size, len(COLUMNS)), np.nan)
-    out[:, 0], out[:, 1] = t, t + t0
+    out[:, 0], out[:, 1] = t, log_time(t)
     out[:, 2:5] = res.angles[k]
     out[:, 4] = (out[:, 4] + math.pi) % (2.0 * math.pi) - math.pi
     if res.z is not None:

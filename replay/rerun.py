@@ -153,6 +153,15 @@ class SensorInputs:
     gnss_velocity_sigma: np.ndarray | None = None
     #: The log's PX4 EKF2 noise parameters (``EKF2_*``), which the INS EKF starts from.
     ekf2_params: dict[str, float] = field(default_factory=dict)
+    #: The first IMU sample on the log's own time base, and how fast the clock the inputs are
+    #: on (the vehicle's) ran against it: ``t_log = t0_log + t / clock_rate``.
+    t0_log: float | None = None
+    clock_rate: float = 1.0
+
+    def log_time(self, t: np.ndarray) -> np.ndarray:
+        """Times relative to the first IMU sample (s) on the log's own time base."""
+        t0 = self.t0 if self.t0_log is None else self.t0_log
+        return t0 + np.asarray(t, dtype=np.float64) / self.clock_rate
 
     @property
     def samples(self) -> int:
@@ -272,6 +281,33 @@ def boot_clock_rate(flight: FlightLike) -> float | None:
     return rate if abs(rate - 1.0) > CLOCK_RATE_TOLERANCE else None
 
 
+class VehicleClockFlight:
+    """A flight seen on the vehicle's boot clock: every topic's ``t`` replaced by
+    :func:`topic_times`, everything else the flight's own (:func:`on_vehicle_clock`)."""
+
+    def __init__(self, flight: FlightLike, rate: float) -> None:
+        self._flight = flight
+        self.clock_rate = rate
+        self.topics = {name: {**cols, "t": topic_times(flight, name)}
+                       for name, cols in flight.topics.items() if "t" in cols}
+
+    def has(self, topic: str, *columns: str) -> bool:
+        cols = self.topics.get(topic)
+        return cols is not None and all(c in cols for c in columns)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._flight, name)
+
+
+def on_vehicle_clock(flight: FlightLike) -> FlightLike:
+    """The flight on the clock its samples were taken on: itself, or where the recording's
+    clock ran at another rate than the vehicle's (:func:`boot_clock_rate`) a view whose times
+    are the boot clock's, for the analyses that integrate or differentiate over time
+    (identification, vibration spectra)."""
+    rate = boot_clock_rate(flight)
+    return flight if rate is None else VehicleClockFlight(flight, rate)
+
+
 def topic_times(flight: FlightLike, topic: str) -> np.ndarray:
     """A topic's times for the estimators: ``t``, or the vehicle's boot clock where it ran at
     another rate (:func:`boot_clock_rate`): ``t_boot_s``, and for rows without one (messages
@@ -335,6 +371,7 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
         raise MissingSensors(f"{label}missing topics: imu has no rows with SI accelerometer "
                              f"and gyroscope values{why}")
     rate = boot_clock_rate(flight)
+    t0_log = None
     if rate is not None:
         notes.append(f"time: the vehicle's boot clock ran {rate:.2f} times the recording's "
                      "(a simulator faster or slower than real time): the estimators read the "
@@ -343,6 +380,13 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
     ts, acc, gyr, rows = monotonic(t[rows], acc[rows], gyr[rows], rows)
     t0 = float(ts[0])
     trel = ts - t0
+    if rate is not None:  # the first sample on the log's own (ground) time base
+        imu = flight.topics["imu"]
+        ok = np.isfinite(np.asarray(imu["t"], float)) & np.isfinite(
+            np.asarray(imu["t_boot_s"], float))
+        boot, ground = monotonic(np.asarray(imu["t_boot_s"], float)[ok],
+                                 np.asarray(imu["t"], float)[ok])
+        t0_log = float(np.interp(t0, boot, ground))
 
     # magnetometer: the mag topic, else imu's columns
     mag = mag_mask = mag_source = None
@@ -475,14 +519,17 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
         declination_source=decl_source, earth_field=field, position=position,
         mag_bias0_gauss=bias0, gps_height_t=gh_t, gps_height_z=gh_z, gps_height_sigma=gh_s,
         gnss_velocity_t=None if gv_t is None else gv_t - t0, gnss_velocity_ned=gv,
-        gnss_velocity_sigma=gv_s, ekf2_params=ekf2)
+        gnss_velocity_sigma=gv_s, ekf2_params=ekf2, t0_log=t0_log,
+        clock_rate=1.0 if rate is None else rate)
 
 
 def gnss_velocity(flight: FlightLike
                   ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """The receiver's velocity on its 3D fixes: times (the flight's time base), NED (M, 3)
-    (vd NaN where the log has only ground speed and course, i.e. ``vel_valid`` 0) and the
-    reported speed accuracy (M,), NaN where none; Nones without ten such fixes."""
+    (vd NaN where the log has only ground speed and course, as GPS_RAW_INT: its decoder
+    writes vd NaN and ``vel_valid`` 0) and the reported speed accuracy (M,), NaN where none;
+    Nones without ten such fixes. A row with a down velocity that the receiver marks invalid
+    (a ULog's ``vel_ned_valid`` 0) is left out whole."""
     if not flight.has("gps", "vn", "ve"):
         return None, None, None
     tg = _col(flight, "gps", "t")
@@ -492,7 +539,7 @@ def gnss_velocity(flight: FlightLike
     if flight.has("gps", "fix_type"):
         ok &= _col(flight, "gps", "fix_type") >= 3
     if flight.has("gps", "vel_valid"):
-        v[_col(flight, "gps", "vel_valid") <= 0, 2] = np.nan
+        ok &= (_col(flight, "gps", "vel_valid") > 0) | ~np.isfinite(v[:, 2])
     acc = (_col(flight, "gps", "speed_accuracy_m_s") if flight.has("gps", "speed_accuracy_m_s")
            else np.full(tg.shape, np.nan))
     acc = np.where(np.isfinite(acc) & (acc > 0), acc, np.nan)

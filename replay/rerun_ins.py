@@ -7,9 +7,11 @@ What it fuses, from :class:`~replay.rerun.SensorInputs`:
   vd; its reported speed accuracy with ``gps_vel_noise`` as the floor), as PX4's EKF2 fuses
   it; without a receiver velocity, ``local_position``'s (the vehicle's own estimate, which is
   not a measurement: its errors are the onboard filter's, correlated, so that group's NIS
-  says little);
+  says little; it is given ``gps_vel_noise`` as its sigma, and ``aliv tune`` does not tune
+  that knob on it);
 * the barometric height (20) about the mean of the first readings, with a bias state, and the
-  GNSS height on WGS-84 about the first fix (epv, with ``gps_pos_noise`` as the floor);
+  GNSS height on WGS-84 in the barometer's frame (:func:`replay.rerun.gnss_heights_on_baro`;
+  epv, with 1.5 ``gps_pos_noise`` as the floor);
 * the magnetometer in its own unit against the earth field the first readings measure
   (direction: the declination the inputs chose, the inclination measured at rest, as the full
   EKF).

@@ -150,13 +150,11 @@ SPACES: dict[str, tuple[Knob, ...]] = {
 }
 
 
-def default_objective(estimator: str, reference: Reference | None = None) -> str:
+def default_objective(estimator: str, has_reference: bool = True) -> str:
     """The objective ``aliv tune`` uses when none is asked for: the reference's roll and pitch
-    where the log has a reference attitude, else the innovations' likelihood; for the INS EKF
-    always the likelihood (module docstring)."""
-    if estimator != INS and (reference is None or reference.angles is not None):
-        return "reference"
-    return "innovation"
+    where the log has a reference attitude (``has_reference``), else the innovations'
+    likelihood; for the INS EKF always the likelihood (module docstring)."""
+    return "reference" if estimator != INS and has_reference else "innovation"
 
 
 def knob_values(configs: Configs, estimator: str,
@@ -251,7 +249,9 @@ def searched_knobs(inputs: SensorInputs, estimator: str, base: Configs) -> tuple
     where the flight uses them (:data:`MIN_KNOB_USE`, from one run with ``base``)."""
     knobs = SPACES[estimator]
     if estimator == INS:
-        groups = rerun_ins(inputs, base.ins, base.altitude).groups
+        groups = set(rerun_ins(inputs, base.ins, base.altitude).groups)
+        if inputs.gnss_velocity_t is None:  # local_position's: the vehicle's own estimate,
+            groups.discard("velocity")  # not the receiver that EKF2_GPS_V_NOISE describes
         return tuple(k for k in knobs
                      if k.field not in INS_KNOB_GROUPS or INS_KNOB_GROUPS[k.field] in groups)
     if estimator != "full":
@@ -326,8 +326,8 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
         owned = {k.field for k in INS_KNOBS} | {"filter_period_s", "p0"} | set(start.fixed)
         base = replace(base, ins=replace(start, fixed=tuple(sorted(owned))))
     if objective is None:
-        objective = default_objective(estimator, reference) if reference is not None else (
-            "innovation")
+        objective = default_objective(
+            estimator, reference is not None and reference.angles is not None)
     if objective not in OBJECTIVES:
         raise ValueError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     t = inputs.t

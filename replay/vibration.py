@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from replay.flight import Flight
+from replay.rerun import on_vehicle_clock
 
 #: Flight Review's bands for vehicle_imu_status.accel_vibration_metric, m/s^2 (see the doc).
 ACCEL_METRIC_BANDS = (4.905, 9.81)
@@ -77,6 +78,7 @@ def vibration_report(flight: Flight, config: VibrationConfig | None = None) -> d
     config = config or VibrationConfig()
     if not flight.has("imu", "accel_x"):
         raise ValueError(f"{flight.path.name}: no IMU in the log: no vibration to show")
+    flight = on_vehicle_clock(flight)  # frequencies on the clock the samples were taken on
     imu = flight.topics["imu"]
     t = np.asarray(imu["t"], dtype=np.float64)
     rate = _rate(t)

@@ -64,7 +64,10 @@ import numpy as np
 from .outputs import Innovations, record_scalar
 
 Q_W = 4.0
-Q_B = 0.13**2  # PX4's baro_bias_nsd (EKF/common.h), squared
+#: m/s/sqrt(Hz): PX4's EKF2 barometer-bias density (``baro_bias_nsd``, EKF/common.h; no
+#: parameter), which the inertial EKF uses too
+PX4_BARO_BIAS_NSD = 0.13
+Q_B = PX4_BARO_BIAS_NSD**2
 R_BARO = 0.09
 R_GPS = 2.25
 R_GPS_MIN_M = 0.5

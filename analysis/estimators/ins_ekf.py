@@ -38,15 +38,18 @@ Measurements (each a batch EKF update at the prior, Joseph form; the error state
 injected into the nominal state and set back to zero):
 
 * velocity (NED, 3, or the 2 horizontal rows where the down velocity is NaN, as from
-  GPS_RAW_INT's ground speed and course): ``h = v``, ``R = sigma_v^2 I``;
+  GPS_RAW_INT's ground speed and course): ``h = v``, ``R = diag(sigma_v^2, sigma_v^2,
+  (1.5 sigma_v)^2)`` (below);
 * barometric height (z down, about the first readings' mean, (20)): ``h = p_z + b_baro``;
-* GNSS height (z down about the first fix, WGS-84): ``h = p_z``;
+* GNSS height (z down, WGS-84, put in the barometer's frame by the caller,
+  :func:`replay.rerun.gnss_heights_on_baro`): ``h = p_z``;
 * magnetometer (3, in gauss, (19)): ``h = S^T B_I``, ``H_dtheta = S^T [B_I x]``, with
   ``B_I = |B| n_I`` (the field strength the first readings measure). Not normalised: a
   normalised reading has lost its noise along the field, so with ``R = sigma^2 I`` its NIS has
   two degrees of freedom, not three (measured: mean NIS 0.67 per row on a demo recording);
 * where no velocity has come for ``noaid_after_s``, a fake horizontal position, held where the
-  aiding stopped, every 0.2 s, as PX4's EKF2 does without aiding (``fake_pos_control.cpp``):
+  filter is when it starts (``noaid_after_s`` after the last velocity), every 0.2 s, as PX4's EKF2
+  does without aiding (``fake_pos_control.cpp``):
   sigma 0.5 m on the ground, ``EKF2_NOAID_NOISE`` (10 m) in flight (``flying``, the rotors'
   vibration, :func:`.full_ekf.in_flight_mask`). It bounds the velocity's drift without
   holding a moving vehicle still: on the ground before the velocity is valid, in a dropout,
@@ -80,6 +83,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from analysis.estimators.height_kf import PX4_BARO_BIAS_NSD
 from analysis.estimators.outputs import Innovations
 from analysis.model.airframe import GRAVITY_M_S2
 
@@ -98,7 +102,7 @@ MAG_NOISE_GAUSS = 0.05  # EKF2_MAG_NOISE
 BARO_NOISE_M = 3.5  # EKF2_BARO_NOISE
 GPS_VEL_NOISE = 0.3  # EKF2_GPS_V_NOISE, m/s (a floor under the receiver's own accuracy)
 GPS_POS_NOISE = 0.5  # EKF2_GPS_P_NOISE, m (a floor under epv)
-BARO_BIAS_NSD = 0.13  # m/s/sqrt(Hz): EKF2's baro_bias_nsd (EKF/common.h, no parameter)
+BARO_BIAS_NSD = PX4_BARO_BIAS_NSD  # m/s/sqrt(Hz): EKF2's baro_bias_nsd
 VERTICAL_VELOCITY_RATIO = 1.5  # EKF2: the GNSS down velocity's sigma is 1.5 times the horizontal
 GNSS_HEIGHT_FLOOR_RATIO = 1.5  # EKF2: "1.5 as a typical ratio of vacc/hacc" on EKF2_GPS_P_NOISE
 NOAID_AFTER_S = 5.0  # EKF2_NOAID_TOUT (5 s): dead reckoning this long, then the fake position
@@ -337,10 +341,14 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
     of their fresh samples: vel (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,),
     gnss_z (N,) with r_gnss (N,), mag (N, 3) in the unit of ``field_I`` (the earth field,
     NED). gates: [velocity, baro, gnss, mag] in sigmas. A step longer than ``max_gap``
-    (> 0) is not integrated (the state is held and the attitude and velocity variances grow
-    by a second's noise). A group rejected for longer than ``reset_after_s`` (> 0) since it
-    last passed resets its states to the measurement: the velocity, the barometer's bias, the
-    height (EKF2 does so after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``).
+    (> 0) is not integrated: the state is held, and the attitude and velocity variances grow
+    by one step's noise variance taken as a rad^2 and (m/s)^2 (a gap's length says nothing
+    about how the vehicle moved in it; the next measurements restore them). The first
+    velocity resets the velocity to it, as EKF2 does when its GNSS fusion starts (a log may
+    start in flight). A group rejected for longer than ``reset_after_s`` (> 0) since it last
+    passed resets its states to the measurement: the velocity, the barometer's bias, the
+    height (EKF2 does so after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``). The
+    magnetometer has no reset: a yaw its 3-sigma gate rejects for good stays off.
 
     Returns (X (N, 17) the posteriors, PD (N, 16) their variances, gaps, rejected, resets)."""
     n = t.shape[0]
@@ -374,7 +382,12 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
                     P[VEL + i, VEL + i] += noise[1] ** 2
             elif dt > 0.0:
                 ins_predict(x, P, gyro[k - 1], accel[k - 1], dt, g, noise)
-        if vel_mask[k]:
+        if vel_mask[k] and last_vel_t < -1e299:  # the first velocity: reset to it, as EKF2
+            for i in range(3 if math.isfinite(vel[k, 2]) else 2):  # does when GNSS starts
+                reset_state(x, P, VEL + i, vel[k, i], r_vel[k, i])
+            passed[0] = t[k]
+            last_vel_t = t[k]
+        elif vel_mask[k]:
             ins_velocity_h(x, vel[k], nu3, H3)
             r3[:] = r_vel[k]
             if math.isfinite(vel[k, 2]):
@@ -443,8 +456,9 @@ class InsEkfConfig:
     """Noise of the inertial EKF, in PX4 EKF2's terms and units (its defaults; a log's own
     ``EKF2_*`` values through :meth:`from_px4_params`).
 
-    gyro_noise (rad/s), accel_noise (m/s^2): standard deviation per IMU sample (Q of the
-    prediction); gyro_bias_noise (rad/s^2), accel_bias_noise (m/s^3): the biases' random
+    gyro_noise (rad/s), accel_noise (m/s^2): standard deviation per step of
+    ``filter_period_s`` (EKF2_PREDICT_US), i.e. densities ``noise^2 T`` (Q of the prediction);
+    gyro_bias_noise (rad/s^2), accel_bias_noise (m/s^3): the biases' random
     walks, per step ``(noise tau)^2``; baro_bias_nsd (m/s/sqrt(Hz)): the barometer bias's
     density, per step ``nsd^2 tau``; mag_noise_gauss: per axis; baro_noise_m, gps_vel_noise
     (m/s, a floor under the log's own velocity accuracy), gps_pos_noise (m, 1.5 times it is

@@ -217,8 +217,8 @@ _POS_TARGET_ONLY_POSITION_YAW = (0b111 << 3) | (0b111 << 6) | (1 << 11)
 STANDARD_SEA_LEVEL_PA = 101325.0
 
 # what HIL_GPS says of the simulated receiver (groundstation.link.hil_messages)
-GPS_EPH_CM = 50
-GPS_EPV_CM = 80
+GPS_EPH_CM = round(GNSS_H_ACC_M * 100)  # HDOP and VDOP x 100, as the accuracies
+GPS_EPV_CM = round(GNSS_V_ACC_M * 100)
 GPS_SATELLITES = 12
 GPS_NOISE_SEED = 0x6E55
 
@@ -362,7 +362,9 @@ class TelemetryBuilder:
         vn, ve = vel[0] + GNSS_VEL_ACC_M_S * noise[3], vel[1] + GNSS_VEL_ACC_M_S * noise[4]
         lat, lon, alt = self.site.to_geodetic(*ned)
         speed = math.hypot(vn, ve)
-        cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) if speed > 0.05 else 65535
+        # always a course, as PX4 sends its receiver's (streams/GPS_RAW_INT.hpp): with the
+        # noise, a course "unknown" at low speed would drop those fixes' velocity
+        cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) % 36000
         return self.mav.gps_raw_int_encode(
             time_us, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, GPS_EPH_CM, GPS_EPV_CM,
             round(speed * 100), cog, GPS_SATELLITES, alt, round(GNSS_H_ACC_M * 1000),

@@ -398,7 +398,7 @@ def test_a_velocity_without_its_down_row_fuses_two_rows(flight: Flight):
     res = _run(flight, SIM, vel, None)
     innov = res.innovations["velocity"]
     k = innov.fused()
-    assert k.size == flight.vel_mask.sum()
+    assert k.size == flight.vel_mask.sum() - 1  # the first one resets the velocity to it
     assert np.all(innov.dof[k] == 2) and np.isnan(innov.nu[k, 2]).all()
     inside, mean_per_dof = _nis_figures(innov, WARMUP)
     assert 0.90 <= inside <= 0.99 and 0.8 <= mean_per_dof <= 1.25, (inside, mean_per_dof)

@@ -104,11 +104,9 @@ def test_speed_error_is_the_reported_velocity_accuracy(on_the_ground):
     assert np.max(on_the_ground["truth_speeds"]) < 0.01  # the vehicle does sit still
     speed2 = on_the_ground["speeds"] ** 2 / GNSS_VEL_ACC_M_S ** 2
     assert abs(speed2.mean() / 2.0 - 1.0) < 4.0 * (2.0 / 2.0) / math.sqrt(FIXES), speed2.mean()
-    # a course only where the speed says one (cog UINT16_MAX: not known); at 5 cm/s the
-    # message's rounding hides which side of the 0.05 m/s threshold the speed was
-    for msg in on_the_ground["messages"]:
-        if msg.vel != 5:
-            assert (msg.cog == 65535) == (msg.vel < 5), (msg.vel, msg.cog)
+    # a course on every fix, as PX4 sends its receiver's: "unknown" at low speed would drop
+    # those fixes' velocity, and with the noise a vehicle at rest is slow most of the time
+    assert all(0 <= msg.cog < 36000 for msg in on_the_ground["messages"])
 
 
 def test_the_fix_reports_its_accuracies_in_mm(on_the_ground):

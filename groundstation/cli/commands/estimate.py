@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
             rate = args.output_rate or (50.0 if out[1] == "mcap" else None)
             imu_hz = summary["inputs"]["imu_hz"] or 1.0
             step = 1 if rate is None else max(1, int(round(imu_hz / rate)))
-            rows = estimate_table(est.rerun, est.reference, est.inputs.t0, step,
+            rows = estimate_table(est.rerun, est.reference, est.inputs.log_time, step,
                                   summary.get("altitude_offset_m") or 0.0)
             if out[1] == "csv":
                 write_csv(out[0], rows)

@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
                   f"tuned on the first {100 * (1 - result.holdout):.0f} % "
                   f"({result.evaluations} reruns)")
-        fields = tuple(dict.fromkeys(k.field for k in SPACES[args.estimator]))
+        fields = tuple(dict.fromkeys(k.field for k in SPACES[args.estimator]
+                                     if k.name in result.knobs))  # those searched here
         out.write_text(dump_configs(result.configs, (args.estimator,),
                                     {args.estimator: fields}, header), encoding="utf-8")
         params = out.with_suffix(".params")
