@@ -252,8 +252,6 @@ class Rerun:
 # Flight -> inputs
 # --------------------------------------------------------------------------------------------
 def _col(flight: FlightLike, topic: str, name: str) -> np.ndarray:
-    if name == "t":
-        return topic_times(flight, topic)
     return np.asarray(flight.topics[topic][name], dtype=np.float64)
 
 
@@ -282,14 +280,32 @@ def boot_clock_rate(flight: FlightLike) -> float | None:
 
 
 class VehicleClockFlight:
-    """A flight seen on the vehicle's boot clock: every topic's ``t`` replaced by
-    :func:`topic_times`, everything else the flight's own (:func:`on_vehicle_clock`)."""
+    """A flight seen on the vehicle's boot clock (:func:`on_vehicle_clock`): every topic's
+    ``t`` is its ``t_boot_s``, and for rows without one (messages with no stamp) ``t``
+    carried onto the boot clock through the IMU's rows; everything else is the flight's own."""
 
     def __init__(self, flight: FlightLike, rate: float) -> None:
         self._flight = flight
         self.clock_rate = rate
-        self.topics = {name: {**cols, "t": topic_times(flight, name)}
+        imu = flight.topics["imu"]
+        ground = np.asarray(imu["t"], dtype=np.float64)
+        boot = np.asarray(imu["t_boot_s"], dtype=np.float64)
+        ok = np.isfinite(ground) & np.isfinite(boot)
+        self._boot, self._ground = _sorted_unique(boot[ok], ground[ok])
+        self.topics = {name: {**cols, "t": self._boot_times(cols)}
                        for name, cols in flight.topics.items() if "t" in cols}
+
+    def _boot_times(self, cols: dict[str, np.ndarray]) -> np.ndarray:
+        carried = np.interp(np.asarray(cols["t"], dtype=np.float64), self._ground, self._boot)
+        tb = cols.get("t_boot_s")
+        if tb is None:
+            return carried
+        tb = np.asarray(tb, dtype=np.float64)
+        return np.where(np.isfinite(tb), tb, carried)
+
+    def log_time(self, boot_t: float) -> float:
+        """A boot-clock time on the flight's own time base."""
+        return float(np.interp(boot_t, self._boot, self._ground))
 
     def has(self, topic: str, *columns: str) -> bool:
         cols = self.topics.get(topic)
@@ -302,30 +318,18 @@ class VehicleClockFlight:
 def on_vehicle_clock(flight: FlightLike) -> FlightLike:
     """The flight on the clock its samples were taken on: itself, or where the recording's
     clock ran at another rate than the vehicle's (:func:`boot_clock_rate`) a view whose times
-    are the boot clock's, for the analyses that integrate or differentiate over time
-    (identification, vibration spectra)."""
+    are the boot clock's. Every analysis that integrates or differentiates over time reads
+    the flight through it (the reruns' inputs and references, identification, vibration);
+    a view is returned as it is."""
+    if isinstance(flight, VehicleClockFlight):
+        return flight
     rate = boot_clock_rate(flight)
     return flight if rate is None else VehicleClockFlight(flight, rate)
 
 
 def topic_times(flight: FlightLike, topic: str) -> np.ndarray:
-    """A topic's times for the estimators: ``t``, or the vehicle's boot clock where it ran at
-    another rate (:func:`boot_clock_rate`): ``t_boot_s``, and for rows without one (messages
-    with no stamp) ``t`` carried onto the boot clock through the IMU's rows."""
-    t = np.asarray(flight.topics[topic]["t"], dtype=np.float64)
-    if boot_clock_rate(flight) is None:
-        return t
-    imu = flight.topics["imu"]
-    it = np.asarray(imu["t"], dtype=np.float64)
-    itb = np.asarray(imu["t_boot_s"], dtype=np.float64)
-    ok = np.isfinite(it) & np.isfinite(itb)
-    it, itb = _sorted_unique(it[ok], itb[ok])
-    carried = np.interp(t, it, itb)
-    tb = flight.topics[topic].get("t_boot_s")
-    if tb is None:
-        return carried
-    tb = np.asarray(tb, dtype=np.float64)
-    return np.where(np.isfinite(tb), tb, carried)
+    """A topic's times on the clock :func:`on_vehicle_clock` chooses."""
+    return np.asarray(on_vehicle_clock(flight).topics[topic]["t"], dtype=np.float64)
 
 
 def _xyz(flight: FlightLike, topic: str, names: tuple[str, ...]) -> np.ndarray:
@@ -350,6 +354,8 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
             f"{label}missing topics: imu ({', '.join(ACC + GYRO)}) - the attitude EKF needs "
             f"the accelerometer and gyroscope; the log has {', '.join(have) or 'no topics'}")
     notes: list[str] = []
+    flight = on_vehicle_clock(flight)  # every time below on the clock the samples were taken on
+    rate = getattr(flight, "clock_rate", None)
     t = _col(flight, "imu", "t")
     acc, gyr = _xyz(flight, "imu", ACC), _xyz(flight, "imu", GYRO)
     keep = np.all(np.isfinite(acc), axis=1) & np.all(np.isfinite(gyr), axis=1) & np.isfinite(t)
@@ -370,8 +376,6 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
                else "")
         raise MissingSensors(f"{label}missing topics: imu has no rows with SI accelerometer "
                              f"and gyroscope values{why}")
-    rate = boot_clock_rate(flight)
-    t0_log = None
     if rate is not None:
         notes.append(f"time: the vehicle's boot clock ran {rate:.2f} times the recording's "
                      "(a simulator faster or slower than real time): the estimators read the "
@@ -380,13 +384,7 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
     ts, acc, gyr, rows = monotonic(t[rows], acc[rows], gyr[rows], rows)
     t0 = float(ts[0])
     trel = ts - t0
-    if rate is not None:  # the first sample on the log's own (ground) time base
-        imu = flight.topics["imu"]
-        ok = np.isfinite(np.asarray(imu["t"], float)) & np.isfinite(
-            np.asarray(imu["t_boot_s"], float))
-        boot, ground = monotonic(np.asarray(imu["t_boot_s"], float)[ok],
-                                 np.asarray(imu["t"], float)[ok])
-        t0_log = float(np.interp(t0, boot, ground))
+    t0_log = None if rate is None else flight.log_time(t0)  # on the log's own time base
 
     # magnetometer: the mag topic, else imu's columns
     mag = mag_mask = mag_source = None
@@ -402,7 +400,10 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
                 tm, m = tm[sel], m[sel]
                 notes.append(f"mag: {vals.size} instances, using mag_id "
                              f"{vals[np.argmax(counts)]:g}")
-        if flight.has("mag", "calibrated") and np.nanmax(_col(flight, "mag", "calibrated")) == 0:
+        calibrated = (_col(flight, "mag", "calibrated") if flight.has("mag", "calibrated")
+                      else np.zeros(0))
+        said = calibrated[np.isfinite(calibrated)]  # NaN: the log does not say
+        if said.size and np.max(said) == 0:
             notes.append("mag: raw sensor output (not calibrated): heading and the full EKF's "
                          "use of it suffer from hard/soft-iron offsets")
     elif flight.has("imu", *MAG):
@@ -453,27 +454,16 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
             vel_t, vel, vel_ok = tv - t0, v, ok
         else:
             notes.append("local_position: velocity never valid (not used for aiding)")
-    if vel_t is None and flight.has("gps", "vn", "ve", "vd"):
-        tv = _col(flight, "gps", "t")
-        v = _xyz(flight, "gps", ("vn", "ve", "vd"))
-        ok = np.all(np.isfinite(v), axis=1)
-        if flight.has("gps", "vel_valid"):
-            ok &= _col(flight, "gps", "vel_valid") > 0
-        if flight.has("gps", "fix_type"):
-            ok &= _col(flight, "gps", "fix_type") >= 3
-        tv, v, ok = monotonic(tv, v, ok)
-        tok = tv[ok]
+    gv_t, gv, gv_s = gnss_velocity(flight)
+    if vel_t is None and gv_t is not None:  # the receiver's, where it gives a down velocity
+        down = np.isfinite(gv[:, 2])
+        tok = gv_t[down]
         rate = (tok.size - 1) / (tok[-1] - tok[0]) if tok.size > 2 and tok[-1] > tok[0] else 0.0
         if rate >= MIN_VELOCITY_RATE_HZ:
-            vel_t, vel, vel_ok = tv - t0, v, ok
-            vel_sigma = SIGMA_GNSS
-            if flight.has("gps", "speed_accuracy_m_s"):
-                acc_ms = _col(flight, "gps", "speed_accuracy_m_s")
-                _, acc_ms = monotonic(_col(flight, "gps", "t"), acc_ms)
-                good = acc_ms[ok]
-                good = good[np.isfinite(good) & (good > 0)]
-                if good.size:
-                    vel_sigma = float(np.median(good))
+            vel_t, vel, vel_ok = tok - t0, gv[down], np.ones(tok.size, dtype=bool)
+            good = gv_s[down]
+            good = good[np.isfinite(good)]
+            vel_sigma = float(np.median(good)) if good.size else SIGMA_GNSS
             notes.append(f"velocity aiding from the GNSS velocity ({vel_sigma:.2f} m/s)")
 
     params = flight.parameters or {}
@@ -508,7 +498,6 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
         gh_t, gh_z, gh_s = gnss_height(flight, position)
         if gh_t is not None:
             gh_t = gh_t - t0
-    gv_t, gv, gv_s = gnss_velocity(flight)
     ekf2 = {k: float(v) for k, v in params.items() if str(k).startswith("EKF2_")
             and isinstance(v, int | float)}
     return SensorInputs(
@@ -657,7 +646,9 @@ def _z_reference(flight: FlightLike, topic: str, column: str, sign: float, t0: f
 
 def references(flight: FlightLike, t0: float) -> dict[str, Reference]:
     """The references the flight has: "truth" (simulator: truth roll/pitch/yaw, z from
-    -alt_m) and "onboard" (the vehicle's attitude, local_position z), by kind."""
+    -alt_m) and "onboard" (the vehicle's attitude, local_position z), by kind, on the clock
+    :func:`on_vehicle_clock` chooses (as the inputs)."""
+    flight = on_vehicle_clock(flight)
     out: dict[str, Reference] = {}
     for kind, att_topic, z_spec in (("truth", "truth", ("truth", "alt_m", -1.0)),
                                     ("onboard", "attitude", ("local_position", "z", 1.0))):

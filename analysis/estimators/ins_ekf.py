@@ -83,9 +83,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from analysis.estimators.full_ekf import full_initial_state
 from analysis.estimators.height_kf import PX4_BARO_BIAS_NSD
 from analysis.estimators.outputs import Innovations
 from analysis.model.airframe import GRAVITY_M_S2
+from analysis.model.frames import euler_to_quaternion
 
 N_NOMINAL = 17
 N_ERROR = 16
@@ -575,9 +577,6 @@ def initial_state(accel: np.ndarray, mag_unit: np.ndarray | None, n_I: np.ndarra
                   v0: np.ndarray, z0: float) -> np.ndarray:
     """x0 from samples at rest: roll and pitch from the mean specific force, yaw turning the
     levelled field onto n_I (0 without a magnetometer), the first velocity and height."""
-    from analysis.estimators.full_ekf import full_initial_state
-    from analysis.model.frames import euler_to_quaternion
-
     if mag_unit is not None:
         roll, pitch, yaw = full_initial_state(accel, mag_unit, n_I)[:3]
     else:
