@@ -134,6 +134,36 @@ INS_KNOBS: tuple[Knob, ...] = (
 INS_KNOB_GROUPS = {"mag_noise_gauss": "mag", "baro_noise_m": "baro", "gps_vel_noise": "velocity"}
 
 
+def knob_floors(inputs: SensorInputs, estimator: str) -> dict[str, float]:
+    """The knobs that EKF2 takes only as a floor under what the sensor itself reports, with
+    the smallest report on this flight: below it a knob changes nothing here, and the
+    likelihood is flat. EKF2 fuses the receiver's velocity with ``max(sacc,
+    EKF2_GPS_V_NOISE)`` (analysis.estimators.ins_ekf); a flight on which one fix reports no
+    accuracy has no floor (that fix is fused with the knob itself)."""
+    sigma = inputs.gnss_velocity_sigma
+    if estimator != INS or sigma is None or sigma.size == 0 or not np.all(np.isfinite(sigma)):
+        return {}
+    return {"gps_vel_noise": float(np.min(sigma))}
+
+
+def raised_to_floors(x: np.ndarray, knobs: tuple[Knob, ...], floors: dict[str, float]
+                      ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """``x`` (log10) with each knob found below its floor (:func:`knob_floors`) raised to it,
+    which changes no innovation of the flight, so that the result is the one value the data
+    supports rather than wherever a flat search stopped; and a note for each."""
+    x = x.copy()
+    notes = []
+    for i, k in enumerate(knobs):
+        floor = floors.get(k.name)
+        if floor is not None and 10.0 ** x[i] < floor:
+            notes.append(f"{k.name}: the search stopped at {10.0 ** x[i]:.3g}, below the "
+                         f"smallest accuracy the receiver reported ({floor:.3g}); EKF2 "
+                         f"fuses the larger of the two, so every value below it fuses the "
+                         f"same: set to {floor:.3g}")
+            x[i] = math.log10(floor)
+    return x, tuple(notes)
+
+
 SPACES: dict[str, tuple[Knob, ...]] = {
     "full": FULL_KNOBS,
     "ins": INS_KNOBS,
@@ -221,6 +251,8 @@ class TuneResult:
     on_bound: tuple[str, ...] = ()
     #: :data:`REGULARISATION_PER_DECADE2` when the search was regularised (reference), else 0.
     regularisation: float = 0.0
+    #: What the tuner did to the values found, in a line each (:func:`knob_floors`).
+    notes: tuple[str, ...] = ()
 
     @property
     def unchanged(self) -> bool:
@@ -377,6 +409,9 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     f_best = raw.get(x_best.tobytes(), math.nan) if found else f0
     if not math.isfinite(f_best):
         f_best = fn(x_best)
+    notes: tuple[str, ...] = ()
+    if found:  # the floors of the whole flight: the held-back part fuses the same too
+        x_best, notes = raised_to_floors(x_best, knobs, knob_floors(inputs, estimator))
     tuned = fn.configs(x_best) if found else base  # nothing better: the start, exactly
     full_before = rerun(inputs, estimator, base)
     full_after = rerun(inputs, estimator, tuned) if found else full_before
@@ -399,7 +434,7 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
                for k, b, a in zip(knobs, values_before, values_after, strict=True)},
         held_back_before=held[0], held_back_after=held[1],
         bounds={k.name: (k.lower, k.upper) for k in knobs}, on_bound=on_bound,
-        regularisation=REGULARISATION_PER_DECADE2 if regularise else 0.0)
+        regularisation=REGULARISATION_PER_DECADE2 if regularise else 0.0, notes=notes)
 
 
 def _held_back_objective(objective: str, summary: Summary, run: Rerun, t_split: float

@@ -33,6 +33,7 @@ def tune_json(result: TuneResult, inputs: SensorInputs, reference: Reference | N
                            "on_bound": k in result.on_bound}
                        for k, (b, a) in result.knobs.items()},
         "on_bound": list(result.on_bound),
+        "notes": list(result.notes),
         "regularisation_per_decade2": result.regularisation,
         "evaluations": result.evaluations, "elapsed_s": round(result.elapsed_s, 3),
         "held_back_objective": {"before": rounded(result.held_back_before, 6),

@@ -72,7 +72,12 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     assert s["reference"] == "truth"
     assert set(s["inputs_used"]) >= {"velocity", "baro", "gps_height", "mag"}
     assert any("the log's own noise parameters EKF2_GYR_NOISE" in w for w in s["warnings"])
-    assert any("boot clock ran 4.00 times the recording's" in w for w in s["warnings"])
+    # the vehicle's clock against the ground's, as fast as the machine let the simulator run
+    # (SPEED, or less on a loaded one): the rerun reads the boot clock either way
+    imu = flight.topics["imu"]
+    rate = (imu["t_boot_s"][-1] - imu["t_boot_s"][0]) / (imu["t"][-1] - imu["t"][0])
+    assert rate > 1.5
+    assert any(f"boot clock ran {rate:.2f} times the recording's" in w for w in s["warnings"])
     for group in ("velocity", "baro", "gps_height", "mag"):
         stats = s["nis"][group]
         assert 0.88 <= stats["inside_95"] <= 0.99, (group, stats)
@@ -91,9 +96,13 @@ def test_the_likelihood_finds_the_sensors_noise_from_px4s_defaults(
     over the recording's own EKF2_* values): the innovations' likelihood finds the simulator's
     magnetometer, barometer and GNSS velocity noise, and the innovations become consistent.
     On this 40 s flight at 4x speed: magnetometer 0.00199 G for 0.002, barometer 0.165 m for
-    0.168, GNSS velocity 0.066 m/s for 0.1 (on a 60 s demo in real time 0.0997); the gyro's
-    and the accelerometer's are weakly observable here (0.0014 for 0.0032, 0.081 for
-    0.063): the velocity's R dominates what they do to the innovations."""
+    0.168; the gyro's and the accelerometer's are weakly observable here (0.0014 for 0.0032,
+    0.081 for 0.063): the velocity's R dominates what they do to the innovations.
+
+    EKF2_GPS_V_NOISE is a floor under the receiver's reported accuracy (0.1 m/s on every
+    simulated fix): below 0.1 the likelihood is flat, and the search stops wherever the simplex
+    does (0.066 here, 0.052 on a slower machine's recording); the tuner then sets it to the
+    receiver's accuracy, which fuses the same, and says so."""
     path, noise = recording
     start = tmp_path / "px4_defaults.toml"
     start.write_text("[ins]\ngyro_noise = 0.015\naccel_noise = 0.35\nmag_noise_gauss = 0.05\n"
@@ -105,5 +114,9 @@ def test_the_likelihood_finds_the_sensors_noise_from_px4s_defaults(
     after = {k: v["after"] for k, v in tuned["parameters"].items()}
     assert after["mag_noise_gauss"] == pytest.approx(noise["EKF2_MAG_NOISE"], rel=0.1)
     assert after["baro_noise_m"] == pytest.approx(noise["EKF2_BARO_NOISE"], rel=0.15)
-    assert after["gps_vel_noise"] == pytest.approx(noise["EKF2_GPS_V_NOISE"], rel=0.4)
+    receiver = noise["EKF2_GPS_V_NOISE"]  # the simulator's receiver states its accuracy
+    assert after["gps_vel_noise"] == pytest.approx(receiver, rel=0.2)
+    assert after["gps_vel_noise"] >= receiver * (1 - 1e-9)
+    assert all("below the smallest accuracy the receiver reported" in n
+               for n in tuned["notes"])
     assert tuned["before"]["nis_inside_95"] < 0.5 < 0.9 < tuned["after"]["nis_inside_95"]

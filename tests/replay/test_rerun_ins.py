@@ -25,6 +25,7 @@ from replay.formats.reader import open_log
 from replay.rerun import Configs, Rerun, rerun, sensor_inputs
 from replay.rerun_ins import ins_config
 from replay.synthetic import SimpleFlight, synthetic_flight
+from replay.tune import INS_KNOBS, knob_floors, raised_to_floors
 from tests import helpers
 
 DURATION_S = 20.0
@@ -225,3 +226,34 @@ def test_tune_ins_writes_px4s_own_parameters_that_estimate_then_uses(tmp_path, c
     taken = " ".join(w for w in summary["warnings"] if "noise parameters" in w)
     assert "EKF2_GYR_NOISE" not in taken and "EKF2_GYR_B_NOISE" in taken
 
+
+
+def test_a_gnss_velocity_noise_below_the_receivers_accuracy_fuses_the_same_and_is_raised():
+    """EKF2 fuses the receiver's velocity with max(sacc, EKF2_GPS_V_NOISE): below the
+    accuracy the receiver reports (0.1 m/s here) the knob changes no innovation, so the tuner
+    raises a value found there to that accuracy, and says so."""
+    flight = with_gps(_flight(), vertical=False)
+    inputs = sensor_inputs(flight)
+    floors = knob_floors(inputs, "ins")
+    assert floors == {"gps_vel_noise": pytest.approx(0.1)}
+    assert knob_floors(inputs, "full") == {}
+
+    def velocity_nis(noise: float) -> np.ndarray:
+        config = replace(InsEkfConfig(), gps_vel_noise=noise, fixed=("gps_vel_noise",))
+        return ins(flight, Configs(ins=config)).groups["velocity"].nis
+
+    assert np.array_equal(velocity_nis(0.02), velocity_nis(0.1))
+    assert not np.allclose(velocity_nis(0.3), velocity_nis(0.1))
+    knobs = tuple(k for k in INS_KNOBS if k.name in ("mag_noise_gauss", "gps_vel_noise"))
+    raised, notes = raised_to_floors(np.log10([0.02, 0.02]), knobs, floors)
+    assert 10.0 ** raised == pytest.approx([0.02, 0.1])
+    assert len(notes) == 1 and notes[0].startswith("gps_vel_noise: the search stopped at 0.02")
+    kept, none = raised_to_floors(np.log10([0.02, 0.3]), knobs, floors)
+    assert 10.0 ** kept == pytest.approx([0.02, 0.3]) and none == ()
+
+
+def test_a_fix_without_an_accuracy_leaves_the_gnss_velocity_noise_without_a_floor():
+    """A fix that reports no accuracy is fused with the knob itself: no floor then."""
+    flight = with_gps(_flight(), vertical=False)
+    flight.topics["gps"]["speed_accuracy_m_s"][3] = np.nan
+    assert knob_floors(sensor_inputs(flight), "ins") == {}

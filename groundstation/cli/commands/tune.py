@@ -30,8 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
                    "recording (or --across)")
     p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
-                   help="full (q_angle, q_bias, r_acc, r_mag) or seed (3 Q, 5 informative R) "
-                        "(default: full)")
+                   help="full (q_angle, q_bias, r_acc, r_mag), seed (3 Q, 5 informative R) "
+                        "or ins (PX4's EKF2_GYR/ACC/MAG/BARO/GPS_V_NOISE) (default: full)")
     p.add_argument("--objective", choices=("reference", "innovation"),
                    help="reference: RMS of the roll and pitch errors against the truth or "
                         "the vehicle's estimate; innovation: negative log-likelihood of the "
@@ -150,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     if result.on_bound:
         print(f"on a bound of the search: {', '.join(result.on_bound)} (the data would take "
               "them further than a Pixhawk-class sensor goes: a model error, not noise)")
+    for note in result.notes:
+        print(note)
     print(_verdict(result))
     if out is not None:
         sysid, compid = data["params_file"]["sysid"], data["params_file"]["compid"]
