@@ -158,12 +158,16 @@ class SimulatedMonotonic:
 
 
 @contextlib.contextmanager
-def flying(endpoint: Any, station: Any, speed: float = 1.0) -> Iterator[None]:
-    """The simulated vehicle ``endpoint`` run in a thread at ``speed`` while the body polls
-    ``station``; then the station, the vehicle's thread and the endpoint closed, in that
-    order (the station first, so that it records nothing the vehicle sends while stopping)."""
+def flying(endpoint: Any, station: Any, speed: float = 1.0,
+           duration_s: float | None = None) -> Iterator[None]:
+    """The simulated vehicle ``endpoint`` run in a thread at ``speed`` (until ``duration_s``
+    of simulated time, if given: then the flight the station can receive is the same
+    however fast the machine ran it) while the body polls ``station``; then the station, the
+    vehicle's thread and the endpoint closed, in that order (the station first, so that it
+    records nothing the vehicle sends while stopping)."""
     stop = threading.Event()
-    thread = threading.Thread(target=endpoint.run, kwargs={"speed": speed, "stop": stop})
+    thread = threading.Thread(target=endpoint.run, kwargs={"speed": speed, "stop": stop,
+                                                           "duration_s": duration_s})
     thread.start()
     try:
         yield

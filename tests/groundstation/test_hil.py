@@ -34,7 +34,10 @@ def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
     hil_port, gcs_port = free_udp_port(), free_udp_port()
     bridge = HilBridge(f"udpin:127.0.0.1:{hil_port}",
                        HilConfig(seed=seed, duration_s=duration_s, keep_trajectory=True,
-                                 board_timeout_s=300.0, speed=math.inf))
+                                 board_timeout_s=300.0, speed=math.inf,
+                                 # aliv's board answers a resent sample again, so a sample
+                                 # is never stepped on unanswered: a stalled machine waits
+                                 step_on_after_s=60.0))
     board = subprocess.Popen(
         [ALIV, "sim", "--hil", f"udpout:127.0.0.1:{hil_port}",
          "--connect", f"udpout:127.0.0.1:{gcs_port}", "--scenario", "att-step-roll",
@@ -44,17 +47,19 @@ def fly_pair(seed: int, duration_s: float) -> tuple[HilBridge, dict]:
     finally:
         err = stop_process(board)
     assert "Traceback" not in err, err
-    return bridge, report.as_dict()
+    report_json = report.as_dict()
+    assert report_json["unanswered_steps"] == 0, report_json  # the lockstep held throughout
+    return bridge, report_json
 
 
 @pytest.fixture(scope="module")
-def flights() -> tuple[tuple[HilBridge, dict], tuple[HilBridge, dict]]:
+def hil_flights() -> tuple[tuple[HilBridge, dict], tuple[HilBridge, dict]]:
     # the second, shorter, for determinism: the same seed flies the same first 15 s
     return fly_pair(seed=7, duration_s=60.0), fly_pair(seed=7, duration_s=15.0)
 
 
-def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
-    bridge, report = flights[0]
+def test_hover_holds_for_60_s_and_the_roll_step_settles(hil_flights):
+    bridge, report = hil_flights[0]
     assert report["lockstep"] is True
     assert "PX4 SITL" in report["lockstep_reason"]
     assert report["stopped_because"] == "duration"
@@ -88,14 +93,14 @@ def test_hover_holds_for_60_s_and_the_roll_step_settles(flights):
     assert math.isfinite(report["position_drift_m"])
 
 
-def test_lockstep_makes_two_runs_with_one_seed_identical(flights):
+def test_lockstep_makes_two_runs_with_one_seed_identical(hil_flights):
     """The freewheel before the first controls lasts as long as the board takes to answer
     (wall time), yet the flights are identical: until it arms, the board's controls are all
     0, as PX4 SITL's are, so the vehicle rests the same whichever step they begin at. That
     holds while the board answers its first sample before its pilot arms (0.2 s of its clock):
     the board warms its kernels before it says hello, and scripts/in-venv fills the numba
     cache; a board still compiling then would arm in a world it did not control."""
-    (a, _), (b, report_b) = flights
+    (a, _), (b, report_b) = hil_flights
     first, second = np.array(a.trajectory), np.array(b.trajectory)
     assert report_b["sim_time_s"] == pytest.approx(15.0) and second.shape[0] > 3000
     np.testing.assert_array_equal(first[:second.shape[0]], second)

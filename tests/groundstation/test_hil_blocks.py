@@ -145,14 +145,16 @@ class HitlBoard(threading.Thread):
     """The board end of a pseudo-terminal, answering every HIL_SENSOR as a HITL Pixhawk
     does: controls stamped with its own boot clock (it ignores the sample's time), ``mode``
     with MAV_MODE_FLAG_HIL_ENABLED, ``flags`` the motor bitmap, and its own HEARTBEAT at
-    1 Hz. ``reboot_after_s``: its clock starts again from 0 then, as after a reboot."""
+    1 Hz. ``reboot_after_samples``: after answering that many samples its clock starts again
+    from 0, as after a reboot (counted in samples, not in wall time: a machine slow to start
+    the bridge still sees the reboot inside the run)."""
 
-    def __init__(self, master_fd: int, reboot_after_s: float | None = None) -> None:
+    def __init__(self, master_fd: int, reboot_after_samples: int | None = None) -> None:
         super().__init__(daemon=True)
         self.fd = master_fd
         self.mav = mavlink.MAVLink(self, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
-        self.reboot_after_s = reboot_after_s
+        self.reboot_after_samples = reboot_after_samples
         self.received: dict[str, int] = {}
         self.sample_times: list[int] = []
         self.stopping = threading.Event()
@@ -163,11 +165,8 @@ class HitlBoard(threading.Thread):
 
     def run(self) -> None:
         next_heartbeat = 0.0
-        started = time.monotonic()
         while not self.stopping.is_set():
             now = time.monotonic()
-            if self.reboot_after_s is not None and now - started > self.reboot_after_s:
-                self.boot, self.reboot_after_s = now, None
             if now >= next_heartbeat:
                 self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                         HITL_MODE, 0, mavlink.MAV_STATE_STANDBY)
@@ -202,6 +201,8 @@ class HitlBoard(threading.Thread):
                 self.sample_times.append(msg.time_usec)
                 if self.stopping.is_set():
                     continue  # draining: the bridge has gone
+                if len(self.sample_times) == self.reboot_after_samples:
+                    self.boot = time.monotonic()
                 clock_us = round((time.monotonic() - self.boot) * 1e6)
                 self.mav.send(mavlink.MAVLink_hil_actuator_controls_message(
                     clock_us, [0.0] * 16, HITL_MODE, MOTORS_ON_OUTPUTS_1_TO_4))
@@ -243,7 +244,7 @@ def test_a_hitl_board_on_a_serial_line_runs_in_real_time(serial_line):
 @pytest.mark.realtime
 def test_a_hitl_board_that_reboots_starts_a_new_run(serial_line):
     master, device = serial_line
-    board = HitlBoard(master, reboot_after_s=1.0)
+    board = HitlBoard(master, reboot_after_samples=100)  # 0.4 s into the first run
     bridge = HilBridge(f"{device},921600", HilConfig(seed=2, duration_s=1.5, runs=2))
     board.start()
     try:
@@ -269,7 +270,9 @@ def test_forward_passes_the_boards_other_traffic_to_a_ground_station_and_back(se
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.2)
     board = HitlBoard(master)
-    bridge = HilBridge(f"{device},921600", HilConfig(seed=2, duration_s=3.0),
+    # no duration: the bridge runs until the test has seen what it waits for, however long a
+    # loaded machine takes (bridge.stop() below)
+    bridge = HilBridge(f"{device},921600", HilConfig(seed=2),
                        forward=f"udpout:127.0.0.1:{gcs.getsockname()[1]}")
     runner = threading.Thread(target=bridge.run, daemon=True)
     board.start()

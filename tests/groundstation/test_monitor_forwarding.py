@@ -66,6 +66,8 @@ def test_mavsdk_reaches_the_vehicle_through_the_monitor(tmp_path):
             Action(system).arm()  # MAVSDK's command, through the monitor, to the vehicle
             wait_for("the vehicle armed", lambda: c.armed, 60.0)
             wait_for("MAVSDK to see it armed", lambda: True in armed, 60.0)
+        # the monitor's own fetch done (its status line), while the vehicle still answers
+        err.wait_for(r" params (\d+)/\1(?![\d?])", timeout_s=120)
     finally:
         stop.set()
         sim.join(30)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.hostile import kernel_drops
 from groundstation.link.protocol import free_udp_port
 from groundstation.recording.reader import read_recording
 from groundstation.recording.writer import RAW_TOPIC
@@ -50,7 +51,10 @@ def play(frames: list[bytes], stamps_us: list[int], port: int) -> None:
         for stamp, data in zip(stamps_us, frames, strict=True):
             due = max(t0 + (stamp - s0) * 1e-6 / PACE, next_free)
             delay = due - time.monotonic()
-            if delay > 0:
+            if delay < -0.05:  # a stalled player goes on from now, never in a burst
+                t0 -= delay
+                due -= delay
+            elif delay > 0:
                 time.sleep(delay)
             sock.sendto(data, ("127.0.0.1", port))
             next_free = due + 1.0 / MAX_DATAGRAMS_PER_S
@@ -97,8 +101,13 @@ def test_a_real_radio_link_shows_the_vehicle_only_no_false_reboot_and_records_ev
     try:
         play(frames, stamps, port)
         settled(err)
+        # what the kernel dropped before the monitor read it (a full socket buffer on a
+        # machine that stalled the monitor): then "every byte" cannot hold, and this says why
+        dropped = kernel_drops(port)
     finally:
         summary = stop(proc)
+    assert dropped == 0, (f"the kernel dropped {dropped} datagrams on 127.0.0.1:{port} "
+                          "(net.core.rmem_max caps the link's receive buffer)")
     assert list(summary["vehicles"]) == ["1"], summary["vehicles"].keys()
     # one reboot, the real one: after 18 s of silence the ArduCopter's boot clock starts
     # again at 19 s (from 279 s), in every message; none of the 0.1 s steps back between

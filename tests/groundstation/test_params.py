@@ -113,7 +113,8 @@ def test_list_fetches_missing_indices_and_decodes_integers(capsys, server):
 def test_get_and_set(capsys, server):
     code, out, _ = params(capsys, server, "get", "MPC_XY_P")
     assert code == 0 and out.strip() == "MPC_XY_P = 0.95"
-    code, out, err = params(capsys, server, "get", "NOPE", timeout=0.5)
+    # the timeout bounds finding the vehicle too: long enough for a loaded machine's heartbeat
+    code, out, err = params(capsys, server, "get", "NOPE", timeout=2.0)
     assert code == 2 and "no parameter NOPE" in err
     code, out, _ = params(capsys, server, "set", "SYS_AUTOSTART", "4002", "--json")
     assert code == 0 and json.loads(out)["value"] == 4002 and json.loads(out)["before"] == 4001

@@ -183,7 +183,9 @@ def test_mavsdk_flies_a_mission_goes_to_a_point_and_returns(capfd):
     assert {"AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL"} <= gcs_modes
     summary = ep.summary()
     assert summary["mission"]["uploads"] == 1 and summary["mission"]["downloads"] >= 1
-    assert summary["links"]["api"]["messages_received"]["MISSION_ITEM_INT"] == len(WAYPOINTS)
+    # every item came over the API link (an item again too, where a stalled machine kept
+    # MAVSDK past the vehicle's 0.5 s before it asks again, as PX4's mission protocol does)
+    assert summary["links"]["api"]["messages_received"]["MISSION_ITEM_INT"] >= len(WAYPOINTS)
     assert "MISSION_ITEM_INT" not in summary["links"]["gcs"]["messages_received"]
     assert summary["command_results"].get("MAV_RESULT_DENIED", 0) == 0
     capfd.readouterr()  # MAVSDK's own log lines

@@ -12,8 +12,10 @@ a quarter of the time they span."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from analysis.control.flight_params import sensor_noise_params
@@ -26,10 +28,18 @@ from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
 from replay.estimate import estimate
 from replay.formats.reader import open_log
+from replay.rerun import CLOCK_RATE_TOLERANCE
 from tests.helpers import flying, wait_for
 
 FLIGHT_S = 40.0  # simulated: the demo's takeoff, steps and turns
 SPEED = 4.0  # simulated seconds per wall-clock second
+IMU_PERIOD_S = 0.004  # HIGHRES_IMU at 250 Hz
+
+
+def _last_imu_s(station: GroundStation) -> float:
+    """The boot time of the last IMU sample the station has (-inf: none yet)."""
+    row = station.latest(1, "imu")
+    return -math.inf if row is None else float(row["t_boot_s"])
 
 
 def _params_fetched(station: GroundStation) -> bool:
@@ -49,10 +59,16 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str,
     station = GroundStation(StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
                                                           rates_hz=RATE_PROFILES["usb"])),
                             recorder=recorder)
-    with flying(endpoint, station, SPEED):
-        wait_for(lambda: f"{FLIGHT_S:g} s of simulated flight (at "
-                 f"{endpoint.source.time_s:.1f} s)",
-                 lambda: endpoint.source.time_s >= FLIGHT_S and _params_fetched(station),
+    with flying(endpoint, station, SPEED, duration_s=FLIGHT_S):
+        # the parameters while the vehicle still answers (a fetch takes a second or two of
+        # the flight's ten); then the vehicle stops at FLIGHT_S, and the recording ends when
+        # its last IMU sample is in: the same flight however fast the machine flew it
+        wait_for(lambda: f"the parameters (vehicle at {endpoint.source.time_s:.1f} s)",
+                 lambda: _params_fetched(station), FLIGHT_S / SPEED * 20,
+                 step=lambda: station.poll(0.05))
+        wait_for(lambda: f"the IMU sample of {FLIGHT_S:g} s (vehicle at "
+                 f"{endpoint.source.time_s:.3f} s, station at {_last_imu_s(station):.3f} s)",
+                 lambda: _last_imu_s(station) >= FLIGHT_S - 1.5 * IMU_PERIOD_S,
                  FLIGHT_S / SPEED * 20, step=lambda: station.poll(0.05))
     assert station.recorder_error is None
     params = endpoint.source.controller.params
@@ -75,8 +91,12 @@ def test_the_inertial_ekf_is_consistent_on_an_aliv_recording(
     # the vehicle's clock against the ground's, as fast as the machine let the simulator run
     # (SPEED, or less on a loaded one): the rerun reads the boot clock either way
     imu = flight.topics["imu"]
+    # every sample the vehicle sent arrived (a lost one would show here, not as a NIS miss),
+    # once the station's stream rates (the usb profile's 250 Hz) had reached it
+    t_boot = imu["t_boot_s"]
+    assert np.diff(t_boot[t_boot > 1.0]).max() < 1.05 * IMU_PERIOD_S
     rate = (imu["t_boot_s"][-1] - imu["t_boot_s"][0]) / (imu["t"][-1] - imu["t"][0])
-    assert rate > 1.5
+    assert abs(rate - 1.0) > 10 * CLOCK_RATE_TOLERANCE
     assert any(f"boot clock ran {rate:.2f} times the recording's" in w for w in s["warnings"])
     for group in ("velocity", "baro", "gps_height", "mag"):
         stats = s["nis"][group]

@@ -607,10 +607,18 @@ def test_live_view_renders_and_its_plots_advance(browser):
         assert _colours(pixels) > 20, "the 3D canvas is one flat colour"
         status = page.inner_text("#aliv-status")
         assert "ARMED" in status and "system 1" in status
-        # the server's pose is the geometry of the latest sample
+        # the server's pose becomes the geometry of the latest sample: the feed stopped first,
+        # so that no sample comes between the view's update and the comparison
+        feed.stop.set()
+        feed.join(5)
         att = station.latest(1, "attitude")
-        assert np.allclose(view.scene.body.wxyz,
-                           body_pose(att["roll"], att["pitch"], att["yaw"]).wxyz, atol=0.05)
+        latest = body_pose(att["roll"], att["pitch"], att["yaw"]).wxyz
+
+        def shows_the_latest() -> bool:
+            view.update(station)  # as the station's tick does
+            return bool(np.allclose(view.scene.body.wxyz, latest, atol=1e-4))
+
+        assert _wait(shows_the_latest, 10), (view.scene.body.wxyz, latest)
         page.close()
     finally:
         feed.stop.set()
@@ -775,9 +783,18 @@ def test_replay_slider_moves_the_vehicle(browser):
         # play, at 10x, from the page's button
         view.controls.speed.value = "10x"
         assert view.clock.speed == 10.0
+        drawn: list[float] = []  # every cursor the view drew, not what a poll happened to see
+        draw = view.draw
+
+        def drawing(cursor_s: float, **kwargs) -> None:
+            drawn.append(cursor_s)
+            draw(cursor_s, **kwargs)
+
+        view.draw = drawing
         page.get_by_role("button", name="Play").click()
-        assert _wait(lambda: view.clock.playing and view.cursor_shown > 6.0)
-        assert _wait(lambda: not view.clock.playing and view.cursor_shown == 10.0)
+        assert _wait(lambda: not view.clock.playing and view.cursor_shown == 10.0
+                     and any(5.0 < c < 10.0 for c in drawn)), drawn
+        assert drawn == sorted(drawn)  # forward, through the frames between
         page.close()
     finally:
         view.close()
