@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.control.flight_params import check_param
+from analysis.estimators.ins_ekf import PX4_PARAMS
 from analysis.estimators.kinds import FORMER_NAMES
 from replay.rerun import Configs
 
@@ -92,9 +93,9 @@ def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
                 raise ConfigError(f"{path}: [{table}] unknown key {key!r} (known: "
                                   f"{', '.join(fields)})")
             changes[key] = _convert(path, table, fields[key], value)
-        if table == "ins" and changes:  # what the file sets, a log's EKF2_* does not replace
-            changes["fixed"] = tuple(sorted(set(cfg.fixed) | set(changes)))
         out[table] = dataclasses.replace(cfg, **changes)
+        if table == "ins":  # what the file sets, a log's EKF2_* does not replace
+            out[table] = out[table].fixing(changes)
     return Configs(**out)
 
 
@@ -140,10 +141,8 @@ def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
                 ("FEKF_R_MAG", c.r_mag[0]), ("FEKF_R_ACC_AID", c.r_acc_aided[0]),
                 ("FEKF_R_ACC_FLT", c.r_acc_flight)]
     elif estimator == "ins":  # PX4's own EKF2 parameters: a real PX4 takes them as they are
-        c = configs.ins
-        out += [("EKF2_GYR_NOISE", c.gyro_noise), ("EKF2_ACC_NOISE", c.accel_noise),
-                ("EKF2_MAG_NOISE", c.mag_noise_gauss), ("EKF2_BARO_NOISE", c.baro_noise_m),
-                ("EKF2_GPS_V_NOISE", c.gps_vel_noise)]
+        out += [(PX4_PARAMS[f], getattr(configs.ins, f)) for f in
+                ("gyro_noise", "accel_noise", "mag_noise_gauss", "baro_noise_m", "gps_vel_noise")]
         return [(name, check_param(name, float(v))) for name, v in out]
     elif estimator == "seed":
         c = configs.seed

@@ -22,8 +22,6 @@ a config file's ``[ins]`` keys win over the log: ``InsEkfConfig.fixed``), else P
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from analysis.estimators.aiding import hold_onto
@@ -46,9 +44,7 @@ GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gps_height":
 
 def ins_config(inputs: SensorInputs, base: InsEkfConfig) -> tuple[InsEkfConfig, tuple[str, ...]]:
     """``base`` with the log's EKF2 noise parameters, except the fields ``base.fixed`` names."""
-    params = dict(inputs.ekf2_params)
-    config, taken = InsEkfConfig.from_px4_params(params, base, keep=base.fixed)
-    return config, taken
+    return InsEkfConfig.from_px4_params(inputs.ekf2_params, base, keep=base.fixed)
 
 
 def _velocity(inputs: SensorInputs, use_velocity: bool
@@ -113,8 +109,8 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
     mag = inputs.mag if have_mag else np.zeros((n, 3))
     mag_mask = inputs.mag_mask if have_mag else np.zeros(n, dtype=bool)
-    field_cfg = replace(FullEkfConfig(), declination_rad=inputs.declination_rad,
-                        init_samples=config.init_samples)
+    field_cfg = FullEkfConfig(declination_rad=inputs.declination_rad,
+                              init_samples=config.init_samples)
     n_I, _ = initial_field_and_state(field_cfg, inputs.accel, mag, mag_mask)
     if have_mag:
         used.append("mag")

@@ -208,9 +208,10 @@ def with_knobs(configs: Configs, estimator: str, values: np.ndarray,
         for i in k.indices:
             arr[i] = float(v)
         fields[k.field] = tuple(arr)
+    cfg = replace(cfg, **fields)
     if estimator == INS:  # a searched value is the search's: a log's EKF2_* does not replace it
-        fields["fixed"] = tuple(sorted(set(cfg.fixed) | {k.field for k in knobs or INS_KNOBS}))
-    return replace(configs, **{estimator: replace(cfg, **fields)})
+        cfg = cfg.fixing(k.field for k in knobs or INS_KNOBS)
+    return replace(configs, **{estimator: cfg})
 
 
 def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]]:
@@ -355,8 +356,8 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     base = base or Configs()
     if estimator == INS:  # start from the log's own EKF2 values, which the search then owns
         start, _ = ins_config(inputs, base.ins)
-        owned = {k.field for k in INS_KNOBS} | {"filter_period_s", "p0"} | set(start.fixed)
-        base = replace(base, ins=replace(start, fixed=tuple(sorted(owned))))
+        base = replace(base, ins=start.fixing(
+            [k.field for k in INS_KNOBS] + ["filter_period_s", "p0"]))
     if objective is None:
         objective = default_objective(
             estimator, reference is not None and reference.angles is not None)

@@ -21,6 +21,7 @@ from analysis.estimators.full_ekf import (
     R_ACC_FLIGHT,
     R_MAG,
 )
+from analysis.estimators.ins_ekf import FILTER_PERIOD_S
 from analysis.estimators.seed_ekf import Q_SEED, R_SEED
 from analysis.model.sensors import GNSS_H_ACC_M, GNSS_VEL_ACC_M_S, SensorConfig
 
@@ -47,7 +48,6 @@ SIM_GYRO_BIAS_NOISE = 1e-5
 SIM_ACCEL_BIAS_NOISE = 1e-4
 SIM_GYRO_BIAS_INIT = 0.01
 SIM_ACCEL_BIAS_INIT = 0.05
-EKF2_PREDICT_S = 0.01  # PX4's EKF2_PREDICT_US default
 SENSOR_NOISE_MEANING = {
     "EKF2_PREDICT_US": "the period the IMU noises are per step of, us",
     "EKF2_GYR_NOISE": "gyro noise, rad/s", "EKF2_ACC_NOISE": "accelerometer noise, m/s^2",
@@ -67,10 +67,10 @@ def sensor_noise_params(sensors: SensorConfig) -> dict[str, float]:
     EKF2's IMU noises are per step of its own period (EKF2_PREDICT_US, 10 ms), densities
     ``sigma^2 T``: the simulated IMU's white noise per sample at ``imu_rate_hz`` is stated as
     ``sigma sqrt(tau_IMU / T)`` (0.005 rad/s per 4 ms sample: 0.0032 rad/s)."""
-    per_period = math.sqrt(1.0 / sensors.imu_rate_hz / EKF2_PREDICT_S)
+    per_period = math.sqrt(1.0 / sensors.imu_rate_hz / FILTER_PERIOD_S)
     return {"EKF2_GYR_NOISE": sensors.gyro_noise_rad_s * per_period,
             "EKF2_ACC_NOISE": sensors.accel_noise_m_s2 * per_period,
-            "EKF2_PREDICT_US": EKF2_PREDICT_S * 1e6,
+            "EKF2_PREDICT_US": FILTER_PERIOD_S * 1e6,
             "EKF2_GYR_B_NOISE": SIM_GYRO_BIAS_NOISE, "EKF2_ACC_B_NOISE": SIM_ACCEL_BIAS_NOISE,
             "EKF2_GBIAS_INIT": SIM_GYRO_BIAS_INIT, "EKF2_ABIAS_INIT": SIM_ACCEL_BIAS_INIT,
             "EKF2_MAG_NOISE": sensors.mag_noise_gauss, "EKF2_BARO_NOISE": sensors.baro_noise_m,

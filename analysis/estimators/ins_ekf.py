@@ -78,16 +78,17 @@ Kernels (``@njit(cache=True)``, in place, float64)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
 
-from analysis.estimators.full_ekf import full_initial_state
+from analysis.estimators.full_ekf import full_initial_state, is_gap
 from analysis.estimators.height_kf import PX4_BARO_BIAS_NSD
 from analysis.estimators.outputs import Innovations
 from analysis.model.airframe import GRAVITY_M_S2
-from analysis.model.frames import euler_to_quaternion
+from analysis.model.frames import euler_to_quaternion, quaternion_to_euler
 
 N_NOMINAL = 17
 N_ERROR = 16
@@ -104,7 +105,6 @@ MAG_NOISE_GAUSS = 0.05  # EKF2_MAG_NOISE
 BARO_NOISE_M = 3.5  # EKF2_BARO_NOISE
 GPS_VEL_NOISE = 0.3  # EKF2_GPS_V_NOISE, m/s (a floor under the receiver's own accuracy)
 GPS_POS_NOISE = 0.5  # EKF2_GPS_P_NOISE, m (a floor under epv)
-BARO_BIAS_NSD = PX4_BARO_BIAS_NSD  # m/s/sqrt(Hz): EKF2's baro_bias_nsd
 VERTICAL_VELOCITY_RATIO = 1.5  # EKF2: the GNSS down velocity's sigma is 1.5 times the horizontal
 GNSS_HEIGHT_FLOOR_RATIO = 1.5  # EKF2: "1.5 as a typical ratio of vacc/hacc" on EKF2_GPS_P_NOISE
 NOAID_AFTER_S = 5.0  # EKF2_NOAID_TOUT (5 s): dead reckoning this long, then the fake position
@@ -168,17 +168,6 @@ def _quat_mul_rotvec(q: np.ndarray, r0: float, r1: float, r2: float, left: bool)
     q[0], q[1], q[2], q[3] = w / n, x / n, y / n, z / n
 
 
-@njit(cache=True)
-def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) of q."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    s = max(-1.0, min(1.0, 2 * (w * y - x * z)))
-    pitch = math.asin(s)
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 # --------------------------------------------------------------------------------------------
 # Predict and update
 # --------------------------------------------------------------------------------------------
@@ -193,7 +182,8 @@ def ins_predict(x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarra
     w0, w1, w2 = gyro[0] - x[10], gyro[1] - x[11], gyro[2] - x[12]
     f = np.empty(3)
     f[0], f[1], f[2] = accel[0] - x[13], accel[1] - x[14], accel[2] - x[15]
-    a = S @ f
+    sf = S @ f  # the specific force in NED
+    a = sf.copy()
     a[2] += g
     for i in range(3):
         x[7 + i] += x[4 + i] * dt + 0.5 * a[i] * dt * dt
@@ -201,7 +191,6 @@ def ins_predict(x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarra
     _quat_mul_rotvec(x, w0 * dt, w1 * dt, w2 * dt, False)
     # F = I + dt A (error state)
     F = np.eye(N_ERROR)
-    sf = S @ f
     for i in range(3):
         for j in range(3):
             F[ATT + i, BG + j] = -S[i, j] * dt
@@ -338,7 +327,7 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
             reset_after_s: float,
             vel_innov: Innovations | None, baro_innov: Innovations | None,
             gnss_innov: Innovations | None, mag_innov: Innovations | None,
-            ) -> tuple[np.ndarray, np.ndarray, int, int]:
+            ) -> tuple[np.ndarray, np.ndarray, int, int, int]:
     """The offline run over N IMU samples. Measurements are on the IMU time base with masks
     of their fresh samples: vel (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,),
     gnss_z (N,) with r_gnss (N,), mag (N, 3) in the unit of ``field_I`` (the earth field,
@@ -364,7 +353,8 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
     H1 = np.empty((1, N_ERROR))
     r3 = np.empty(3)
     r1 = np.empty(1)
-    H2 = np.empty((2, N_ERROR))
+    H2 = np.zeros((2, N_ERROR))  # the fake position's rows: the horizontal position
+    H2[0, POS], H2[1, POS + 1] = 1.0, 1.0
     nu2 = np.empty(2)
     r2 = np.empty(2)
     held = np.zeros(2)  # the fake position: where the aiding stopped
@@ -377,7 +367,7 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
-            if max_gap > 0.0 and dt > max_gap:
+            if is_gap(dt, max_gap):
                 gaps += 1
                 for i in range(3):
                     P[ATT + i, ATT + i] += noise[0] ** 2
@@ -390,18 +380,16 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
             passed[0] = t[k]
             last_vel_t = t[k]
         elif vel_mask[k]:
+            # a receiver that gives ground speed and course: the horizontal rows only
+            rows = 3 if math.isfinite(vel[k, 2]) else 2
             ins_velocity_h(x, vel[k], nu3, H3)
             r3[:] = r_vel[k]
-            if math.isfinite(vel[k, 2]):
-                fused = ins_update(x, P, nu3, H3, r3, gates[0], vel_innov, k)
-            else:  # a receiver that gives ground speed and course: the horizontal rows only
-                fused = ins_update(x, P, nu3[:2], H3[:2], r3[:2], gates[0], vel_innov, k)
-            if fused:
+            if ins_update(x, P, nu3[:rows], H3[:rows], r3[:rows], gates[0], vel_innov, k):
                 passed[0] = t[k]
             else:
                 rejected += 1
                 if reset_after_s > 0.0 and t[k] - passed[0] > reset_after_s:
-                    for i in range(3 if math.isfinite(vel[k, 2]) else 2):
+                    for i in range(rows):
                         reset_state(x, P, VEL + i, vel[k, i], r3[i])
                     passed[0] = t[k]
                     resets += 1
@@ -409,8 +397,6 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
         elif t[k] - last_vel_t > noaid_after_s and t[k] - last_noaid_t >= NOAID_PERIOD_S:
             if last_noaid_t < last_vel_t or last_noaid_t < -1e299:  # aiding just stopped
                 held[0], held[1] = x[7], x[8]
-            H2[:, :] = 0.0
-            H2[0, POS], H2[1, POS + 1] = 1.0, 1.0
             nu2[0], nu2[1] = held[0] - x[7], held[1] - x[8]
             sigma = noaid_flight if flying[k] else noaid_ground
             r2[:] = sigma * sigma
@@ -473,7 +459,7 @@ class InsEkfConfig:
     accel_noise: float = ACCEL_NOISE
     gyro_bias_noise: float = GYRO_BIAS_NOISE
     accel_bias_noise: float = ACCEL_BIAS_NOISE
-    baro_bias_nsd: float = BARO_BIAS_NSD
+    baro_bias_nsd: float = PX4_BARO_BIAS_NSD  # m/s/sqrt(Hz): EKF2's baro_bias_nsd
     mag_noise_gauss: float = MAG_NOISE_GAUSS
     baro_noise_m: float = BARO_NOISE_M
     gps_vel_noise: float = GPS_VEL_NOISE
@@ -527,6 +513,10 @@ class InsEkfConfig:
                 p0[index] = float(value)
                 names.append(param)
         return replace(base, **taken, p0=tuple(p0)), tuple(names)
+
+    def fixing(self, fields: Iterable[str]) -> InsEkfConfig:
+        """This configuration with ``fields`` fixed too: a log's EKF2_* no longer replaces them."""
+        return replace(self, fixed=tuple(sorted(set(self.fixed) | set(fields))))
 
     def noise_vector(self, imu_period_s: float | None = None) -> np.ndarray:
         """[gyro, accel, gyro bias, accel bias] per IMU step of ``imu_period_s`` (EKF2's
@@ -601,9 +591,7 @@ def imu_period(t: np.ndarray) -> float | None:
 
 def euler_of(X: np.ndarray) -> np.ndarray:
     """(N, 3) roll, pitch, yaw (unwrapped) of the posteriors' quaternions."""
-    out = np.empty((X.shape[0], 3))
-    for k in range(X.shape[0]):
-        out[k] = quat_to_euler(X[k, 0:4])
+    out = quaternion_to_euler(X[:, 0:4])
     out[:, 2] = np.unwrap(out[:, 2])
     return out
 
@@ -640,7 +628,8 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
                              VERTICAL_VELOCITY_RATIO ** 2 * r_vel_axis])
     fresh_mag = np.flatnonzero(mag_mask)
     if field_gauss <= 0.0 and fresh_mag.size:
-        field_gauss = float(np.mean(np.linalg.norm(mag[fresh_mag[:50]], axis=1)))
+        field_gauss = float(np.mean(np.linalg.norm(mag[fresh_mag[:config.init_samples]],
+                                                   axis=1)))
     r_mag = config.mag_noise_gauss ** 2
     field_I = np.asarray(n_I, dtype=np.float64) * (field_gauss if field_gauss > 0 else 1.0)
     if x0 is None:
