@@ -42,11 +42,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from analysis.model.sensors import BARO_EXPONENT, BARO_SCALE_M
+
 from .outputs import Innovations, record_scalar, store_posterior
 
 P0_SEA_LEVEL = 101325.0  # Pa, p0 of (20)
-BARO_EXPONENT = 5.255  # (20)
-BARO_SCALE_M = 44330.0  # (20)
 Q_ALT_PRINTED = (45.0, 0.5)  # (35a) as printed: (m/s)^2, m^2
 #: Assumption (the seed gives no rate): the KF steps on every barometer sample, 50 Hz.
 ALT_KF_RATE_HZ = 50.0

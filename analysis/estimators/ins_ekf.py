@@ -491,27 +491,26 @@ class InsEkfConfig:
         has them (finite and positive), except the fields ``keep`` names; returns the config
         and the parameters taken."""
         base = base or cls()
-        taken: dict[str, float] = {}
-        names = []
-        for field_name, param in PX4_PARAMS.items():
+        names: list[str] = []
+
+        def positive(param: str) -> float | None:
+            """The log's value of ``param`` where it is finite and positive (and noted)."""
             value = params.get(param)
-            if field_name in keep or value is None:
-                continue
-            if math.isfinite(float(value)) and float(value) > 0:
-                taken[field_name] = float(value)
-                names.append(param)
-        period = params.get("EKF2_PREDICT_US")
-        if ("filter_period_s" not in keep and period is not None
-                and math.isfinite(float(period)) and float(period) > 0):
-            taken["filter_period_s"] = float(period) * 1e-6
-            names.append("EKF2_PREDICT_US")
+            if value is None or not (math.isfinite(float(value)) and float(value) > 0):
+                return None
+            names.append(param)
+            return float(value)
+
+        taken: dict[str, float] = {}
+        for field_name, param in PX4_PARAMS.items():
+            if field_name not in keep and (value := positive(param)) is not None:
+                taken[field_name] = value
+        if "filter_period_s" not in keep and (period := positive("EKF2_PREDICT_US")) is not None:
+            taken["filter_period_s"] = period * 1e-6
         p0 = list(base.p0)
         for index, param in P0_PX4_PARAMS.items():
-            value = params.get(param)
-            if "p0" not in keep and value is not None and math.isfinite(float(value)) and (
-                    float(value) > 0):
-                p0[index] = float(value)
-                names.append(param)
+            if "p0" not in keep and (value := positive(param)) is not None:
+                p0[index] = value
         return replace(base, **taken, p0=tuple(p0)), tuple(names)
 
     def fixing(self, fields: Iterable[str]) -> InsEkfConfig:

@@ -26,6 +26,11 @@ from numba import njit
 from analysis.model.frames import body_to_ned
 from analysis.model.state import P_MASS, PHI, PSI, THETA, Z_POS
 
+#: The standard atmosphere of (20): p = p0 (1 - h / BARO_SCALE_M)^BARO_EXPONENT (the
+#: barometer here, its inverse in analysis.estimators.altitude_kf)
+BARO_EXPONENT = 5.255
+BARO_SCALE_M = 44330.0
+
 
 def earth_field_ned(total_gauss: float, inclination_deg: float,
                     declination_deg: float) -> tuple[float, float, float]:
@@ -89,8 +94,8 @@ class SensorConfig:
     def baro_noise_m(self) -> float:
         """The barometer's noise as a height (m): its Pa over dp/dh of (20) at the site."""
         h = self.site_altitude_m
-        dp_dh = (self.sea_level_pressure_pa * 5.255 / 44330.0
-                 * (1.0 - h / 44330.0) ** 4.255)
+        dp_dh = (self.sea_level_pressure_pa * BARO_EXPONENT / BARO_SCALE_M
+                 * (1.0 - h / BARO_SCALE_M) ** (BARO_EXPONENT - 1.0))
         return self.baro_noise_pa / dp_dh
 
 
@@ -113,7 +118,7 @@ def magnetometer(state: np.ndarray, field_ned: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def pressure_at_altitude(altitude_m: float, sea_level_pa: float) -> float:
     """International standard atmosphere, as (20): p0 (1 - h/44330)^5.255."""
-    return sea_level_pa * (1.0 - altitude_m / 44330.0) ** 5.255
+    return sea_level_pa * (1.0 - altitude_m / BARO_SCALE_M) ** BARO_EXPONENT
 
 
 @njit(cache=True)
