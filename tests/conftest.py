@@ -11,6 +11,8 @@ Markers (registered in pyproject.toml):
 * ``reallogs``: reads ../shared/flights. Given to every test that asks for the ``flights``
   fixture, or marked by hand where a module's helper opens the logs. Skipped only when that
   folder is absent.
+* ``px4``: starts a real PX4 SITL from ../shared/px4-sitl (:mod:`tests.px4_sitl`). Skipped
+  when that folder is absent, unless ALIV_REQUIRE_PX4 is set (``.ci/run``): then it fails.
 
 ``pytest -m "not realtime and not browser"`` is the quick loop; plain ``pytest`` runs all.
 Nothing is skipped for a reason inside the project: a missing module of ours is an error.
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from tests import helpers
+from tests import helpers, px4_sitl
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -43,6 +45,12 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     helpers.current_test_reads_logs = reads_logs
     if reads_logs:
         reason = helpers.flights_missing()
+        if reason:
+            pytest.skip(reason)
+    if item.get_closest_marker("px4") is not None:
+        reason = px4_sitl.px4_missing()
+        if reason and px4_sitl.px4_required():
+            pytest.fail(f"ALIV_REQUIRE_PX4 is set but {reason}", pytrace=False)
         if reason:
             pytest.skip(reason)
     if item.get_closest_marker("browser") is not None:

@@ -37,6 +37,7 @@ RULES: dict[tuple[str, ...], tuple[str, ...]] = {
     STATION: (*DECODING, *LINK, *RECORDING, "analysis"),
     ("groundstation.autopilot",): (*LINK, "analysis"),
     ("groundstation.hil",): (*LINK, "analysis"),
+    ("groundstation.flight_test",): (*STATION, *DECODING, *LINK, *RECORDING, "analysis"),
     ("groundstation.cli",): PACKAGES,
     ("groundstation",): (),
     ("replay.formats",): (*SCHEMA, *DECODING, *LINK, *RECORDING, "analysis"),

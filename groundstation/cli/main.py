@@ -17,6 +17,7 @@ from groundstation.cli.commands import (
     convert,
     demo,
     estimate,
+    flight_test,
     hil,
     identify,
     info,
@@ -46,7 +47,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert,
-            warmup, identify, batch, catalogue, vibration)
+            warmup, identify, batch, catalogue, vibration, flight_test)
 
 
 def build_parser() -> argparse.ArgumentParser:

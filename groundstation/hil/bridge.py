@@ -253,7 +253,16 @@ class HilBridge:
 
     def _wait_for_peer(self, board: _Board) -> bool:
         next_reopen = 0.0
+        hint_at = time.monotonic() + self.config.board_timeout_s
         while not self._stop:
+            if hint_at is not None and time.monotonic() >= hint_at and self.link.listens \
+                    and not self.link.is_datagram:
+                hint_at = None
+                self._log(f"no board has connected in {self.config.board_timeout_s:g} s. A PX4 "
+                          "SITL connects to its simulator once, at start-up "
+                          "(SimulatorMavlink::run): one that was flying with an aliv hil that "
+                          "stopped waits for it forever and never connects again; restart "
+                          "PX4 too")
             if self.link.closed:
                 now = time.monotonic()
                 if now >= next_reopen:

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from analysis.control.linear_model import LinearModel, linearize_hover, seed_model
 from analysis.control.lqr import WEIGHT_SETS, design_controller
+from analysis.control.px4_airframe import px4_airframe
 from analysis.model.airframe import ACTUATOR_NAMES
 from groundstation.cli.airframe_file import airframe_toml
 from groundstation.cli.commands.common import (
@@ -16,6 +19,8 @@ from groundstation.cli.commands.common import (
     airframe_from_args,
     print_json,
 )
+from groundstation.cli.px4_airframe_file import airframe_script, check_file_name
+from groundstation.recording.writer import SOFTWARE_VERSION
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -41,6 +46,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "linearisation (default: seed)")
     lqr.add_argument("--json", action="store_true", help="print JSON")
     lqr.set_defaults(run=run_lqr)
+
+    px4 = actions.add_parser(
+        "px4-airframe", help="a PX4 airframe script for the airframe (control allocation, "
+        "servos, outputs, hover thrust, rate and attitude gains)",
+        description="Write a PX4 airframe script (PX4's own format) for the airframe model: "
+                    "Multirotor with Tilt allocation, the servos, the output functions in "
+                    "the airframe's output order, THR_MDL_FAC and MPC_THR_HOVER, and rate and "
+                    "attitude gains designed from the inertia and actuator lags. "
+                    "`run-px4-sitl WD --airframe FILE --model MODEL` loads it "
+                    "(README: 'Fly it with PX4').")
+    add_airframe_option(px4)
+    px4.add_argument("--hitl", action="store_true",
+                     help="for a Pixhawk in HITL: SYS_HITL 1, HIL_ACT_FUNCn and the bench "
+                          "circuit breakers (default: PX4 SITL, PWM_MAIN_FUNCn)")
+    px4.add_argument("-o", "--output", metavar="NNNN_MODEL",
+                     help="write the script to this file, named as PX4 finds airframes: "
+                          "SYS_AUTOSTART NNNN, model MODEL (e.g. 4901_none_aliv3); default: "
+                          "print it")
+    px4.add_argument("--json", action="store_true",
+                     help="print the parameters and the gain design as JSON")
+    px4.set_defaults(run=run_px4_airframe)
 
 
 def run_airframe(args: argparse.Namespace) -> int:
@@ -90,6 +116,36 @@ def run_lqr(args: argparse.Namespace) -> int:
     for loop in gains.loops():
         _print_matrix(f"K {loop.name}", loop.K, ACTUATOR_NAMES, loop.state_names)
         print("  poles: " + ", ".join(_complex(p) for p in _sorted_poles(loop.poles)))
+    return 0
+
+
+def run_px4_airframe(args: argparse.Namespace) -> int:
+    if args.output:
+        check_file_name(args.output)
+    design = px4_airframe(airframe_from_args(args), hitl=args.hitl)
+    source = f"the airframe description {args.airframe}" if args.airframe else \
+        "aliv's ALIV3 airframe model"
+    script = airframe_script(design, source, SOFTWARE_VERSION)
+    if args.output:
+        path = Path(args.output)
+        try:
+            path.write_text(script, encoding="utf-8")
+            os.chmod(path, 0o755)  # PX4 sources it; PX4's own airframes are executable
+        except OSError as exc:
+            raise ValueError(f"-o {path}: cannot write ({exc.strerror or exc})") from None
+    if args.json:
+        print_json({
+            "hitl": args.hitl,
+            "parameters": design.values(),
+            "outputs": [{"output": n, "actuator": a, "function": f}
+                        for n, a, f in design.output_functions()],
+            "gains": {axis: d.as_dict() for axis, d in design.gains.items()},
+            "file": str(args.output) if args.output else None,
+        })
+    elif not args.output:
+        sys.stdout.write(script)
+    else:
+        sys.stderr.write(f"aliv model px4-airframe: wrote {args.output}\n")
     return 0
 
 

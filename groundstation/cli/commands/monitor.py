@@ -21,6 +21,7 @@ from groundstation.cli.commands.common import (
     add_airframe_option,
     add_view_options,
     airframe_from_args,
+    finite,
     print_json,
 )
 from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
@@ -163,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             view.close()
     if args.json:
-        print_json(_finite(station.summary()))
+        print_json(finite(station.summary()))
     if station.recorder_error:  # monitoring went on; what was recorded before is kept
         print(f"aliv monitor: the recording stopped: {station.recorder_error}",
               file=sys.stderr)
@@ -202,17 +203,6 @@ def open_recorder(folder: Path, in_process: bool = True) -> Any:
     except (OSError, RecordingError) as exc:
         why = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
         raise ValueError(f"--record {folder}: cannot record there ({why})") from None
-
-
-def _finite(value: Any) -> Any:
-    """JSON has no NaN or infinity: None instead."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
 
 
 # --- text status ----------------------------------------------------------------------
