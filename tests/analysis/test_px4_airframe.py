@@ -176,3 +176,30 @@ def test_airframe_file_names_px4_finds(name, ok):
     else:
         with pytest.raises(ValueError, match="-o"):
             check_file_name(name)
+
+
+@pytest.mark.px4
+@pytest.mark.parametrize("hitl", [False, True])
+def test_every_parameter_is_px4s_own_with_its_type_and_range(hitl):
+    """PX4 v1.14's own parameter metadata (../shared/px4-sitl/etc/extras/parameters.json.xz,
+    generated from its module.yaml files): each name the airframe sets exists there, is an
+    integer where PX4's is, and lies in PX4's range. HIL_ACT_FUNCn are a HITL build's
+    (pwm_out_sim's module_hil.yaml), absent from SITL's metadata."""
+    import json
+    import lzma
+
+    from tests.px4_sitl import PX4_SITL
+    metadata = json.loads(lzma.decompress(
+        (PX4_SITL / "etc" / "extras" / "parameters.json.xz").read_bytes()))
+    known = {p["name"]: p for p in metadata["parameters"]}
+    for param in px4_airframe(ALIV3, hitl=hitl).parameters:
+        if param.name.startswith("HIL_ACT_FUNC"):
+            continue
+        meta = known.get(param.name)
+        assert meta is not None, f"{param.name} is not a PX4 v1.14 parameter"
+        assert isinstance(param.value, int) == (meta["type"] == "Int32"), param.name
+        low, high = meta.get("min"), meta.get("max")
+        assert low is None or param.value >= low, (param.name, param.value, low)
+        assert high is None or param.value <= high, (param.name, param.value, high)
+        if "values" in meta and low is None and high is None:  # a choice, not a range
+            assert param.value in {v["value"] for v in meta["values"]}, param.name

@@ -289,6 +289,14 @@ def test_aliv_hil_killed_under_a_waiting_px4_says_to_restart_it(tmp_path, airfra
         px4.stop()
         px4 = Px4(tmp_path / "px4", airframe, 8)
         px4.wait_ready()
+        # the generated values as a parameter file: PX4 holds every one of them
+        params = tmp_path / "aliv3.params"
+        made = subprocess.run([ALIV, "model", "px4-airframe", "--params", str(params),
+                               "--sysid", "9"], capture_output=True, text=True, timeout=120)
+        assert made.returncode == 0, made.stderr
+        diff = subprocess.run([ALIV, "params", px4.api, "diff", str(params), "--json"],
+                              capture_output=True, text=True, timeout=120)
+        assert diff.returncode == 0, diff.stdout + diff.stderr
     finally:
         px4.stop()
         summary = second.stop() if second is not None else {}

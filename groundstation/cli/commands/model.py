@@ -20,6 +20,8 @@ from groundstation.cli.commands.common import (
     print_json,
 )
 from groundstation.cli.px4_airframe_file import airframe_script, check_file_name
+from groundstation.link.param_files import qgc_text
+from groundstation.link.protocol import mavlink
 from groundstation.recording.writer import SOFTWARE_VERSION
 
 
@@ -64,6 +66,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="write the script to this file, named as PX4 finds airframes: "
                           "SYS_AUTOSTART NNNN, model MODEL (e.g. 4901_none_aliv3); default: "
                           "print it")
+    px4.add_argument("--params", metavar="FILE.params",
+                     help="also write the same values as a QGroundControl parameter file, for "
+                          "a PX4 whose firmware has no such airframe (QGroundControl's Load, "
+                          "or `aliv params CONN push FILE`; reboot after)")
+    px4.add_argument("--sysid", type=int, default=1, metavar="N",
+                     help="the vehicle's system id in the --params file (default 1)")
     px4.add_argument("--json", action="store_true",
                      help="print the parameters and the gain design as JSON")
     px4.set_defaults(run=run_px4_airframe)
@@ -122,6 +130,8 @@ def run_lqr(args: argparse.Namespace) -> int:
 def run_px4_airframe(args: argparse.Namespace) -> int:
     if args.output:
         check_file_name(args.output)
+    if not 1 <= args.sysid <= 255:
+        raise ValueError(f"--sysid must be 1..255, got {args.sysid}")
     design = px4_airframe(airframe_from_args(args), hitl=args.hitl)
     source = f"the airframe description {args.airframe}" if args.airframe else \
         "aliv's ALIV3 airframe model"
@@ -133,6 +143,17 @@ def run_px4_airframe(args: argparse.Namespace) -> int:
             os.chmod(path, 0o755)  # PX4 sources it; PX4's own airframes are executable
         except OSError as exc:
             raise ValueError(f"-o {path}: cannot write ({exc.strerror or exc})") from None
+    if args.params:
+        rows = [(p.name, float(p.value), mavlink.MAV_PARAM_TYPE_INT32 if isinstance(
+            p.value, int) else mavlink.MAV_PARAM_TYPE_REAL32) for p in design.parameters]
+        text = qgc_text(rows, args.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1,
+                        comments=[f"aliv {SOFTWARE_VERSION}: aliv model px4-airframe"
+                                  f"{' --hitl' if args.hitl else ''}, from {source}"])
+        try:
+            Path(args.params).write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise ValueError(f"--params {args.params}: cannot write "
+                             f"({exc.strerror or exc})") from None
     if args.json:
         print_json({
             "hitl": args.hitl,
@@ -141,11 +162,13 @@ def run_px4_airframe(args: argparse.Namespace) -> int:
                         for n, a, f in design.output_functions()],
             "gains": {axis: d.as_dict() for axis, d in design.gains.items()},
             "file": str(args.output) if args.output else None,
+            "params_file": str(args.params) if args.params else None,
         })
-    elif not args.output:
+    elif not args.output and not args.params:
         sys.stdout.write(script)
     else:
-        sys.stderr.write(f"aliv model px4-airframe: wrote {args.output}\n")
+        written = ", ".join(str(f) for f in (args.output, args.params) if f)
+        sys.stderr.write(f"aliv model px4-airframe: wrote {written}\n")
     return 0
 
 
