@@ -48,18 +48,19 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         if reason:
             pytest.skip(reason)
     if item.get_closest_marker("px4") is not None:
-        reason = px4_sitl.px4_missing()
-        if reason and px4_sitl.px4_required():
-            pytest.fail(f"ALIV_REQUIRE_PX4 is set but {reason}", pytrace=False)
-        if reason:
-            pytest.skip(reason)
+        _skip_unless_required(px4_sitl.px4_missing(), px4_sitl.px4_required(),
+                              "ALIV_REQUIRE_PX4")
     if item.get_closest_marker("browser") is not None:
-        reason = helpers.chromium_missing()
-        if reason and helpers.browser_required():
-            pytest.fail(f"ALIV_REQUIRE_BROWSER is set but {reason}", pytrace=False)
-        if reason:
-            pytest.skip(reason)
+        _skip_unless_required(helpers.chromium_missing(), helpers.browser_required(),
+                              "ALIV_REQUIRE_BROWSER")
 
+
+def _skip_unless_required(reason: str | None, required: bool, variable: str) -> None:
+    """Skip for a missing resource, or fail where ``variable`` says it must be there (CI)."""
+    if reason and required:
+        pytest.fail(f"{variable} is set but {reason}", pytrace=False)
+    if reason:
+        pytest.skip(reason)
 
 def pytest_runtest_teardown(item: pytest.Item) -> None:
     helpers.current_test_reads_logs = False
