@@ -21,7 +21,7 @@ def test_px4_airframe_writes_the_file_px4_finds(tmp_path, capsys):
     path = tmp_path / "4901_none_aliv3"
     assert main(["model", "px4-airframe", "-o", str(path), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert set(data) == {"hitl", "parameters", "outputs", "gains", "file"}
+    assert set(data) == {"hitl", "parameters", "outputs", "gains", "file", "params_file"}
     assert data["file"] == str(path) and not data["hitl"]
     assert [o["function"] for o in data["outputs"]] == [101, 102, 103, 104, 201, 202, 203, 204]
     assert set(data["gains"]) == {"roll", "pitch", "yaw"}
