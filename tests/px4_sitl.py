@@ -78,7 +78,16 @@ class AlivHil:
         """Ctrl-C, and its JSON summary."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
-        out, _ = self.process.communicate(timeout=60)
+        return self.wait()
+
+    def wait(self, timeout_s: float = 60.0) -> dict[str, Any]:
+        """Its JSON summary, once it has ended (by itself, after ``--runs``; else Ctrl-C
+        after ``timeout_s``)."""
+        try:
+            out, _ = self.process.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.send_signal(signal.SIGINT)
+            out, _ = self.process.communicate(timeout=timeout_s)
         self.summary = json.loads(out) if out.strip() else {}
         return self.summary
 

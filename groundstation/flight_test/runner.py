@@ -346,6 +346,9 @@ class FlightTest:
                                     ": a flight test starts from the ground, disarmed")
         self._phase("ready")
         self._wait_ready()
+        if watch.armed or watch.landed in ("in air", "taking off", "landing"):
+            raise FlightTestAborted(f"the vehicle is {'armed' if watch.armed else watch.landed}"
+                                    ": a flight test starts from the ground, disarmed")
         assert watch.position_ned is not None and watch.attitude is not None
         ground_x, ground_y, ground_z = watch.position_ned
         target_z = ground_z - cfg.altitude_m

@@ -265,7 +265,8 @@ def test_px4_killed_in_the_air_and_started_again_is_a_new_run_on_the_ground(tmp_
         assert again.returncode == 0, again.stderr
         assert again.result["phases"][0]["name"] == "ready"  # from the ground, disarmed
     finally:
-        summary = pair.close()
+        pair.px4.stop()
+        summary = pair.hil.wait()  # run 2 ends with the PX4 stopped: --runs 2 is done
     runs = summary["runs"]
     assert [r["stopped_because"] for r in runs][:1] == ["board disconnected"]
     assert len(runs) == 2 and runs[1]["armed_s"] > 0 and runs[1]["unanswered_steps"] == 0

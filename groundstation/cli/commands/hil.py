@@ -90,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
         report = bridge.report
     finally:
         signal.signal(signal.SIGTERM, previous)
+    # the runs are over: a Ctrl-C now (one that came as the last run ended by itself) must
+    # not cut the summary short
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     stall = _stall(config, report)
     if args.json:
         print_json({**report.as_dict(), "runs": [r.as_dict() for r in bridge.runs],
