@@ -11,6 +11,7 @@ answers, it measures nothing.
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -97,12 +98,16 @@ def test_a_run_that_cannot_finish_is_a_stall_and_a_non_zero_exit(capsys):
     board = threading.Thread(target=_board_that_falls_silent, args=(port, 100, done),
                              daemon=True)
     board.start()
+    interrupt = signal.getsignal(signal.SIGINT)
     try:
         code = main(["hil", f"udpin:127.0.0.1:{port}", "--duration", "30", "--speed", "inf",
                      "--board-timeout", "1", "--json", "--quiet"])
     finally:
         done.set()
         board.join(10)
+    # Ctrl-C is ignored only while the summary is written: a process that ran aliv hil
+    # (and every process it starts after) still stops on it
+    assert signal.getsignal(signal.SIGINT) is interrupt
     out, err = capsys.readouterr()
     assert code == 1, err
     assert len(err.splitlines()) == 1 and "could not finish: board silent" in err, err

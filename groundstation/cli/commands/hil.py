@@ -92,7 +92,15 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
     # the runs are over: a Ctrl-C now (one that came as the last run ended by itself) must
     # not cut the summary short
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return _summarise(args, config, bridge, report, log)
+    finally:
+        signal.signal(signal.SIGINT, interrupt)
+
+
+def _summarise(args: argparse.Namespace, config: HilConfig, bridge: HilBridge,
+               report: HilReport, log) -> int:
     stall = _stall(config, report)
     if args.json:
         print_json({**report.as_dict(), "runs": [r.as_dict() for r in bridge.runs],
