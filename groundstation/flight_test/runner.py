@@ -56,6 +56,9 @@ FLIGHT_TOPICS = ("attitude", "local_position", "attitude_setpoint", "actuator_ou
                  "status")
 #: the figures of :func:`hold_figures` that mean something whatever the manoeuvre
 TILT_FIGURES = ("max_abs_roll_deg", "max_abs_pitch_deg", "stable")
+#: a clock that has not moved while the vehicle was heard within this: a stopped clock,
+#: not a lost link (which the silence says)
+CLOCK_HEARD_S = 1.5
 #: a mode change of PX4's own is taken as one once it has lasted this long (vehicle time):
 #: the heartbeat that follows a mode command may still carry the old mode
 MODE_GRACE_S = 1.0
@@ -216,7 +219,9 @@ class FlightTestSession:
         clock = watch.clock_s
         if clock != self._clock_seen_s:
             self._clock_seen_s, self._clock_moved_wall_s = clock, now
-        elif now - self._clock_moved_wall_s > self.config.link_timeout_s:
+        elif now - self._clock_moved_wall_s > self.config.link_timeout_s and \
+                watch.silent_for_s() < CLOCK_HEARD_S:
+            # still talking, but its time does not move: a simulator that stopped
             raise FlightTestAborted(f"the vehicle's clock stopped at {clock:.2f} s (its "
                                     "simulator stopped?)")
         if self.setpoint is not None and math.isfinite(clock) and (

@@ -298,6 +298,8 @@ def test_aliv_hil_killed_under_a_waiting_px4_says_to_restart_it(tmp_path, airfra
         diff = subprocess.run([ALIV, "params", px4.api, "diff", str(params), "--json"],
                               capture_output=True, text=True, timeout=120)
         assert diff.returncode == 0, diff.stdout + diff.stderr
+        px4.stop()
+        second.stderr.wait_for(r"run 1 ended \(board disconnected\)", 60)
     finally:
         px4.stop()
         summary = second.stop() if second is not None else {}

@@ -23,7 +23,10 @@ import pytest
 
 from analysis.model.state import X_POS, Y_POS, Z_POS
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
-from groundstation.autopilot.ftp import (
+from groundstation.autopilot.mission import RETRY_TIMEOUT_S
+from groundstation.autopilot.streams import STREAMS
+from groundstation.cli.main import main
+from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
     CMD_CREATE_FILE,
     CMD_LIST_DIRECTORY,
@@ -38,9 +41,6 @@ from groundstation.autopilot.ftp import (
     RSP_ACK,
     RSP_NAK,
 )
-from groundstation.autopilot.mission import RETRY_TIMEOUT_S
-from groundstation.autopilot.streams import STREAMS
-from groundstation.cli.main import main
 from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_mode_name
 from tests.helpers import MavlinkInbox, closing_factory, wait_for
