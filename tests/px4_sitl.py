@@ -9,7 +9,7 @@ is; the tests run one at a time, so no other test listens there meanwhile.
 
 The pace: PX4 runs in lockstep with ``aliv hil``, at :data:`SPEED` times real time at most,
 with ``PX4_SIM_SPEED_FACTOR`` set to the same, which PX4's own rcS reads to stretch its
-link-loss timeouts (``COM_OF_LOSS_T`` and the others) by it. Three times real time keeps a
+link-loss timeouts (``COM_OF_LOSS_T`` and the others) by it. Four times real time (about what PX4 and aliv hil reach together on 2 cores) keeps a
 busy 2-core machine's pauses of half a second inside the offboard timeout. Every wait here
 waits for a line the process prints, with a timeout that ends a hung test; nothing measures
 the wall clock.
@@ -31,7 +31,7 @@ from tests.helpers import ROOT, OutputLines
 PX4_SITL = ROOT.parent / "shared" / "px4-sitl"
 RUN_PX4 = PX4_SITL / "run-px4-sitl"
 ALIV = str(Path(sys.executable).with_name("aliv"))
-SPEED = 3.0
+SPEED = 4.0
 MODEL = "none_aliv3"
 AIRFRAME_NAME = f"4901_{MODEL}"
 #: the instance numbers of the tests that start a PX4, one each (see the module doc)

@@ -59,6 +59,8 @@ TILT_FIGURES = ("max_abs_roll_deg", "max_abs_pitch_deg", "stable")
 #: a clock that has not moved while the vehicle was heard within this: a stopped clock,
 #: not a lost link (which the silence says)
 CLOCK_HEARD_S = 1.5
+#: the shortest wait, in wall seconds, for what the vehicle reports in its heartbeat
+MIN_WAIT_WALL_S = 3.0
 #: a mode change of PX4's own is taken as one once it has lasted this long (vehicle time):
 #: the heartbeat that follows a mode command may still carry the old mode
 MODE_GRACE_S = 1.0
@@ -256,14 +258,17 @@ class FlightTestSession:
 
     # --- waits ---------------------------------------------------------------------------
     def wait_until(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
-        """Pump until ``done()``; ``timeout_s`` of the vehicle's time, else aborted."""
+        """Pump until ``done()``; ``timeout_s`` of the vehicle's time, else aborted (and never
+        before :data:`MIN_WAIT_WALL_S` of the wall clock: a simulated vehicle may send its
+        heartbeat on the wall clock while its time runs faster)."""
         started = self.watch.clock_s
+        wall_started = self.wall()
         while not done():
             self.pump()
             now = self.watch.clock_s
             if not math.isfinite(started):
                 started = now
-            elif now - started > timeout_s:
+            elif now - started > timeout_s and self.wall() - wall_started > MIN_WAIT_WALL_S:
                 raise FlightTestAborted(f"{what}: not within {timeout_s:g} s of the vehicle's "
                                         "time" + _quoted(self.watch.last_warning(started)))
 
