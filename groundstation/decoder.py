@@ -17,9 +17,15 @@ Use::
     decoder.ingest(chunk, t_ns)                               # ground time of reception, ns
     decoder.vehicles[1].telemetry.buffers["attitude"].last(10)
 
+What the vehicle says to its pilot is kept in ``vehicle_messages``: STATUSTEXT, and PX4's
+events (EVENT) as text once ``event_definitions`` are set (:mod:`groundstation.link.px4_events`;
+events that come before them wait, up to :data:`EVENTS_BEFORE_DEFINITIONS`, as
+QGroundControl's do). PX4 v1.14 sends most of its events a second time as a STATUSTEXT ending
+in a tab, for ground stations without events; with the definitions those copies are left out.
+
 Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 :meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,
-:meth:`_regained` and :meth:`_event`.
+:meth:`_regained`, :meth:`_event` and :meth:`_vehicle_said`.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from typing import Any
 
 from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
 from groundstation.link.protocol import mavlink
+from groundstation.link.px4_events import EventDefinitions, EventSequence, VehicleEvent
 from groundstation.link.transport import drop_partial_frame
 from groundstation.telemetry import (
     CLOCK_MS,
@@ -100,6 +107,27 @@ class DecoderConfig:
 
 
 CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
+#: EVENTs kept until the definitions come (QGroundControl keeps 50)
+EVENTS_BEFORE_DEFINITIONS = 50
+STATUSTEXT_SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
+                       "DEBUG")
+
+
+@dataclass(frozen=True)
+class VehicleMessage:
+    """What the vehicle told its pilot: a STATUSTEXT, or one of PX4's events as text."""
+
+    t: float  # ground time, s since the epoch
+    sysid: int
+    compid: int
+    severity: str  # EMERGENCY .. DEBUG
+    text: str
+    source: str  # "statustext" or "event"
+    event: VehicleEvent | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "sysid": self.sysid, "compid": self.compid,
+                "severity": self.severity, "text": self.text, "source": self.source}
 
 
 @dataclass(frozen=True)
@@ -166,6 +194,13 @@ class MavlinkDecoder:
         self.event_count = 0
         self._unheard = 0  # VehicleStates of kind UNKNOWN
         self.message_hooks: list[Callable[[Any, float], None]] = []
+        #: PX4's event definitions (None: events wait in ``_early_events``)
+        self.event_definitions: EventDefinitions | None = None
+        self.vehicle_messages: deque[VehicleMessage] = deque(maxlen=config.event_history)
+        self.vehicle_message_count = 0
+        self._early_events: deque[tuple[Any, float]] = deque(maxlen=EVENTS_BEFORE_DEFINITIONS)
+        #: per (sysid, compid): the events' sequence, so that one sent again is shown once
+        self.event_sequences: dict[tuple[int, int], EventSequence] = {}
 
     # --- the hot path ------------------------------------------------------------------
     def ingest(self, data: bytes, t_ns: int) -> int:
@@ -236,9 +271,57 @@ class MavlinkDecoder:
         health.bytes += len(msg._msgbuf)
         health.last_t = t
         self.health.counters.frames += 1
+        if mtype == "STATUSTEXT" or mtype == "EVENT":
+            self._words(msg, mtype, t)
         self._decoded(vehicle, health, msg, tg, tb, t_ns)
         for hook in self.message_hooks:
             hook(msg, tg)
+
+    # --- what the vehicle says -----------------------------------------------------------
+    def _words(self, msg: Any, mtype: str, t: float) -> None:
+        header = msg._header
+        if mtype == "EVENT":
+            key = (header.srcSystem, header.srcComponent)
+            sequence = self.event_sequences.get(key)
+            if sequence is None:
+                sequence = self.event_sequences[key] = EventSequence()
+            if not sequence.take(msg.sequence):
+                return  # one already had, sent again
+            if self.event_definitions is None:
+                self._early_events.append((msg, t))
+            else:
+                self._vehicle_event(msg, t)
+            return
+        text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) \
+            else str(msg.text)
+        if text.endswith("\t") and self.event_definitions is not None:
+            return  # PX4's copy of an event, for ground stations without events
+        severity = STATUSTEXT_SEVERITY[msg.severity] if 0 <= msg.severity < 8 else \
+            str(msg.severity)
+        self._said(VehicleMessage(t, header.srcSystem, header.srcComponent, severity,
+                                  text.rstrip("\0").strip(), "statustext"))
+
+    def _vehicle_event(self, msg: Any, t: float) -> VehicleEvent | None:
+        assert self.event_definitions is not None
+        header = msg._header
+        event = self.event_definitions.event(msg, header.srcSystem, header.srcComponent)
+        if event.for_people:
+            self._said(VehicleMessage(t, event.sysid, event.compid, event.severity, event.text,
+                                      "event", event))
+        return event
+
+    def set_event_definitions(self, definitions: EventDefinitions) -> None:
+        """PX4's event definitions; the events that came before them are read now."""
+        self.event_definitions = definitions
+        early, self._early_events = list(self._early_events), deque(
+            maxlen=EVENTS_BEFORE_DEFINITIONS)
+        for msg, t in early:
+            self._vehicle_event(msg, t)
+
+    def _said(self, message: VehicleMessage) -> None:
+        self.vehicle_messages.append(message)
+        self.vehicle_message_count += 1
+        self._vehicle_said(message)
 
     def _not_decoded(self, msg: Any, mtype: str, t: float) -> None:
         counters = self.health.counters
@@ -314,3 +397,7 @@ class MavlinkDecoder:
                compid: int | None = None, **details: Any) -> None:
         self.events.append(Event(t, kind, sysid, compid, details))
         self.event_count += 1
+
+    def _vehicle_said(self, message: VehicleMessage) -> None:
+        """Each message for the pilot, as it is kept (the live station shows and records
+        it here)."""

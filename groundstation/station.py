@@ -33,6 +33,7 @@ from groundstation.decoder import (
     DecoderConfig,
     Event,
     MavlinkDecoder,
+    VehicleMessage,
     VehicleState,
     is_vehicle_heartbeat,
 )
@@ -41,13 +42,17 @@ from groundstation.health import ComponentHealth, HealthConfig
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.param_values import param_name
 from groundstation.link.protocol import ground_time_ns, mavlink
+from groundstation.link.px4_events import EventDefinitions
 from groundstation.link.transport import Transport
 from groundstation.param_fetch import ParamFetch, ParamFetchConfig
 from groundstation.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
+from groundstation.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
 from groundstation.telemetry import RingBuffer, TelemetryConfig
 from groundstation.timesync import TimeSyncConfig
+from groundstation.vehicle_events import EventsConfig, EventService
 
-__all__ = ["Event", "GroundStation", "StationConfig", "Vehicle"]
+__all__ = ["Event", "GroundStation", "StationConfig", "Vehicle", "VehicleMessage"]
+
 
 #: The system id aliv's forwarding connections would sign as (they only pass bytes on).
 GCS_FORWARD_SYSID = 255
@@ -91,6 +96,8 @@ class StationConfig:
     #: Connections to forward to, as MAVProxy's ``--out``: every chunk from the vehicle goes
     #: to each, as received (signatures and all), and what they send goes to the vehicle.
     outs: tuple[str, ...] = ()
+    #: PX4's events: their definitions (given, or read from the vehicle) and the missed ones
+    events: EventsConfig = field(default_factory=EventsConfig)
 
 
 class Vehicle(VehicleState):
@@ -148,6 +155,13 @@ class GroundStation(MavlinkDecoder):
             self.close()
             raise
         self.forwarded = Counter()  # chunks: "to_outs", "from_outs"
+        self.event_service = EventService(config.events, self.event_sequences)
+        self.event_definitions_source: str | None = None
+        self.event_definitions_problem: str | None = None
+        #: called with each message for the pilot (a text view prints them)
+        self.vehicle_message_hooks: list[Callable[[VehicleMessage], None]] = []
+        if config.events.definitions is not None:
+            self.use_event_definitions(config.events.definitions)
 
     # --- the loop ----------------------------------------------------------------------
     def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
@@ -273,6 +287,9 @@ class GroundStation(MavlinkDecoder):
             vehicle.autopilot = msg.autopilot
             self._request_streams(vehicle, tg, "vehicle appeared")
             self._fetch_params(vehicle, tg)
+            if self.link is not None:
+                self.event_service.start_fetch(vehicle.sysid, health.compid, msg.autopilot, tg)
+                self._send_events()
 
     def _param_value(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
                      tb: float, t_ns: int) -> None:
@@ -336,6 +353,66 @@ class GroundStation(MavlinkDecoder):
         except Exception as exc:
             self._recording_failed(exc, t_ns)
 
+    # --- PX4's events ------------------------------------------------------------------
+    def _px4_event(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                   tb: float, t_ns: int) -> None:
+        self.event_service.event(vehicle.sysid, health.compid, msg.sequence, tg)
+        self._send_events()
+
+    def _event_sequence(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                        tb: float, t_ns: int) -> None:
+        self.event_service.current(vehicle.sysid, health.compid, msg, tg)
+        self._send_events()
+
+    def _event_error(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                     tb: float, t_ns: int) -> None:
+        self.event_service.unavailable(vehicle.sysid, health.compid, msg, tg)
+        self._send_events()
+
+    def _ftp(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+             t_ns: int) -> None:
+        self._fetched(self.event_service.ftp_reply(msg, tg), tg)
+        self._send_events()
+
+    def _send_events(self) -> None:
+        if self.link is None:
+            self.event_service.take_outbox()
+            return
+        for out in self.event_service.take_outbox():
+            self.link.send(out)
+
+    def _fetched(self, outcome: EventDefinitions | str | None, t: float) -> None:
+        if isinstance(outcome, EventDefinitions):
+            self.use_event_definitions(outcome)
+            self._event("event_definitions", t, source=outcome.source)
+        elif outcome is not None:
+            self.event_definitions_problem = outcome
+            self._event("event_definitions_unavailable", t, reason=outcome)
+
+    def use_event_definitions(self, definitions: EventDefinitions) -> None:
+        """Read PX4's events with ``definitions`` from now on (and the ones waiting), and
+        keep them in the recording, for its replay."""
+        self.event_definitions_source = definitions.source
+        rec = self.recorder
+        if rec is not None and hasattr(rec, "json_message"):
+            try:
+                rec.json_message(self.clock(), EVENT_DEFINITIONS_TOPIC, "aliv.EventDefinitions",
+                                 EVENT_DEFINITIONS_SCHEMA, {"source": definitions.source,
+                                                       "definitions": definitions.data})
+            except Exception as exc:
+                self._recording_failed(exc, self.clock())
+        self.set_event_definitions(definitions)
+
+    def _vehicle_said(self, message: VehicleMessage) -> None:
+        if message.source == "event" and self.foxglove is not None and \
+                self.recorder is not None:
+            try:  # a STATUSTEXT is in /log already, from its message
+                self.foxglove.vehicle_message(int(message.t * 1e9), message)
+            except Exception as exc:
+                self._recording_failed(exc, int(message.t * 1e9))
+        for hook in self.vehicle_message_hooks:
+            hook(message)
+
     def _command_ack(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
                      tb: float, t_ns: int) -> None:
         if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -391,6 +468,8 @@ class GroundStation(MavlinkDecoder):
             self._event("link_lost", now, h.sysid, h.compid,
                         silent_s=round(now - h.last_t, 3))
         self._service_params(now)
+        self._fetched(self.event_service.service(now), now)
+        self._send_events()
         if now < self._next_tick:
             return
         self._next_tick = now + self.config.tick_period_s
@@ -563,6 +642,10 @@ class GroundStation(MavlinkDecoder):
             "link_errors": counters.as_dict(),
             "events": self.event_count,
             "forwarded_chunks": dict(self.forwarded),
+            "vehicle_messages": self.vehicle_message_count,
+            "px4_events": {**self.event_service.status(),
+                           "definitions": self.event_definitions_source,
+                           "definitions_problem": self.event_definitions_problem},
             "recording": self.recording,
             "recorder_error": self.recorder_error,
         }
@@ -584,4 +667,8 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "ATTITUDE_QUATERNION": GroundStation._attitude,
     "COMMAND_ACK": GroundStation._command_ack,
     "PARAM_VALUE": GroundStation._param_value,
+    "EVENT": GroundStation._px4_event,
+    "CURRENT_EVENT_SEQUENCE": GroundStation._event_sequence,
+    "RESPONSE_EVENT_ERROR": GroundStation._event_error,
+    "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }

@@ -9,10 +9,10 @@ is; the tests run one at a time, so no other test listens there meanwhile.
 
 The pace: PX4 runs in lockstep with ``aliv hil``, at :data:`SPEED` times real time at most,
 with ``PX4_SIM_SPEED_FACTOR`` set to the same, which PX4's own rcS reads to stretch its
-link-loss timeouts (``COM_OF_LOSS_T`` and the others) by it. Four times real time (about what PX4 and aliv hil reach together on 2 cores) keeps a
-busy 2-core machine's pauses of half a second inside the offboard timeout. Every wait here
-waits for a line the process prints, with a timeout that ends a hung test; nothing measures
-the wall clock.
+link-loss timeouts (``COM_OF_LOSS_T`` and the others) by it. Four times real time (about what
+PX4 and aliv hil reach together on 2 cores) keeps a busy machine's pauses of half a second
+inside the offboard timeout. Every wait here waits for a line the process prints, with a
+timeout that ends a hung test; nothing measures the wall clock.
 """
 
 from __future__ import annotations
@@ -161,6 +161,47 @@ class FlightTestProcess:
 
 def flight_test(px4: Px4, scenario: str, *extra: str) -> FlightTestRun:
     return FlightTestProcess(px4, scenario, *extra).finish()
+
+
+#: PX4 SITL's ground-station link: every instance sends to UDP 14550 (see the module doc)
+GROUND_LINK = "udpin:127.0.0.1:14550"
+
+
+class Monitor:
+    """``aliv monitor udpin:127.0.0.1:14550 --headless --no-browser --json`` on PX4's
+    ground-station link, as QGroundControl would sit there (its status and the vehicle's
+    words on stderr, the JSON summary on stdout at the end)."""
+
+    def __init__(self, record: Path | None, *extra: str) -> None:
+        where = ["--record", str(record)] if record is not None else ["--no-record"]
+        self.process = subprocess.Popen(
+            [ALIV, "monitor", GROUND_LINK, "--headless", "--no-browser", "--json", *where,
+             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.stderr = OutputLines(self.process.stderr)
+        self._out = OutputLines(self.process.stdout)
+
+    def wait_for_definitions(self) -> None:
+        """PX4's event definitions read from the vehicle over MAVLink FTP (the session is
+        free again for another client)."""
+        self.stderr.wait_for("PX4 event definitions: ", START_S)
+
+    def stop(self) -> dict[str, Any]:
+        """Ctrl-C, and its JSON summary."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        self.process.wait(timeout=60)
+        out = self._out.text()
+        return json.loads(out) if out.strip() else {}
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+        self.process.wait(timeout=60)
+
+
+def aliv(*args: str, timeout_s: float = FLIGHT_S) -> subprocess.CompletedProcess:
+    """An aliv command run to its end (stdout and stderr as text)."""
+    return subprocess.run([ALIV, *args], capture_output=True, text=True, timeout=timeout_s)
 
 
 def px4_command(px4: Px4, *command: str) -> str:

@@ -21,7 +21,8 @@ DECODING = ("groundstation.decoder", "groundstation.telemetry", "groundstation.t
             "groundstation.health")
 RECORDING = ("groundstation.recording",)
 STATION = ("groundstation.station", "groundstation.ground_estimate", "groundstation.params",
-           "groundstation.param_fetch")
+           "groundstation.param_fetch", "groundstation.vehicle_events",
+           "groundstation.log_download")
 
 #: room -> the rooms it may import (its own always). Longest prefix wins.
 RULES: dict[tuple[str, ...], tuple[str, ...]] = {

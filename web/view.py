@@ -224,12 +224,13 @@ class LiveView:
         self.frames = 0  # 3D frames sent
         self.update_cpu_s = 0.0  # thread CPU time spent in update(): the view's own cost
         self._attitude_samples = -1  # the attitude sample count at the last frame
+        self._said = 0  # the station's vehicle messages shown in the events strip
         self._last_frame = -math.inf  # time.monotonic() of the last frame
 
     def _make_plots(self, server: viser.ViserServer) -> PlotPanel:
         plots = PlotPanel(server, self.config.plots, None)
-        # under the plots, what happened: live, the arming and mode changes (the station
-        # keeps no STATUSTEXT to list)
+        # under the plots, what happened: live, the arming and mode changes and what the
+        # vehicle said (its STATUSTEXTs and PX4's events, as text)
         self._events_html = server.gui.add_html(render_events((), None))
         return plots
 
@@ -245,9 +246,22 @@ class LiveView:
             new.append(Event(t_s, "mode", f"mode {status.mode}"))
         self._last_state = (status.armed if status.armed is not None else armed,
                             status.mode or mode)
+        new += self._vehicle_said()
         if new and self._events_html is not None:
             self.events = (self.events + new)[-self.config.live_events:]
             self._events_html.content = render_events(self.events, len(self.events) - 1)
+
+    def _vehicle_said(self) -> list[Event]:
+        """The station's vehicle messages (``VehicleMessage``: ground time, severity, text)
+        since the last look, as events of the strip."""
+        count = getattr(self.station, "vehicle_message_count", 0)
+        said = getattr(self.station, "vehicle_messages", ())
+        fresh = min(count - self._said, len(said))
+        self._said = count
+        if fresh <= 0:
+            return []
+        return list(flight_events({}, [(m.t, m.severity, m.text) for m in list(said)[-fresh:]],
+                                  self.station.started_t))
 
     def _vehicle(self) -> LiveSource | None:
         """The vehicle shown: the lowest system id with an autopilot (not a GCS, a camera),

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from analysis.estimators.altitude_kf import AltitudeKfConfig, baro_to_z, run_altitude_kf
 from analysis.estimators.geometry import accel_roll_pitch, tilt_compensated_heading
@@ -57,6 +56,10 @@ def noise_rms(t: np.ndarray, error: np.ndarray, window_s: float = NOISE_WINDOW_S
     n = max(5, int(round(window_s / dt)) | 1)
     if error.size <= n:
         return float(np.std(error))
+    # here, not at the top: scipy.signal takes a second to import, and every aliv command
+    # that names the scenarios (flight-test's --scenario) would pay it at start
+    from scipy.signal import savgol_filter
+
     return float(np.sqrt(np.mean((error - savgol_filter(error, n, 2)) ** 2)))
 
 

@@ -7,30 +7,12 @@ makes no physical sense) ends in one line on stderr naming what is wrong, and ex
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from analysis.model.airframe import AirframeError
-from groundstation.cli.commands import (
-    batch,
-    catalogue,
-    convert,
-    demo,
-    estimate,
-    flight_test,
-    hil,
-    identify,
-    info,
-    model,
-    monitor,
-    params,
-    replay,
-    scenario,
-    sim,
-    tune,
-    vibration,
-    warmup,
-)
 from groundstation.link.protocol import LinkError
 
 
@@ -46,22 +28,46 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-COMMANDS = (model, scenario, hil, sim, monitor, params, estimate, tune, demo, replay, info, convert,
-            warmup, identify, batch, catalogue, vibration, flight_test)
+#: the subcommands, as ``aliv --help`` lists them: name -> its module under
+#: ``groundstation.cli.commands`` (``add_parser(sub)`` and the ``run`` it sets)
+COMMANDS: dict[str, str] = {
+    "model": "model", "scenario": "scenario", "hil": "hil", "sim": "sim",
+    "monitor": "monitor", "params": "params", "estimate": "estimate", "tune": "tune",
+    "demo": "demo", "replay": "replay", "info": "info", "convert": "convert",
+    "warmup": "warmup", "identify": "identify", "batch": "batch", "catalogue": "catalogue",
+    "vibration": "vibration", "flight-test": "flight_test", "logs": "logs",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_module(name: str) -> ModuleType:
+    return importlib.import_module(f"groundstation.cli.commands.{COMMANDS[name]}")
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv`` naming a command, only that command's module is imported
+    (the others stay names: their modules pull in scipy, numba and the rest, and every
+    command would wait a second or more for them)."""
     parser = _Parser(prog="aliv", description="Ground station, HIL bridge and flight-log "
                      "analysis for the ALIV3 tilt-quadrotor.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for command in COMMANDS:
-        command.add_parser(sub)
+    chosen = _command_named(argv)
+    for name in COMMANDS:
+        if chosen is None or name == chosen:
+            command_module(name).add_parser(sub)
+        else:
+            sub.add_parser(name)  # a name only, so that the choices argparse names stay whole
     return parser
 
 
+def _command_named(argv: Sequence[str] | None) -> str | None:
+    """The command ``argv`` runs (its first word; aliv's own options are only -h)."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    return words[0] if words and words[0] in COMMANDS else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)

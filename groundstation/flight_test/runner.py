@@ -355,6 +355,11 @@ class FlightTest:
             raise FlightTestAborted(f"the vehicle is already {'armed' if watch.armed else 'flying'}"
                                     ": a flight test starts from the ground, disarmed")
         self._phase("ready")
+        if watch.custom_mode == px4_custom_mode(*PX4_OFFBOARD):
+            # PX4 goes back to the mode the last test chose once it has landed; OFFBOARD
+            # cannot arm without setpoints ("No offboard signal"), Hold can
+            self.log("the vehicle is in OFFBOARD from the last test: switching to Hold")
+            self._command(commands.set_mode, "Hold", *PX4_HOLD)
         self._wait_ready()
         if watch.armed or watch.landed in ("in air", "taking off", "landing"):
             raise FlightTestAborted(f"the vehicle is {'armed' if watch.armed else watch.landed}"

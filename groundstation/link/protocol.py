@@ -1,7 +1,8 @@
 """MAVLink plumbing shared by the ground station, the simulated vehicle and the HIL bridge.
 
 MAVLink 2 and the ``common`` dialect throughout (pymavlink defaults to the ``all`` dialect on
-MAVLink 1 unless told). Connection strings are pymavlink's: ``udpin:HOST:PORT``,
+MAVLink 1 unless told), with the messages of PX4's that pymavlink 2.4.50 lacks added to it
+(:mod:`groundstation.link.extra_messages`). Connection strings are pymavlink's: ``udpin:HOST:PORT``,
 ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device with
 ``,BAUD`` (``/dev/ttyACM0,921600``). A connection that cannot be opened raises
 :class:`LinkError` with a one-line message.
@@ -24,6 +25,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402, F401  (re-exported)
+
+from groundstation.link import extra_messages  # noqa: E402
+
+# PX4's events protocol and the other messages PX4 v1.14 sends that pymavlink's common lacks
+extra_messages.register()
 
 DIALECT = "common"
 

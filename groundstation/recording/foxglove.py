@@ -664,6 +664,13 @@ class LiveFoxglove(FoxgloveWriter):
                 log_time_ns, level_of_severity(msg.severity), text,
                 f"vehicle {sysid} component {compid}"))
 
+    def vehicle_message(self, log_time_ns: int, message: Any) -> None:
+        """One of PX4's events as text (a ``groundstation.decoder.VehicleMessage``), in the
+        log panel beside the STATUSTEXTs."""
+        self.write(log_time_ns, LOG_TOPIC, log_entry(
+            log_time_ns, level_of_name(message.severity), message.text,
+            f"vehicle {message.sysid} component {message.compid}"))
+
     def event(self, log_time_ns: int, kind: str, details: Mapping[str, Any]) -> None:
         """A ground-station event, in the log panel."""
         level = WARNING if kind in WARNING_EVENTS else INFO

@@ -74,6 +74,13 @@ RAW_TOPIC = "/mavlink/raw"
 RAW_ENCODING = "mavlink"
 MESSAGE_TOPIC_PREFIX = "/mavlink/"
 EVENTS_TOPIC = "/events"
+#: PX4's event definitions the live station read the vehicle's events with (libevents' JSON),
+#: so that a replay reads them the same way
+EVENT_DEFINITIONS_TOPIC = "/px4/event_definitions"
+EVENT_DEFINITIONS_SCHEMA = {"type": "object", "description": "PX4's event definitions "
+                            "(libevents' JSON, all_events.json) the station read the events "
+                            "with", "properties": {"source": {"type": "string"},
+                                                   "definitions": {"type": "object"}}}
 TF_TOPIC = "/tf"
 POSE_TOPIC = "/pose"
 WORLD_FRAME = "world"

@@ -27,6 +27,7 @@ import numpy as np
 from groundstation.decoder import DecoderConfig, MavlinkDecoder, is_vehicle_heartbeat
 from groundstation.link.param_values import decode_value
 from groundstation.link.protocol import mavlink
+from groundstation.link.px4_events import EventDefinitions
 from groundstation.telemetry import TelemetryConfig
 from replay import schema
 from replay.formats.options import ReadOptions
@@ -35,9 +36,11 @@ from replay.topics import Table, concat, sort_by_time, table
 
 #: Ring-buffer rows per topic; drained at half of it.
 CAPACITY = 8192
-SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
-#: Messages the hook keeps beyond the topics.
-HOOKED = frozenset({"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "AUTOPILOT_VERSION"})
+#: Messages the hook keeps beyond the topics (the vehicle's words, STATUSTEXT and PX4's
+#: events, are the decoder's ``vehicle_messages``).
+HOOKED = frozenset({"HEARTBEAT", "PARAM_VALUE", "AUTOPILOT_VERSION"})
+#: a log's messages are all kept (the live station keeps the last thousand)
+MESSAGE_HISTORY = 10 ** 6
 #: Backward steps of ``t`` smaller than this are the time sync's own (its offset estimate
 #: falls as a lower latency is seen): sorted silently.
 BACKWARD_QUIET_S = 1.0
@@ -71,20 +74,22 @@ class FlightParts:
 class StationReplay:
     """A ground station fed from a log; drains its ring buffers as they fill."""
 
-    def __init__(self, options: ReadOptions, datagrams: bool) -> None:
+    def __init__(self, options: ReadOptions, datagrams: bool,
+                 event_definitions: EventDefinitions | None = None) -> None:
         self.options = options
         caps = {tp.name: CAPACITY for tp in schema.TOPICS}
         config = DecoderConfig(
-            datagrams=datagrams,
+            datagrams=datagrams, event_history=MESSAGE_HISTORY,
             telemetry=TelemetryConfig(output_mapping=options.output_mapping,
                                       capacity_by_topic=caps, default_capacity=CAPACITY))
         self.decoder = MavlinkDecoder(config)
+        if event_definitions is not None:  # PX4's events read as the live station read them
+            self.decoder.set_event_definitions(event_definitions)
         self.decoder.message_hooks.append(self._hook)
         self._parts: dict[tuple[int, str], list[dict[str, np.ndarray]]] = defaultdict(list)
         self._seen: dict[tuple[int, str], int] = {}
         self._drained_at = 0
         self.systems: dict[int, SystemFacts] = defaultdict(SystemFacts)
-        self.statustext: list[tuple[float, int, str, str]] = []  # (t, sysid, level, text)
         self.params: list[tuple[float, int, str, float, int]] = []  # t, sysid, name, raw, type
 
     # --- feeding ---------------------------------------------------------------------------
@@ -120,10 +125,6 @@ class StationReplay:
                 facts.compid = msg._header.srcComponent
             elif facts.vehicle_type is None:
                 facts.vehicle_type = msg.type
-        elif mtype == "STATUSTEXT":
-            level = SEVERITY[msg.severity] if 0 <= msg.severity < len(SEVERITY) else "UNKNOWN"
-            text = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", "replace")
-            self.statustext.append((tg, sysid, level, text.rstrip("\0").strip()))
         elif mtype == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else \
                 msg.param_id.decode("ascii", "replace")
@@ -179,7 +180,8 @@ class StationReplay:
             warnings += self._name_outputs(topics["actuator_outputs"], facts, vehicle)
         warnings += self._station_warnings(sysid)
         parameters, changes = self._parameters(sysid, facts)
-        messages = [(t, level, text) for t, s, level, text in self.statustext if s == sysid]
+        messages = [(m.t, m.severity, m.text) for m in self.decoder.vehicle_messages
+                    if m.sysid == sysid]
         for event in self.decoder.events:
             if event.kind == "vehicle_rebooted" and event.sysid == sysid:
                 messages.append((event.t, "EVENT", f"vehicle rebooted (boot time "

@@ -25,13 +25,19 @@ from typing import Any
 import numpy as np
 
 from groundstation.link.protocol import mavlink
+from groundstation.link.px4_events import EventDefinitions, EventDefinitionsError
 from groundstation.recording.flight_layout import (
     FLIGHT_TOPIC_PREFIX,
     JSON_METADATA,
     LOG_MESSAGES_TOPIC,
 )
 from groundstation.recording.reader import Record, RecordingReader
-from groundstation.recording.writer import EVENTS_TOPIC, METADATA_NAME, RAW_TOPIC
+from groundstation.recording.writer import (
+    EVENT_DEFINITIONS_TOPIC,
+    EVENTS_TOPIC,
+    METADATA_NAME,
+    RAW_TOPIC,
+)
 from replay.flight import Flight
 from replay.formats.detect import LogError
 from replay.formats.mavlink_replay import FlightParts, StationReplay
@@ -182,13 +188,26 @@ def _converted(path: Path, found: _Collected, meta: dict[str, str],
 
 
 # --- 2. recorded -------------------------------------------------------------------------------
+def _event_definitions(found: _Collected, warnings: list[str]) -> EventDefinitions | None:
+    """PX4's event definitions the live station kept in the recording, if any."""
+    for _t_ns, payload in found.json.get(EVENT_DEFINITIONS_TOPIC, ())[-1:]:
+        try:
+            return EventDefinitions(payload.get("definitions") or {},
+                                    str(payload.get("source", "the recording")))
+        except EventDefinitionsError as exc:
+            warnings.append(f"PX4's events stay numbers: {exc}")
+    return None
+
+
 def _recorded(path: Path, found: _Collected, meta: dict[str, str], warnings: list[str],
               options: ReadOptions) -> Flight:
     best: tuple[int, str, FlightParts] | None = None
+    definitions = _event_definitions(found, warnings)
     for link, records in found.raw.items():
         # as the live link parsed it: a UDP datagram holds whole frames (a partial one is
         # dropped), a serial or TCP read may end inside a frame that the next one completes
-        replay = StationReplay(options, datagrams=link.startswith("udp"))
+        replay = StationReplay(options, datagrams=link.startswith("udp"),
+                               event_definitions=definitions)
         for t_ns, data in records:
             replay.ingest(data, t_ns)
         parts = replay.flight_parts()

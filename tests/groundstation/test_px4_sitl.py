@@ -24,21 +24,31 @@ import json
 import math
 import signal
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from pyulog import ULog
 
 from analysis.control.px4_allocation import allocation_matrix, px4_geometry
 from analysis.model.frames import quaternion_to_euler
 from analysis.simulation.scenarios import run_scenario
 from groundstation.link.hil_messages import Home
+from groundstation.link.param_files import load_param_file
+from groundstation.link.protocol import free_udp_port
+from groundstation.recording.foxglove import LOG_TOPIC
+from tests.helpers import wait_for
 from tests.px4_sitl import (
     ALIV,
+    START_S,
     AlivHil,
     FlightTestProcess,
+    FlightTestRun,
+    Monitor,
     Px4,
+    aliv,
     flight_test,
     generate_airframe,
     px4_command,
@@ -97,6 +107,15 @@ def truth_in(ulog: Path, window: dict) -> dict[str, np.ndarray]:
             "roll": euler[:, 0], "pitch": euler[:, 1], "yaw": euler[:, 2]}
 
 
+def estimate_in(ulog: Path, window: dict) -> dict[str, np.ndarray]:
+    """PX4's own position estimate (``vehicle_local_position``) over the window."""
+    pos = next(d.data for d in ULog(str(ulog), ["vehicle_local_position"]).data_list
+               if d.multi_id == 0)
+    t0, t1 = window["t_boot_start_s"] * 1e6, window["t_boot_end_s"] * 1e6
+    p = (pos["timestamp"] >= t0) & (pos["timestamp"] <= t1)
+    return {"t": pos["timestamp"][p] * 1e-6, "z": pos["z"][p]}
+
+
 @pytest.fixture(scope="module")
 def hovers(tmp_path_factory, airframe) -> list[dict]:
     """The hover flown twice with one seed, each on a PX4 of its own."""
@@ -119,9 +138,13 @@ def test_the_generated_airframe_holds_a_60_s_hover_at_2_5_m(hovers):
     assert np.max(drift) < 0.5
     assert np.max(np.abs(truth["roll"])) < 3 * DEG
     assert np.max(np.abs(truth["pitch"])) < 3 * DEG
-    # the telemetry says the same as the truth, within what PX4's estimate errs by
+    # the telemetry says what PX4 estimated (its LOCAL_POSITION_NED), and that estimate is
+    # the truth within PX4's own error: its height origin is set on the ground from the
+    # barometer, so it can sit ~0.15 m off aliv's ground (CI saw 0.147 m)
     figures = result["figures"]
-    assert abs(figures["altitude_mean_m"] - np.mean(height)) < 0.1
+    estimate = -np.mean(estimate_in(flight["ulog"], result["window"])["z"])
+    assert abs(figures["altitude_mean_m"] - estimate) < 0.05
+    assert abs(estimate - np.mean(height)) < 0.3
     print(f"hover, truth: height {height.min():.3f}..{height.max():.3f} m, drift "
           f"{drift.max():.3f} m, |roll| {np.degrees(np.abs(truth['roll']).max()):.2f} deg, "
           f"|pitch| {np.degrees(np.abs(truth['pitch']).max()):.2f} deg; telemetry {figures}")
@@ -224,28 +247,133 @@ def test_the_yaw_manoeuvres_against_the_200_deg_s_of_the_seed(tmp_path, airframe
           f"{lqr:.0f} deg/s")
 
 
-def test_a_failsafe_ends_the_test_and_a_refused_arm_is_named(tmp_path, airframe):
-    """GPS off in the air (PX4's own failure injection): PX4's failsafe, one line, the
-    vehicle told to land, exit 1. On the ground with arming disallowed: the refusal."""
-    pair = Pair(tmp_path / "px4", airframe, 6)
+@dataclass
+class Landed:
+    """A pair whose PX4 flew once (a hover ended by a failsafe) and waits on the ground, its
+    log complete: what the ground-station tests below use."""
+
+    pair: Pair
+    failsafe: FlightTestRun
+    ulog: Path
+    tmp: Path
+
+
+@pytest.fixture(scope="class")
+def landed(tmp_path_factory, airframe):
+    """GPS off in the air (PX4's own failure injection): PX4's failsafe lands it."""
+    tmp = tmp_path_factory.mktemp("landed")
+    pair = Pair(tmp / "px4", airframe, 6)
     try:
         test = FlightTestProcess(pair.px4, "hover")
         test.stderr.wait_for("offboard: holding", 300)
         assert "inject failure" in px4_command(pair.px4, "failure", "gps", "off")
         run = test.finish()
+        pair.px4.stdout.wait_for("Disarmed by landing", 300)
+        px4_command(pair.px4, "failure", "gps", "ok")
+        (ulog,) = pair.px4.ulogs()  # PX4 logs from arming to disarming
+        yield Landed(pair, run, ulog, tmp)
+    finally:
+        pair.close()
+
+
+class TestOnTheGround:
+    """One PX4 after a flight: the failsafe that ended it, its log brought home, PX4's
+    events of a refused arm (one PX4 for all: its boot and flight are the costly part)."""
+
+    def test_a_failsafe_ends_the_test_with_one_line(self, landed):
+        run = landed.failsafe
         assert run.returncode == 1
         assert run.result["stopped_because"].startswith("failsafe:"), run.result
         assert "telling the vehicle to land" in run.stderr
-        pair.px4.stdout.wait_for("Disarmed by landing", 300)
-        px4_command(pair.px4, "failure", "gps", "ok")
-        assert "COM_ARMABLE" in px4_command(pair.px4, "param", "set", "COM_ARMABLE", "0")
-        refused = flight_test(pair.px4, "hover", "--ready-timeout", "5")
+
+    def test_logs_list_and_download_the_flight_byte_for_byte(self, landed):
+        listed = aliv("logs", landed.pair.px4.api, "list", "--json")
+        assert listed.returncode == 0, listed.stderr
+        (entry,) = json.loads(listed.stdout)["logs"]
+        on_disk = landed.ulog.read_bytes()
+        assert entry["size"] == len(on_disk)
+        assert entry["ftp_path"] == "/log/" + "/".join(landed.ulog.parts[-2:])
+        for protocol, extra in (("ftp", ()), ("log", ("--no-ftp",))):
+            folder = landed.tmp / f"download-{protocol}"
+            done = aliv("logs", landed.pair.px4.api, "download", "--latest", "-o",
+                        str(folder), "--json", *extra)
+            assert done.returncode == 0, done.stderr
+            (got,) = json.loads(done.stdout)["downloaded"]
+            assert got["protocol"] == protocol and got["complete"], got
+            assert Path(got["path"]).read_bytes() == on_disk
+            print(f"aliv logs download over {protocol}: {got['size']} bytes in "
+                  f"{got['seconds']} s ({got['bytes_per_s'] / 1e6:.2f} MB/s)")
+        again = aliv("logs", landed.pair.px4.api, "download", "--latest", "-o",
+                     str(landed.tmp / "download-ftp"), "--json")
+        assert json.loads(again.stdout)["downloaded"][0]["note"] == "already downloaded"
+
+    def test_a_download_through_monitor_out_cut_mid_file_goes_on(self, landed):
+        """aliv monitor on PX4's ground link forwards to aliv logs (as to QGroundControl);
+        the monitor killed mid-file is the cut; the next run goes on from the part file."""
+        port = free_udp_port()
+        out = ("--out", f"udpout:127.0.0.1:{port}")
+        folder = landed.tmp / "download-through-monitor"
+        monitor = Monitor(None, "--no-params", *out)
+        try:
+            monitor.wait_for_definitions()
+            download = subprocess.Popen(
+                [ALIV, "logs", f"udpin:127.0.0.1:{port}", "download", "--latest", "-o",
+                 str(folder), "--no-ftp", "--json"], stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE, text=True)
+            wait_for("a part-downloaded log", lambda: any(
+                p.stat().st_size > 0 for p in folder.glob("*.part")), START_S, poll_s=0.01)
+            monitor.kill()
+            cut_out, cut_err = download.communicate(timeout=START_S)
+            assert download.returncode == 1, cut_err
+            assert "run again to go on" in cut_err
+            (part,) = folder.glob("*.part")
+            kept = part.stat().st_size
+            assert 0 < kept < landed.ulog.stat().st_size
+            monitor = Monitor(None, "--no-params", *out)
+            monitor.wait_for_definitions()
+            done = aliv("logs", f"udpin:127.0.0.1:{port}", "download", "--latest", "-o",
+                        str(folder), "--json")
+        finally:
+            monitor.stop()
+        assert done.returncode == 0, done.stderr
+        (got,) = json.loads(done.stdout)["downloaded"]
+        assert got["resumed_from"] == kept and got["protocol"] == "ftp", got
+        assert Path(got["path"]).read_bytes() == landed.ulog.read_bytes()
+        assert not list(folder.glob("*.part"))
+        print(f"cut after {kept} bytes; the rest over FTP through aliv monitor --out")
+
+    def test_a_refused_arm_is_named_with_px4s_event_text_and_recorded(self, landed):
+        """COM_ARMABLE 0: PX4's arming check reports through its events; aliv monitor on the
+        ground link prints the event's text, the recording's /log keeps it, and no EVENT
+        frame is left undecoded."""
+        record = landed.tmp / "recordings"
+        monitor = Monitor(record)
+        try:
+            monitor.wait_for_definitions()
+            assert "COM_ARMABLE" in px4_command(landed.pair.px4, "param", "set",
+                                                "COM_ARMABLE", "0")
+            refused = flight_test(landed.pair.px4, "hover", "--ready-timeout", "5")
+            monitor.stderr.wait_for("Vehicle is in safety configuration .arming check.", 60)
+        finally:
+            summary = monitor.stop()
         assert refused.returncode == 1
         assert refused.result["stopped_because"].startswith("PX4 refused to arm"), \
             refused.result
         assert "telling the vehicle to land" not in refused.stderr  # it never flew
-    finally:
-        pair.close()
+        unknown = summary["link_errors"]["unknown_ids"]
+        assert not {"410", "411", "290", "291", "380", "8"} & set(unknown), unknown
+        events = summary["px4_events"]
+        assert events["definitions"].endswith("of the vehicle"), events
+        (mcap,) = [Path(p) for p in summary["recording"] if p.endswith(".mcap")]
+        logged = [entry["message"] for entry in _log_entries(mcap)]
+        assert "Vehicle is in safety configuration" in logged, logged[-20:]
+
+
+def _log_entries(recording: Path) -> list[dict]:
+    """The recording's Foxglove /log messages."""
+    with recording.open("rb") as f:
+        return [json.loads(message.data) for _, channel, message in
+                make_reader(f).iter_messages(topics=[LOG_TOPIC])]
 
 
 def test_px4_killed_in_the_air_and_started_again_is_a_new_run_on_the_ground(tmp_path,
@@ -306,3 +434,79 @@ def test_aliv_hil_killed_under_a_waiting_px4_says_to_restart_it(tmp_path, airfra
     run = summary["runs"][0]
     assert run["lockstep"] and run["first_controls_after_s"] is not None
     assert run["stopped_because"] == "board disconnected"  # the second PX4, stopped
+
+
+def _download_latest(px4: Px4, folder: Path) -> Path:
+    done = aliv("logs", px4.api, "download", "--latest", "-o", str(folder), "--json")
+    assert done.returncode == 0, done.stderr
+    (got,) = json.loads(done.stdout)["downloaded"]
+    assert got["complete"], got
+    return Path(got["path"])
+
+
+def _estimate(log: Path, *extra: str) -> dict:
+    done = aliv("estimate", str(log), "--json", *extra)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def test_the_bench_workflow_end_to_end(tmp_path, airframe):
+    """The bench day as docs/bench-workflow.md tells it: a HIL hover with aliv monitor
+    recording beside it; its log downloaded; aliv estimate on it against aliv's truth (which
+    PX4 logs from aliv hil's HIL_STATE_QUATERNION) and PX4's EKF2; aliv tune --estimator ins;
+    the tuned EKF2_* file pushed to the PX4; a second hover; aliv estimate again. The
+    innovations' consistency (NIS) of both flights is printed."""
+    pair = Pair(tmp_path / "px4", airframe, 9, "--seed", "3")
+    monitor = Monitor(tmp_path / "recordings", "--no-params")
+    try:
+        monitor.wait_for_definitions()
+        first = flight_test(pair.px4, "hover")
+        assert first.returncode == 0, first.stderr
+        log_1 = _download_latest(pair.px4, tmp_path / "logs")
+        attitude = _estimate(log_1)
+        before = _estimate(log_1, "--estimator", "ins")
+        tuned = tmp_path / "ekf2-tuned.toml"
+        tune = aliv("tune", str(log_1), "--estimator", "ins", "-o", str(tuned), "--json")
+        assert tune.returncode == 0, tune.stderr
+        tuning = json.loads(tune.stdout)
+        push = aliv("params", pair.px4.api, "push", str(tuned.with_suffix(".params")),
+                    "--json")
+        assert push.returncode == 0, push.stdout + push.stderr
+        second = flight_test(pair.px4, "hover")
+        assert second.returncode == 0, second.stderr
+        log_2 = _download_latest(pair.px4, tmp_path / "logs")
+        after = _estimate(log_2, "--estimator", "ins")
+    finally:
+        summary = monitor.stop()
+        pair.close()
+    assert log_1 != log_2 and len(list((tmp_path / "logs").glob("*.ulg"))) == 2
+    assert attitude["reference"] == "truth"
+    assert attitude["attitude_rmse_deg"]["roll"] < 1.0
+    # the second flight flew the pushed values: PX4 logged them
+    pushed = dict(load_param_file(tuned.with_suffix(".params")).values())
+    assert pushed and all(name.startswith("EKF2_") for name in pushed), pushed
+    logged = ULog(str(log_2), []).initial_parameters
+    for name, value in pushed.items():
+        assert logged[name] == pytest.approx(value, rel=1e-5), name
+    assert tuning["improved"], tuning["notes"]
+    # tuned on the first flight's innovations, the second flight's are more consistent
+    # (measured: inside the 95 % bounds 0.14 of the time with PX4's defaults, 0.70 tuned)
+    assert after["nis_inside_95"] > before["nis_inside_95"]
+    print(f"bench workflow: flight 1 {_figures(first.result, attitude, before)}; tuned "
+          + ", ".join(f"{k} {v:.4g}" for k, v in pushed.items())
+          + f" ({tuning['evaluations']} reruns); flight 2 {_figures(second.result, None, after)}")
+    assert summary["recorder_error"] is None and summary["vehicles"]
+
+
+def _figures(flight: dict, attitude: dict | None, ins: dict) -> str:
+    hover = flight["figures"]
+    words = [f"altitude {hover['altitude_mean_m']:.2f} m"]
+    if attitude is not None:
+        rmse = attitude["attitude_rmse_deg"]
+        onboard = attitude["other_references"]["onboard"]["attitude_rmse_deg"]
+        words.append(f"full EKF roll/pitch RMSE {rmse['roll']:.3f}/{rmse['pitch']:.3f} deg "
+                     f"against the truth (EKF2 {onboard['roll']:.3f}/{onboard['pitch']:.3f})")
+    nis = ", ".join(f"{k} {v['inside_95']:.3f} (mean {v['mean_nis']:.2f}, {v['dof']:g} dof)"
+                    for k, v in ins["nis"].items() if v["samples"])
+    words.append(f"INS NIS inside 95 % {ins['nis_inside_95']}: {nis}")
+    return ", ".join(words)

@@ -183,13 +183,13 @@ def test_a_log_of_one_instant_still_opens():
         view.close()
 
 
-def test_the_live_view_lists_arming_and_mode_changes():
-    from groundstation.station import GroundStation, StationConfig
+def test_the_live_view_lists_arming_mode_changes_and_what_the_vehicle_said():
+    from groundstation.station import GroundStation, StationConfig, VehicleMessage
     from web.live_panel import Status
     from web.view import LiveView
 
-    view = LiveView(GroundStation(StationConfig(ground_estimate=None)),
-                    ViewConfig(server=ServerConfig(port=0, open_browser=False)),
+    station = GroundStation(StationConfig(ground_estimate=None))
+    view = LiveView(station, ViewConfig(server=ServerConfig(port=0, open_browser=False)),
                     stream=io.StringIO())
     try:
         for t, armed, mode in ((1.0, False, "HOLD"), (2.0, False, "HOLD"), (3.0, True, "HOLD"),
@@ -198,5 +198,15 @@ def test_the_live_view_lists_arming_and_mode_changes():
         assert [(e.t_s, e.text) for e in view.events] == [
             (1.0, "mode HOLD"), (3.0, "armed"), (4.0, "mode OFFBOARD"), (9.0, "disarmed")]
         assert "disarmed" in view._events_html.content.split("font-weight:bold")[1]
+        # a PX4 event as text (the station read it with PX4's definitions), seconds later
+        station._said(VehicleMessage(station.started_t + 12.0, 1, 1, "ERROR",
+                                     "Vehicle is in safety configuration", "event"))
+        view._note_events(Status(vehicle="system 1", armed=False, mode="OFFBOARD"), 12.5)
+        said = view.events[-1]
+        assert abs(said.t_s - 12.0) < 1e-6
+        assert (said.kind, said.text) == ("warning", "ERROR: Vehicle is in safety configuration")
+        assert "safety configuration" in view._events_html.content
+        view._note_events(Status(vehicle="system 1", armed=False, mode="OFFBOARD"), 13.0)
+        assert len(view.events) == 5  # shown once
     finally:
         view.close()

@@ -26,9 +26,11 @@ from groundstation.cli.commands.common import (
 )
 from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
 from groundstation.link.protocol import load_signing_key
+from groundstation.link.px4_events import EventDefinitions
 from groundstation.param_fetch import ParamFetchConfig
-from groundstation.station import GroundStation, StationConfig
+from groundstation.station import GroundStation, StationConfig, VehicleMessage
 from groundstation.telemetry import TelemetryConfig
+from groundstation.vehicle_events import EventsConfig
 
 if TYPE_CHECKING:
     from analysis.model.airframe import Airframe
@@ -70,6 +72,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-params", action="store_true",
                    help="do not fetch the vehicle's parameters (fetched by default, as "
                         "QGroundControl does, and so recorded)")
+    p.add_argument("--events", metavar="FILE",
+                   help="PX4's event definitions (all_events.json[.xz], PX4's "
+                        "etc/extras/); by default they are read from a PX4 vehicle over "
+                        "MAVLink FTP, as QGroundControl does")
+    p.add_argument("--no-events", action="store_true",
+                   help="neither read PX4's event definitions from the vehicle nor ask it "
+                        "again for events missed (PX4's events then show as numbers)")
     add_airframe_option(p)
     p.add_argument("--json", action="store_true",
                    help="print a JSON summary at the end (the status goes to stderr)")
@@ -148,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     config = StationConfig(link=LinkConfig(args.connection, signing_key=key, rates_hz=rates),
                            telemetry=TelemetryConfig(output_mapping=airframe.output_mapping),
                            params=ParamFetchConfig(enabled=not args.no_params),
-                           outs=tuple(args.out))
+                           outs=tuple(args.out), events=events_config(args))
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
     view = (None if args.headless else browser_view(args, station)) or text_view(stream)
@@ -170,6 +179,13 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
+
+
+def events_config(args: argparse.Namespace) -> EventsConfig:
+    """``--events FILE`` and ``--no-events`` (a file that cannot be read: one line, exit 2)."""
+    definitions = EventDefinitions.from_file(args.events) if args.events else None
+    return EventsConfig(fetch=not args.no_events, request_missed=not args.no_events,
+                        definitions=definitions)
 
 
 def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStation:
@@ -246,6 +262,39 @@ def status_lines(status: dict[str, Any]) -> list[str]:
     return lines
 
 
+class VehicleWords:
+    """The lines of what the vehicles said since the last look: STATUSTEXT and PX4's events
+    (its arming checks and health among them), as they come."""
+
+    def __init__(self) -> None:
+        self._seen = 0
+        self._definitions: tuple[str | None, str | None] = (None, None)
+
+    def new_lines(self, station: GroundStation) -> list[str]:
+        lines = []
+        definitions = (station.event_definitions_source, station.event_definitions_problem)
+        if definitions != self._definitions:
+            self._definitions = definitions
+            source, problem = definitions
+            lines.append(f"PX4 event definitions: {source}" if source else
+                         f"PX4 event definitions unavailable ({problem}): events show as "
+                         "numbers")
+        count = station.vehicle_message_count
+        fresh = min(count - self._seen, len(station.vehicle_messages))
+        self._seen = count
+        if fresh > 0:
+            lines += [_said(m) for m in list(station.vehicle_messages)[-fresh:]]
+        return lines
+
+
+def _said(message: VehicleMessage) -> str:
+    """``sys 1 ERROR: Vehicle is in safety configuration [arming check]``: the group of a
+    PX4 event (an arming check, health) after its text, as QGroundControl lists them apart."""
+    group = message.event.group if message.event is not None else ""
+    tag = f" [{group.replace('_', ' ')}]" if group not in ("", "default") else ""
+    return f"sys {message.sysid} {message.severity}: {message.text}{tag}"
+
+
 class LineView:
     """One status line per second (stdout not a terminal: logs, pipes, CI)."""
 
@@ -253,8 +302,11 @@ class LineView:
         self.stream = stream
         self.period_s = period_s
         self._next = time.monotonic() + period_s
+        self._said = VehicleWords()
 
     def update(self, station: GroundStation) -> None:
+        for line in self._said.new_lines(station):
+            self.stream.write(line + "\n")
         now = time.monotonic()
         if now < self._next:
             return
@@ -281,8 +333,11 @@ class RichView:
         self._live.start()
         self.period_s = period_s
         self._next = 0.0
+        self._said = VehicleWords()
 
     def update(self, station: GroundStation) -> None:
+        for line in self._said.new_lines(station):
+            self._live.console.print(line, markup=False, highlight=False)
         now = time.monotonic()
         if now < self._next:
             return

@@ -1,7 +1,7 @@
 """The warm-up: compile the numba kernels ahead of time, so that nothing waits for them.
 
 ``python -m groundstation.cli.commands.warmup [--if-needed] [--check]``; the module has the
-``add_parser``/``run`` of a subcommand, so listing it in ``groundstation/cli/main.py``'s
+``add_parser``/``run`` of a subcommand, so naming it in ``groundstation/cli/main.py``'s
 COMMANDS makes it ``aliv warmup``.
 
 The hot paths of :mod:`analysis` are numba kernels with ``cache=True``, and
