@@ -107,6 +107,8 @@ class DecoderConfig:
 
 
 CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
+#: what the vehicle says to its pilot (:attr:`MavlinkDecoder.vehicle_messages`)
+VEHICLE_WORDS = frozenset({"STATUSTEXT", "EVENT"})
 #: EVENTs kept until the definitions come (QGroundControl keeps 50)
 EVENTS_BEFORE_DEFINITIONS = 50
 STATUSTEXT_SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
@@ -271,7 +273,7 @@ class MavlinkDecoder:
         health.bytes += len(msg._msgbuf)
         health.last_t = t
         self.health.counters.frames += 1
-        if mtype == "STATUSTEXT" or mtype == "EVENT":
+        if mtype in VEHICLE_WORDS:
             self._words(msg, mtype, t)
         self._decoded(vehicle, health, msg, tg, tb, t_ns)
         for hook in self.message_hooks:

@@ -3,9 +3,10 @@ how it was built) flown by ``aliv hil``, each pair on an instance number of its 
 
 ``-i N`` moves PX4's simulator port to 4560+N and its API link to 14540+N (``run-px4-sitl``),
 and PX4's lock and socket files are per instance and per machine, so every test that starts
-a PX4 takes a number no other test takes (:data:`INSTANCES`, 1..9: above 9 PX4 puts every
-instance's API link on 14549). PX4's ground-station link still sends to UDP 14550 whatever N
-is; the tests run one at a time, so no other test listens there meanwhile.
+a PX4 takes a number no other test takes (:data:`INSTANCES`, 0..9, 0 being PX4's own
+default ports; above 9 PX4 puts every instance's API link on 14549). PX4's ground-station
+link still sends to UDP 14550 whatever N is; the tests run one at a time, so no other test
+listens there meanwhile.
 
 The pace: PX4 runs in lockstep with ``aliv hil``, at :data:`SPEED` times real time at most,
 with ``PX4_SIM_SPEED_FACTOR`` set to the same, which PX4's own rcS reads to stretch its
@@ -35,7 +36,7 @@ SPEED = 4.0
 MODEL = "none_aliv3"
 AIRFRAME_NAME = f"4901_{MODEL}"
 #: the instance numbers of the tests that start a PX4, one each (see the module doc)
-INSTANCES = range(1, 10)
+INSTANCES = range(0, 10)
 #: a timeout that ends a hung wait (a PX4 start-up on a busy machine is some seconds)
 START_S = 120.0
 FLIGHT_S = 600.0

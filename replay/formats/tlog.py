@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.decoder import VEHICLE_WORDS
 from groundstation.link.protocol import mavlink
 from groundstation.telemetry import DECODERS
 from replay.flight import Flight
@@ -49,7 +50,8 @@ _STAMP = struct.Struct(">Q")
 
 _IDS = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
 #: Message ids decoded through the ground station.
-INGESTED = frozenset(_IDS[name] for name in (*DECODERS, *HOOKED) if name in _IDS)
+INGESTED = frozenset(_IDS[name] for name in (*DECODERS, *HOOKED, *VEHICLE_WORDS)
+                     if name in _IDS)
 _CRC_EXTRA = {msg_id: bytes((cls.crc_extra,)) for msg_id, cls in mavlink.mavlink_map.items()}
 
 
