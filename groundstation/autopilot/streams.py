@@ -71,10 +71,11 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in (
     StreamSpec("SCALED_PRESSURE", 20.0, 50.0, 1.0),
     StreamSpec("SERVO_OUTPUT_RAW", 50.0, 250.0, 10.0),
     StreamSpec("ACTUATOR_OUTPUT_STATUS", 10.0, 250.0, 0.0),
-    StreamSpec("LOCAL_POSITION_NED", 30.0, 250.0, 30.0),
-    StreamSpec("GLOBAL_POSITION_INT", 10.0, 250.0, 50.0),
-    StreamSpec("ATTITUDE_TARGET", 20.0, 250.0, 10.0),
-    StreamSpec("POSITION_TARGET_LOCAL_NED", 20.0, 250.0, 10.0),
+    # px4-rc.mavlink's 50 Hz (PX4 SITL measured: docs/px4-conformance.md)
+    StreamSpec("LOCAL_POSITION_NED", 50.0, 250.0, 30.0),
+    StreamSpec("GLOBAL_POSITION_INT", 50.0, 250.0, 50.0),
+    StreamSpec("ATTITUDE_TARGET", 50.0, 250.0, 10.0),
+    StreamSpec("POSITION_TARGET_LOCAL_NED", 50.0, 250.0, 10.0),
     # The simulator's ground truth, as PX4 SITL's HIL_STATE_QUATERNION stream sends it when
     # asked (px4-rc.mavlink asks for it on SIH's display link only): off unless asked for
     # (``aliv sim --truth`` asks for TRUTH_RATE_HZ on the ground-station link). Never in HIL.

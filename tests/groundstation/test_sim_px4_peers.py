@@ -170,7 +170,10 @@ def test_mavsdk_flies_a_mission_goes_to_a_point_and_returns(peer, tmp_path, capf
                 telemetry.subscribe_gps_info(lambda x, _: latest.__setitem__("gps", x))
                 telemetry.subscribe_home(lambda x, _: latest.__setitem__("home", x))
 
-                wait("health all ok", telemetry.health_all_ok)
+                # PX4 reruns its checks twice a second, and a pass can be followed by a
+                # failing one early on: the health is read once both say ready
+                wait("health all ok", lambda: telemetry.health_all_ok()
+                     and telemetry.health().is_armable)
                 health = telemetry.health()
                 assert all((health.is_gyrometer_calibration_ok,
                             health.is_accelerometer_calibration_ok,
