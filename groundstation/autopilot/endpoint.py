@@ -52,10 +52,20 @@ from analysis.model.sensors import SensorConfig
 from analysis.model.state import PHI, PSI, THETA, Z_POS
 from analysis.simulation.vehicle import SimulatedVehicle
 from groundstation.autopilot.commands import Command, CommandHandler, CommandOutcome
+from groundstation.autopilot.events import (
+    ARMED_BY,
+    DEFINITIONS_PATH,
+    DISARMED_BY,
+    LANDING_DETECTED,
+    TAKEOFF_DETECTED,
+    EventKind,
+    EventSender,
+    definitions_file,
+)
 from groundstation.autopilot.ftp import FtpServer
 from groundstation.autopilot.hil_source import HilSource
 from groundstation.autopilot.mission import TYPE_NAMES, MissionManager, MissionStore
-from groundstation.autopilot.modes import custom_mode_of_nav
+from groundstation.autopilot.modes import custom_mode_of_nav, landed_state_of
 from groundstation.autopilot.navigator import Navigator
 from groundstation.autopilot.offboard import OffboardConfig, OffboardSetpoints
 from groundstation.autopilot.params_server import ParamServer
@@ -190,10 +200,18 @@ class SimVehicleEndpoint:
         self._current = self.links[0]  # the link whose message is being handled
         self.params = ParamServer(self.mav, source.controller, self.send, self.say,
                                   broadcast=self.broadcast)
+        # PX4's events: what it tells the pilot, with the definitions served over FTP
+        self.events = EventSender(self.broadcast, lambda: int(self.source.time_s * 1000.0))
+        definitions = definitions_file()
+        self._was_armed = False
+        self._was_on_ground = True
+        self._landed_since_armed = False
+        self._disarm_commanded = False
         for link in self.links:
             link.mission = MissionManager(self.store, link.mav, link.send, self.say,
                                           cfg.system_id, cfg.component_id)
-            link.ftp = FtpServer(link.mav, link.send, cfg.system_id, cfg.component_id)
+            link.ftp = FtpServer(link.mav, link.send, cfg.system_id, cfg.component_id,
+                                 files={DEFINITIONS_PATH: definitions})
         self.steps = 0
         self.messages_received: Counter[str] = Counter()
         self.commands_received: Counter[str] = Counter()
@@ -224,6 +242,7 @@ class SimVehicleEndpoint:
             "SET_MODE": self._on_set_mode,
             "PING": self._on_ping,
             "TIMESYNC": self._on_timesync,
+            "REQUEST_EVENT": lambda msg: self.events.answer(msg, self.send),
         }
 
     @property
@@ -301,6 +320,7 @@ class SimVehicleEndpoint:
             self.say(mavlink.MAV_SEVERITY_WARNING, lost)
         self.navigator.update(now)
         self._forward_events()
+        self._announce(now)
         self.service_link()
         built: dict[str, mavlink.MAVLink_message | None] = {}
         for link in self.links:
@@ -332,6 +352,30 @@ class SimVehicleEndpoint:
                      f"Rejected {fresh} unsigned or badly signed message(s)")
             self._rejected_noticed = self.rejected_unsigned
             self._last_notice = wall
+
+    def _announce(self, now: float) -> None:
+        """PX4's events for what a pilot is told: armed, takeoff and landing detected (its land
+        detector's view, here the landed state the vehicle reports), disarmed; each also as
+        the STATUSTEXT PX4 sends beside it (ending in a tab), and CURRENT_EVENT_SEQUENCE."""
+        c = self.source.controller
+        on_ground = landed_state_of(c.mode, c.armed) == mavlink.MAV_LANDED_STATE_ON_GROUND
+        if c.armed and not self._was_armed:
+            internal = self.pilot is not None and self.pilot.active
+            self._event(ARMED_BY, "command_internal" if internal else "command_external")
+            self._landed_since_armed = self._disarm_commanded = False
+        if self._was_on_ground and not on_ground:
+            self._event(TAKEOFF_DETECTED)
+        elif on_ground and not self._was_on_ground:
+            self._event(LANDING_DETECTED)
+            self._landed_since_armed = True
+        if self._was_armed and not c.armed:
+            landed = self._landed_since_armed and not self._disarm_commanded
+            self._event(DISARMED_BY, "auto_disarm_land" if landed else "command_external")
+        self._was_armed, self._was_on_ground = c.armed, on_ground
+        self.events.tick(now)
+
+    def _event(self, kind: EventKind, *reasons: str) -> None:
+        self.say(mavlink.MAV_SEVERITY_INFO, self.events.send(kind, *reasons) + "\t")
 
     def _forward_events(self) -> None:
         events = self.source.controller.events
@@ -411,6 +455,8 @@ class SimVehicleEndpoint:
     def _on_command(self, msg: mavlink.MAVLink_message) -> None:
         command = Command.from_message(msg)
         self.commands_received[command.name] += 1
+        if command.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and command.params[0] == 0:
+            self._disarm_commanded = True
         try:
             outcome = self.commands.handle(command, self._current.schedule, self._current.index)
         except (ValueError, OverflowError):  # NaN where an integer was wanted, say

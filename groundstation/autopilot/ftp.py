@@ -1,19 +1,26 @@
-"""MAVLink FTP (FILE_TRANSFER_PROTOCOL) as PX4 answers it, for a vehicle with no files.
+"""MAVLink FTP (FILE_TRANSFER_PROTOCOL) as PX4 answers it, for a vehicle with a few read-only
+files (PX4's component metadata: the event definitions, :mod:`.events`).
 
 PX4's ``MavlinkFTP::_process_request`` (``src/modules/mavlink/mavlink_ftp.cpp``) answers
 every request it takes with an ACK or a NAK of the same sequence number plus one, the
 request's opcode in ``req_opcode``, and for a NAK the error code in ``data[0]`` (with errno in
 ``data[1]`` for kErrFailErrno). A request sent again (same sequence number) gets the last
-reply again. The simulated vehicle has no file system, so it answers as PX4 does for what is
-not there, and clients stop waiting (MAVProxy asks for ``@PARAM/param.pck`` at connect, then
-fetches the parameters the usual way):
+reply again. The files are given as a mapping of absolute paths to their bytes; what is not
+there is answered as PX4 answers for a missing file, and clients stop waiting (MAVProxy asks
+for ``@PARAM/param.pck`` at connect, then fetches the parameters the usual way):
 
-- kCmdNone, kCmdResetSessions: ACK.
-- kCmdListDirectory: the root is empty, NAK kErrEOF (PX4's ``_workList`` past the last entry);
-  any other directory is not there, NAK kErrFileNotFound.
-- kCmdOpenFileRO, kCmdCalcFileCRC32: NAK kErrFileNotFound (``open()``'s ENOENT).
-- kCmdReadFile, kCmdBurstReadFile, kCmdWriteFile, kCmdTerminateSession: no session is open,
-  NAK kErrInvalidSession.
+- kCmdNone, kCmdResetSessions: ACK (the reset closes the session).
+- kCmdListDirectory: the entries from the request's offset, ``D`` for a folder and
+  ``F name<TAB>size`` for a file, NUL-separated, as many as fit; past the last one NAK kErrEOF;
+  a folder that is not there NAK kErrFileNotFound.
+- kCmdOpenFileRO: one session (0) at a time, as PX4 (kErrNoSessionsAvailable for a second);
+  the ACK's data is the file's size (uint32). A missing file: kErrFileNotFound.
+- kCmdReadFile: one packet from the offset; kCmdBurstReadFile: up to 168 packets from the
+  offset, the sequence counting up, the last with ``burst_complete``, and at the end of the
+  file a NAK kErrEOF after the data; past the end NAK kErrEOF.
+- kCmdTerminateSession: ACK, the session closed. A session request without an open session
+  (or for another one): NAK kErrInvalidSession.
+- kCmdCalcFileCRC32: PX4's CRC of the file (uint32).
 - what would write (create, open for writing, remove, rename, truncate, make or remove a
   directory): NAK kErrFailErrno, EROFS (a read-only file system).
 - an unknown opcode: NAK kErrUnknownCommand; a size over the payload: kErrInvalidDataSize.
@@ -21,7 +28,7 @@ fetches the parameters the usual way):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
@@ -47,33 +54,47 @@ from groundstation.link.ftp_protocol import (
     ERR_FILE_NOT_FOUND,
     ERR_INVALID_DATA_SIZE,
     ERR_INVALID_SESSION,
-    ERR_NONE,
+    ERR_NO_SESSIONS_AVAILABLE,
     ERR_UNKNOWN_COMMAND,
     HEADER,
     MAX_DATA,
     PAYLOAD_LEN,
     RSP_ACK,
     RSP_NAK,
+    px4_crc32,
 )
 from groundstation.link.protocol import mavlink
 
 _WRITES = {CMD_CREATE_FILE, CMD_OPEN_FILE_WO, CMD_REMOVE_FILE, CMD_CREATE_DIRECTORY,
            CMD_REMOVE_DIRECTORY, CMD_TRUNCATE_FILE, CMD_RENAME}
 _SESSIONS = {CMD_READ_FILE, CMD_BURST_READ_FILE, CMD_WRITE_FILE, CMD_TERMINATE_SESSION}
-_ROOTS = ("", "/", ".", "@ROMFS", "@MAV_LOG")
+#: the names PX4 takes for its root
+_ROOTS = ("", ".", "@ROMFS", "@MAV_LOG")
+#: a burst's packets at most (PX4's, measured on SITL)
+BURST_PACKETS = 168
+
+
+class _Nak(Exception):
+    def __init__(self, error: int, errno: int = 0) -> None:
+        super().__init__(error)
+        self.error, self.errno = error, errno
 
 
 class FtpServer:
-    """Answers FILE_TRANSFER_PROTOCOL on one link; ``send`` goes to that link."""
+    """Answers FILE_TRANSFER_PROTOCOL on one link; ``send`` goes to that link. ``files``:
+    absolute path to contents, read-only."""
 
     def __init__(self, mav: mavlink.MAVLink, send: Callable[[mavlink.MAVLink_message], None],
-                 system_id: int = 1, component_id: int = 1) -> None:
+                 system_id: int = 1, component_id: int = 1,
+                 files: Mapping[str, bytes] | None = None) -> None:
         self.mav = mav
         self.send = send
         self.system_id = system_id
         self.component_id = component_id
+        self.files = dict(files or {})
         self.requests = 0
         self.naks = 0
+        self._open: str | None = None  # the path of session 0
         self._last: tuple[int, int, int, bytes] | None = None  # (sys, comp, seq, payload)
 
     def handle(self, msg: mavlink.MAVLink_message) -> None:
@@ -90,37 +111,114 @@ class FtpServer:
         if last is not None and last[:2] == source and (seq + 1) & 0xFFFF == last[2]:
             self._send(source, last[3])  # the reply got lost: the same again
             return
-        if size > MAX_DATA:
-            error, errno = ERR_INVALID_DATA_SIZE, 0
-        else:
-            path = raw[HEADER.size:HEADER.size + size].split(b"\0", 1)[0].decode(
-                "utf-8", errors="replace")
-            error, errno = self._answer(opcode, path)
         reply_seq = (seq + 1) & 0xFFFF
-        if error == ERR_NONE:
-            reply = HEADER.pack(reply_seq, session, RSP_ACK, 0, opcode, 0, 0, offset)
-        else:
+        try:
+            if size > MAX_DATA:
+                raise _Nak(ERR_INVALID_DATA_SIZE)
+            data = raw[HEADER.size:HEADER.size + size]
+            chunks = self._answer(opcode, session, offset, data)
+            replies = [HEADER.pack((reply_seq + i) & 0xFFFF, session, RSP_ACK, len(chunk),
+                                   opcode, int(complete), 0, at) + chunk
+                       for i, (at, chunk, complete) in enumerate(chunks)]
+            if opcode == CMD_BURST_READ_FILE and chunks[-1][0] + len(chunks[-1][1]) >= len(
+                    self.files.get(self._open or "", b"")):
+                # PX4's burst goes on to the end of the file, and says so with a NAK
+                replies.append(HEADER.pack((reply_seq + len(chunks)) & 0xFFFF, session,
+                                           RSP_NAK, 1, opcode, 1, 0,
+                                           chunks[-1][0] + len(chunks[-1][1])) + bytes([ERR_EOF]))
+        except _Nak as nak:
             self.naks += 1
-            data = bytes([error, errno]) if error == ERR_FAIL_ERRNO else bytes([error])
-            reply = HEADER.pack(reply_seq, session, RSP_NAK, len(data), opcode, 0, 0,
-                                offset) + data
-        self._last = (source[0], source[1], reply_seq, reply)
-        self._send(source, reply)
+            body = bytes([nak.error, nak.errno]) if nak.error == ERR_FAIL_ERRNO else \
+                bytes([nak.error])
+            replies = [HEADER.pack(reply_seq, session, RSP_NAK, len(body), opcode, 0, 0,
+                                   offset) + body]
+        last_seq = (reply_seq + len(replies) - 1) & 0xFFFF
+        self._last = (source[0], source[1], last_seq, replies[-1])
+        for reply in replies:
+            self._send(source, reply)
+
+    def _answer(self, opcode: int, session: int, offset: int,
+                data: bytes) -> list[tuple[int, bytes, bool]]:
+        """The ACKs' (offset, data, burst complete); raises :class:`_Nak`."""
+        if opcode in (CMD_NONE, CMD_RESET_SESSIONS):
+            if opcode == CMD_RESET_SESSIONS:
+                self._open = None
+            return [(offset, b"", False)]
+        path = data.split(b"\0", 1)[0].decode("utf-8", errors="replace")
+        if opcode in (CMD_LIST_DIRECTORY, CMD_LIST_DIRECTORY_WITH_TIME):
+            return [(offset, self._list(path, offset), False)]
+        if opcode == CMD_OPEN_FILE_RO:
+            contents = self._file(path)
+            if self._open is not None:
+                raise _Nak(ERR_NO_SESSIONS_AVAILABLE)
+            self._open = _normal(path)
+            return [(0, len(contents).to_bytes(4, "little"), False)]
+        if opcode == CMD_CALC_FILE_CRC32:
+            return [(0, px4_crc32(self._file(path)).to_bytes(4, "little"), False)]
+        if opcode in _SESSIONS:
+            if self._open is None or session != 0:
+                raise _Nak(ERR_INVALID_SESSION)
+            if opcode == CMD_TERMINATE_SESSION:
+                self._open = None
+                return [(offset, b"", False)]
+            if opcode == CMD_WRITE_FILE:
+                raise _Nak(ERR_FAIL_ERRNO, EROFS)
+            return self._read(self.files[self._open], offset, opcode == CMD_BURST_READ_FILE)
+        if opcode in _WRITES:
+            raise _Nak(ERR_FAIL_ERRNO, EROFS)
+        raise _Nak(ERR_UNKNOWN_COMMAND)
+
+    def _file(self, path: str) -> bytes:
+        contents = self.files.get(_normal(path))
+        if contents is None:
+            raise _Nak(ERR_FILE_NOT_FOUND)  # open()'s ENOENT
+        return contents
 
     @staticmethod
-    def _answer(opcode: int, path: str) -> tuple[int, int]:
-        if opcode in (CMD_NONE, CMD_RESET_SESSIONS):
-            return ERR_NONE, 0
-        if opcode in (CMD_LIST_DIRECTORY, CMD_LIST_DIRECTORY_WITH_TIME):
-            return (ERR_EOF if path.rstrip("/") in _ROOTS else ERR_FILE_NOT_FOUND), 0
-        if opcode in (CMD_OPEN_FILE_RO, CMD_CALC_FILE_CRC32):
-            return ERR_FILE_NOT_FOUND, 0
-        if opcode in _SESSIONS:
-            return ERR_INVALID_SESSION, 0
-        if opcode in _WRITES:
-            return ERR_FAIL_ERRNO, EROFS
-        return ERR_UNKNOWN_COMMAND, 0
+    def _read(contents: bytes, offset: int, burst: bool) -> list[tuple[int, bytes, bool]]:
+        if offset >= len(contents):
+            raise _Nak(ERR_EOF)
+        out: list[tuple[int, bytes, bool]] = []
+        at = offset
+        while at < len(contents) and (burst or not out) and len(out) < BURST_PACKETS:
+            chunk = contents[at:at + MAX_DATA]
+            out.append((at, chunk, False))
+            at += len(chunk)
+        if burst and at < len(contents):  # the burst's last packet, the file goes on
+            last_at, last_chunk, _ = out[-1]
+            out[-1] = (last_at, last_chunk, True)
+        return out
+
+    def _list(self, path: str, offset: int) -> bytes:
+        """The folder's entries from ``offset``, as many as fit in a payload."""
+        folder = _normal(path)
+        entries: dict[str, int | None] = {}  # name -> size (None: a folder)
+        prefix = "/" if folder == "/" else folder + "/"
+        for name, contents in self.files.items():
+            if name.startswith(prefix):
+                head, _, rest = name[len(prefix):].partition("/")
+                entries[head] = None if rest else len(contents)
+        if not entries and folder != "/":
+            raise _Nak(ERR_FILE_NOT_FOUND)
+        listed = [b"D" + n.encode() if size is None else f"F{n}\t{size}".encode()
+                  for n, size in sorted(entries.items())][offset:]
+        out = b""
+        for entry in listed:
+            if len(out) + len(entry) + 1 > MAX_DATA:
+                break
+            out += entry + b"\0"
+        if not out:
+            raise _Nak(ERR_EOF)  # PX4's _workList past the last entry
+        return out
 
     def _send(self, target: tuple[int, int], payload: bytes) -> None:
         data = list(payload) + [0] * (PAYLOAD_LEN - len(payload))
         self.send(self.mav.file_transfer_protocol_encode(0, target[0], target[1], data))
+
+
+def _normal(path: str) -> str:
+    """An absolute path without a trailing slash; PX4's names for its root are ``/``."""
+    path = path.strip()
+    if path.rstrip("/") in _ROOTS:
+        return "/"
+    return "/" + path.strip("/")
