@@ -15,7 +15,10 @@ HIL_STATE_QUATERNION aliv sends as its ``*_groundtruth`` topics, which it logs):
   against MC_YAWRATE_MAX (the seed's 200 deg/s);
 - the ends that are not a completed flight: a failsafe, a refused arm, PX4 killed in the
   air (a new run on the ground, ``aliv hil`` not restarted), ``aliv hil`` killed under a
-  waiting PX4.
+  waiting PX4;
+- on the ground after a flight: ``aliv logs`` byte for byte over FTP and the log protocol,
+  through ``aliv monitor --out`` and after a cut; PX4's events printed and recorded;
+- the bench day (docs/bench-workflow.md), whose first flight is the first hover.
 """
 
 from __future__ import annotations
@@ -117,10 +120,51 @@ def estimate_in(ulog: Path, window: dict) -> dict[str, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def hovers(tmp_path_factory, airframe) -> list[dict]:
-    """The hover flown twice with one seed, each on a PX4 of its own."""
-    tmp = tmp_path_factory.mktemp("hovers")
-    return [fly(tmp, airframe, instance, "hover") for instance in (1, 2)]
+def bench_day(tmp_path_factory, airframe) -> dict:
+    """The bench day as docs/bench-workflow.md tells it, on instance 1: a HIL hover with aliv
+    monitor recording beside it; its log downloaded; aliv estimate --estimator ins on it
+    (against aliv's truth, which PX4 logs from aliv hil's HIL_STATE_QUATERNION, and PX4's
+    EKF2); aliv tune --estimator ins; the tuned EKF2_* file pushed to the PX4; a second hover;
+    its log downloaded, aliv estimate again. Its first flight is also the first of
+    :func:`hovers`."""
+    tmp = tmp_path_factory.mktemp("bench-day")
+    # the ground station first, as at the bench; the flight test as soon as PX4 is up, as
+    # :func:`fly` starts it (so that both hovers arm at about the same vehicle time)
+    monitor = Monitor(tmp / "recordings", "--no-params")
+    pair = Pair(tmp / "px4", airframe, 1, "--seed", "3")
+    day: dict = {"logs": tmp / "logs", "tuned": tmp / "ekf2-tuned.toml"}
+    try:
+        day["first"] = flight_test(pair.px4, "hover")
+        assert day["first"].returncode == 0, day["first"].stderr
+        monitor.wait_for_definitions()  # read over FTP meanwhile
+        day["log_1"] = _download_latest(pair.px4, day["logs"])
+        day["before"] = _estimate(day["log_1"], "--estimator", "ins")
+        tune = aliv("tune", str(day["log_1"]), "--estimator", "ins", "-o", str(day["tuned"]),
+                    "--json")
+        assert tune.returncode == 0, tune.stderr
+        day["tuning"] = json.loads(tune.stdout)
+        push = aliv("params", pair.px4.api, "push", str(day["tuned"].with_suffix(".params")),
+                    "--json")
+        assert push.returncode == 0, push.stdout + push.stderr
+        day["second"] = flight_test(pair.px4, "hover")
+        assert day["second"].returncode == 0, day["second"].stderr
+        day["log_2"] = _download_latest(pair.px4, day["logs"])
+        day["after"] = _estimate(day["log_2"], "--estimator", "ins")
+        day["px4_ulogs"] = pair.px4.ulogs()
+    finally:
+        day["monitor"] = monitor.stop()
+        day["hil"] = pair.close()
+    return day
+
+
+@pytest.fixture(scope="module")
+def hovers(tmp_path_factory, airframe, bench_day) -> list[dict]:
+    """The hover flown twice with one seed, each on a PX4 of its own: the bench day's first
+    flight (the log PX4 wrote for it, which its download equals byte for byte), and one more
+    on instance 2. aliv hil's summary of the bench day covers both of its flights."""
+    first = {"run": bench_day["first"].result, "hil": bench_day["hil"],
+             "ulog": bench_day["px4_ulogs"][0], "stderr": bench_day["first"].stderr}
+    return [first, fly(tmp_path_factory.mktemp("hovers"), airframe, 2, "hover")]
 
 
 def test_the_generated_airframe_holds_a_60_s_hover_at_2_5_m(hovers):
@@ -204,11 +248,10 @@ def test_two_hovers_with_one_seed_fly_the_same_hover(hovers):
     t_a, t_b = a["t"] - a["t"][0], b["t"] - b["t"][0]
     gap = {k: np.max(np.abs(np.interp(t_a, t_b, b[k]) - a[k])) for k in ("x", "y", "z")}
     assert max(gap.values()) < 0.1, gap
-    same = first["hil"]["trajectory_sha256"] == second["hil"]["trajectory_sha256"]
     starts = [_ekf2_start_s(f["ulog"]) for f in hovers]
     arms = [next(p["t_boot_start_s"] for p in f["run"]["phases"] if p["name"] == "arm")
             for f in hovers]
-    print(f"two hovers: identical trajectories {same}; largest gap x/y/z "
+    print(f"two hovers: largest gap x/y/z "
           f"{gap['x']:.4f}/{gap['y']:.4f}/{gap['z']:.4f} m; EKF2's first output at "
           f"{starts[0]:.3f} and {starts[1]:.3f} s; armed at {arms[0]:.3f} and {arms[1]:.3f} s")
 
@@ -450,62 +493,45 @@ def _estimate(log: Path, *extra: str) -> dict:
     return json.loads(done.stdout)
 
 
-def test_the_bench_workflow_end_to_end(tmp_path, airframe):
-    """The bench day as docs/bench-workflow.md tells it: a HIL hover with aliv monitor
-    recording beside it; its log downloaded; aliv estimate on it against aliv's truth (which
-    PX4 logs from aliv hil's HIL_STATE_QUATERNION) and PX4's EKF2; aliv tune --estimator ins;
-    the tuned EKF2_* file pushed to the PX4; a second hover; aliv estimate again. The
-    innovations' consistency (NIS) of both flights is printed."""
-    pair = Pair(tmp_path / "px4", airframe, 9, "--seed", "3")
-    monitor = Monitor(tmp_path / "recordings", "--no-params")
-    try:
-        monitor.wait_for_definitions()
-        first = flight_test(pair.px4, "hover")
-        assert first.returncode == 0, first.stderr
-        log_1 = _download_latest(pair.px4, tmp_path / "logs")
-        attitude = _estimate(log_1)
-        before = _estimate(log_1, "--estimator", "ins")
-        tuned = tmp_path / "ekf2-tuned.toml"
-        tune = aliv("tune", str(log_1), "--estimator", "ins", "-o", str(tuned), "--json")
-        assert tune.returncode == 0, tune.stderr
-        tuning = json.loads(tune.stdout)
-        push = aliv("params", pair.px4.api, "push", str(tuned.with_suffix(".params")),
-                    "--json")
-        assert push.returncode == 0, push.stdout + push.stderr
-        second = flight_test(pair.px4, "hover")
-        assert second.returncode == 0, second.stderr
-        log_2 = _download_latest(pair.px4, tmp_path / "logs")
-        after = _estimate(log_2, "--estimator", "ins")
-    finally:
-        summary = monitor.stop()
-        pair.close()
-    assert log_1 != log_2 and len(list((tmp_path / "logs").glob("*.ulg"))) == 2
-    assert attitude["reference"] == "truth"
-    assert attitude["attitude_rmse_deg"]["roll"] < 1.0
+def test_the_bench_workflow_end_to_end(bench_day):
+    """The bench day (:func:`bench_day`): every step ran; the second flight flew the pushed
+    values, and its innovations are more consistent. The figures of both flights are
+    printed: the INS against the truth and EKF2, its NIS per sensor."""
+    day = bench_day
+    log_1, log_2 = day["log_1"], day["log_2"]
+    assert log_1 != log_2 and len(list(day["logs"].glob("*.ulg"))) == 2
+    assert log_1.read_bytes() == day["px4_ulogs"][0].read_bytes()
+    before, after = day["before"], day["after"]
+    assert before["reference"] == "truth"
+    assert before["attitude_rmse_deg"]["roll"] < 1.0
     # the second flight flew the pushed values: PX4 logged them
-    pushed = dict(load_param_file(tuned.with_suffix(".params")).values())
+    pushed = dict(load_param_file(day["tuned"].with_suffix(".params")).values())
     assert pushed and all(name.startswith("EKF2_") for name in pushed), pushed
     logged = ULog(str(log_2), []).initial_parameters
     for name, value in pushed.items():
         assert logged[name] == pytest.approx(value, rel=1e-5), name
+    tuning = day["tuning"]
     assert tuning["improved"], tuning["notes"]
     # tuned on the first flight's innovations, the second flight's are more consistent
     # (measured: inside the 95 % bounds 0.14 of the time with PX4's defaults, 0.70 tuned)
     assert after["nis_inside_95"] > before["nis_inside_95"]
-    print(f"bench workflow: flight 1 {_figures(first.result, attitude, before)}; tuned "
+    print(f"bench workflow: flight 1 {_figures(day['first'].result, before)}; tuned "
           + ", ".join(f"{k} {v:.4g}" for k, v in pushed.items())
-          + f" ({tuning['evaluations']} reruns); flight 2 {_figures(second.result, None, after)}")
+          + f" ({tuning['evaluations']} reruns); flight 2 "
+          f"{_figures(day['second'].result, after)}")
+    summary = day["monitor"]
     assert summary["recorder_error"] is None and summary["vehicles"]
+    # the monitor beside it heard PX4's words of both flights, as events
+    assert summary["px4_events"]["definitions"].endswith("of the vehicle")
 
 
-def _figures(flight: dict, attitude: dict | None, ins: dict) -> str:
+def _figures(flight: dict, ins: dict) -> str:
     hover = flight["figures"]
-    words = [f"altitude {hover['altitude_mean_m']:.2f} m"]
-    if attitude is not None:
-        rmse = attitude["attitude_rmse_deg"]
-        onboard = attitude["other_references"]["onboard"]["attitude_rmse_deg"]
-        words.append(f"full EKF roll/pitch RMSE {rmse['roll']:.3f}/{rmse['pitch']:.3f} deg "
-                     f"against the truth (EKF2 {onboard['roll']:.3f}/{onboard['pitch']:.3f})")
+    rmse = ins["attitude_rmse_deg"]
+    onboard = ins["other_references"]["onboard"]["attitude_rmse_deg"]
+    words = [f"altitude {hover['altitude_mean_m']:.2f} m",
+             f"INS roll/pitch RMSE {rmse['roll']:.3f}/{rmse['pitch']:.3f} deg against the "
+             f"truth (EKF2 {onboard['roll']:.3f}/{onboard['pitch']:.3f})"]
     nis = ", ".join(f"{k} {v['inside_95']:.3f} (mean {v['mean_nis']:.2f}, {v['dof']:g} dof)"
                     for k, v in ins["nis"].items() if v["samples"])
     words.append(f"INS NIS inside 95 % {ins['nis_inside_95']}: {nis}")
