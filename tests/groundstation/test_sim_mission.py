@@ -632,8 +632,9 @@ def test_autopilot_version_is_a_px4_release(sim):
 
 
 # --- MAVLink FTP -------------------------------------------------------------------------------
-def _ftp(s: Sim, seq: int, opcode: int, path: bytes = b"", session: int = 0) -> tuple:
-    payload = HEADER.pack(seq, session, opcode, len(path), 0, 0, 0, 0) + path
+def _ftp(s: Sim, seq: int, opcode: int, path: bytes = b"", session: int = 0,
+         offset: int = 0) -> tuple:
+    payload = HEADER.pack(seq, session, opcode, len(path), 0, 0, 0, offset) + path
     s.gcs.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
     reply = bytes(s.gcs.expect("FILE_TRANSFER_PROTOCOL").payload)
     r_seq, _session, r_op, size, req_op, _b, _p, _off = HEADER.unpack_from(reply)
@@ -642,19 +643,21 @@ def _ftp(s: Sim, seq: int, opcode: int, path: bytes = b"", session: int = 0) -> 
 
 
 def test_ftp_requests_get_px4s_naks_at_once(sim):
-    """MAVProxy's first request (open @PARAM/param.pck) is answered: no timeout."""
+    """MAVProxy's first request (open @PARAM/param.pck) is answered: no timeout. The vehicle's
+    one folder is PX4's ``/etc`` (its event definitions, test_sim_events.py)."""
     s = sim()
     assert _ftp(s, 10, CMD_OPEN_FILE_RO, b"@PARAM/param.pck") == \
         (11, RSP_NAK, CMD_OPEN_FILE_RO, bytes([ERR_FILE_NOT_FOUND]))
     assert _ftp(s, 10, CMD_OPEN_FILE_RO, b"@PARAM/param.pck")[0] == 11  # resent: same reply
     assert _ftp(s, 11, CMD_NONE)[1] == RSP_ACK
-    assert _ftp(s, 12, CMD_LIST_DIRECTORY, b"/")[3] == bytes([ERR_EOF])  # empty
-    assert _ftp(s, 13, CMD_LIST_DIRECTORY, b"/fs/microsd/log")[3] == \
+    assert _ftp(s, 12, CMD_LIST_DIRECTORY, b"/")[3] == b"Detc\0"
+    assert _ftp(s, 13, CMD_LIST_DIRECTORY, b"/", offset=1)[3] == bytes([ERR_EOF])  # no more
+    assert _ftp(s, 14, CMD_LIST_DIRECTORY, b"/fs/microsd/log")[3] == \
         bytes([ERR_FILE_NOT_FOUND])
-    assert _ftp(s, 14, CMD_BURST_READ_FILE, session=3)[3] == bytes([ERR_INVALID_SESSION])
-    assert _ftp(s, 15, CMD_CREATE_FILE, b"/x")[3] == bytes([ERR_FAIL_ERRNO, 30])  # EROFS
-    assert _ftp(s, 16, 99)[3] == bytes([ERR_UNKNOWN_COMMAND])
-    assert s.ep.summary()["ftp"] == {"requests": 8, "naks": 6}
+    assert _ftp(s, 15, CMD_BURST_READ_FILE, session=3)[3] == bytes([ERR_INVALID_SESSION])
+    assert _ftp(s, 16, CMD_CREATE_FILE, b"/x")[3] == bytes([ERR_FAIL_ERRNO, 30])  # EROFS
+    assert _ftp(s, 17, 99)[3] == bytes([ERR_UNKNOWN_COMMAND])
+    assert s.ep.summary()["ftp"] == {"requests": 9, "naks": 6}
 
 
 # --- the command line ---------------------------------------------------------------------------
