@@ -39,7 +39,7 @@ from typing import Any
 
 from groundstation.health import ComponentHealth, HealthConfig, LinkHealth
 from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import EventDefinitions, EventSequence, VehicleEvent
+from groundstation.link.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from groundstation.link.transport import drop_partial_frame
 from groundstation.telemetry import (
     CLOCK_MS,
@@ -111,8 +111,6 @@ CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
 VEHICLE_WORDS = frozenset({"STATUSTEXT", "EVENT"})
 #: EVENTs kept until the definitions come (QGroundControl keeps 50)
 EVENTS_BEFORE_DEFINITIONS = 50
-STATUSTEXT_SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
-                       "DEBUG")
 
 
 @dataclass(frozen=True)
@@ -298,7 +296,8 @@ class MavlinkDecoder:
             else str(msg.text)
         if text.endswith("\t") and self.event_definitions is not None:
             return  # PX4's copy of an event, for ground stations without events
-        severity = STATUSTEXT_SEVERITY[msg.severity] if 0 <= msg.severity < 8 else \
+        # MAV_SEVERITY is the events' log level for a person: the same eight names
+        severity = LEVELS[msg.severity] if 0 <= msg.severity < 8 else \
             str(msg.severity)
         self._said(VehicleMessage(t, header.srcSystem, header.srcComponent, severity,
                                   text.rstrip("\0").strip(), "statustext"))

@@ -31,15 +31,13 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from groundstation.flight_test.commands import PX4_HOLD  # noqa: E402
+from groundstation.flight_test.commands import PX4_HOLD, RESULTS  # noqa: E402
 from groundstation.link.ftp_client import FtpClient, FtpError  # noqa: E402
 from groundstation.link.protocol import mavlink, open_connection, px4_mode_name  # noqa: E402
 
 ALIV = str(Path(sys.executable).with_name("aliv"))
 RUN_PX4 = ROOT.parent / "shared" / "px4-sitl" / "run-px4-sitl"
 GCS_LINK, API_LINK = "udpin:127.0.0.1:14550", "udpin:127.0.0.1:14540"
-MAV_RESULT = {v: k[len("MAV_RESULT_"):] for k, v in vars(mavlink).items()
-              if k.startswith("MAV_RESULT_") and k != "MAV_RESULT_ENUM_END"}
 
 
 def start_peer(peer: str, workdir: Path) -> list[subprocess.Popen]:
@@ -111,7 +109,7 @@ class Listener:
         values = [float(p) for p in params] + [0.0] * (7 - len(params))
         self.conn.mav.command_long_send(self.sysid, 1, command, 0, *values)
         ack = self.pump(3.0, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
-        return "no answer" if ack is None else MAV_RESULT.get(ack.result, str(ack.result))
+        return "no answer" if ack is None else RESULTS.get(ack.result, str(ack.result))
 
 
 class _FtpLink:

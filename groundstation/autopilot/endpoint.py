@@ -54,7 +54,6 @@ from analysis.simulation.vehicle import SimulatedVehicle
 from groundstation.autopilot.commands import Command, CommandHandler, CommandOutcome
 from groundstation.autopilot.events import (
     ARMED_BY,
-    DEFINITIONS_PATH,
     DISARMED_BY,
     LANDING_DETECTED,
     TAKEOFF_DETECTED,
@@ -81,6 +80,7 @@ from groundstation.autopilot.streams import (
 from groundstation.autopilot.trajectory import MoveLimits
 from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import mavlink, open_connection, px4_mode_name, require_signing
+from groundstation.link.px4_events import DEFINITIONS_PATH
 
 if TYPE_CHECKING:  # pymavlink must be imported through mavlink_io (MAVLink 2 first)
     from pymavlink.mavutil import mavfile

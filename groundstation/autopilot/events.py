@@ -26,14 +26,12 @@ from dataclasses import dataclass
 
 from groundstation.link.extra_messages import EVENT_ERROR_UNAVAILABLE
 from groundstation.link.protocol import mavlink
+from groundstation.link.px4_events import SEQUENCE_MODULO
 
-#: where PX4 serves its event definitions (:data:`groundstation.link.px4_events.DEFINITIONS_PATH`)
-DEFINITIONS_PATH = "/etc/extras/all_events.json.xz"
 #: PX4's ``events::px4`` component: an event's id is ``1 << 24 | sub_id``
 PX4_COMPONENT = 1
 BUFFER_EVENTS = 20  # PX4's mavlink_events.cpp keeps the last 20
 CURRENT_SEQUENCE_PERIOD_S = 3.0
-SEQUENCE_MODULO = 1 << 16
 INFO = 6  # the log level, external and internal (``events::Log::Info``)
 
 #: PX4's ``arm_disarm_reason_t`` (the values of all_events.json's enum)

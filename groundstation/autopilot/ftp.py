@@ -29,6 +29,7 @@ for ``@PARAM/param.pck`` at connect, then fetches the parameters the usual way):
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import NamedTuple
 
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
@@ -58,9 +59,9 @@ from groundstation.link.ftp_protocol import (
     ERR_UNKNOWN_COMMAND,
     HEADER,
     MAX_DATA,
-    PAYLOAD_LEN,
     RSP_ACK,
     RSP_NAK,
+    pack,
     px4_crc32,
 )
 from groundstation.link.protocol import mavlink
@@ -72,6 +73,13 @@ _SESSIONS = {CMD_READ_FILE, CMD_BURST_READ_FILE, CMD_WRITE_FILE, CMD_TERMINATE_S
 _ROOTS = ("", ".", "@ROMFS", "@MAV_LOG")
 #: a burst's packets at most (PX4's, measured on SITL)
 BURST_PACKETS = 168
+
+
+class _Reply(NamedTuple):
+    opcode: int  # RSP_ACK or RSP_NAK
+    offset: int
+    data: bytes = b""
+    burst_complete: bool = False
 
 
 class _Nak(Exception):
@@ -95,7 +103,7 @@ class FtpServer:
         self.requests = 0
         self.naks = 0
         self._open: str | None = None  # the path of session 0
-        self._last: tuple[int, int, int, bytes] | None = None  # (sys, comp, seq, payload)
+        self._last: tuple[int, int, int, list[int]] | None = None  # (sys, comp, seq, payload)
 
     def handle(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system not in (0, self.system_id) or \
@@ -111,59 +119,47 @@ class FtpServer:
         if last is not None and last[:2] == source and (seq + 1) & 0xFFFF == last[2]:
             self._send(source, last[3])  # the reply got lost: the same again
             return
-        reply_seq = (seq + 1) & 0xFFFF
         try:
             if size > MAX_DATA:
                 raise _Nak(ERR_INVALID_DATA_SIZE)
-            data = raw[HEADER.size:HEADER.size + size]
-            chunks = self._answer(opcode, session, offset, data)
-            replies = [HEADER.pack((reply_seq + i) & 0xFFFF, session, RSP_ACK, len(chunk),
-                                   opcode, int(complete), 0, at) + chunk
-                       for i, (at, chunk, complete) in enumerate(chunks)]
-            if opcode == CMD_BURST_READ_FILE and chunks[-1][0] + len(chunks[-1][1]) >= len(
-                    self.files.get(self._open or "", b"")):
-                # PX4's burst goes on to the end of the file, and says so with a NAK
-                replies.append(HEADER.pack((reply_seq + len(chunks)) & 0xFFFF, session,
-                                           RSP_NAK, 1, opcode, 1, 0,
-                                           chunks[-1][0] + len(chunks[-1][1])) + bytes([ERR_EOF]))
+            replies = self._answer(opcode, session, offset, raw[HEADER.size:HEADER.size + size])
         except _Nak as nak:
             self.naks += 1
             body = bytes([nak.error, nak.errno]) if nak.error == ERR_FAIL_ERRNO else \
                 bytes([nak.error])
-            replies = [HEADER.pack(reply_seq, session, RSP_NAK, len(body), opcode, 0, 0,
-                                   offset) + body]
-        last_seq = (reply_seq + len(replies) - 1) & 0xFFFF
-        self._last = (source[0], source[1], last_seq, replies[-1])
-        for reply in replies:
-            self._send(source, reply)
+            replies = [_Reply(RSP_NAK, offset, body)]
+        payloads = [pack(seq + 1 + i, r.opcode, r.data, session, r.offset, req_opcode=opcode,
+                         burst_complete=r.burst_complete) for i, r in enumerate(replies)]
+        self._last = (source[0], source[1], (seq + len(payloads)) & 0xFFFF, payloads[-1])
+        for payload in payloads:
+            self._send(source, payload)
 
-    def _answer(self, opcode: int, session: int, offset: int,
-                data: bytes) -> list[tuple[int, bytes, bool]]:
-        """The ACKs' (offset, data, burst complete); raises :class:`_Nak`."""
+    def _answer(self, opcode: int, session: int, offset: int, data: bytes) -> list[_Reply]:
+        """The replies to one request; raises :class:`_Nak` for a refusal."""
         if opcode in (CMD_NONE, CMD_RESET_SESSIONS):
             if opcode == CMD_RESET_SESSIONS:
                 self._open = None
-            return [(offset, b"", False)]
+            return [_Reply(RSP_ACK, offset)]
         path = data.split(b"\0", 1)[0].decode("utf-8", errors="replace")
         if opcode in (CMD_LIST_DIRECTORY, CMD_LIST_DIRECTORY_WITH_TIME):
-            return [(offset, self._list(path, offset), False)]
+            return [_Reply(RSP_ACK, offset, self._list(path, offset))]
         if opcode == CMD_OPEN_FILE_RO:
             contents = self._file(path)
             if self._open is not None:
                 raise _Nak(ERR_NO_SESSIONS_AVAILABLE)
             self._open = _normal(path)
-            return [(0, len(contents).to_bytes(4, "little"), False)]
+            return [_Reply(RSP_ACK, 0, len(contents).to_bytes(4, "little"))]
         if opcode == CMD_CALC_FILE_CRC32:
-            return [(0, px4_crc32(self._file(path)).to_bytes(4, "little"), False)]
+            return [_Reply(RSP_ACK, 0, px4_crc32(self._file(path)).to_bytes(4, "little"))]
         if opcode in _SESSIONS:
             if self._open is None or session != 0:
                 raise _Nak(ERR_INVALID_SESSION)
             if opcode == CMD_TERMINATE_SESSION:
                 self._open = None
-                return [(offset, b"", False)]
+                return [_Reply(RSP_ACK, offset)]
             if opcode == CMD_WRITE_FILE:
                 raise _Nak(ERR_FAIL_ERRNO, EROFS)
-            return self._read(self.files[self._open], offset, opcode == CMD_BURST_READ_FILE)
+            return _read(self.files[self._open], offset, opcode == CMD_BURST_READ_FILE)
         if opcode in _WRITES:
             raise _Nak(ERR_FAIL_ERRNO, EROFS)
         raise _Nak(ERR_UNKNOWN_COMMAND)
@@ -173,21 +169,6 @@ class FtpServer:
         if contents is None:
             raise _Nak(ERR_FILE_NOT_FOUND)  # open()'s ENOENT
         return contents
-
-    @staticmethod
-    def _read(contents: bytes, offset: int, burst: bool) -> list[tuple[int, bytes, bool]]:
-        if offset >= len(contents):
-            raise _Nak(ERR_EOF)
-        out: list[tuple[int, bytes, bool]] = []
-        at = offset
-        while at < len(contents) and (burst or not out) and len(out) < BURST_PACKETS:
-            chunk = contents[at:at + MAX_DATA]
-            out.append((at, chunk, False))
-            at += len(chunk)
-        if burst and at < len(contents):  # the burst's last packet, the file goes on
-            last_at, last_chunk, _ = out[-1]
-            out[-1] = (last_at, last_chunk, True)
-        return out
 
     def _list(self, path: str, offset: int) -> bytes:
         """The folder's entries from ``offset``, as many as fit in a payload."""
@@ -211,9 +192,26 @@ class FtpServer:
             raise _Nak(ERR_EOF)  # PX4's _workList past the last entry
         return out
 
-    def _send(self, target: tuple[int, int], payload: bytes) -> None:
-        data = list(payload) + [0] * (PAYLOAD_LEN - len(payload))
-        self.send(self.mav.file_transfer_protocol_encode(0, target[0], target[1], data))
+    def _send(self, target: tuple[int, int], payload: list[int]) -> None:
+        self.send(self.mav.file_transfer_protocol_encode(0, target[0], target[1], payload))
+
+
+def _read(contents: bytes, offset: int, burst: bool) -> list[_Reply]:
+    """ReadFile: one packet from ``offset``; BurstReadFile: up to :data:`BURST_PACKETS`, the
+    last marked complete while the file goes on, else followed by PX4's NAK end-of-file."""
+    if offset >= len(contents):
+        raise _Nak(ERR_EOF)
+    out: list[_Reply] = []
+    at = offset
+    while at < len(contents) and (burst or not out) and len(out) < BURST_PACKETS:
+        chunk = contents[at:at + MAX_DATA]
+        out.append(_Reply(RSP_ACK, at, chunk))
+        at += len(chunk)
+    if burst and at < len(contents):
+        out[-1] = out[-1]._replace(burst_complete=True)
+    elif burst:
+        out.append(_Reply(RSP_NAK, at, bytes([ERR_EOF]), burst_complete=True))
+    return out
 
 
 def _normal(path: str) -> str:

@@ -18,7 +18,6 @@ from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.autopilot.events import (
     ARMED_BY,
     BUFFER_EVENTS,
-    DEFINITIONS_PATH,
     DISARMED_BY,
     KINDS,
     EventSender,
@@ -29,7 +28,7 @@ from groundstation.link.connection import LinkConfig
 from groundstation.link.ftp_client import FtpClient, FtpError
 from groundstation.link.ftp_protocol import px4_crc32
 from groundstation.link.protocol import free_udp_port, mavlink, open_connection
-from groundstation.link.px4_events import EventDefinitions
+from groundstation.link.px4_events import DEFINITIONS_PATH, EventDefinitions
 from groundstation.station import GroundStation, StationConfig
 from tests.helpers import wait_for
 from tests.px4_sitl import PX4_SITL
