@@ -20,8 +20,8 @@ import threading
 import time
 from pathlib import Path
 
+from flightdata.mavlink.dialect import mavlink
 from groundstation.hil.bridge import HilBridge, HilConfig
-from groundstation.link.protocol import mavlink
 
 ALIV = str(Path(sys.executable).with_name("aliv"))
 SITL_MODE = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

@@ -29,10 +29,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from groundstation.health import MAX_UNKNOWN_IDS
+from flightdata.health import MAX_UNKNOWN_IDS
+from flightdata.mavlink.dialect import mavlink
+from flightdata.recording.writer import Recorder
 from groundstation.link.connection import LinkConfig
-from groundstation.link.protocol import mavlink
-from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
 
 VALID_EVERY = 25  # one real frame per this many fuzzed datagrams
@@ -153,7 +153,7 @@ def fuzz_campaign(folder: Path, datagrams: int, seed: int = 14) -> FuzzResult:
 
 
 def readable_by_info(recording: Path) -> bool:
-    from groundstation.cli.main import main
+    from aliv.main import main
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):

@@ -7,11 +7,11 @@
   them (what is due in one 4 ms loop), fed through ``GroundStation.ingest`` - the code path
   of the live loop after ``recv``: raw recording, parse_buffer, decode, ring buffers, time
   sync, health and the recording of every decoded message and pose with the real MCAP
-  :class:`~groundstation.recording.writer.Recorder`, timed until the recorder's last chunk is
+  :class:`~flightdata.recording.writer.Recorder`, timed until the recorder's last chunk is
   written (``flush()``: every message is in the file; not the file's final fsync). One core.
   Also given: the same with the ground estimate (both EKFs and the KF on every IMU sample),
   without recording, in 4 KiB stream chunks (serial/TCP), with the recorder in a writer
-  process (:class:`~groundstation.recording.process.RecorderProcess`, two cores, timed until
+  process (:class:`~flightdata.recording.process.RecorderProcess`, two cores, timed until
   the child has written everything), and pymavlink's ``parse_buffer`` alone on the same
   bytes, for scale.
 * ``live_vs_parse_ratio``: ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s`` in the
@@ -37,9 +37,10 @@ import time
 import numpy as np
 
 from analysis.model.airframe import GRAVITY_M_S2
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode
 from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import LinkConfig
-from groundstation.link.protocol import mavlink, open_connection, px4_custom_mode
+from groundstation.link.protocol import open_connection
 from groundstation.station import GroundStation, StationConfig
 
 MIX_HZ = {"HIGHRES_IMU": 250, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
@@ -105,8 +106,8 @@ def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
 def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
                 datagrams: bool = True, record: bool = True,
                 writer_process: bool = False) -> float:
-    from groundstation.recording.process import RecorderProcess
-    from groundstation.recording.writer import Recorder
+    from flightdata.recording.process import RecorderProcess
+    from flightdata.recording.writer import Recorder
 
     with tempfile.TemporaryDirectory() as folder:
         config = StationConfig(datagrams=datagrams,
@@ -168,7 +169,7 @@ def _sender(port: int, seconds: float) -> None:
 
 
 def _latency(seconds: float) -> dict[str, float]:
-    from groundstation.recording.writer import Recorder
+    from flightdata.recording.writer import Recorder
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

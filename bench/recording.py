@@ -1,4 +1,4 @@
-"""Throughput of the MCAP recorder (groundstation.recording.writer) on the live ground station's
+"""Throughput of the MCAP recorder (flightdata.recording.writer) on the live ground station's
 path.
 
 One "message" is what the ground station records per MAVLink message received: its raw frame
@@ -27,8 +27,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from analysis.model.airframe import GRAVITY_M_S2
-from groundstation.recording import writer as recorder_module  # noqa: E402
-from groundstation.recording.writer import Recorder  # noqa: E402
+from flightdata.recording import writer as recorder_module  # noqa: E402
+from flightdata.recording.writer import Recorder  # noqa: E402
 
 
 def traffic(n: int, seed: int = 1) -> list[tuple[bytes, str, dict, int, int]]:

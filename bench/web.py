@@ -121,7 +121,7 @@ def run(quick: bool) -> dict:
     port = free_udp_port()
     root = Path(__file__).resolve().parents[1]
     sim = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli.main", "sim", "--scenario", "demo", "--quiet",
+        [sys.executable, "-m", "aliv.main", "sim", "--scenario", "demo", "--quiet",
          "--connect", f"udpout:127.0.0.1:{port}", "--rate", "HIGHRES_IMU=250"],
         cwd=root, stdin=subprocess.DEVNULL)
     try:

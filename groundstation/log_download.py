@@ -33,8 +33,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from flightdata.mavlink.dialect import mavlink
 from groundstation.link.ftp_client import LOG_ROOTS, DirectoryEntry, FtpClient, FtpError
-from groundstation.link.protocol import mavlink
 
 LOG_DATA_BYTES = 90
 #: a window: what a 4 MiB receive buffer holds of PX4's LOG_DATA on UDP, many times over

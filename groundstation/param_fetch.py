@@ -15,8 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from groundstation.link.param_values import INT_TYPES, decode_value, format_value, param_name
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import INT_TYPES, decode_value, format_value, param_name
 
 NO_INDEX = 0xFFFF  # PARAM_VALUE's param_index for a value not sent by index
 

@@ -31,6 +31,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import (
+    INT_TYPES,
+    TYPE_NAMES,
+    decode_value,
+    encode_value,
+    format_value,
+    same_value,
+)
 from groundstation.link.connection import Link
 from groundstation.link.param_files import (
     FileEntry,
@@ -40,15 +49,6 @@ from groundstation.link.param_files import (
     qgc_text,
     type_name,
 )
-from groundstation.link.param_values import (
-    INT_TYPES,
-    TYPE_NAMES,
-    decode_value,
-    encode_value,
-    format_value,
-    same_value,
-)
-from groundstation.link.protocol import mavlink
 from groundstation.param_fetch import Param, ParamTable
 
 __all__ = ["INT_TYPES", "TYPE_NAMES", "DiffRow", "Param", "ParamClient", "ParamError", "ParamFile",

@@ -17,7 +17,7 @@ Read API (for the text status, the coming browser view, tests):
   read the buffers without locking.
 
 Nothing that arrives crashes it: bad frames, unknown ids, NaN values, reboots, silence, other
-vehicles are counted and shown (see :mod:`groundstation.health`, :mod:`.telemetry`).
+vehicles are counted and shown (see :mod:`flightdata.health`, :mod:`.telemetry`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from groundstation.decoder import (
+from flightdata.decoder import (
     DecoderConfig,
     Event,
     MavlinkDecoder,
@@ -37,18 +37,19 @@ from groundstation.decoder import (
     VehicleState,
     is_vehicle_heartbeat,
 )
+from flightdata.health import ComponentHealth, HealthConfig
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import param_name
+from flightdata.mavlink.px4_events import EventDefinitions
+from flightdata.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
+from flightdata.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
+from flightdata.telemetry import RingBuffer, TelemetryConfig
+from flightdata.timesync import TimeSyncConfig
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
-from groundstation.health import ComponentHealth, HealthConfig
 from groundstation.link.connection import Link, LinkConfig
-from groundstation.link.param_values import param_name
-from groundstation.link.protocol import ground_time_ns, mavlink
-from groundstation.link.px4_events import EventDefinitions
+from groundstation.link.protocol import ground_time_ns
 from groundstation.link.transport import Transport
 from groundstation.param_fetch import ParamFetch, ParamFetchConfig
-from groundstation.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
-from groundstation.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
-from groundstation.telemetry import RingBuffer, TelemetryConfig
-from groundstation.timesync import TimeSyncConfig
 from groundstation.vehicle_events import EventsConfig, EventService
 
 __all__ = ["Event", "GroundStation", "StationConfig", "Vehicle", "VehicleMessage"]
@@ -61,7 +62,7 @@ STREAM_RETRIES = 3
 
 
 class RecorderLike(Protocol):
-    """What the station needs of :class:`groundstation.recording.writer.Recorder`."""
+    """What the station needs of :class:`flightdata.recording.writer.Recorder`."""
 
     paths: list
 
@@ -136,7 +137,7 @@ class GroundStation(MavlinkDecoder):
                                        config.event_history, datagrams), parser)
         self.recorder = recorder
         # Foxglove's map, log panel, vehicle model and parameter channels, when the recorder
-        # can write JSON channels of its own (groundstation.recording.foxglove).
+        # can write JSON channels of its own (flightdata.recording.foxglove).
         self.foxglove = (LiveFoxglove(recorder) if hasattr(recorder, "json_message")
                          else None)
         self.recorder_error: str | None = None

@@ -2,7 +2,7 @@
 and the events it missed asked for again, as QGroundControl does.
 
 - **Definitions.** When a PX4 autopilot appears and the station has none, it reads them from
-  the vehicle over MAVLink FTP (:data:`groundstation.link.px4_events.DEFINITIONS_PATH`, the
+  the vehicle over MAVLink FTP (:data:`flightdata.mavlink.px4_events.DEFINITIONS_PATH`, the
   component metadata PX4 serves; :class:`groundstation.link.ftp_client.FileRead`, driven by
   the station's own loop). A vehicle that has no such file (not a PX4, or an old one) is asked
   once: the events then stay numbers, and the station says so in an event.
@@ -19,15 +19,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from groundstation.link.extra_messages import EVENT_SEQUENCE_RESET
-from groundstation.link.ftp_client import FileRead
-from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import (
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.extra_messages import EVENT_SEQUENCE_RESET
+from flightdata.mavlink.px4_events import (
     DEFINITIONS_PATH,
     EventDefinitions,
     EventDefinitionsError,
     EventSequence,
 )
+from groundstation.link.ftp_client import FileRead
 
 
 @dataclass(frozen=True)

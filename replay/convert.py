@@ -1,7 +1,7 @@
 """Any supported log into an MCAP file of our layout (``aliv convert LOG -o OUT.mcap``).
 
 The flight (:func:`replay.formats.reader.open_log`) is written by
-:mod:`groundstation.recording.flight_writer` into a
+:mod:`flightdata.recording.flight_writer` into a
 temporary folder beside ``OUT`` and renamed onto it when complete, so ``OUT`` is never a
 half-written file. A tlog's frames go to ``/mavlink/raw`` too (re-decodable as a live
 recording), as do the raw frames of one of our own recordings.
@@ -17,11 +17,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from groundstation.recording.flight_layout import JSON_METADATA, TLOG_LINK
-from groundstation.recording.flight_writer import WriteCounts, recorder_for, write_flight
-from groundstation.recording.reader import RecordingReader
-from groundstation.recording.writer import RAW_TOPIC, RecordingError, to_json
-from replay.flight import Flight
+from flightdata.flight import Flight
+from flightdata.recording.flight_layout import JSON_METADATA, TLOG_LINK
+from flightdata.recording.flight_writer import WriteCounts, recorder_for, write_flight
+from flightdata.recording.reader import RecordingReader
+from flightdata.recording.writer import RAW_TOPIC, RecordingError, to_json
 from replay.formats.detect import LogError
 from replay.formats.options import ReadOptions
 from replay.formats.reader import open_log

@@ -170,7 +170,7 @@ class Identification:
 
 
 class FlightLike(Protocol):
-    """What :func:`identify` reads of a flight (``replay.flight.Flight`` and the in-memory
+    """What :func:`identify` reads of a flight (``flightdata.flight.Flight`` and the in-memory
     ``replay.synthetic.SimpleFlight`` have it)."""
 
     topics: dict[str, dict[str, np.ndarray]]

@@ -6,7 +6,7 @@ sample), ``t_log_s`` (the log's own time base), ``roll_rad pitch_rad yaw_rad`` (
 first), then the reference ``ref_roll_rad ref_pitch_rad ref_yaw_rad ref_z_m`` (interpolated,
 NaN where it has none; ref_z shifted as for the RMSE).
 
-MCAP (:class:`groundstation.recording.writer.Recorder`): ``/tf`` and ``/pose`` of the estimate (NED
+MCAP (:class:`flightdata.recording.writer.Recorder`): ``/tf`` and ``/pose`` of the estimate (NED
 position (0, 0, z), the estimated attitude) so that Foxglove's 3D panel shows it, and JSON
 topics ``/mavlink/ALIV_ESTIMATE`` (the row above) and ``/mavlink/ALIV_REFERENCE`` (the
 reference's values); log times are the log's own time stamps (ns).
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.recording.writer import Recorder
+from flightdata.recording.writer import Recorder
 from replay.metrics import euler_to_quat, reference_on
 from replay.rerun import Reference, Rerun
 

@@ -1,6 +1,6 @@
 """Rerun the attitude EKF and the altitude KF over a flight's sensors (``aliv estimate``).
 
-A :class:`~replay.flight.Flight` (topics of :mod:`replay.schema`) is turned into the
+A :class:`~flightdata.flight.Flight` (topics of :mod:`flightdata.schema`) is turned into the
 estimators' inputs (:func:`sensor_inputs`), the chosen attitude EKF ("full": the full-model
 EKF with gyro biases and velocity aiding; "seed": the seed's (27)-(32)) and the seed's
 altitude KF (33)-(35) are rerun with their innovations (:func:`rerun`), and the estimates are
@@ -91,7 +91,7 @@ def monotonic(t: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 class FlightLike(Protocol):
-    """What is used of :class:`replay.flight.Flight`."""
+    """What is used of :class:`flightdata.flight.Flight`."""
 
     format: str
     topics: dict[str, dict[str, np.ndarray]]

@@ -16,9 +16,9 @@ import time
 from collections import Counter
 from typing import Any
 
-from replay.flight import Flight
+from flightdata.flight import Flight
+from flightdata.schema import TOPICS_BY_NAME
 from replay.formats.inventory import Inventory, inventory
-from replay.schema import TOPICS_BY_NAME
 
 FORMAT_NAMES = {"ulog": "PX4 ULog", "tlog": "MAVLink tlog", "mcap": "MCAP"}
 #: Message levels that make a problem (syslog's, as PX4 and MAVLink's MAV_SEVERITY use them).

@@ -9,7 +9,7 @@ barometer with R Pa^2), so their innovations should be consistent (NIS inside it
 95 % of the time); the magnetometer reading is normalised by the filter, which removes the
 radial part of its noise, so that group's NIS is about 2/3 of chi-square 3's.
 
-:class:`SimpleFlight` is the :class:`replay.flight.Flight` API reduced to what the reruns use,
+:class:`SimpleFlight` is the :class:`flightdata.flight.Flight` API reduced to what the reruns use,
 for flights built in memory.
 """
 
@@ -32,7 +32,7 @@ EPOCH = 1.7e9  # s: flights are stamped in ground time (seconds since the Unix e
 
 @dataclass
 class SimpleFlight:
-    """A flight held in memory with the reader's API (topics of replay.schema)."""
+    """A flight held in memory with the reader's API (topics of flightdata.schema)."""
 
     topics: dict[str, dict[str, np.ndarray]]
     format: str = "synthetic"

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.flight import Flight
+from flightdata.flight import Flight
 from replay.rerun import on_vehicle_clock
 
 #: Flight Review's bands for vehicle_imu_status.accel_vibration_metric, m/s^2 (see the doc).

@@ -31,9 +31,10 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from flightdata.mavlink.dialect import mavlink, px4_mode_name  # noqa: E402
 from groundstation.flight_test.commands import PX4_HOLD, RESULTS  # noqa: E402
 from groundstation.link.ftp_client import FtpClient, FtpError  # noqa: E402
-from groundstation.link.protocol import mavlink, open_connection, px4_mode_name  # noqa: E402
+from groundstation.link.protocol import open_connection  # noqa: E402
 
 ALIV = str(Path(sys.executable).with_name("aliv"))
 RUN_PX4 = ROOT.parent / "shared" / "px4-sitl" / "run-px4-sitl"

@@ -15,11 +15,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("analysis", "groundstation", "replay", "web")
 
-SCHEMA = ("replay.schema", "replay.flight", "replay.topics")
+SCHEMA = ("flightdata.schema", "flightdata.flight", "flightdata.topics")
 LINK = ("groundstation.link",)
-DECODING = ("groundstation.decoder", "groundstation.telemetry", "groundstation.timesync",
-            "groundstation.health")
-RECORDING = ("groundstation.recording",)
+DECODING = ("flightdata.decoder", "flightdata.telemetry", "flightdata.timesync",
+            "flightdata.health")
+RECORDING = ("flightdata.recording",)
 STATION = ("groundstation.station", "groundstation.ground_estimate", "groundstation.params",
            "groundstation.param_fetch", "groundstation.vehicle_events",
            "groundstation.log_download")
@@ -39,7 +39,7 @@ RULES: dict[tuple[str, ...], tuple[str, ...]] = {
     ("groundstation.autopilot",): (*LINK, "analysis"),
     ("groundstation.hil",): (*LINK, "analysis"),
     ("groundstation.flight_test",): (*STATION, *DECODING, *LINK, *RECORDING, "analysis"),
-    ("groundstation.cli",): PACKAGES,
+    ("aliv",): PACKAGES,
     ("groundstation",): (),
     ("replay.formats",): (*SCHEMA, *DECODING, *LINK, *RECORDING, "analysis"),
     ("replay",): ("replay", *RECORDING, "analysis"),

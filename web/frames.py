@@ -7,7 +7,7 @@ degrees about their x axis keeps them right-handed and puts z up:
 * viser world = (north, -east, -down): x north, y west, z up;
 * viser body = (forward, -right, -down): x forward, y left, z up (ROS's body convention).
 
-This is the same choice as the recorder's Foxglove frames (``groundstation.recording.writer``), so
+This is the same choice as the recorder's Foxglove frames (``flightdata.recording.writer``), so
 the two 3D views agree, and the same functions: the turn C = diag(1, -1, -1) (its own inverse,
 v -> C v, R -> C R C, (w, x, y, z) -> (w, x, -y, -z)) and every other rotation formula live in
 :mod:`analysis.model.frames`; this module only names them for viser.

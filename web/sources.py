@@ -1,7 +1,7 @@
 """Where the view's data come from: the live ground station's ring buffers, or a replayed log.
 
 Both give the same two reads, on the flight schema's topics and columns
-(``replay.schema``; time ``t`` in seconds):
+(``flightdata.schema``; time ``t`` in seconds):
 
 * ``columns(topic, t0, t1)``: column arrays of the rows with t0 <= t <= t1 (None: no topic);
 * ``row(topic, t)``: the newest row at or before ``t`` as {column: value} (None: none yet).
@@ -30,7 +30,7 @@ class DataSource(Protocol):
 
 
 class FlightLike(Protocol):
-    """What the view needs of ``replay.flight.Flight``."""
+    """What the view needs of ``flightdata.flight.Flight``."""
 
     topics: dict[str, dict[str, np.ndarray]]
     duration_s: float

@@ -5,7 +5,7 @@ airframe sets: the control allocator's geometry and tilt servos
 (:mod:`analysis.control.px4_allocation`), the output functions in the airframe's output order,
 the thrust model and hover thrust, and the rate and attitude gains
 (:mod:`analysis.control.px4_gains`). A PX4 airframe script, a QGroundControl parameter file
-or a test reads the same list; ``groundstation.cli.px4_airframe_file`` writes the script.
+or a test reads the same list; ``aliv.px4_airframe_file`` writes the script.
 
 Output functions (``src/lib/mixer_module/output_functions.yaml``): Motor1..12 are 101..112 and
 Servo1..15 are 201..215; PX4's Motor n is ``CA_ROTOR{n-1}``, its Servo n the n-th servo the

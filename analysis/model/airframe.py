@@ -6,7 +6,7 @@ those derived from its input matrix (23) in SCIENCE.md; the time constants are n
 and are our assumptions (marked so below).
 
 A user describes another airframe by a mapping (a TOML file, read by
-``groundstation.cli.airframe_file``) whose keys are the field names. Every key of
+``aliv.airframe_file``) whose keys are the field names. Every key of
 :data:`REQUIRED_KEYS` must be given (silently inheriting ALIV3's mass for another vehicle
 would be wrong); the products of inertia, gravity and the output mapping have defaults. A
 missing or unknown key, a value of the wrong type or a non-physical value is refused with

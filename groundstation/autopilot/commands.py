@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 from analysis.control.flight_controller import FlightController
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode, px4_mode_name
 from groundstation.autopilot.mission import MissionStore
 from groundstation.autopilot.modes import (
     NAV_STATES,
@@ -35,7 +36,6 @@ from groundstation.autopilot.navigator import Navigator, Refusal
 from groundstation.autopilot.offboard import OffboardSetpoints
 from groundstation.autopilot.sources import VehicleSource
 from groundstation.autopilot.streams import STREAM_OF_ID, STREAMS, StreamSchedule, TelemetryBuilder
-from groundstation.link.protocol import mavlink, px4_custom_mode, px4_mode_name
 
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm/disarm whatever the checks say
 INT32_MAX = 2**31 - 1  # COMMAND_INT x, y: not given

@@ -51,6 +51,8 @@ from analysis.model.battery import BatteryConfig, SimulatedBattery
 from analysis.model.sensors import SensorConfig
 from analysis.model.state import PHI, PSI, THETA, Z_POS
 from analysis.simulation.vehicle import SimulatedVehicle
+from flightdata.mavlink.dialect import mavlink, px4_mode_name
+from flightdata.mavlink.px4_events import DEFINITIONS_PATH
 from groundstation.autopilot.commands import Command, CommandHandler, CommandOutcome
 from groundstation.autopilot.events import (
     ARMED_BY,
@@ -79,8 +81,7 @@ from groundstation.autopilot.streams import (
 )
 from groundstation.autopilot.trajectory import MoveLimits
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import mavlink, open_connection, px4_mode_name, require_signing
-from groundstation.link.px4_events import DEFINITIONS_PATH
+from groundstation.link.protocol import open_connection, require_signing
 
 if TYPE_CHECKING:  # pymavlink must be imported through mavlink_io (MAVLink 2 first)
     from pymavlink.mavutil import mavfile

@@ -24,9 +24,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from groundstation.link.extra_messages import EVENT_ERROR_UNAVAILABLE
-from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import SEQUENCE_MODULO
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.extra_messages import EVENT_ERROR_UNAVAILABLE
+from flightdata.mavlink.px4_events import SEQUENCE_MODULO
 
 #: PX4's ``events::px4`` component: an event's id is ``1 << 24 | sub_id``
 PX4_COMPONENT = 1

@@ -31,6 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
+from flightdata.mavlink.dialect import mavlink
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
     CMD_CALC_FILE_CRC32,
@@ -64,7 +65,6 @@ from groundstation.link.ftp_protocol import (
     pack,
     px4_crc32,
 )
-from groundstation.link.protocol import mavlink
 
 _WRITES = {CMD_CREATE_FILE, CMD_OPEN_FILE_WO, CMD_REMOVE_FILE, CMD_CREATE_DIRECTORY,
            CMD_REMOVE_DIRECTORY, CMD_TRUNCATE_FILE, CMD_RENAME}

@@ -14,6 +14,7 @@ from __future__ import annotations
 from analysis.control.flight_controller import FlightController, HorizontalState
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.simulated_airframe import SensorReadings
+from flightdata.mavlink.dialect import mavlink
 from groundstation.link.hil_messages import (
     ARMED_FLAG,
     LOCKSTEP_FLAG,
@@ -22,7 +23,6 @@ from groundstation.link.hil_messages import (
     pwm_to_controls,
     readings_from_hil_sensor,
 )
-from groundstation.link.protocol import mavlink
 
 
 class HilBoard:

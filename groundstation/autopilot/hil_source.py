@@ -19,9 +19,10 @@ import numpy as np
 from analysis.control.flight_controller import FlightController
 from analysis.model.airframe import ALIV3, GRAVITY_M_S2, Airframe
 from analysis.model.simulated_airframe import IMU_UPDATED, SensorReadings
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.hil_board import HilBoard
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import mavlink, open_connection
+from groundstation.link.protocol import open_connection
 
 BOARD_SYSID = 1
 BOARD_COMPID = 1

@@ -14,7 +14,7 @@ Mode numbers: PX4's ``src/modules/commander/px4_custom_mode.h``.
 
 from __future__ import annotations
 
-from groundstation.link.protocol import mavlink, px4_custom_mode
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode
 
 # PX4 main modes and AUTO sub modes (px4_custom_mode.h)
 PX4_MANUAL = 1

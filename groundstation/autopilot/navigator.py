@@ -47,11 +47,11 @@ import numpy as np
 
 from analysis.control.flight_controller import FlightController
 from analysis.model.state import PSI, X_POS, Z_POS
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.mission import MissionItem, MissionProgress, MissionStore
 from groundstation.autopilot.sources import VehicleSource
 from groundstation.autopilot.streams import TelemetryBuilder
 from groundstation.autopilot.trajectory import Move, MoveLimits
-from groundstation.link.protocol import mavlink
 
 NAV_ACC_RAD_M = 2.0  # PX4's NAV_ACC_RAD default
 NAV_MC_ALT_RAD_M = 0.8  # PX4's NAV_MC_ALT_RAD default

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from analysis.control.flight_controller import FlightController
 from analysis.model.frames import quaternion_to_euler_scalar
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
 
 # POSITION_TARGET_TYPEMASK bits
 _POSITION_IGNORED = 0b111

@@ -21,8 +21,8 @@ from collections.abc import Callable
 
 from analysis.control.flight_controller import FlightController
 from analysis.control.flight_params import PARAM_SPECS, PARAMS, ParamSpec
-from groundstation.link.param_values import decode_value, encode_value
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import decode_value, encode_value
 
 #: Parameters a ground station may read but not write here.
 READ_ONLY = frozenset({"SYS_HITL"})  # the simulated vehicle is SITL by construction

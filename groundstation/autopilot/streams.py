@@ -34,6 +34,7 @@ from analysis.model.battery import SimulatedBattery
 from analysis.model.frames import body_to_ned, euler_to_quaternion
 from analysis.model.sensors import GNSS_H_ACC_M, GNSS_V_ACC_M, GNSS_VEL_ACC_M_S
 from analysis.model.state import PHI, PSI, THETA, U_VEL, V_VEL, W_VEL, X_POS, Y_POS, Z_POS
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.modes import (
     base_mode_of,
     custom_mode_of,
@@ -43,7 +44,6 @@ from groundstation.autopilot.modes import (
 )
 from groundstation.autopilot.sources import VehicleSource
 from groundstation.link.hil_messages import Home, hil_state_message
-from groundstation.link.protocol import mavlink
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
 
 RETRIES = 3
 ACK_WAIT_S = 1.0

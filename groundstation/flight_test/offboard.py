@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from analysis.model.frames import euler_to_quaternion_scalar
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
 
 SETPOINT_PERIOD_S = 0.02  # 50 Hz of the vehicle's time
 SETPOINT_WALL_PERIOD_S = 0.1

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode, px4_mode_name
+from flightdata.telemetry import CAPACITY_BY_TOPIC, TelemetryConfig
 from groundstation.flight_test import commands
 from groundstation.flight_test.commands import PX4_HOLD, PX4_OFFBOARD, CommandFailed
 from groundstation.flight_test.figures import (
@@ -45,10 +47,9 @@ from groundstation.flight_test.offboard import (
 )
 from groundstation.flight_test.vehicle import VehicleMessage, VehicleWatch
 from groundstation.link.connection import LinkConfig
-from groundstation.link.protocol import LinkError, mavlink, px4_custom_mode, px4_mode_name
+from groundstation.link.protocol import LinkError
 from groundstation.param_fetch import ParamFetchConfig
 from groundstation.station import GroundStation, StationConfig
-from groundstation.telemetry import CAPACITY_BY_TOPIC, TelemetryConfig
 
 #: rows kept per topic: a test of a few minutes at PX4's onboard rates (ATTITUDE 100 Hz)
 HISTORY_ROWS = 2 ** 16

@@ -16,9 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from groundstation.decoder import is_vehicle_heartbeat
-from groundstation.link.param_values import decode_value, param_name
-from groundstation.link.protocol import mavlink, px4_mode_name
+from flightdata.decoder import is_vehicle_heartbeat
+from flightdata.mavlink.dialect import mavlink, px4_mode_name
+from flightdata.mavlink.param_values import decode_value, param_name
 
 #: messages whose time_boot_ms is the vehicle's clock
 CLOCK_MESSAGES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",

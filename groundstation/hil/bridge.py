@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from analysis.model.airframe import ALIV3, Airframe
+from flightdata.mavlink.dialect import mavlink
 from groundstation.hil.lockstep import (
     LockstepDecision,
     LockstepOption,
@@ -44,7 +45,7 @@ from groundstation.hil.lockstep import (
     decide_lockstep,
 )
 from groundstation.hil.plant import HilPlant, HilReport, PlantConfig
-from groundstation.link.protocol import LinkError, mavlink
+from groundstation.link.protocol import LinkError
 from groundstation.link.transport import Transport
 
 SIMULATOR_SYSID = 1

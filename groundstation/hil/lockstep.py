@@ -14,8 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from flightdata.mavlink.dialect import mavlink
 from groundstation.link.hil_messages import LOCKSTEP_FLAG
-from groundstation.link.protocol import mavlink
 
 HIL_MODE_FLAG = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
 

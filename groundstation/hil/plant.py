@@ -23,6 +23,7 @@ from analysis.model.airframe import Airframe
 from analysis.model.sensors import SensorConfig
 from analysis.model.simulated_airframe import SimulatedAirframe
 from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
+from flightdata.mavlink.dialect import mavlink
 from groundstation.link.hil_messages import (
     ARMED_FLAG,
     Home,
@@ -31,7 +32,6 @@ from groundstation.link.hil_messages import (
     hil_sensor_message,
     hil_state_message,
 )
-from groundstation.link.protocol import mavlink
 
 NO_CONTROLS = [0.0] * 16  # what PX4 SITL sends while disarmed, and all there is before it
 

@@ -9,7 +9,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from groundstation.link.protocol import LinkError, mavlink
+from flightdata.mavlink.dialect import mavlink
+from groundstation.link.protocol import LinkError
 from groundstation.link.transport import Transport
 
 GCS_SYSTEM_ID = 255

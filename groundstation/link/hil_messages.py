@@ -23,7 +23,7 @@ from analysis.model.airframe import Airframe
 from analysis.model.frames import euler_to_quaternion
 from analysis.model.simulated_airframe import SensorReadings
 from analysis.model.state import PHI, PSI, THETA
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
 
 EARTH_RADIUS_M = 6_378_137.0
 LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1

@@ -44,8 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.link.param_values import INT_TYPES, TYPE_NAMES
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import INT_TYPES, TYPE_NAMES
 
 QGC, MAVPROXY, MISSION_PLANNER = "qgc", "mavproxy", "missionplanner"
 FORMAT_NAMES = {QGC: "QGroundControl", MAVPROXY: "MAVProxy", MISSION_PLANNER: "Mission Planner"}

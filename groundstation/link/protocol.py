@@ -1,8 +1,7 @@
 """MAVLink plumbing shared by the ground station, the simulated vehicle and the HIL bridge.
 
-MAVLink 2 and the ``common`` dialect throughout (pymavlink defaults to the ``all`` dialect on
-MAVLink 1 unless told), with the messages of PX4's that pymavlink 2.4.50 lacks added to it
-(:mod:`groundstation.link.extra_messages`). Connection strings are pymavlink's: ``udpin:HOST:PORT``,
+MAVLink 2 and the ``common`` dialect throughout (:mod:`flightdata.mavlink.dialect`).
+Connection strings are pymavlink's: ``udpin:HOST:PORT``,
 ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device with
 ``,BAUD`` (``/dev/ttyACM0,921600``). A connection that cannot be opened raises
 :class:`LinkError` with a one-line message.
@@ -15,23 +14,14 @@ from __future__ import annotations
 
 import hashlib
 import ipaddress
-import os
 import socket
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402, F401  (re-exported)
-
-from groundstation.link import extra_messages  # noqa: E402
-
-# PX4's events protocol and the other messages PX4 v1.14 sends that pymavlink's common lacks
-extra_messages.register()
-
-DIALECT = "common"
+from flightdata.mavlink.dialect import DIALECT
 
 
 class LinkError(Exception):
@@ -133,28 +123,6 @@ def require_signing(conn: mavutil.mavfile, key: bytes,
 def ground_time_ns() -> int:
     """The ground clock: Unix time in nanoseconds."""
     return time.time_ns()
-
-
-# --- PX4's custom modes ---------------------------------------------------------------
-PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-                  7: "STABILIZED", 8: "RATTITUDE"}
-PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL",
-                      6: "LAND", 8: "FOLLOW_TARGET", 9: "PRECLAND"}
-
-
-def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
-    """HEARTBEAT custom_mode of a PX4 mode: main mode in bits 16-23, sub mode in 24-31."""
-    return (main_mode << 16) | (sub_mode << 24)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    """Name of a PX4 custom mode, e.g. "AUTO.TAKEOFF" or "OFFBOARD"."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    name = PX4_MAIN_MODES.get(main, f"MODE{main}")
-    if main == 4:
-        name += "." + PX4_AUTO_SUB_MODES.get(sub, str(sub))
-    return name
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

@@ -30,7 +30,8 @@ import select
 import socket
 import time
 
-from groundstation.link.protocol import LinkError, mavlink, mavutil, open_connection
+from flightdata.mavlink.dialect import drop_partial_frame, mavlink
+from groundstation.link.protocol import LinkError, mavutil, open_connection
 
 #: the kernel receive buffer asked for on datagram links (capped by net.core.rmem_max)
 RECEIVE_BUFFER_BYTES = 4 * 2**20
@@ -241,10 +242,3 @@ class Transport:
     def close(self) -> None:
         with contextlib.suppress(Exception):  # a dead port or socket: nothing left to do
             self.conn.close()
-
-
-def drop_partial_frame(mav: mavlink.MAVLink) -> None:
-    """Empty the parser's buffer (the bytes of a frame that will never complete)."""
-    mav.buf = bytearray()
-    mav.buf_index = 0
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2

@@ -1,6 +1,6 @@
 """Everything a log holds, not only what the flight schema maps: what ``aliv info`` lists.
 
-A :class:`~replay.flight.Flight` keeps the topics the flight is made of. ``aliv info`` also
+A :class:`~flightdata.flight.Flight` keeps the topics the flight is made of. ``aliv info`` also
 shows what pyulog's ``ulog_info`` shows (every ULog topic with its multi-instances), every
 MAVLink message type of a tlog and every channel of an MCAP file, with sample counts and rates,
 and for a ULog its default parameters and its PX4 events. :func:`inventory` reads the file
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.flight import rate_hz, robust_span
+from flightdata.flight import rate_hz, robust_span
 from replay.formats.ulog_scan import scan, walks_to_end, without_damage
 
 
@@ -132,7 +132,7 @@ def _events(ulog: Any) -> list[tuple[float, str, str]]:
 
 
 def _tlog(path: Path) -> Inventory:
-    from groundstation.link.protocol import mavlink
+    from flightdata.mavlink.dialect import mavlink
     from replay.formats.tlog import crc_ok, split_records
 
     records = split_records(path.read_bytes())
@@ -163,7 +163,7 @@ def _tlog(path: Path) -> Inventory:
 
 
 def _msg_name(msg_id: int) -> str:
-    from groundstation.link.protocol import mavlink
+    from flightdata.mavlink.dialect import mavlink
 
     cls = mavlink.mavlink_map.get(msg_id)
     return cls.msgname if cls is not None else f"UNKNOWN_{msg_id}"

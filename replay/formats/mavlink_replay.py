@@ -1,8 +1,8 @@
 """MAVLink bytes into a flight, through the live ground station's own decoding.
 
-:class:`StationReplay` feeds bytes to a :class:`groundstation.decoder.MavlinkDecoder` (the
+:class:`StationReplay` feeds bytes to a :class:`flightdata.decoder.MavlinkDecoder` (the
 part of the live ground station that decodes: no link, no recorder, no ground estimate) with
-:meth:`~groundstation.decoder.MavlinkDecoder.ingest`, the live hot path: the same decoders,
+:meth:`~flightdata.decoder.MavlinkDecoder.ingest`, the live hot path: the same decoders,
 units, output mapping, boot-time to ground-time mapping and reboot handling, so a replayed
 log and the live view of the same bytes agree. The station keeps its topics in
 ring buffers; the replay drains them (the rows added since the last drain) before they can
@@ -24,15 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.decoder import DecoderConfig, MavlinkDecoder, is_vehicle_heartbeat
-from groundstation.link.param_values import decode_value
-from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import EventDefinitions
-from groundstation.telemetry import TelemetryConfig
-from replay import schema
+from flightdata import schema
+from flightdata.decoder import DecoderConfig, MavlinkDecoder, is_vehicle_heartbeat
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.param_values import decode_value
+from flightdata.mavlink.px4_events import EventDefinitions
+from flightdata.telemetry import TelemetryConfig
+from flightdata.topics import Table, concat, sort_by_time, table
 from replay.formats.options import ReadOptions
 from replay.formats.output_names import apply_names, decide, enum_name, mavlink_can_be_aliv3
-from replay.topics import Table, concat, sort_by_time, table
 
 #: Ring-buffer rows per topic; drained at half of it.
 CAPACITY = 8192

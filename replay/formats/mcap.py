@@ -1,10 +1,10 @@
 """MCAP files into a Flight: ours (converted or recorded) and foreign ones with JSON.
 
-Read in one pass from the start with :class:`groundstation.recording.reader.RecordingReader`,
+Read in one pass from the start with :class:`flightdata.recording.reader.RecordingReader`,
 so a cut-off file (a recorder killed, a copy cut short) gives everything up to its last
 complete chunk, and a warning says what was not read. Then, in this order:
 
-1. a converted file (:mod:`groundstation.recording.flight_layout`: ``/flight/<topic>`` rows): its
+1. a converted file (:mod:`flightdata.recording.flight_layout`: ``/flight/<topic>`` rows): its
 topics as written,
    the facts from its metadata;
 2. a live recording (``/mavlink/raw``): the raw bytes re-decoded through the live ground
@@ -24,26 +24,26 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import EventDefinitions, EventDefinitionsError
-from groundstation.recording.flight_layout import (
+from flightdata.flight import Flight
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.px4_events import EventDefinitions, EventDefinitionsError
+from flightdata.recording.flight_layout import (
     FLIGHT_TOPIC_PREFIX,
     JSON_METADATA,
     LOG_MESSAGES_TOPIC,
 )
-from groundstation.recording.reader import Record, RecordingReader
-from groundstation.recording.writer import (
+from flightdata.recording.reader import Record, RecordingReader
+from flightdata.recording.writer import (
     EVENT_DEFINITIONS_TOPIC,
     EVENTS_TOPIC,
     METADATA_NAME,
     RAW_TOPIC,
 )
-from replay.flight import Flight
+from flightdata.schema import TOPICS_BY_NAME
+from flightdata.topics import Table, sort_by_time, table
 from replay.formats.detect import LogError
 from replay.formats.mavlink_replay import FlightParts, StationReplay
 from replay.formats.options import ReadOptions
-from replay.schema import TOPICS_BY_NAME
-from replay.topics import Table, sort_by_time, table
 
 _CLASSES = {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
 MAX_LISTED = 8

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from analysis.model.airframe import ACTUATOR_NAMES
-from groundstation.link.protocol import mavlink
+from flightdata.mavlink.dialect import mavlink
 
 _MOTOR_FUNCTIONS = range(101, 109)
 _SERVO_FUNCTIONS = range(201, 209)

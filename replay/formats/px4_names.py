@@ -8,7 +8,7 @@ States PX4 has renumbered across versions (6-9, 11, 16) get ``NAV_STATE<n>``.
 
 from __future__ import annotations
 
-from groundstation.link.protocol import px4_custom_mode
+from flightdata.mavlink.dialect import px4_custom_mode
 
 #: nav_state -> (name, PX4 main mode, sub mode)
 NAV_STATES: dict[int, tuple[str, int, int]] = {

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.flight import Flight, clusters
+from flightdata.flight import Flight, clusters
 from replay.formats.detect import LogError, check_file, sniff
 from replay.formats.options import ReadOptions
 

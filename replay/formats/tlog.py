@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.decoder import VEHICLE_WORDS
-from groundstation.link.protocol import mavlink
-from groundstation.telemetry import DECODERS
-from replay.flight import Flight
+from flightdata.decoder import VEHICLE_WORDS
+from flightdata.flight import Flight
+from flightdata.mavlink.dialect import mavlink
+from flightdata.telemetry import DECODERS
 from replay.formats.detect import LogError
 from replay.formats.mavlink_replay import HOOKED, StationReplay
 from replay.formats.options import ReadOptions

@@ -1,4 +1,4 @@
-"""PX4 ULog files into a :class:`~replay.flight.Flight` (through pyulog).
+"""PX4 ULog files into a :class:`~flightdata.flight.Flight` (through pyulog).
 
 pyulog loads the log; :mod:`replay.formats.ulog_topics` turns the topics the flight is made of
 (:data:`ULOG_TOPICS`) into schema topics. What pyulog prints (it warns on stdout, which would
@@ -25,14 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from replay.flight import Flight, robust_span
+from flightdata.flight import Flight, robust_span
+from flightdata.topics import Table
 from replay.formats import ulog_topics as tp
 from replay.formats.detect import LogError
 from replay.formats.options import ReadOptions
 from replay.formats.output_names import apply_names, decide, enum_name, ulog_can_be_aliv3
 from replay.formats.px4_names import version_text
 from replay.formats.ulog_scan import scan, walks_to_end, without_damage
-from replay.topics import Table
 
 #: The ULog topics the flight is made of (pyulog loads every topic: the others are checked
 #: for backward time stamps and account for corruption).

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from analysis.model.frames import quaternion_to_euler as quat_to_euler_zyx
-from replay import schema
+from flightdata import schema
+from flightdata.topics import Table, table
 from replay.formats.px4_names import (
     ARMING_STATE_ARMED,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -32,7 +33,6 @@ from replay.formats.px4_names import (
     MAV_STATE_STANDBY,
     nav_state_mode,
 )
-from replay.topics import Table, table
 
 INVALID_RELATIVE = 0x7FFFFFFF  # PX4's RELATIVE_TIMESTAMP_INVALID
 MAV_AUTOPILOT_PX4 = 12

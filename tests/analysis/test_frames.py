@@ -1,7 +1,7 @@
 """analysis.model.frames, the one home of the rotation formulas, against the copies it replaced.
 
 The ``_old_*`` functions are the formulas as they were written before (verbatim, renamed):
-in analysis.model.frames, groundstation.telemetry, groundstation.recording.flight_writer and
+in analysis.model.frames, flightdata.telemetry, flightdata.recording.flight_writer and
 .writer, replay.metrics, analysis.estimators.attitude_compare and .geometry,
 analysis.control.feedback and web.frames. Each caller now goes through analysis.model.frames on
 the same library as before (``math`` for the live scalars, numpy elsewhere), so the results

@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from aliv.px4_airframe_file import airframe_script, check_file_name
 from analysis.control import px4_allocation as alloc
 from analysis.control.px4_airframe import output_function, px4_airframe
 from analysis.control.px4_gains import (
@@ -27,7 +28,6 @@ from analysis.control.px4_gains import (
 )
 from analysis.model.actuators import rotor_thrust
 from analysis.model.airframe import ALIV3
-from groundstation.cli.px4_airframe_file import airframe_script, check_file_name
 
 S = 1 / np.sqrt(2)
 

@@ -15,10 +15,10 @@ import json
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.estimators.altitude_kf import Q_ALT_PRINTED, AltitudeKfConfig
 from analysis.simulation.estimator_figures import lag_s, run_estimators_open_loop
 from analysis.simulation.scenarios import ScenarioResult, run_scenario
-from groundstation.cli.main import main
 
 _cache: dict[str, ScenarioResult] = {}
 

@@ -12,14 +12,14 @@ from dataclasses import replace
 
 import pytest
 
+from aliv.airframe_file import airframe_toml
+from aliv.main import main
 from analysis.control.linear_model import SeedModelError, seed_describes, seed_model
 from analysis.model.airframe import ALIV3
-from groundstation.cli.airframe_file import airframe_toml
-from groundstation.cli.main import main
 
 
 def _aliv(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "groundstation.cli.main", *argv],
+    return subprocess.run([sys.executable, "-m", "aliv.main", *argv],
                           capture_output=True, text=True, timeout=120)
 
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from aliv.airframe_file import airframe_toml
+from aliv.main import main
 from analysis.control.linear_model import SEED_B
 from analysis.model.airframe import ALIV3
-from groundstation.cli.airframe_file import airframe_toml
-from groundstation.cli.main import main
 
 
 def run_json(capsys, *argv: str) -> dict:
@@ -95,7 +95,7 @@ def test_bad_airframe_is_one_line_exit_2(tmp_path, content, named):
         text = "\n".join(lines + [content])
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "groundstation.cli.main", "scenario", "x-step",
+    proc = subprocess.run([sys.executable, "-m", "aliv.main", "scenario", "x-step",
                            "--airframe", str(path)], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 2
@@ -119,7 +119,7 @@ def test_bad_airframe_is_one_line_exit_2(tmp_path, content, named):
     ],
 )
 def test_bad_arguments_are_one_line_exit_2(argv):
-    proc = subprocess.run([sys.executable, "-m", "groundstation.cli.main", *argv],
+    proc = subprocess.run([sys.executable, "-m", "aliv.main", *argv],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

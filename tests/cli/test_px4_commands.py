@@ -11,9 +11,9 @@ import sys
 
 import pytest
 
+from aliv.airframe_file import airframe_toml
+from aliv.main import main
 from analysis.model.airframe import ALIV3
-from groundstation.cli.airframe_file import airframe_toml
-from groundstation.cli.main import main
 from groundstation.flight_test.manoeuvres import MANOEUVRES
 
 

@@ -8,7 +8,7 @@ import os
 import subprocess
 import sys
 
-from groundstation.cli.commands import warmup
+from aliv.commands import warmup
 from tests.helpers import ROOT
 
 
@@ -16,7 +16,7 @@ def _warmup(*argv: str, env: dict[str, str] | None = None) -> subprocess.Complet
     """The module as scripts/in-venv runs it, in a process of its own (a fresh numba: what
     this process compiled or loaded says nothing about what the warm-up reaches). The
     timeout only ends one that would hang: with an empty cache it compiles for a minute."""
-    return subprocess.run([sys.executable, "-m", "groundstation.cli.commands.warmup", *argv],
+    return subprocess.run([sys.executable, "-m", "aliv.commands.warmup", *argv],
                           cwd=ROOT, capture_output=True, text=True, timeout=900,
                           env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
 

@@ -112,6 +112,7 @@ from analysis.model.frames import quaternion_to_euler
 from analysis.model.sensors import SensorConfig
 from analysis.model.simulated_airframe import SensorReadings, SimulatedAirframe
 from analysis.simulation.scenarios import SCENARIOS
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.endpoint import controller_config
 from groundstation.autopilot.scenario_pilot import PilotConfig, ScenarioPilot
 from groundstation.link.hil_messages import (
@@ -120,7 +121,6 @@ from groundstation.link.hil_messages import (
     pwm_to_controls,
     readings_from_hil_sensor,
 )
-from groundstation.link.protocol import mavlink
 
 MODE_FLAG_CUSTOM = 1  # SimulatorMavlink.cpp: const unsigned mode_flag_custom = 1;
 MODE_FLAG_ARMED = 128  # const unsigned mode_flag_armed = 128;

@@ -21,14 +21,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import PARAMS, SENSOR_NOISE_MEANING
 from analysis.model.airframe import ACTUATOR_NAMES, ALIV3
 from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
 from groundstation.autopilot.modes import PX4_AUTO, PX4_AUTO_LOITER, PX4_OFFBOARD
 from groundstation.autopilot.streams import STREAMS
-from groundstation.cli.main import main
-from groundstation.link.protocol import free_udp_port, mavlink, open_connection
+from groundstation.link.protocol import free_udp_port, open_connection
 from tests.helpers import MavlinkInbox, closing_factory, wait_for
 
 KEY = bytes(range(32))

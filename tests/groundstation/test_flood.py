@@ -5,8 +5,8 @@ vehicle, lists only it, keeps its tallies bounded, and its recording stays reada
 from __future__ import annotations
 
 from bench.hostile import fuzz_campaign, readable_by_info
-from groundstation.health import MAX_UNKNOWN_IDS
-from groundstation.link.protocol import mavlink
+from flightdata.health import MAX_UNKNOWN_IDS
+from flightdata.mavlink.dialect import mavlink
 from tests.groundstation.test_station import FakeClock, encoder, frame, heartbeat, offline_station
 
 FUZZ_DATAGRAMS = 50_000  # the figure

@@ -29,10 +29,10 @@ from analysis.model.battery import SimulatedBattery
 from analysis.model.sensors import GNSS_H_ACC_M, GNSS_V_ACC_M, GNSS_VEL_ACC_M_S, SensorConfig
 from analysis.model.state import X_POS, Z_POS
 from analysis.simulation.vehicle import SimulatedVehicle
+from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.sources import SimulatedSource
 from groundstation.autopilot.streams import TelemetryBuilder
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import mavlink
 from groundstation.station import GroundStation, StationConfig
 
 SITE = Home()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.health import ComponentHealth
+from flightdata.health import ComponentHealth
 
 RATE_HZ = 250.0
 
@@ -64,7 +64,7 @@ def test_a_burst_of_128_lost_frames_or_more_is_read_from_the_silence(burst):
 def test_the_tally_of_unknown_message_ids_stays_bounded():
     """A junk flood invented 2,158 message ids in one summary: the first 64 are tallied one
     by one, frames of any further id are only counted."""
-    from groundstation.health import MAX_UNKNOWN_IDS, LinkCounters
+    from flightdata.health import MAX_UNKNOWN_IDS, LinkCounters
 
     c = LinkCounters()
     for msg_id in range(2000, 4158):

@@ -20,9 +20,10 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.cli.main import main
+from aliv.main import main
+from flightdata.mavlink.dialect import mavlink
 from groundstation.hil.lockstep import ResendTimer
-from groundstation.link.protocol import free_udp_port, mavlink
+from groundstation.link.protocol import free_udp_port
 from tests.groundstation.udp_proxy import LossyUdpProxy
 from tests.helpers import stop_process
 

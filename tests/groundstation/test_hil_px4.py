@@ -30,7 +30,8 @@ import numpy as np
 import pytest
 
 from analysis.simulation.step_metrics import step_metrics
-from groundstation.link.protocol import free_udp_port, mavlink
+from flightdata.mavlink.dialect import mavlink
+from groundstation.link.protocol import free_udp_port
 from tests.groundstation.px4_peer import (
     MODE_FLAG_HIL,
     PeerConfig,

@@ -13,9 +13,10 @@ import time
 
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import PARAMS
-from groundstation.cli.main import main
-from groundstation.link.protocol import free_udp_port, load_signing_key, mavlink, open_connection
+from flightdata.mavlink.dialect import mavlink
+from groundstation.link.protocol import free_udp_port, load_signing_key, open_connection
 from groundstation.link.transport import MAX_UDP_PEERS, Transport
 from tests.groundstation.test_params import FakeParamServer
 

@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 
 from bench.hostile import kernel_drops
+from flightdata.recording.reader import read_recording
+from flightdata.recording.writer import RAW_TOPIC
 from groundstation.link.protocol import free_udp_port
-from groundstation.recording.reader import read_recording
-from groundstation.recording.writer import RAW_TOPIC
 from replay.formats.tlog import split_records
 from tests.helpers import OutputLines, flight_path, wait_for
 

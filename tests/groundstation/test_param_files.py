@@ -53,9 +53,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import PARAMS
 from groundstation.autopilot.params_server import encode_param
-from groundstation.cli.main import main
 from groundstation.link.param_files import (
     INT32,
     MAVPROXY,
@@ -165,7 +165,7 @@ def tuned(monkeypatch, tmp_path, capsys):
     """``aliv tune`` on a synthetic flight with ``-o``: (toml path, its JSON)."""
     import json
 
-    import groundstation.cli.commands.tune as tune_cmd
+    import aliv.commands.tune as tune_cmd
 
     flight = synthetic_flight(40.0, seed=8, accel_sigma=0.8)
     monkeypatch.setattr(tune_cmd, "load_flight", lambda path: flight)

@@ -13,9 +13,10 @@ import time
 
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import PARAMS
-from groundstation.cli.main import main
-from groundstation.link.protocol import free_udp_port, mavlink, open_connection
+from flightdata.mavlink.dialect import mavlink
+from groundstation.link.protocol import free_udp_port, open_connection
 from groundstation.params import ParamError, read_param_file
 from tests.groundstation.test_param_files import ALIV3, qgc_load
 
@@ -242,7 +243,7 @@ def sim_port(tmp_path):
     says on stderr is in the failure message of a test it did not serve)."""
     port = free_udp_port()
     log = (tmp_path / "sim.stderr").open("w+")
-    proc = subprocess.Popen([sys.executable, "-m", "groundstation.cli.main", "sim",
+    proc = subprocess.Popen([sys.executable, "-m", "aliv.main", "sim",
                              "--connect", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=log, text=True)
     try:
@@ -340,7 +341,7 @@ def test_push_refusals_and_other_formats_on_the_simulated_vehicle(capsys, sim_po
 
 @pytest.mark.realtime
 def test_tune_output_pushes_to_the_simulated_vehicle(capsys, sim_port, tmp_path, monkeypatch):
-    import groundstation.cli.commands.tune as tune_cmd
+    import aliv.commands.tune as tune_cmd
     from replay.synthetic import synthetic_flight
 
     flight = synthetic_flight(40.0, seed=8, accel_sigma=0.8)

@@ -13,7 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.link.extra_messages import CLASSES, DEFINITIONS
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.extra_messages import CLASSES, DEFINITIONS
+from flightdata.mavlink.px4_events import (
+    EventDefinitions,
+    EventDefinitionsError,
+    EventSequence,
+    sequence_after,
+)
 from groundstation.link.ftp_client import FileRead, FtpClient, FtpError
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
@@ -29,13 +36,6 @@ from groundstation.link.ftp_protocol import (
     FtpPayload,
     pack,
     px4_crc32,
-)
-from groundstation.link.protocol import mavlink
-from groundstation.link.px4_events import (
-    EventDefinitions,
-    EventDefinitionsError,
-    EventSequence,
-    sequence_after,
 )
 from groundstation.log_download import LogClient, LogEntry, _holes
 from tests.px4_sitl import PX4_SITL

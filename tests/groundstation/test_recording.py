@@ -24,8 +24,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from scipy.spatial.transform import Rotation
 
 import groundstation.link.protocol  # noqa: F401  (MAVLink 2 / common)
-from groundstation.recording import writer as recorder_module
-from groundstation.recording.reader import (
+from flightdata.recording import writer as recorder_module
+from flightdata.recording.reader import (
     RecordingCutWarning,
     RecordingReader,
     aliv_metadata,
@@ -33,7 +33,7 @@ from groundstation.recording.reader import (
     redecode_raw,
     scan_recording,
 )
-from groundstation.recording.writer import (
+from flightdata.recording.writer import (
     FRAME_TRANSFORM_SCHEMA,
     POSE_IN_FRAME_SCHEMA,
     Recorder,
@@ -298,7 +298,7 @@ _CHILD = textwrap.dedent("""
     sys.path.insert(0, {root!r})
     os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import common as mavlink
-    from groundstation.recording import writer
+    from flightdata.recording import writer
     from tests.helpers import SimulatedMonotonic
     clock = writer.time = SimulatedMonotonic()  # chunks age on this clock, not the wall
     rec = writer.Recorder(sys.argv[1], max_chunk_age_s={age}, chunk_bytes={chunk})
@@ -559,7 +559,7 @@ def test_disk_full_raises_one_recording_error_and_keeps_the_file_readable(
 _RLIMIT_CHILD = textwrap.dedent("""
     import resource, signal, sys
     sys.path.insert(0, {root!r})
-    from groundstation.recording.writer import Recorder, RecordingError
+    from flightdata.recording.writer import Recorder, RecordingError
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # get EFBIG instead of being killed
     resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, 100_000))
     rec = Recorder(sys.argv[1], chunk_bytes=8192)

@@ -19,17 +19,17 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
+from aliv.main import main
 from analysis.model.airframe import ALIV3
 from analysis.model.rotors import rotor_axis
+from flightdata.flight import Flight
+from flightdata.recording import foxglove
+from flightdata.recording.flight_writer import recorder_for, write_flight
+from flightdata.recording.writer import Recorder
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
-from groundstation.cli.main import main
 from groundstation.link.connection import LinkConfig
 from groundstation.link.protocol import free_udp_port
-from groundstation.recording import foxglove
-from groundstation.recording.flight_writer import recorder_for, write_flight
-from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
-from replay.flight import Flight
 from replay.formats.reader import open_log
 from tests.helpers import flight_path, flying, wait_for
 

@@ -18,12 +18,12 @@ from pathlib import Path
 import pytest
 from mcap.writer import CompressionType, Writer
 
-from groundstation.link.protocol import mavlink
-from groundstation.recording.foxglove import LOCATION_TOPIC, LOG_TOPIC, VEHICLE_MODEL_TOPIC
-from groundstation.recording.mcap_chunks import ChunkWriter
-from groundstation.recording.process import RecorderProcess
-from groundstation.recording.reader import read_recording, scan_recording
-from groundstation.recording.writer import Recorder, RecorderConfig, RecordingError
+from flightdata.mavlink.dialect import mavlink
+from flightdata.recording.foxglove import LOCATION_TOPIC, LOG_TOPIC, VEHICLE_MODEL_TOPIC
+from flightdata.recording.mcap_chunks import ChunkWriter
+from flightdata.recording.process import RecorderProcess
+from flightdata.recording.reader import read_recording, scan_recording
+from flightdata.recording.writer import Recorder, RecorderConfig, RecordingError
 from groundstation.station import GroundStation, StationConfig
 from tests.helpers import ROOT, wait_for
 
@@ -144,7 +144,7 @@ def test_a_dead_writer_stops_the_recording_not_the_station(tmp_path: Path) -> No
 
 _KILLED_STATION = textwrap.dedent("""
     import sys
-    from groundstation.recording.process import RecorderProcess
+    from flightdata.recording.process import RecorderProcess
     if __name__ == "__main__":
         writer = RecorderProcess(sys.argv[1])
         for i in range(500):

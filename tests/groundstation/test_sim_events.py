@@ -14,6 +14,8 @@ import threading
 
 import pytest
 
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.px4_events import DEFINITIONS_PATH, EventDefinitions
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.autopilot.events import (
     ARMED_BY,
@@ -27,8 +29,7 @@ from groundstation.autopilot.ftp import FtpServer
 from groundstation.link.connection import LinkConfig
 from groundstation.link.ftp_client import FtpClient, FtpError
 from groundstation.link.ftp_protocol import px4_crc32
-from groundstation.link.protocol import free_udp_port, mavlink, open_connection
-from groundstation.link.px4_events import DEFINITIONS_PATH, EventDefinitions
+from groundstation.link.protocol import free_udp_port, open_connection
 from groundstation.station import GroundStation, StationConfig
 from tests.helpers import wait_for
 from tests.px4_sitl import PX4_SITL

@@ -21,11 +21,12 @@ import math
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.model.state import X_POS, Y_POS, Z_POS
+from flightdata.mavlink.dialect import mavlink, px4_mode_name
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
 from groundstation.autopilot.mission import RETRY_TIMEOUT_S
 from groundstation.autopilot.streams import STREAMS
-from groundstation.cli.main import main
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
     CMD_CREATE_FILE,
@@ -42,7 +43,7 @@ from groundstation.link.ftp_protocol import (
     RSP_NAK,
 )
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_mode_name
+from groundstation.link.protocol import free_udp_port, open_connection
 from tests.helpers import MavlinkInbox, closing_factory, wait_for
 
 LINK_TIMEOUT_S = 30.0  # ends a test that would hang; never a measurement

@@ -37,10 +37,11 @@ import pytest
 
 from analysis.control.flight_params import PARAMS
 from analysis.model.state import X_POS, Y_POS, Z_POS
+from flightdata.mavlink.dialect import px4_mode_name
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.link.hil_messages import Home
-from groundstation.link.protocol import free_udp_port, open_connection, px4_mode_name
+from groundstation.link.protocol import free_udp_port, open_connection
 from tests.helpers import ROOT, OutputLines, wait_for
 from tests.px4_sitl import GROUND_LINK, SPEED, Px4, generate_airframe
 
@@ -293,7 +294,7 @@ def test_mavproxy_headless_connects_lists_the_mission_and_changes_mode(tmp_path)
     port = free_udp_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT), "HOME": str(tmp_path)}
     sim = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli.main", "sim", "--connect",
+        [sys.executable, "-m", "aliv.main", "sim", "--connect",
          f"udpout:127.0.0.1:{port}", "--api", "none", "--seed", "3", "--speed", "2",
          "--quiet"], cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

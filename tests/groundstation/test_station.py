@@ -23,15 +23,16 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.cli.main import main
+from aliv.main import main
+from flightdata import schema
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode
+from flightdata.mavlink.param_values import encode_value
+from flightdata.recording.reader import redecode_raw, scan_recording
+from flightdata.telemetry import RingBuffer, TelemetryConfig
 from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
-from groundstation.link.param_values import encode_value
-from groundstation.link.protocol import free_udp_port, mavlink, open_connection, px4_custom_mode
-from groundstation.recording.reader import redecode_raw, scan_recording
+from groundstation.link.protocol import free_udp_port, open_connection
 from groundstation.station import GroundStation, StationConfig
-from groundstation.telemetry import RingBuffer, TelemetryConfig
-from replay import schema
 from tests.helpers import ROOT, wait_for
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")
@@ -39,7 +40,7 @@ G = 9.81
 
 
 class FakeRecorder:
-    """Records calls the way groundstation.recording.writer.Recorder is called."""
+    """Records calls the way flightdata.recording.writer.Recorder is called."""
 
     def __init__(self) -> None:
         self.raws: list[bytes] = []
@@ -705,7 +706,7 @@ def test_monitor_ctrl_c_closes_the_recording(tmp_path):
     started (not --headless), which on a fresh machine takes a while."""
     port = free_udp_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli.main", "monitor", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "aliv.main", "monitor", f"udpin:127.0.0.1:{port}",
          "--record", str(tmp_path), "--json", "--no-browser", "--port", "0"], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
@@ -787,7 +788,7 @@ def test_a_non_finite_attitude_neither_stops_the_station_nor_poisons_its_recordi
     """Issue 14: one valid ATTITUDE frame with yaw = +inf ended ``aliv monitor`` with "math
     domain error", and the recording could not be opened (``aliv info`` replays its raw
     frames through the same decoder)."""
-    from groundstation.recording.writer import Recorder
+    from flightdata.recording.writer import Recorder
 
     clock = FakeClock()
     rec = Recorder(tmp_path)

@@ -13,8 +13,8 @@ import threading
 import numpy as np
 import pytest
 
+from aliv.main import main
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
-from groundstation.cli.main import main
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig

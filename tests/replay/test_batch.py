@@ -18,7 +18,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from groundstation.cli.main import main
+from aliv.main import main
 from replay.fleet.batch import ClusterSpec, run_batch
 from replay.fleet.tasks import TaskOptions
 from tests import helpers

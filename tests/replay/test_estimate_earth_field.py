@@ -108,7 +108,7 @@ def test_the_vehicles_own_yaw_resets_are_named():
     """PX4 resets its yaw when it aligns the heading in flight (quadrotor_local: -6.3 deg at
     20.6 s, vehicle_attitude's quat_reset_counter and delta_q_reset); the figures against
     its estimate include the jump, and aliv estimate says so."""
-    from groundstation.cli.commands.common import load_flight
+    from aliv.commands.common import load_flight
 
     est = estimate(load_flight(flight_path("ulog/quadrotor_local.ulg")), "full")
     resets = est.summary["onboard_yaw_resets"]

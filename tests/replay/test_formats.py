@@ -19,18 +19,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.cli.main import main
-from groundstation.link.protocol import mavlink, px4_custom_mode
-from groundstation.recording.writer import Recorder
+from aliv.main import main
+from flightdata import schema
+from flightdata.flight import Flight, robust_span
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode
+from flightdata.recording.writer import Recorder
+from flightdata.telemetry import TelemetryConfig
+from flightdata.topics import table
 from groundstation.station import GroundStation, StationConfig
-from groundstation.telemetry import TelemetryConfig
-from replay import schema
-from replay.flight import Flight, robust_span
 from replay.formats.detect import LogError
 from replay.formats.options import ReadOptions
 from replay.formats.reader import open_log
 from replay.formats.tlog import split_records
-from replay.topics import table
 from tests.helpers import ROOT, flight_files, flight_path
 
 NO_FLIGHT_TOPICS = {"talker.mcap", "TenMessages.mcap"}  # foreign MCAP without flight data
@@ -548,7 +548,7 @@ def test_random_bytes_through_the_console_script(tmp_path):
     path = tmp_path / "x.ulg"
     path.write_bytes(os.urandom(4096))
     aliv = ROOT / ".venv" / "bin" / "aliv"
-    cmd = [str(aliv)] if aliv.exists() else [sys.executable, "-m", "groundstation.cli.main"]
+    cmd = [str(aliv)] if aliv.exists() else [sys.executable, "-m", "aliv.main"]
     done = subprocess.run([*cmd, "info", str(path)], capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2 and done.stdout == ""

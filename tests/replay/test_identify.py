@@ -21,19 +21,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.airframe_file import load_airframe
+from aliv.main import main
 from analysis.control.linear_model import seed_model
 from analysis.control.lqr import WEIGHT_SETS, design_controller
 from analysis.model.airframe import ACTUATOR_NAMES, ALIV3
 from analysis.model.plant import rotor_wrench
 from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
 from analysis.simulation.closed_loop import run_closed_loop
-from groundstation.cli.airframe_file import load_airframe
-from groundstation.cli.main import main
-from groundstation.recording.flight_writer import recorder_for, write_flight
+from flightdata.flight import Flight
+from flightdata.recording.flight_writer import recorder_for, write_flight
+from flightdata.schema import TOPICS_BY_NAME
 from replay.convert import metadata_of
-from replay.flight import Flight
 from replay.identify import SERVO_NAMES, identify
-from replay.schema import TOPICS_BY_NAME
 from tests.helpers import flight_path
 
 EPOCH = 1.7e9

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.cli.main import main
-from replay.flight import Flight
+from aliv.main import main
+from flightdata.flight import Flight
 from replay.formats.inventory import inventory
 from replay.formats.ulog_scan import walks_to_end
 from replay.summary import format_text, summarize

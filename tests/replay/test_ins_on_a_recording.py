@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import sensor_noise_params
 from analysis.model.sensors import SensorConfig
+from flightdata.recording.writer import Recorder
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
-from groundstation.cli.main import main
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
-from groundstation.recording.writer import Recorder
 from groundstation.station import GroundStation, StationConfig
 from replay.estimate import estimate
 from replay.formats.reader import open_log

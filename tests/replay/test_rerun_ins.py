@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.estimators.ins_ekf import InsEkfConfig
-from groundstation.cli.main import main
 from replay.config import load_configs
 from replay.estimate import estimate
 from replay.formats.reader import open_log

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.main import main
 from analysis.control.flight_params import PARAM_SPECS
 from analysis.estimators.aiding import linear_accel_from_velocity
 from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.full_ekf import AccelAiding, FullEkfConfig, full_ekf_run, run_full_ekf
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf, seed_ekf_run
-from groundstation.cli.main import main
 from groundstation.params import read_param_file
 from replay.config import load_configs
 from replay.estimate import estimate
@@ -52,8 +52,8 @@ def _synthetic(duration: float = 60.0, seed: int = 0, matched: bool = False) -> 
 @pytest.fixture
 def loader(monkeypatch):
     """The commands read flights from this dict (name -> flight) instead of files."""
-    import groundstation.cli.commands.estimate as est_cmd
-    import groundstation.cli.commands.tune as tune_cmd
+    import aliv.commands.estimate as est_cmd
+    import aliv.commands.tune as tune_cmd
 
     flights: dict[str, SimpleFlight] = {}
 

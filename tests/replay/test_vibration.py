@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.cli.main import main
-from replay.flight import Flight
+from aliv.main import main
+from flightdata.flight import Flight
 from replay.vibration import (
     VibrationConfig,
     format_text,

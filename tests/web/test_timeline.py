@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from groundstation.cli.commands.replay import vehicle_model
+from aliv.commands.replay import vehicle_model
 from tests.web.test_web import FakeFlight
 from web.events import (
     describe_vehicle,

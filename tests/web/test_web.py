@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aliv.commands.replay import vehicle_model
+from aliv.main import main
 from analysis.model.actuators import rotor_thrust, saturate_pwm
 from analysis.model.airframe import ALIV3
 from analysis.model.frames import body_to_ned, quaternion_to_matrix
-from groundstation.cli.commands.replay import vehicle_model
-from groundstation.cli.main import main
-from groundstation.link.protocol import mavlink, px4_custom_mode
+from flightdata.mavlink.dialect import mavlink, px4_custom_mode
 from groundstation.station import GroundStation, StationConfig
 from tests.helpers import ROOT, OutputLines, wait_for
 from web import headless
@@ -283,7 +283,7 @@ def test_view_binds_127_0_0_1_by_default():
 def test_demo_says_the_vehicle_is_starting_until_its_first_frame():
     """On the terminal and in the page, what ``aliv demo`` waits for (its clock is the
     test's here)."""
-    from groundstation.cli.commands.demo import VehicleStart, demo_view
+    from aliv.commands.demo import VehicleStart, demo_view
     from web.live_panel import WAITING_ELEMENT_ID
     from web.view import ViewConfig
 
@@ -363,7 +363,7 @@ def demo_run(tmp_path_factory):
     numba cache is empty)."""
     folder = tmp_path_factory.mktemp("demo")
     proc = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli.main", "demo", "--duration", f"{DEMO_S:g}",
+        [sys.executable, "-m", "aliv.main", "demo", "--duration", f"{DEMO_S:g}",
          "--no-browser", "--port", "0"],
         cwd=folder, capture_output=True, text=True, timeout=600,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
@@ -379,7 +379,7 @@ def test_demo_runs_for_its_duration_and_records(demo_run):
     assert "aliv demo: the simulated vehicle is sending" in proc.stdout
     files = sorted((folder / "recordings").glob("*.mcap"))
     assert files and f"aliv demo: recorded recordings/{files[0].name}" in proc.stdout
-    from groundstation.recording.reader import RecordingReader, scan_recording
+    from flightdata.recording.reader import RecordingReader, scan_recording
 
     info = scan_recording(files[0])
     assert info.complete  # closed properly
@@ -387,7 +387,7 @@ def test_demo_runs_for_its_duration_and_records(demo_run):
     # --duration counts the vehicle's flight from its first frame, by its own clock: the
     # recording holds at least that much ATTITUDE, and the demo (not the vehicle's own
     # limit, SIM_GRACE_S later) ended it
-    from groundstation.cli.commands.demo import SIM_GRACE_S
+    from aliv.commands.demo import SIM_GRACE_S
 
     boot_ms = [r.payload["time_boot_ms"]
                for r in RecordingReader(files[0]).records(["/mavlink/ATTITUDE"])]
@@ -413,7 +413,7 @@ def test_demo_ctrl_c_stops_everything_and_closes_the_recording(tmp_path):
     import signal
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli.main", "demo", "--no-browser", "--port", "0"],
+        [sys.executable, "-m", "aliv.main", "demo", "--no-browser", "--port", "0"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     out, err = OutputLines(proc.stdout), OutputLines(proc.stderr)
@@ -425,7 +425,7 @@ def test_demo_ctrl_c_stops_everything_and_closes_the_recording(tmp_path):
         out.wait_for(r"aliv demo: the simulated vehicle is sending", 600)
 
         def recorded() -> int:
-            from groundstation.recording.reader import scan_recording
+            from flightdata.recording.reader import scan_recording
 
             files = sorted((tmp_path / "recordings").glob("*.mcap"))
             return files and scan_recording(files[0]).topics.get("/mavlink/ATTITUDE", 0)
@@ -438,7 +438,7 @@ def test_demo_ctrl_c_stops_everything_and_closes_the_recording(tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, err.text()
-    from groundstation.recording.reader import scan_recording
+    from flightdata.recording.reader import scan_recording
 
     files = sorted((tmp_path / "recordings").glob("*.mcap"))
     assert scan_recording(files[0]).complete

@@ -1,0 +1,403 @@
+"""MAVLink bytes into the flight schema, per vehicle: the decoding both the live ground station
+and the log readers use.
+
+:class:`MavlinkDecoder` parses chunks of bytes, keeps one :class:`VehicleState` per system id
+(its :class:`~flightdata.telemetry.VehicleTelemetry` ring buffers and one
+:class:`~flightdata.timesync.ClockSync` per component), maps boot times to the ground clock,
+detects reboots, and counts link health (:class:`~flightdata.health.LinkHealth`) and
+events. It sends nothing, records nothing and runs no estimator: those are the live station's
+(:class:`groundstation.station.GroundStation`, which extends this class), so a tlog or MCAP
+replayed through a bare decoder gives the same topics, units and time base as the live view of
+the same bytes.
+
+Use::
+
+    decoder = MavlinkDecoder(DecoderConfig())
+    decoder.message_hooks.append(lambda msg, t_ground: ...)   # after each decoded message
+    decoder.ingest(chunk, t_ns)                               # ground time of reception, ns
+    decoder.vehicles[1].telemetry.buffers["attitude"].last(10)
+
+What the vehicle says to its pilot is kept in ``vehicle_messages``: STATUSTEXT, and PX4's
+events (EVENT) as text once ``event_definitions`` are set (:mod:`flightdata.mavlink.px4_events`;
+events that come before them wait, up to :data:`EVENTS_BEFORE_DEFINITIONS`, as
+QGroundControl's do). PX4 v1.14 sends most of its events a second time as a STATUSTEXT ending
+in a tab, for ground stations without events; with the definitions those copies are left out.
+
+Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
+:meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,
+:meth:`_regained`, :meth:`_event` and :meth:`_vehicle_said`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
+from flightdata.mavlink.dialect import drop_partial_frame, mavlink
+from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
+from flightdata.telemetry import (
+    CLOCK_MS,
+    CLOCK_US32,
+    CLOCK_US_OR_UNIX,
+    DECODERS,
+    UNIX_EPOCH_US_FLOOR,
+    TelemetryConfig,
+    VehicleTelemetry,
+)
+from flightdata.timesync import ClockSync, TimeSyncConfig
+
+#: HEARTBEAT types that are not vehicles: ground stations, peripherals, companions.
+NOT_VEHICLE_TYPES = frozenset({
+    mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB,
+    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_CAMERA,
+    mavlink.MAV_TYPE_ANTENNA_TRACKER, mavlink.MAV_TYPE_SERVO, mavlink.MAV_TYPE_FLARM,
+    mavlink.MAV_TYPE_BATTERY, mavlink.MAV_TYPE_PARACHUTE, mavlink.MAV_TYPE_LOG,
+    mavlink.MAV_TYPE_OSD, mavlink.MAV_TYPE_IMU, mavlink.MAV_TYPE_GPS,
+    mavlink.MAV_TYPE_WINCH, mavlink.MAV_TYPE_GENERIC, mavlink.MAV_TYPE_ODID,
+})
+
+
+class SystemKind(StrEnum):
+    """What a system id is, from what it says of itself."""
+
+    UNKNOWN = "unknown"  # no HEARTBEAT yet (listed as a vehicle until it says otherwise)
+    VEHICLE = "vehicle"  # a HEARTBEAT of an airframe type from an autopilot
+    GCS = "gcs"  # QGroundControl, MAVProxy, aliv itself: MAV_TYPE_GCS
+    RADIO = "radio"  # a telemetry radio (RADIO_STATUS from MAV_COMP_ID_TELEMETRY_RADIO)
+    COMPANION = "companion"  # an onboard computer with a system id of its own
+    PERIPHERAL = "peripheral"  # a gimbal, camera, ADS-B receiver... on its own system id
+
+
+def is_vehicle_heartbeat(msg: Any) -> bool:
+    """A HEARTBEAT from an autopilot of an airframe (not a GCS, a camera, a radio)."""
+    return msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+
+
+def heartbeat_kind(msg: Any) -> SystemKind:
+    if is_vehicle_heartbeat(msg):
+        return SystemKind.VEHICLE
+    if msg.type == mavlink.MAV_TYPE_GCS:
+        return SystemKind.GCS
+    if msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER:
+        return SystemKind.COMPANION
+    return SystemKind.PERIPHERAL
+
+
+@dataclass(frozen=True)
+class DecoderConfig:
+    """What decoding needs: ring buffers, time sync, health and the event history."""
+
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    timesync: TimeSyncConfig = field(default_factory=TimeSyncConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
+    event_history: int = 1000
+    #: Treat each ingested chunk as a datagram (whole frames): a partial frame left at the end
+    #: of a chunk is dropped and counted, not joined to the next chunk.
+    datagrams: bool = True
+    #: At most this many system ids are decoded before they send a HEARTBEAT; frames from
+    #: further ones are only counted (``unheard_systems``), so that a flood of invented
+    #: system ids cannot fill memory with per-vehicle buffers. A HEARTBEAT always counts.
+    max_unheard_systems: int = 16
+
+
+CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
+#: what the vehicle says to its pilot (:attr:`MavlinkDecoder.vehicle_messages`)
+VEHICLE_WORDS = frozenset({"STATUSTEXT", "EVENT"})
+#: EVENTs kept until the definitions come (QGroundControl keeps 50)
+EVENTS_BEFORE_DEFINITIONS = 50
+
+
+@dataclass(frozen=True)
+class VehicleMessage:
+    """What the vehicle told its pilot: a STATUSTEXT, or one of PX4's events as text."""
+
+    t: float  # ground time, s since the epoch
+    sysid: int
+    compid: int
+    severity: str  # EMERGENCY .. DEBUG
+    text: str
+    source: str  # "statustext" or "event"
+    event: VehicleEvent | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "sysid": self.sysid, "compid": self.compid,
+                "severity": self.severity, "text": self.text, "source": self.source}
+
+
+@dataclass(frozen=True)
+class Event:
+    t: float  # ground time, s since the epoch
+    kind: str  # new_vehicle, vehicle_rebooted, link_lost, link_regained, link_closed, ...
+    sysid: int | None = None
+    compid: int | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "kind": self.kind, "sysid": self.sysid, "compid": self.compid,
+                **self.details}
+
+
+class VehicleState:
+    """What decoding keeps about one system id."""
+
+    def __init__(self, sysid: int, t: float, telemetry: TelemetryConfig,
+                 timesync: TimeSyncConfig) -> None:
+        self.sysid = sysid
+        self.first_t = t
+        self.telemetry = VehicleTelemetry(sysid, telemetry)
+        self.clocks: dict[int, ClockSync] = {}
+        self._timesync = timesync
+        self.reboots = 0
+        self.kind = SystemKind.UNKNOWN
+
+    @property
+    def listed(self) -> bool:
+        """Shown and summarised as a vehicle: one, or nothing known to the contrary."""
+        return self.kind in (SystemKind.VEHICLE, SystemKind.UNKNOWN)
+
+    def classify(self, msg: Any, compid: int) -> None:
+        """Learn what the system is from a HEARTBEAT or RADIO_STATUS. A vehicle stays one:
+        its camera or companion computer may share its system id."""
+        if self.kind is SystemKind.VEHICLE:
+            return
+        if msg._type == "HEARTBEAT":
+            self.kind = heartbeat_kind(msg)
+        elif compid == mavlink.MAV_COMP_ID_TELEMETRY_RADIO and self.kind is SystemKind.UNKNOWN:
+            self.kind = SystemKind.RADIO
+
+    def clock(self, compid: int) -> ClockSync:
+        c = self.clocks.get(compid)
+        if c is None:
+            c = self.clocks[compid] = ClockSync(self._timesync)
+        return c
+
+
+class MavlinkDecoder:
+    """Bytes in, per-vehicle flight-schema topics out (see the module docstring)."""
+
+    def __init__(self, config: DecoderConfig, parser: Any | None = None) -> None:
+        self.decoder_config = config
+        if parser is None:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+        self._parser = parser
+        self._datagrams = config.datagrams
+        self.vehicles: dict[int, Any] = {}  # sysid -> VehicleState (or a subclass)
+        self.health = LinkHealth(config.health)
+        self.events: deque[Event] = deque(maxlen=config.event_history)
+        self.event_count = 0
+        self._unheard = 0  # VehicleStates of kind UNKNOWN
+        self.message_hooks: list[Callable[[Any, float], None]] = []
+        #: PX4's event definitions (None: events wait in ``_early_events``)
+        self.event_definitions: EventDefinitions | None = None
+        self.vehicle_messages: deque[VehicleMessage] = deque(maxlen=config.event_history)
+        self.vehicle_message_count = 0
+        self._early_events: deque[tuple[Any, float]] = deque(maxlen=EVENTS_BEFORE_DEFINITIONS)
+        #: per (sysid, compid): the events' sequence, so that one sent again is shown once
+        self.event_sequences: dict[tuple[int, int], EventSequence] = {}
+
+    # --- the hot path ------------------------------------------------------------------
+    def ingest(self, data: bytes, t_ns: int) -> int:
+        """Decode one chunk as received at ground time ``t_ns``; returns the messages it held."""
+        counters = self.health.counters
+        counters.bytes += len(data)
+        counters.chunks += 1
+        self._raw(data, t_ns)
+        parser = self._parser
+        msgs = parser.parse_buffer(data) or ()
+        if self._datagrams and parser.buf_len():
+            drop_partial_frame(parser)
+            counters.truncated_frames += 1
+        t = t_ns * 1e-9
+        for msg in msgs:
+            self._message(msg, t, t_ns)
+        return len(msgs)
+
+    def _message(self, msg: Any, t: float, t_ns: int) -> None:
+        mtype = msg._type
+        header = msg._header
+        if header.msgId < 0:
+            self._not_decoded(msg, mtype, t)
+            return
+        sysid, compid = header.srcSystem, header.srcComponent
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            if mtype != "HEARTBEAT" and self._unheard >= self.decoder_config.max_unheard_systems:
+                self.health.counters.unheard_system(sysid)
+                return
+            vehicle = self._new_vehicle(sysid, compid, mtype, t)
+            self._unheard += 1
+        health = self.health.components.get((sysid, compid))
+        if health is None:
+            health = self.health.component(sysid, compid, t)
+        elif health.link_lost:
+            self._regained(vehicle, health, t)
+        if mtype in CLASSIFYING and vehicle.kind is not SystemKind.VEHICLE:
+            was_unheard = vehicle.kind is SystemKind.UNKNOWN
+            vehicle.classify(msg, compid)
+            if was_unheard and vehicle.kind is not SystemKind.UNKNOWN:
+                self._unheard -= 1
+        entry = DECODERS.get(mtype)
+        tg, tb = t, math.nan
+        if entry is not None:
+            decoder, clock = entry
+            if clock is not None:
+                tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
+                if tb == 0.0:  # an unset stamp: no boot time
+                    tb = math.nan
+                elif clock is CLOCK_US_OR_UNIX:
+                    if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
+                        tb = math.nan
+                    else:
+                        sync = vehicle.clock(compid)
+                        tg = sync.to_ground(tb) if sync.synced else t
+                elif clock is CLOCK_US32:
+                    sync = vehicle.clock(compid)
+                    tb = sync.unwrap_us32(tb)
+                    tg = sync.to_ground(tb) if sync.synced else t
+                else:
+                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
+                    if rebooted:
+                        self._rebooted(vehicle, health, tb, t)
+            decoder(vehicle.telemetry, msg, tg, tb)
+        health.sequence(header.seq, t)
+        health.counts[mtype] += 1
+        health.bytes += len(msg._msgbuf)
+        health.last_t = t
+        self.health.counters.frames += 1
+        if mtype in VEHICLE_WORDS:
+            self._words(msg, mtype, t)
+        self._decoded(vehicle, health, msg, tg, tb, t_ns)
+        for hook in self.message_hooks:
+            hook(msg, tg)
+
+    # --- what the vehicle says -----------------------------------------------------------
+    def _words(self, msg: Any, mtype: str, t: float) -> None:
+        header = msg._header
+        if mtype == "EVENT":
+            key = (header.srcSystem, header.srcComponent)
+            sequence = self.event_sequences.get(key)
+            if sequence is None:
+                sequence = self.event_sequences[key] = EventSequence()
+            if not sequence.take(msg.sequence):
+                return  # one already had, sent again
+            if self.event_definitions is None:
+                self._early_events.append((msg, t))
+            else:
+                self._vehicle_event(msg, t)
+            return
+        text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) \
+            else str(msg.text)
+        if text.endswith("\t") and self.event_definitions is not None:
+            return  # PX4's copy of an event, for ground stations without events
+        # MAV_SEVERITY is the events' log level for a person: the same eight names
+        severity = LEVELS[msg.severity] if 0 <= msg.severity < 8 else \
+            str(msg.severity)
+        self._said(VehicleMessage(t, header.srcSystem, header.srcComponent, severity,
+                                  text.rstrip("\0").strip(), "statustext"))
+
+    def _vehicle_event(self, msg: Any, t: float) -> VehicleEvent | None:
+        assert self.event_definitions is not None
+        header = msg._header
+        event = self.event_definitions.event(msg, header.srcSystem, header.srcComponent)
+        if event.for_people:
+            self._said(VehicleMessage(t, event.sysid, event.compid, event.severity, event.text,
+                                      "event", event))
+        return event
+
+    def set_event_definitions(self, definitions: EventDefinitions) -> None:
+        """PX4's event definitions; the events that came before them are read now."""
+        self.event_definitions = definitions
+        early, self._early_events = list(self._early_events), deque(
+            maxlen=EVENTS_BEFORE_DEFINITIONS)
+        for msg, t in early:
+            self._vehicle_event(msg, t)
+
+    def _said(self, message: VehicleMessage) -> None:
+        self.vehicle_messages.append(message)
+        self.vehicle_message_count += 1
+        self._vehicle_said(message)
+
+    def _not_decoded(self, msg: Any, mtype: str, t: float) -> None:
+        counters = self.health.counters
+        if mtype == "BAD_DATA":
+            counters.bad_data(msg.reason, len(msg.data))
+            return
+        # UNKNOWN_<id>: a well-formed frame of an id the dialect lacks; its CRC cannot be
+        # checked, so it only counts against a component already heard in good frames.
+        buf = msg.data
+        if len(buf) >= 10 and buf[0] == mavlink.PROTOCOL_MARKER_V2:
+            seq, sysid, compid = buf[4], buf[5], buf[6]
+            msg_id = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+        elif len(buf) >= 6:
+            seq, sysid, compid, msg_id = buf[2], buf[3], buf[4], buf[5]
+        else:
+            counters.other_errors += 1
+            return
+        counters.unknown_id(msg_id)
+        health = self.health.components.get((sysid, compid))
+        if health is not None:
+            health.sequence(seq, t)
+            health.counts[mtype] += 1
+            health.bytes += len(buf)
+            health.last_t = t
+
+    def vehicle_ids(self) -> list[int]:
+        """The system ids that are vehicles (not ground stations, radios, companions).
+
+        Those that sent a vehicle's HEARTBEAT; only while none has, the systems not heard
+        in any HEARTBEAT yet (a recording without heartbeats still shows its vehicle), so
+        that frames from invented system ids beside a real vehicle are never listed."""
+        heard = sorted(s for s, v in self.vehicles.items() if v.kind is SystemKind.VEHICLE)
+        return heard or sorted(s for s, v in self.vehicles.items() if v.listed)
+
+    def is_listed(self, vehicle: VehicleState) -> bool:
+        """Whether :meth:`vehicle_ids` lists this system."""
+        return vehicle.kind is SystemKind.VEHICLE or (
+            vehicle.listed and not any(v.kind is SystemKind.VEHICLE
+                                       for v in self.vehicles.values()))
+
+    # --- points where a subclass adds behaviour ------------------------------------------
+    def _raw(self, data: bytes, t_ns: int) -> None:
+        """Each chunk, before it is parsed (the live station records it here)."""
+
+    def _decoded(self, vehicle: Any, health: ComponentHealth, msg: Any, tg: float, tb: float,
+                 t_ns: int) -> None:
+        """Each decoded message, after its topics and health are updated."""
+
+    def _make_vehicle(self, sysid: int, t: float) -> VehicleState:
+        c = self.decoder_config
+        return VehicleState(sysid, t, c.telemetry, c.timesync)
+
+    def _new_vehicle(self, sysid: int, compid: int, mtype: str, t: float) -> Any:
+        vehicle = self.vehicles[sysid] = self._make_vehicle(sysid, t)
+        self._event("new_vehicle", t, sysid, compid, first_message=mtype,
+                    vehicles=len(self.vehicles))
+        return vehicle
+
+    def _rebooted(self, vehicle: Any, health: ComponentHealth, boot_s: float,
+                  t: float) -> None:
+        vehicle.reboots += 1
+        health.reboots += 1
+        health.restart_sequence()
+        self._event("vehicle_rebooted", t, vehicle.sysid, health.compid,
+                    boot_s=round(boot_s, 6), reboots=vehicle.reboots)
+
+    def _regained(self, vehicle: Any, health: ComponentHealth, t: float) -> None:
+        self.health.regained(health)
+        self._event("link_regained", t, vehicle.sysid, health.compid,
+                    silent_s=round(t - health.last_t, 3))
+
+    def _event(self, kind: str, t: float, sysid: int | None = None,
+               compid: int | None = None, **details: Any) -> None:
+        self.events.append(Event(t, kind, sysid, compid, details))
+        self.event_count += 1
+
+    def _vehicle_said(self, message: VehicleMessage) -> None:
+        """Each message for the pilot, as it is kept (the live station shows and records
+        it here)."""

@@ -1,2 +1,0 @@
-"""The ``aliv`` command line: :mod:`groundstation.cli.main` parses,
-:mod:`groundstation.cli.commands` runs."""

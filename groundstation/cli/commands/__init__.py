@@ -1,2 +1,0 @@
-"""One module per ``aliv`` subcommand, each with ``add_parser(sub)`` and ``run(args) -> int``
-(registered in :mod:`groundstation.cli.main`)."""
