@@ -49,7 +49,7 @@ from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns
 from groundstation.link.transport import Transport
-from groundstation.param_fetch import ParamFetch, ParamFetchConfig
+from groundstation.parameters.fetch import ParamFetch, ParamFetchConfig
 from groundstation.vehicle_events import EventsConfig, EventService
 
 __all__ = ["Event", "GroundStation", "StationConfig", "Vehicle", "VehicleMessage"]

@@ -32,7 +32,7 @@ from groundstation.log_download import (
     part_path,
     resume_offset,
 )
-from groundstation.params import find_vehicle
+from groundstation.parameters.client import find_vehicle
 
 #: a serial link at this baud or slower is a telemetry radio's: the download leaves it room
 RADIO_BAUD = 230_400

@@ -22,7 +22,7 @@ from analysis.control.px4_airframe import px4_airframe
 from analysis.model.airframe import ACTUATOR_NAMES
 from flightdata.mavlink.dialect import mavlink
 from flightdata.recording.writer import SOFTWARE_VERSION
-from groundstation.link.param_files import qgc_text
+from groundstation.parameters.files import qgc_text
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

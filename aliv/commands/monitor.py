@@ -28,7 +28,7 @@ from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.telemetry import TelemetryConfig
 from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
 from groundstation.link.protocol import load_signing_key
-from groundstation.param_fetch import ParamFetchConfig
+from groundstation.parameters.fetch import ParamFetchConfig
 from groundstation.station import GroundStation, StationConfig, VehicleMessage
 from groundstation.vehicle_events import EventsConfig
 

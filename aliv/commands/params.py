@@ -23,9 +23,8 @@ from pathlib import Path
 from aliv.commands.common import print_json
 from flightdata.mavlink.dialect import mavlink
 from groundstation.link.connection import Link, LinkConfig
-from groundstation.link.param_files import ParamFile, type_name
 from groundstation.link.protocol import load_signing_key
-from groundstation.params import (
+from groundstation.parameters.client import (
     INT_TYPES,
     TYPE_NAMES,
     DiffRow,
@@ -42,6 +41,7 @@ from groundstation.params import (
     target_problems,
     type_problems,
 )
+from groundstation.parameters.files import ParamFile, type_name
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -3,7 +3,7 @@
 Tunes on the first part of the flight, judges on the held-back rest (``--holdout``, default
 the last 40 %), prints a before/after table; ``-o TUNED.toml`` writes the configuration that
 ``aliv estimate --config`` reads and, beside it, ``TUNED.params`` in QGroundControl's format
-(:func:`groundstation.link.param_files.qgc_text`: its header and a
+(:func:`groundstation.parameters.files.qgc_text`: its header and a
 ``sysid<TAB>compid<TAB>name<TAB>value<TAB>type`` line per parameter, REAL32 for the noise
 values), which QGroundControl loads and ``aliv params push`` sends. Its system id is the
 log's vehicle's (``--sysid`` to choose another; QGroundControl refuses a file saved for
@@ -81,7 +81,7 @@ def _f(v: float | None, digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation.link.param_files import aliv3_param_type, qgc_text
+    from groundstation.parameters.files import aliv3_param_type, qgc_text
     from replay.config import dump_configs, params_lines
     from replay.progress import Progress
     from replay.rerun import preferred_reference, references, sensor_inputs

@@ -41,7 +41,7 @@ def earth_field_ned(total_gauss: float, inclination_deg: float,
 
 
 #: Lisbon (where ALIV was built): the World Magnetic Model WMM-2025 at the simulator's home
-#: (38.7369 N, 9.1395 W, 100 m; groundstation.link.hil_messages) for 2026.0, rounded:
+#: (38.7369 N, 9.1395 W, 100 m; groundstation.hil.messages) for 2026.0, rounded:
 #: 0.4403 G, dip 52.66 deg, declination -1.01 deg. It is what PX4 (and ``aliv estimate``)
 #: looks up from the GNSS position, so a recording's heading and the simulated field agree
 #: (tests/analysis/test_full_ekf_wmm.py checks it against pygeomag).

@@ -2,8 +2,9 @@
 
 PARAM_VALUE and PARAM_SET carry every value in a float field. PX4 puts an integer's bytes in
 that field (byte-wise encoding); ArduPilot and most others send a float of the same value (a C
-cast): ``bytewise`` says which. The ground station's client (:mod:`groundstation.params`), the
-simulated PX4's server (:mod:`groundstation.autopilot.params_server`) and the log readers
+cast): ``bytewise`` says which. The ground station's client
+(:mod:`groundstation.parameters.client`), the simulated PX4's server
+(:mod:`groundstation.parameters.server`) and the log readers
 (:mod:`replay.formats.mavlink_replay`) all use these functions.
 """
 

@@ -10,7 +10,7 @@ streams) where MAVSDK and offboard programs connect. On each:
 
 - HEARTBEAT every wall-clock second (liveness is a matter of the link, whatever the speed);
   the telemetry streams of :mod:`groundstation.autopilot.streams` on simulated time;
-- the parameter protocol (:mod:`groundstation.autopilot.params_server`), commands with COMMAND_ACK
+- the parameter protocol (:mod:`groundstation.parameters.server`), commands with COMMAND_ACK
   (:mod:`groundstation.autopilot.commands`), offboard setpoints with PX4's loss failsafe
   (:mod:`groundstation.autopilot.offboard`), the mission protocol
   (:mod:`groundstation.autopilot.mission`, the vehicle's one mission store shared by both
@@ -64,12 +64,10 @@ from groundstation.autopilot.events import (
     definitions_file,
 )
 from groundstation.autopilot.ftp import FtpServer
-from groundstation.autopilot.hil_source import HilSource
 from groundstation.autopilot.mission import TYPE_NAMES, MissionManager, MissionStore
 from groundstation.autopilot.modes import custom_mode_of_nav, landed_state_of
 from groundstation.autopilot.navigator import Navigator
 from groundstation.autopilot.offboard import OffboardConfig, OffboardSetpoints
-from groundstation.autopilot.params_server import ParamServer
 from groundstation.autopilot.scenario_pilot import PilotConfig, ScenarioPilot
 from groundstation.autopilot.sources import SimulatedSource, VehicleSource
 from groundstation.autopilot.streams import (
@@ -80,8 +78,10 @@ from groundstation.autopilot.streams import (
     TelemetryBuilder,
 )
 from groundstation.autopilot.trajectory import MoveLimits
-from groundstation.link.hil_messages import Home
+from groundstation.hil.messages import Home
+from groundstation.hil.source import HilSource
 from groundstation.link.protocol import open_connection, require_signing
+from groundstation.parameters.server import ParamServer
 
 if TYPE_CHECKING:  # pymavlink must be imported through mavlink_io (MAVLink 2 first)
     from pymavlink.mavutil import mavfile

@@ -9,7 +9,7 @@ controller its sensor readings or where its PWM goes. A :class:`VehicleSource` s
 - an HIL source (``aliv sim --hil CONNECTION``, later): the readings arrive as HIL_SENSOR
   (and the horizontal state as HIL_GPS, the truth as HIL_STATE_QUATERNION) on a second link;
   :meth:`VehicleSource.step` runs the controller on each one and sends its PWM back as
-  HIL_ACTUATOR_CONTROLS (:class:`groundstation.autopilot.hil_board.HilBoard` does exactly that per
+  HIL_ACTUATOR_CONTROLS (:class:`groundstation.hil.board.HilBoard` does exactly that per
   message). It is paced by the simulator's sensor stream, not by the wall clock.
 
 The endpoint reads ``readings`` and the controller at any time (a REQUEST_MESSAGE may come

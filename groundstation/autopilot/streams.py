@@ -43,7 +43,7 @@ from groundstation.autopilot.modes import (
     system_status_of,
 )
 from groundstation.autopilot.sources import VehicleSource
-from groundstation.link.hil_messages import Home, hil_state_message
+from groundstation.hil.messages import Home, hil_state_message
 
 
 @dataclass(frozen=True)
@@ -217,7 +217,7 @@ _POS_TARGET_ONLY_POSITION_YAW = (0b111 << 3) | (0b111 << 6) | (1 << 11)
 
 STANDARD_SEA_LEVEL_PA = 101325.0
 
-# what HIL_GPS says of the simulated receiver (groundstation.link.hil_messages)
+# what HIL_GPS says of the simulated receiver (groundstation.hil.messages)
 GPS_EPH_CM = round(GNSS_H_ACC_M * 100)  # HDOP and VDOP x 100, as the accuracies
 GPS_EPV_CM = round(GNSS_V_ACC_M * 100)
 GPS_SATELLITES = 12

@@ -48,7 +48,7 @@ from groundstation.flight_test.offboard import (
 from groundstation.flight_test.vehicle import VehicleMessage, VehicleWatch
 from groundstation.link.connection import LinkConfig
 from groundstation.link.protocol import LinkError
-from groundstation.param_fetch import ParamFetchConfig
+from groundstation.parameters.fetch import ParamFetchConfig
 from groundstation.station import GroundStation, StationConfig
 
 #: rows kept per topic: a test of a few minutes at PX4's onboard rates (ATTITUDE 100 Hz)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from flightdata.mavlink.dialect import mavlink
-from groundstation.link.hil_messages import LOCKSTEP_FLAG
+from groundstation.hil.messages import LOCKSTEP_FLAG
 
 HIL_MODE_FLAG = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
 

@@ -24,7 +24,7 @@ from analysis.model.sensors import SensorConfig
 from analysis.model.simulated_airframe import SimulatedAirframe
 from analysis.model.state import PHI, THETA, X_POS, Y_POS, Z_POS
 from flightdata.mavlink.dialect import mavlink
-from groundstation.link.hil_messages import (
+from groundstation.hil.messages import (
     ARMED_FLAG,
     Home,
     controls_to_pwm,

@@ -77,8 +77,8 @@ HITL (``hitl=True``, a real board, ``MavlinkStreamHILActuatorControls::send()``)
 The brain
     PX4 on the ALIV3 runs the team's LQR. The peer runs aliv's own
     :class:`~analysis.control.flight_controller.FlightController`, fed from HIL_SENSOR
-    (:func:`~groundstation.link.hil_messages.readings_from_hil_sensor`) and HIL_GPS
-    (:func:`~groundstation.link.hil_messages.horizontal_from_hil_gps`), with the
+    (:func:`~groundstation.hil.messages.readings_from_hil_sensor`) and HIL_GPS
+    (:func:`~groundstation.hil.messages.horizontal_from_hil_gps`), with the
     :class:`~groundstation.autopilot.scenario_pilot.ScenarioPilot` that ``aliv sim --hil``
     uses: after ``arm_after_s`` of its own clock it arms, takes off to 2.5 m, holds, and flies
     the scenario (``att-step-roll``: a 5 degree roll step 1 s in). On the simulated clock and
@@ -115,7 +115,7 @@ from analysis.simulation.scenarios import SCENARIOS
 from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.endpoint import controller_config
 from groundstation.autopilot.scenario_pilot import PilotConfig, ScenarioPilot
-from groundstation.link.hil_messages import (
+from groundstation.hil.messages import (
     Home,
     horizontal_from_hil_gps,
     pwm_to_controls,

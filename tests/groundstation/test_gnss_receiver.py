@@ -32,7 +32,7 @@ from analysis.simulation.vehicle import SimulatedVehicle
 from flightdata.mavlink.dialect import mavlink
 from groundstation.autopilot.sources import SimulatedSource
 from groundstation.autopilot.streams import TelemetryBuilder
-from groundstation.link.hil_messages import Home
+from groundstation.hil.messages import Home
 from groundstation.station import GroundStation, StationConfig
 
 SITE = Home()

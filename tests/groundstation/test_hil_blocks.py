@@ -18,11 +18,11 @@ import pytest
 from analysis.control.flight_controller import FlightController
 from analysis.model.airframe import ALIV3
 from flightdata.mavlink.dialect import mavlink
-from groundstation.autopilot.hil_board import HilBoard
+from groundstation.hil.board import HilBoard
 from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.hil.lockstep import LockstepOption, decide_lockstep
+from groundstation.hil.messages import ARMED_FLAG, LOCKSTEP_FLAG
 from groundstation.hil.plant import HilPlant, PlantConfig
-from groundstation.link.hil_messages import ARMED_FLAG, LOCKSTEP_FLAG
 from groundstation.link.protocol import free_udp_port
 from groundstation.link.transport import Transport
 from tests.helpers import wait_for

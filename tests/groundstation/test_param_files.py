@@ -1,4 +1,4 @@
-"""Parameter files (:mod:`groundstation.link.param_files`): what ``aliv tune`` writes, checked
+"""Parameter files (:mod:`groundstation.parameters.files`): what ``aliv tune`` writes, checked
 by QGroundControl's own loader re-implemented from its source; MAVProxy's and Mission
 Planner's files as their own code writes them; the errors.
 
@@ -55,8 +55,8 @@ import pytest
 
 from aliv.main import main
 from analysis.control.flight_params import PARAMS
-from groundstation.autopilot.params_server import encode_param
-from groundstation.link.param_files import (
+from groundstation.parameters.client import read_param_file
+from groundstation.parameters.files import (
     INT32,
     MAVPROXY,
     MISSION_PLANNER,
@@ -68,7 +68,7 @@ from groundstation.link.param_files import (
     parse_param_text,
     qgc_text,
 )
-from groundstation.params import read_param_file
+from groundstation.parameters.server import encode_param
 from replay.config import Configs, params_lines
 from replay.synthetic import synthetic_flight
 

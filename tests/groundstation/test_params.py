@@ -17,7 +17,7 @@ from aliv.main import main
 from analysis.control.flight_params import PARAMS
 from flightdata.mavlink.dialect import mavlink
 from groundstation.link.protocol import free_udp_port, open_connection
-from groundstation.params import ParamError, read_param_file
+from groundstation.parameters.client import ParamError, read_param_file
 from tests.groundstation.test_param_files import ALIV3, qgc_load
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")

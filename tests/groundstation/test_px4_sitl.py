@@ -39,9 +39,9 @@ from analysis.control.px4_allocation import allocation_matrix, px4_geometry
 from analysis.model.frames import quaternion_to_euler
 from analysis.simulation.scenarios import run_scenario
 from flightdata.recording.foxglove import LOG_TOPIC
-from groundstation.link.hil_messages import Home
-from groundstation.link.param_files import load_param_file
+from groundstation.hil.messages import Home
 from groundstation.link.protocol import free_udp_port
+from groundstation.parameters.files import load_param_file
 from tests.helpers import wait_for
 from tests.px4_sitl import (
     ALIV,

@@ -27,6 +27,7 @@ from flightdata.mavlink.dialect import mavlink, px4_mode_name
 from groundstation.autopilot.endpoint import EndpointConfig, SimSettings, build_simulation
 from groundstation.autopilot.mission import RETRY_TIMEOUT_S
 from groundstation.autopilot.streams import STREAMS
+from groundstation.hil.messages import Home
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
     CMD_CREATE_FILE,
@@ -42,7 +43,6 @@ from groundstation.link.ftp_protocol import (
     RSP_ACK,
     RSP_NAK,
 )
-from groundstation.link.hil_messages import Home
 from groundstation.link.protocol import free_udp_port, open_connection
 from tests.helpers import MavlinkInbox, closing_factory, wait_for
 

@@ -40,7 +40,7 @@ from analysis.model.state import X_POS, Y_POS, Z_POS
 from flightdata.mavlink.dialect import px4_mode_name
 from groundstation.autopilot.endpoint import SimSettings, build_simulation
 from groundstation.hil.bridge import HilBridge, HilConfig
-from groundstation.link.hil_messages import Home
+from groundstation.hil.messages import Home
 from groundstation.link.protocol import free_udp_port, open_connection
 from tests.helpers import ROOT, OutputLines, wait_for
 from tests.px4_sitl import GROUND_LINK, SPEED, Px4, generate_airframe

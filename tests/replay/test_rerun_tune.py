@@ -24,7 +24,7 @@ from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.full_ekf import AccelAiding, FullEkfConfig, full_ekf_run, run_full_ekf
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf, seed_ekf_run
-from groundstation.params import read_param_file
+from groundstation.parameters.client import read_param_file
 from replay.config import load_configs
 from replay.estimate import estimate
 from replay.formats.reader import open_log

@@ -15,7 +15,7 @@ from analysis.control.flight_controller import FlightController, HorizontalState
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.simulated_airframe import SensorReadings
 from flightdata.mavlink.dialect import mavlink
-from groundstation.link.hil_messages import (
+from groundstation.hil.messages import (
     ARMED_FLAG,
     LOCKSTEP_FLAG,
     Home,

@@ -12,7 +12,7 @@ ArduPilot and most others send a float of the same value (C cast). The vehicle's
 autopilot decides. Nothing is sent to the vehicle but what the caller asks: listing and
 getting only read.
 
-Parameter files (:mod:`groundstation.link.param_files`): QGroundControl's ``.params``
+Parameter files (:mod:`groundstation.parameters.files`): QGroundControl's ``.params``
 (tab-separated ``sysid compid name value type`` under its header), MAVProxy's ``NAME VALUE``
 and Mission Planner's ``NAME,VALUE``, told apart by their content. :func:`target_problems`
 says when a QGroundControl file is meant for another system or component, :func:`push` refuses
@@ -41,7 +41,8 @@ from flightdata.mavlink.param_values import (
     same_value,
 )
 from groundstation.link.connection import Link
-from groundstation.link.param_files import (
+from groundstation.parameters.fetch import Param, ParamTable
+from groundstation.parameters.files import (
     FileEntry,
     ParamFile,
     ParamFileError,
@@ -49,7 +50,6 @@ from groundstation.link.param_files import (
     qgc_text,
     type_name,
 )
-from groundstation.param_fetch import Param, ParamTable
 
 __all__ = ["INT_TYPES", "TYPE_NAMES", "DiffRow", "Param", "ParamClient", "ParamError", "ParamFile",
            "decode_value", "diff", "encode_value", "format_value", "load_file",

@@ -1,6 +1,6 @@
 """The board half of HIL behind ``aliv sim --hil CONNECTION``: a :class:`VehicleSource` whose
 sensor readings arrive as HIL_SENSOR on their own link, and whose PWM goes back as
-HIL_ACTUATOR_CONTROLS (:class:`~groundstation.autopilot.hil_board.HilBoard`).
+HIL_ACTUATOR_CONTROLS (:class:`~groundstation.hil.board.HilBoard`).
 
 It is paced by the simulator: one step per new HIL_SENSOR sample, so in lockstep the pair
 runs as fast as both can and the same seed gives the same flight. Like PX4 SITL, it announces
@@ -20,8 +20,8 @@ from analysis.control.flight_controller import FlightController
 from analysis.model.airframe import ALIV3, GRAVITY_M_S2, Airframe
 from analysis.model.simulated_airframe import IMU_UPDATED, SensorReadings
 from flightdata.mavlink.dialect import mavlink
-from groundstation.autopilot.hil_board import HilBoard
-from groundstation.link.hil_messages import Home
+from groundstation.hil.board import HilBoard
+from groundstation.hil.messages import Home
 from groundstation.link.protocol import open_connection
 
 BOARD_SYSID = 1
