@@ -27,7 +27,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from analysis.model.airframe import GRAVITY_M_S2
-from flightdata.recording import writer as recorder_module  # noqa: E402
+from flightdata.recording import json_encoding  # noqa: E402
 from flightdata.recording.writer import Recorder  # noqa: E402
 
 
@@ -120,14 +120,14 @@ def run(quick: bool) -> dict:
         results = {
             "recorder_msgs_per_s": round(rate),
             "recorder_bytes_per_msg": round(size, 1),
-            "recorder_json_backend": recorder_module.JSON_BACKEND,
+            "recorder_json_backend": json_encoding.JSON_BACKEND,
         }
-        saved = recorder_module._fast_dumps
-        recorder_module._fast_dumps = recorder_module._stdlib_dumps
+        saved = json_encoding.fast_dumps
+        json_encoding.fast_dumps = json_encoding.stdlib_dumps
         try:
             results["recorder_msgs_per_s_stdlib_json"] = round(_record(folder, data, repeats)[0])
         finally:
-            recorder_module._fast_dumps = saved
+            json_encoding.fast_dumps = saved
         rate_lz4, size_lz4 = _record(folder, data, repeats, compression="lz4")
         rate_none, size_none = _record(folder, data, repeats, compression="none")
         results.update({

@@ -20,8 +20,9 @@ from pathlib import Path
 from flightdata.flight import Flight
 from flightdata.recording.flight_layout import JSON_METADATA, TLOG_LINK
 from flightdata.recording.flight_writer import WriteCounts, recorder_for, write_flight
+from flightdata.recording.json_encoding import to_json
 from flightdata.recording.reader import RecordingReader
-from flightdata.recording.writer import RAW_TOPIC, RecordingError, to_json
+from flightdata.recording.writer import RAW_TOPIC, RecordingError
 from replay.formats.detect import LogError
 from replay.formats.options import ReadOptions
 from replay.formats.reader import open_log

@@ -39,12 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from flightdata.recording.writer import (
-    Recorder,
-    RecorderConfig,
-    RecordingError,
-    mavlink_json_schema,
-)
+from flightdata.recording.json_encoding import mavlink_json_schema
+from flightdata.recording.writer import Recorder, RecorderConfig, RecordingError
 
 # A batch is a sequence of items: kind (1 byte), log time (u64 ns), payload length (u32), payload.
 _ITEM = struct.Struct("<BQI")

@@ -24,7 +24,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from scipy.spatial.transform import Rotation
 
 import groundstation.link.protocol  # noqa: F401  (MAVLink 2 / common)
+from flightdata.recording import json_encoding
 from flightdata.recording import writer as recorder_module
+from flightdata.recording.json_encoding import mavlink_json_schema
 from flightdata.recording.reader import (
     RecordingCutWarning,
     RecordingReader,
@@ -39,7 +41,6 @@ from flightdata.recording.writer import (
     Recorder,
     RecorderConfig,
     RecordingError,
-    mavlink_json_schema,
     recording_files,
 )
 from tests.helpers import ROOT, SimulatedMonotonic
@@ -486,7 +487,7 @@ _ODD_EXPECTED = {
 def test_odd_values_never_raise_and_give_valid_json(tmp_path: Path, backend: str,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     if backend == "stdlib":
-        monkeypatch.setattr(recorder_module, "_fast_dumps", recorder_module._stdlib_dumps)
+        monkeypatch.setattr(json_encoding, "fast_dumps", json_encoding.stdlib_dumps)
     with Recorder(tmp_path) as rec:
         rec.message(1, "ODD", _ODD, 1, 1)
         rec.message(2, "ATTITUDE", {"roll": math.nan, "pitch": math.inf}, 1, 1)
