@@ -159,7 +159,8 @@ def _model() -> None:
     in-flight weighting of the full EKF, which only a vibrating real flight turns on."""
     import numpy as np
 
-    from analysis.estimators.full_ekf import FullEkfConfig, accel_r_scales
+    from analysis.estimators.full_ekf import FullEkfConfig
+    from analysis.estimators.full_ekf_updates import accel_r_scales
     from analysis.model.airframe import ALIV3
     from analysis.model.rotors import forces_and_moments
 

@@ -2,7 +2,8 @@
 
 * :mod:`.seed_ekf`: the seed's attitude EKF (27)-(32).
 * :mod:`.altitude_kf`: the seed's barometric altitude KF (33)-(35).
-* :mod:`.full_ekf`: attitude + gyro-bias EKF on the full kinematics (16) and field models.
+* :mod:`.full_ekf`: attitude + gyro-bias EKF on the full kinematics (16) and field models;
+  :mod:`.full_ekf_updates`: its measurement updates.
 * :mod:`.outputs`: what the offline runs record (:class:`Innovations`).
 * :mod:`.reference`: filterpy implementations used to check the numba kernels.
 
@@ -29,16 +30,18 @@ from .full_ekf import (
     AccelAiding,
     FullEkfConfig,
     FullEkfResult,
-    accel_r_scale,
     estimate_earth_field,
     full_ekf_predict,
     full_ekf_run,
-    full_ekf_update_accel,
-    full_ekf_update_accel_aided,
-    full_ekf_update_mag,
     full_ekf_workspace,
     full_initial_state,
     run_full_ekf,
+)
+from .full_ekf_updates import (
+    accel_r_scale,
+    full_ekf_update_accel,
+    full_ekf_update_accel_aided,
+    full_ekf_update_mag,
 )
 from .outputs import Innovations
 from .seed_ekf import (

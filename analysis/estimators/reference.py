@@ -4,7 +4,7 @@ These are written independently of the kernels, in numpy, with the textbook batc
 ``filterpy`` (all rows at once, Joseph form), so that agreement checks the kernels' algebra
 (sequential scalar updates, dropped gyro rows, structured predict). What is not algebra but
 a rule, the full EKF's accelerometer weighting and gate, is the filter's own
-(:func:`.full_ekf.accel_r_scale`), so that the twins apply the same rule.
+(:func:`.full_ekf_updates.accel_r_scale`), so that the twins apply the same rule.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from analysis.model.airframe import GRAVITY_M_S2
 
-from .full_ekf import accel_r_scale
+from .full_ekf_updates import accel_r_scale
 
 
 # --------------------------------------------------------------------------------------------

@@ -42,11 +42,13 @@ from analysis.estimators.full_ekf import (
     FullEkfConfig,
     FullEkfResult,
     full_ekf_run,
-    full_ekf_update_accel,
-    full_ekf_update_accel_aided,
     full_ekf_workspace,
     full_initial_state,
     run_full_ekf,
+)
+from analysis.estimators.full_ekf_updates import (
+    full_ekf_update_accel,
+    full_ekf_update_accel_aided,
 )
 from analysis.estimators.reference import FullEkfFilterpy, body_hx, body_jacobian, dcm
 from analysis.model.frames import quaternion_to_euler as quat_to_euler_zyx

@@ -16,12 +16,11 @@ from analysis.estimators.full_ekf import (
     FullEkfConfig,
     full_ekf_predict,
     full_ekf_run,
-    full_ekf_update_accel,
-    full_ekf_update_mag,
     full_ekf_workspace,
     full_initial_state,
     run_full_ekf,
 )
+from analysis.estimators.full_ekf_updates import full_ekf_update_accel, full_ekf_update_mag
 from analysis.estimators.height_kf import (
     BARO,
     GNSS,
