@@ -1,5 +1,6 @@
 """Tests of analysis.estimators: numba kernels against filterpy, and filter behaviour on
-synthetic data generated here from exact kinematics (no other analysis/ module is used)."""
+synthetic data from exact kinematics (:func:`tests.helpers.synth_attitude`; no other
+analysis/ module is used)."""
 
 from __future__ import annotations
 
@@ -42,7 +43,6 @@ from analysis.estimators.geometry import body_vector_and_jacobian
 from analysis.estimators.reference import (
     body_hx,
     body_jacobian,
-    dcm,
     full_transition_jacobian,
     run_altitude_kf_filterpy,
     run_full_ekf_filterpy,
@@ -50,65 +50,9 @@ from analysis.estimators.reference import (
 )
 from analysis.estimators.seed_ekf import Q_SEED_PRINTED
 from analysis.model.frames import wrap_angle
+from tests.helpers import DT, G, earth_field, max_abs, synth_attitude
 
-G = 9.81
-DT = 0.004  # 250 Hz IMU
 TOL = 1e-9  # kernels vs filterpy
-
-
-# --------------------------------------------------------------------------------------------
-# Synthetic data from exact kinematics
-# --------------------------------------------------------------------------------------------
-def earth_field(inclination_deg: float, declination_deg: float = 0.0) -> np.ndarray:
-    inc, dec = np.radians(inclination_deg), np.radians(declination_deg)
-    return np.array([np.cos(inc) * np.cos(dec), np.cos(inc) * np.sin(dec), np.sin(inc)])
-
-
-def synth_attitude(
-    n: int, *, amp=(0.5, 0.5), freq=(0.11, 0.07), psi0=0.3, yaw_rate=0.0, yaw_amp=0.0,
-    yaw_freq=0.05, n_I=None, bias=(0.0, 0.0, 0.0), sig_gyro=0.01, sig_acc=(0.3, 0.3, 0.3),
-    sig_mag=0.005, field_gauss=0.5, a_lin=0.0, rest_s=0.0, seed=1,
-) -> dict[str, np.ndarray]:
-    """A vehicle rotating in place (plus an optional horizontal oscillation of amplitude a_lin
-    m/s^2): Euler angles are sinusoids (yaw may also turn at yaw_rate); body rates follow from
-    the inverse of T (16); accelerometer = S^T (a_I - g e_z) (specific force); magnetometer =
-    field_gauss S^T n_I; Gaussian noise on each; constant gyro bias. The attitude is held
-    for the first rest_s seconds (the motion then starts with a step in the rates)."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * DT
-    tm = np.maximum(t - rest_s, 0.0)
-    on = (t > rest_s).astype(float)
-    w1, w2, wy = 2 * np.pi * freq[0], 2 * np.pi * freq[1], 2 * np.pi * yaw_freq
-    phi = amp[0] * np.sin(w1 * tm)
-    dphi = on * amp[0] * w1 * np.cos(w1 * tm)
-    theta = amp[1] * np.sin(w2 * tm + 0.7)
-    dtheta = on * amp[1] * w2 * np.cos(w2 * tm + 0.7)
-    psi = psi0 + yaw_rate * tm + yaw_amp * np.sin(wy * tm)
-    dpsi = on * (yaw_rate + yaw_amp * wy * np.cos(wy * tm))
-    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-    omega = np.stack([dphi - st * dpsi, cf * dtheta + sf * ct * dpsi,
-                      -sf * dtheta + cf * ct * dpsi], axis=1)  # T^-1 Phi_dot
-    S = np.stack([dcm(a, b, c) for a, b, c in zip(phi, theta, psi, strict=True)])
-    a_I = np.zeros((n, 3))
-    a_I[:, 0] = a_lin * np.sin(2 * np.pi * 0.3 * t)
-    f = np.einsum("nij,ni->nj", S, a_I - np.array([0.0, 0.0, G]))
-    n_I = earth_field(50.0) if n_I is None else np.asarray(n_I, dtype=np.float64)
-    m = field_gauss * np.einsum("nij,i->nj", S, n_I)
-    return {
-        "t": t,
-        "angles": np.stack([phi, theta, psi], axis=1),
-        "omega": omega,
-        "gyro": omega + np.asarray(bias) + sig_gyro * rng.standard_normal((n, 3)),
-        "accel": f + np.asarray(sig_acc) * rng.standard_normal((n, 3)),
-        "mag": m + field_gauss * sig_mag * rng.standard_normal((n, 3)),
-        "n_I": n_I,
-        "f_true": f,
-        "m_true": m,
-    }
-
-
-def max_abs(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
 
 
 # --------------------------------------------------------------------------------------------

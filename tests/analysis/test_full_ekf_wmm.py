@@ -37,8 +37,7 @@ from analysis.estimators.reference import (
     run_height_kf_filterpy,
 )
 from analysis.model.sensors import LISBON_FIELD_NED_GAUSS
-from tests.analysis.test_estimators import G, earth_field, max_abs, synth_attitude
-from tests.helpers import flight_path
+from tests.helpers import G, earth_field, flight_path, max_abs, synth_attitude
 
 TOL = 1e-9
 HARD_IRON = np.array([0.06, -0.04, 0.03])  # gauss, on a 0.5 G field

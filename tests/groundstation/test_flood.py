@@ -7,7 +7,7 @@ from __future__ import annotations
 from bench.hostile import fuzz_campaign, readable_by_info
 from flightdata.health import MAX_UNKNOWN_IDS
 from flightdata.mavlink.dialect import mavlink
-from tests.groundstation.test_station import FakeClock, encoder, frame, heartbeat, offline_station
+from tests.helpers import FakeClock, encoder, frame, heartbeat, offline_station
 
 FUZZ_DATAGRAMS = 50_000  # the figure
 

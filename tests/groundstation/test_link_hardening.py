@@ -18,7 +18,7 @@ from analysis.control.flight_params import PARAMS
 from flightdata.mavlink.dialect import mavlink
 from groundstation.link.protocol import free_udp_port, load_signing_key, open_connection
 from groundstation.link.transport import MAX_UDP_PEERS, Transport
-from tests.groundstation.test_params import FakeParamServer
+from tests.helpers import FakeParamServer
 
 
 @pytest.mark.parametrize("connection", ["udpout:127.0.0.1:{port}", "udpout:localhost:{port}"])

@@ -12,26 +12,11 @@ later ``ParameterFileTextIO::read`` / ``ParameterTextLine::parseLine`` keep them
   ``"# Vehicle-Id Component-Id Name Value Type"``; then per parameter
   ``_vehicle->id() << "\\t" << componentId << "\\t" << paramName << "\\t" <<
   fact->rawValueStringFullPrecision() << "\\t" << _factTypeToMavType(fact->type())``;
-* the reader, per ``stream.readLine()``: ``if (!line.startsWith("#"))``, then
-  ``QStringList wpParams = line.split("\\t")``, ``int lineMavId = wpParams.at(0).toInt()``,
-  and only ``if (wpParams.size() == 5)``: anything else (a short line, a blank line, spaces
-  instead of tabs) is skipped without a word;
-* ``if (_vehicle->id() != lineMavId) return "The parameters in the stream have been saved from
-  System Id %1, but the current vehicle has the System Id %2."``: the whole file is refused;
-* ``componentId = wpParams.at(1).toInt()``, ``paramName = wpParams.at(2)``,
-  ``valStr = wpParams.at(3)``, ``mavType = wpParams.at(4).toUInt()``;
-* ``if (!parameterExists(componentId, paramName))``: skipped, "Parameters not loaded since they
-  are not currently on the vehicle";
-* ``if (fact->type() != _mavTypeToFactType((MAV_PARAM_TYPE)mavType))``: skipped, "Parameters
-  not loaded due to type mismatch"; ``_mavTypeToFactType``'s ``default:`` falls through to
-  ``valueTypeInt32`` (an unknown number is INT32);
-* ``fact->setRawValue(valStr)``: ``FactMetaData::convertAndValidateRaw`` (src/FactSystem/
-  FactMetaData.cc, commit 0067f42c6f198141141709fad2113d7cd1582134) takes
-  ``rawValue.toInt(&convertOk)`` for INT8/16/32, ``toUInt`` for UINT8/16/32 and
-  ``toFloat(&convertOk)`` for a float, and ``if (!convertOk) errorString += "Invalid
-  number"``: the value is not set. Qt's ``QLocaleData::convertDoubleToFloat`` (qlocale_p.h)
-  fails a value beyond ``std::numeric_limits<float>::max()`` and one that underflows
-  (``d != 0 && float(d) == 0``).
+* the reader: :func:`tests.helpers.qgc_load` re-implements ``readParametersFromStream``
+  rule by rule, each quoted there: a line of other than five tab-separated fields is skipped
+  without a word, a file saved from another system id is refused whole, a parameter not on
+  the vehicle or of another type is skipped, a value Qt's ``toInt`` / ``toFloat`` refuses
+  (beyond FLT_MAX, underflowing) is not set.
 
 PX4's types: INT32 = 6 and REAL32 = 9 (MAV_PARAM_TYPE).
 
@@ -46,7 +31,6 @@ line of other than two items (ArduPilot/MissionPlanner ExtLibs/Utilities/ParamFi
 from __future__ import annotations
 
 import math
-import re
 import struct
 from pathlib import Path
 
@@ -54,7 +38,6 @@ import numpy as np
 import pytest
 
 from aliv.main import main
-from analysis.control.flight_params import PARAMS
 from groundstation.parameters.client import read_param_file
 from groundstation.parameters.files import (
     INT32,
@@ -68,83 +51,9 @@ from groundstation.parameters.files import (
     parse_param_text,
     qgc_text,
 )
-from groundstation.parameters.server import encode_param
 from replay.config import Configs, params_lines
 from replay.synthetic import synthetic_flight
-
-# MAV_PARAM_TYPE -> QGroundControl's FactMetaData value type (_mavTypeToFactType)
-_FACT_TYPE = {1: "Uint8", 2: "Int8", 3: "Uint16", 4: "Int16", 5: "Uint32", 6: "Int32",
-              7: "Uint64", 8: "Int64", 9: "Float", 10: "Double"}
-
-
-def _mav_type_to_fact_type(mav_type: int) -> str:
-    return _FACT_TYPE.get(mav_type, "Int32")  # default: "fall through" to valueTypeInt32
-
-
-def _qt_to_int(text: str) -> tuple[int, bool]:
-    """QString::toInt / toUInt for what a parameter line holds: an optionally signed run of
-    decimal digits (0 and not ok otherwise). Qt's further leniencies are not modelled."""
-    if re.fullmatch(r"[+-]?[0-9]+", text):
-        return int(text), True
-    return 0, False
-
-
-def _qt_to_float(text: str) -> tuple[float, bool]:
-    """QString::toFloat: a C-locale decimal (optional exponent); then convertDoubleToFloat."""
-    if not re.fullmatch(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?", text):
-        return 0.0, False
-    d = float(text)
-    if abs(d) > float(np.finfo(np.float32).max):  # std::fabs(d) > numeric_limits<float>::max()
-        return 0.0, False
-    if d != 0 and np.float32(d) == 0:  # if (d != 0 && float(d) == 0): underflow
-        return 0.0, False
-    return float(np.float32(d)), True
-
-
-def qgc_load(text: str, vehicle_id: int, vehicle: dict[tuple[int, str], int]) -> dict:
-    """QGroundControl's ``readParametersFromStream`` on ``text`` against a vehicle with the
-    given id and parameters ((component, name) -> MAV_PARAM_TYPE): each rule one line, with
-    the condition it quotes. Returns what was set, skipped and refused."""
-    out: dict = {"set": {}, "skipped_lines": [], "missing": [], "type_mismatch": [],
-                 "invalid": [], "refused": None}
-    lines = text.split("\n")
-    if lines and lines[-1] == "":
-        lines.pop()  # QTextStream: atEnd() after the last "\n"
-    for number, line in enumerate(lines, 1):
-        line = line[:-1] if line.endswith("\r") else line  # readLine() drops "\r\n" too
-        if line.startswith("#"):  # if (!line.startsWith("#"))
-            continue
-        wp_params = line.split("\t")  # QStringList wpParams = line.split("\t");
-        line_mav_id, _ = _qt_to_int(wp_params[0])  # int lineMavId = wpParams.at(0).toInt();
-        if len(wp_params) != 5:  # if (wpParams.size() == 5)
-            out["skipped_lines"].append(number)
-            continue
-        if vehicle_id != line_mav_id:  # if (_vehicle->id() != lineMavId) return ...
-            out["refused"] = (f"The parameters in the stream have been saved from System Id "
-                              f"{line_mav_id}, but the current vehicle has the System Id "
-                              f"{vehicle_id}.")
-            return out
-        component_id, _ = _qt_to_int(wp_params[1])  # componentId = wpParams.at(1).toInt();
-        param_name = wp_params[2]  # QString paramName = wpParams.at(2);
-        val_str = wp_params[3]  # QString valStr = wpParams.at(3);
-        mav_type, _ = _qt_to_int(wp_params[4])  # uint mavType = wpParams.at(4).toUInt();
-        if (component_id, param_name) not in vehicle:  # if (!parameterExists(...))
-            out["missing"].append(param_name)
-            continue
-        fact_type = _mav_type_to_fact_type(vehicle[(component_id, param_name)])
-        if fact_type != _mav_type_to_fact_type(mav_type):  # if (fact->type() != ...)
-            out["type_mismatch"].append(param_name)
-            continue
-        if fact_type in ("Float", "Double"):  # typedValue = QVariant(rawValue.toFloat(&ok))
-            value, ok = _qt_to_float(val_str)
-        else:  # typedValue = QVariant(rawValue.toInt(&convertOk)) (toUInt for unsigned)
-            value, ok = _qt_to_int(val_str)
-            ok = ok and (value >= 0 or not fact_type.startswith("Uint"))
-        if not ok:  # if (!convertOk) errorString += tr("Invalid number"): not set
-            out["invalid"].append(param_name)
-            continue
-        out["set"][param_name] = value  # fact->setRawValue(valStr)
-    return out
+from tests.helpers import aliv3_param_types, qgc_load
 
 
 def _header_ok(text: str, sysid: int) -> None:
@@ -155,9 +64,6 @@ def _header_ok(text: str, sysid: int) -> None:
     assert lines.index(header[-1]) == len(header) - 1  # the header, then the parameters
 
 
-#: The simulated ALIV3 (aliv sim): system 1, component 1, its parameters with the types its
-#: PARAM_VALUEs carry (params_server.encode_param).
-ALIV3 = {(1, p.name): encode_param(p, p.default)[1] for p in PARAMS}
 
 
 @pytest.fixture
@@ -188,7 +94,7 @@ def test_tune_params_file_loads_by_qgroundcontrols_rules(tuned, estimator):
     _header_ok(text, 1)
     body = [line for line in text.splitlines() if not line.startswith("#")]
     assert body and all(len(line.split("\t")) == 5 for line in body)  # five tab-separated
-    loaded = qgc_load(text, 1, ALIV3)
+    loaded = qgc_load(text, 1, aliv3_param_types())
     assert loaded["refused"] is None and loaded["skipped_lines"] == []
     assert loaded["missing"] == [] and loaded["type_mismatch"] == [] and loaded["invalid"] == []
     from replay.config import load_configs
@@ -209,8 +115,9 @@ def test_tune_params_file_for_the_logs_vehicle_or_sysid(tuned):
     text = toml.with_suffix(".params").read_text()
     _header_ok(text, 7)
     assert data["params_file"]["sysid"] == 7
-    assert qgc_load(text, 7, {(1, n): t for (_, n), t in ALIV3.items()})["set"]
-    assert "System Id 7" in qgc_load(text, 1, ALIV3)["refused"]  # QGC: not for vehicle 1
+    sim = aliv3_param_types()
+    assert qgc_load(text, 7, {(1, n): t for (_, n), t in sim.items()})["set"]
+    assert "System Id 7" in qgc_load(text, 1, sim)["refused"]  # QGC: not for vehicle 1
     toml, data = tuned("--sysid", "3")
     _header_ok(toml.with_suffix(".params").read_text(), 3)
 
@@ -218,7 +125,7 @@ def test_tune_params_file_for_the_logs_vehicle_or_sysid(tuned):
 def test_the_old_name_value_file_is_what_qgroundcontrol_skipped():
     """The issue's finding, by the same rules: ``NAME VALUE`` lines load nothing."""
     old = "# aliv tune\nFEKF_Q_ANG 1e-06\nFEKF_R_ACC 0.5\n"
-    loaded = qgc_load(old, 1, ALIV3)
+    loaded = qgc_load(old, 1, aliv3_param_types())
     assert loaded["set"] == {} and loaded["skipped_lines"] == [2, 3]
 
 
@@ -379,5 +286,5 @@ def test_qgc_rules_catch_what_they_should():
 def test_configs_default_params_file_loads_too():
     """The default configuration's values (the sim's defaults) through the same writer."""
     rows = [(n, v, REAL32) for n, v in params_lines(Configs(), "seed")]
-    loaded = qgc_load(qgc_text(rows, 1, 1, ["x"]), 1, ALIV3)
+    loaded = qgc_load(qgc_text(rows, 1, 1, ["x"]), 1, aliv3_param_types())
     assert len(loaded["set"]) == len(rows) and not loaded["skipped_lines"]

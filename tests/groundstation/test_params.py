@@ -5,83 +5,20 @@ QGroundControl, MAVProxy and Mission Planner files, and of ``aliv tune``'s outpu
 from __future__ import annotations
 
 import json
-import struct
 import subprocess
 import sys
-import threading
-import time
 
 import pytest
 
 from aliv.main import main
 from analysis.control.flight_params import PARAMS
 from flightdata.mavlink.dialect import mavlink
-from groundstation.link.protocol import free_udp_port, open_connection
+from groundstation.link.protocol import free_udp_port
 from groundstation.parameters.client import ParamError, read_param_file
-from tests.groundstation.test_param_files import ALIV3, qgc_load
+from tests.helpers import FakeParamServer, aliv3_param_types, qgc_load
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
-
-
-class FakeParamServer:
-    """PX4-like: integers byte-wise; drops two indices of the first list; LIM_MAX <= 10."""
-
-    def __init__(self, port: int) -> None:
-        self.params: dict[str, tuple[float, int]] = {
-            "MPC_XY_P": (0.95, REAL32), "SYS_AUTOSTART": (4001.0, INT32), "LIM_MAX": (5.0, REAL32),
-            **{f"P_{i:02d}": (float(i), REAL32) for i in range(20)}}
-        self.names = list(self.params)
-        self.sets = 0
-        self.list_requests = 0
-        self._stop = threading.Event()
-        self.conn = open_connection(f"udpout:127.0.0.1:{port}", 1, 1)
-        self.thread = threading.Thread(target=self._run)
-        self.thread.start()
-
-    def _value(self, name: str):
-        value, kind = self.params[name]
-        if kind == INT32:
-            value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        return self.conn.mav.param_value_send(name.encode(), value, kind, len(self.names),
-                                              self.names.index(name))
-
-    def _run(self) -> None:
-        next_hb = 0.0
-        while not self._stop.is_set():
-            if time.monotonic() >= next_hb:
-                self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR,
-                                             mavlink.MAV_AUTOPILOT_PX4, 0, 0, 3)
-                next_hb = time.monotonic() + 0.1
-            m = self.conn.recv_match(blocking=True, timeout=0.02)
-            if m is None:
-                continue
-            kind = m.get_type()
-            if kind == "PARAM_REQUEST_LIST":
-                self.list_requests += 1
-                for i, name in enumerate(self.names):
-                    if self.list_requests == 1 and i in (3, 7):
-                        continue  # lost on the radio
-                    self._value(name)
-            elif kind == "PARAM_REQUEST_READ":
-                name = (self.names[m.param_index] if 0 <= m.param_index < len(self.names)
-                        else m.param_id)
-                if name in self.params:
-                    self._value(name)
-            elif kind == "PARAM_SET" and m.param_id in self.params:
-                value = m.param_value
-                if m.param_type == INT32:
-                    value = struct.unpack("<i", struct.pack("<f", value))[0]
-                if m.param_id == "LIM_MAX":
-                    value = min(value, 10.0)
-                self.params[m.param_id] = (float(value), self.params[m.param_id][1])
-                self.sets += 1
-                self._value(m.param_id)
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join()
-        self.conn.close()
 
 
 @pytest.fixture
@@ -280,7 +217,7 @@ def test_save_diff_and_push_on_the_simulated_vehicle(capsys, sim_port, tmp_path)
                                              "compid": 1, "count": len(PARAMS)}
     text = saved.read_text()
     # QGroundControl loads every line of it into the simulated ALIV3, with its types
-    loaded = qgc_load(text, 1, ALIV3)
+    loaded = qgc_load(text, 1, aliv3_param_types())
     assert loaded["refused"] is None and not loaded["skipped_lines"]
     assert not loaded["missing"] and not loaded["type_mismatch"] and not loaded["invalid"]
     assert len(loaded["set"]) == len(PARAMS) and loaded["set"]["MIS_TAKEOFF_ALT"] == 2.5

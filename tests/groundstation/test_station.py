@@ -33,75 +33,19 @@ from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port, open_connection
 from groundstation.station import GroundStation, StationConfig
-from tests.helpers import ROOT, wait_for
+from tests.helpers import (
+    ROOT,
+    FakeClock,
+    FakeRecorder,
+    encoder,
+    frame,
+    heartbeat,
+    offline_station,
+    wait_for,
+)
 
 pytestmark = pytest.mark.usefixtures("no_threads_left")
 G = 9.81
-
-
-class FakeRecorder:
-    """Records calls the way flightdata.recording.writer.Recorder is called."""
-
-    def __init__(self) -> None:
-        self.raws: list[bytes] = []
-        self.messages: list[tuple[str, dict, int, int]] = []
-        self.events: list[tuple[str, dict]] = []
-        self.poses = 0
-        self.paths = ["fake.mcap"]
-        self.closed = False
-
-    def raw(self, log_time_ns: int, data: bytes, link: str = "") -> None:
-        assert isinstance(log_time_ns, int)
-        self.raws.append(bytes(data))
-
-    def message(self, log_time_ns, msg_type, fields, sysid, compid) -> None:
-        self.messages.append((msg_type, fields, sysid, compid))
-
-    def event(self, log_time_ns, kind, **details) -> None:
-        self.events.append((kind, details))
-
-    def pose(self, log_time_ns, sysid, position_ned_m, quaternion_wxyz) -> None:
-        self.poses += 1
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        self.closed = True
-
-
-class FakeClock:
-    def __init__(self, t0_s: float = 1.8e9) -> None:
-        self.ns = int(t0_s * 1e9)
-
-    def __call__(self) -> int:
-        return self.ns
-
-    def advance(self, seconds: float) -> None:
-        self.ns += int(seconds * 1e9)
-
-
-def encoder(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
-    return mavlink.MAVLink(None, sysid, compid)
-
-
-def frame(mav: mavlink.MAVLink, msg) -> bytes:
-    """Pack one message and advance the sender's sequence number, as send() does."""
-    data = bytes(msg.pack(mav))
-    mav.seq = (mav.seq + 1) % 256
-    return data
-
-
-def heartbeat(armed: bool = False, custom_mode: int = px4_custom_mode(3)):
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-        mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                             base, custom_mode, mavlink.MAV_STATE_ACTIVE, 3)
-
-
-def offline_station(clock: FakeClock, **config) -> tuple[GroundStation, FakeRecorder]:
-    rec = FakeRecorder()
-    return GroundStation(StationConfig(**config), recorder=rec, clock=clock), rec
 
 
 @pytest.fixture

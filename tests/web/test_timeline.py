@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from aliv.commands.replay import vehicle_model
-from tests.web.test_web import FakeFlight
+from tests.helpers import FakeFlight
 from web.events import (
     describe_vehicle,
     first_armed_s,

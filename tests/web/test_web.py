@@ -19,7 +19,6 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,7 @@ from analysis.model.airframe import ALIV3
 from analysis.model.frames import body_to_ned, quaternion_to_matrix
 from flightdata.mavlink.dialect import mavlink, px4_custom_mode
 from groundstation.station import GroundStation, StationConfig
-from tests.helpers import ROOT, OutputLines, wait_for
+from tests.helpers import ROOT, FakeFlight, OutputLines, wait_for
 from web import headless
 from web.frames import (
     attitude_wxyz,
@@ -625,40 +624,6 @@ def test_live_view_renders_and_its_plots_advance(browser):
         feed.join(5)
         view.close()
     assert feed.error is None, feed.error
-
-
-@dataclass
-class FakeFlight:
-    """What replay.formats.reader.open_log returns, for a made-up 10 s flight: roll, pitch and yaw
-    ramps, a
-    climb along a curve, rotor 2 tilting back (s_theta2 1500 -> 1750 us), motors ramping."""
-
-    topics: dict
-    duration_s: float
-    format: str = "synthetic"
-    vehicle: int = 1
-    warnings: list = field(default_factory=list)
-
-    @classmethod
-    def make(cls, duration: float = 10.0, t0: float = 1.7e9) -> FakeFlight:
-        t = t0 + np.arange(0.0, duration + 1e-9, 0.02)
-        s = (t - t0) / duration
-        base = {"t": t, "t_boot_s": t - t0, "sysid": np.ones(len(t))}
-        outputs = {**base, **{m: 1100.0 + 200 * s + 20 * i
-                              for i, m in enumerate(("m1", "m2", "m3", "m4"))},
-                   "s_phi2": np.full(len(t), 1500.0), "s_phi4": np.full(len(t), 1500.0),
-                   "s_theta2": 1500.0 + 250 * s, "s_theta4": np.full(len(t), 1500.0)}
-        return cls({
-            "attitude": {**base, "roll": np.radians(30) * s, "pitch": np.radians(15) * s,
-                         "yaw": np.radians(90) * s},
-            "actuator_outputs": outputs,
-            "local_position": {**base, "x": 2 * s, "y": np.sin(2 * np.pi * s), "z": -1 - s},
-            "attitude_setpoint": {**base, "roll": np.radians(35) * s, "pitch": 0 * s,
-                                  "yaw": np.radians(90) * s},
-        }, duration)
-
-    def span(self) -> tuple[float, float]:
-        return float(self.topics["attitude"]["t"][0]), float(self.topics["attitude"]["t"][-1])
 
 
 def test_flight_source_reads_rows_at_a_time_and_windows():
