@@ -1,10 +1,10 @@
 """The full EKF rerun on real PX4 logs, against PX4's own attitude estimate.
 
 The logs live in ``../shared/flights/ulog/`` beside the clone (never in the repository); the
-tests that need them are marked ``reallogs`` and skip only when that folder is absent.
-:func:`load_px4_log` is the reusable reader: it turns a ULog into the arrays
-:func:`analysis.estimators.full_ekf.run_full_ekf` takes (the replay reader of the next issue
-will provide the same arrays).
+tests that need them are marked ``reallogs`` and skip only when that folder is absent. They
+are read by the product's reader (:func:`replay.formats.reader.open_log`);
+:func:`load_px4_log` turns the :class:`~flightdata.flight.Flight` into the arrays
+:func:`analysis.estimators.full_ekf.run_full_ekf` takes.
 
 What the figures mean. PX4's ``vehicle_attitude`` is PX4's estimate, not the truth: on the
 SITL logs it can be compared with the simulator's ground truth, and on
@@ -52,6 +52,7 @@ from analysis.estimators.full_ekf_updates import (
 )
 from analysis.estimators.reference import FullEkfFilterpy, body_hx, body_jacobian, dcm
 from analysis.model.frames import quaternion_to_euler as quat_to_euler_zyx
+from replay.formats.reader import open_log
 from tests.helpers import flight_path
 
 G = 9.81
@@ -62,24 +63,22 @@ G = 9.81
 SIGMA_LOCAL_POSITION = 0.02
 SIGMA_GNSS = 0.1
 MIN_VELOCITY_RATE_HZ = 2.0
-TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_magnetometer",
-          "vehicle_local_position", "vehicle_gps_position", "vehicle_attitude_groundtruth"]
-INVALID_RELATIVE = 0x7FFFFFFF  # PX4's RELATIVE_TIMESTAMP_INVALID
 
 
 # --------------------------------------------------------------------------------------------
-# ULog -> arrays
+# Flight -> arrays
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LogInputs:
     """A PX4 log as estimator inputs, times in s from the first IMU sample.
 
-    t, gyro (rad/s), accel (m/s^2, specific force) (N, 3) from sensor_combined; mag (N, 3)
+    t, gyro (rad/s), accel (m/s^2, specific force) (N, 3) from the flight's imu; mag (N, 3)
     (gauss) held on the IMU times with mag_mask the fresh samples, or None; att_t, att_q:
     PX4's vehicle_attitude (q = [w x y z], body FRD -> NED); velocity_t, velocity_ned,
     velocity_valid: the NED velocity used for aiding, or None (velocity_source names it);
     declination_rad: PX4's EKF2_MAG_DECL (0 if absent); truth_t, truth_q: the simulator's
-    vehicle_attitude_groundtruth (SITL only) or None; notes: what the reader noticed."""
+    vehicle_attitude_groundtruth (SITL only) or None; notes: the reader's warnings and what
+    the choice of velocity noticed."""
 
     name: str
     t: np.ndarray
@@ -105,148 +104,89 @@ class LogInputs:
         return float(1.0 / np.median(np.diff(self.t)))
 
 
-def _topic(ulog, name: str):
-    found = [d for d in ulog.data_list if d.name == name]
-    return min(found, key=lambda d: d.multi_id).data if found else None
-
-
-def _cols(d, fmt: str, n: int = 3) -> np.ndarray:
-    return np.column_stack([np.asarray(d[fmt.format(i)], dtype=np.float64) for i in range(n)])
-
-
-def _stamp(d) -> np.ndarray:
-    """The sample time (us): timestamp_sample where the topic has it, else timestamp."""
-    return np.asarray(d["timestamp_sample"] if "timestamp_sample" in d else d["timestamp"],
-                      dtype=np.int64)
-
-
 def _rate(t: np.ndarray) -> float:
     return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
 
 
 def load_px4_log(path: Path | str) -> LogInputs:
-    """Read the estimator inputs of a PX4 ULog (pyulog).
+    """The estimator inputs of a PX4 ULog, read by the product's reader
+    (:func:`replay.formats.reader.open_log`, whose :class:`~flightdata.flight.Flight` has
+    already put every topic in time order without repeated stamps, the accelerometer on the
+    gyro's times, the magnetometer from vehicle_magnetometer or old sensor_combined).
 
-    IMU: sensor_combined instance 0 (gyro_rad at ``timestamp``; accelerometer_m_s2 at
-    ``timestamp + accelerometer_timestamp_relative``, interpolated onto the gyro times where
-    that offset is not 0, as on 6ba1abc7: up to -5 ms). Every topic is sorted and
-    non-increasing stamps are dropped (appended or out-of-order data); times are taken
-    relative to the first IMU sample in integer microseconds first (epoch-based stamps lose
-    no precision). Magnetometer: vehicle_magnetometer (calibrated), else the magnetometer
-    fields of old sensor_combined (a sample is fresh when timestamp +
-    magnetometer_timestamp_relative changes), placed on the IMU times with
-    :func:`hold_onto`. Velocity: vehicle_local_position (vx, vy, vz) where both
-    v_xy_valid and v_z_valid are set, else vehicle_gps_position vel_n/e/d where
-    vel_ned_valid and a 3D fix, at >= 2 Hz; None if neither. PX4's ax/ay/az are not used:
-    they are PX4's attitude applied to the accelerometer, so fusing them would copy PX4's
-    tilt into the rerun."""
-    from pyulog import ULog
-
+    IMU: the flight's imu (sensor_combined instance 0), rows with a finite gyro and
+    accelerometer. Magnetometer: the flight's mag unless read from sensor_mag (raw, not
+    calibrated), placed on the IMU times with :func:`hold_onto`. Velocity:
+    local_position (vx, vy, vz) where both v_xy_valid and v_z_valid are set, else the gps
+    topic's vn/ve/vd from vehicle_gps_position where vel_valid and a 3D fix, at >= 2 Hz; None
+    if neither. PX4's ax/ay/az are not used: they are PX4's attitude applied to the
+    accelerometer, so fusing them would copy PX4's tilt into the rerun."""
     path = Path(path)
-    ulog = ULog(str(path), TOPICS)
-    notes: list[str] = []
-    sc = _topic(ulog, "sensor_combined")
-    if sc is None:
-        raise ValueError(f"{path.name}: no sensor_combined (no IMU) in the log")
-    va = _topic(ulog, "vehicle_attitude")
-    if va is None:
+    flight = open_log(path)
+    if "imu" not in flight.topics:
+        raise ValueError(f"{path.name}: no IMU in the flight ({'; '.join(flight.warnings)})")
+    if "attitude_quaternion" not in flight.topics:
         raise ValueError(f"{path.name}: no vehicle_attitude in the log")
-    ts_raw = np.asarray(sc["timestamp"], dtype=np.int64)
-    if np.any(np.diff(ts_raw) <= 0):
-        notes.append(f"sensor_combined: {int(np.sum(np.diff(ts_raw) <= 0))} backward/repeated "
-                     "stamps (sorted)")
-    has_sc_mag = "magnetometer_ga[0]" in sc
-    sc_mag = _cols(sc, "magnetometer_ga[{}]") if has_sc_mag else np.zeros((len(ts_raw), 3))
-    sc_mag_t = (ts_raw + np.asarray(sc["magnetometer_timestamp_relative"], dtype=np.int64)
-                if has_sc_mag else ts_raw)
-    if has_sc_mag:
-        sc_mag_t = np.where(np.asarray(sc["magnetometer_timestamp_relative"]) ==
-                            INVALID_RELATIVE, -1, sc_mag_t)
-    acc_rel = np.asarray(sc["accelerometer_timestamp_relative"], dtype=np.int64)
-    acc_rel = np.where(acc_rel == INVALID_RELATIVE, 0, acc_rel)
-    ts, gyro, accel, sc_mag, sc_mag_t, acc_rel = monotonic(
-        ts_raw, _cols(sc, "gyro_rad[{}]"), _cols(sc, "accelerometer_m_s2[{}]"), sc_mag,
-        sc_mag_t, acc_rel)
-    if np.any(acc_rel != 0):
-        ta, acc_s = monotonic(ts + acc_rel, accel)
-        accel = np.column_stack([np.interp(ts, ta, acc_s[:, i]) for i in range(3)])
-        notes.append("accelerometer stamped apart from the gyro (up to "
-                     f"{np.abs(acc_rel).max() / 1e3:.1f} ms): interpolated onto the gyro times")
+    notes = list(flight.warnings)
+
+    def xyz(topic: str, *names: str) -> np.ndarray:
+        return np.column_stack([flight.column(topic, n) for n in names])
+
+    t_imu = flight.column("imu", "t")
+    gyro = xyz("imu", "gyro_x", "gyro_y", "gyro_z")
+    accel = xyz("imu", "accel_x", "accel_y", "accel_z")
     finite = np.all(np.isfinite(gyro), axis=1) & np.all(np.isfinite(accel), axis=1)
-    ts, gyro, accel, sc_mag, sc_mag_t = (a[finite] for a in (ts, gyro, accel, sc_mag, sc_mag_t))
-    t0 = int(ts[0])
-    t = (ts - t0) * 1e-6
-    if t[-1] > 0 and np.max(np.diff(t)) > 0.5:
-        notes.append(f"IMU gaps > 0.5 s: {int(np.sum(np.diff(t) > 0.5))} "
-                     f"(longest {np.max(np.diff(t)):.1f} s)")
+    t_imu, gyro, accel = t_imu[finite], gyro[finite], accel[finite]
+    t0 = t_imu[0]
+    t = t_imu - t0
 
-    def rel(us: np.ndarray) -> np.ndarray:
-        return (np.asarray(us, dtype=np.int64) - t0) * 1e-6
-
-    # magnetometer
     mag = mag_mask = mag_source = None
-    vm = _topic(ulog, "vehicle_magnetometer")
-    if vm is not None and "magnetometer_ga[0]" in vm:
-        tm, m = monotonic(_stamp(vm), _cols(vm, "magnetometer_ga[{}]"))
-        mag_source = "vehicle_magnetometer"
-    elif has_sc_mag:
-        fresh = np.concatenate([[True], np.diff(sc_mag_t) != 0]) & (sc_mag_t > 0)
-        tm, m = monotonic(sc_mag_t[fresh], sc_mag[fresh])
-        mag_source = "sensor_combined"
-    if mag_source is not None:
-        good = np.linalg.norm(m, axis=1) > 0
+    if "mag" in flight.topics and flight.sources.get("mag") != "sensor_mag":
+        m = xyz("mag", "mag_x", "mag_y", "mag_z")
+        good = np.all(np.isfinite(m), axis=1) & (np.linalg.norm(np.nan_to_num(m), axis=1) > 0)
         if good.any():
-            mag, mag_mask = hold_onto(t, rel(tm[good]), m[good])
-        else:
-            mag_source = None
-    # PX4's attitude
-    att_t, att_q = monotonic(_stamp(va), _cols(va, "q[{}]", 4))
-    att_t = rel(att_t)
-    # velocity for aiding
+            mag, mag_mask = hold_onto(t, flight.column("mag", "t")[good] - t0, m[good])
+            mag_source = flight.sources["mag"]
+    att_t = flight.column("attitude_quaternion", "t") - t0
+    att_q = xyz("attitude_quaternion", "q_w", "q_x", "q_y", "q_z")
+
     vel_t = vel = vel_ok = vel_source = None
     sigma = SIGMA_LOCAL_POSITION
-    lp = _topic(ulog, "vehicle_local_position")
-    if lp is not None:
-        flags = np.ones(len(lp["vx"]), dtype=np.bool_)
+    if flight.has("local_position", "vx", "vy", "vz"):
+        v = xyz("local_position", "vx", "vy", "vz")
+        ok = np.all(np.isfinite(v), axis=1)
         for key in ("v_xy_valid", "v_z_valid"):
-            if key in lp:
-                flags &= np.asarray(lp[key]) > 0
-        v_lp = np.column_stack([lp["vx"], lp["vy"], lp["vz"]]).astype(np.float64)
-        tl, v, ok = monotonic(_stamp(lp), v_lp, flags)
+            if flight.has("local_position", key):
+                ok &= flight.column("local_position", key) > 0
         if ok.any():
-            vel_t, vel, vel_ok, vel_source = rel(tl), v, ok, "vehicle_local_position"
+            vel_t, vel, vel_ok = flight.column("local_position", "t") - t0, v, ok
+            vel_source = "vehicle_local_position"
         else:
-            notes.append("vehicle_local_position: horizontal velocity never valid "
-                         f"(vx, vy reach {np.abs(v[:, :2]).max():.1f} m/s, dead reckoning)")
-    gp = _topic(ulog, "vehicle_gps_position")
-    if vel_source is None and gp is not None and "vel_n_m_s" in gp:
-        tg, v, ok = monotonic(
-            _stamp(gp), np.column_stack([gp["vel_n_m_s"], gp["vel_e_m_s"], gp["vel_d_m_s"]])
-            .astype(np.float64),
-            (np.asarray(gp["vel_ned_valid"]) > 0) & (np.asarray(gp["fix_type"]) >= 3))
-        rate = _rate(rel(tg[ok])) if ok.sum() > 2 else 0.0
+            notes.append("vehicle_local_position: horizontal velocity never valid (vx, vy "
+                         f"reach {np.nanmax(np.abs(v[:, :2])):.1f} m/s, dead reckoning)")
+    if (vel_source is None and flight.sources.get("gps") == "vehicle_gps_position"
+            and flight.has("gps", "vn", "ve", "vd")):
+        tg = flight.column("gps", "t") - t0
+        v = xyz("gps", "vn", "ve", "vd")
+        ok = (flight.column("gps", "vel_valid") > 0) & (flight.column("gps", "fix_type") >= 3)
+        rate = _rate(tg[ok]) if ok.sum() > 2 else 0.0
         if rate >= MIN_VELOCITY_RATE_HZ:
-            vel_t, vel, vel_ok, vel_source = rel(tg), v, ok, "vehicle_gps_position"
+            vel_t, vel, vel_ok, vel_source = tg, v, ok, "vehicle_gps_position"
             # the receiver's own speed accuracy where it reports one
-            _, s_acc = monotonic(_stamp(gp), np.asarray(gp.get("s_variance_m_s", np.zeros(
-                len(gp["timestamp"]))), dtype=np.float64))
-            s_ok = s_acc[ok]
+            s_ok = flight.column("gps", "speed_accuracy_m_s")[ok]
             sigma = float(np.median(s_ok)) if np.any(s_ok > 0) else SIGMA_GNSS
         elif ok.any():
             notes.append(f"vehicle_gps_position: valid velocity at {rate:.1f} Hz only")
-    decl = ulog.initial_parameters.get("EKF2_MAG_DECL")
-    gt = _topic(ulog, "vehicle_attitude_groundtruth")
+    decl = flight.parameters.get("EKF2_MAG_DECL")
     truth_t = truth_q = None
-    if gt is not None:
-        truth_t, truth_q = monotonic(_stamp(gt), _cols(gt, "q[{}]", 4))
-        truth_t = rel(truth_t)
-    if _rate(t) < 50.0:
-        notes.append(f"IMU logged at {_rate(t):.1f} Hz only")
+    if flight.has("truth", "q_w"):
+        truth_t = flight.column("truth", "t") - t0
+        truth_q = xyz("truth", "q_w", "q_x", "q_y", "q_z")
     return LogInputs(
         name=path.name, t=t, gyro=gyro, accel=accel, mag=mag, mag_mask=mag_mask,
         mag_source=mag_source, att_t=att_t, att_q=att_q, velocity_t=vel_t, velocity_ned=vel,
         velocity_valid=vel_ok, velocity_source=vel_source, velocity_sigma=sigma,
-        declination_rad=math.radians(float(decl)) if decl is not None else 0.0,
+        declination_rad=math.radians(decl) if decl is not None else 0.0,
         truth_t=truth_t, truth_q=truth_q, notes=tuple(notes))
 
 
