@@ -38,7 +38,7 @@ from enum import StrEnum
 from typing import Any
 
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
-from flightdata.mavlink.dialect import drop_partial_frame, mavlink
+from flightdata.mavlink.dialect import MavlinkMessage, drop_partial_frame, mavlink
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -73,12 +73,12 @@ class SystemKind(StrEnum):
     PERIPHERAL = "peripheral"  # a gimbal, camera, ADS-B receiver... on its own system id
 
 
-def is_vehicle_heartbeat(msg: Any) -> bool:
+def is_vehicle_heartbeat(msg: MavlinkMessage) -> bool:
     """A HEARTBEAT from an autopilot of an airframe (not a GCS, a camera, a radio)."""
     return msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
 
 
-def heartbeat_kind(msg: Any) -> SystemKind:
+def heartbeat_kind(msg: MavlinkMessage) -> SystemKind:
     if is_vehicle_heartbeat(msg):
         return SystemKind.VEHICLE
     if msg.type == mavlink.MAV_TYPE_GCS:
@@ -160,7 +160,7 @@ class VehicleState:
         """Shown and summarised as a vehicle: one, or nothing known to the contrary."""
         return self.kind in (SystemKind.VEHICLE, SystemKind.UNKNOWN)
 
-    def classify(self, msg: Any, compid: int) -> None:
+    def classify(self, msg: MavlinkMessage, compid: int) -> None:
         """Learn what the system is from a HEARTBEAT or RADIO_STATUS. A vehicle stays one:
         its camera or companion computer may share its system id."""
         if self.kind is SystemKind.VEHICLE:
@@ -180,7 +180,7 @@ class VehicleState:
 class MavlinkDecoder:
     """Bytes in, per-vehicle flight-schema topics out (see the module docstring)."""
 
-    def __init__(self, config: DecoderConfig, parser: Any | None = None) -> None:
+    def __init__(self, config: DecoderConfig, parser: mavlink.MAVLink | None = None) -> None:
         self.decoder_config = config
         if parser is None:
             parser = mavlink.MAVLink(None)
@@ -192,12 +192,13 @@ class MavlinkDecoder:
         self.events: deque[Event] = deque(maxlen=config.event_history)
         self.event_count = 0
         self._unheard = 0  # VehicleStates of kind UNKNOWN
-        self.message_hooks: list[Callable[[Any, float], None]] = []
+        self.message_hooks: list[Callable[[MavlinkMessage, float], None]] = []
         #: PX4's event definitions (None: events wait in ``_early_events``)
         self.event_definitions: EventDefinitions | None = None
         self.vehicle_messages: deque[VehicleMessage] = deque(maxlen=config.event_history)
         self.vehicle_message_count = 0
-        self._early_events: deque[tuple[Any, float]] = deque(maxlen=EVENTS_BEFORE_DEFINITIONS)
+        self._early_events: deque[tuple[MavlinkMessage, float]] = deque(
+            maxlen=EVENTS_BEFORE_DEFINITIONS)
         #: per (sysid, compid): the events' sequence, so that one sent again is shown once
         self.event_sequences: dict[tuple[int, int], EventSequence] = {}
 
@@ -218,7 +219,7 @@ class MavlinkDecoder:
             self._message(msg, t, t_ns)
         return len(msgs)
 
-    def _message(self, msg: Any, t: float, t_ns: int) -> None:
+    def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
         mtype = msg._type
         header = msg._header
         if header.msgId < 0:
@@ -277,7 +278,7 @@ class MavlinkDecoder:
             hook(msg, tg)
 
     # --- what the vehicle says -----------------------------------------------------------
-    def _words(self, msg: Any, mtype: str, t: float) -> None:
+    def _words(self, msg: MavlinkMessage, mtype: str, t: float) -> None:
         header = msg._header
         if mtype == "EVENT":
             key = (header.srcSystem, header.srcComponent)
@@ -301,7 +302,7 @@ class MavlinkDecoder:
         self._said(VehicleMessage(t, header.srcSystem, header.srcComponent, severity,
                                   text.rstrip("\0").strip(), "statustext"))
 
-    def _vehicle_event(self, msg: Any, t: float) -> VehicleEvent | None:
+    def _vehicle_event(self, msg: MavlinkMessage, t: float) -> VehicleEvent | None:
         assert self.event_definitions is not None
         header = msg._header
         event = self.event_definitions.event(msg, header.srcSystem, header.srcComponent)
@@ -323,7 +324,7 @@ class MavlinkDecoder:
         self.vehicle_message_count += 1
         self._vehicle_said(message)
 
-    def _not_decoded(self, msg: Any, mtype: str, t: float) -> None:
+    def _not_decoded(self, msg: MavlinkMessage, mtype: str, t: float) -> None:
         counters = self.health.counters
         if mtype == "BAD_DATA":
             counters.bad_data(msg.reason, len(msg.data))
@@ -366,8 +367,8 @@ class MavlinkDecoder:
     def _raw(self, data: bytes, t_ns: int) -> None:
         """Each chunk, before it is parsed (the live station records it here)."""
 
-    def _decoded(self, vehicle: Any, health: ComponentHealth, msg: Any, tg: float, tb: float,
-                 t_ns: int) -> None:
+    def _decoded(self, vehicle: Any, health: ComponentHealth, msg: MavlinkMessage, tg: float,
+                 tb: float, t_ns: int) -> None:
         """Each decoded message, after its topics and health are updated."""
 
     def _make_vehicle(self, sysid: int, t: float) -> VehicleState:

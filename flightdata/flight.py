@@ -27,8 +27,14 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol, TypeAlias
 
 import numpy as np
+
+#: A JSON value as aliv writes it (``--json`` output, a flight's summaries, the catalogue's
+#: rows): what :func:`json.dumps` takes, tuples as arrays.
+JsonValue: TypeAlias = (dict[str, "JsonValue"] | list["JsonValue"] | tuple["JsonValue", ...]
+                        | str | int | float | bool | None)
 
 #: Samples further apart than this split the time line into clusters (span()).
 CLUSTER_GAP_S = 10.0
@@ -155,3 +161,23 @@ class Flight:
     def duration_s(self) -> float:
         start, end = self.span()
         return end - start if end >= start else 0.0
+
+
+class FlightLike(Protocol):
+    """What is read of a flight by those who take any flight, not only a :class:`Flight`: the
+    reruns (``replay.rerun``), the identification (``replay.identify``) and the browser's
+    replay (``web``). :class:`Flight`, ``replay.synthetic.SimpleFlight`` and replay's
+    ``VehicleClockFlight`` (a flight on the vehicle's clock) have it.
+
+    ``web`` reads ``vehicle``, ``messages``, ``warnings``, ``format`` and :meth:`span` where a
+    flight has them (a bare table of topics still plays)."""
+
+    format: str
+    topics: dict[str, dict[str, np.ndarray]]
+    vehicle: dict[str, str]
+    parameters: dict[str, float]
+    messages: list[tuple[float, str, str]]
+    warnings: list[str]
+
+    def has(self, topic: str, *columns: str) -> bool: ...
+    def span(self) -> tuple[float, float]: ...

@@ -33,8 +33,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from flightdata.mavlink.dialect import mavlink
-from groundstation.link.ftp_client import LOG_ROOTS, DirectoryEntry, FtpClient, FtpError
+from flightdata.mavlink.dialect import MavlinkMessage, mavlink
+from groundstation.link.ftp_client import (
+    LOG_ROOTS,
+    DirectoryEntry,
+    FtpClient,
+    FtpError,
+    MessageLink,
+)
 
 LOG_DATA_BYTES = 90
 #: a window: what a 4 MiB receive buffer holds of PX4's LOG_DATA on UDP, many times over
@@ -81,15 +87,15 @@ class LogClient:
     """The log protocol on a link (``send(msg)``, ``receive(timeout) -> messages``) to one
     vehicle's component; messages that are not the protocol's go to ``on_other``."""
 
-    def __init__(self, link: Any, target_system: int, target_component: int,
-                 on_other: Callable[[Any], None] | None = None,
+    def __init__(self, link: MessageLink, target_system: int, target_component: int,
+                 on_other: Callable[[MavlinkMessage], None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.link = link
         self.target = (target_system, target_component)
         self.on_other = on_other or (lambda _msg: None)
         self.clock = clock
 
-    def _receive(self, timeout: float, kind: str) -> list[Any]:
+    def _receive(self, timeout: float, kind: str) -> list[MavlinkMessage]:
         out = []
         for msg in self.link.receive(timeout):
             if msg.get_type() == kind and msg.get_srcSystem() == self.target[0]:

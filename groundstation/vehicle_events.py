@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.dialect import MavlinkMessage, mavlink
 from flightdata.mavlink.extra_messages import EVENT_SEQUENCE_RESET
 from flightdata.mavlink.px4_events import (
     DEFINITIONS_PATH,
@@ -84,7 +84,7 @@ class EventService:
             self.outbox.append(mavlink.MAVLink_file_transfer_protocol_message(
                 0, *self.fetch_target, payload))
 
-    def ftp_reply(self, msg: Any, t: float) -> EventDefinitions | str | None:
+    def ftp_reply(self, msg: MavlinkMessage, t: float) -> EventDefinitions | str | None:
         """A FILE_TRANSFER_PROTOCOL from the vehicle: the definitions once read, a reason
         (text) when they cannot be, else None."""
         fetch = self.fetch
@@ -117,12 +117,12 @@ class EventService:
             del self.requests[(sysid, compid)]
         self._ask(sysid, compid, t)
 
-    def current(self, sysid: int, compid: int, msg: Any, t: float) -> None:
+    def current(self, sysid: int, compid: int, msg: MavlinkMessage, t: float) -> None:
         self._sequence(sysid, compid).current(msg.sequence,
                                               bool(msg.flags & EVENT_SEQUENCE_RESET))
         self._ask(sysid, compid, t)
 
-    def unavailable(self, sysid: int, compid: int, msg: Any, t: float) -> None:
+    def unavailable(self, sysid: int, compid: int, msg: MavlinkMessage, t: float) -> None:
         seq = self._sequence(sysid, compid)
         before = seq.lost
         seq.unavailable(msg.sequence, msg.sequence_oldest_available)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from aliv.commands.common import load_flight, print_json
+from flightdata.mavlink.dialect import MavlinkMessage
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.ftp_client import FtpClient, FtpError
 from groundstation.link.protocol import load_signing_key
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         target = find_vehicle(link, args.timeout, args.sysid)
         heard: dict[str, int] = {}
 
-        def other(msg: Any) -> None:
+        def other(msg: MavlinkMessage) -> None:
             heard[msg.get_type()] = heard.get(msg.get_type(), 0) + 1
             link.service(time.monotonic())  # the ground station's heartbeat goes on
 

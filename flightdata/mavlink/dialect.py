@@ -21,6 +21,10 @@ extra_messages.register()
 
 DIALECT = "common"
 
+#: A decoded MAVLink message: pymavlink's base class, which every message of the dialect
+#: (PX4's extra ones too) and the parser's ``MAVLink_bad_data`` derive from.
+MavlinkMessage = mavlink.MAVLink_message
+
 
 # --- PX4's custom modes ---------------------------------------------------------------
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",

@@ -17,7 +17,6 @@ mavgen's: 160, 106, 33, 77, 117, 251, 10, 232 (``tests/groundstation/test_extra_
 from __future__ import annotations
 
 import struct
-from typing import Any
 
 from pymavlink.dialects.v20 import common
 from pymavlink.generator.mavcrc import x25crc
@@ -91,7 +90,7 @@ def _message_class(msg_id: int, name: str,
     orders = [ordered.index(n) for n in fieldnames]
     extra = crc_extra(name, list(wire))
 
-    def __init__(self: Any, *values: Any) -> None:
+    def __init__(self: common.MAVLink_message, *values: object) -> None:
         common.MAVLink_message.__init__(self, msg_id, name)
         self._fieldnames = fieldnames
         self._instance_field = None
@@ -99,8 +98,9 @@ def _message_class(msg_id: int, name: str,
         for field, value in zip(fieldnames, values, strict=True):
             setattr(self, field, value)
 
-    def pack(self: Any, mav: Any, force_mavlink1: bool = False) -> bytes:
-        flat: list[Any] = []
+    def pack(self: common.MAVLink_message, mav: common.MAVLink,
+             force_mavlink1: bool = False) -> bytes:
+        flat: list[object] = []
         for field, length in zip(ordered, lengths, strict=True):
             value = getattr(self, field)
             flat.extend(value if length > 1 else [value])

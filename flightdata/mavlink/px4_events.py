@@ -26,9 +26,12 @@ import lzma
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pyulog.libevents_parse.parser import Parser, ParserException
+
+if TYPE_CHECKING:  # the dialect's import registers PX4's messages: not needed to read events
+    from flightdata.mavlink.dialect import MavlinkMessage
 
 LEVELS = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG",
           "PROTOCOL", "DISABLED")
@@ -119,7 +122,7 @@ class EventDefinitions:
                 from None
         return cls.from_bytes(raw, str(path))
 
-    def event(self, msg: Any, sysid: int, compid: int) -> VehicleEvent:
+    def event(self, msg: MavlinkMessage, sysid: int, compid: int) -> VehicleEvent:
         """An EVENT message (pymavlink's, or anything with its fields) with its text; an
         id the definitions do not have is named by its number."""
         arguments = bytes(msg.arguments)

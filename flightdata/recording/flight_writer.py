@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,10 +61,13 @@ TRUTH_FIX_RATE_HZ = 5.0  # the truth comes at 25 Hz; a map track needs far less
 
 
 class FlightRecorder(Recorder):
-    """The recorder, plus ``/flight/<topic>`` rows and ``/log/messages``."""
+    """The recorder, plus ``/flight/<topic>`` rows and ``/log/messages``, writing one file
+    into ``folder`` (no rotation, no fsync per second: a conversion is redone, not
+    recovered)."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, folder: Path | str, metadata: Mapping[str, str] | None = None) -> None:
+        super().__init__(folder, rotate_bytes=NEVER_ROTATE, max_chunk_age_s=3600.0,
+                         prefix="convert", metadata=metadata, fsync_interval_s=None)
         self._flight_schemas: dict[str, dict[str, Any]] = {}
         self.foxglove = foxglove.LiveFoxglove(self)
         self._mav = mavlink.MAVLink(None)  # decodes a tlog's location frames
@@ -285,7 +288,5 @@ def write_flight(rec: FlightRecorder, flight: Flight,
 
 
 def recorder_for(folder: Path, metadata: dict[str, str]) -> FlightRecorder:
-    """A recorder writing one file into ``folder`` (no rotation, no fsync per second: a
-    conversion is redone, not recovered)."""
-    return FlightRecorder(folder, rotate_bytes=NEVER_ROTATE, max_chunk_age_s=3600.0,
-                          prefix="convert", metadata=metadata, fsync_interval_s=None)
+    """A recorder writing one file into ``folder`` (see :class:`FlightRecorder`)."""
+    return FlightRecorder(folder, metadata)

@@ -37,12 +37,15 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.frames import ned_to_flu_scalar, quaternion_ned_to_flu_scalar
 from analysis.model.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
 from flightdata.mavlink.param_values import TYPE_NAMES
+
+if TYPE_CHECKING:  # the dialect's import registers PX4's messages: writing JSON needs none
+    from flightdata.mavlink.dialect import MavlinkMessage
 
 LOCATION_TOPIC = "/location"
 GPS_LOCATION_TOPIC = "/location/gps"
@@ -61,7 +64,21 @@ class JsonSink(Protocol):
     """What is written to: :meth:`flightdata.recording.writer.Recorder.json_message`."""
 
     def json_message(self, log_time_ns: int, topic: str, schema_name: str,
-                     schema: Mapping[str, Any], payload: Any) -> None: ...
+                     schema: Mapping[str, Any], payload: object) -> None: ...
+
+
+class VehicleSaid(Protocol):
+    """What is read of a :class:`flightdata.decoder.VehicleMessage` (the vehicle's words: a
+    STATUSTEXT, or one of PX4's events as text); the recording stands below the decoder."""
+
+    @property
+    def sysid(self) -> int: ...
+    @property
+    def compid(self) -> int: ...
+    @property
+    def severity(self) -> str: ...
+    @property
+    def text(self) -> str: ...
 
 
 # --- Foxglove's published schemas -----------------------------------------------------------
@@ -320,7 +337,7 @@ WARNING_EVENTS = frozenset({"link_lost", "link_closed", "vehicle_rebooted", "bad
                             "parameters_incomplete", "recording_failed", "clock_jump"})
 
 
-def level_of_severity(severity: Any) -> int:
+def level_of_severity(severity: object) -> int:
     """A MAVLink severity as Foxglove's level (UNKNOWN for anything not 0..7)."""
     try:
         index = int(severity)
@@ -636,7 +653,7 @@ class LiveFoxglove(FoxgloveWriter):
         self._model_period_s = 1.0 / model_rate_hz if model_rate_hz > 0 else math.inf
         self._last_model_t: dict[int, float] = {}
 
-    def message(self, log_time_ns: int, msg_type: str, msg: Any, sysid: int,
+    def message(self, log_time_ns: int, msg_type: str, msg: MavlinkMessage, sysid: int,
                 compid: int) -> None:
         """One decoded message of :data:`LIVE_MESSAGES` (others are ignored)."""
         frame = f"{BODY_FRAME_PREFIX}{sysid}"
@@ -664,7 +681,7 @@ class LiveFoxglove(FoxgloveWriter):
                 log_time_ns, level_of_severity(msg.severity), text,
                 f"vehicle {sysid} component {compid}"))
 
-    def vehicle_message(self, log_time_ns: int, message: Any) -> None:
+    def vehicle_message(self, log_time_ns: int, message: VehicleSaid) -> None:
         """One of PX4's events as text (a ``flightdata.decoder.VehicleMessage``), in the
         log panel beside the STATUSTEXTs."""
         self.write(log_time_ns, LOG_TOPIC, log_entry(

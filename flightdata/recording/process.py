@@ -37,10 +37,13 @@ import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flightdata.recording.json_encoding import mavlink_json_schema
 from flightdata.recording.writer import Recorder, RecorderConfig, RecordingError
+
+if TYPE_CHECKING:  # the dialect's import registers PX4's messages: the frames are bytes here
+    from flightdata.mavlink.dialect import MavlinkMessage
 
 # A batch is a sequence of items: kind (1 byte), log time (u64 ns), payload length (u32), payload.
 _ITEM = struct.Struct("<BQI")
@@ -123,7 +126,7 @@ class RecorderProcess:
             return
         self._add(_RAW, log_time_ns, data)
 
-    def mavlink_message(self, log_time_ns: int, msg: Any) -> None:
+    def mavlink_message(self, log_time_ns: int, msg: MavlinkMessage) -> None:
         """A decoded pymavlink message: its frame's bytes go to the child."""
         if self._dead:
             self.dropped += 1
@@ -136,19 +139,19 @@ class RecorderProcess:
                 compid: int) -> None:
         self._call("message", log_time_ns, msg_type, fields, sysid, compid)
 
-    def event(self, log_time_ns: int, kind: str, **details: Any) -> None:
+    def event(self, log_time_ns: int, kind: str, **details: object) -> None:
         self._call("event", log_time_ns, kind,
                    {str(k): _picklable(v) for k, v in details.items()})
 
     def json_message(self, log_time_ns: int, topic: str, schema_name: str,
-                     schema: Mapping[str, Any], payload: Any) -> None:
+                     schema: Mapping[str, Any], payload: object) -> None:
         if topic not in self._json_topics:  # the schema crosses once per topic
             self._json_topics.add(topic)
             self._call("json_schema", 0, topic, schema_name, dict(schema))
         self._call("json_message", log_time_ns, topic, payload)
 
-    def pose(self, log_time_ns: int, sysid: int, position_ned_m: Any,
-             quaternion_wxyz_body_to_ned: Any) -> None:
+    def pose(self, log_time_ns: int, sysid: int, position_ned_m: object,
+             quaternion_wxyz_body_to_ned: object) -> None:
         self._call("pose", log_time_ns, sysid, _plain_floats(position_ned_m),
                    _plain_floats(quaternion_wxyz_body_to_ned))
 

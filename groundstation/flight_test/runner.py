@@ -49,7 +49,7 @@ from groundstation.flight_test.vehicle import VehicleMessage, VehicleWatch
 from groundstation.link.connection import LinkConfig
 from groundstation.link.protocol import LinkError
 from groundstation.parameters.fetch import ParamFetchConfig
-from groundstation.station import GroundStation, StationConfig
+from groundstation.station import GroundStation, RecorderLike, StationConfig
 
 #: rows kept per topic: a test of a few minutes at PX4's onboard rates (ATTITUDE 100 Hz)
 HISTORY_ROWS = 2 ** 16
@@ -163,7 +163,7 @@ def _r(value: float | None, digits: int = 6) -> float | None:
 class FlightTestSession:
     """The ground station, the watch on the vehicle, the setpoint stream and the waits."""
 
-    def __init__(self, config: FlightTestConfig, recorder: Any | None = None,
+    def __init__(self, config: FlightTestConfig, recorder: RecorderLike | None = None,
                  log: Callable[[str], None] | None = None) -> None:
         self.config = config
         self.log = log or (lambda _line: None)
@@ -303,7 +303,7 @@ def _quoted(text: str | None) -> str:
 class FlightTest:
     """One flight test (see the module doc); :meth:`run` returns its result."""
 
-    def __init__(self, config: FlightTestConfig, recorder: Any | None = None,
+    def __init__(self, config: FlightTestConfig, recorder: RecorderLike | None = None,
                  confirm: Callable[[VehicleWatch], bool] | None = None,
                  log: Callable[[str], None] | None = None) -> None:
         self.config = config
@@ -452,7 +452,7 @@ class FlightTest:
         if self.result.phases and not math.isfinite(self.result.phases[-1].t_boot_end_s):
             self.result.phases[-1].t_boot_end_s = self.session.watch.clock_s
 
-    def _command(self, send: Callable[..., None], *args: Any) -> None:
+    def _command(self, send: Callable[..., None], *args: object) -> None:
         try:
             send(self.session, *args)
         except CommandFailed as exc:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flightdata.decoder import is_vehicle_heartbeat
-from flightdata.mavlink.dialect import mavlink, px4_mode_name
+from flightdata.mavlink.dialect import MavlinkMessage, mavlink, px4_mode_name
 from flightdata.mavlink.param_values import decode_value, param_name
 
 #: messages whose time_boot_ms is the vehicle's clock
@@ -101,7 +101,7 @@ class VehicleWatch:
         return self.wall_clock() - self.last_heard_wall_s
 
     # --- the hook ------------------------------------------------------------------------
-    def __call__(self, msg: Any, _ground_t: float) -> None:
+    def __call__(self, msg: MavlinkMessage, _ground_t: float) -> None:
         header = msg._header
         mtype = msg._type
         if self.compid is None:
@@ -120,32 +120,32 @@ class VehicleWatch:
         if handler is not None:
             handler(self, msg)
 
-    def _heartbeat(self, msg: Any) -> None:
+    def _heartbeat(self, msg: MavlinkMessage) -> None:
         self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.custom_mode = msg.custom_mode
         self.system_status = msg.system_status
 
-    def _sys_status(self, msg: Any) -> None:
+    def _sys_status(self, msg: MavlinkMessage) -> None:
         self.prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_CHECK)
 
-    def _extended_sys_state(self, msg: Any) -> None:
+    def _extended_sys_state(self, msg: MavlinkMessage) -> None:
         self.landed_state = msg.landed_state
 
-    def _local_position(self, msg: Any) -> None:
+    def _local_position(self, msg: MavlinkMessage) -> None:
         self.position_ned = (msg.x, msg.y, msg.z)
         self.velocity_ned = (msg.vx, msg.vy, msg.vz)
 
-    def _attitude(self, msg: Any) -> None:
+    def _attitude(self, msg: MavlinkMessage) -> None:
         self.attitude = (msg.roll, msg.pitch, msg.yaw)
 
-    def _attitude_target(self, msg: Any) -> None:
+    def _attitude_target(self, msg: MavlinkMessage) -> None:
         self.thrust_setpoint = msg.thrust
 
-    def _home(self, msg: Any) -> None:
+    def _home(self, msg: MavlinkMessage) -> None:
         self.home_alt_m = msg.altitude * 1e-3
 
-    def _statustext(self, msg: Any) -> None:
+    def _statustext(self, msg: MavlinkMessage) -> None:
         text = msg.text.rstrip("\0").strip() if isinstance(msg.text, str) else str(msg.text)
         message = VehicleMessage(self.clock_s, SEVERITY.get(msg.severity, str(msg.severity)),
                                  text)
@@ -153,10 +153,10 @@ class VehicleWatch:
         if self.on_message is not None:
             self.on_message(message)
 
-    def _command_ack(self, msg: Any) -> None:
+    def _command_ack(self, msg: MavlinkMessage) -> None:
         self.acks[msg.command] = Ack(msg.result, self.wall_clock())
 
-    def _param_value(self, msg: Any) -> None:
+    def _param_value(self, msg: MavlinkMessage) -> None:
         bytewise = self.autopilot == mavlink.MAV_AUTOPILOT_PX4
         self.parameters[param_name(msg.param_id)] = decode_value(msg.param_value,
                                                                  msg.param_type, bytewise)
@@ -171,7 +171,7 @@ class VehicleWatch:
         return None
 
 
-_HANDLERS: dict[str, Callable[[VehicleWatch, Any], None]] = {
+_HANDLERS: dict[str, Callable[[VehicleWatch, MavlinkMessage], None]] = {
     "HEARTBEAT": VehicleWatch._heartbeat,
     "SYS_STATUS": VehicleWatch._sys_status,
     "EXTENDED_SYS_STATE": VehicleWatch._extended_sys_state,

@@ -29,8 +29,9 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Protocol
+from typing import BinaryIO, Protocol
 
+from flightdata.mavlink.dialect import MavlinkMessage, mavlink
 from groundstation.link.ftp_protocol import (
     CMD_BURST_READ_FILE,
     CMD_CALC_FILE_CRC32,
@@ -75,7 +76,7 @@ class DirectoryEntry:
 class MessageLink(Protocol):
     """What the client needs of a link (:class:`groundstation.link.transport.Transport`)."""
 
-    def send(self, msg: Any) -> None: ...
+    def send(self, msg: MavlinkMessage) -> None: ...
     def receive(self, timeout: float) -> list: ...
 
 
@@ -214,8 +215,9 @@ def _directory_entries(data: bytes) -> list[DirectoryEntry | None]:
 class FtpClient:
     """The FTP operations on a link, one at a time, blocking (see the module doc)."""
 
-    def __init__(self, link: MessageLink, mav: Any, target_system: int,
-                 target_component: int, on_other: Callable[[Any], None] | None = None,
+    def __init__(self, link: MessageLink, mav: mavlink.MAVLink, target_system: int,
+                 target_component: int,
+                 on_other: Callable[[MavlinkMessage], None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.link = link
         self.mav = mav

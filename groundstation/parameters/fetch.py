@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.dialect import MavlinkMessage, mavlink
 from flightdata.mavlink.param_values import INT_TYPES, decode_value, format_value, param_name
 
 NO_INDEX = 0xFFFF  # PARAM_VALUE's param_index for a value not sent by index
@@ -60,7 +60,7 @@ class ParamTable:
         self.by_index: dict[int, str] = {}
         self.count: int | None = None
 
-    def take(self, msg: Any) -> Param:
+    def take(self, msg: MavlinkMessage) -> Param:
         name = param_name(msg.param_id)
         value = decode_value(msg.param_value, msg.param_type, self.bytewise)
         entry = Param(name, value, msg.param_type, msg.param_index, msg.param_count)
@@ -107,7 +107,7 @@ class ParamFetch:
     def done(self) -> bool:
         return self.table.complete or self.gave_up
 
-    def take(self, msg: Any, t: float) -> None:
+    def take(self, msg: MavlinkMessage, t: float) -> None:
         self.table.take(msg)
         self.last_news_t = t
 
