@@ -23,9 +23,12 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from web.live_panel import SAMPLE_ELEMENT_ID
+
+if TYPE_CHECKING:  # playwright is the tests' and the benchmark's, not the view's
+    from playwright.sync_api import BrowserContext, Playwright
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ("--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -48,8 +51,8 @@ def chromium_path() -> str:
     return CHROMIUM if os.path.exists(CHROMIUM) else (shutil.which("chromium") or CHROMIUM)
 
 
-def launch(playwright: Any, profile_dir: Path, width: int = 1400, height: int = 900,
-           nice: int = 0) -> Any:
+def launch(playwright: Playwright, profile_dir: Path, width: int = 1400, height: int = 900,
+           nice: int = 0) -> BrowserContext:
     """A persistent headless context of the system's Chromium. ``nice`` > 0 runs the browser
     (every process and thread of it) at that lower priority, through a wrapper script: the
     benchmark's browsers are its harness, not what it measures."""

@@ -7,9 +7,11 @@ Both give the same two reads, on the flight schema's topics and columns
 * ``row(topic, t)``: the newest row at or before ``t`` as {column: value} (None: none yet).
 
 :class:`LiveSource` reads one vehicle's buffers of a
-:class:`~groundstation.station.GroundStation`; the buffers have no locks, so it must be used
-from the station's thread (its ``on_tick``). :class:`FlightSource` reads a replayed
-``Flight`` (``replay.formats.reader.open_log``): sorted arrays, sliced by binary search, no copies.
+:class:`~groundstation.station.GroundStation` (what of it:
+:class:`web.live_station.LiveStation`); the buffers have no locks, so it must be used from the
+station's thread (its ``on_tick``). :class:`FlightSource` reads a replayed ``Flight``
+(``replay.formats.reader.open_log``; what of it: :class:`flightdata.flight.FlightLike`):
+sorted arrays, sliced by binary search, no copies.
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from flightdata.flight import FlightLike
+from web.live_station import LiveBuffer, LiveStation
+
 Columns = Mapping[str, np.ndarray]
 
 
@@ -29,21 +34,14 @@ class DataSource(Protocol):
     def has(self, topic: str, column: str) -> bool: ...
 
 
-class FlightLike(Protocol):
-    """What the view needs of ``flightdata.flight.Flight``."""
-
-    topics: dict[str, dict[str, np.ndarray]]
-    duration_s: float
-
-
 class LiveSource:
     """One vehicle of a live ground station (call from the station's thread)."""
 
-    def __init__(self, station: Any, sysid: int) -> None:
+    def __init__(self, station: LiveStation, sysid: int) -> None:
         self.station = station
         self.sysid = sysid
 
-    def _buffer(self, topic: str):
+    def _buffer(self, topic: str) -> LiveBuffer | None:
         return self.station.buffer(self.sysid, topic)
 
     def columns(self, topic: str, t0: float, t1: float) -> Columns | None:

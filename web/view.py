@@ -36,10 +36,12 @@ from typing import Any, TextIO
 import numpy as np
 import viser
 
+from flightdata.flight import FlightLike
 from web.events import Event, describe_vehicle, first_armed_s, flies_aliv3, flight_events
 from web.frames import attitude_wxyz, ned_to_viser
 from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
+from web.live_station import LiveStation
 from web.playback import PlaybackClock, PlaybackConfig
 from web.plots import PlotConfig, PlotPanel, nice_step
 from web.replay_controls import ReplayControls
@@ -52,7 +54,7 @@ from web.server import (
     start_server,
     stop_server,
 )
-from web.sources import DataSource, FlightLike, FlightSource, LiveSource
+from web.sources import DataSource, FlightSource, LiveSource
 from web.timeline import TimelineConfig, TimelinePlots, render_events
 
 
@@ -198,7 +200,7 @@ class _Layout:
 class LiveView:
     """The live view of a ground station (``station.run(on_tick=view.update)``)."""
 
-    def __init__(self, station: Any, config: ViewConfig | None = None,
+    def __init__(self, station: LiveStation, config: ViewConfig | None = None,
                  stream: TextIO | None = None, what: str = "aliv view") -> None:
         self.config = config or ViewConfig()
         self.station = station
@@ -287,7 +289,7 @@ class LiveView:
         age = now - self._last_frame
         return (fresh and age >= self._scene_due.period) or age >= self.config.scene_idle_s
 
-    def update(self, station: Any) -> None:
+    def update(self, station: LiveStation) -> None:
         now = time.monotonic()
         source = self._vehicle()
         scene = self._scene_is_due(source, now)
@@ -323,7 +325,7 @@ class LiveView:
                 self._note_events(shown, t_now - station.started_t)
         self.update_cpu_s += time.thread_time() - cpu0
 
-    def status(self, station: Any) -> Status:
+    def status(self, station: LiveStation) -> Status:
         st = station.status()
         if self.sysid is None or self.sysid not in st["vehicles"]:
             return Status(waiting=f"waiting for a vehicle on {station.link_name or 'the link'}",

@@ -31,7 +31,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from aliv.commands import warmup
 from aliv.commands.common import (
@@ -44,6 +44,11 @@ from flightdata.telemetry import TelemetryConfig
 from groundstation.link.connection import RATE_PROFILES, LinkConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
+
+if TYPE_CHECKING:
+    from web.live_panel import Status
+    from web.live_station import LiveStation
+    from web.view import LiveView, ViewConfig
 
 #: The vehicle outlives a --duration by this much at most, should we die without stopping it.
 SIM_GRACE_S = 30.0
@@ -162,14 +167,14 @@ def vehicle_time(station: GroundStation) -> float | None:
     return None
 
 
-def demo_view(station: GroundStation, settings: Any, start: VehicleStart,
-              stream: TextIO) -> Any:
+def demo_view(station: GroundStation, settings: ViewConfig, start: VehicleStart,
+              stream: TextIO) -> LiveView:
     """The live view (:class:`web.view.LiveView`), whose status says what the vehicle is
     doing until it sends (web.view is imported here: every other command goes without it)."""
     from web.view import LiveView
 
     class DemoView(LiveView):
-        def status(self, station: Any) -> Any:
+        def status(self, station: LiveStation) -> Status:
             status = super().status(station)
             waiting = start.waiting()
             return status if waiting is None else replace(status, waiting=waiting)
