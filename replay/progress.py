@@ -4,13 +4,13 @@ stderr is not a TTY (pipes, CI, tests)."""
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import TextIO
 
 
 class Progress:
     """``Progress(total, what)``; ``update(n, text)`` sets the count, ``close()`` ends it."""
 
-    def __init__(self, total: int | None, what: str, stream: Any = None) -> None:
+    def __init__(self, total: int | None, what: str, stream: TextIO | None = None) -> None:
         self.stream = stream or sys.stderr
         self.total, self.what = total, what
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())

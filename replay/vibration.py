@@ -32,8 +32,9 @@ command):
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -574,7 +575,7 @@ def _metric_lines(metric: dict[str, Any]) -> list[str]:
     return out
 
 
-def plot(report: dict[str, Any], path: Any) -> None:
+def plot(report: dict[str, Any], path: str | os.PathLike[str] | BinaryIO) -> None:
     """The spectra (accelerometer and gyro, one panel per phase and sensor, an axis a line)
     with the peaks marked and the rotor frequency's harmonics where known, as a PNG
     (``path``: a file name or a binary file object)."""

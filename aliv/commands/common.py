@@ -7,11 +7,10 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
 
 from aliv.airframe_file import load_airframe
 from analysis.model.airframe import ALIV3, Airframe
-from flightdata.flight import Flight
+from flightdata.flight import Flight, JsonValue
 from replay.formats.reader import open_log
 
 
@@ -36,12 +35,12 @@ def airframe_from_args(args: argparse.Namespace) -> Airframe:
     return load_airframe(args.airframe) if args.airframe else ALIV3
 
 
-def print_json(data: Any) -> None:
+def print_json(data: JsonValue) -> None:
     json.dump(data, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 
 
-def finite(value: Any) -> Any:
+def finite(value: JsonValue) -> JsonValue:
     """JSON has no NaN or infinity: None instead, in nested dicts and lists."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
@@ -52,7 +51,7 @@ def finite(value: Any) -> Any:
     return value
 
 
-def rounded(values: Any, digits: int = 6) -> Any:
+def rounded(values: JsonValue, digits: int = 6) -> JsonValue:
     """Nested lists of floats rounded for printing (JSON stays exact enough and readable)."""
     if isinstance(values, list | tuple):
         return [rounded(v, digits) for v in values]

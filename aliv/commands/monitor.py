@@ -34,6 +34,8 @@ from groundstation.vehicle_events import EventsConfig
 
 if TYPE_CHECKING:
     from analysis.model.airframe import Airframe
+    from flightdata.recording.process import RecorderProcess
+    from flightdata.recording.writer import Recorder
     from web.view import ViewConfig
 
 
@@ -202,7 +204,7 @@ def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStati
     return GroundStation(config, recorder=recorder, link=link)
 
 
-def open_recorder(folder: Path, in_process: bool = True) -> Any:
+def open_recorder(folder: Path, in_process: bool = True) -> Recorder | RecorderProcess:
     """The recorder for ``--record``: a :class:`Recorder` in this process, or a
     :class:`RecorderProcess` (``--record-writer process``)."""
     try:

@@ -26,11 +26,14 @@ import math
 import time
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from replay.fleet.tasks import read_flight
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 
 @lru_cache(maxsize=64)
@@ -97,7 +100,7 @@ def _start(estimator: str, knobs: tuple[Any, ...]) -> np.ndarray:
     return np.clip(np.log10(knob_values(Configs(), estimator, knobs)), lo, hi)
 
 
-def _on_all(client: Any, paths: list[str], estimator: str, objective: str,
+def _on_all(client: Client, paths: list[str], estimator: str, objective: str,
             log_values: list[float] | None,
             knob_names: tuple[str, ...] | None = None) -> list[float | str]:
     n = len(paths)
@@ -106,7 +109,7 @@ def _on_all(client: Any, paths: list[str], estimator: str, objective: str,
     return client.gather(futures)
 
 
-def tune_across(client: Any, paths: list[str], estimator: str = "full",
+def tune_across(client: Client, paths: list[str], estimator: str = "full",
                 objective: str = "reference", holdout: float = 0.4,
                 max_evaluations: int = 150) -> dict[str, Any]:
     """Tune one Q/R over the tuning flights, judge on the held-back ones (module doc)."""
@@ -203,7 +206,7 @@ def tune_across(client: Any, paths: list[str], estimator: str = "full",
     }
 
 
-def carry_over(client: Any, tuned: dict[str, dict[str, float]], paths: dict[str, str],
+def carry_over(client: Client, tuned: dict[str, dict[str, float]], paths: dict[str, str],
                estimator: str = "full", objective: str = "reference") -> dict[str, Any]:
     """``matrix[i][j]``: flight i's tuned knobs (``tuned``: name -> knob -> value) on flight
     j (``paths``: name -> path); ``default[j]``: flight j with the default."""

@@ -14,12 +14,15 @@ import os
 from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from replay.fleet.tasks import COLUMNS
+
+if TYPE_CHECKING:
+    from flightdata.flight import JsonValue
 
 ARROW_TYPES = {
     "string": pa.string(), "double": pa.float64(), "int64": pa.int64(), "bool": pa.bool_(),
@@ -153,7 +156,7 @@ def query(path: str | Path, where: str | None = None,
         raise ValueError(f"--where {where!r}: {text}" if where else text) from None
 
 
-def json_value(v: Any) -> Any:
+def json_value(v: object) -> JsonValue:
     """A DuckDB value as JSON: times as ISO 8601, NaN as null."""
     if isinstance(v, datetime):
         return v.isoformat()

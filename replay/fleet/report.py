@@ -122,7 +122,7 @@ def _trims(plt: Any, rows: list[dict[str, Any]]) -> Any | None:
 
 
 def _table(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    def cell(v: Any) -> str:
+    def cell(v: object) -> str:
         if v is None:
             return "-"
         if isinstance(v, float):

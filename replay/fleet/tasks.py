@@ -22,7 +22,10 @@ from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from flightdata.flight import Flight, JsonValue
 
 TASKS = ("info", "estimate", "tune", "identify", "vibration")
 ANGLES = ("roll", "pitch", "yaw")
@@ -190,7 +193,7 @@ GENERIC_ITEMS = 3
 GENERIC_LIST = 16
 
 
-def flatten_generic(prefix: str, data: Any) -> dict[str, Any]:
+def flatten_generic(prefix: str, data: JsonValue) -> dict[str, Any]:
     """Scalars of nested dicts as ``prefix_key_subkey`` columns (numbers as floats), short
     lists of numbers as float lists, the first items of lists of objects as
     ``prefix_key_0_subkey``: for a task whose JSON has no fixed layout here (vibration).
@@ -285,7 +288,7 @@ def _json_text(data: Any) -> str:
                       allow_nan=True).replace("NaN", "null").replace("Infinity", "null")
 
 
-def read_flight(path: str) -> Any:
+def read_flight(path: str) -> Flight:
     """The log as a flight, or ValueError with one line naming the file (as every command
     reports a bad log)."""
     from replay.formats.reader import open_log
