@@ -22,7 +22,8 @@ import sys
 import time
 
 from replay.estimate import estimate
-from replay.rerun import preferred_reference, references, sensor_inputs
+from replay.references import preferred_reference, references
+from replay.sensor_inputs import sensor_inputs
 from replay.synthetic import synthetic_flight
 from replay.tune import tune
 

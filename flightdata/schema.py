@@ -163,6 +163,17 @@ IMU_SOURCE_ULOG = -1  # not MAVLink: a PX4 ULog's sensor_combined
 N_MOTORS = 12
 N_SERVOS = 8
 
+#: The ground station's own estimate by one estimator is topic ``ground_estimate_<name>``.
+GROUND_ESTIMATE_PREFIX = "ground_estimate_"
+
+
+def _ground_estimate(kind: str, what: str) -> Topic:
+    return _topic(f"{GROUND_ESTIMATE_PREFIX}{kind}", f"the ground station's own estimate ({what})",
+                  ("HIGHRES_IMU", "SCALED_PRESSURE"),
+                  *_euler(), Column("z", "m", "altitude KF: NED down, relative to the start"),
+                  Column("z_dot", "m/s", "altitude KF: down velocity"))
+
+
 TOPICS: tuple[Topic, ...] = (
     _topic("attitude", "the vehicle's attitude estimate", ("ATTITUDE", "ATTITUDE_QUATERNION"),
            *_euler(), *_rates(),
@@ -259,10 +270,7 @@ TOPICS: tuple[Topic, ...] = (
            Column("vn", "m/s", "north velocity"), Column("ve", "m/s", "east velocity"),
            Column("vd", "m/s", "down velocity"),
            *_xyz("accel", "m/s^2", "acceleration", _ACCEL)),
-    *(_topic(f"ground_estimate_{kind}", f"the ground station's own estimate ({what})",
-             ("HIGHRES_IMU", "SCALED_PRESSURE"),
-             *_euler(), Column("z", "m", "altitude KF: NED down, relative to the start"),
-             Column("z_dot", "m/s", "altitude KF: down velocity"))
+    *(_ground_estimate(kind, what)
       for kind, what in (("seed", "the seed's EKF (27)-(32) and altitude KF (33)-(35)"),
                          ("full", "full-model attitude EKF and the altitude KF"))),
     _topic("link", "link health, one row per component and second", (),
@@ -305,6 +313,17 @@ TOPICS: tuple[Topic, ...] = (
 )
 
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+
+
+def ground_estimate_topic(kind: str, what: str) -> Topic:
+    """The topic of the ground station's own estimate by estimator ``kind``: the seed's and the
+    full EKF's are in :data:`TOPICS`; another registered estimator's is added to
+    :data:`TOPICS_BY_NAME` when the live side first runs it."""
+    name = f"{GROUND_ESTIMATE_PREFIX}{kind}"
+    found = TOPICS_BY_NAME.get(name)
+    if found is None:
+        found = TOPICS_BY_NAME[name] = _ground_estimate(kind, what)
+    return found
 
 
 def topic(name: str) -> Topic:

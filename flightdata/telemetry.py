@@ -26,7 +26,7 @@ from analysis.model.airframe import ACTUATOR_NAMES, DEFAULT_OUTPUT_MAPPING
 from analysis.model.frames import euler_to_quaternion_scalar, quaternion_to_euler_scalar
 from flightdata import schema
 from flightdata.mavlink.dialect import mavlink, px4_mode_name
-from flightdata.schema import TOPICS_BY_NAME, Topic
+from flightdata.schema import GROUND_ESTIMATE_PREFIX, TOPICS_BY_NAME, Topic
 
 NAN = math.nan
 #: A GPS time stamp above this (2001-09-09 in microseconds) is UNIX time, not time since boot.
@@ -34,10 +34,10 @@ UNIX_EPOCH_US_FLOOR = 1e15
 
 #: Default history kept per topic and vehicle, in rows: about a minute at the default rates.
 DEFAULT_CAPACITY = 4096
+#: Every ground estimate steps on each IMU sample: as many rows as the IMU's.
+GROUND_ESTIMATE_CAPACITY = 16384
 CAPACITY_BY_TOPIC: dict[str, int] = {
     "imu": 16384,  # 250 Hz: 65 s
-    "ground_estimate_seed": 16384,
-    "ground_estimate_full": 16384,
     "attitude": 4096, "attitude_quaternion": 4096, "actuator_outputs": 4096,
     "hil_actuator_controls": 16384, "truth": 8192,
     "status": 1024, "sys_status": 1024, "link": 1024,
@@ -190,7 +190,8 @@ class VehicleTelemetry:
 
     def _make(self, name: str) -> _Checked:
         cfg = self.config
-        capacity = cfg.capacity_by_topic.get(name, cfg.default_capacity)
+        capacity = cfg.capacity_by_topic.get(name, GROUND_ESTIMATE_CAPACITY if name.startswith(
+            GROUND_ESTIMATE_PREFIX) else cfg.default_capacity)
         buf = RingBuffer(TOPICS_BY_NAME[name], capacity)
         self.buffers[name] = buf
         checked = self._checked[name] = _Checked(buf)

@@ -1,14 +1,16 @@
 """The ground station's own estimate, beside the vehicle's: the seed's filters run live.
 
-One :class:`analysis.estimators.live.LiveEstimator` per kind ("seed": the seed's attitude EKF
-(27)-(32) with the altitude KF (33)-(35); "full": the full-model EKF with the same KF) steps
+One live block per registered estimator asked for (:mod:`analysis.estimators.registry`; by
+default "seed": the seed's attitude EKF (27)-(32) with the altitude KF (33)-(35), and "full":
+the full-model EKF with the same KF; each writes topic ``ground_estimate_<name>``) steps
 on each streamed IMU sample (HIGHRES_IMU, or HIL_SENSOR on a HIL link): accelerometer and
 gyroscope every sample, the magnetometer and the barometer when ``fields_updated`` says they
 are new. The barometer is SCALED_PRESSURE when the vehicle streams it (each new one is used
 once, at the next IMU sample), else HIGHRES_IMU's ``abs_pressure``. Sample times are the
 vehicle's ``time_usec`` in seconds, so link jitter does not enter the filters.
 
-Velocity aiding: when the vehicle streams LOCAL_POSITION_NED, the full EKF takes the linear
+Velocity aiding: when the vehicle streams LOCAL_POSITION_NED, the full EKF (an estimator whose
+entry says ``live_aided``) takes the linear
 acceleration out of the accelerometer, as the offline full EKF does from a log's velocities
 (:mod:`analysis.estimators.aiding`) and as PX4's estimator does: a multirotor's accelerometer
 reads thrust, not gravity, while it accelerates, and an unaided tilt is off by about
@@ -29,13 +31,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.estimators.live import LiveEstimator, LiveEstimatorConfig
+from analysis.estimators.entry import LiveSettings
+from analysis.estimators.registry import live_estimator
 from analysis.model.simulated_airframe import (
     IMU_UPDATED,
     MAG_UPDATED,
     PRESSURE_UPDATED,
     SensorReadings,
 )
+from flightdata.schema import ground_estimate_topic
 
 ABS_PRESSURE_BIT = 1 << 9  # HIGHRES_IMU / HIL_SENSOR fields_updated
 #: A stream of SCALED_PRESSURE is "current" when one came within this time.
@@ -54,7 +58,7 @@ class GroundEstimateConfig:
 
     def __post_init__(self) -> None:
         for kind in self.kinds:
-            LiveEstimatorConfig(kind=kind)  # validates the name
+            live_estimator(kind)  # a registered estimator with a live block
 
 
 class GroundEstimate:
@@ -63,9 +67,12 @@ class GroundEstimate:
     def __init__(self, sysid: int, config: GroundEstimateConfig | None = None) -> None:
         self.sysid = sysid
         self.config = config or GroundEstimateConfig()
-        self.estimators = {kind: LiveEstimator(LiveEstimatorConfig(
-            kind=kind, init_samples=self.config.init_samples)) for kind in self.config.kinds}
-        self.topics = {kind: f"ground_estimate_{kind}" for kind in self.config.kinds}
+        entries = {kind: live_estimator(kind) for kind in self.config.kinds}
+        settings = LiveSettings(init_samples=self.config.init_samples)
+        self.estimators = {kind: entry.live(settings) for kind, entry in entries.items()}
+        self.aided = {kind for kind, entry in entries.items() if entry.live_aided}
+        self.topics = {kind: ground_estimate_topic(kind, entry.title).name
+                       for kind, entry in entries.items()}
         self.skipped = 0
         self.reset()
 
@@ -78,7 +85,7 @@ class GroundEstimate:
         self._new_baro = False
         self.samples = 0
         self._velocities: deque[tuple[float, np.ndarray]] = deque(maxlen=256)
-        self.aided_samples = 0  # IMU samples the full EKF took with a linear acceleration
+        self.aided_samples = 0  # IMU samples the aided filters took with a linear acceleration
 
     def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
         """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""
@@ -105,6 +112,7 @@ class GroundEstimate:
         if sxx <= 1e-12:
             return None
         return tc @ (v - v.mean(axis=0)) / sxx  # the least-squares slope
+
     def pressure(self, pressure_pa: float, t_ground: float) -> None:
         """A SCALED_PRESSURE reading (Pa)."""
         if math.isfinite(pressure_pa) and pressure_pa > 0:
@@ -142,11 +150,11 @@ class GroundEstimate:
                                   else 101325.0, m.temperature, updated)
         self.samples += 1
         rows = []
-        accel_ned = self._linear_accel(t_boot) if "full" in self.estimators else None
+        accel_ned = self._linear_accel(t_boot) if self.aided else None
         if accel_ned is not None:
             self.aided_samples += 1
         for kind, est in self.estimators.items():
-            est.update(readings, accel_ned if kind == "full" else None)
+            est.update(readings, accel_ned if kind in self.aided else None)
             if est.ready:
                 a, z = est.attitude, est.altitude
                 rows.append((self.topics[kind], (t_ground, t_boot, self.sysid, float(a[0]),

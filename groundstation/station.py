@@ -43,6 +43,7 @@ from flightdata.mavlink.param_values import param_name
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
 from flightdata.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
+from flightdata.schema import GROUND_ESTIMATE_PREFIX
 from flightdata.telemetry import RingBuffer, TelemetryConfig
 from flightdata.timesync import TimeSyncConfig
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
@@ -124,6 +125,9 @@ class GroundStation(MavlinkDecoder):
     def __init__(self, config: StationConfig, recorder: RecorderLike | None = None,
                  clock: Callable[[], int] = ground_time_ns, link: Link | None = None) -> None:
         self.config = config
+        #: the estimators of the ground's own estimate (topics ``ground_estimate_<name>``)
+        self.ground_estimators: tuple[str, ...] = (
+            config.ground_estimate.kinds if config.ground_estimate is not None else ())
         self.clock = clock
         self.link = link if link is not None else (Link(config.link) if config.link else None)
         parser = None
@@ -593,8 +597,9 @@ class GroundStation(MavlinkDecoder):
                 "parameters": vehicle.params.status() if vehicle.params else None,
                 "invalid_values": dict(tel.invalid_values),
                 "attitude": _angles(self.latest(sysid, "attitude")),
-                "ground_attitude": {kind: _angles(self.latest(sysid, f"ground_estimate_{kind}"))
-                                    for kind in ("seed", "full")},
+                "ground_attitude": {
+                    kind: _angles(self.latest(sysid, f"{GROUND_ESTIMATE_PREFIX}{kind}"))
+                    for kind in self.ground_estimators},
             }
         return {"t": now, "vehicles": vehicles, "link": self.health.counters.as_dict(),
                 "recording": self.recording, "recorder_error": self.recorder_error}

@@ -1,14 +1,14 @@
 """Estimator configuration files (TOML): what ``aliv tune -o`` writes, ``aliv estimate --config``
 reads.
 
-Tables ``[seed]``, ``[full]``, ``[altitude]`` and ``[ins]``; their keys are the field names of
-:class:`~analysis.estimators.seed_ekf.SeedEkfConfig`,
-:class:`~analysis.estimators.full_ekf.FullEkfConfig`,
-:class:`~analysis.estimators.altitude_kf.AltitudeKfConfig` and
-:class:`~analysis.estimators.ins_ekf.InsEkfConfig` (``q``, ``r``, ``r_acc``, ``r_mag``,
-``r_pa2``, ``accel_noise``, ...), arrays for the tuple fields. The ``[ins]`` keys a file sets
-win over the log's own EKF2 parameters. A field left out keeps its default; an unknown
-table or key is an error naming it. Example::
+One table per registered estimator (``[full]``, ``[seed]``, ``[ins]``: its
+:attr:`~analysis.estimators.entry.Estimator.config_type`, as
+:class:`~analysis.estimators.full_ekf.FullEkfConfig`) and ``[altitude]``
+(:class:`~analysis.estimators.altitude_kf.AltitudeKfConfig`); their keys are the field names
+(``q``, ``r``, ``r_acc``, ``r_mag``, ``r_pa2``, ``accel_noise``, ...), arrays for the tuple
+fields. What a file sets is the user's (``Estimator.owned_by_user``: the ``[ins]`` keys win
+over the log's own EKF2 parameters). A field left out keeps its default; an unknown table or
+key is an error naming it. Example::
 
     [full]
     q = [1e-05, 1e-05, 1e-05, 1e-07, 1e-07, 1e-07]
@@ -27,11 +27,19 @@ from pathlib import Path
 from typing import Any
 
 from analysis.control.flight_params import check_param
-from analysis.estimators.ins_ekf import PX4_PARAMS
-from analysis.estimators.kinds import FORMER_NAMES
-from replay.rerun import Configs
+from analysis.estimators.registry import Configs, canonical_estimator, estimator, names
 
-TABLES = ("seed", "full", "altitude", "ins")
+#: The height filter's table, beside one per registered estimator.
+ALTITUDE = "altitude"
+
+
+def table_names() -> tuple[str, ...]:
+    """Every table a configuration file may hold."""
+    return (*names(), ALTITUDE)
+
+
+def _table(configs: Configs, table: str) -> object:
+    return configs.altitude if table == ALTITUDE else configs.of(table)
 
 
 class ConfigError(ValueError):
@@ -73,16 +81,18 @@ def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not TOML ({exc})") from None
     base = base or Configs()
-    for old, new in FORMER_NAMES.items():  # a file written when the seed EKF was "paper"
-        if old in data and new not in data:
+    for old in list(data):  # a file written when the seed EKF was "paper"
+        new = canonical_estimator(old)
+        if new != old and new not in data:
             data[new] = data.pop(old)
-    unknown = sorted(set(data) - set(TABLES))
+    known = table_names()
+    unknown = sorted(set(data) - set(known))
     if unknown:
         raise ConfigError(f"{path}: unknown table [{unknown[0]}] (expected "
-                          f"{', '.join(f'[{t}]' for t in TABLES)})")
-    out = {}
-    for table in TABLES:
-        cfg = getattr(base, table)
+                          f"{', '.join(f'[{t}]' for t in known)})")
+    out = base
+    for table in known:
+        cfg = _table(base, table)
         values = data.get(table, {})
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: {table} must be a table")
@@ -93,10 +103,12 @@ def load_configs(path: str | Path, base: Configs | None = None) -> Configs:
                 raise ConfigError(f"{path}: [{table}] unknown key {key!r} (known: "
                                   f"{', '.join(fields)})")
             changes[key] = _convert(path, table, fields[key], value)
-        out[table] = dataclasses.replace(cfg, **changes)
-        if table == "ins":  # what the file sets, a log's EKF2_* does not replace
-            out[table] = out[table].fixing(changes)
-    return Configs(**out)
+        cfg = dataclasses.replace(cfg, **changes)
+        if table == ALTITUDE:
+            out = out.with_heights(altitude=cfg)
+        else:  # what the file sets, the log does not replace
+            out = out.with_config(table, estimator(table).owned_by_user(cfg, changes))
+    return out
 
 
 def _toml_value(v: Any) -> str:
@@ -109,13 +121,13 @@ def _toml_value(v: Any) -> str:
     return repr(float(v))
 
 
-def dump_configs(configs: Configs, tables: tuple[str, ...] = TABLES,
+def dump_configs(configs: Configs, tables: tuple[str, ...] | None = None,
                  keys: dict[str, tuple[str, ...]] | None = None, header: str = "") -> str:
-    """TOML text of the given tables; ``keys`` limits each table to some fields (default: all
-    fields that TOML can hold, i.e. not None)."""
+    """TOML text of the given tables (default: all, :func:`table_names`); ``keys`` limits each
+    table to some fields (default: all fields that TOML can hold, i.e. not None)."""
     lines = [f"# {line}" for line in header.splitlines()] if header else []
-    for table in tables:
-        cfg = getattr(configs, table)
+    for table in tables or table_names():
+        cfg = _table(configs, table)
         names = (keys or {}).get(table) or tuple(f.name for f in dataclasses.fields(cfg)
                                                  if f.name != "fixed")
         if lines:
@@ -128,29 +140,15 @@ def dump_configs(configs: Configs, tables: tuple[str, ...] = TABLES,
     return "\n".join(lines) + "\n"
 
 
-def params_lines(configs: Configs, estimator: str) -> list[tuple[str, float]]:
-    """The estimator's Q and R as vehicle parameters (PX4-style names, checked against their
-    limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG, FEKF_R_ACC_AID,
-    FEKF_R_ACC_FLT (one value for the three axes: the first); seed EKF EKF_Q_PHI.. and
-    EKF_R_AX..; altitude KF KF_ALT_*; INS EKF: PX4's EKF2_GYR_NOISE, EKF2_ACC_NOISE,
-    EKF2_MAG_NOISE, EKF2_BARO_NOISE, EKF2_GPS_V_NOISE (it has its own height, so no KF_ALT_*)."""
-    out: list[tuple[str, float]] = []
-    if estimator == "full":
-        c = configs.full
-        out += [("FEKF_Q_ANG", c.q[0]), ("FEKF_Q_BIAS", c.q[3]), ("FEKF_R_ACC", c.r_acc[0]),
-                ("FEKF_R_MAG", c.r_mag[0]), ("FEKF_R_ACC_AID", c.r_acc_aided[0]),
-                ("FEKF_R_ACC_FLT", c.r_acc_flight)]
-    elif estimator == "ins":  # PX4's own EKF2 parameters: a real PX4 takes them as they are
-        out += [(PX4_PARAMS[f], getattr(configs.ins, f)) for f in
-                ("gyro_noise", "accel_noise", "mag_noise_gauss", "baro_noise_m", "gps_vel_noise")]
-        return [(name, check_param(name, float(v))) for name, v in out]
-    elif estimator == "seed":
-        c = configs.seed
-        out += [(f"EKF_Q_{s}", v) for s, v in zip(("PHI", "THE", "PSI"), c.q, strict=True)]
-        out += [(f"EKF_R_{s}", v) for s, v in zip(
-            ("AX", "AY", "GX", "GY", "GZ", "PHIM", "THEM", "NZ"), c.r, strict=True)]
-    else:
-        raise ValueError(f"estimator {estimator!r}")
-    a = configs.altitude
-    out += [("KF_ALT_Q_VZ", a.q[0]), ("KF_ALT_Q_Z", a.q[1]), ("KF_ALT_R", a.r_pa2)]
-    return [(name, check_param(name, float(v))) for name, v in out]
+def params_lines(configs: Configs, name: str) -> list[tuple[str, float]]:
+    """The estimator's Q and R as vehicle parameters (:attr:`Estimator.parameters`, checked
+    against their limits): full EKF FEKF_Q_ANG, FEKF_Q_BIAS, FEKF_R_ACC, FEKF_R_MAG,
+    FEKF_R_ACC_AID, FEKF_R_ACC_FLT; seed EKF EKF_Q_PHI.. and EKF_R_AX..; INS EKF: PX4's
+    EKF2_GYR_NOISE, EKF2_ACC_NOISE, EKF2_MAG_NOISE, EKF2_BARO_NOISE, EKF2_GPS_V_NOISE; with the
+    altitude KF's KF_ALT_* for an estimator without its own height."""
+    entry = estimator(name)
+    out = list(entry.parameters(configs.of(entry.name)))
+    if entry.height != "own":
+        a = configs.altitude
+        out += [("KF_ALT_Q_VZ", a.q[0]), ("KF_ALT_Q_Z", a.q[1]), ("KF_ALT_R", a.r_pa2)]
+    return [(param, check_param(param, float(v))) for param, v in out]

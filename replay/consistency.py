@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from replay.rerun import InnovationGroup
+from analysis.estimators.results import InnovationGroup
 
 LOWER, UPPER = 0.025, 0.975
 LOG_2PI = math.log(2.0 * math.pi)

@@ -16,33 +16,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.estimators.kinds import canonical_estimator
+from analysis.estimators.inputs import SensorInputs
+from analysis.estimators.offline import rerun
+from analysis.estimators.registry import Configs
+from analysis.estimators.registry import estimator as registered
+from analysis.estimators.results import Rerun
+from flightdata.flight import FlightLike
 from replay.metrics import summarize
-from replay.rerun import (
-    Configs,
-    FlightLike,
-    Reference,
-    Rerun,
-    SensorInputs,
-    describe_inputs,
-    preferred_reference,
-    references,
-    rerun,
-    sensor_inputs,
-    topic_times,
-)
-
-NIS_NOTE = {
-    "full": "NIS groups: accelerometer (3 dof), magnetometer (3 dof, normalised reading: its "
-            "radial noise drops out, so a matched filter shows a mean near 2), barometer "
-            "(1 dof)",
-    "seed": "NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
-             "theta_mag, N_z] (5 dof; 2 where no fresh magnetometer reading), barometer "
-             "(1 dof); the 3 gyro rows are left out: zero rows of C (31), innovation 0",
-    "ins": "NIS groups: velocity (3 dof; 2 where the receiver gives no down velocity), "
-           "barometer (1 dof, with its bias state), GNSS height (1 dof), magnetometer (3 dof, "
-           "in gauss); the accelerometer and gyro are the prediction's input, not measured",
-}
+from replay.references import Reference, preferred_reference, references
+from replay.sensor_inputs import describe_inputs, sensor_inputs
+from replay.vehicle_clock import topic_times
 
 
 @dataclass(frozen=True)
@@ -71,7 +54,8 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
              name: str = "", use_mag: bool = True, use_velocity: bool = True) -> Estimate:
     """Rerun ``estimator`` and the altitude KF over the flight and compare (module doc)."""
     started = time.perf_counter()
-    estimator = canonical_estimator(estimator)
+    entry = registered(estimator)
+    estimator = entry.name
     inputs = sensor_inputs(flight, name)
     refs = references(flight, inputs.t0)
     ref = preferred_reference(refs)
@@ -98,7 +82,7 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
         elapsed_s=round(time.perf_counter() - started, 3),
         log=name or None, duration_s=round(float(inputs.t[-1] - inputs.t[0]), 3),
         inputs_used=list(res.inputs_used), inputs=describe_inputs(inputs),
-        nis_groups=NIS_NOTE[estimator], onboard_yaw_resets=resets,
+        nis_groups=entry.nis_note, onboard_yaw_resets=resets,
         other_references={k: {key: v[key] for key in (
             "attitude_rmse_deg", "attitude_max_deg", "altitude_rmse_m")}
             for k, v in others.items()},

@@ -62,15 +62,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from scipy import optimize, signal
 
 from analysis.control.linear_model import linearize_hover
 from analysis.model.airframe import ACTUATOR_NAMES, ALIV3, Airframe
+from flightdata.flight import FlightLike
 from replay.identify_wrench import body_accelerations
-from replay.rerun import on_vehicle_clock
+from replay.vehicle_clock import on_vehicle_clock
 
 SERVO_NAMES: tuple[str, ...] = ACTUATOR_NAMES[4:]
 TRIM_PARAMS: dict[str, str] = {"s_phi2": "TRIM_PHI2", "s_phi4": "TRIM_PHI4",
@@ -167,16 +168,6 @@ class Identification:
             "effectiveness": {k: v.as_dict() for k, v in self.effectiveness.items()},
             "fit": self.fit,
         }
-
-
-class FlightLike(Protocol):
-    """What :func:`identify` reads of a flight (``flightdata.flight.Flight`` and the in-memory
-    ``replay.synthetic.SimpleFlight`` have it)."""
-
-    topics: dict[str, dict[str, np.ndarray]]
-    format: str
-    vehicle: dict[str, str]
-    parameters: dict[str, float]
 
 
 def _finite(v: float | None) -> float | None:

@@ -32,9 +32,10 @@ from analysis.estimators.attitude_compare import (
     CONVERGE_S,
     interp_quaternions,
 )
+from analysis.estimators.results import Rerun
 from analysis.model.frames import euler_to_quaternion, quaternion_to_euler, wrap_angle
 from replay.consistency import NisStats, nis_stats, pooled_inside, rounded
-from replay.rerun import Reference, Rerun
+from replay.references import Reference
 
 ANGLES = ("roll", "pitch", "yaw")
 MAX_LAG_S = 0.5

@@ -23,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.estimators.results import Rerun
 from flightdata.recording.writer import Recorder
 from replay.metrics import euler_to_quat, reference_on
-from replay.rerun import Reference, Rerun
+from replay.references import Reference
 
 COLUMNS = ("t_s", "t_log_s", "roll_rad", "pitch_rad", "yaw_rad", "z_m", "z_dot_m_s",
            "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad", "ref_z_m")

@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from analysis.estimators.results import Rerun
 from replay.consistency import chi2_bounds
 from replay.metrics import ANGLES, reference_on
-from replay.rerun import Reference, Rerun
+from replay.references import Reference
 
 MAX_POINTS = 4000
 

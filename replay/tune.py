@@ -1,6 +1,7 @@
 """Tune the attitude EKF's diagonal Q and R on a flight (``aliv tune``).
 
-Search space: log10 of grouped diagonal entries, bounded (:data:`SPACES`):
+Search space: log10 of grouped diagonal entries, bounded: each registered estimator's knobs
+(:attr:`analysis.estimators.entry.Estimator.knobs`, in ``analysis/estimators/filters/``):
 
 * full EKF: ``q_angle`` (the three angle densities, rad^2/s), ``q_bias`` (the three gyro-bias
   densities, (rad/s)^2/s), ``r_acc`` ((m/s^2)^2, three axes), ``r_mag`` (unit field, three
@@ -21,7 +22,7 @@ after the convergence window (``min(5 s, 20 %)``):
   simulator's known noise (docs/lab-notes.md), where the reference objective trades the
   consistency away for hundredths of a degree.
 
-INS EKF: its knobs are PX4's EKF2 parameters within PX4's ranges (:data:`INS_KNOBS`), the
+INS EKF: its knobs are PX4's EKF2 parameters within PX4's ranges (``INS_KNOBS``), the
 search starts from the log's own values, and the tuned values are written as EKF2_*
 parameters for a PX4 to take (:func:`replay.config.params_lines`).
 
@@ -44,19 +45,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from analysis.estimators.kinds import INS, canonical_estimator
+from analysis.estimators.entry import Estimator, Knob, RerunOptions
+from analysis.estimators.inputs import SensorInputs
+from analysis.estimators.offline import rerun
+from analysis.estimators.registry import Configs, estimator
+from analysis.estimators.results import Rerun
 from replay.consistency import nll_per_sample
 from replay.metrics import Summary, compared_window, reference_on, summarize
-from replay.rerun import (
-    Configs,
-    Reference,
-    Rerun,
-    SensorInputs,
-    rerun,
-    rerun_full,
-    rerun_seed,
-)
-from replay.rerun_ins import ins_config, rerun_ins
+from replay.references import Reference
 
 HOLDOUT = 0.4
 MAX_EVALUATIONS = 150
@@ -64,44 +60,6 @@ OBJECTIVES = ("reference", "innovation")
 BAD = 1e6  # objective of a diverged run
 HEIGHT_GROUPS = ("baro", "gps_height")
 
-
-@dataclass(frozen=True)
-class Knob:
-    """One searched number: its name, the config indices it sets, its bounds (linear), and
-    where the bounds come from."""
-
-    name: str
-    field: str
-    indices: tuple[int, ...]
-    lower: float
-    upper: float
-    why: str = ""
-
-
-#: The full EKF's knobs, bounded by what the sensors of a Pixhawk-class vehicle can be. Lower
-#: bounds: the quietest MEMS parts (ICM-42688-P: gyro 0.0028 deg/s/sqrt(Hz) = 4.9e-5
-#: rad/s/sqrt(Hz), i.e. 2.4e-9 rad^2/s; accelerometer 70 ug/sqrt(Hz) over PX4's ~30 Hz
-#: accelerometer filter, 0.004 m/s^2; magnetometer ~1.5 mG on a 0.5 G field), and a bias that
-#: wanders a degree per second in 500 hours. Upper bounds: in-flight vibration of 5 m/s^2 rms
-#: (well past Flight Review's "bad" level), a compass 30 deg off through motor currents, a
-#: gyro bias that changes by 0.6 deg/s within a second.
-FULL_KNOBS: tuple[Knob, ...] = (
-    Knob("q_angle", "q", (0, 1, 2), 1e-9, 1e-2,
-         "gyro white noise as an angle random walk: ICM-42688-P's 2.4e-9 rad^2/s up to "
-         "6 deg/sqrt(s) of vibration and integration error"),
-    Knob("q_bias", "q", (3, 4, 5), 1e-12, 1e-4,
-         "gyro-bias random walk: from 1 deg/s in 500 h to 0.6 deg/s within a second"),
-    Knob("r_acc", "r_acc", (0, 1, 2), 1e-5, 25.0,
-         "accelerometer noise unaided: 0.003 m/s^2 (ICM-42688-P) to 5 m/s^2 of vibration"),
-    Knob("r_acc_aided", "r_acc_aided", (0, 1, 2), 1e-5, 25.0,
-         "accelerometer noise with the velocity aiding (the velocity derivative's own "
-         "variance is added to it): as r_acc"),
-    Knob("r_acc_flight", "r_acc_flight", (), 1e-2, 100.0,
-         "accelerometer noise in flight without a velocity (its readings are then thrust "
-         "and drag over mass, not gravity): 0.1 m/s^2 to 10 m/s^2"),
-    Knob("r_mag", "r_mag", (0, 1, 2), 1e-6, 0.25,
-         "normalised magnetometer noise: 1.5 mG on 0.5 G to a 30 deg disturbance"),
-)
 
 #: Regularisation of the "reference" objective: a knob moves one decade from where the
 #: search starts (the defaults or the user's --config) only when that buys this fraction of
@@ -112,45 +70,14 @@ FULL_KNOBS: tuple[Knob, ...] = (
 REGULARISATION_PER_DECADE2 = 0.01
 #: A knob is reported on a bound when its tuned log10 value is this close to it.
 ON_BOUND_DECADES = 0.05
-#: A knob whose weighting is used on fewer than this fraction of the samples is not searched
-#: (it cannot change the objective: r_acc on a flight aided throughout, r_acc_aided without a
-#: velocity), so the search does not wander along a flat direction into a bound.
-MIN_KNOB_USE = 0.2
-
-
-#: The inertial EKF's knobs: PX4's own EKF2 parameters, in their own units and within the
-#: ranges PX4 allows (src/modules/ekf2/module.yaml, params_magnetometer.yaml,
-#: params_barometer.yaml, params_gnss.yaml), so that the tuned values can be pushed to a PX4.
-INS_KNOBS: tuple[Knob, ...] = (
-    Knob("gyro_noise", "gyro_noise", (), 1e-4, 0.1, "EKF2_GYR_NOISE, rad/s: PX4's range"),
-    Knob("accel_noise", "accel_noise", (), 0.01, 1.0, "EKF2_ACC_NOISE, m/s^2: PX4's range"),
-    Knob("mag_noise_gauss", "mag_noise_gauss", (), 1e-3, 1.0,
-         "EKF2_MAG_NOISE, gauss: PX4's range"),
-    Knob("baro_noise_m", "baro_noise_m", (), 0.01, 15.0, "EKF2_BARO_NOISE, m: PX4's range"),
-    Knob("gps_vel_noise", "gps_vel_noise", (), 0.01, 5.0, "EKF2_GPS_V_NOISE, m/s: PX4's range"),
-)
-#: The INS EKF's knobs and the innovation group each needs: a knob whose sensor the flight
-#: lacks is not searched.
-INS_KNOB_GROUPS = {"mag_noise_gauss": "mag", "baro_noise_m": "baro", "gps_vel_noise": "velocity"}
-
-
-def knob_floors(inputs: SensorInputs, estimator: str) -> dict[str, float]:
-    """The knobs that EKF2 takes only as a floor under what the sensor itself reports, with
-    the smallest report on this flight: below it a knob changes nothing here, and the
-    likelihood is flat. EKF2 fuses the receiver's velocity with ``max(sacc,
-    EKF2_GPS_V_NOISE)`` (analysis.estimators.ins_ekf); a flight on which one fix reports no
-    accuracy has no floor (that fix is fused with the knob itself)."""
-    sigma = inputs.gnss_velocity_sigma
-    if estimator != INS or sigma is None or sigma.size == 0 or not np.all(np.isfinite(sigma)):
-        return {}
-    return {"gps_vel_noise": float(np.min(sigma))}
 
 
 def raised_to_floors(x: np.ndarray, knobs: tuple[Knob, ...], floors: dict[str, float]
                       ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """``x`` (log10) with each knob found below its floor (:func:`knob_floors`) raised to it,
-    which changes no innovation of the flight, so that the result is the one value the data
-    supports rather than wherever a flat search stopped; and a note for each."""
+    """``x`` (log10) with each knob found below its floor (:attr:`Estimator.knob_floors`)
+    raised to it, which changes no innovation of the flight, so that the result is the one
+    value the data supports rather than wherever a flat search stopped; and a note for
+    each."""
     x = x.copy()
     notes = []
     for i, k in enumerate(knobs):
@@ -164,43 +91,32 @@ def raised_to_floors(x: np.ndarray, knobs: tuple[Knob, ...], floors: dict[str, f
     return x, tuple(notes)
 
 
-SPACES: dict[str, tuple[Knob, ...]] = {
-    "full": FULL_KNOBS,
-    "ins": INS_KNOBS,
-    "seed": (
-        Knob("q_phi", "q", (0,), 1e-6, 10.0),
-        Knob("q_theta", "q", (1,), 1e-6, 10.0),
-        Knob("q_psi", "q", (2,), 1e-6, 10.0),
-        Knob("r_ax", "r", (0,), 1e-6, 1e3),
-        Knob("r_ay", "r", (1,), 1e-6, 1e3),
-        Knob("r_phi_mag", "r", (5,), 1e-6, 1e3),
-        Knob("r_theta_mag", "r", (6,), 1e-6, 1e3),
-        Knob("r_nz", "r", (7,), 1e-6, 1e3),
-    ),
-}
-
-
-def default_objective(estimator: str, has_reference: bool = True) -> str:
+def default_objective(name: str, has_reference: bool = True) -> str:
     """The objective ``aliv tune`` uses when none is asked for: the reference's roll and pitch
     where the log has a reference attitude (``has_reference``), else the innovations'
-    likelihood; for the INS EKF always the likelihood (module docstring)."""
-    return "reference" if estimator != INS and has_reference else "innovation"
+    likelihood; always the likelihood for an estimator that says so (the INS EKF: module
+    docstring)."""
+    return "reference" if estimator(name).reference_objective and has_reference else "innovation"
 
 
-def knob_values(configs: Configs, estimator: str,
+def knob_values(configs: Configs, name: str,
                 knobs: tuple[Knob, ...] | None = None) -> np.ndarray:
-    cfg = getattr(configs, estimator)
+    """The knobs' values (default: all the estimator's) in ``configs`` (linear)."""
+    cfg = configs.of(name)
     return np.array([getattr(cfg, k.field)[k.indices[0]] if k.indices
-                     else getattr(cfg, k.field) for k in (knobs or SPACES[estimator])])
+                     else getattr(cfg, k.field) for k in (knobs or estimator(name).knobs)])
 
 
-def with_knobs(configs: Configs, estimator: str, values: np.ndarray,
+def with_knobs(configs: Configs, name: str, values: np.ndarray,
                knobs: tuple[Knob, ...] | None = None) -> Configs:
     """The configurations with the knobs (default: all the estimator's) set to ``values``
-    (linear)."""
-    cfg = getattr(configs, estimator)
+    (linear); a searched value is the search's (:attr:`Estimator.owned_by_user`: a log's
+    EKF2_* does not replace it)."""
+    entry = estimator(name)
+    knobs = knobs or entry.knobs
+    cfg = configs.of(name)
     fields: dict[str, float | tuple[float, ...]] = {}
-    for k, v in zip(knobs or SPACES[estimator], values, strict=True):
+    for k, v in zip(knobs, values, strict=True):
         if not k.indices:  # a scalar setting
             fields[k.field] = float(v)
             continue
@@ -208,25 +124,14 @@ def with_knobs(configs: Configs, estimator: str, values: np.ndarray,
         for i in k.indices:
             arr[i] = float(v)
         fields[k.field] = tuple(arr)
-    cfg = replace(cfg, **fields)
-    if estimator == INS:  # a searched value is the search's: a log's EKF2_* does not replace it
-        cfg = cfg.fixing(k.field for k in knobs or INS_KNOBS)
-    return replace(configs, **{estimator: cfg})
+    cfg = entry.owned_by_user(replace(cfg, **fields), [k.field for k in knobs])
+    return configs.with_config(name, cfg)
 
 
-def qr_lists(configs: Configs, estimator: str) -> tuple[list[float], list[float]]:
-    """Diagonal Q and R of the estimator (full: q (6); r_acc then r_mag (6); ins: the
-    standard deviations PX4 names, Q [gyro, accel, gyro bias, accel bias], R [magnetometer,
-    barometer, GNSS velocity, GNSS position])."""
-    if estimator == "full":
-        c = configs.full
-        return list(c.q), list(c.r_acc) + list(c.r_mag)
-    if estimator == INS:
-        i = configs.ins
-        return ([i.gyro_noise, i.accel_noise, i.gyro_bias_noise, i.accel_bias_noise],
-                [i.mag_noise_gauss, i.baro_noise_m, i.gps_vel_noise, i.gps_pos_noise])
-    c = configs.seed
-    return list(c.q), list(c.r)
+def qr_lists(configs: Configs, name: str) -> tuple[list[float], list[float]]:
+    """Diagonal Q and R of the estimator (:attr:`Estimator.qr`: full: q (6); r_acc then r_mag
+    (6); ins: the standard deviations PX4 names)."""
+    return estimator(name).qr(configs.of(name))
 
 
 @dataclass(frozen=True)
@@ -252,7 +157,7 @@ class TuneResult:
     on_bound: tuple[str, ...] = ()
     #: :data:`REGULARISATION_PER_DECADE2` when the search was regularised (reference), else 0.
     regularisation: float = 0.0
-    #: What the tuner did to the values found, in a line each (:func:`knob_floors`).
+    #: What the tuner did to the values found, in a line each (:attr:`Estimator.knob_floors`).
     notes: tuple[str, ...] = ()
 
     @property
@@ -272,36 +177,29 @@ class TuneResult:
 def attitude_nll(run: Rerun, t_from: float) -> float:
     """The attitude filter's innovation NLL per sample from ``t_from`` on (the innovation
     objective; the height filter's barometer and GNSS height groups are not the attitude
-    filter's, except in the INS EKF, which fuses them itself)."""
+    filter's, except in an estimator with its own height, which fuses them itself)."""
+    own_height = estimator(run.estimator).height == "own"
     return nll_per_sample([g for name, g in run.groups.items()
-                           if run.estimator == INS or name not in HEIGHT_GROUPS], t_from)
+                           if own_height or name not in HEIGHT_GROUPS], t_from)
 
 
-def searched_knobs(inputs: SensorInputs, estimator: str, base: Configs) -> tuple[Knob, ...]:
-    """The knobs worth searching on this flight: the full EKF's accelerometer settings only
-    where the flight uses them (:data:`MIN_KNOB_USE`, from one run with ``base``)."""
-    knobs = SPACES[estimator]
-    if estimator == INS:
-        groups = set(rerun_ins(inputs, base.ins, base.altitude).groups)
-        if inputs.gnss_velocity_t is None:  # local_position's: the vehicle's own estimate,
-            groups.discard("velocity")  # not the receiver that EKF2_GPS_V_NOISE describes
-        return tuple(k for k in knobs
-                     if k.field not in INS_KNOB_GROUPS or INS_KNOB_GROUPS[k.field] in groups)
-    if estimator != "full":
-        return knobs
-    used = rerun_full(inputs, base.full).accel_weighting
-    return tuple(k for k in knobs
-                 if k.field not in used or used[k.field] >= MIN_KNOB_USE)
+def searched_knobs(inputs: SensorInputs, name: str, base: Configs) -> tuple[Knob, ...]:
+    """The knobs worth searching on this flight (:attr:`Estimator.searched_knobs`: the full
+    EKF's accelerometer settings only where the flight uses them, the INS EKF's only for the
+    sensors it has)."""
+    entry = estimator(name)
+    return entry.searched_knobs(inputs, base.of(name), base.heights, entry.knobs)
 
 
 class Objective:
     """The objective on the tuning part (module docstring), one rerun per call."""
 
-    def __init__(self, inputs: SensorInputs, estimator: str, objective: str,
+    def __init__(self, inputs: SensorInputs, name: str, objective: str,
                  reference: Reference | None, base: Configs,
                  knobs: tuple[Knob, ...] | None = None) -> None:
-        self.inputs, self.estimator, self.objective, self.base = inputs, estimator, objective, base
-        self.knobs = knobs or SPACES[estimator]
+        self.inputs, self.estimator, self.objective, self.base = inputs, name, objective, base
+        self.entry: Estimator = estimator(name)
+        self.knobs = knobs or self.entry.knobs
         self.evaluations = 0
         if objective == "reference":
             if reference is None or reference.angles is None:
@@ -323,12 +221,8 @@ class Objective:
 
     def value(self, configs: Configs) -> float:
         self.evaluations += 1
-        if self.estimator == "full":
-            res = rerun_full(self.inputs, configs.full)
-        elif self.estimator == INS:
-            res = rerun_ins(self.inputs, configs.ins, configs.altitude)
-        else:
-            res = rerun_seed(self.inputs, configs.seed)
+        res = self.entry.rerun(self.inputs, configs.of(self.estimator), configs.heights,
+                               RerunOptions())
         if self.objective == "reference":
             err = res.angles[self.sel, :2] - self.ref
             v = math.degrees(math.sqrt(float(np.mean(err * err))))
@@ -340,27 +234,24 @@ class Objective:
         return self.value(self.configs(log_values))
 
 
-def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
+def tune(inputs: SensorInputs, name: str, reference: Reference | None,
          objective: str | None = None, holdout: float = HOLDOUT,
          base: Configs | None = None, max_evaluations: int = MAX_EVALUATIONS,
          progress: Callable[[int, float], None] | None = None) -> TuneResult:
-    """Tune ``estimator`` on the first ``1 - holdout`` of the flight, judge on the rest.
+    """Tune estimator ``name`` on the first ``1 - holdout`` of the flight, judge on the rest.
     ``objective`` None: "reference" when there is one, else "innovation". ``progress(n,
     best)`` is called after each evaluation."""
     started = time.perf_counter()
-    estimator = canonical_estimator(estimator)
-    if estimator not in SPACES:
-        raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(SPACES)}")
+    entry = estimator(name)
+    name = entry.name
     if not 0.0 < holdout < 1.0:
         raise ValueError(f"--holdout {holdout}: expected a fraction between 0 and 1")
     base = base or Configs()
-    if estimator == INS:  # start from the log's own EKF2 values, which the search then owns
-        start, _ = ins_config(inputs, base.ins)
-        base = replace(base, ins=start.fixing(
-            [k.field for k in INS_KNOBS] + ["filter_period_s", "p0"]))
+    # where the search starts (the INS EKF: the log's own EKF2 values, which it then owns)
+    base = base.with_config(name, entry.tuning_start(inputs, base.of(name)))
     if objective is None:
         objective = default_objective(
-            estimator, reference is not None and reference.angles is not None)
+            name, reference is not None and reference.angles is not None)
     if objective not in OBJECTIVES:
         raise ValueError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     t = inputs.t
@@ -368,11 +259,11 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
     part = inputs.window(t_split)
     if part.samples < 100:
         raise ValueError(f"the tuning part ({part.samples} IMU samples) is too short")
-    knobs = searched_knobs(part, estimator, base)
-    fn = Objective(part, estimator, objective, reference, base, knobs)
+    knobs = searched_knobs(part, name, base)
+    fn = Objective(part, name, objective, reference, base, knobs)
     lo = np.log10([k.lower for k in knobs])
     hi = np.log10([k.upper for k in knobs])
-    x0 = np.clip(np.log10(knob_values(base, estimator, knobs)), lo, hi)
+    x0 = np.clip(np.log10(knob_values(base, name, knobs)), lo, hi)
     simplex = [x0]
     for i in range(x0.size):
         step = np.zeros(x0.size)
@@ -412,22 +303,22 @@ def tune(inputs: SensorInputs, estimator: str, reference: Reference | None,
         f_best = fn(x_best)
     notes: tuple[str, ...] = ()
     if found:  # the floors of the whole flight: the held-back part fuses the same too
-        x_best, notes = raised_to_floors(x_best, knobs, knob_floors(inputs, estimator))
+        x_best, notes = raised_to_floors(x_best, knobs, entry.knob_floors(inputs))
     tuned = fn.configs(x_best) if found else base  # nothing better: the start, exactly
-    full_before = rerun(inputs, estimator, base)
-    full_after = rerun(inputs, estimator, tuned) if found else full_before
+    full_before = rerun(inputs, name, base)
+    full_after = rerun(inputs, name, tuned) if found else full_before
     window = (t_split, float(t[-1]))
     before = summarize(full_before, reference, window, align_from=None)
     after = summarize(full_after, reference, window, align_from=None) if found else before
     held = [_held_back_objective(objective, s, r, t_split)
             for s, r in ((before, full_before), (after, full_after))]
-    values_before = knob_values(base, estimator, knobs)
-    values_after = knob_values(tuned, estimator, knobs)
+    values_before = knob_values(base, name, knobs)
+    values_after = knob_values(tuned, name, knobs)
     x_after = np.log10(values_after)
     on_bound = tuple(k.name for k, x, a, b in zip(knobs, x_after, lo, hi, strict=True)
                      if found and min(x - a, b - x) < ON_BOUND_DECADES)
     return TuneResult(
-        estimator=estimator, objective=objective, holdout=holdout, t_split=t_split,
+        estimator=name, objective=objective, holdout=holdout, t_split=t_split,
         configs=tuned, before=before, after=after, objective_before=f0,
         objective_after=f_best, evaluations=fn.evaluations,
         elapsed_s=time.perf_counter() - started,

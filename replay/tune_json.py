@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from analysis.estimators.inputs import SensorInputs
 from replay.consistency import rounded
-from replay.rerun import Reference, SensorInputs
+from replay.references import Reference
 from replay.tune import TuneResult, qr_lists
 
 

@@ -39,7 +39,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from flightdata.flight import Flight
-from replay.rerun import on_vehicle_clock
+from replay.vehicle_clock import on_vehicle_clock
 
 #: Flight Review's bands for vehicle_imu_status.accel_vibration_metric, m/s^2 (see the doc).
 ACCEL_METRIC_BANDS = (4.905, 9.81)

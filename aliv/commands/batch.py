@@ -14,8 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from aliv.commands.common import print_json
-from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
+from aliv.commands.common import add_estimator_option, print_json
 
 
 def _tasks(text: str) -> tuple[str, ...]:
@@ -50,8 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="also write the fleet's self-contained HTML page")
     p.add_argument("--redo", action="store_true",
                    help="redo every log, even those already in the catalogue")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
-                   help="the attitude EKF of estimate and tune (default: full)")
+    add_estimator_option(p, "the attitude EKF of estimate and tune")
     p.add_argument("--holdout", type=float, default=0.4, metavar="FRACTION",
                    help="tune: the held-back last fraction of each flight (default 0.4)")
     p.add_argument("--max-evaluations", type=int, default=150, metavar="N",
@@ -140,11 +138,12 @@ def _carry_over(catalogue_path: Path, args: argparse.Namespace) -> dict | None:
 def run_across(args: argparse.Namespace) -> int:
     """``aliv tune --across PATTERN``: one Q/R over several flights (:mod:`replay.fleet.across`),
     judged on the held-back flights; ``-o`` writes the TOML ``aliv estimate --config`` reads."""
+    from analysis.estimators.registry import estimator
     from replay.config import dump_configs
     from replay.fleet.across import tune_across
     from replay.fleet.batch import ClusterSpec, open_client
     from replay.fleet.discover import find_logs
-    from replay.tune import SPACES, default_objective
+    from replay.tune import default_objective
 
     if args.log:
         raise ValueError("give either a LOG or --across PATTERN, not both")
@@ -170,7 +169,7 @@ def run_across(args: argparse.Namespace) -> int:
         header = (f"aliv tune --across: {args.estimator} EKF, objective {data['objective']}, "
                   f"tuned on {len(data['tuned_on'])} flights, judged on "
                   f"{len(data['held_back'])}")
-        fields = tuple(dict.fromkeys(k.field for k in SPACES[args.estimator]))
+        fields = tuple(dict.fromkeys(k.field for k in estimator(args.estimator).knobs))
         out.write_text(dump_configs(configs, (args.estimator,), {args.estimator: fields},
                                     header), encoding="utf-8")
         data["written"] = [str(out)]

@@ -15,22 +15,19 @@ import math
 import sys
 from pathlib import Path
 
-from aliv.commands.common import load_flight, print_json
-from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
+from aliv.commands.common import add_estimator_option, load_flight, print_json
+from replay.config import table_names
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("estimate", help="rerun the attitude EKF and altitude KF over a log and "
                        "compare them with its reference")
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
-                   help="full: full-model EKF with gyro biases and velocity aiding; seed: "
-                        "the seed's EKF (27)-(32); ins: the inertial EKF (IMU as input; GNSS "
-                        "velocity, heights and magnetometer as measurements, PX4 EKF2's noise "
-                        "parameters from the log) (default: full)")
+    add_estimator_option(p, "the estimator rerun")
     p.add_argument("--config", metavar="FILE.toml",
-                   help="estimator configuration: tables [seed], [full], [altitude], [ins] "
-                        "with the config fields (q, r, r_acc, r_mag, r_pa2, accel_noise...), "
+                   help="estimator configuration: a table per estimator ("
+                        f"{', '.join(f'[{t}]' for t in table_names())}) with the config "
+                        "fields (q, r, r_acc, r_mag, r_pa2, accel_noise...), "
                         "as `aliv tune -o` writes")
     p.add_argument("-o", "--output", metavar="OUT",
                    help="write the estimates and the reference: OUT.csv or OUT.mcap")
@@ -47,8 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def load_configs_arg(path: str | None):
+    from analysis.estimators.registry import Configs
     from replay.config import load_configs
-    from replay.rerun import Configs
 
     return load_configs(path) if path else Configs()
 

@@ -24,8 +24,10 @@ from aliv.commands.common import (
     finite,
     print_json,
 )
+from analysis.estimators.registry import canonical_estimator, live_estimator, live_names
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.telemetry import TelemetryConfig
+from groundstation.ground_estimate import GroundEstimateConfig
 from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
 from groundstation.link.protocol import load_signing_key
 from groundstation.parameters.fetch import ParamFetchConfig
@@ -74,6 +76,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-params", action="store_true",
                    help="do not fetch the vehicle's parameters (fetched by default, as "
                         "QGroundControl does, and so recorded)")
+    p.add_argument("--ground-estimators", type=ground_estimators, default=("full", "seed"),
+                   metavar="NAMES",
+                   help="the ground's own estimate: the live estimators to run on the streamed "
+                        f"IMU, comma-separated ({', '.join(live_names())}), or none "
+                        "(default: full,seed; the status line shows the first)")
     p.add_argument("--events", metavar="FILE",
                    help="PX4's event definitions (all_events.json[.xz], PX4's "
                         "etc/extras/); by default they are read from a PX4 vehicle over "
@@ -159,7 +166,9 @@ def run(args: argparse.Namespace) -> int:
     config = StationConfig(link=LinkConfig(args.connection, signing_key=key, rates_hz=rates),
                            telemetry=TelemetryConfig(output_mapping=airframe.output_mapping),
                            params=ParamFetchConfig(enabled=not args.no_params),
-                           outs=tuple(args.out), events=events_config(args))
+                           outs=tuple(args.out), events=events_config(args),
+                           ground_estimate=(GroundEstimateConfig(kinds=args.ground_estimators)
+                                            if args.ground_estimators else None))
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
     view = (None if args.headless else browser_view(args, station)) or text_view(stream)
@@ -224,6 +233,26 @@ def open_recorder(folder: Path, in_process: bool = True) -> Recorder | RecorderP
 
 
 # --- text status ----------------------------------------------------------------------
+def ground_estimators(text: str) -> tuple[str, ...]:
+    """``--ground-estimators``: registered live estimators, comma-separated, or ``none``."""
+    if text.strip().lower() == "none":
+        return ()
+    out = tuple(dict.fromkeys(canonical_estimator(n.strip()) for n in text.split(",")
+                              if n.strip()))
+    for name in out:
+        try:
+            live_estimator(name)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return out
+
+
+def _ground(v: dict) -> str:
+    """The status line's ground estimate: the first estimator's attitude."""
+    first = next(iter(v["ground_attitude"].values()), None)
+    return _deg(first)
+
+
 def _deg(angles: dict[str, float | None] | None) -> str:
     if not angles:
         return "-"
@@ -251,7 +280,7 @@ def status_lines(status: dict[str, Any]) -> list[str]:
             f"{v['bytes_per_s'] / 1000:.1f} kB/s loss {v['loss_pct']:.1f}% "
             f"(now {v['recent_loss_pct']:.1f}%) hb {'-' if hb is None else f'{hb:.1f}s'}"
             f" reboots {v['reboots']}{_params(v['parameters'])} | att {_deg(v['attitude'])} ground "
-            f"{_deg(v['ground_attitude']['full'])} deg | "
+            f"{_ground(v)} deg | "
             + " ".join(f"{k} {r:.0f}" for k, r in top))
     link = status["link"]
     lines.append(f"link: {link['frames']} frames, {link['bad_frames']} bad (crc "
@@ -361,7 +390,7 @@ class RichView:
                 (v["mode"] or "-") + (" [red]LINK LOST[/]" if v["link_lost"] else ""),
                 f"{v['msgs_per_s']:.0f}", f"{v['loss_pct']:.1f} ({v['recent_loss_pct']:.1f})",
                 "-" if hb is None else f"{hb:.1f}", str(v["reboots"]), _deg(v["attitude"]),
-                _deg(v["ground_attitude"]["full"]),
+                _ground(v),
                 " ".join(f"{k}={r:.0f}" for k, r in top))
         table.caption = status_lines(status)[-1]
         return table

@@ -17,8 +17,13 @@ import signal
 import sys
 import threading
 
-from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
-from analysis.estimators.kinds import canonical_estimator
+from aliv.commands.common import (
+    add_airframe_option,
+    add_estimator_option,
+    airframe_from_args,
+    print_json,
+)
+from analysis.control.flight_controller import TRUTH
 from groundstation.autopilot.endpoint import (
     DEFAULT_API_CONNECTION,
     DEFAULT_CONNECTION,
@@ -61,10 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S simulated seconds (default: until Ctrl-C)")
-    parser.add_argument("--estimator", choices=("full", "seed", "truth"), default="full",
-                        type=canonical_estimator,
-                        help="what the controller is fed: the full-model EKF (default), the "
-                             "seed's EKF, or the simulator's truth")
+    add_estimator_option(parser, "what the controller is fed", live=True,
+                         also=((TRUTH, "the simulator's truth"),))
     parser.add_argument("--rate", action="append", default=[], metavar="MSG=HZ",
                         help="stream rate of a message on the ground-station link (0 turns "
                              "it off); repeatable. Streams (default Hz): "

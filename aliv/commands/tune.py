@@ -17,9 +17,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from aliv.commands.common import load_flight, print_json
+from aliv.commands.common import add_estimator_option, load_flight, print_json
 from aliv.commands.estimate import load_configs_arg
-from analysis.estimators.kinds import ESTIMATORS, canonical_estimator
 
 if TYPE_CHECKING:
     from replay.tune import TuneResult
@@ -29,9 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
     p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
                    "recording (or --across)")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="full", type=canonical_estimator,
-                   help="full (q_angle, q_bias, r_acc, r_mag), seed (3 Q, 5 informative R) "
-                        "or ins (PX4's EKF2_GYR/ACC/MAG/BARO/GPS_V_NOISE) (default: full)")
+    add_estimator_option(p, "the estimator tuned, with the knobs it searches", knobs=True)
     p.add_argument("--objective", choices=("reference", "innovation"),
                    help="reference: RMS of the roll and pitch errors against the truth or "
                         "the vehicle's estimate; innovation: negative log-likelihood of the "
@@ -81,11 +78,13 @@ def _f(v: float | None, digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.estimators.registry import estimator
     from groundstation.parameters.files import aliv3_param_type, qgc_text
     from replay.config import dump_configs, params_lines
     from replay.progress import Progress
-    from replay.rerun import preferred_reference, references, sensor_inputs
-    from replay.tune import SPACES, tune
+    from replay.references import preferred_reference, references
+    from replay.sensor_inputs import sensor_inputs
+    from replay.tune import tune
     from replay.tune_json import tune_json
 
     if args.across:
@@ -118,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         header = (f"aliv tune {name}: {args.estimator} EKF, objective {result.objective}, "
                   f"tuned on the first {100 * (1 - result.holdout):.0f} % "
                   f"({result.evaluations} reruns)")
-        fields = tuple(dict.fromkeys(k.field for k in SPACES[args.estimator]
+        fields = tuple(dict.fromkeys(k.field for k in estimator(args.estimator).knobs
                                      if k.name in result.knobs))  # those searched here
         out.write_text(dump_configs(result.configs, (args.estimator,),
                                     {args.estimator: fields}, header), encoding="utf-8")

@@ -89,10 +89,11 @@ def expected_seconds(stage: str | None = None) -> float:
 def _vehicle() -> None:
     """``aliv sim``'s own start (its warm-up flight included), for both onboard estimators.
     The link is opened and closed: nothing is sent."""
+    from analysis.estimators.registry import live_names
     from groundstation.autopilot.endpoint import SimSettings, build_simulation
     from groundstation.link.protocol import free_udp_port
 
-    for estimator in ("full", "seed"):
+    for estimator in live_names():
         endpoint = build_simulation(SimSettings(connect=f"udpout:127.0.0.1:{free_udp_port()}",
                                                 estimator=estimator))
         endpoint.close()
@@ -124,26 +125,21 @@ def _ground_station() -> None:
 def _reruns() -> None:
     """``aliv estimate`` / ``aliv tune`` (the reruns with their innovations) and the plain
     offline runs, on a short synthetic flight."""
+    from analysis.estimators import registry
     from analysis.estimators.altitude_kf import AltitudeKfConfig, run_altitude_kf
-    from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
-    from analysis.estimators.kinds import ESTIMATORS
-    from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf
     from replay.estimate import estimate
-    from replay.rerun import sensor_inputs
+    from replay.sensor_inputs import sensor_inputs
     from replay.synthetic import synthetic_flight
 
     flight = synthetic_flight(5.0)
-    for estimator in ESTIMATORS:
-        estimate(flight, estimator)
     inp = sensor_inputs(flight)
+    for name in registry.names():  # every registered estimator, and its own extra kernels
+        estimate(flight, name)
+        entry = registry.estimator(name)
+        if entry.warm_up is not None:
+            entry.warm_up(inp)
+    baro = flight.topics["baro"]
     for store_cov in (False, True):
-        run_full_ekf(FullEkfConfig(), inp.t, inp.gyro, inp.accel, inp.mag, inp.mag_mask,
-                     store_cov=store_cov)
-        run_full_ekf(FullEkfConfig(), inp.t, inp.gyro, inp.accel, inp.mag, inp.mag_mask,
-                     store_cov=store_cov, velocity_t=inp.velocity_t,
-                     velocity_ned=inp.velocity_ned)
-        run_seed_ekf(SeedEkfConfig(), inp.t, inp.gyro, inp.accel, inp.mag, store_cov=store_cov)
-        baro = flight.topics["baro"]
         run_altitude_kf(AltitudeKfConfig(), baro["t"], baro["pressure_pa"], store_cov=store_cov)
 
 

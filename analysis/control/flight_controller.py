@@ -40,18 +40,24 @@ from analysis.control.flight_params import (
 )
 from analysis.control.linear_model import linearize_hover, seed_model
 from analysis.control.lqr import design_controller
-from analysis.estimators.live import LiveEstimator, LiveEstimatorConfig
+from analysis.estimators.entry import LiveAttitudeFilter, LiveSettings
+from analysis.estimators.live import ESTIMATOR_KINDS, LiveEstimator, LiveEstimatorConfig
+from analysis.estimators.registry import live_estimator, live_names
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.simulated_airframe import SensorReadings
 from analysis.model.state import PHI, PSI, THETA, U_VEL, V_VEL, W_VEL, X_POS, Y_POS, Z_POS
 
 MODES = ("ready", "takeoff", "hold", "land", "offboard", "manoeuvre")
+#: The controller fed the simulator's truth rather than an estimate.
+TRUTH = "truth"
 DISARMED_PWM_US = 900.0  # PX4's PWM_MAIN_DISARM: ESCs stop the motors
 
 
 @dataclass(frozen=True)
 class FlightControllerConfig:
-    estimator: str = "full"  # "full" (robust at any heading), "seed" (the seed's), "truth"
+    #: a registered live estimator ("full", robust at any heading; "seed", the seed's) or
+    #: "truth" (the simulator's state, with the full EKF's gyro bias)
+    estimator: str = "full"
     gains_from: str = "seed"  # design on (22)-(23) ("seed") or on our linearisation ("model")
     control_rate_hz: float = 250.0
     estimators: LiveEstimatorConfig = field(default_factory=LiveEstimatorConfig)
@@ -75,16 +81,22 @@ class FlightController:
                  params: dict[str, float] | None = None) -> None:
         self.airframe = airframe
         self.config = config or FlightControllerConfig()
-        if self.config.estimator not in ("full", "seed", "truth"):
-            raise ValueError(f"estimator: full, seed or truth, got {self.config.estimator!r}")
+        if self.config.estimator not in (TRUTH, *live_names()):
+            raise ValueError(f"estimator: {', '.join((*live_names(), TRUTH))}, got "
+                             f"{self.config.estimator!r}")
         self.params = default_params()
         for name, value in (params or {}).items():
             self.params[name] = check_param(name, value)
-        kind = "seed" if self.config.estimator == "seed" else "full"
+        kind = "full" if self.config.estimator == TRUTH else self.config.estimator
         est = self.config.estimators
         g = airframe.gravity_m_s2  # the filters' gravity model is the airframe's
-        self.estimator = LiveEstimator(replace(est, kind=kind, seed=replace(est.seed, g=g),
-                                               full=replace(est.full, g=g)))
+        self.estimator: LiveAttitudeFilter
+        if kind in ESTIMATOR_KINDS:  # the seed's and the full EKF, with their parameters
+            self.estimator = LiveEstimator(replace(est, kind=kind, seed=replace(est.seed, g=g),
+                                                   full=replace(est.full, g=g)))
+        else:
+            self.estimator = live_estimator(kind).live(
+                LiveSettings(init_samples=est.init_samples, gravity_m_s2=g))
         self._apply_estimator_params()
         self._design()
         self.armed = False
@@ -128,6 +140,10 @@ class FlightController:
             self.controller = Controller(gains, self.airframe)
 
     def _apply_estimator_params(self) -> None:
+        """EKF_*, FEKF_* and KF_ALT_* into the seed's and the full EKF (another registered
+        estimator keeps its own configuration)."""
+        if not isinstance(self.estimator, LiveEstimator):
+            return
         cfg = self.estimator.config
         self.estimator.set_config(replace(
             cfg,
@@ -264,7 +280,7 @@ class FlightController:
         est = self.estimator
         x = self.estimate
         x[0:3] = np.asarray(r.gyro_rad_s) - est.gyro_bias
-        if self.config.estimator == "truth" and truth is not None:
+        if self.config.estimator == TRUTH and truth is not None:
             x[PHI:PSI + 1] = truth[PHI:PSI + 1]
             x[W_VEL] = truth[W_VEL]
             x[Z_POS] = truth[Z_POS]

@@ -6,6 +6,9 @@
   :mod:`.full_ekf_updates`: its measurement updates.
 * :mod:`.outputs`: what the offline runs record (:class:`Innovations`).
 * :mod:`.reference`: filterpy implementations used to check the numba kernels.
+* :mod:`.registry`: every estimator as one :class:`~.entry.Estimator` (:mod:`.filters`: the
+  built-in ones), which the commands, the tuner and the live side read; :mod:`.offline`
+  reruns one over a flight's :class:`~.inputs.SensorInputs` into a :class:`~.results.Rerun`.
 
 The ``*_predict`` / ``*_update*`` / ``*_run`` functions are ``@njit(cache=True)`` kernels,
 callable from other numba code; each filter has one ``*_run`` loop, which records the

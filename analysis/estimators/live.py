@@ -10,7 +10,7 @@ magnetometer calibration (seed EKF), the barometric reference and the starting a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from analysis.estimators import (
     seed_initial_state,
     seed_measurement_into,
 )
+from analysis.estimators.entry import LiveSettings
 from analysis.model.frames import wrap_angle
 from analysis.model.simulated_airframe import SensorReadings
 
@@ -52,6 +53,15 @@ class LiveEstimatorConfig:
     def __post_init__(self) -> None:
         if self.kind not in ESTIMATOR_KINDS:
             raise ValueError(f"estimator: one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
+
+    @classmethod
+    def for_kind(cls, kind: str, settings: LiveSettings) -> LiveEstimatorConfig:
+        """The defaults of ``kind``, started as ``settings`` say (the registry's live block)."""
+        config = cls(kind=kind, init_samples=settings.init_samples)
+        g = settings.gravity_m_s2
+        if g is None:
+            return config
+        return replace(config, seed=replace(config.seed, g=g), full=replace(config.full, g=g))
 
 
 class LiveEstimator:

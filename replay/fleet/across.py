@@ -8,9 +8,9 @@ and the held-back last ``holdout`` of them (at least one each). The objective of
 tuning flight and averaged; each evaluation runs the flights in parallel on the cluster
 (:func:`flight_objective`: a worker reads a log once and keeps its inputs for the next
 evaluations). The search is the one :func:`replay.tune.tune` does: Nelder-Mead in the
-bounded log space of :data:`replay.tune.SPACES`, from the default, one decade per axis, over
-the knobs any tuning flight uses (:func:`replay.tune.searched_knobs`), the reference objective
-regularised as there (relative to the default, plus
+bounded log space of the estimator's knobs (``Estimator.knobs``), from the default, one decade
+per axis, over the knobs any tuning flight uses (:func:`replay.tune.searched_knobs`), the
+reference objective regularised as there (relative to the default, plus
 :data:`replay.tune.REGULARISATION_PER_DECADE2` per squared decade), a value on its bound
 named (``on_bound``). The tuned values are judged on the held-back flights: ``improved``
 when their objective, summed, is lower than with the default. Only paths and the knob vector
@@ -39,7 +39,9 @@ if TYPE_CHECKING:
 @lru_cache(maxsize=64)
 def _objective(path: str, estimator: str, objective: str) -> Any:
     """The flight's objective over the whole flight, kept per worker process."""
-    from replay.rerun import Configs, preferred_reference, references, sensor_inputs
+    from analysis.estimators.registry import Configs
+    from replay.references import preferred_reference, references
+    from replay.sensor_inputs import sensor_inputs
     from replay.tune import Objective
 
     flight = read_flight(path)
@@ -49,10 +51,11 @@ def _objective(path: str, estimator: str, objective: str) -> Any:
 
 
 def _knobs(estimator: str, names: tuple[str, ...] | None = None) -> tuple[Any, ...]:
-    """The estimator's knobs (:data:`replay.tune.SPACES`), those named only, in its order."""
-    from replay.tune import SPACES
+    """The estimator's knobs (:attr:`analysis.estimators.entry.Estimator.knobs`), those named
+    only, in its order."""
+    from analysis.estimators.registry import estimator as registered
 
-    return tuple(k for k in SPACES[estimator] if names is None or k.name in names)
+    return tuple(k for k in registered(estimator).knobs if names is None or k.name in names)
 
 
 def flight_objective(path: str, estimator: str, objective: str,
@@ -61,7 +64,7 @@ def flight_objective(path: str, estimator: str, objective: str,
     """The objective of one flight at ``log_values`` (log10 of the knobs ``knob_names``, all
     of the estimator's when None; None: the default), or the one-line reason the flight
     cannot give it."""
-    from replay.rerun import Configs
+    from analysis.estimators.registry import Configs
     from replay.tune import with_knobs
 
     try:
@@ -78,7 +81,7 @@ def flight_objective(path: str, estimator: str, objective: str,
 def knobs_used(path: str, estimator: str, objective: str) -> tuple[str, ...]:
     """The knobs worth searching on this flight (:func:`replay.tune.searched_knobs`: the
     accelerometer weightings it uses)."""
-    from replay.rerun import Configs
+    from analysis.estimators.registry import Configs
     from replay.tune import searched_knobs
 
     try:
@@ -93,7 +96,7 @@ def _bounds(knobs: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _start(estimator: str, knobs: tuple[Any, ...]) -> np.ndarray:
-    from replay.rerun import Configs
+    from analysis.estimators.registry import Configs
     from replay.tune import knob_values
 
     lo, hi = _bounds(knobs)
@@ -115,7 +118,7 @@ def tune_across(client: Client, paths: list[str], estimator: str = "full",
     """Tune one Q/R over the tuning flights, judge on the held-back ones (module doc)."""
     from scipy.optimize import minimize
 
-    from replay.rerun import Configs
+    from analysis.estimators.registry import Configs
     from replay.tune import ON_BOUND_DECADES, REGULARISATION_PER_DECADE2, qr_lists, with_knobs
 
     started = time.perf_counter()

@@ -31,8 +31,8 @@ TASKS = ("info", "estimate", "tune", "identify", "vibration")
 ANGLES = ("roll", "pitch", "yaw")
 SERVOS = ("s_phi2", "s_phi4", "s_theta2", "s_theta4")
 ACTUATORS = ("m1", "m2", "m3", "m4", *SERVOS)
-#: the knobs of :data:`replay.tune.SPACES` given typed columns (any other knob a later
-#: search adds still gets a ``tuned_<name>`` column, a double)
+#: the knobs of the built-in estimators (``Estimator.knobs``) given typed columns (any other
+#: knob a later search adds still gets a ``tuned_<name>`` column, a double)
 TUNE_KNOBS = ("q_angle", "q_bias", "r_acc", "r_acc_aided", "r_acc_flight", "r_mag", "q_phi",
               "q_theta", "q_psi", "r_ax", "r_ay", "r_phi_mag", "r_theta_mag", "r_nz")
 
@@ -232,7 +232,8 @@ def _run_estimate(flight: Any, path: str, options: TaskOptions) -> tuple[dict, d
 
 
 def _run_tune(flight: Any, path: str, options: TaskOptions) -> tuple[dict, dict]:
-    from replay.rerun import preferred_reference, references, sensor_inputs
+    from replay.references import preferred_reference, references
+    from replay.sensor_inputs import sensor_inputs
     from replay.tune import tune
     from replay.tune_json import tune_json
 

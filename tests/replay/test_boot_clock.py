@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from replay.estimate import estimate
-from replay.rerun import boot_clock_rate, topic_times
 from replay.synthetic import synthetic_flight
+from replay.vehicle_clock import boot_clock_rate, topic_times
 
 SPEED = 4.0  # simulated seconds per ground second
 

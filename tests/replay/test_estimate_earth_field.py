@@ -15,7 +15,7 @@ import pytest
 from analysis.estimators.aiding import earth_field_wmm
 from analysis.model.sensors import LISBON_FIELD_NED_GAUSS
 from replay.estimate import estimate
-from replay.rerun import sensor_inputs
+from replay.sensor_inputs import sensor_inputs
 from tests.helpers import flight_path
 
 HOME = (38.7369, -9.1395, 100.0)

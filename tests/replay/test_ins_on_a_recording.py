@@ -28,7 +28,7 @@ from groundstation.link.protocol import free_udp_port
 from groundstation.station import GroundStation, StationConfig
 from replay.estimate import estimate
 from replay.formats.reader import open_log
-from replay.rerun import CLOCK_RATE_TOLERANCE
+from replay.vehicle_clock import CLOCK_RATE_TOLERANCE
 from tests.helpers import flying, wait_for
 
 FLIGHT_S = 40.0  # simulated: the demo's takeoff, steps and turns

@@ -18,14 +18,17 @@ import numpy as np
 import pytest
 
 from aliv.main import main
+from analysis.estimators.filters.ins import INS_KNOBS, ins_config, knob_floors
 from analysis.estimators.ins_ekf import InsEkfConfig
+from analysis.estimators.offline import rerun
+from analysis.estimators.registry import Configs, estimator
+from analysis.estimators.results import Rerun
 from replay.config import load_configs
 from replay.estimate import estimate
 from replay.formats.reader import open_log
-from replay.rerun import Configs, Rerun, rerun, sensor_inputs
-from replay.rerun_ins import ins_config
+from replay.sensor_inputs import sensor_inputs
 from replay.synthetic import SimpleFlight, synthetic_flight
-from replay.tune import INS_KNOBS, knob_floors, raised_to_floors
+from replay.tune import raised_to_floors
 from tests import helpers
 
 DURATION_S = 20.0
@@ -151,10 +154,10 @@ def test_a_config_files_ins_keys_win_over_the_logs_and_the_logs_over_the_default
     toml = tmp_path / "ins.toml"
     toml.write_text("[ins]\ngyro_noise = 0.02\n")
     configs = load_configs(toml)
-    assert configs.ins.fixed == ("gyro_noise",)
+    assert configs.of("ins").fixed == ("gyro_noise",)
     flight = replace(_flight(), parameters=dict(LOG_PARAMS))
     inputs = sensor_inputs(flight)
-    config, taken = ins_config(inputs, configs.ins)
+    config, taken = ins_config(inputs, configs.of("ins"))
     defaults = InsEkfConfig()
     assert config.gyro_noise == 0.02  # the file's
     assert config.accel_noise == 0.5 != defaults.accel_noise  # the log's
@@ -234,9 +237,9 @@ def test_a_gnss_velocity_noise_below_the_receivers_accuracy_fuses_the_same_and_i
     raises a value found there to that accuracy, and says so."""
     flight = with_gps(_flight(), vertical=False)
     inputs = sensor_inputs(flight)
-    floors = knob_floors(inputs, "ins")
+    floors = knob_floors(inputs)
     assert floors == {"gps_vel_noise": pytest.approx(0.1)}
-    assert knob_floors(inputs, "full") == {}
+    assert estimator("full").knob_floors(inputs) == {}
 
     def velocity_nis(noise: float) -> np.ndarray:
         config = replace(InsEkfConfig(), gps_vel_noise=noise, fixed=("gps_vel_noise",))
@@ -256,4 +259,4 @@ def test_a_fix_without_an_accuracy_leaves_the_gnss_velocity_noise_without_a_floo
     """A fix that reports no accuracy is fused with the knob itself: no floor then."""
     flight = with_gps(_flight(), vertical=False)
     flight.topics["gps"]["speed_accuracy_m_s"][3] = np.nan
-    assert knob_floors(sensor_inputs(flight), "ins") == {}
+    assert knob_floors(sensor_inputs(flight)) == {}

@@ -22,14 +22,17 @@ from analysis.control.flight_params import PARAM_SPECS
 from analysis.estimators.aiding import linear_accel_from_velocity
 from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.full_ekf import AccelAiding, FullEkfConfig, full_ekf_run, run_full_ekf
+from analysis.estimators.offline import rerun
 from analysis.estimators.outputs import Innovations
+from analysis.estimators.registry import Configs
 from analysis.estimators.seed_ekf import SeedEkfConfig, run_seed_ekf, seed_ekf_run
 from groundstation.parameters.client import read_param_file
 from replay.config import load_configs
 from replay.estimate import estimate
 from replay.formats.reader import open_log
 from replay.metrics import reference_on, summarize
-from replay.rerun import Configs, preferred_reference, references, rerun, sensor_inputs
+from replay.references import preferred_reference, references
+from replay.sensor_inputs import sensor_inputs
 from replay.synthetic import SimpleFlight, synthetic_flight
 from replay.tune import tune
 from tests.helpers import flight_path
@@ -279,7 +282,7 @@ def test_tune_is_deterministic_and_improves():
 
 
 def test_tune_stays_inside_a_physical_box_and_searches_only_what_the_flight_uses():
-    from replay.tune import FULL_KNOBS
+    from analysis.estimators.filters.full import FULL_KNOBS
 
     fl = synthetic_flight(40.0, seed=7, accel_sigma=0.8)
     inp = sensor_inputs(fl)
@@ -301,13 +304,16 @@ def test_tune_stays_inside_a_physical_box_and_searches_only_what_the_flight_uses
         assert lo * 10 ** 0.05 < after < hi / 10 ** 0.05, (name, after)
 
 
-def test_tune_says_when_its_optimum_lies_on_a_bound(loader, capsys, monkeypatch):
+def test_tune_says_when_its_optimum_lies_on_a_bound(loader, capsys, monkeypatch, request):
     import replay.tune as tuning
+    from analysis.estimators import registry
 
     # a box too tight for the data (q_angle may only go down by a hair): the search ends on it
+    full = registry.estimator("full")
     tight = tuple(replace(k, lower=0.999e-5, upper=1.0e-5) if k.name == "q_angle" else k
-                  for k in tuning.FULL_KNOBS)
-    monkeypatch.setitem(tuning.SPACES, "full", tight)
+                  for k in full.knobs)
+    registry.register(replace(full, knobs=tight), replace_existing=True)
+    request.addfinalizer(lambda: registry.register(full, replace_existing=True))
     monkeypatch.setattr(tuning, "REGULARISATION_PER_DECADE2", 0.0)
     loader["flight.ulg"] = synthetic_flight(40.0, seed=8, accel_sigma=0.8)
     assert main(["tune", "flight.ulg", "--max-evaluations", "30", "--json"]) == 0
@@ -354,14 +360,15 @@ def test_tune_toml_round_trip_and_params_file(loader, tmp_path, capsys):
     assert held["before"] == pytest.approx(tuned["before"]["roll_pitch_rmse_deg"], abs=1e-4)
     assert tuned["evaluations"] == 30 and len(tuned["Q"]) == 6 and len(tuned["R"]) == 6
     cfg = load_configs(toml)
-    assert list(cfg.full.q) == tuned["Q"] and list(cfg.full.r_acc + cfg.full.r_mag) == tuned["R"]
+    full = cfg.of("full")
+    assert list(full.q) == tuned["Q"] and list(full.r_acc + full.r_mag) == tuned["R"]
     entries = read_param_file(toml.with_suffix(".params"))
     names = [n for n, _ in entries]
     assert names[:4] == ["FEKF_Q_ANG", "FEKF_Q_BIAS", "FEKF_R_ACC", "FEKF_R_MAG"]
     assert all(n in PARAM_SPECS for n in names)
     for line in toml.with_suffix(".params").read_text().splitlines():
         assert line.startswith("#") or len(line.split("\t")) == 5  # QGroundControl's rows
-    assert math.isclose(dict(entries)["FEKF_R_ACC"], cfg.full.r_acc[0], rel_tol=1e-8)
+    assert math.isclose(dict(entries)["FEKF_R_ACC"], cfg.of("full").r_acc[0], rel_tol=1e-8)
     # estimate --config reads it: same figures as the tuned run on the whole flight
     assert main(["estimate", "flight.ulg", "--config", str(toml), "--json"]) == 0
     with_cfg = json.loads(capsys.readouterr().out)
@@ -384,8 +391,8 @@ def test_config_file_errors(loader, tmp_path, capsys):
         assert what in err and err.count("\n") == 1, err
     bad.write_text("[seed]\nq = [0.01, 0.01, 1.0]\n[altitude]\nr_pa2 = 9.0\n")
     cfg = load_configs(bad)
-    assert cfg.seed.q == (0.01, 0.01, 1.0) and cfg.altitude.r_pa2 == 9.0
-    assert cfg.full == FullEkfConfig()
+    assert cfg.of("seed").q == (0.01, 0.01, 1.0) and cfg.altitude.r_pa2 == 9.0
+    assert cfg.of("full") == FullEkfConfig()
 
 
 # --------------------------------------------------------------------------------------------
@@ -451,18 +458,18 @@ def test_tuned_configs_replace_only_the_knobs():
     from replay.tune import knob_values, with_knobs
 
     c = with_knobs(Configs(), "seed", np.arange(1.0, 9.0))
-    assert c.seed.q == (1.0, 2.0, 3.0)
-    assert c.seed.r == (4.0, 5.0, SeedEkfConfig().r[2], SeedEkfConfig().r[3],
+    assert c.of("seed").q == (1.0, 2.0, 3.0)
+    assert c.of("seed").r == (4.0, 5.0, SeedEkfConfig().r[2], SeedEkfConfig().r[3],
                          SeedEkfConfig().r[4], 6.0, 7.0, 8.0)
     assert list(knob_values(c, "seed")) == list(np.arange(1.0, 9.0))
-    assert replace(c, seed=SeedEkfConfig()) == Configs()
+    assert c.with_config("seed", SeedEkfConfig()) == Configs()
 
 
 def test_the_seed_filter_keeps_its_old_name_paper(tmp_path):
     """``--estimator paper`` and a ``[paper]`` table, as written before the rename, still work."""
     toml = tmp_path / "old.toml"
     toml.write_text("[paper]\nq = [0.01, 0.01, 1.0]\n")
-    assert load_configs(toml).seed.q == (0.01, 0.01, 1.0)
+    assert load_configs(toml).of("seed").q == (0.01, 0.01, 1.0)
     inp = sensor_inputs(_synthetic())
     assert rerun(inp, "paper", altitude=False).estimator == "seed"
     assert estimate(_synthetic(), "paper").summary["estimator"] == "seed"

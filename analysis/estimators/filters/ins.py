@@ -1,6 +1,6 @@
 """Rerun the inertial EKF (:mod:`analysis.estimators.ins_ekf`) over a flight's inputs.
 
-What it fuses, from :class:`~replay.rerun.SensorInputs`:
+What it fuses, from :class:`~analysis.estimators.inputs.SensorInputs`:
 
 * the IMU as its input (the accelerometer is not a measurement here);
 * the velocity: the GNSS receiver's own (``gps`` vn, ve and, where the receiver gives it,
@@ -10,8 +10,9 @@ What it fuses, from :class:`~replay.rerun.SensorInputs`:
   says little; it is given ``gps_vel_noise`` as its sigma, and ``aliv tune`` does not tune
   that knob on it);
 * the barometric height (20) about the mean of the first readings, with a bias state, and the
-  GNSS height on WGS-84 in the barometer's frame (:func:`replay.rerun.gnss_heights_on_baro`;
-  epv, with 1.5 ``gps_pos_noise`` as the floor);
+  GNSS height on WGS-84 in the barometer's frame
+  (:func:`analysis.estimators.inputs.gnss_heights_on_baro`; epv, with 1.5 ``gps_pos_noise``
+  as the floor);
 * the magnetometer in its own unit against the earth field the first readings measure
   (direction: the declination the inputs chose, the inclination measured at rest, as the full
   EKF).
@@ -22,21 +23,24 @@ a config file's ``[ins]`` keys win over the log: ``InsEkfConfig.fixed``), else P
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from analysis.estimators.aiding import hold_onto
 from analysis.estimators.altitude_kf import AltitudeKfConfig
+from analysis.estimators.entry import Estimator, HeightConfigs, Knob, RerunOptions
 from analysis.estimators.full_ekf import FullEkfConfig, in_flight_mask, initial_field_and_state
-from analysis.estimators.ins_ekf import InsEkfConfig, run_ins_ekf
-from analysis.estimators.kinds import INS
-from replay.rerun import (
+from analysis.estimators.inputs import (
     SIGMA_LOCAL_POSITION,
-    InnovationGroup,
-    Rerun,
     SensorInputs,
     baro_heights,
     gnss_heights_on_baro,
 )
+from analysis.estimators.ins_ekf import PX4_PARAMS, InsEkfConfig, run_ins_ekf
+from analysis.estimators.results import InnovationGroup, Rerun
+
+NAME = "ins"
 
 GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gps_height": ("z",),
                 "mag": ("m_x", "m_y", "m_z")}
@@ -138,7 +142,89 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
             groups[name] = group
     if baro is None and gnss_on_baro is None:  # no height measured: z is the IMU's integral
         notes.append("INS EKF: no barometer or GNSS height: no altitude estimate")
-        return Rerun(INS, t, res.angles, res.gyro_bias, None, None, None, groups,
+        return Rerun(NAME, t, res.angles, res.gyro_bias, None, None, None, groups,
                      tuple(used), tuple(notes))
-    return Rerun(INS, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
+    return Rerun(NAME, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
                  tuple(used), tuple(notes))
+
+
+#: The inertial EKF's knobs: PX4's own EKF2 parameters, in their own units and within the
+#: ranges PX4 allows (src/modules/ekf2/module.yaml, params_magnetometer.yaml,
+#: params_barometer.yaml, params_gnss.yaml), so that the tuned values can be pushed to a PX4.
+INS_KNOBS: tuple[Knob, ...] = (
+    Knob("gyro_noise", "gyro_noise", (), 1e-4, 0.1, "EKF2_GYR_NOISE, rad/s: PX4's range"),
+    Knob("accel_noise", "accel_noise", (), 0.01, 1.0, "EKF2_ACC_NOISE, m/s^2: PX4's range"),
+    Knob("mag_noise_gauss", "mag_noise_gauss", (), 1e-3, 1.0,
+         "EKF2_MAG_NOISE, gauss: PX4's range"),
+    Knob("baro_noise_m", "baro_noise_m", (), 0.01, 15.0, "EKF2_BARO_NOISE, m: PX4's range"),
+    Knob("gps_vel_noise", "gps_vel_noise", (), 0.01, 5.0, "EKF2_GPS_V_NOISE, m/s: PX4's range"),
+)
+#: The INS EKF's knobs and the innovation group each needs: a knob whose sensor the flight
+#: lacks is not searched.
+INS_KNOB_GROUPS = {"mag_noise_gauss": "mag", "baro_noise_m": "baro", "gps_vel_noise": "velocity"}
+
+
+def knob_floors(inputs: SensorInputs) -> dict[str, float]:
+    """The knobs that EKF2 takes only as a floor under what the sensor itself reports, with
+    the smallest report on this flight: below it a knob changes nothing here, and the
+    likelihood is flat. EKF2 fuses the receiver's velocity with ``max(sacc,
+    EKF2_GPS_V_NOISE)`` (analysis.estimators.ins_ekf); a flight on which one fix reports no
+    accuracy has no floor (that fix is fused with the knob itself)."""
+    sigma = inputs.gnss_velocity_sigma
+    if sigma is None or sigma.size == 0 or not np.all(np.isfinite(sigma)):
+        return {}
+    return {"gps_vel_noise": float(np.min(sigma))}
+
+
+def _rerun(inputs: SensorInputs, config: InsEkfConfig, heights: HeightConfigs,
+           options: RerunOptions) -> Rerun:
+    return rerun_ins(inputs, config, heights.altitude, options.use_mag, options.use_velocity)
+
+
+def _searched_knobs(inputs: SensorInputs, config: InsEkfConfig, heights: HeightConfigs,
+                    knobs: tuple[Knob, ...]) -> tuple[Knob, ...]:
+    """A knob whose sensor the flight lacks is not searched (:data:`INS_KNOB_GROUPS`)."""
+    groups = set(rerun_ins(inputs, config, heights.altitude).groups)
+    if inputs.gnss_velocity_t is None:  # local_position's: the vehicle's own estimate,
+        groups.discard("velocity")  # not the receiver that EKF2_GPS_V_NOISE describes
+    return tuple(k for k in knobs
+                 if k.field not in INS_KNOB_GROUPS or INS_KNOB_GROUPS[k.field] in groups)
+
+
+def _owned_by_user(config: InsEkfConfig, names: Iterable[str]) -> InsEkfConfig:
+    """What a file or the search sets, a log's EKF2_* does not replace."""
+    return config.fixing(names)
+
+
+def _tuning_start(inputs: SensorInputs, config: InsEkfConfig) -> InsEkfConfig:
+    """The log's own EKF2 values, which the search then owns."""
+    start, _ = ins_config(inputs, config)
+    return start.fixing([k.field for k in INS_KNOBS] + ["filter_period_s", "p0"])
+
+
+def _qr(config: InsEkfConfig) -> tuple[list[float], list[float]]:
+    """The standard deviations PX4 names: Q [gyro, accel, gyro bias, accel bias], R
+    [magnetometer, barometer, GNSS velocity, GNSS position]."""
+    return ([config.gyro_noise, config.accel_noise, config.gyro_bias_noise,
+             config.accel_bias_noise],
+            [config.mag_noise_gauss, config.baro_noise_m, config.gps_vel_noise,
+             config.gps_pos_noise])
+
+
+def _parameters(config: InsEkfConfig) -> list[tuple[str, float]]:
+    """PX4's own EKF2 parameters: a real PX4 takes them as they are."""
+    return [(PX4_PARAMS[f], getattr(config, f)) for f in
+            ("gyro_noise", "accel_noise", "mag_noise_gauss", "baro_noise_m", "gps_vel_noise")]
+
+
+ENTRY = Estimator(
+    name=NAME,
+    title="the inertial EKF (IMU in; GNSS velocity, heights and magnetometer fused, as PX4's "
+          "EKF2; offline)",
+    config_type=InsEkfConfig, rerun=_rerun, height="own", knobs=INS_KNOBS, qr=_qr,
+    parameters=_parameters,
+    nis_note="NIS groups: velocity (3 dof; 2 where the receiver gives no down velocity), "
+             "barometer (1 dof, with its bias state), GNSS height (1 dof), magnetometer (3 dof, "
+             "in gauss); the accelerometer and gyro are the prediction's input, not measured",
+    searched_knobs=_searched_knobs, knob_floors=knob_floors, owned_by_user=_owned_by_user,
+    tuning_start=_tuning_start, reference_objective=False)
