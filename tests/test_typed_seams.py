@@ -25,16 +25,9 @@ PACKAGES = ("aliv", "analysis", "flightdata", "groundstation", "replay", "web")
 
 #: Files others are reworking now, whose signatures are fixed after: remove each as it is done.
 PENDING = frozenset({
-    "replay/rerun.py", "replay/rerun_ins.py", "replay/tune.py", "replay/config.py",
-    "replay/estimate.py", "replay/identify.py", "groundstation/station.py",
-    "groundstation/ground_estimate.py", "analysis/estimators/live.py",
-    "analysis/control/flight_controller.py", "analysis/estimators/full_ekf.py",
-    "analysis/estimators/ins_ekf.py", "flightdata/recording/writer.py",
-    "flightdata/recording/json_encoding.py", "replay/formats/ulog_topics.py",
-    "aliv/commands/sim.py", "aliv/commands/estimate.py", "aliv/commands/tune.py",
-    "aliv/commands/warmup.py",
+    "replay/formats/ulog_topics.py",
 })
-PENDING_FOLDERS = ("analysis/simulation/",)
+PENDING_FOLDERS: tuple[str, ...] = ()
 
 
 def is_any(annotation: ast.expr | None) -> bool:

@@ -40,7 +40,7 @@ def _default(obj: Any) -> Any:
     return safe_str(obj)
 
 
-def safe_str(obj: Any) -> str:
+def safe_str(obj: object) -> str:
     try:
         return str(obj)
     except Exception:
@@ -53,7 +53,7 @@ _safe_encode = json.JSONEncoder(ensure_ascii=True, allow_nan=False,
                                 separators=(",", ":")).encode
 
 
-def stdlib_dumps(obj: Any) -> bytes:
+def stdlib_dumps(obj: object) -> bytes:
     """The standard library's encoder under the rules (it raises on NaN: :func:`to_json`
     catches it)."""
     return _stdlib_encode(obj).encode("utf-8")
@@ -69,7 +69,7 @@ fast_dumps: Callable[[Any], bytes] = _orjson_dumps if orjson is not None else st
 JSON_BACKEND = "orjson" if orjson is not None else "json"
 
 
-def to_json(obj: Any) -> bytes:
+def to_json(obj: object) -> bytes:
     """``obj`` as compact UTF-8 JSON; never raises (see the module doc for the rules)."""
     try:
         return fast_dumps(obj)

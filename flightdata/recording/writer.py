@@ -53,7 +53,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from mcap.writer import LIBRARY_IDENTIFIER
 
@@ -65,6 +65,9 @@ from flightdata.recording.json_encoding import (
     to_json,
 )
 from flightdata.recording.mcap_chunks import ChunkWriter
+
+if TYPE_CHECKING:  # the dialect's import registers PX4's messages: not needed to write
+    from flightdata.mavlink.dialect import MavlinkMessage
 
 RAW_TOPIC = "/mavlink/raw"
 RAW_ENCODING = "mavlink"
@@ -376,7 +379,7 @@ class Recorder:
         payload.pop("mavpackettype", None)  # pymavlink's to_dict() adds it; it is the topic
         self._put(channel_id, log_time_ns, to_json(payload))
 
-    def mavlink_message(self, log_time_ns: int, msg: Any) -> None:
+    def mavlink_message(self, log_time_ns: int, msg: MavlinkMessage) -> None:
         """A decoded pymavlink message: the same record as :meth:`message` with its fields
         (``msg._fieldnames``) and its header's ids (the station's call per message)."""
         if self._dead:
@@ -395,7 +398,7 @@ class Recorder:
         fields["_compid"] = header.srcComponent
         self._put(channel_id, log_time_ns, to_json(fields))
 
-    def event(self, log_time_ns: int, kind: str, **details: Any) -> None:
+    def event(self, log_time_ns: int, kind: str, **details: object) -> None:
         """A link event (``link_lost``, ``vehicle_rebooted``, ``bad_frame``...) with details."""
         if self._dead:
             self.dropped += 1
@@ -405,7 +408,7 @@ class Recorder:
         self._put(self._events_channel, log_time_ns, to_json({"kind": kind, **details}))
 
     def json_message(self, log_time_ns: int, topic: str, schema_name: str,
-                     schema: Mapping[str, Any], payload: Any) -> None:
+                     schema: Mapping[str, Any], payload: object) -> None:
         """``payload`` as JSON on a channel of its own: ``topic``, with the jsonschema
         ``schema`` named ``schema_name`` (registered in each file on first use)."""
         if self._dead:
@@ -417,8 +420,8 @@ class Recorder:
                 topic, schema_name, schema)
         self._put(channel_id, log_time_ns, to_json(payload))
 
-    def pose(self, log_time_ns: int, sysid: int, position_ned_m: Any,
-             quaternion_wxyz_body_to_ned: Any) -> None:
+    def pose(self, log_time_ns: int, sysid: int, position_ned_m: object,
+             quaternion_wxyz_body_to_ned: object) -> None:
         """Vehicle ``sysid``'s pose, as ``/tf`` and ``/pose`` in the ``world`` frame.
 
         A pose with a non-finite value or a zero quaternion is skipped (counted in
