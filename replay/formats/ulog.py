@@ -209,18 +209,7 @@ def _load_with_repair(path: Path, buf: bytes, clean: bool) -> tuple[Any, list[st
 
 def _topics(data: tp.UlogData) -> tuple[dict[str, Table], Table | None, dict[int, str]]:
     """The schema topics the log has; actuator_outputs (also among them) and its units."""
-    mag = tp.mag(data)
-    found: dict[str, Table | None] = {"imu": tp.imu(data, mag), "mag": mag,
-                                      "baro": tp.baro(data), "gps": tp.gps(data)}
-    att = tp.attitude(data)
-    if att is not None:
-        found["attitude"], found["attitude_quaternion"] = att
-    for name, build in (("local_position", tp.local_position), ("truth", tp.truth),
-                        ("attitude_setpoint", tp.attitude_setpoint),
-                        ("position_setpoint", tp.position_setpoint), ("status", tp.status),
-                        ("sys_status", tp.sys_status), ("actuator_motors", tp.actuator_motors),
-                        ("actuator_servos", tp.actuator_servos)):
-        found[name] = build(data)
+    found: dict[str, Table | None] = dict(tp.topic_tables(data))
     outputs, units = tp.actuator_outputs(data)
     found["actuator_outputs"] = outputs
     return {k: v for k, v in found.items() if v is not None and len(v["t"])}, outputs, units

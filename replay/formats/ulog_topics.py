@@ -1,7 +1,10 @@
 """PX4 ULog topics (as pyulog loads them) into the flight schema's topics.
 
-One function per schema topic; each takes a :class:`UlogData` and returns the topic's table
-(or None when the log has nothing for it) and notes what it repaired or chose. Conventions:
+:data:`TOPICS` has one :class:`UlogTopic` per schema topic: the ULog topics it can come from,
+the columns copied (each with its conversion) and, where a topic needs more than copies, a
+small named function for the rest; :func:`extract` reads any of them, :func:`topic_tables`
+all, noting what was repaired or chosen. actuator_outputs (every instance) is
+:func:`actuator_outputs`. Conventions:
 
 * time: ``timestamp_sample`` where a topic has it (the sensor's sample time), else
   ``timestamp``; integer microseconds are first put in order (a stable sort: backward stamps
@@ -16,8 +19,9 @@ One function per schema topic; each takes a :class:`UlogData` and returns the to
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -138,24 +142,142 @@ def _euler(q: list[np.ndarray]) -> np.ndarray:
     return quat_to_euler_zyx(np.column_stack(q))
 
 
+# --- the table ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Found:
+    """The ULog topic a schema topic is read from: its fields ``d`` (ULog topic ``name``,
+    instance 0), the row order that puts them in time order and their stamps ``us`` in it, and
+    the schema tables read before it."""
+
+    data: UlogData
+    name: str
+    d: dict[str, np.ndarray]
+    order: np.ndarray
+    us: np.ndarray
+    tables: Mapping[str, Table]
+
+    def col(self, name: str) -> np.ndarray | None:
+        return col(self.d, name, self.order)
+
+    def cols(self, pattern: str, count: int) -> list[np.ndarray] | None:
+        return cols(self.d, pattern, count, self.order)
+
+
+#: The columns a topic needs more than copies for, from what was found; None: no table.
+Special = Callable[[Found], dict[str, Any] | None]
+
+
+@dataclass(frozen=True)
+class Column:
+    """A schema column copied from the first of ``fields`` the ULog topic has (NaN when it has
+    none), through ``convert`` when given."""
+
+    name: str
+    fields: tuple[str, ...]
+    convert: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+def _copies(*names: str, **renamed: str) -> tuple[Column, ...]:
+    """Columns named as their ULog fields (``names``) or renamed (column=field)."""
+    return tuple(Column(n, (n,)) for n in names) + tuple(
+        Column(n, (f,)) for n, f in renamed.items())
+
+
+@dataclass(frozen=True)
+class UlogTopic:
+    """How one schema topic is read from a ULog (see :func:`extract`).
+
+    ``sources``: the ULog topics it can come from (the first the log has is read, instance 0);
+    ``columns`` copied, ``fixed`` values, ``special`` the rest (None from it: no table);
+    ``also``: more schema topics made of the same columns (each takes those its schema has);
+    ``stamps``: the rows' stamps (us); ``missing``: the table when no source is there."""
+
+    topic: str
+    sources: tuple[str, ...]
+    columns: tuple[Column, ...] = ()
+    fixed: tuple[tuple[str, float], ...] = ()
+    special: Special | None = None
+    also: tuple[str, ...] = ()
+    stamps: Callable[[dict[str, np.ndarray]], np.ndarray] = stamp_us
+    missing: Callable[[UlogData], Table | None] | None = None
+
+
+def extract(data: UlogData, spec: UlogTopic, tables: Mapping[str, Table]) -> dict[str, Table]:
+    """``spec``'s table (and its ``also`` tables) from the log, or none; ``tables``: the ones
+    read before (the IMU's rows carry the magnetometer's readings)."""
+    found = data.first(spec.topic, *spec.sources)
+    if found is None:
+        alone = None if spec.missing is None else spec.missing(data)
+        return {} if alone is None else {spec.topic: alone}
+    name, d = found
+    order, us = data.ordered(spec.topic, d, spec.stamps(d))
+    f = Found(data, name, d, order, us, tables)
+    special = {} if spec.special is None else spec.special(f)
+    if special is None:
+        return {}
+    columns: dict[str, Any] = {**data.times(us), **dict(spec.fixed)}
+    for c in spec.columns:
+        values = first_col(d, order, *c.fields)
+        columns[c.name] = values if values is None or c.convert is None else c.convert(values)
+    columns.update(special)
+    if not spec.also:
+        return {spec.topic: table(spec.topic, columns)}
+    names = {t: schema.TOPICS_BY_NAME[t].all_column_names for t in (spec.topic, *spec.also)}
+    unknown = set(columns).difference(*names.values())
+    if unknown:  # a reader's mistake, not the log's
+        raise KeyError(f"topics {', '.join(names)} have no columns {sorted(unknown)}")
+    for t in spec.also:
+        data.sources[t] = name
+    return {t: table(t, {k: v for k, v in columns.items() if k in have})
+            for t, have in names.items()}
+
+
+def topic_tables(data: UlogData) -> dict[str, Table]:
+    """Every schema topic of :data:`TOPICS` the log has, read in that order; listed with the
+    IMU first, as a flight lists them (it is read after the magnetometer)."""
+    tables: dict[str, Table] = {}
+    for spec in TOPICS:
+        tables.update(extract(data, spec, tables))
+    return dict(sorted(tables.items(), key=lambda item: item[0] != "imu"))
+
+
+def _timestamp_us(d: dict[str, np.ndarray]) -> np.ndarray:
+    """``timestamp`` (int64 us), the IMU's: sensor_combined's gyro time."""
+    return d["timestamp"].astype(np.int64)
+
+
+def _positive(values: np.ndarray) -> np.ndarray:
+    return np.where(values > 0, values, np.nan)
+
+
+def _non_negative(values: np.ndarray) -> np.ndarray:
+    return np.where(values >= 0, values, np.nan)
+
+
+def _percent(fraction: np.ndarray) -> np.ndarray:
+    return np.where(fraction >= 0, fraction * 100.0, np.nan)
+
+
+def _utc_seconds(usec: np.ndarray) -> np.ndarray:
+    return np.where(usec > 0, usec * 1e-6, np.nan)
+
+
 # --- sensors ---------------------------------------------------------------------------------
-def mag(data: UlogData) -> Table | None:
-    found = data.first("mag", "vehicle_magnetometer", "sensor_mag")
-    if found is not None:
-        name, d = found
-        order, us = data.ordered("mag", d)
-        xyz = (cols(d, "magnetometer_ga[{}]", 3, order) if name == "vehicle_magnetometer"
-               else [col(d, a, order) for a in "xyz"])
-        if xyz is None or any(v is None for v in xyz):
-            return None
-        calibrated = 1.0 if name == "vehicle_magnetometer" else 0.0
-        return table("mag", {**data.times(us), "mag_x": xyz[0], "mag_y": xyz[1],
-                             "mag_z": xyz[2], "mag_id": 0.0, "calibrated": calibrated})
+def _mag_xyz(f: Found) -> dict[str, Any] | None:
+    calibrated = f.name == "vehicle_magnetometer"
+    xyz = f.cols("magnetometer_ga[{}]", 3) if calibrated else [f.col(a) for a in "xyz"]
+    if xyz is None or any(v is None for v in xyz):
+        return None
+    return {"mag_x": xyz[0], "mag_y": xyz[1], "mag_z": xyz[2],
+            "calibrated": 1.0 if calibrated else 0.0}
+
+
+def _mag_in_sensor_combined(data: UlogData) -> Table | None:
+    """PX4 before 1.8: the magnetometer rides in sensor_combined; a new reading is where its
+    own stamp (timestamp + magnetometer_timestamp_relative) changes."""
     sc = data.get("sensor_combined")
     if sc is None or "magnetometer_ga[0]" not in sc:
         return None
-    # PX4 before 1.8: the magnetometer rides in sensor_combined; a new reading is where its
-    # own stamp (timestamp + magnetometer_timestamp_relative) changes
     rel = sc["magnetometer_timestamp_relative"].astype(np.int64)
     valid = rel != INVALID_RELATIVE
     us = sc["timestamp"].astype(np.int64) + np.where(valid, rel, 0)
@@ -173,17 +295,15 @@ def mag(data: UlogData) -> Table | None:
                          "mag_id": 0.0, "calibrated": 1.0})
 
 
-def imu(data: UlogData, mag_table: Table | None) -> Table | None:
-    found = data.first("imu", "sensor_combined")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("imu", d, d["timestamp"].astype(np.int64))
-    gyro = cols(d, "gyro_rad[{}]", 3, order)
-    accel = cols(d, "accelerometer_m_s2[{}]", 3, order)
+def _imu_columns(f: Found) -> dict[str, Any] | None:
+    """Gyro and accelerometer (the accelerometer put on the gyro's times where it was stamped
+    apart), and the magnetometer's readings on the IMU rows."""
+    gyro = f.cols("gyro_rad[{}]", 3)
+    accel = f.cols("accelerometer_m_s2[{}]", 3)
     if gyro is None or accel is None:
         return None
-    rel = col(d, "accelerometer_timestamp_relative", order)
+    us = f.us
+    rel = f.col("accelerometer_timestamp_relative")
     if rel is not None:
         invalid = rel == INVALID_RELATIVE
         for a in accel:
@@ -196,13 +316,14 @@ def imu(data: UlogData, mag_table: Table | None) -> Table | None:
             sa = np.argsort(ta[ok], kind="stable")
             for i, a in enumerate(accel):
                 accel[i] = np.interp(us, ta[ok][sa], a[ok][sa], left=np.nan, right=np.nan)
-            data.notes.append("imu: accelerometer stamped apart from the gyro (up to "
-                              f"{np.abs(offset).max() / 1e3:.1f} ms): interpolated onto the "
-                              "gyro times")
+            f.data.notes.append("imu: accelerometer stamped apart from the gyro (up to "
+                                f"{np.abs(offset).max() / 1e3:.1f} ms): interpolated onto the "
+                                "gyro times")
     n = us.shape[0]
     finite = np.isfinite(np.column_stack(accel + gyro)).all(axis=1)
     updated = np.where(finite, float(ACCEL_GYRO_BITS), 0.0)
     mxyz = [np.full(n, np.nan) for _ in range(3)]
+    mag_table = f.tables.get("mag")
     if mag_table is not None and n:
         # each reading on the first IMU row at or after it (the last wins on a shared row)
         k = np.searchsorted(us * 1e-6, mag_table["t"], side="left")
@@ -210,94 +331,68 @@ def imu(data: UlogData, mag_table: Table | None) -> Table | None:
         for i, axis in enumerate("xyz"):
             mxyz[i][k[inside]] = mag_table[f"mag_{axis}"][inside]
         updated[k[inside]] += MAG_BITS
-    return table("imu", {**data.times(us), "accel_x": accel[0], "accel_y": accel[1],
-                         "accel_z": accel[2], "gyro_x": gyro[0], "gyro_y": gyro[1],
-                         "gyro_z": gyro[2], "mag_x": mxyz[0], "mag_y": mxyz[1],
-                         "mag_z": mxyz[2], "fields_updated": updated, "imu_id": 0.0,
-                         "msg_id": float(schema.IMU_SOURCE_ULOG), "raw_counts": 0.0})
+    return {"accel_x": accel[0], "accel_y": accel[1], "accel_z": accel[2], "gyro_x": gyro[0],
+            "gyro_y": gyro[1], "gyro_z": gyro[2], "mag_x": mxyz[0], "mag_y": mxyz[1],
+            "mag_z": mxyz[2], "fields_updated": updated}
 
 
-def baro(data: UlogData) -> Table | None:
-    found = data.first("baro", "vehicle_air_data", "sensor_baro")
-    if found is None:
-        sc = data.get("sensor_combined")
-        if sc is not None and "baro_alt_meter" in sc and np.any(sc["baro_alt_meter"] != 0):
-            data.notes.append("baro: logged as an altitude only (sensor_combined."
-                              "baro_alt_meter), no pressure: no baro topic")
-        return None
-    name, d = found
-    order, us = data.ordered("baro", d)
-    if name == "vehicle_air_data":
-        p = col(d, "baro_pressure_pa", order)
-        temp = col(d, "baro_temp_celcius", order)
+def _baro_pressure(f: Found) -> dict[str, Any] | None:
+    if f.name == "vehicle_air_data":
+        p = f.col("baro_pressure_pa")
+        temp = f.col("baro_temp_celcius")
     else:
-        p = col(d, "pressure", order)
-        temp = col(d, "temperature", order)
+        p = f.col("pressure")
+        temp = f.col("temperature")
         if p is not None and p.size and np.nanmedian(p) < 2000.0:
             p = p * 100.0  # PX4 before 1.10 logged sensor_baro in mbar
-            data.notes.append("baro: sensor_baro.pressure in mbar (PX4 < 1.10): converted "
-                              "to Pa")
+            f.data.notes.append("baro: sensor_baro.pressure in mbar (PX4 < 1.10): converted "
+                                "to Pa")
     if p is None:
         return None
     if not np.any(p > 0):
-        data.notes.append(f"baro: {name} reads 0 (no barometer)")
-    return table("baro", {**data.times(us), "pressure_pa": p, "temperature_c": temp})
+        f.data.notes.append(f"baro: {f.name} reads 0 (no barometer)")
+    return {"pressure_pa": p, "temperature_c": temp}
 
 
-def gps(data: UlogData) -> Table | None:
-    found = data.first("gps", "vehicle_gps_position", "sensor_gps")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("gps", d)
-    lat = col(d, "latitude_deg", order)
-    lon = col(d, "longitude_deg", order)
-    if lat is None and "lat" in d:
-        lat, lon = col(d, "lat", order) * 1e-7, col(d, "lon", order) * 1e-7
-    alt = col(d, "altitude_msl_m", order)
-    if alt is None and "alt" in d:
-        alt = col(d, "alt", order) * 1e-3
-    utc = col(d, "time_utc_usec", order)
-    if utc is not None:
-        utc = np.where(utc > 0, utc * 1e-6, np.nan)
-    return table("gps", {
-        **data.times(us), "lat_deg": lat, "lon_deg": lon, "alt_m": alt,
-        "vn": col(d, "vel_n_m_s", order), "ve": col(d, "vel_e_m_s", order),
-        "vd": col(d, "vel_d_m_s", order), "vel_valid": col(d, "vel_ned_valid", order),
-        "speed_accuracy_m_s": col(d, "s_variance_m_s", order), "eph_m": col(d, "eph", order),
-        "epv_m": col(d, "epv", order), "fix_type": col(d, "fix_type", order),
-        "satellites": col(d, "satellites_used", order), "time_utc_s": utc})
+def _baro_altitude_only(data: UlogData) -> None:
+    sc = data.get("sensor_combined")
+    if sc is not None and "baro_alt_meter" in sc and np.any(sc["baro_alt_meter"] != 0):
+        data.notes.append("baro: logged as an altitude only (sensor_combined."
+                          "baro_alt_meter), no pressure: no baro topic")
+
+
+def _gps_position(f: Found) -> dict[str, Any]:
+    """Degrees and metres (PX4 >= 1.14), else 1e-7 degrees and millimetres (lat, lon, alt)."""
+    lat = f.col("latitude_deg")
+    lon = f.col("longitude_deg")
+    if lat is None and "lat" in f.d:
+        lat, lon = f.col("lat") * 1e-7, f.col("lon") * 1e-7
+    alt = f.col("altitude_msl_m")
+    if alt is None and "alt" in f.d:
+        alt = f.col("alt") * 1e-3
+    return {"lat_deg": lat, "lon_deg": lon, "alt_m": alt}
 
 
 # --- estimates ---------------------------------------------------------------------------------
-def attitude(data: UlogData) -> tuple[Table, Table] | None:
-    found = data.first("attitude", "vehicle_attitude")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("attitude", d)
-    q = cols(d, "q[{}]", 4, order)
+_RATES = _copies(roll_rate="rollspeed", pitch_rate="pitchspeed", yaw_rate="yawspeed")
+
+
+def _attitude_angles(f: Found) -> dict[str, Any] | None:
+    """Euler angles and the quaternion (attitude and attitude_quaternion), PX4's resets."""
+    q = f.cols("q[{}]", 4)
     if q is None:
         return None
-    data.sources["attitude_quaternion"] = "vehicle_attitude"
     e = _euler(q)
-    rates = {"roll_rate": col(d, "rollspeed", order), "pitch_rate": col(d, "pitchspeed", order),
-             "yaw_rate": col(d, "yawspeed", order)}
-    times = data.times(us)
-    att = table("attitude", {**times, "roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2],
-                             **rates, "from_quaternion": 1.0,
-                             "yaw_reset": _yaw_resets(d, order)})
-    quat = table("attitude_quaternion", {**times, "q_w": q[0], "q_x": q[1], "q_y": q[2],
-                                         "q_z": q[3], **rates})
-    return att, quat
+    return {"roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2], "q_w": q[0], "q_x": q[1],
+            "q_y": q[2], "q_z": q[3], "yaw_reset": _yaw_resets(f)}
 
 
-def _yaw_resets(d: dict[str, np.ndarray], order: np.ndarray) -> np.ndarray | float:
+def _yaw_resets(f: Found) -> np.ndarray | float:
     """The yaw step of each of PX4's attitude resets at the sample where its
     ``quat_reset_counter`` changes (``delta_q_reset``: the rotation applied), else 0; NaN
     when the log does not say."""
-    counter = col(d, "quat_reset_counter", order)
-    dq = cols(d, "delta_q_reset[{}]", 4, order)
+    counter = f.col("quat_reset_counter")
+    dq = f.cols("delta_q_reset[{}]", 4)
     if counter is None or dq is None:
         return math.nan
     steps = np.zeros(counter.size)
@@ -307,38 +402,17 @@ def _yaw_resets(d: dict[str, np.ndarray], order: np.ndarray) -> np.ndarray | flo
     return steps
 
 
-def local_position(data: UlogData) -> Table | None:
-    found = data.first("local_position", "vehicle_local_position")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("local_position", d)
-    names = {"x": "x", "y": "y", "z": "z", "vx": "vx", "vy": "vy", "vz": "vz",
-             "xy_valid": "xy_valid", "z_valid": "z_valid", "v_xy_valid": "v_xy_valid",
-             "v_z_valid": "v_z_valid", "eph_m": "eph", "epv_m": "epv", "evh_m_s": "evh",
-             "evv_m_s": "evv"}
-    return table("local_position", {**data.times(us),
-                                    **{k: col(d, v, order) for k, v in names.items()}})
-
-
-def truth(data: UlogData) -> Table | None:
-    found = data.first("truth", "vehicle_attitude_groundtruth")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("truth", d)
-    q = cols(d, "q[{}]", 4, order)
+def _truth(f: Found) -> dict[str, Any] | None:
+    """The simulator's attitude, with its position and velocity (logged at their own, lower
+    rates) interpolated onto the attitude's times, NaN outside their span."""
+    q = f.cols("q[{}]", 4)
     if q is None:
         return None
     e = _euler(q)
-    out: dict[str, Any] = {
-        **data.times(us), "roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2],
-        "roll_rate": col(d, "rollspeed", order), "pitch_rate": col(d, "pitchspeed", order),
-        "yaw_rate": col(d, "yawspeed", order),
-        "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3]}
-    # position and velocity truth come at their own (lower) rates: interpolated onto the
-    # attitude's times, NaN outside their span
-    t = us.astype(np.float64)
+    out: dict[str, Any] = {"roll": e[:, 0], "pitch": e[:, 1], "yaw": e[:, 2],
+                           "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3]}
+    t = f.us.astype(np.float64)
+    data = f.data
     for name, fields in (("vehicle_local_position_groundtruth",
                           {"vn": "vx", "ve": "vy", "vd": "vz"}),
                          ("vehicle_global_position_groundtruth",
@@ -352,22 +426,19 @@ def truth(data: UlogData) -> Table | None:
             if v is not None:
                 out[key] = np.interp(t, gus.astype(np.float64), v, left=np.nan, right=np.nan)
         data.sources["truth"] += f" + {name} (interpolated)"
-    if _altitude_against_its_own_velocity(out):
+    if _altitude_against_its_own_velocity(data.times(f.us)["t"], out):
         out["alt_m"] = -out["alt_m"]
         data.notes.append("truth: vehicle_global_position_groundtruth.alt falls as its own "
                           "vel_d says it climbs (PX4 1.7's simulator): its sign is flipped")
-    return table("truth", out)
+    return out
 
 
-def _altitude_against_its_own_velocity(out: dict[str, Any]) -> bool:
+def _altitude_against_its_own_velocity(t: np.ndarray, out: dict[str, Any]) -> bool:
     """The ground truth's altitude runs against its own vertical velocity: alt - alt_0
     follows +integral(vd) (down) rather than -integral(vd), over a climb of a metre or more.
     Old PX4 SITL logs (1.7) wrote the simulator's z with the wrong sign."""
     alt, vd = out.get("alt_m"), out.get("vd")
     if not isinstance(alt, np.ndarray) or not isinstance(vd, np.ndarray):
-        return False
-    t = out["t"] if isinstance(out.get("t"), np.ndarray) else None
-    if t is None:
         return False
     ok = np.isfinite(alt) & np.isfinite(vd) & np.isfinite(t)
     if np.count_nonzero(ok) < 10:
@@ -380,53 +451,35 @@ def _altitude_against_its_own_velocity(out: dict[str, Any]) -> bool:
     return float(np.corrcoef(rise, down)[0, 1]) > 0.9
 
 
-
 # --- control ---------------------------------------------------------------------------------
-def attitude_setpoint(data: UlogData) -> Table | None:
-    found = data.first("attitude_setpoint", "vehicle_attitude_setpoint")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("attitude_setpoint", d)
-    if "roll_body" in d:
-        euler = [col(d, k, order) for k in ("roll_body", "pitch_body", "yaw_body")]
+def _setpoint_angles(f: Found) -> dict[str, Any] | None:
+    """roll_body.. (PX4 < 1.14) or from q_d; the thrust, or the norm of thrust_body (PX4 >=
+    1.11: a body-frame vector)."""
+    if "roll_body" in f.d:
+        euler = [f.col(k) for k in ("roll_body", "pitch_body", "yaw_body")]
     else:
-        q = cols(d, "q_d[{}]", 4, order)
+        q = f.cols("q_d[{}]", 4)
         if q is None:
             return None
         e = _euler(q)
         euler = [e[:, 0], e[:, 1], e[:, 2]]
-    thrust = col(d, "thrust", order)
-    body = cols(d, "thrust_body[{}]", 3, order)
-    if thrust is None and body is not None:  # PX4 >= 1.11: a body-frame vector
+    thrust = f.col("thrust")
+    body = f.cols("thrust_body[{}]", 3)
+    if thrust is None and body is not None:
         thrust = np.sqrt(body[0] ** 2 + body[1] ** 2 + body[2] ** 2)
-    return table("attitude_setpoint", {**data.times(us), "roll": euler[0], "pitch": euler[1],
-                                       "yaw": euler[2], "thrust": thrust})
+    return {"roll": euler[0], "pitch": euler[1], "yaw": euler[2], "thrust": thrust}
 
 
-def position_setpoint(data: UlogData) -> Table | None:
-    found = data.first("position_setpoint", "vehicle_local_position_setpoint")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("position_setpoint", d)
-    acc = cols(d, "acceleration[{}]", 3, order) or [col(d, k, order)
-                                                    for k in ("acc_x", "acc_y", "acc_z")]
-    return table("position_setpoint", {
-        **data.times(us), **{k: col(d, k, order) for k in ("x", "y", "z", "vx", "vy", "vz")},
-        "afx": acc[0], "afy": acc[1], "afz": acc[2], "yaw": col(d, "yaw", order),
-        "yaw_rate": col(d, "yawspeed", order), "coordinate_frame": MAV_FRAME_LOCAL_NED})
+def _setpoint_acceleration(f: Found) -> dict[str, Any]:
+    acc = f.cols("acceleration[{}]", 3) or [f.col(k) for k in ("acc_x", "acc_y", "acc_z")]
+    return {"afx": acc[0], "afy": acc[1], "afz": acc[2]}
 
 
-def status(data: UlogData) -> Table | None:
-    found = data.first("status", "vehicle_status")
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered("status", d)
-    armed = (col(d, "arming_state", order) == ARMING_STATE_ARMED).astype(np.float64)
-    nav = col(d, "nav_state", order)
-    n = us.shape[0]
+def _status_modes(f: Found) -> dict[str, Any]:
+    """Armed, the MAVLink mode and state PX4 reports for its nav_state, the vehicle type."""
+    armed = (f.col("arming_state") == ARMING_STATE_ARMED).astype(np.float64)
+    nav = f.col("nav_state")
+    n = f.us.shape[0]
     modes = np.empty(n, dtype=object)
     custom = np.zeros(n)
     if nav is not None:
@@ -437,34 +490,59 @@ def status(data: UlogData) -> Table | None:
             custom[where] = cm
     else:
         modes[:] = ""
-    mav_type = data.parameters.get("MAV_TYPE")
-    return table("status", {
-        **data.times(us), "armed": armed,
-        "base_mode": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED + armed * MAV_MODE_FLAG_SAFETY_ARMED,
-        "custom_mode": custom, "mode": modes,
-        "system_status": np.where(armed > 0, MAV_STATE_ACTIVE, MAV_STATE_STANDBY),
-        "autopilot": MAV_AUTOPILOT_PX4,
-        "vehicle_type": np.nan if mav_type is None else float(mav_type), "compid": 1.0,
-        "nav_state": nav})
+    mav_type = f.data.parameters.get("MAV_TYPE")
+    return {"armed": armed,
+            "base_mode": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED + armed * MAV_MODE_FLAG_SAFETY_ARMED,
+            "custom_mode": custom, "mode": modes,
+            "system_status": np.where(armed > 0, MAV_STATE_ACTIVE, MAV_STATE_STANDBY),
+            "vehicle_type": np.nan if mav_type is None else float(mav_type)}
 
 
-def sys_status(data: UlogData) -> Table | None:
-    found = data.first("sys_status", "battery_status")
-    if found is None:
+def _controls(prefix: str, count: int, f: Found) -> dict[str, Any] | None:
+    """Normalised actuator controls ``control[i]`` as ``<prefix>1``..``<prefix><count>``."""
+    values = f.cols("control[{}]", count)
+    if values is None:
         return None
-    _, d = found
-    order, us = data.ordered("sys_status", d)
-    volts = first_col(d, order, "voltage_filtered_v", "voltage_v")
-    amps = first_col(d, order, "current_filtered_a", "current_a")
-    remaining = col(d, "remaining", order)
-    if remaining is not None:
-        remaining = np.where(remaining >= 0, remaining * 100.0, np.nan)
-    if volts is not None:
-        volts = np.where(volts > 0, volts, np.nan)
-    if amps is not None:
-        amps = np.where(amps >= 0, amps, np.nan)
-    return table("sys_status", {**data.times(us), "battery_voltage_v": volts,
-                                "battery_current_a": amps, "battery_remaining_pct": remaining})
+    return {f"{prefix}{i + 1}": v for i, v in enumerate(values)}
+
+
+#: The schema topics, in the order they are read.
+TOPICS: tuple[UlogTopic, ...] = (
+    UlogTopic("mag", ("vehicle_magnetometer", "sensor_mag"), fixed=(("mag_id", 0.0),),
+              special=_mag_xyz, missing=_mag_in_sensor_combined),
+    UlogTopic("imu", ("sensor_combined",), stamps=_timestamp_us, special=_imu_columns,
+              fixed=(("imu_id", 0.0), ("msg_id", float(schema.IMU_SOURCE_ULOG)),
+                     ("raw_counts", 0.0))),
+    UlogTopic("baro", ("vehicle_air_data", "sensor_baro"), special=_baro_pressure,
+              missing=_baro_altitude_only),
+    UlogTopic("gps", ("vehicle_gps_position", "sensor_gps"), special=_gps_position,
+              columns=(*_copies("fix_type", vn="vel_n_m_s", ve="vel_e_m_s", vd="vel_d_m_s",
+                                vel_valid="vel_ned_valid", speed_accuracy_m_s="s_variance_m_s",
+                                eph_m="eph", epv_m="epv", satellites="satellites_used"),
+                       Column("time_utc_s", ("time_utc_usec",), _utc_seconds))),
+    UlogTopic("attitude", ("vehicle_attitude",), also=("attitude_quaternion",),
+              columns=_RATES, fixed=(("from_quaternion", 1.0),), special=_attitude_angles),
+    UlogTopic("local_position", ("vehicle_local_position",),
+              columns=_copies("x", "y", "z", "vx", "vy", "vz", "xy_valid", "z_valid",
+                              "v_xy_valid", "v_z_valid", eph_m="eph", epv_m="epv",
+                              evh_m_s="evh", evv_m_s="evv")),
+    UlogTopic("truth", ("vehicle_attitude_groundtruth",), columns=_RATES, special=_truth),
+    UlogTopic("attitude_setpoint", ("vehicle_attitude_setpoint",), special=_setpoint_angles),
+    UlogTopic("position_setpoint", ("vehicle_local_position_setpoint",),
+              columns=_copies("x", "y", "z", "vx", "vy", "vz", "yaw", yaw_rate="yawspeed"),
+              fixed=(("coordinate_frame", MAV_FRAME_LOCAL_NED),),
+              special=_setpoint_acceleration),
+    UlogTopic("status", ("vehicle_status",), columns=_copies("nav_state"),
+              fixed=(("autopilot", MAV_AUTOPILOT_PX4), ("compid", 1.0)), special=_status_modes),
+    UlogTopic("sys_status", ("battery_status",), columns=(
+        Column("battery_voltage_v", ("voltage_filtered_v", "voltage_v"), _positive),
+        Column("battery_current_a", ("current_filtered_a", "current_a"), _non_negative),
+        Column("battery_remaining_pct", ("remaining",), _percent))),
+    UlogTopic("actuator_motors", ("actuator_motors",), columns=_copies("reversible_flags"),
+              special=partial(_controls, "motor", schema.N_MOTORS)),
+    UlogTopic("actuator_servos", ("actuator_servos",),
+              special=partial(_controls, "servo", schema.N_SERVOS)),
+)
 
 
 # --- outputs ---------------------------------------------------------------------------------
@@ -509,29 +587,3 @@ def actuator_outputs(data: UlogData) -> tuple[Table | None, dict[int, str]]:
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     order = np.argsort(merged["t"], kind="stable")
     return {k: v[order] for k, v in merged.items()}, units
-
-
-def _normalised(data: UlogData, topic: str, source: str, prefix: str, count: int,
-                extra: Callable[[dict[str, np.ndarray], np.ndarray], dict[str, Any]]
-                ) -> Table | None:
-    found = data.first(topic, source)
-    if found is None:
-        return None
-    _, d = found
-    order, us = data.ordered(topic, d)
-    values = cols(d, "control[{}]", count, order)
-    if values is None:
-        return None
-    return table(topic, {**data.times(us),
-                         **{f"{prefix}{i + 1}": v for i, v in enumerate(values)},
-                         **extra(d, order)})
-
-
-def actuator_motors(data: UlogData) -> Table | None:
-    return _normalised(data, "actuator_motors", "actuator_motors", "motor", schema.N_MOTORS,
-                       lambda d, o: {"reversible_flags": col(d, "reversible_flags", o)})
-
-
-def actuator_servos(data: UlogData) -> Table | None:
-    return _normalised(data, "actuator_servos", "actuator_servos", "servo", schema.N_SERVOS,
-                       lambda d, o: {})
