@@ -23,11 +23,6 @@ from replay.synthetic import SimpleFlight
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("aliv", "analysis", "flightdata", "groundstation", "replay", "web")
 
-#: Files others are reworking now, whose signatures are fixed after: remove each as it is done.
-PENDING = frozenset({
-    "replay/formats/ulog_topics.py",
-})
-PENDING_FOLDERS: tuple[str, ...] = ()
 
 
 def is_any(annotation: ast.expr | None) -> bool:
@@ -80,9 +75,7 @@ def _files() -> list[str]:
     out = []
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
-            name = path.relative_to(ROOT).as_posix()
-            if name not in PENDING and not name.startswith(PENDING_FOLDERS):
-                out.append(name)
+            out.append(path.relative_to(ROOT).as_posix())
     return out
 
 

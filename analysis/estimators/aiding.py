@@ -5,7 +5,7 @@ gravity: in a manoeuvre ``a != 0`` and an accelerometer-only tilt is off by abou
 ``|a_horizontal| / g`` rad. Where a log carries a velocity in NED (PX4
 ``vehicle_local_position`` vx, vy, vz, or a GNSS ``vehicle_gps_position`` vel_n/e/d), its
 derivative is the linear acceleration ``a`` that the full EKF's aided accelerometer update
-takes out (:func:`analysis.estimators.full_ekf.full_ekf_update_accel_aided`).
+takes out (:func:`analysis.estimators.full_ekf_updates.full_ekf_update_accel_aided`).
 
 * :func:`monotonic`: time stamps sorted, repeated or backward ones dropped (logs with appended
   or out-of-order data, see the replay notes).

@@ -22,7 +22,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from replay.formats.px4_names import (
     MAV_STATE_STANDBY,
     nav_state_mode,
 )
+
+if TYPE_CHECKING:
+    from pyulog import ULog
 
 INVALID_RELATIVE = 0x7FFFFFFF  # PX4's RELATIVE_TIMESTAMP_INVALID
 MAV_AUTOPILOT_PX4 = 12
@@ -60,7 +63,7 @@ class UlogData:
     repeated: dict[str, int] = field(default_factory=dict)  # topic -> repeated stamps dropped
 
     @classmethod
-    def from_ulog(cls, ulog: Any, boot_time: bool, parameters: dict[str, float]) -> UlogData:
+    def from_ulog(cls, ulog: ULog, boot_time: bool, parameters: dict[str, float]) -> UlogData:
         datasets = {(d.name, d.multi_id): d.data for d in ulog.data_list}
         return cls(datasets, boot_time, float(parameters.get("MAV_SYS_ID", 1)), parameters)
 
