@@ -72,7 +72,9 @@ Kernels (``@njit(cache=True)``, in place, float64)
   bias's density);
 * ``ins_update(x, P, nu, H, r_diag, gate, innovations, k) -> bool`` (fused or gated);
 * ``ins_velocity_h``, ``ins_height_h``, ``ins_mag_h``: the measurement models;
-* ``ins_run(...)``: the offline loop, recording the innovations per group.
+* ``ins_run(x0, P0, samples, aiding, settings, innovations)``: the offline loop, recording
+  the innovations per group (its inputs grouped in the NamedTuples ``InsSamples``,
+  ``InsAiding``, ``InsSettings`` and ``InsInnovations``).
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -315,33 +318,103 @@ def reset_state(x: np.ndarray, P: np.ndarray, error_index: int, value: float,
     P[error_index, error_index] = variance
 
 
+# The run's inputs, by role. numba takes a NamedTuple as a typed struct: each field keeps its
+# own type (arrays with their layout, bools, floats, an Innovations or None), a field is read
+# at a fixed place in the struct resolved when the kernel is compiled (no look-up by name at
+# run time), the arrays in it are the caller's, and a kernel taking one is cached
+# (cache=True), as ``Innovations`` already is. Its one cost: typing the structs when the kernel
+# is called, some microseconds once per run. One float64 parameter vector would carry the
+# scalars only (not the per-sample arrays, the masks, the innovations); a kernel taking a
+# jitclass cannot be cached (numba issue 3588).
+class InsSamples(NamedTuple):
+    """The IMU time base: t (N,) s, gyro (N, 3) rad/s, accel (N, 3) m/s^2, and flying (N,)
+    where the rotors spin (the fake position's sigma without aiding)."""
+
+    t: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    flying: np.ndarray
+
+
+class InsAiding(NamedTuple):
+    """The measurements on the IMU time base, each with the mask of its fresh samples:
+    velocity (N, 3) NED with its R (N, 3), barometric and GNSS heights (N,) NED down with the
+    GNSS's R (N,), the magnetometer (N, 3) and the earth field (3,) NED in its unit."""
+
+    vel: np.ndarray
+    vel_mask: np.ndarray
+    r_vel: np.ndarray
+    baro_z: np.ndarray
+    baro_mask: np.ndarray
+    gnss_z: np.ndarray
+    gnss_mask: np.ndarray
+    r_gnss: np.ndarray
+    mag: np.ndarray
+    mag_mask: np.ndarray
+    field_I: np.ndarray
+
+
+class InsSettings(NamedTuple):
+    """Gravity (m/s^2); the prediction's noise (5,), as :func:`ins_predict` takes it; the
+    barometer's and the magnetometer's R (m^2, the field's unit squared); the gates (4,)
+    [velocity, baro, gnss, mag] in sigmas; the fake position without aiding (after how many
+    seconds, its sigma on the ground and in flight, m); the longest IMU step integrated (s);
+    how long a group may be rejected before it resets its states (s)."""
+
+    g: float
+    noise: np.ndarray
+    r_baro: float
+    r_mag: float
+    gates: np.ndarray
+    noaid_after_s: float
+    noaid_ground: float
+    noaid_flight: float
+    max_gap: float
+    reset_after_s: float
+
+
+class InsInnovations(NamedTuple):
+    """What the run records per group (None: nothing), the keys of
+    :attr:`InsEkfResult.innovations`."""
+
+    velocity: Innovations | None
+    baro: Innovations | None
+    gps_height: Innovations | None
+    mag: Innovations | None
+
+
 @njit(cache=True)
-def ins_run(x0: np.ndarray, P0: np.ndarray, t: np.ndarray, gyro: np.ndarray,
-            accel: np.ndarray, g: float, noise: np.ndarray,
-            vel: np.ndarray, vel_mask: np.ndarray, r_vel: np.ndarray,
-            baro_z: np.ndarray, baro_mask: np.ndarray, r_baro: float,
-            gnss_z: np.ndarray, gnss_mask: np.ndarray, r_gnss: np.ndarray,
-            mag: np.ndarray, mag_mask: np.ndarray, field_I: np.ndarray, r_mag: float,
-            gates: np.ndarray, noaid_after_s: float, flying: np.ndarray,
-            noaid_ground: float, noaid_flight: float, max_gap: float,
-            reset_after_s: float,
-            vel_innov: Innovations | None, baro_innov: Innovations | None,
-            gnss_innov: Innovations | None, mag_innov: Innovations | None,
+def ins_run(x0: np.ndarray, P0: np.ndarray, samples: InsSamples, aiding: InsAiding,
+            settings: InsSettings, innovations: InsInnovations,
             ) -> tuple[np.ndarray, np.ndarray, int, int, int]:
-    """The offline run over N IMU samples. Measurements are on the IMU time base with masks
-    of their fresh samples: vel (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,),
-    gnss_z (N,) with r_gnss (N,), mag (N, 3) in the unit of ``field_I`` (the earth field,
-    NED). gates: [velocity, baro, gnss, mag] in sigmas. A step longer than ``max_gap``
-    (> 0) is not integrated: the state is held, and the attitude and velocity variances grow
-    by one step's noise variance taken as a rad^2 and (m/s)^2 (a gap's length says nothing
-    about how the vehicle moved in it; the next measurements restore them). The first
-    velocity resets the velocity to it, as EKF2 does when its GNSS fusion starts (a log may
-    start in flight). A group rejected for longer than ``reset_after_s`` (> 0) since it last
-    passed resets its states to the measurement: the velocity, the barometer's bias, the
+    """The offline run over N IMU samples (:class:`InsSamples`). The measurements
+    (:class:`InsAiding`) are on the IMU time base with masks of their fresh samples: vel
+    (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,), gnss_z (N,) with r_gnss (N,),
+    mag (N, 3) in the unit of ``field_I`` (the earth field, NED). The settings
+    (:class:`InsSettings`): gates [velocity, baro, gnss, mag] in sigmas; a step longer than
+    ``max_gap`` (> 0) is not integrated: the state is held, and the attitude and velocity
+    variances grow by one step's noise variance taken as a rad^2 and (m/s)^2 (a gap's length
+    says nothing about how the vehicle moved in it; the next measurements restore them). The
+    first velocity resets the velocity to it, as EKF2 does when its GNSS fusion starts (a log
+    may start in flight). A group rejected for longer than ``reset_after_s`` (> 0) since it
+    last passed resets its states to the measurement: the velocity, the barometer's bias, the
     height (EKF2 does so after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``). The
-    magnetometer has no reset: a yaw its 3-sigma gate rejects for good stays off.
+    magnetometer has no reset: a yaw its 3-sigma gate rejects for good stays off. Each group
+    of ``innovations`` (:class:`InsInnovations`) that is not None is filled in place.
 
     Returns (X (N, 17) the posteriors, PD (N, 16) their variances, gaps, rejected, resets)."""
+    t, gyro, accel, flying = samples.t, samples.gyro, samples.accel, samples.flying
+    vel, vel_mask, r_vel = aiding.vel, aiding.vel_mask, aiding.r_vel
+    baro_z, baro_mask = aiding.baro_z, aiding.baro_mask
+    gnss_z, gnss_mask, r_gnss = aiding.gnss_z, aiding.gnss_mask, aiding.r_gnss
+    mag, mag_mask, field_I = aiding.mag, aiding.mag_mask, aiding.field_I
+    g, noise, gates = settings.g, settings.noise, settings.gates
+    r_baro, r_mag = settings.r_baro, settings.r_mag
+    noaid_after_s, max_gap = settings.noaid_after_s, settings.max_gap
+    noaid_ground, noaid_flight = settings.noaid_ground, settings.noaid_flight
+    reset_after_s = settings.reset_after_s
+    vel_innov, baro_innov = innovations.velocity, innovations.baro
+    gnss_innov, mag_innov = innovations.gps_height, innovations.mag
     n = t.shape[0]
     X = np.empty((n, N_NOMINAL))
     PD = np.empty((n, N_ERROR))
@@ -646,20 +719,22 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
              "gps_height": Innovations.empty(n, 1), "mag": Innovations.empty(n, 3)}
     gates = np.array([config.velocity_gate, config.baro_gate, config.gnss_gate,
                       config.mag_gate])
-    X, PD, gaps, rejected, resets = ins_run(
-        np.asarray(x0, dtype=np.float64), config.p0_matrix(), np.asarray(t, dtype=np.float64),
-        np.ascontiguousarray(gyro, dtype=np.float64),
-        np.ascontiguousarray(accel, dtype=np.float64), float(config.g),
-        config.noise_vector(imu_period(t)), np.ascontiguousarray(vel, dtype=np.float64),
-        np.asarray(vel_mask, dtype=np.bool_), r_vel, np.asarray(baro_z, dtype=np.float64),
-        np.asarray(baro_mask, dtype=np.bool_), config.baro_noise_m ** 2,
+    samples = InsSamples(
+        np.asarray(t, dtype=np.float64), np.ascontiguousarray(gyro, dtype=np.float64),
+        np.ascontiguousarray(accel, dtype=np.float64),
+        np.zeros(n, dtype=np.bool_) if flying is None else np.asarray(flying, dtype=np.bool_))
+    aiding = InsAiding(
+        np.ascontiguousarray(vel, dtype=np.float64), np.asarray(vel_mask, dtype=np.bool_),
+        r_vel, np.asarray(baro_z, dtype=np.float64), np.asarray(baro_mask, dtype=np.bool_),
         np.asarray(gnss_z, dtype=np.float64), np.asarray(gnss_mask, dtype=np.bool_), r_gnss,
         np.ascontiguousarray(mag, dtype=np.float64), np.asarray(mag_mask, dtype=np.bool_),
-        field_I, float(r_mag), gates, float(config.noaid_after_s),
-        np.zeros(n, dtype=np.bool_) if flying is None else np.asarray(flying, dtype=np.bool_),
-        float(config.noaid_ground_m), float(config.noaid_noise), float(config.max_gap_s),
-        float(config.reset_after_s),
-        innov["velocity"],
-        innov["baro"], innov["gps_height"], innov["mag"])
+        field_I)
+    settings = InsSettings(
+        float(config.g), config.noise_vector(imu_period(t)), float(config.baro_noise_m ** 2),
+        float(r_mag), gates, float(config.noaid_after_s), float(config.noaid_ground_m),
+        float(config.noaid_noise), float(config.max_gap_s), float(config.reset_after_s))
+    X, PD, gaps, rejected, resets = ins_run(
+        np.asarray(x0, dtype=np.float64), config.p0_matrix(), samples, aiding, settings,
+        InsInnovations(**innov))
     return InsEkfResult(t, euler_of(X), X[:, 4:7], X[:, 9], X[:, 10:13], X[:, 13:16],
                         X[:, 16], PD, innov, int(gaps), int(rejected), int(resets))

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -134,21 +135,109 @@ class ClosedLoopLog:
     imu_time_s: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
+# --- the kernel's inputs, by role -----------------------------------------------------------
+# numba takes a NamedTuple as a typed struct: each field keeps its own type (arrays with their
+# layout, ints, bools), a field is read at a fixed place in the struct resolved when the kernel
+# is compiled (no look-up by name at run time), the arrays in it are the caller's (written in
+# place), and a kernel taking one is cached (cache=True) as the estimators' ``Innovations``
+# is. Its one cost: typing the structs when the kernel is called, some microseconds once per
+# run. One float64 parameter vector would carry the scalars only, and turn the counts and flags
+# into floats; a kernel taking a jitclass cannot be cached (numba issue 3588).
+class LoopTiming(NamedTuple):
+    """The schedule, in plant steps: the plant's step (s), the steps to run, and the steps per
+    control update and per IMU, magnetometer and barometer sample."""
+
+    plant_dt: float
+    n_steps: int
+    div_control: int
+    div_imu: int
+    div_mag: int
+    div_baro: int
+
+
+class LoopControl(NamedTuple):
+    """The LQR law: the reference (N, 12) at the control instants, the attitude, altitude and
+    position gains, the trim PWM (8,), what the controller is fed (``FEEDBACK_MODES``'s
+    number), whether the position loop is closed, and the PWM the actuators add unknown to the
+    controller (8,)."""
+
+    reference: np.ndarray
+    k_att: np.ndarray
+    k_alt: np.ndarray
+    k_pos: np.ndarray
+    trim: np.ndarray
+    feedback: int
+    position_loop: bool
+    pwm_offset: np.ndarray
+
+
+class LoopSensors(NamedTuple):
+    """The sensors step's settings: the earth field (NED, gauss), the IMU's lever arm (m), the
+    sea-level pressure (Pa) and the site's altitude (m); the noise sigmas [accel, gyro, mag,
+    baro] and the standard-normal draws of each sensor (row i: its i-th sample)."""
+
+    field_ned: np.ndarray
+    lever_arm: np.ndarray
+    sea_level_pa: float
+    site_altitude_m: float
+    sigma: np.ndarray
+    noise_accel: np.ndarray
+    noise_gyro: np.ndarray
+    noise_mag: np.ndarray
+    noise_baro: np.ndarray
+
+
+class LoopEstimators(NamedTuple):
+    """The seed's attitude EKF (state, P, diag Q, diag R, the magnetometer calibration, the
+    declination) and the altitude KF (state, P, diag Q, R in m^2, the reference altitude of
+    the NED origin); the states and P are stepped in place."""
+
+    ekf_x: np.ndarray
+    ekf_p: np.ndarray
+    ekf_q: np.ndarray
+    ekf_r: np.ndarray
+    mag_alignment: np.ndarray
+    declination: float
+    kf_x: np.ndarray
+    kf_p: np.ndarray
+    kf_q: np.ndarray
+    kf_r_m2: float
+    baro_h_ref: float
+
+
+class LoopLog(NamedTuple):
+    """What the kernel writes: at each control instant the truth (N, 20), the feedback
+    (N, 12) and the PWM (N, 8); at each IMU sample the sensors (M, 12, as
+    :attr:`ClosedLoopLog.sensors`)."""
+
+    truth: np.ndarray
+    estimate: np.ndarray
+    pwm: np.ndarray
+    sensors: np.ndarray
+
+
 @njit(cache=True)
 def _closed_loop_kernel(
-    state: np.ndarray, params: np.ndarray, plant_dt: float, n_steps: int,
-    div_control: int, div_imu: int, div_mag: int, div_baro: int,
-    reference: np.ndarray, k_att: np.ndarray, k_alt: np.ndarray, k_pos: np.ndarray,
-    trim: np.ndarray, feedback: int, position_loop: bool,
-    field_ned: np.ndarray, lever_arm: np.ndarray, sea_level_pa: float, site_altitude_m: float,
-    sigma: np.ndarray, noise_accel: np.ndarray, noise_gyro: np.ndarray, noise_mag: np.ndarray,
-    noise_baro: np.ndarray,
-    ekf_x: np.ndarray, ekf_p: np.ndarray, ekf_q: np.ndarray, ekf_r: np.ndarray,
-    mag_alignment: np.ndarray, declination: float,
-    kf_x: np.ndarray, kf_p: np.ndarray, kf_q: np.ndarray, kf_r_m2: float, baro_h_ref: float,
-    log_truth: np.ndarray, log_estimate: np.ndarray, log_pwm: np.ndarray,
-    log_sensors: np.ndarray, pwm_offset: np.ndarray,
+    state: np.ndarray, params: np.ndarray, timing: LoopTiming, control: LoopControl,
+    sensors: LoopSensors, estimators: LoopEstimators, log: LoopLog,
 ) -> None:
+    plant_dt, n_steps = timing.plant_dt, timing.n_steps
+    div_control, div_imu = timing.div_control, timing.div_imu
+    div_mag, div_baro = timing.div_mag, timing.div_baro
+    reference, trim, pwm_offset = control.reference, control.trim, control.pwm_offset
+    k_att, k_alt, k_pos = control.k_att, control.k_alt, control.k_pos
+    feedback, position_loop = control.feedback, control.position_loop
+    field_ned, lever_arm = sensors.field_ned, sensors.lever_arm
+    sea_level_pa, site_altitude_m = sensors.sea_level_pa, sensors.site_altitude_m
+    sigma, noise_accel, noise_gyro = sensors.sigma, sensors.noise_accel, sensors.noise_gyro
+    noise_mag, noise_baro = sensors.noise_mag, sensors.noise_baro
+    ekf_x, ekf_p, ekf_q, ekf_r = (estimators.ekf_x, estimators.ekf_p, estimators.ekf_q,
+                                  estimators.ekf_r)
+    mag_alignment, declination = estimators.mag_alignment, estimators.declination
+    kf_x, kf_p, kf_q = estimators.kf_x, estimators.kf_p, estimators.kf_q
+    kf_r_m2, baro_h_ref = estimators.kf_r_m2, estimators.baro_h_ref
+    log_truth, log_estimate, log_pwm, log_sensors = (log.truth, log.estimate, log.pwm,
+                                                     log.sensors)
     g = params[P_GRAVITY]
     lo = params[P_PWM_MIN:P_PWM_MIN + 8]
     hi = params[P_PWM_MAX:P_PWM_MAX + 8]
@@ -281,19 +370,20 @@ def run_closed_loop(
     log_pwm = np.empty((n_log, 8))
     n_imu = (n_steps + div_imu - 1) // div_imu
     log_sensors = np.empty((n_imu, 12))
-    _closed_loop_kernel(
-        state, airframe.as_array(), plant_dt, n_steps, div_control, div_imu, div_mag,
-        div_baro, ref, np.ascontiguousarray(gains.attitude.K),
-        np.ascontiguousarray(gains.altitude.K), np.ascontiguousarray(gains.position.K),
-        np.asarray(gains.trim_pwm_us, dtype=float), FEEDBACK_MODES[feedback],
-        position_loop,
-        sensors.field_ned, sensors.lever_arm, sensors.sea_level_pressure_pa,
-        sensors.site_altitude_m, sigma, noise.accel, noise.gyro, noise.mag, noise.baro,
+    timing = LoopTiming(plant_dt, n_steps, div_control, div_imu, div_mag, div_baro)
+    control = LoopControl(
+        ref, np.ascontiguousarray(gains.attitude.K), np.ascontiguousarray(gains.altitude.K),
+        np.ascontiguousarray(gains.position.K), np.asarray(gains.trim_pwm_us, dtype=float),
+        FEEDBACK_MODES[feedback], bool(position_loop),
+        np.zeros(8) if pwm_offset_us is None else np.asarray(pwm_offset_us, dtype=float))
+    sensor_inputs = LoopSensors(
+        sensors.field_ned, sensors.lever_arm, float(sensors.sea_level_pressure_pa),
+        float(sensors.site_altitude_m), sigma, noise.accel, noise.gyro, noise.mag, noise.baro)
+    estimators = LoopEstimators(
         ekf_x, ekf_p, np.array(ekf.q, dtype=float), np.array(ekf.r, dtype=float),
-        mag_alignment, declination,
-        kf_x, kf_p, np.array(kf.q, dtype=float), r_m2, h_ref,
-        log_truth, log_estimate, log_pwm, log_sensors,
-        np.zeros(8) if pwm_offset_us is None else np.asarray(pwm_offset_us, dtype=float),
-    )
+        mag_alignment, declination, kf_x, kf_p, np.array(kf.q, dtype=float), float(r_m2),
+        float(h_ref))
+    _closed_loop_kernel(state, airframe.as_array(), timing, control, sensor_inputs,
+                        estimators, LoopLog(log_truth, log_estimate, log_pwm, log_sensors))
     return ClosedLoopLog(time_s, log_truth, log_estimate, ref, log_pwm, log_sensors,
                          np.arange(n_imu) * div_imu * plant_dt)
