@@ -10,20 +10,27 @@ stops the lateral drift: a secant search on the lateral velocity over the last s
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from analysis.model.state import PHI, PSI, R_RATE, Y_POS
 from analysis.simulation.closed_loop import run_closed_loop
-
-if TYPE_CHECKING:
-    from analysis.simulation.scenarios import ScenarioResult
+from analysis.simulation.scenario_types import ScenarioResult
 
 DEG = np.pi / 180.0
 DRIFT_WINDOW_S = 4.0  # the lateral velocity is judged over the run's last seconds
 SEARCH_ITERATIONS = 4
 S_THETA2, S_THETA4 = 6, 7  # servos 3 and 4 of the seed (the theta tilts), input order
+
+#: trim-fault's default servo trim error, us, and the servo it is on (seed input order)
+TRIM_ERROR_US = -30.0
+TRIM_FAULT_SERVO = 4  # s_phi2: a lower PWM tilts rotor 2 to push the vehicle left (-y)
+
+
+def trim_offset(trim_error_us: float) -> np.ndarray:
+    """The PWM the actuators add for trim-fault's servo trim error."""
+    offset = np.zeros(8)
+    offset[TRIM_FAULT_SERVO] = trim_error_us
+    return offset
 
 
 def _lateral_velocity(t: np.ndarray, y: np.ndarray) -> float:
@@ -47,7 +54,7 @@ def trim_fault_figures(result: ScenarioResult, trim_error_us: float) -> dict[str
             airframe=result.airframe, gains=result.gains, reference=reference,
             duration_s=result.scenario.duration_s, start_altitude_m=-base_ref[11],
             feedback=result.scenario.feedback, seed=result.seed, config=result.config,
-            position_loop=False, pwm_offset_us=log_offset(trim_error_us))
+            position_loop=False, pwm_offset_us=trim_offset(trim_error_us))
         return flown, _lateral_velocity(flown.time_s, flown.truth[:, Y_POS])
 
     # secant on the lateral velocity: it is close to linear in the roll reference
@@ -69,12 +76,6 @@ def trim_fault_figures(result: ScenarioResult, trim_error_us: float) -> dict[str
         "hold_roll_deg": float(np.mean(flown.truth[last, PHI]) / DEG),
         "hold_drift_velocity_m_s": v1,
     }
-
-
-def log_offset(trim_error_us: float) -> np.ndarray:
-    from analysis.simulation.scenarios import trim_offset  # the fault's one definition
-
-    return trim_offset(trim_error_us)
 
 
 def yaw_figures(result: ScenarioResult) -> dict[str, float]:

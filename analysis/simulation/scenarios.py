@@ -14,64 +14,29 @@ the origin, with actuator dynamics and sensor noise, deterministic for a seed.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from analysis.control.linear_model import linearize_hover, seed_model
-from analysis.control.lqr import WEIGHT_SETS, ControllerGains, design_controller
+from analysis.control.lqr import WEIGHT_SETS, design_controller
 from analysis.model.airframe import ALIV3, Airframe
-from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
+from analysis.model.state import PHI, PSI, THETA, X_POS, Z_POS
 from analysis.simulation import flight_tests
-from analysis.simulation.closed_loop import ClosedLoopLog, SimulationConfig, run_closed_loop
-from analysis.simulation.estimator_figures import OpenLoopEstimates, run_estimators_open_loop
-from analysis.simulation.step_metrics import SETTLING_BAND, StepMetrics, step_metrics
+from analysis.simulation.closed_loop import SimulationConfig, run_closed_loop
+from analysis.simulation.estimator_figures import run_estimators_open_loop
+from analysis.simulation.flight_tests import TRIM_ERROR_US, trim_offset
+from analysis.simulation.scenario_types import (
+    DEG,
+    SIGNALS,
+    START_ALTITUDE_M,
+    Scenario,
+    ScenarioResult,
+    Step,
+)
+from analysis.simulation.step_metrics import StepMetrics, step_metrics
 
-DEG = math.pi / 180.0
-
-#: Reported signals: name -> (state index, scale from SI to the reported unit).
-SIGNALS: dict[str, tuple[int, float]] = {
-    "roll_deg": (PHI, 1 / DEG),
-    "pitch_deg": (THETA, 1 / DEG),
-    "yaw_deg": (PSI, 1 / DEG),
-    "x_m": (X_POS, 1.0),
-    "y_m": (Y_POS, 1.0),
-    "z_m": (Z_POS, 1.0),
-}
-
-
-@dataclass(frozen=True)
-class Step:
-    """A step of ``size`` (reported units) on ``signal`` at ``time_s``."""
-
-    signal: str
-    time_s: float
-    size: float
-
-
-@dataclass(frozen=True)
-class Scenario:
-    name: str
-    description: str
-    figure: str  # which of the seed's figures it reproduces
-    duration_s: float
-    steps: tuple[Step, ...]
-    feedback: str = "truth"
-    weights: str = "design"
-    position_loop: bool = True
-
-    def reference(self, t: np.ndarray) -> np.ndarray:
-        """The 12-state reference at times ``t`` (N x 12, SI units)."""
-        ref = np.zeros((t.size, 12))
-        ref[:, Z_POS] = -START_ALTITUDE_M
-        for step in self.steps:
-            index, scale = SIGNALS[step.signal]
-            ref[:, index] += np.where(t >= step.time_s, step.size / scale, 0.0)
-        return ref
-
-
-START_ALTITUDE_M = 10.0
+#: the names other rooms take from here (the CLI, the flight test, the figures, the tests)
+__all__ = ["DEG", "SCENARIOS", "SIGNALS", "START_ALTITUDE_M", "TRIM_ERROR_US", "Scenario",
+           "ScenarioResult", "Step", "run_scenario", "trim_offset"]
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
@@ -118,50 +83,6 @@ SCENARIOS: dict[str, Scenario] = {
                  position_loop=False),
     )
 }
-
-#: trim-fault's default servo trim error, us, and the servo it is on (seed input order)
-TRIM_ERROR_US = -30.0
-TRIM_FAULT_SERVO = 4  # s_phi2: a lower PWM tilts rotor 2 to push the vehicle left (-y)
-
-
-@dataclass
-class ScenarioResult:
-    scenario: Scenario
-    seed: int
-    log: ClosedLoopLog
-    metrics: dict[str, StepMetrics]
-    airframe: Airframe
-    gains: ControllerGains
-    config: SimulationConfig
-    extra: dict[str, float | bool] = field(default_factory=dict)
-    open_loop: OpenLoopEstimates | None = None  # est-*: the estimators rerun open loop
-
-    def signal(self, name: str, source: str = "truth") -> np.ndarray:
-        index, scale = SIGNALS[name]
-        data = {"truth": self.log.truth, "estimate": self.log.estimate,
-                "reference": self.log.reference}[source]
-        return data[:, index] * scale
-
-    def as_dict(self) -> dict:
-        out: dict = {
-            "name": self.scenario.name,
-            "duration_s": self.scenario.duration_s,
-            "seed": self.seed,
-            "feedback": self.scenario.feedback,
-            "weights": self.scenario.weights,
-            "settling_band_pct": SETTLING_BAND * 100,
-            "signals": {name: m.as_dict() for name, m in self.metrics.items()},
-        }
-        out.update(self.extra)
-        return out
-
-
-def trim_offset(trim_error_us: float) -> np.ndarray:
-    """The PWM the actuators add for trim-fault's servo trim error."""
-    offset = np.zeros(8)
-    offset[TRIM_FAULT_SERVO] = trim_error_us
-    return offset
-
 
 def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                  gains_from: str = "seed", config: SimulationConfig | None = None,
