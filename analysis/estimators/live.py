@@ -10,6 +10,7 @@ magnetometer calibration (seed EKF), the barometric reference and the starting a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -210,3 +211,12 @@ class LiveEstimator:
 
 def _accel_tilt(f: np.ndarray) -> np.ndarray:
     return np.array([math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2]))])
+
+
+def live_block(kind: str) -> Callable[[LiveSettings], LiveEstimator]:
+    """The registry's live block of ``kind`` ("seed" or "full"): a :class:`LiveEstimator`
+    with that kind's defaults, started as the settings say."""
+    def start(settings: LiveSettings) -> LiveEstimator:
+        return LiveEstimator(LiveEstimatorConfig.for_kind(kind, settings))
+
+    return start

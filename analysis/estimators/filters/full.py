@@ -17,13 +17,11 @@ from analysis.estimators.entry import (
     Estimator,
     HeightConfigs,
     Knob,
-    LiveAttitudeFilter,
-    LiveSettings,
     RerunOptions,
 )
 from analysis.estimators.full_ekf import FullEkfConfig, run_full_ekf
 from analysis.estimators.inputs import SensorInputs
-from analysis.estimators.live import LiveEstimator, LiveEstimatorConfig
+from analysis.estimators.live import live_block
 from analysis.estimators.results import InnovationGroup, Rerun
 
 NAME = "full"
@@ -139,10 +137,6 @@ def _parameters(config: FullEkfConfig) -> list[tuple[str, float]]:
             ("FEKF_R_ACC_AID", config.r_acc_aided[0]), ("FEKF_R_ACC_FLT", config.r_acc_flight)]
 
 
-def _live(settings: LiveSettings) -> LiveAttitudeFilter:
-    return LiveEstimator(LiveEstimatorConfig.for_kind(NAME, settings))
-
-
 def _warm_up(inputs: SensorInputs) -> None:
     for store_cov in (False, True):
         run_full_ekf(FullEkfConfig(), inputs.t, inputs.gyro, inputs.accel, inputs.mag,
@@ -160,4 +154,4 @@ ENTRY = Estimator(
     nis_note="NIS groups: accelerometer (3 dof), magnetometer (3 dof, normalised reading: its "
              "radial noise drops out, so a matched filter shows a mean near 2), barometer "
              "(1 dof)",
-    searched_knobs=_searched_knobs, live=_live, live_aided=True, warm_up=_warm_up)
+    searched_knobs=_searched_knobs, live=live_block(NAME), live_aided=True, warm_up=_warm_up)

@@ -16,12 +16,10 @@ from analysis.estimators.entry import (
     Estimator,
     HeightConfigs,
     Knob,
-    LiveAttitudeFilter,
-    LiveSettings,
     RerunOptions,
 )
 from analysis.estimators.inputs import SensorInputs
-from analysis.estimators.live import LiveEstimator, LiveEstimatorConfig
+from analysis.estimators.live import live_block
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.results import InnovationGroup, Rerun
 from analysis.estimators.seed_ekf import (
@@ -114,10 +112,6 @@ def _parameters(config: SeedEkfConfig) -> list[tuple[str, float]]:
     return out
 
 
-def _live(settings: LiveSettings) -> LiveAttitudeFilter:
-    return LiveEstimator(LiveEstimatorConfig.for_kind(NAME, settings))
-
-
 def _warm_up(inputs: SensorInputs) -> None:
     for store_cov in (False, True):
         run_seed_ekf(SeedEkfConfig(), inputs.t, inputs.gyro, inputs.accel, inputs.mag,
@@ -132,4 +126,4 @@ ENTRY = Estimator(
     nis_note="NIS groups: the seed EKF's 5 informative rows of (30) [a_x, a_y, phi_mag, "
              "theta_mag, N_z] (5 dof; 2 where no fresh magnetometer reading), barometer "
              "(1 dof); the 3 gyro rows are left out: zero rows of C (31), innovation 0",
-    former_names=("paper",), live=_live, warm_up=_warm_up)
+    former_names=("paper",), live=live_block(NAME), warm_up=_warm_up)
