@@ -359,7 +359,15 @@ class InsSettings(NamedTuple):
     barometer's and the magnetometer's R (m^2, the field's unit squared); the gates (4,)
     [velocity, baro, gnss, mag] in sigmas; the fake position without aiding (after how many
     seconds, its sigma on the ground and in flight, m); the longest IMU step integrated (s);
-    how long a group may be rejected before it resets its states (s)."""
+    how long a group may be rejected before it resets its states (s).
+
+    A step longer than ``max_gap`` (> 0) is not integrated: the state is held, and the attitude
+    and velocity variances grow by one step's noise variance taken as a rad^2 and (m/s)^2 (a
+    gap's length says nothing about how the vehicle moved in it; the next measurements restore
+    them). A group rejected for longer than ``reset_after_s`` (> 0) since it last passed resets
+    its states to the measurement: the velocity, the barometer's bias, the height (EKF2 does so
+    after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``). The magnetometer has no reset:
+    a yaw its 3-sigma gate rejects for good stays off."""
 
     g: float
     noise: np.ndarray
@@ -387,20 +395,11 @@ class InsInnovations(NamedTuple):
 def ins_run(x0: np.ndarray, P0: np.ndarray, samples: InsSamples, aiding: InsAiding,
             settings: InsSettings, innovations: InsInnovations,
             ) -> tuple[np.ndarray, np.ndarray, int, int, int]:
-    """The offline run over N IMU samples (:class:`InsSamples`). The measurements
-    (:class:`InsAiding`) are on the IMU time base with masks of their fresh samples: vel
-    (N, 3) with r_vel (N, 3) per sample and axis, baro_z (N,), gnss_z (N,) with r_gnss (N,),
-    mag (N, 3) in the unit of ``field_I`` (the earth field, NED). The settings
-    (:class:`InsSettings`): gates [velocity, baro, gnss, mag] in sigmas; a step longer than
-    ``max_gap`` (> 0) is not integrated: the state is held, and the attitude and velocity
-    variances grow by one step's noise variance taken as a rad^2 and (m/s)^2 (a gap's length
-    says nothing about how the vehicle moved in it; the next measurements restore them). The
-    first velocity resets the velocity to it, as EKF2 does when its GNSS fusion starts (a log
-    may start in flight). A group rejected for longer than ``reset_after_s`` (> 0) since it
-    last passed resets its states to the measurement: the velocity, the barometer's bias, the
-    height (EKF2 does so after EKF2_NOAID_TOUT-like timeouts, ``reset_timeout_max``). The
-    magnetometer has no reset: a yaw its 3-sigma gate rejects for good stays off. Each group
-    of ``innovations`` (:class:`InsInnovations`) that is not None is filled in place.
+    """The offline run over N IMU samples (:class:`InsSamples`), the measurements
+    (:class:`InsAiding`) fused on the IMU time base where their masks say they are fresh, as
+    the settings say (:class:`InsSettings`: gaps, resets); the first velocity resets the
+    velocity to it, as EKF2 does when its GNSS fusion starts (a log may start in flight). Each
+    group of ``innovations`` (:class:`InsInnovations`) that is not None is filled in place.
 
     Returns (X (N, 17) the posteriors, PD (N, 16) their variances, gaps, rejected, resets)."""
     t, gyro, accel, flying = samples.t, samples.gyro, samples.accel, samples.flying
