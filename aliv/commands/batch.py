@@ -14,7 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from aliv.commands.common import add_estimator_option, print_json
+from aliv.commands.common import print_json
+from aliv.commands.estimator_option import add_estimator_option
 
 
 def _tasks(text: str) -> tuple[str, ...]:

@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 from aliv.airframe_file import load_airframe
-from analysis.estimators import registry
 from analysis.model.airframe import ALIV3, Airframe
 from flightdata.flight import Flight, JsonValue
 from replay.formats.reader import open_log
@@ -30,20 +29,6 @@ def add_view_options(parser: argparse.ArgumentParser) -> None:
                         help="address the view listens on (default 127.0.0.1: this machine "
                              "only)")
     parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
-
-
-def add_estimator_option(parser: argparse.ArgumentParser, what: str, *, live: bool = False,
-                         knobs: bool = False, also: tuple[tuple[str, str], ...] = ()) -> None:
-    """``--estimator``: the registered estimators (those with a live block when ``live``), each
-    with its title (or, with ``knobs``, the knobs ``aliv tune`` searches), and ``also``'s
-    (name, what) choices after them; the old spelling "paper" still means "seed"."""
-    names = registry.live_names() if live else registry.names()
-    listing = [f"{n}: {', '.join(k.name for k in registry.estimator(n).knobs)}" if knobs
-               else f"{n}: {registry.estimator(n).title}" for n in names]
-    listing += [f"{n}: {about}" for n, about in also]
-    parser.add_argument("--estimator", choices=(*names, *(n for n, _ in also)), default="full",
-                        type=registry.canonical_estimator,
-                        help=f"{what} ({'; '.join(listing)}; default: full)")
 
 
 def airframe_from_args(args: argparse.Namespace) -> Airframe:

@@ -15,7 +15,8 @@ import math
 import sys
 from pathlib import Path
 
-from aliv.commands.common import add_estimator_option, load_flight, print_json
+from aliv.commands.common import load_flight, print_json
+from aliv.commands.estimator_option import add_estimator_option
 from replay.config import table_names
 
 

@@ -19,10 +19,10 @@ import threading
 
 from aliv.commands.common import (
     add_airframe_option,
-    add_estimator_option,
     airframe_from_args,
     print_json,
 )
+from aliv.commands.estimator_option import add_estimator_option
 from analysis.control.flight_controller import TRUTH
 from groundstation.autopilot.endpoint import (
     DEFAULT_API_CONNECTION,

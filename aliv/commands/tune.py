@@ -17,8 +17,9 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from aliv.commands.common import add_estimator_option, load_flight, print_json
+from aliv.commands.common import load_flight, print_json
 from aliv.commands.estimate import load_configs_arg
+from aliv.commands.estimator_option import add_estimator_option
 
 if TYPE_CHECKING:
     from replay.tune import TuneResult
