@@ -18,6 +18,7 @@ from aliv.commands.common import (
 from aliv.px4_airframe_file import airframe_script, check_file_name
 from analysis.control.linear_model import LinearModel, linearize_hover, seed_model
 from analysis.control.lqr import WEIGHT_SETS, design_controller
+from analysis.control.modes import attitude_modes, least_damped
 from analysis.control.px4_airframe import px4_airframe
 from analysis.model.airframe import ACTUATOR_NAMES
 from flightdata.mavlink.dialect import mavlink
@@ -48,6 +49,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "linearisation (default: seed)")
     lqr.add_argument("--json", action="store_true", help="print JSON")
     lqr.set_defaults(run=run_lqr)
+
+    modes = actions.add_parser(
+        "modes", help="the attitude loop's closed-loop modes with actuator lags and a delay",
+        description="The attitude loop's modes (frequency, damping) with the plant's first-order "
+                    "motor and servo lags and a loop delay (Pade) as states, over a sweep of "
+                    "both: why the LQR of (24), with only real poles on (22)-(23), rings on the "
+                    "plant.")
+    add_airframe_option(modes)
+    modes.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="design",
+                       help="design: (24); simulation: (36) (default: design)")
+    modes.add_argument("--gains-from", choices=("seed", "model"), default="seed",
+                       help="the model the LQR is designed on (default: seed, (22)-(23))")
+    modes.add_argument("--plant", choices=("seed", "model"), default="model",
+                       help="the model the loop closes on (default: model, the airframe's own "
+                            "linearisation)")
+    modes.add_argument("--lag-scale", type=_floats, default=(0.0, 1.0, 2.0), metavar="X,..",
+                       help="the airframe's actuator time constants times these (0: ideal "
+                            "actuators; default 0,1,2)")
+    modes.add_argument("--delay-ms", type=_floats, default=(0.0, 10.0, 20.0, 30.0),
+                       metavar="MS,..", help="loop delays (default 0,10,20,30)")
+    modes.add_argument("--json", action="store_true", help="print JSON")
+    modes.set_defaults(run=run_modes)
 
     px4 = actions.add_parser(
         "px4-airframe", help="a PX4 airframe script for the airframe (control allocation, "
@@ -124,6 +147,52 @@ def run_lqr(args: argparse.Namespace) -> int:
     for loop in gains.loops():
         _print_matrix(f"K {loop.name}", loop.K, ACTUATOR_NAMES, loop.state_names)
         print("  poles: " + ", ".join(_complex(p) for p in _sorted_poles(loop.poles)))
+    return 0
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}"
+                                         ) from None
+    if not values or any(not np.isfinite(v) or v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected numbers >= 0, got {text!r}")
+    return values
+
+
+def run_modes(args: argparse.Namespace) -> int:
+    airframe = airframe_from_args(args)
+    design: LinearModel = (seed_model(airframe, strict=True) if args.gains_from == "seed"
+                           else linearize_hover(airframe))
+    plant = design if args.plant == args.gains_from else (
+        seed_model(airframe, strict=True) if args.plant == "seed" else linearize_hover(airframe))
+    loop = design_controller(design, WEIGHT_SETS[args.weights]).attitude
+    rows = []
+    for scale in args.lag_scale:
+        for delay_ms in args.delay_ms:
+            modes = attitude_modes(plant, loop, airframe, scale, delay_ms / 1000.0)
+            rows.append({
+                "lag_scale": scale, "delay_ms": delay_ms,
+                "tau_motor_s": scale * airframe.motor_time_constant_s,
+                "tau_servo_s": scale * airframe.servo_time_constant_s,
+                "stable": all(m.eigenvalue.real < 0 for m in modes),
+                "least_damped": {axis: None if m is None else m.as_dict() for axis, m in (
+                    (axis, least_damped(modes, axis=axis)) for axis in ("roll", "pitch", "yaw"))},
+                "modes": [m.as_dict() for m in modes]})
+    data = {"weights": args.weights, "gains_from": args.gains_from, "plant": args.plant,
+            "rows": rows}
+    if args.json:
+        print_json(data)
+        return 0
+    print(f"attitude loop, weights {args.weights} designed on {args.gains_from}, closed on "
+          f"{args.plant}: least damped oscillatory mode per axis (Hz, damping)")
+    print(f"{'lag x':>6s} {'delay ms':>9s}  {'roll':>14s} {'pitch':>14s} {'yaw':>14s}  stable")
+    for row in rows:
+        cells = [("-" if m is None else f"{m['frequency_hz']:.2f} / {m['damping']:.2f}")
+                 for m in row["least_damped"].values()]
+        print(f"{row['lag_scale']:6g} {row['delay_ms']:9g}  " + " ".join(f"{c:>14s}" for c in cells)
+              + f"  {'yes' if row['stable'] else 'NO'}")
     return 0
 
 

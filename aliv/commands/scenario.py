@@ -7,6 +7,7 @@ from pathlib import Path
 
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
 from analysis.control.linear_model import seed_describes
+from analysis.simulation.closed_loop import FEEDBACK_MODES
 from analysis.simulation.scenarios import SCENARIOS, TRIM_ERROR_US, run_scenario
 
 
@@ -21,6 +22,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--trim-error-us", type=float, default=TRIM_ERROR_US, metavar="US",
                         help="trim-fault: the servo trim error on s_phi2, us (default "
                              f"{TRIM_ERROR_US:g}; negative drifts left)")
+    parser.add_argument("--feedback", choices=tuple(FEEDBACK_MODES),
+                        help="what the controller is fed: truth (the plant's states) or "
+                             "estimators (the seed's EKF and altitude KF, as on the vehicle); "
+                             "default: the scenario's own")
     parser.add_argument("--json", action="store_true", help="print JSON")
     add_airframe_option(parser)
     parser.set_defaults(run=run)
@@ -45,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     if not abs(args.trim_error_us) <= 200.0:
         raise ValueError(f"--trim-error-us: {args.trim_error_us:g} outside -200..200 us")
     result = run_scenario(args.name, seed=args.seed, airframe=airframe,
-                          gains_from=args.gains_from, trim_error_us=args.trim_error_us)
+                          gains_from=args.gains_from, trim_error_us=args.trim_error_us,
+                          feedback=args.feedback)
     if plot_path is not None:
         from analysis.simulation.figures import scenario_figure
 
@@ -59,16 +65,17 @@ def run(args: argparse.Namespace) -> int:
         print_json(data)
         return 0
     print(f"{data['name']}: {result.scenario.description} ({result.scenario.figure}), "
-          f"{data['duration_s']:.0f} s, seed {data['seed']}")
+          f"{data['duration_s']:.0f} s, seed {data['seed']}, fed {data['feedback']}")
     print(f"{'signal':10s} {'step':>7s} {'rise s':>8s} {'settle s':>9s} {'overshoot%':>11s} "
-          f"{'ss error':>9s} {'peak |.|':>9s}")
+          f"{'ss error':>9s} {'peak |.|':>9s} {'damping':>8s} {'ring Hz':>8s}")
     for name, m in data["signals"].items():
         print(f"{name:10s} " + " ".join(
             f"{_fmt(m[k]):>{w}s}" for k, w in (("step", 7), ("rise_time_s", 8),
                                                ("settling_time_s", 9), ("overshoot_pct", 11),
-                                               ("steady_state_error", 9), ("peak_abs", 9))))
+                                               ("steady_state_error", 9), ("peak_abs", 9),
+                                               ("damping_ratio", 8), ("ringing_hz", 8))))
     for key, value in data.items():
-        if key not in ("name", "duration_s", "seed", "signals"):
+        if key not in ("name", "duration_s", "seed", "signals", "feedback"):
             print(f"{key}: {_fmt(value) if isinstance(value, float) else value}")
     if plot_path is not None:
         print(f"figure: {plot_path}")

@@ -14,6 +14,8 @@ the origin, with actuator dynamics and sensor noise, deterministic for a seed.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from analysis.control.linear_model import linearize_hover, seed_model
@@ -21,7 +23,7 @@ from analysis.control.lqr import WEIGHT_SETS, design_controller
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.state import PHI, PSI, THETA, X_POS, Z_POS
 from analysis.simulation import flight_tests
-from analysis.simulation.closed_loop import SimulationConfig, run_closed_loop
+from analysis.simulation.closed_loop import FEEDBACK_MODES, SimulationConfig, run_closed_loop
 from analysis.simulation.estimator_figures import run_estimators_open_loop
 from analysis.simulation.flight_tests import TRIM_ERROR_US, trim_offset
 from analysis.simulation.scenario_types import (
@@ -86,10 +88,18 @@ SCENARIOS: dict[str, Scenario] = {
 
 def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                  gains_from: str = "seed", config: SimulationConfig | None = None,
-                 trim_error_us: float = TRIM_ERROR_US) -> ScenarioResult:
+                 trim_error_us: float = TRIM_ERROR_US,
+                 feedback: str | None = None) -> ScenarioResult:
     """Run a named scenario; ``gains_from`` is "seed" ((22)-(23)) or "model" (our
-    linearisation); ``trim_error_us`` is trim-fault's servo trim error (ignored elsewhere)."""
+    linearisation); ``trim_error_us`` is trim-fault's servo trim error (ignored elsewhere);
+    ``feedback`` ("truth" or "estimators", :data:`FEEDBACK_MODES`) replaces the scenario's own:
+    the controller fed the plant's states, or the seed's EKF and altitude KF as on the
+    vehicle (fig 4 as the seed flew it)."""
     scenario = SCENARIOS[name]
+    if feedback is not None:
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f"feedback {feedback!r}: one of {', '.join(FEEDBACK_MODES)}")
+        scenario = replace(scenario, feedback=feedback)
     model = seed_model(airframe) if gains_from == "seed" else linearize_hover(airframe)
     gains = design_controller(model, WEIGHT_SETS[scenario.weights])
     config = config or SimulationConfig()

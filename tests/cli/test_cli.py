@@ -53,7 +53,7 @@ def test_scenario_json_and_plot(capsys, tmp_path):
     assert set(data["signals"]) == {"roll_deg", "pitch_deg", "yaw_deg", "x_m", "y_m", "z_m"}
     for metrics in data["signals"].values():
         assert set(metrics) == {"step", "rise_time_s", "settling_time_s", "overshoot_pct",
-                                "steady_state_error", "peak_abs"}
+                                "steady_state_error", "peak_abs", "damping_ratio", "ringing_hz"}
     assert data["signals"]["x_m"]["step"] == 1.0
     assert data["signals"]["y_m"]["step"] is None
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
