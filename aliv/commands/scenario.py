@@ -7,8 +7,9 @@ from pathlib import Path
 
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
 from analysis.control.linear_model import seed_describes
-from analysis.simulation.closed_loop import FEEDBACK_MODES
+from analysis.simulation.closed_loop import FEEDBACK_MODES, SimulationConfig
 from analysis.simulation.scenarios import SCENARIOS, TRIM_ERROR_US, run_scenario
+from analysis.simulation.sensor_noise import SENSOR_NOISE, noise_beside_r, sensors_for
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,6 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="what the controller is fed: truth (the plant's states) or "
                              "estimators (the seed's EKF and altitude KF, as on the vehicle); "
                              "default: the scenario's own")
+    parser.add_argument("--sensor-noise", choices=SENSOR_NOISE, default="default",
+                        help="the simulated sensors' noise: aliv's defaults (MEMS datasheets) "
+                             "or what the seed's R implies (0.30 m/s^2, 13 deg, 20 Pa; "
+                             "docs/model.md); default: default")
     parser.add_argument("--json", action="store_true", help="print JSON")
     add_airframe_option(parser)
     parser.set_defaults(run=run)
@@ -49,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
                          "this airframe use --gains-from model")
     if not abs(args.trim_error_us) <= 200.0:
         raise ValueError(f"--trim-error-us: {args.trim_error_us:g} outside -200..200 us")
-    result = run_scenario(args.name, seed=args.seed, airframe=airframe,
+    config = SimulationConfig(sensors=sensors_for(args.sensor_noise))
+    result = run_scenario(args.name, seed=args.seed, airframe=airframe, config=config,
                           gains_from=args.gains_from, trim_error_us=args.trim_error_us,
                           feedback=args.feedback)
     if plot_path is not None:
@@ -61,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise ValueError(f"--plot: cannot write {plot_path} ({exc.strerror})") from None
     data = result.as_dict()
+    data["sensor_noise"] = {"name": args.sensor_noise, **noise_beside_r(config.sensors)}
     if args.json:
         print_json(data)
         return 0
@@ -75,8 +82,14 @@ def run(args: argparse.Namespace) -> int:
                                                ("steady_state_error", 9), ("peak_abs", 9),
                                                ("damping_ratio", 8), ("ringing_hz", 8))))
     for key, value in data.items():
-        if key not in ("name", "duration_s", "seed", "signals", "feedback"):
+        if key not in ("name", "duration_s", "seed", "signals", "feedback", "sensor_noise"):
             print(f"{key}: {_fmt(value) if isinstance(value, float) else value}")
+    noise = data["sensor_noise"]
+    print(f"sensor noise {noise['name']} (1 sigma, simulated / the seed's R): accelerometer "
+          f"{noise['accel_m_s2']['simulated']:.3g} / {noise['accel_m_s2']['seed_r']:.3g} m/s^2, "
+          f"magnetometer {noise['mag_angle_deg']['simulated']:.3g} / "
+          f"{noise['mag_angle_deg']['seed_r']:.3g} deg, barometer "
+          f"{noise['baro_pa']['simulated']:.3g} / {noise['baro_pa']['seed_r']:.3g} Pa")
     if plot_path is not None:
         print(f"figure: {plot_path}")
     return 0
