@@ -8,6 +8,7 @@ from pathlib import Path
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
 from analysis.control.linear_model import seed_describes
 from analysis.simulation.closed_loop import FEEDBACK_MODES, SimulationConfig
+from analysis.simulation.scenario_types import SHAPINGS
 from analysis.simulation.scenarios import SCENARIOS, TRIM_ERROR_US, run_scenario
 from analysis.simulation.sensor_noise import SENSOR_NOISE, noise_beside_r, sensors_for
 
@@ -27,6 +28,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="what the controller is fed: truth (the plant's states) or "
                              "estimators (the seed's EKF and altitude KF, as on the vehicle); "
                              "default: the scenario's own")
+    parser.add_argument("--shaping", choices=SHAPINGS, default="none",
+                        help="the commands as steps (none) or shaped as PX4's attitude "
+                             "controller shapes them (px4: the yaw-rate setpoint MC_YAW_P "
+                             "times the error within MC_YAWRATE_MAX 200 deg/s, with its "
+                             "feed-forward; tilt within MPC_TILTMAX_AIR); default: none")
     parser.add_argument("--sensor-noise", choices=SENSOR_NOISE, default="default",
                         help="the simulated sensors' noise: aliv's defaults (MEMS datasheets) "
                              "or what the seed's R implies (0.30 m/s^2, 13 deg, 20 Pa; "
@@ -57,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     config = SimulationConfig(sensors=sensors_for(args.sensor_noise))
     result = run_scenario(args.name, seed=args.seed, airframe=airframe, config=config,
                           gains_from=args.gains_from, trim_error_us=args.trim_error_us,
-                          feedback=args.feedback)
+                          feedback=args.feedback, shaping=args.shaping)
     if plot_path is not None:
         from analysis.simulation.figures import scenario_figure
 

@@ -17,6 +17,9 @@ from analysis.simulation.closed_loop import run_closed_loop
 from analysis.simulation.scenario_types import ScenarioResult
 
 DEG = np.pi / 180.0
+#: A hobby servo's datasheet speed, 0.10 s per 60 degrees (e.g. a standard digital servo at
+#: 6 V): what the tilt servos' motion is judged against.
+SERVO_DATASHEET_DEG_S = 600.0
 DRIFT_WINDOW_S = 4.0  # the lateral velocity is judged over the run's last seconds
 SEARCH_ITERATIONS = 4
 S_THETA2, S_THETA4 = 6, 7  # servos 3 and 4 of the seed (the theta tilts), input order
@@ -87,7 +90,12 @@ def yaw_figures(result: ScenarioResult) -> dict[str, float]:
     s4 = log.pwm_us[:, S_THETA4] - trim[S_THETA4]
     psi = log.truth[:, PSI]
     yaw_error = psi - log.reference[:, PSI]
+    angle, rate = servo_motion(result)
     return {
+        "peak_servo_angle_deg": float(np.max(np.abs(angle))),
+        "peak_servo_rate_deg_s": float(np.max(np.abs(rate))),
+        "servo_datasheet_deg_s": SERVO_DATASHEET_DEG_S,
+        "servos_follow_a_datasheet_servo": bool(np.max(np.abs(rate)) <= SERVO_DATASHEET_DEG_S),
         "peak_yaw_rate_deg_s": float(np.max(np.abs(r)) / DEG),
         "yaw_turned_deg": float((psi[-1] - psi[0]) / DEG),
         "peak_yaw_excursion_deg": float(np.max(np.abs(psi - psi[0])) / DEG),
@@ -101,6 +109,22 @@ def yaw_figures(result: ScenarioResult) -> dict[str, float]:
         "servo3_servo4_amplitude_ratio": float(np.std(s3) / np.std(s4)) if np.std(s4) else
         float("nan"),
     }
+
+
+def servo_motion(result: ScenarioResult) -> tuple[np.ndarray, np.ndarray]:
+    """The four servos' angles from their trims (deg, N x 4) as the plant's first-order servo
+    (2) moves them after the commands, and their rates (deg/s)."""
+    log, airframe = result.log, result.airframe
+    trim = np.asarray(result.gains.trim_pwm_us, dtype=float)[4:]
+    commanded = (log.pwm_us[:, 4:] - trim) * airframe.servo_gain_rad_per_us / DEG
+    angle = np.empty_like(commanded)
+    angle[0] = commanded[0]
+    t = log.time_s
+    for k in range(1, t.size):  # the exact step of the lag over each sample
+        alpha = 1.0 - np.exp(-(t[k] - t[k - 1]) / airframe.servo_time_constant_s)
+        angle[k] = angle[k - 1] + alpha * (commanded[k] - angle[k - 1])
+    rate = np.gradient(angle, t, axis=0)
+    return angle, rate
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:

@@ -12,7 +12,7 @@ import numpy as np
 
 from analysis.control.lqr import ControllerGains
 from analysis.model.airframe import Airframe
-from analysis.model.state import PHI, PSI, THETA, X_POS, Y_POS, Z_POS
+from analysis.model.state import PHI, PSI, R_RATE, THETA, X_POS, Y_POS, Z_POS
 from analysis.simulation.closed_loop import ClosedLoopLog, SimulationConfig
 from analysis.simulation.estimator_figures import OpenLoopEstimates
 from analysis.simulation.step_metrics import SETTLING_BAND, StepMetrics
@@ -49,6 +49,9 @@ class Scenario:
     feedback: str = "truth"
     weights: str = "design"
     position_loop: bool = True
+    #: how the commands reach the controller (:data:`SHAPINGS`): as steps, or shaped as PX4's
+    #: attitude controller shapes them (:func:`px4_shaped`)
+    shaping: str = "none"
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """The 12-state reference at times ``t`` (N x 12, SI units)."""
@@ -57,10 +60,41 @@ class Scenario:
         for step in self.steps:
             index, scale = SIGNALS[step.signal]
             ref[:, index] += np.where(t >= step.time_s, step.size / scale, 0.0)
-        return ref
+        return px4_shaped(t, ref) if self.shaping == "px4" else ref
 
 
 START_ALTITUDE_M = 10.0
+
+#: ``--shaping`` choices: the commands as steps, or as PX4 shapes them.
+SHAPINGS = ("none", "px4")
+#: PX4 v1.14's defaults (src/modules/mc_att_control/mc_att_control_params.c): the yaw
+#: attitude gain, the limit of the rate setpoint, the tilt limit (mc_pos_control).
+MC_YAW_P = 2.8
+MC_YAWRATE_MAX_DEG_S = 200.0
+MPC_TILTMAX_AIR_DEG = 45.0
+
+
+def px4_shaped(t: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The reference as PX4's attitude controller makes it from the commanded one: the yaw
+    rate setpoint is ``MC_YAW_P`` times the yaw error, constrained to ``MC_YAWRATE_MAX``
+    (AttitudeControl::update), and the yaw the LQR is asked to hold follows it, with that
+    rate as its yaw-rate feed-forward (r); roll and pitch are limited to the tilt limit."""
+    out = ref.copy()
+    limit = math.radians(MC_YAWRATE_MAX_DEG_S)
+    commanded = ref[:, PSI]
+    psi = np.empty_like(commanded)
+    rate = np.zeros_like(commanded)
+    psi[0] = commanded[0]
+    for k in range(1, t.size):
+        dt = t[k] - t[k - 1]
+        rate[k] = min(max(MC_YAW_P * (commanded[k] - psi[k - 1]), -limit), limit)
+        psi[k] = psi[k - 1] + rate[k] * dt
+    out[:, PSI] = psi
+    out[:, R_RATE] = rate
+    tilt = math.radians(MPC_TILTMAX_AIR_DEG)
+    out[:, PHI] = np.clip(ref[:, PHI], -tilt, tilt)
+    out[:, THETA] = np.clip(ref[:, THETA], -tilt, tilt)
+    return out
 
 
 @dataclass

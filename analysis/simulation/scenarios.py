@@ -28,6 +28,7 @@ from analysis.simulation.estimator_figures import run_estimators_open_loop
 from analysis.simulation.flight_tests import TRIM_ERROR_US, trim_offset
 from analysis.simulation.scenario_types import (
     DEG,
+    SHAPINGS,
     SIGNALS,
     START_ALTITUDE_M,
     Scenario,
@@ -89,17 +90,22 @@ SCENARIOS: dict[str, Scenario] = {
 def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                  gains_from: str = "seed", config: SimulationConfig | None = None,
                  trim_error_us: float = TRIM_ERROR_US,
-                 feedback: str | None = None) -> ScenarioResult:
+                 feedback: str | None = None, shaping: str | None = None) -> ScenarioResult:
     """Run a named scenario; ``gains_from`` is "seed" ((22)-(23)) or "model" (our
     linearisation); ``trim_error_us`` is trim-fault's servo trim error (ignored elsewhere);
     ``feedback`` ("truth" or "estimators", :data:`FEEDBACK_MODES`) replaces the scenario's own:
     the controller fed the plant's states, or the seed's EKF and altitude KF as on the
-    vehicle (fig 4 as the seed flew it)."""
+    vehicle (fig 4 as the seed flew it); ``shaping`` ("none" or "px4", :data:`SHAPINGS`) the
+    commands' (:func:`analysis.simulation.scenario_types.px4_shaped`)."""
     scenario = SCENARIOS[name]
     if feedback is not None:
         if feedback not in FEEDBACK_MODES:
             raise ValueError(f"feedback {feedback!r}: one of {', '.join(FEEDBACK_MODES)}")
         scenario = replace(scenario, feedback=feedback)
+    if shaping is not None:
+        if shaping not in SHAPINGS:
+            raise ValueError(f"shaping {shaping!r}: one of {', '.join(SHAPINGS)}")
+        scenario = replace(scenario, shaping=shaping)
     model = seed_model(airframe) if gains_from == "seed" else linearize_hover(airframe)
     gains = design_controller(model, WEIGHT_SETS[scenario.weights])
     config = config or SimulationConfig()
