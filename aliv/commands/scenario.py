@@ -28,11 +28,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="what the controller is fed: truth (the plant's states) or "
                              "estimators (the seed's EKF and altitude KF, as on the vehicle); "
                              "default: the scenario's own")
-    parser.add_argument("--shaping", choices=SHAPINGS, default="none",
+    parser.add_argument("--shaping", choices=SHAPINGS,
                         help="the commands as steps (none) or shaped as PX4's attitude "
                              "controller shapes them (px4: the yaw-rate setpoint MC_YAW_P "
                              "times the error within MC_YAWRATE_MAX 200 deg/s, with its "
-                             "feed-forward; tilt within MPC_TILTMAX_AIR); default: none")
+                             "feed-forward; tilt within MPC_TILTMAX_AIR); default: the "
+                             "scenario's own (px4 for yaw-motors-servos, else none)")
     parser.add_argument("--sensor-noise", choices=SENSOR_NOISE, default="default",
                         help="the simulated sensors' noise: aliv's defaults (MEMS datasheets) "
                              "or what the seed's R implies (0.30 m/s^2, 13 deg, 20 Pa; "

@@ -92,6 +92,10 @@ def yaw_figures(result: ScenarioResult) -> dict[str, float]:
     yaw_error = psi - log.reference[:, PSI]
     angle, rate = servo_motion(result)
     return {
+        # fig 12: the motors' yaw pair (2 and 3 against 1 and 4, the signs of (23)'s r' row)
+        # beside the yaw rate, and the tilt servos'
+        "motor_yaw_pair_yaw_rate_correlation": _corr(
+            log.pwm_us[:, 1] + log.pwm_us[:, 2] - log.pwm_us[:, 0] - log.pwm_us[:, 3], r),
         "peak_servo_angle_deg": float(np.max(np.abs(angle))),
         "peak_servo_rate_deg_s": float(np.max(np.abs(rate))),
         "servo_datasheet_deg_s": SERVO_DATASHEET_DEG_S,

@@ -54,6 +54,8 @@ SCENARIOS: dict[str, Scenario] = {
                  8.0, (Step("z_m", 1.0, -1.0),)),
         Scenario("x-step", "1 m step in x with the core held level", "fig 6",
                  10.0, (Step("x_m", 1.0, 1.0),)),
+        Scenario("y-step", "1 m step in y with the core held level (analogous to fig 6)",
+                 "fig 6", 10.0, (Step("y_m", 1.0, 1.0),)),
         Scenario("pitch-hold", "5 degree pitch step while holding x", "fig 7",
                  10.0, (Step("pitch_deg", 1.0, 5.0),)),
         Scenario("estimators-in-loop",
@@ -80,6 +82,16 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("yaw-90", "a 90 degree yaw command quickly reversed", "fig 11c", 8.0,
                  (Step("yaw_deg", 1.0, 90.0), Step("yaw_deg", 2.5, -90.0)),
                  position_loop=False),
+        Scenario("fore-aft", "forward and back by tilting the core: pitch -5 deg, +5 deg "
+                 "twice as long, -5 deg, level (attitude and altitude loops, as flown)",
+                 "fig 11b", 10.0,
+                 (Step("pitch_deg", 1.0, -5.0), Step("pitch_deg", 2.5, 10.0),
+                  Step("pitch_deg", 5.5, -10.0), Step("pitch_deg", 7.0, 5.0)),
+                 position_loop=False),
+        Scenario("yaw-motors-servos", "yaw-90 shaped as PX4 does, for the motors and servos "
+                 "beside the yaw (fig 12)", "fig 12", 8.0,
+                 (Step("yaw_deg", 1.0, 90.0), Step("yaw_deg", 2.5, -90.0)),
+                 position_loop=False, shaping="px4"),
         Scenario("yaw-360", "a full turn in three quick 120 degree commands", "fig 11c", 9.0,
                  (Step("yaw_deg", 1.0, 120.0), Step("yaw_deg", 2.5, 120.0),
                   Step("yaw_deg", 4.0, 120.0)),
@@ -123,6 +135,8 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
         pwm_offset_us=offset,
     )
     steps = {s.signal: s for s in scenario.steps}
+    # judged against the command, before any shaping (the shaping's lag is the vehicle's)
+    commanded = replace(scenario, shaping="none").reference(log.time_s)
     metrics: dict[str, StepMetrics] = {}
     for signal, (index, scale) in SIGNALS.items():
         y = log.truth[:, index] * scale
@@ -130,7 +144,7 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
         if step is None:
             metrics[signal] = step_metrics(log.time_s, y)
             continue
-        r = log.reference[:, index] * scale
+        r = commanded[:, index] * scale
         metrics[signal] = step_metrics(log.time_s, y, step.time_s,
                                        r_before=float(r[log.time_s < step.time_s][-1]),
                                        r_after=float(r[-1]))
@@ -151,7 +165,7 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
                                  if k.split("_")[0] in keep})
     if name == "trim-fault":
         result.extra.update(flight_tests.trim_fault_figures(result, trim_error_us))
-    if name in ("yaw-90", "yaw-360"):
+    if name in ("yaw-90", "yaw-360", "yaw-motors-servos"):
         result.extra.update(flight_tests.yaw_figures(result))
     return result
 
@@ -163,9 +177,14 @@ def _scenario_extras(result: ScenarioResult) -> dict[str, float | bool]:
         "stable": bool(np.all(np.isfinite(log.truth))
                        and np.max(np.abs(log.truth[:, [PHI, THETA]])) < 60 * DEG),
     }
-    if result.scenario.name == "x-step":
+    if result.scenario.name in ("x-step", "y-step"):
         extra["max_abs_pitch_deg"] = float(np.max(np.abs(log.truth[:, THETA])) / DEG)
         extra["max_abs_roll_deg"] = float(np.max(np.abs(log.truth[:, PHI])) / DEG)
+    if result.scenario.name == "fore-aft":
+        x = log.truth[:, X_POS]
+        extra["peak_forward_m"] = float(np.max(x))
+        extra["x_at_end_m"] = float(x[-1])
+        extra["peak_speed_m_s"] = float(np.max(np.abs(np.gradient(x, log.time_s))))
     if result.scenario.name == "pitch-hold":
         extra.update(_pitch_hold_drift(result))
     if result.scenario.feedback != "truth":

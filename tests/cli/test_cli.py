@@ -63,8 +63,9 @@ def test_scenario_list(capsys):
     assert main(["scenario", "--list"]) == 0
     names = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
     assert names == ["att-step-roll", "att-step-pitch", "att-step-yaw", "alt-step", "x-step",
-                     "pitch-hold", "estimators-in-loop", "est-attitude", "est-altitude",
-                     "trim-fault", "yaw-90", "yaw-360"]
+                     "y-step", "pitch-hold", "estimators-in-loop", "est-attitude",
+                     "est-altitude", "trim-fault", "yaw-90", "fore-aft", "yaw-motors-servos",
+                     "yaw-360"]
 
 
 def test_airframe_file_round_trip_and_use(capsys, tmp_path):
