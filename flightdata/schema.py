@@ -163,6 +163,23 @@ IMU_SOURCE_ULOG = -1  # not MAVLink: a PX4 ULog's sensor_combined
 N_MOTORS = 12
 N_SERVOS = 8
 
+#: The aiding sources of PX4's EKF2 (estimator_status_flags ``cs_<name>``; the bit of the older
+#: control_mode_flags in :data:`ESTIMATOR_SOURCE_BITS`), as topic ``estimator_sources`` keeps them.
+ESTIMATOR_SOURCES = (
+    ("in_air", "1: the estimator thinks it is airborne"),
+    ("gps", "GNSS position fused"), ("gps_hgt", "GNSS height fused"),
+    ("gps_yaw", "GNSS (dual antenna) yaw fused"),
+    ("mag_hdg", "magnetometer heading fused"), ("mag_3d", "3-axis magnetometer fused"),
+    ("baro_hgt", "barometric height fused"), ("rng_hgt", "range finder height fused"),
+    ("ev_pos", "external vision position fused"), ("ev_yaw", "external vision yaw fused"),
+    ("ev_hgt", "external vision height fused"), ("ev_vel", "external vision velocity fused"),
+    ("opt_flow", "optical flow fused"),
+)
+#: Their bits in estimator_status.control_mode_flags (PX4's msg/EstimatorStatus.msg, CS_*).
+ESTIMATOR_SOURCE_BITS = {"gps": 2, "opt_flow": 3, "mag_hdg": 4, "mag_3d": 5, "in_air": 7,
+                         "baro_hgt": 9, "rng_hgt": 10, "gps_hgt": 11, "ev_pos": 12, "ev_yaw": 13,
+                         "ev_hgt": 14, "gps_yaw": 22, "ev_vel": 24}
+
 #: The ground station's own estimate by one estimator is topic ``ground_estimate_<name>``.
 GROUND_ESTIMATE_PREFIX = "ground_estimate_"
 
@@ -307,6 +324,10 @@ TOPICS: tuple[Topic, ...] = (
            *(Column(f"motor{i}", "", f"motor {i} command (NaN: unused)")
              for i in range(1, N_MOTORS + 1)),
            Column("reversible_flags", "", "bit i: motor i+1 is reversible")),
+    _topic("estimator_sources", "what the vehicle's own estimator (PX4's EKF2) fused, 1 or 0 "
+           "per sample; PX4 estimator_status_flags, or the older "
+           "estimator_status.control_mode_flags (logs)", (),
+           *(Column(name, "", what) for name, what in ESTIMATOR_SOURCES)),
     _topic("actuator_servos", "servo commands, normalised -1..1; PX4 actuator_servos (logs)", (),
            *(Column(f"servo{i}", "", f"servo {i} command (NaN: unused)")
              for i in range(1, N_SERVOS + 1))),

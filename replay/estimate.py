@@ -23,6 +23,7 @@ from analysis.estimators.registry import estimator as registered
 from analysis.estimators.results import Rerun
 from flightdata.flight import FlightLike
 from replay.metrics import summarize
+from replay.reference_sources import reference_sources
 from replay.references import Reference, preferred_reference, references
 from replay.sensor_inputs import describe_inputs, sensor_inputs
 from replay.vehicle_clock import topic_times
@@ -78,13 +79,41 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
     if ref is None:
         warnings.append("no reference (neither truth nor the vehicle's own attitude): errors "
                         "are null")
+    sources = reference_sources(flight)
+    if sources is not None and ref is not None and ref.kind == "onboard":
+        _not_comparable(data, sources, warnings)
     data.update(
         elapsed_s=round(time.perf_counter() - started, 3),
         log=name or None, duration_s=round(float(inputs.t[-1] - inputs.t[0]), 3),
         inputs_used=list(res.inputs_used), inputs=describe_inputs(inputs),
-        nis_groups=entry.nis_note, onboard_yaw_resets=resets,
+        nis_groups=entry.nis_note, onboard_yaw_resets=resets, reference_sources=sources,
         other_references={k: {key: v[key] for key in (
             "attitude_rmse_deg", "attitude_max_deg", "altitude_rmse_m")}
             for k, v in others.items()},
         warnings=warnings)
     return Estimate(inputs, res, ref, refs, data)
+
+
+def _not_comparable(data: dict, sources: dict, warnings: list[str]) -> None:
+    """Where the vehicle's yaw or height rested on a source the rerun lacks (external vision, a
+    GNSS heading, a range finder), its figures against the rerun are moved to
+    ``not_comparable`` (null in their usual places) and a warning names the source."""
+    moved: dict[str, object] = {}
+    comparable = sources["comparable"]
+    if not comparable["yaw"]:
+        for key in ("attitude_rmse_deg", "attitude_max_deg", "attitude_mean_deg"):
+            if isinstance(data.get(key), dict) and "yaw" in data[key]:
+                moved[f"{key}.yaw"] = data[key]["yaw"]
+                data[key]["yaw"] = None
+        warnings.append(f"the vehicle's yaw rests on {sources['yaw']}, which the rerun does not "
+                        "fuse: the yaw figures against it are not comparable (not_comparable)")
+    if not comparable["height"]:
+        for key in ("altitude_rmse_m", "altitude_max_m", "altitude_offset_m"):
+            if key in data:
+                moved[key] = data[key]
+                data[key] = None
+        warnings.append(f"the vehicle's height rests on {sources['height']}, which the rerun "
+                        "does not fuse: the height figures against it are not comparable "
+                        "(not_comparable)")
+    if moved:
+        data["not_comparable"] = moved

@@ -405,6 +405,27 @@ def _yaw_resets(f: Found) -> np.ndarray | float:
     return steps
 
 
+def _estimator_sources(f: Found) -> dict[str, Any] | None:
+    """What EKF2 fused: estimator_status_flags' ``cs_*`` fields (PX4 1.13 on), or the bits of
+    estimator_status.control_mode_flags (before)."""
+    out: dict[str, Any] = {}
+    if f.name == "estimator_status_flags":
+        for name, _ in schema.ESTIMATOR_SOURCES:
+            value = f.col(f"cs_{name}")
+            if value is None and name == "gps":  # PX4 1.14 calls it cs_gnss_pos
+                value = f.col("cs_gnss_pos")
+            if value is not None:
+                out[name] = value.astype(np.float64)
+    else:
+        flags = f.col("control_mode_flags")
+        if flags is None:
+            return None
+        flags = flags.astype(np.uint64)
+        for name, bit in schema.ESTIMATOR_SOURCE_BITS.items():
+            out[name] = ((flags >> np.uint64(bit)) & np.uint64(1)).astype(np.float64)
+    return out or None
+
+
 def _truth(f: Found) -> dict[str, Any] | None:
     """The simulator's attitude, with its position and velocity (logged at their own, lower
     rates) interpolated onto the attitude's times, NaN outside their span."""
@@ -545,6 +566,8 @@ TOPICS: tuple[UlogTopic, ...] = (
               special=partial(_controls, "motor", schema.N_MOTORS)),
     UlogTopic("actuator_servos", ("actuator_servos",),
               special=partial(_controls, "servo", schema.N_SERVOS)),
+    UlogTopic("estimator_sources", ("estimator_status_flags", "estimator_status"),
+              special=_estimator_sources),
 )
 
 
