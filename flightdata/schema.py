@@ -180,6 +180,47 @@ ESTIMATOR_SOURCE_BITS = {"gps": 2, "opt_flow": 3, "mag_hdg": 4, "mag_3d": 5, "in
                          "baro_hgt": 9, "rng_hgt": 10, "gps_hgt": 11, "ev_pos": 12, "ev_yaw": 13,
                          "ev_hgt": 14, "gps_yaw": 22, "ev_vel": 24}
 
+#: The aid sources of PX4's EKF2 whose logged observations, innovations and test ratios the log
+#: readers keep (``estimator_aid_src_<name>``, PX4 1.14 on), each as topic ``aid_<name>``: its
+#: dimension, unit and what it is.
+AID_SOURCES = (
+    ("ev_pos", 2, "m", "external vision horizontal position, NED north and east"),
+    ("ev_hgt", 1, "m", "external vision height, NED down"),
+    ("ev_yaw", 1, "rad", "external vision heading"),
+    ("ev_vel", 3, "m/s", "external vision velocity, NED"),
+    ("gnss_yaw", 1, "rad", "dual-antenna GNSS heading"),
+    ("rng_hgt", 1, "m", "range finder height, NED down"),
+    ("baro_hgt", 1, "m", "barometric height, NED down"),
+    ("gnss_hgt", 1, "m", "GNSS height, NED down"),
+    ("gnss_pos", 2, "m", "GNSS horizontal position, NED north and east"),
+    ("gnss_vel", 3, "m/s", "GNSS velocity, NED"),
+    ("mag", 3, "gauss", "magnetometer, body FRD"),
+)
+AID_TOPIC_PREFIX = "aid_"
+
+
+def aid_columns(dim: int) -> tuple[str, ...]:
+    """The suffixes of an aid source's per-axis columns: ``""`` for one axis, else ``_0``..."""
+    return ("",) if dim == 1 else tuple(f"_{i}" for i in range(dim))
+
+
+def _aid_topic(name: str, dim: int, unit: str, what: str) -> Topic:
+    columns: list[Column] = []
+    for axis in aid_columns(dim):
+        columns += [
+            Column(f"observation{axis}", unit, f"{what}: the observation as the EKF fused it"),
+            Column(f"observation_variance{axis}", f"{unit}^2", "its variance"),
+            Column(f"innovation{axis}", unit, "the EKF's innovation (predicted minus observed, "
+                   "PX4's sign)"),
+            Column(f"innovation_variance{axis}", f"{unit}^2", "the innovation's variance"),
+            Column(f"test_ratio{axis}", "", "innovation^2 / (gate^2 innovation variance): "
+                   "over 1 is rejected")]
+    return _topic(f"{AID_TOPIC_PREFIX}{name}", f"PX4's EKF2 aid source {name}: {what} (logs; "
+                  f"estimator_aid_src_{name})", (), *columns,
+                  Column("fused", "", "1: fused at this sample"),
+                  Column("rejected", "", "1: its innovation gate rejected it"))
+
+
 #: The ground station's own estimate by one estimator is topic ``ground_estimate_<name>``.
 GROUND_ESTIMATE_PREFIX = "ground_estimate_"
 
@@ -331,6 +372,7 @@ TOPICS: tuple[Topic, ...] = (
     _topic("actuator_servos", "servo commands, normalised -1..1; PX4 actuator_servos (logs)", (),
            *(Column(f"servo{i}", "", f"servo {i} command (NaN: unused)")
              for i in range(1, N_SERVOS + 1))),
+    *(_aid_topic(*source) for source in AID_SOURCES),
 )
 
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

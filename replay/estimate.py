@@ -79,7 +79,7 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
     if ref is None:
         warnings.append("no reference (neither truth nor the vehicle's own attitude): errors "
                         "are null")
-    sources = reference_sources(flight)
+    sources = reference_sources(flight, res.inputs_used)
     if sources is not None and ref is not None and ref.kind == "onboard":
         _not_comparable(data, sources, warnings)
     data.update(

@@ -49,9 +49,16 @@ from analysis.estimators.aiding import (
     hold_onto,
 )
 from analysis.estimators.aiding import monotonic as _sorted_unique
-from analysis.estimators.inputs import SIGMA_LOCAL_POSITION, SensorInputs
+from analysis.estimators.inputs import (
+    LOGGED_AID_OF_SOURCE,
+    SIGMA_LOCAL_POSITION,
+    LoggedAid,
+    SensorInputs,
+)
+from flightdata import schema
 from flightdata.flight import FlightLike, JsonValue
 from replay.columns import column, first_columns, monotonic, stacked
+from replay.reference_sources import onboard_fused
 from replay.vehicle_clock import on_vehicle_clock
 
 SIGMA_GNSS = 0.1  # m/s: a receiver's velocity where it reports no accuracy
@@ -285,7 +292,32 @@ def sensor_inputs(flight: FlightLike, name: str = "") -> SensorInputs:
         gps_height_z=gh_z, gps_height_sigma=gh_s,
         gnss_velocity_t=None if gv_t is None else gv_t - t0, gnss_velocity_ned=gv,
         gnss_velocity_sigma=gv_s, ekf2_params=ekf2, t0_log=t0_log,
-        clock_rate=1.0 if rate is None else rate)
+        clock_rate=1.0 if rate is None else rate, logged_aid=logged_aid(flight, t0),
+        onboard_fused=onboard_fused(flight))
+
+
+def logged_aid(flight: FlightLike, t0: float) -> dict[str, LoggedAid]:
+    """The observations the vehicle's EKF logged it fused from the sources aliv's INS EKF can
+    take from a log (topics ``aid_<name>``: external vision, a GNSS heading, a range finder),
+    at their sample times from ``t0``; a source with no finite observation is left out."""
+    dims = {name: dim for name, dim, _, _ in schema.AID_SOURCES}
+    out: dict[str, LoggedAid] = {}
+    for name in sorted(set(LOGGED_AID_OF_SOURCE.values())):
+        topic = f"{schema.AID_TOPIC_PREFIX}{name}"
+        axes = schema.aid_columns(dims[name])
+        if not flight.has(topic, "t", *(f"observation{a}" for a in axes)):
+            continue
+        t = column(flight, topic, "t")
+        obs = np.column_stack([column(flight, topic, f"observation{a}") for a in axes])
+        var = np.column_stack([column(flight, topic, f"observation_variance{a}") for a in axes])
+        fused = (column(flight, topic, "fused") > 0.5 if flight.has(topic, "fused")
+                 else np.ones(t.shape, dtype=bool))
+        ok = np.isfinite(t) & np.all(np.isfinite(obs), axis=1) & np.all(var > 0, axis=1)
+        if np.count_nonzero(ok) < 2:
+            continue
+        t, obs, var, fused = _sorted_unique(t[ok], obs[ok], var[ok], fused[ok])
+        out[name] = LoggedAid(t - t0, obs, var, fused)
+    return out
 
 
 def gnss_velocity(flight: FlightLike

@@ -10,7 +10,8 @@ import sys
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
 from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.hil.lockstep import LockstepOption
-from groundstation.hil.plant import HilReport
+from groundstation.hil.plant import HilReport, PlantConfig
+from groundstation.hil.vision import VisionConfig
 from groundstation.link.protocol import load_signing_key
 
 
@@ -46,6 +47,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--state-rate", type=float, metavar="HZ",
                         help="send HIL_STATE_QUATERNION (the truth) at HZ (default: at the "
                              "rate the board asks, none if it does not; 0: never)")
+    parser.add_argument("--vision", type=float, default=0.0, metavar="HZ",
+                        help="also send external vision (ODOMETRY: position, velocity and "
+                             "attitude in local NED with a VIO's noise) at HZ, which PX4 "
+                             "fuses as EKF2_EV_CTRL says (default 0: none)")
     parser.add_argument("--forward", metavar="CONN",
                         help="forward the board's other traffic to a ground station and back, "
                              "e.g. udpout:127.0.0.1:14550")
@@ -71,9 +76,12 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
     if args.state_rate is not None and not (math.isfinite(args.state_rate)
                                             and 0 <= args.state_rate <= 1000):
         raise ValueError(f"--state-rate must be 0..1000 Hz, got {args.state_rate!r}")
+    if not (math.isfinite(args.vision) and 0 <= args.vision <= 500):
+        raise ValueError(f"--vision must be 0..500 Hz, got {args.vision!r}")
     return HilConfig(seed=args.seed, duration_s=args.duration, runs=args.runs,
                      lockstep=LockstepOption(args.lockstep), state_rate_hz=args.state_rate,
-                     speed=args.speed, board_timeout_s=args.board_timeout)
+                     speed=args.speed, board_timeout_s=args.board_timeout,
+                     plant=PlantConfig(vision=VisionConfig(rate_hz=args.vision)))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -3,8 +3,9 @@
 :class:`SensorInputs` is what a log reader's flight becomes
 (:func:`replay.sensor_inputs.sensor_inputs`) and what every registered estimator reruns on
 (:mod:`analysis.estimators.registry`): the IMU, the magnetometer held on the IMU times, the
-barometer, the velocities, the GNSS heights, the earth field and the log's own EKF2
-parameters, times in seconds from the first IMU sample.
+barometer, the velocities, the GNSS heights, the earth field, the log's own EKF2
+parameters, and what the vehicle's own EKF logged it fused from other sources (external vision,
+a GNSS heading, a range finder: :class:`LoggedAid`), times in seconds from the first IMU sample.
 """
 
 from __future__ import annotations
@@ -21,6 +22,40 @@ from analysis.estimators.altitude_kf import AltitudeKfConfig, baro_to_z
 SIGMA_LOCAL_POSITION = 0.02
 #: The GNSS heights are put in the barometer's frame over their first this many seconds.
 GNSS_HEIGHT_ORIGIN_S = 5.0
+
+#: The sources of PX4's EKF2 for each quantity, most trusted first (its own order of
+#: preference: estimator_status_flags ``cs_<name>``).
+YAW_SOURCES = ("ev_yaw", "gps_yaw", "mag_3d", "mag_hdg")
+HEIGHT_SOURCES = ("ev_hgt", "rng_hgt", "gps_hgt", "baro_hgt")
+VELOCITY_SOURCES = ("gps", "ev_vel", "opt_flow")
+#: Logged observations by the EKF2 source they belong to: the aid source topic's name
+#: (``estimator_aid_src_<name>``) for each ``cs_<flag>``.
+LOGGED_AID_OF_SOURCE = {"ev_yaw": "ev_yaw", "gps_yaw": "gnss_yaw", "ev_hgt": "ev_hgt",
+                        "rng_hgt": "rng_hgt", "ev_pos": "ev_pos", "ev_vel": "ev_vel"}
+
+
+@dataclass(frozen=True)
+class LoggedAid:
+    """One source's observations as the vehicle's EKF logged them (PX4's
+    ``estimator_aid_src_<name>``): at their sample times t (M,) (s, from the first IMU sample),
+    the observation (M, d) in the EKF's frame (NED; heights NED down, yaw in rad) and its
+    variance (M, d) as the EKF fused it, and whether it was fused (M,)."""
+
+    t: np.ndarray
+    observation: np.ndarray
+    variance: np.ndarray
+    fused: np.ndarray
+
+    def until(self, t_to: float) -> LoggedAid:
+        j = int(np.searchsorted(self.t, t_to, side="right"))
+        return LoggedAid(self.t[:j], self.observation[:j], self.variance[:j], self.fused[:j])
+
+
+def onboard_source(fused: frozenset[str] | None, order: tuple[str, ...]) -> str | None:
+    """The first of ``order`` the vehicle's EKF relied on (None: none, or not known)."""
+    if fused is None:
+        return None
+    return next((name for name in order if name in fused), None)
 
 
 @dataclass(frozen=True)
@@ -64,6 +99,12 @@ class SensorInputs:
     #: on (the vehicle's) ran against it: ``t_log = t0_log + t / clock_rate``.
     t0_log: float | None = None
     clock_rate: float = 1.0
+    #: What the vehicle's EKF logged it fused from sources other than the sensors above, by
+    #: aid source name (``ev_pos``, ``ev_hgt``, ``ev_yaw``, ``ev_vel``, ``gnss_yaw``,
+    #: ``rng_hgt``), and the EKF2 sources (``cs_*`` names) it relied on in flight (None: the
+    #: log does not say).
+    logged_aid: dict[str, LoggedAid] = field(default_factory=dict)
+    onboard_fused: frozenset[str] | None = None
 
     def log_time(self, t: np.ndarray) -> np.ndarray:
         """Times relative to the first IMU sample (s) on the log's own time base."""
@@ -95,7 +136,8 @@ class SensorInputs:
                        baro_t=bt, pressure_pa=bp, velocity_t=vt, velocity_ned=vv,
                        velocity_valid=vok, gps_height_t=gt, gps_height_z=gz,
                        gps_height_sigma=gs, gnss_velocity_t=gvt, gnss_velocity_ned=gv,
-                       gnss_velocity_sigma=gvs)
+                       gnss_velocity_sigma=gvs,
+                       logged_aid={k: a.until(t_to) for k, a in self.logged_aid.items()})
 
 
 def baro_heights(inputs: SensorInputs, altitude: AltitudeKfConfig

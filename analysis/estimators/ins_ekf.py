@@ -89,14 +89,26 @@ from numba import njit
 
 from analysis.estimators.full_ekf import full_initial_state, is_gap
 from analysis.estimators.height_kf import PX4_BARO_BIAS_NSD
+from analysis.estimators.ins_external import ExternalInnovations, InsExternal, fuse_external
+from analysis.estimators.ins_kernels import (
+    ATT,
+    BA,
+    BB,
+    BG,
+    N_ERROR,
+    N_NOMINAL,
+    POS,
+    VEL,
+    ins_height_h,
+    ins_mag_h,
+    ins_predict,
+    ins_update,
+    ins_velocity_h,
+    reset_state,
+)
 from analysis.estimators.outputs import Innovations
 from analysis.model.airframe import GRAVITY_M_S2
 from analysis.model.frames import euler_to_quaternion, quaternion_to_euler
-
-N_NOMINAL = 17
-N_ERROR = 16
-#: error-state offsets
-ATT, VEL, POS, BG, BA, BB = 0, 3, 6, 9, 12, 15
 
 #: PX4 EKF2's parameter defaults (src/modules/ekf2/module.yaml, v1.14-1.16), which
 #: :meth:`InsEkfConfig.from_px4_params` replaces by a log's own values.
@@ -127,195 +139,6 @@ PX4_PARAMS = {
 }
 #: The initial bias uncertainties, entries of :attr:`InsEkfConfig.p0`.
 P0_PX4_PARAMS = {4: "EKF2_GBIAS_INIT", 5: "EKF2_ABIAS_INIT"}
-
-
-# --------------------------------------------------------------------------------------------
-# Geometry (quaternion w, x, y, z; body to NED)
-# --------------------------------------------------------------------------------------------
-@njit(cache=True)
-def quat_to_dcm(q: np.ndarray, S: np.ndarray) -> None:
-    """S (3, 3) body to NED from the unit quaternion q."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    S[0, 0] = 1 - 2 * (y * y + z * z)
-    S[0, 1] = 2 * (x * y - w * z)
-    S[0, 2] = 2 * (x * z + w * y)
-    S[1, 0] = 2 * (x * y + w * z)
-    S[1, 1] = 1 - 2 * (x * x + z * z)
-    S[1, 2] = 2 * (y * z - w * x)
-    S[2, 0] = 2 * (x * z - w * y)
-    S[2, 1] = 2 * (y * z + w * x)
-    S[2, 2] = 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True)
-def _quat_mul_rotvec(q: np.ndarray, r0: float, r1: float, r2: float, left: bool) -> None:
-    """q <- q (x) exp(r / 2) (``left`` False: a body-frame rotation r) or exp(r / 2) (x) q
-    (``left`` True: an NED-frame rotation), normalised."""
-    angle = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    if angle > 1e-12:
-        s = math.sin(angle / 2) / angle
-        dw, dx, dy, dz = math.cos(angle / 2), r0 * s, r1 * s, r2 * s
-    else:
-        dw, dx, dy, dz = 1.0, r0 / 2, r1 / 2, r2 / 2
-    if left:
-        aw, ax, ay, az, bw, bx, by, bz = dw, dx, dy, dz, q[0], q[1], q[2], q[3]
-    else:
-        aw, ax, ay, az, bw, bx, by, bz = q[0], q[1], q[2], q[3], dw, dx, dy, dz
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if w < 0:  # one sign: the scalar part non-negative
-        n = -n
-    q[0], q[1], q[2], q[3] = w / n, x / n, y / n, z / n
-
-
-# --------------------------------------------------------------------------------------------
-# Predict and update
-# --------------------------------------------------------------------------------------------
-@njit(cache=True)
-def ins_predict(x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
-                g: float, noise: np.ndarray) -> None:
-    """Strapdown mechanisation over ``dt`` with the IMU sample (gyro, accel), and
-    ``P = F P F^T + Q`` (module docstring)."""
-    q = x[0:4]
-    S = np.empty((3, 3))
-    quat_to_dcm(q, S)
-    w0, w1, w2 = gyro[0] - x[10], gyro[1] - x[11], gyro[2] - x[12]
-    f = np.empty(3)
-    f[0], f[1], f[2] = accel[0] - x[13], accel[1] - x[14], accel[2] - x[15]
-    sf = S @ f  # the specific force in NED
-    a = sf.copy()
-    a[2] += g
-    for i in range(3):
-        x[7 + i] += x[4 + i] * dt + 0.5 * a[i] * dt * dt
-        x[4 + i] += a[i] * dt
-    _quat_mul_rotvec(x, w0 * dt, w1 * dt, w2 * dt, False)
-    # F = I + dt A (error state)
-    F = np.eye(N_ERROR)
-    for i in range(3):
-        for j in range(3):
-            F[ATT + i, BG + j] = -S[i, j] * dt
-            F[VEL + i, BA + j] = -S[i, j] * dt
-        F[POS + i, VEL + i] = dt
-    # -[sf x] dtheta
-    F[VEL + 0, ATT + 1] = sf[2] * dt
-    F[VEL + 0, ATT + 2] = -sf[1] * dt
-    F[VEL + 1, ATT + 0] = -sf[2] * dt
-    F[VEL + 1, ATT + 2] = sf[0] * dt
-    F[VEL + 2, ATT + 0] = sf[1] * dt
-    F[VEL + 2, ATT + 1] = -sf[0] * dt
-    P[:, :] = F @ P @ F.T
-    d_ang = (noise[0] * dt) ** 2
-    d_vel = (noise[1] * dt) ** 2
-    d_bg = (noise[2] * dt) ** 2
-    d_ba = (noise[3] * dt) ** 2
-    for i in range(3):
-        P[ATT + i, ATT + i] += d_ang
-        P[VEL + i, VEL + i] += d_vel
-        P[BG + i, BG + i] += d_bg
-        P[BA + i, BA + i] += d_ba
-    P[BB, BB] += noise[4] ** 2 * dt  # a spectral density, as EKF2's baro_bias_nsd
-
-
-@njit(cache=True)
-def inject(x: np.ndarray, dx: np.ndarray) -> None:
-    """Add the error state to the nominal state (the attitude error is an NED rotation)."""
-    _quat_mul_rotvec(x, dx[0], dx[1], dx[2], True)
-    for i in range(3, N_ERROR):
-        x[i + 1] += dx[i]
-
-
-@njit(cache=True)
-def ins_update(x: np.ndarray, P: np.ndarray, nu: np.ndarray, H: np.ndarray,
-               r_diag: np.ndarray, gate: float, innovations: Innovations | None,
-               k: int) -> bool:
-    """One batch EKF update of m rows (``nu = z - h(x^-)``, H (m, 16), R diagonal), recorded
-    at step k; skipped (returns False) when a row's test ratio ``nu_i^2 / (gate^2 S_ii)``
-    exceeds 1 (gate <= 0: never)."""
-    m = nu.shape[0]
-    PHt = P @ H.T
-    Smat = H @ PHt
-    for i in range(m):
-        Smat[i, i] += r_diag[i]
-    Sinv = np.linalg.inv(Smat)
-    nis = 0.0
-    for i in range(m):
-        for j in range(m):
-            nis += nu[i] * Sinv[i, j] * nu[j]
-    if innovations is not None:
-        for i in range(m):
-            innovations.nu[k, i] = nu[i]
-            innovations.s_diag[k, i] = Smat[i, i]
-        innovations.nis[k] = nis
-        innovations.logdet[k] = math.log(np.linalg.det(Smat))
-        innovations.dof[k] = m
-    if gate > 0.0:  # EKF2's test ratio nu_i^2 / (gate^2 S_ii): one row over 1 rejects all
-        for i in range(m):
-            if nu[i] * nu[i] > gate * gate * Smat[i, i]:
-                return False
-    K = PHt @ Sinv
-    dx = K @ nu
-    IKH = np.eye(N_ERROR) - K @ H
-    P[:, :] = IKH @ P @ IKH.T + (K * r_diag) @ K.T
-    inject(x, dx)
-    return True
-
-
-@njit(cache=True)
-def ins_velocity_h(x: np.ndarray, v: np.ndarray, nu: np.ndarray, H: np.ndarray) -> None:
-    """Velocity NED: nu = v_meas - v, H = [0 I 0 0 0 0]."""
-    H[:, :] = 0.0
-    for i in range(3):
-        nu[i] = v[i] - x[4 + i]
-        H[i, VEL + i] = 1.0
-
-
-@njit(cache=True)
-def ins_height_h(x: np.ndarray, z: float, with_bias: bool, nu: np.ndarray,
-                 H: np.ndarray) -> None:
-    """A height as NED z: ``p_z + b_baro`` (barometer, ``with_bias``) or ``p_z`` (GNSS)."""
-    H[:, :] = 0.0
-    H[0, POS + 2] = 1.0
-    pred = x[9]
-    if with_bias:
-        H[0, BB] = 1.0
-        pred += x[16]
-    nu[0] = z - pred
-
-
-@njit(cache=True)
-def ins_mag_h(x: np.ndarray, m: np.ndarray, n_I: np.ndarray, nu: np.ndarray,
-              H: np.ndarray) -> None:
-    """Magnetometer (19): h = S^T n_I, H_dtheta = S^T [n_I x] (n_I the earth field in the
-    reading's unit)."""
-    S = np.empty((3, 3))
-    quat_to_dcm(x[0:4], S)
-    h = S.T @ n_I
-    nx = np.zeros((3, 3))
-    nx[0, 1], nx[0, 2] = -n_I[2], n_I[1]
-    nx[1, 0], nx[1, 2] = n_I[2], -n_I[0]
-    nx[2, 0], nx[2, 1] = -n_I[1], n_I[0]
-    Hd = S.T @ nx
-    H[:, :] = 0.0
-    for i in range(3):
-        nu[i] = m[i] - h[i]
-        for j in range(3):
-            H[i, ATT + j] = Hd[i, j]
-
-
-@njit(cache=True)
-def reset_state(x: np.ndarray, P: np.ndarray, error_index: int, value: float,
-                variance: float) -> None:
-    """Set one state to ``value`` (nominal index = error index + 1: the quaternion has four
-    entries for three errors) with ``variance`` and no correlation to the others: EKF2's reset
-    of a state whose measurements its gate has rejected for too long."""
-    x[error_index + 1] = value
-    for j in range(N_ERROR):
-        P[error_index, j] = 0.0
-        P[j, error_index] = 0.0
-    P[error_index, error_index] = variance
 
 
 # The run's inputs, by role. numba takes a NamedTuple as a typed struct: each field keeps its
@@ -393,13 +216,15 @@ class InsInnovations(NamedTuple):
 
 @njit(cache=True)
 def ins_run(x0: np.ndarray, P0: np.ndarray, samples: InsSamples, aiding: InsAiding,
-            settings: InsSettings, innovations: InsInnovations,
+            settings: InsSettings, innovations: InsInnovations, external: InsExternal,
+            external_innovations: ExternalInnovations,
             ) -> tuple[np.ndarray, np.ndarray, int, int, int]:
     """The offline run over N IMU samples (:class:`InsSamples`), the measurements
-    (:class:`InsAiding`) fused on the IMU time base where their masks say they are fresh, as
-    the settings say (:class:`InsSettings`: gaps, resets); the first velocity resets the
-    velocity to it, as EKF2 does when its GNSS fusion starts (a log may start in flight). Each
-    group of ``innovations`` (:class:`InsInnovations`) that is not None is filled in place.
+    (:class:`InsAiding`, and the logged external aiding: :class:`.ins_external.InsExternal`)
+    fused on the IMU time base where their masks say they are fresh, as the settings say
+    (:class:`InsSettings`: gaps, resets); the first velocity resets the velocity to it, as
+    EKF2 does when its GNSS fusion starts (a log may start in flight). Each group of the
+    innovations that is not None is filled in place.
 
     Returns (X (N, 17) the posteriors, PD (N, 16) their variances, gaps, rejected, resets)."""
     t, gyro, accel, flying = samples.t, samples.gyro, samples.accel, samples.flying
@@ -417,22 +242,17 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, samples: InsSamples, aiding: InsAidi
     n = t.shape[0]
     X = np.empty((n, N_NOMINAL))
     PD = np.empty((n, N_ERROR))
-    x = x0.copy()
-    P = P0.copy()
-    nu3 = np.empty(3)
-    nu1 = np.empty(1)
-    H3 = np.empty((3, N_ERROR))
-    H1 = np.empty((1, N_ERROR))
-    r3 = np.empty(3)
-    r1 = np.empty(1)
+    x, P = x0.copy(), P0.copy()
+    nu3, nu1, r3, r1 = np.empty(3), np.empty(1), np.empty(3), np.empty(1)
+    H3, H1 = np.empty((3, N_ERROR)), np.empty((1, N_ERROR))
     H2 = np.zeros((2, N_ERROR))  # the fake position's rows: the horizontal position
     H2[0, POS], H2[1, POS + 1] = 1.0, 1.0
-    nu2 = np.empty(2)
-    r2 = np.empty(2)
+    nu2, r2 = np.empty(2), np.empty(2)
     held = np.zeros(2)  # the fake position: where the aiding stopped
     last_vel_t = -1e300
     last_noaid_t = -1e300
     passed = np.full(3, t[0] if n else 0.0)  # velocity, baro, gnss: last accepted (or start)
+    ext_passed, ext_started = passed.copy(), np.zeros(3, dtype=np.bool_)
     gaps = 0
     rejected = 0
     resets = 0
@@ -501,6 +321,10 @@ def ins_run(x0: np.ndarray, P0: np.ndarray, samples: InsSamples, aiding: InsAidi
             r3[:] = r_mag
             if not ins_update(x, P, nu3, H3, r3, gates[3], mag_innov, k):
                 rejected += 1
+        ext_rejected, ext_resets = fuse_external(x, P, k, t[k], external, ext_passed,
+                                                 ext_started, reset_after_s,
+                                                 external_innovations)
+        rejected, resets = rejected + ext_rejected, resets + ext_resets
         for i in range(N_NOMINAL):
             X[k, i] = x[i]
         for i in range(N_ERROR):
@@ -673,7 +497,8 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
                 gnss_z: np.ndarray | None = None, gnss_mask: np.ndarray | None = None,
                 gnss_sigma: np.ndarray | None = None, mag: np.ndarray | None = None,
                 mag_mask: np.ndarray | None = None, field_gauss: float = 0.0,
-                x0: np.ndarray | None = None, flying: np.ndarray | None = None
+                x0: np.ndarray | None = None, flying: np.ndarray | None = None,
+                vel_variance: np.ndarray | None = None, external: InsExternal | None = None
                 ) -> InsEkfResult:
     """The inertial EKF over a flight's arrays, all on the IMU times ``t`` (N,) (s): gyro,
     accel (N, 3); vel (N, 3) NED with vel_mask its fresh samples and vel_sigma (N,) their
@@ -695,8 +520,8 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
     r_gnss = np.maximum(np.nan_to_num(gsig, nan=gnss_floor), gnss_floor) ** 2
     r_vel_axis = np.maximum(np.nan_to_num(vel_sigma, nan=config.gps_vel_noise),
                             config.gps_vel_noise) ** 2
-    r_vel = np.column_stack([r_vel_axis, r_vel_axis,
-                             VERTICAL_VELOCITY_RATIO ** 2 * r_vel_axis])
+    r_vel = (np.column_stack([r_vel_axis, r_vel_axis, VERTICAL_VELOCITY_RATIO ** 2 * r_vel_axis])
+             if vel_variance is None else np.ascontiguousarray(vel_variance, dtype=np.float64))
     fresh_mag = np.flatnonzero(mag_mask)
     if field_gauss <= 0.0 and fresh_mag.size:
         field_gauss = float(np.mean(np.linalg.norm(mag[fresh_mag[:config.init_samples]],
@@ -732,8 +557,13 @@ def run_ins_ekf(config: InsEkfConfig, t: np.ndarray, gyro: np.ndarray, accel: np
         float(config.g), config.noise_vector(imu_period(t)), float(config.baro_noise_m ** 2),
         float(r_mag), gates, float(config.noaid_after_s), float(config.noaid_ground_m),
         float(config.noaid_noise), float(config.max_gap_s), float(config.reset_after_s))
+    ext_innov = {"ext_pos": Innovations.empty(n, 2), "ext_height": Innovations.empty(n, 1),
+                 "ext_yaw": Innovations.empty(n, 1)}
     X, PD, gaps, rejected, resets = ins_run(
         np.asarray(x0, dtype=np.float64), config.p0_matrix(), samples, aiding, settings,
-        InsInnovations(**innov))
+        InsInnovations(**innov), InsExternal.none(n) if external is None else external,
+        ExternalInnovations(ext_innov["ext_pos"], ext_innov["ext_height"],
+                            ext_innov["ext_yaw"]))
+    innov.update(ext_innov)
     return InsEkfResult(t, euler_of(X), X[:, 4:7], X[:, 9], X[:, 10:13], X[:, 13:16],
                         X[:, 16], PD, innov, int(gaps), int(rejected), int(resets))

@@ -95,7 +95,7 @@ class HilConfig:
     def plant_config(self) -> PlantConfig:
         cfg = self.plant
         return PlantConfig(self.seed, self.gps_rate_hz, cfg.home, cfg.sensors,
-                           self.keep_trajectory)
+                           self.keep_trajectory, cfg.vision)
 
     @property
     def max_runs(self) -> int | None:

@@ -32,6 +32,7 @@ from groundstation.hil.messages import (
     hil_sensor_message,
     hil_state_message,
 )
+from groundstation.hil.vision import VisionConfig, VisionSource
 
 NO_CONTROLS = [0.0] * 16  # what PX4 SITL sends while disarmed, and all there is before it
 
@@ -59,6 +60,8 @@ class HilReport:
     #: the rate HIL_STATE_QUATERNION went at (0: not sent), and how many went
     state_rate_hz: float = 0.0
     state_messages: int = 0
+    #: external vision (ODOMETRY) messages sent
+    vision_messages: int = 0
     #: lockstep: samples sent again because no answer came (a lost datagram), and steps
     #: taken without an answer even then
     resent_samples: int = 0
@@ -81,6 +84,8 @@ class PlantConfig:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     #: keep the truth of every step in :attr:`HilPlant.trajectory` (for analysis, tests)
     keep_trajectory: bool = False
+    #: external vision (ODOMETRY) for the board; none by default
+    vision: VisionConfig = field(default_factory=VisionConfig)
 
 
 class HilPlant:
@@ -97,6 +102,7 @@ class HilPlant:
         self._digest = hashlib.sha256()
         self._next_gps_s = 0.0
         self._next_state_s = 0.0
+        self.vision = VisionSource(config.vision, config.seed)
         self.set_state_rate(state_rate_hz)
 
     @property
@@ -146,8 +152,9 @@ class HilPlant:
                                  float(math.hypot(truth[X_POS], truth[Y_POS])))
 
     def messages(self) -> list[mavlink.MAVLink_message]:
-        """What the board is owed at the present step: HIL_GPS and HIL_STATE_QUATERNION when
-        due, then HIL_SENSOR (last, so a board stepping on HIL_SENSOR has the rest first)."""
+        """What the board is owed at the present step: HIL_GPS, HIL_STATE_QUATERNION and the
+        vision's ODOMETRY when due, then HIL_SENSOR (last, so a board stepping on HIL_SENSOR
+        has the rest first)."""
         t, t_us, cfg = self.body.time_s, self.time_usec, self.config
         out: list[mavlink.MAVLink_message] = []
         if t + 1e-9 >= self._next_gps_s:
@@ -160,6 +167,9 @@ class HilPlant:
                                          self.body.readings.accel_m_s2, t_us))
             self._next_state_s += 1.0 / rate
             self.report.state_messages += 1
+        if self.vision.due(t):
+            out.append(self.vision.message(self.body.truth, self.body.ned_velocity, t, t_us))
+            self.report.vision_messages = self.vision.sent
         out.append(self.sensor_message())
         return out
 

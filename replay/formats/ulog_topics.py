@@ -426,6 +426,29 @@ def _estimator_sources(f: Found) -> dict[str, Any] | None:
     return out or None
 
 
+#: PX4's older names of an aid source topic (1.13: gps for gnss)
+_AID_OLD_NAMES = {"gnss_yaw": ("gps_yaw",), "gnss_hgt": ("gps_hgt",), "gnss_pos": ("gps_pos",),
+                  "gnss_vel": ("gps_vel",)}
+
+
+def _aid_source(dim: int, f: Found) -> dict[str, Any] | None:
+    """An aid source's observation, innovation and test ratio per axis (PX4's ``name`` for one
+    axis, ``name[i]`` for more), fused and rejected."""
+    out: dict[str, Any] = {}
+    for i, axis in enumerate(schema.aid_columns(dim)):
+        for name in ("observation", "observation_variance", "innovation",
+                     "innovation_variance", "test_ratio"):
+            value = f.col(name if dim == 1 else f"{name}[{i}]")
+            if value is None:
+                return None
+            out[f"{name}{axis}"] = value.astype(np.float64)
+    for name, field_name in (("fused", "fused"), ("rejected", "innovation_rejected")):
+        value = f.col(field_name)
+        out[name] = (np.full(f.us.shape[0], np.nan) if value is None
+                     else value.astype(np.float64))
+    return out
+
+
 def _truth(f: Found) -> dict[str, Any] | None:
     """The simulator's attitude, with its position and velocity (logged at their own, lower
     rates) interpolated onto the attitude's times, NaN outside their span."""
@@ -568,6 +591,10 @@ TOPICS: tuple[UlogTopic, ...] = (
               special=partial(_controls, "servo", schema.N_SERVOS)),
     UlogTopic("estimator_sources", ("estimator_status_flags", "estimator_status"),
               special=_estimator_sources),
+    *(UlogTopic(f"{schema.AID_TOPIC_PREFIX}{name}",
+                tuple(f"estimator_aid_src_{n}" for n in (name, *_AID_OLD_NAMES.get(name, ()))),
+                special=partial(_aid_source, dim))
+      for name, dim, _, _ in schema.AID_SOURCES),
 )
 
 

@@ -15,19 +15,21 @@ from scipy.stats import chi2
 from analysis.estimators.ins_ekf import (
     GNSS_HEIGHT_FLOOR_RATIO,
     GYRO_NOISE,
-    N_ERROR,
     P0_PX4_PARAMS,
     PX4_PARAMS,
     VERTICAL_VELOCITY_RATIO,
     InsEkfConfig,
     InsEkfResult,
+    run_ins_ekf,
+)
+from analysis.estimators.ins_kernels import (
+    N_ERROR,
     inject,
     ins_height_h,
     ins_mag_h,
     ins_predict,
     ins_update,
     ins_velocity_h,
-    run_ins_ekf,
 )
 from analysis.estimators.outputs import Innovations
 from analysis.estimators.reference import InsEkfFilterpy, ins_transition

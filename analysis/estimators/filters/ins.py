@@ -15,7 +15,13 @@ What it fuses, from :class:`~analysis.estimators.inputs.SensorInputs`:
   as the floor);
 * the magnetometer in its own unit against the earth field the first readings measure
   (direction: the declination the inputs chose, the inclination measured at rest, as the full
-  EKF).
+  EKF);
+* on PX4's own sources: where the log says PX4's EKF2 took its heading, height, horizontal
+  position or velocity from external vision, a dual-antenna GNSS or a range finder, and logged
+  the observations it fused (``estimator_aid_src_*``, :class:`~analysis.estimators.inputs.
+  LoggedAid`), those observations with the variances PX4 gave them
+  (:mod:`analysis.estimators.ins_external`); the magnetometer then only where PX4 fused it
+  too, and the GNSS height not beside another height reference, as on the vehicle.
 
 Noise: the log's own ``EKF2_*`` parameters where it has them (:meth:`InsEkfConfig.from_px4_params`;
 a config file's ``[ins]`` keys win over the log: ``InsEkfConfig.fixed``), else PX4's defaults.
@@ -32,18 +38,59 @@ from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.entry import Estimator, HeightConfigs, Knob, RerunOptions
 from analysis.estimators.full_ekf import FullEkfConfig, in_flight_mask, initial_field_and_state
 from analysis.estimators.inputs import (
+    HEIGHT_SOURCES,
+    LOGGED_AID_OF_SOURCE,
     SIGMA_LOCAL_POSITION,
+    YAW_SOURCES,
     SensorInputs,
     baro_heights,
     gnss_heights_on_baro,
+    onboard_source,
 )
-from analysis.estimators.ins_ekf import PX4_PARAMS, InsEkfConfig, run_ins_ekf
+from analysis.estimators.ins_ekf import PX4_PARAMS, InsEkfConfig, InsEkfResult, run_ins_ekf
+from analysis.estimators.ins_external import InsExternal
 from analysis.estimators.results import InnovationGroup, Rerun
 
 NAME = "ins"
 
 GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gps_height": ("z",),
-                "mag": ("m_x", "m_y", "m_z")}
+                "mag": ("m_x", "m_y", "m_z"), "ev_pos": ("p_n", "p_e"), "ev_hgt": ("z",),
+                "rng_hgt": ("z",), "ev_yaw": ("psi",), "gnss_yaw": ("psi",)}
+#: the external groups of the run (:mod:`.ins_external`) and the PX4 sources that fill them
+EXTERNAL_GROUPS = {"ext_pos": ("ev_pos",), "ext_height": ("ev_hgt", "rng_hgt"),
+                   "ext_yaw": ("ev_yaw", "gps_yaw")}
+MAG_SOURCES = ("mag_3d", "mag_hdg")
+
+
+def external_aiding(inputs: SensorInputs) -> tuple[InsExternal | None, dict[str, str]]:
+    """The logged observations of the sources PX4 relied on (its heading, its height
+    reference, its vision position), on the IMU times; and for each external group the aid
+    source that fills it. None where the log has none of them."""
+    fused = inputs.onboard_fused
+    chosen = {"ext_pos": "ev_pos" if fused is not None and "ev_pos" in fused else None,
+              "ext_height": onboard_source(fused, HEIGHT_SOURCES),
+              "ext_yaw": onboard_source(fused, YAW_SOURCES)}
+    names: dict[str, str] = {}
+    external = InsExternal.none(inputs.samples)
+    parts = {}
+    for group, source in chosen.items():
+        aid = inputs.logged_aid.get(LOGGED_AID_OF_SOURCE.get(source or "", ""))
+        if source not in EXTERNAL_GROUPS[group] or aid is None or not aid.fused.any():
+            continue
+        value, mask = hold_onto(inputs.t, aid.t[aid.fused], aid.observation[aid.fused])
+        variance, _ = hold_onto(inputs.t, aid.t[aid.fused], aid.variance[aid.fused])
+        parts[group] = (value if group == "ext_pos" else value[:, 0], mask,
+                        variance if group == "ext_pos" else variance[:, 0])
+        names[group] = LOGGED_AID_OF_SOURCE[source]
+    if not names:
+        return None, {}
+    pos, height, yaw = (parts.get(g) for g in ("ext_pos", "ext_height", "ext_yaw"))
+    external = external._replace(
+        **({} if pos is None else {"pos": pos[0], "pos_mask": pos[1], "r_pos": pos[2]}),
+        **({} if height is None else {"height": height[0], "height_mask": height[1],
+                                      "r_height": height[2]}),
+        **({} if yaw is None else {"yaw": yaw[0], "yaw_mask": yaw[1], "r_yaw": yaw[2]}))
+    return external, names
 
 
 def ins_config(inputs: SensorInputs, base: InsEkfConfig) -> tuple[InsEkfConfig, tuple[str, ...]]:
@@ -53,10 +100,18 @@ def ins_config(inputs: SensorInputs, base: InsEkfConfig) -> tuple[InsEkfConfig, 
 
 def _velocity(inputs: SensorInputs, use_velocity: bool
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
-    """The velocity on the IMU times (N, 3), its fresh mask and accuracy (N,), and its
-    source ("gps", "local_position" or None)."""
+    """The velocity on the IMU times (N, 3), its fresh mask and accuracy ((N,), or (N, 3) per
+    axis for the vision's), and its source ("ev_vel" where PX4 fused external vision's and no
+    GNSS, "gps", "local_position" or None)."""
     t = inputs.t
     n = t.size
+    fused = inputs.onboard_fused
+    vision = inputs.logged_aid.get("ev_vel")
+    if (use_velocity and vision is not None and fused is not None and "ev_vel" in fused
+            and "gps" not in fused and vision.fused.any()):  # PX4's velocity: the vision's
+        vel, mask = hold_onto(t, vision.t[vision.fused], vision.observation[vision.fused])
+        variance, _ = hold_onto(t, vision.t[vision.fused], vision.variance[vision.fused])
+        return vel, mask, np.sqrt(variance), "ev_vel"
     if use_velocity and inputs.gnss_velocity_t is not None:
         vel, mask = hold_onto(t, inputs.gnss_velocity_t, inputs.gnss_velocity_ned)
         sigma, _ = hold_onto(t, inputs.gnss_velocity_t, inputs.gnss_velocity_sigma)
@@ -79,26 +134,14 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     notes: list[str] = []
     used = ["gyro", "accel"]
     vel, vel_mask, vel_sigma, source = _velocity(inputs, use_velocity)
-    if source is None:
-        what = ("velocity left out (--no-velocity)" if not use_velocity
-                else "no velocity (GNSS or local position)")
-        notes.append(f"INS EKF: {what}: a fake position holds it ({config.noaid_ground_m:g} m "
-                     f"on the ground, {config.noaid_noise:g} m in flight, as PX4's EKF2 "
-                     "without aiding), so its velocity drifts and its tilt rests on the "
-                     "magnetometer and that fake position")
-    else:
-        used.append("velocity")
-        if source == "local_position":
-            notes.append("INS EKF: velocity from local_position, the vehicle's own estimate "
-                         "(no receiver velocity in the log): its errors are the onboard "
-                         "filter's, so the velocity NIS says little")
-        elif not np.isfinite(vel[vel_mask, 2]).any():
-            notes.append("INS EKF: the receiver gives ground speed and course only: the "
-                         "horizontal velocity is fused, the vertical comes from the heights")
-        else:
-            notes.append("INS EKF: velocity from the GNSS receiver (vn, ve, vd; its speed "
-                         f"accuracy, at least {config.gps_vel_noise:g} m/s, the down axis "
-                         "1.5 times)")
+    _velocity_note(source, use_velocity, vel, vel_mask, config, notes)
+    if source is not None:
+        used.append("velocity" if source != "ev_vel" else "ev_vel")
+    external, external_names = external_aiding(inputs)
+    for group, name in external_names.items():
+        notes.append(f"INS EKF: {EXTERNAL_WHAT[group]} from {name}, as PX4 fused it "
+                     f"(estimator_aid_src_{name}: the observations and variances it logged)")
+    used.extend(external_names.values())
     baro_z = baro_mask = None
     baro = baro_heights(inputs, altitude)
     if baro is not None:
@@ -106,11 +149,19 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
         used.append("baro")
     gnss_z = gnss_mask = gnss_sigma = None
     gnss_on_baro = gnss_heights_on_baro(inputs, baro)
+    if gnss_on_baro is not None and "ext_height" in external_names:
+        notes.append("INS EKF: the GNSS height left out beside PX4's height reference "
+                     f"({external_names['ext_height']})")
+        gnss_on_baro = None
     if gnss_on_baro is not None:
         gnss_z, gnss_mask = hold_onto(t, inputs.gps_height_t, gnss_on_baro)
         gnss_sigma, _ = hold_onto(t, inputs.gps_height_t, inputs.gps_height_sigma)
         used.append("gps_height")
     have_mag = use_mag and inputs.mag is not None and bool(inputs.mag_mask.any())
+    if have_mag and "ext_yaw" in external_names and not _px4_fused_mag(inputs):
+        notes.append("INS EKF: the magnetometer left out: PX4 took its heading from "
+                     f"{external_names['ext_yaw']} and did not fuse it")
+        have_mag = False
     mag = inputs.mag if have_mag else np.zeros((n, 3))
     mag_mask = inputs.mag_mask if have_mag else np.zeros(n, dtype=bool)
     field_cfg = FullEkfConfig(declination_rad=inputs.declination_rad,
@@ -118,14 +169,72 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
     n_I, _ = initial_field_and_state(field_cfg, inputs.accel, mag, mag_mask)
     if have_mag:
         used.append("mag")
-    else:
+    elif "ext_yaw" not in external_names:
         notes.append("INS EKF: no magnetometer: yaw only from the velocity (when the vehicle "
                      "accelerates), from 0 at the start")
     flying = in_flight_mask(FullEkfConfig(), t, inputs.accel)
     res = run_ins_ekf(config, t, inputs.gyro, inputs.accel, n_I, vel=vel, vel_mask=vel_mask,
-                      vel_sigma=vel_sigma, baro_z=baro_z, baro_mask=baro_mask, gnss_z=gnss_z,
+                      vel_sigma=vel_sigma if vel_sigma.ndim == 1 else np.full(n, np.nan),
+                      baro_z=baro_z, baro_mask=baro_mask, gnss_z=gnss_z,
                       gnss_mask=gnss_mask, gnss_sigma=gnss_sigma, mag=mag if have_mag else None,
-                      mag_mask=mag_mask if have_mag else None, flying=flying)
+                      mag_mask=mag_mask if have_mag else None, flying=flying,
+                      vel_variance=vel_sigma ** 2 if vel_sigma.ndim == 2 else None,
+                      external=external)
+    _run_notes(res, config, taken, notes)
+    groups = {}
+    for name, innov in res.innovations.items():
+        if name in EXTERNAL_GROUPS:
+            if name not in external_names:
+                continue
+            name = external_names[name]
+        group = InnovationGroup.fused(name, t, innov, GROUP_LABELS[name])
+        if group.t.size:
+            groups[name] = group
+    if baro is None and gnss_on_baro is None and "ext_height" not in external_names:
+        notes.append("INS EKF: no barometer or GNSS height: no altitude estimate")
+        return Rerun(NAME, t, res.angles, res.gyro_bias, None, None, None, groups,
+                     tuple(used), tuple(notes))
+    return Rerun(NAME, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
+                 tuple(used), tuple(notes))
+
+
+EXTERNAL_WHAT = {"ext_pos": "horizontal position", "ext_height": "height (PX4's reference)",
+                 "ext_yaw": "heading"}
+
+
+def _px4_fused_mag(inputs: SensorInputs) -> bool:
+    """Whether PX4 fused the magnetometer (True where the log does not say)."""
+    return inputs.onboard_fused is None or any(m in inputs.onboard_fused for m in MAG_SOURCES)
+
+
+def _velocity_note(source: str | None, use_velocity: bool, vel: np.ndarray,
+                   vel_mask: np.ndarray, config: InsEkfConfig, notes: list[str]) -> None:
+    """What the velocity is, in the rerun's notes."""
+    if source is None:
+        what = ("velocity left out (--no-velocity)" if not use_velocity
+                else "no velocity (GNSS or local position)")
+        notes.append(f"INS EKF: {what}: a fake position holds it ({config.noaid_ground_m:g} m "
+                     f"on the ground, {config.noaid_noise:g} m in flight, as PX4's EKF2 "
+                     "without aiding), so its velocity drifts and its tilt rests on the "
+                     "magnetometer and that fake position")
+    elif source == "ev_vel":
+        notes.append("INS EKF: velocity from external vision, as PX4 fused it "
+                     "(estimator_aid_src_ev_vel: the observations and variances it logged)")
+    elif source == "local_position":
+        notes.append("INS EKF: velocity from local_position, the vehicle's own estimate "
+                     "(no receiver velocity in the log): its errors are the onboard "
+                     "filter's, so the velocity NIS says little")
+    elif not np.isfinite(vel[vel_mask, 2]).any():
+        notes.append("INS EKF: the receiver gives ground speed and course only: the "
+                     "horizontal velocity is fused, the vertical comes from the heights")
+    else:
+        notes.append("INS EKF: velocity from the GNSS receiver (vn, ve, vd; its speed "
+                     f"accuracy, at least {config.gps_vel_noise:g} m/s, the down axis "
+                     "1.5 times)")
+
+
+def _run_notes(res: InsEkfResult, config: InsEkfConfig, taken: tuple[str, ...],
+               notes: list[str]) -> None:
     if taken:
         notes.append(f"INS EKF: the log's own noise parameters {', '.join(taken)}")
     if res.rejected:
@@ -135,17 +244,6 @@ def rerun_ins(inputs: SensorInputs, base: InsEkfConfig, altitude: AltitudeKfConf
                      f"{config.reset_after_s:g} s of rejections (the filter had left it)")
     if res.gaps:
         notes.append(f"INS EKF: {res.gaps} gaps in the IMU times (> {config.max_gap_s:g} s)")
-    groups = {}
-    for name, innov in res.innovations.items():
-        group = InnovationGroup.fused(name, t, innov, GROUP_LABELS[name])
-        if group.t.size:
-            groups[name] = group
-    if baro is None and gnss_on_baro is None:  # no height measured: z is the IMU's integral
-        notes.append("INS EKF: no barometer or GNSS height: no altitude estimate")
-        return Rerun(NAME, t, res.angles, res.gyro_bias, None, None, None, groups,
-                     tuple(used), tuple(notes))
-    return Rerun(NAME, t, res.angles, res.gyro_bias, t, res.z, res.velocity[:, 2], groups,
-                 tuple(used), tuple(notes))
 
 
 #: The inertial EKF's knobs: PX4's own EKF2 parameters, in their own units and within the
