@@ -23,6 +23,7 @@ from analysis.estimators.registry import estimator as registered
 from analysis.estimators.results import Rerun
 from flightdata.flight import FlightLike
 from replay.metrics import summarize
+from replay.onboard_innovations import onboard_innovations
 from replay.reference_sources import reference_sources
 from replay.references import Reference, preferred_reference, references
 from replay.sensor_inputs import describe_inputs, sensor_inputs
@@ -87,6 +88,7 @@ def estimate(flight: FlightLike, estimator: str = "full", configs: Configs | Non
         log=name or None, duration_s=round(float(inputs.t[-1] - inputs.t[0]), 3),
         inputs_used=list(res.inputs_used), inputs=describe_inputs(inputs),
         nis_groups=entry.nis_note, onboard_yaw_resets=resets, reference_sources=sources,
+        onboard_innovations=onboard_innovations(flight, res),
         other_references={k: {key: v[key] for key in (
             "attitude_rmse_deg", "attitude_max_deg", "altitude_rmse_m")}
             for k, v in others.items()},

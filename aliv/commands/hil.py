@@ -51,6 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="also send external vision (ODOMETRY: position, velocity and "
                              "attitude in local NED with a VIO's noise) at HZ, which PX4 "
                              "fuses as EKF2_EV_CTRL says (default 0: none)")
+    parser.add_argument("--mag-offset", metavar="X,Y,Z", default="0,0,0",
+                        help="add a hard-iron disturbance to the magnetometer, body FRD, gauss "
+                             "(a compass beside steel or a power lead, as indoors where a "
+                             "vehicle flies on --vision; default 0,0,0)")
     parser.add_argument("--forward", metavar="CONN",
                         help="forward the board's other traffic to a ground station and back, "
                              "e.g. udpout:127.0.0.1:14550")
@@ -81,7 +85,19 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
     return HilConfig(seed=args.seed, duration_s=args.duration, runs=args.runs,
                      lockstep=LockstepOption(args.lockstep), state_rate_hz=args.state_rate,
                      speed=args.speed, board_timeout_s=args.board_timeout,
-                     plant=PlantConfig(vision=VisionConfig(rate_hz=args.vision)))
+                     plant=PlantConfig(vision=VisionConfig(rate_hz=args.vision),
+                                       mag_offset_gauss=_mag_offset(args.mag_offset)))
+
+
+def _mag_offset(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) and abs(v) <= 10.0 for v in values):
+        raise ValueError(f"--mag-offset must be three numbers X,Y,Z in gauss (|v| <= 10), "
+                         f"got {text!r}")
+    return values  # type: ignore[return-value]
 
 
 def run(args: argparse.Namespace) -> int:

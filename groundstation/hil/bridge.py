@@ -95,7 +95,7 @@ class HilConfig:
     def plant_config(self) -> PlantConfig:
         cfg = self.plant
         return PlantConfig(self.seed, self.gps_rate_hz, cfg.home, cfg.sensors,
-                           self.keep_trajectory, cfg.vision)
+                           self.keep_trajectory, cfg.vision, cfg.mag_offset_gauss)
 
     @property
     def max_runs(self) -> int | None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -86,6 +86,9 @@ class PlantConfig:
     keep_trajectory: bool = False
     #: external vision (ODOMETRY) for the board; none by default
     vision: VisionConfig = field(default_factory=VisionConfig)
+    #: a hard-iron disturbance added to every magnetometer reading, body FRD, gauss (a compass
+    #: beside steel or a power lead, as indoors, where a vehicle flies on vision)
+    mag_offset_gauss: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class HilPlant:
@@ -175,7 +178,11 @@ class HilPlant:
 
     def sensor_message(self) -> mavlink.MAVLink_hil_sensor_message:
         """HIL_SENSOR of the present step (sent again as it is when an answer is lost)."""
-        return hil_sensor_message(self.body.readings, self.time_usec)
+        readings = self.body.readings
+        if any(self.config.mag_offset_gauss):
+            readings = replace(readings, mag_gauss=readings.mag_gauss
+                               + np.asarray(self.config.mag_offset_gauss))
+        return hil_sensor_message(readings, self.time_usec)
 
     def finish(self, stopped_because: str) -> HilReport:
         self.report.stopped_because = stopped_because

@@ -23,6 +23,7 @@ from groundstation.hil.bridge import HilBridge, HilConfig
 from groundstation.hil.lockstep import LockstepOption, decide_lockstep
 from groundstation.hil.messages import ARMED_FLAG, LOCKSTEP_FLAG
 from groundstation.hil.plant import HilPlant, PlantConfig
+from groundstation.hil.vision import VisionConfig
 from groundstation.link.protocol import free_udp_port
 from groundstation.link.transport import Transport
 from tests.helpers import wait_for
@@ -309,3 +310,45 @@ def test_forward_passes_the_boards_other_traffic_to_a_ground_station_and_back(se
         board.join(5)
         gcs.close()
     assert not runner.is_alive()
+
+
+# --- external vision and a disturbed compass ------------------------------------------------
+def test_vision_goes_at_its_rate_as_px4_reads_odometry():
+    """ODOMETRY as SimulatorMavlink.cpp reads it: local NED pose and velocity, the variances on
+    the covariances' diagonals, estimator type VISION; 30 Hz on the simulated clock."""
+    plant = HilPlant(ALIV3, PlantConfig(seed=1, vision=VisionConfig(rate_hz=30.0)))
+    odometry = []
+    for _ in range(250):  # one simulated second
+        plant.step(None)
+        messages = plant.messages()
+        assert messages[-1].get_type() == "HIL_SENSOR"
+        odometry += [m for m in messages if m.get_type() == "ODOMETRY"]
+    assert len(odometry) == plant.report.vision_messages and len(odometry) in (30, 31)
+    msg = odometry[0]
+    assert msg.frame_id == mavlink.MAV_FRAME_LOCAL_NED
+    assert msg.child_frame_id == mavlink.MAV_FRAME_LOCAL_NED
+    assert msg.estimator_type == mavlink.MAV_ESTIMATOR_TYPE_VISION
+    cfg = VisionConfig()
+    assert msg.pose_covariance[0] == pytest.approx(cfg.position_noise_m ** 2)
+    assert msg.pose_covariance[20] == pytest.approx(cfg.attitude_noise_rad ** 2)
+    assert msg.velocity_covariance[11] == pytest.approx(cfg.velocity_noise_m_s ** 2)
+    # at rest on the ground: the pose is the truth within the noise
+    assert abs(msg.z) < 5 * cfg.position_noise_m and abs(msg.q[0] - 1.0) < 1e-3
+
+
+def test_vision_and_a_compass_offset_leave_the_other_sensors_of_a_seed_alone():
+    plain = HilPlant(ALIV3, PlantConfig(seed=4))
+    aided = HilPlant(ALIV3, PlantConfig(seed=4, vision=VisionConfig(rate_hz=50.0),
+                                        mag_offset_gauss=(0.15, -0.1, 0.0)))
+    for _ in range(50):
+        plain.step(None)
+        aided.step(None)
+        a, b = plain.sensor_message(), aided.sensor_message()
+        assert (a.xacc, a.ygyro, a.abs_pressure) == (b.xacc, b.ygyro, b.abs_pressure)
+        assert b.xmag - a.xmag == pytest.approx(0.15, abs=1e-6)
+        assert b.ymag - a.ymag == pytest.approx(-0.1, abs=1e-6)
+
+
+def test_a_bad_vision_rate_is_refused():
+    with pytest.raises(ValueError, match="vision rate"):
+        VisionConfig(rate_hz=-1.0)

@@ -63,3 +63,23 @@ def test_yaw_and_height_resting_on_vision_are_not_scored_against_the_rerun():
 def test_a_flight_that_does_not_say_has_no_sources():
     assert reference_sources(synthetic_flight(5.0)) is None
     assert estimate(synthetic_flight(5.0), "seed").summary["reference_sources"] is None
+
+
+@pytest.mark.reallogs
+def test_px4s_own_innovations_stand_beside_the_ins_reruns(capsys):
+    """quadrotor_local (PX4 1.14) logs its magnetometer's and barometer's aid sources: their
+    innovations, variances and test ratios, read into topics aid_mag and aid_baro_hgt, and
+    reported beside the INS EKF's groups of the same sensors."""
+    flight = open_log(flight_path("ulog/quadrotor_local.ulg"))
+    mag = flight.topics["aid_mag"]
+    assert {"innovation_0", "innovation_2", "test_ratio_1", "fused"} <= set(mag)
+    assert main(["estimate", str(flight_path("ulog/quadrotor_local.ulg")), "--estimator", "ins",
+                 "--json"]) == 0
+    beside = json.loads(capsys.readouterr().out)["onboard_innovations"]
+    assert set(beside) == {"mag", "baro_hgt"}
+    for source, group, axes in (("mag", "mag", 3), ("baro_hgt", "baro", 1)):
+        px4, rerun = beside[source]["px4"], beside[source]["rerun"]
+        assert beside[source]["rerun_group"] == group
+        assert len(px4["innovation_rms"]) == len(rerun["innovation_rms"]) == axes
+        assert px4["samples"] > 50 and rerun["samples"] > 50
+        assert 0.0 <= px4["fused_fraction"] <= 1.0 and px4["gate_sigmas"] > 0
