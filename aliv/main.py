@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 from collections.abc import Sequence
 from types import ModuleType
-
-from analysis.model.airframe import AirframeError
-from groundstation.link.protocol import LinkError
 
 
 class CliError(Exception):
@@ -28,35 +26,77 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-#: the subcommands, as ``aliv --help`` lists them: name -> its module under
-#: ``aliv.commands`` (``add_parser(sub)`` and the ``run`` it sets)
-COMMANDS: dict[str, str] = {
-    "model": "model", "scenario": "scenario", "hil": "hil", "sim": "sim",
-    "monitor": "monitor", "params": "params", "estimate": "estimate", "tune": "tune",
-    "demo": "demo", "replay": "replay", "info": "info", "convert": "convert",
-    "warmup": "warmup", "identify": "identify", "batch": "batch", "catalogue": "catalogue",
-    "vibration": "vibration", "flight-test": "flight_test", "logs": "logs",
+#: the subcommands, as ``aliv --help`` lists them: name -> its module under ``aliv.commands``
+#: (``add_parser(sub)`` and the ``run`` it sets) and its line in ``aliv --help``. The lines are
+#: here, not in the modules, so that ``aliv --help`` imports none of them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "model": ("model", "the airframe, linear hover model and LQR design"),
+    "scenario": ("scenario", "run one of the seed's closed-loop scenarios"),
+    "hil": ("hil", "hardware in the loop: simulate the vehicle for PX4 SITL or a board with "
+            "SYS_HITL=1"),
+    "sim": ("sim", "a simulated ALIV3 speaking MAVLink like PX4 (SITL)"),
+    "monitor": ("monitor", "live ground station: telemetry, link health, ground estimate, "
+                "recording"),
+    "params": ("params", "read and write the vehicle's parameters"),
+    "estimate": ("estimate", "rerun the attitude EKF and altitude KF over a log and compare "
+                 "them with its reference"),
+    "tune": ("tune", "tune the attitude EKF's Q and R on a log"),
+    "demo": ("demo", "the simulated ALIV3 flying the seed's manoeuvres, monitored, recorded "
+             "and shown in the browser"),
+    "replay": ("replay", "a flight log (ULog, tlog, MCAP) in the browser view"),
+    "info": ("info", "what a flight log holds (ULog, tlog, MCAP)"),
+    "convert": ("convert", "a flight log (ULog, tlog, MCAP) into our MCAP layout, for Foxglove "
+                "and `aliv info`"),
+    "warmup": ("warmup", "compile the numba kernels ahead of time (scripts/in-venv does it "
+               "after installing)"),
+    "identify": ("identify", "servo trims and actuator effectiveness from a log"),
+    "batch": ("batch", "the per-log analyses over many logs on Dask, into a Parquet catalogue"),
+    "catalogue": ("catalogue", "query a catalogue written by aliv batch (DuckDB)"),
+    "vibration": ("vibration", "accelerometer and gyro spectra, peaks and vibration levels of a "
+                  "flight log"),
+    "flight-test": ("flight_test", "arm a PX4 (SITL, HITL or real), take off, fly one of the "
+                    "seed's manoeuvres, land, and report its step metrics"),
+    "logs": ("logs", "list and download the vehicle's logs (MAVLink log protocol, MAVLink FTP)"),
 }
 
 
 def command_module(name: str) -> ModuleType:
-    return importlib.import_module(f"aliv.commands.{COMMANDS[name]}")
+    return importlib.import_module(f"aliv.commands.{COMMANDS[name][0]}")
+
+
+def version() -> str:
+    """aliv's version as installed (the package metadata), or the source tree's."""
+    try:
+        return importlib.metadata.version("aliv")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+class _SubParsers(argparse._SubParsersAction):
+    """Each command's parser gets its ``aliv --help`` line from :data:`COMMANDS`."""
+
+    def add_parser(self, name: str, **kwargs):  # type: ignore[no-untyped-def]
+        if name in COMMANDS:
+            kwargs.setdefault("help", COMMANDS[name][1])
+        return super().add_parser(name, **kwargs)
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` naming a command, only that command's module is imported
     (the others stay names: their modules pull in scipy, numba and the rest, and every
-    command would wait a second or more for them)."""
+    command would wait a second or more for them); ``aliv --help`` imports none."""
     parser = _Parser(prog="aliv", description="Ground station, HIL bridge and flight-log "
                      "analysis for the ALIV3 tilt-quadrotor.")
+    parser.register("action", "parsers", _SubParsers)
+    parser.add_argument("--version", action="version", version=f"aliv {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     chosen = _command_named(argv)
     for name in COMMANDS:
-        if chosen is None or name == chosen:
+        if name == chosen:
             command_module(name).add_parser(sub)
         else:
-            sub.add_parser(name)  # a name only, so that the choices argparse names stay whole
+            sub.add_parser(name)  # a name and its line, so that the choices stay whole
     return parser
 
 
@@ -66,12 +106,31 @@ def _command_named(argv: Sequence[str] | None) -> str | None:
     return words[0] if words and words[0] in COMMANDS else None
 
 
+#: errors the user can fix, by the module that defines them: looked up only once one is raised
+#: (its module is loaded then), so that the command line does not import numpy and pymavlink
+#: before it knows what it runs
+_USER_ERRORS = (("analysis.model.airframe", "AirframeError"),
+                ("groundstation.link.protocol", "LinkError"))
+
+
+def _is_user_error(exc: Exception) -> bool:
+    if isinstance(exc, CliError | ValueError):
+        return True
+    for module_name, class_name in _USER_ERRORS:
+        module = sys.modules.get(module_name)
+        if module is not None and isinstance(exc, getattr(module, class_name)):
+            return True
+    return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
-    except (CliError, AirframeError, LinkError, ValueError) as exc:
+    except Exception as exc:
+        if not _is_user_error(exc):
+            raise
         sys.stderr.write(f"aliv {args.command}: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

@@ -14,7 +14,7 @@ import time
 
 BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
               "bench.rerun", "bench.replay", "bench.web", "bench.hil", "bench.batch",
-              "bench.hostile")
+              "bench.hostile", "bench.cli")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -31,8 +31,7 @@ def _tasks(text: str) -> tuple[str, ...]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("batch", help="the per-log analyses over many logs on Dask, into a "
-                       "Parquet catalogue")
+    p = sub.add_parser("batch")
     p.add_argument("patterns", nargs="+", metavar="PATTERN",
                    help="log files, folders or globs ('flights/**/*'; quote them); from a "
                         "folder or glob only .ulg, .ulog, .tlog and .mcap files are taken")

@@ -16,7 +16,7 @@ from aliv.commands.common import print_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("catalogue", help="query a catalogue written by aliv batch (DuckDB)")
+    p = sub.add_parser("catalogue")
     p.add_argument("catalogue", metavar="CATALOGUE.parquet")
     p.add_argument("--where", metavar="SQL", help="an SQL condition on the columns")
     p.add_argument("--columns", metavar="a,b,...",

@@ -19,8 +19,7 @@ from replay.formats.options import NAME_OUTPUTS, ReadOptions
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("convert", help="a flight log (ULog, tlog, MCAP) into our MCAP "
-                            "layout, for Foxglove and `aliv info`")
+    parser = sub.add_parser("convert")
     parser.add_argument("log", help="a PX4 ULog, MAVLink tlog or MCAP file")
     parser.add_argument("-o", "--output", required=True, metavar="OUT.mcap",
                         help="the MCAP file to write (replaced if it exists; never the input)")

@@ -59,10 +59,9 @@ START_TIMEOUT_S = 600.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the simulated ALIV3 flying the seed's manoeuvres, "
-                       "monitored, recorded and shown in the browser",
-                       description="Fly the simulated ALIV3 through the seed's manoeuvres in a "
-                                   "loop, monitor and record it, and show it in the browser.")
+    p = sub.add_parser(
+        "demo", description="Fly the simulated ALIV3 through the seed's manoeuvres in a "
+                    "loop, monitor and record it, and show it in the browser.")
     add_view_options(p)
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop once the vehicle has flown S seconds (its own clock, from its "

@@ -21,8 +21,7 @@ from replay.config import table_names
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("estimate", help="rerun the attitude EKF and altitude KF over a log and "
-                       "compare them with its reference")
+    p = sub.add_parser("estimate")
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
     add_estimator_option(p, "the estimator rerun")
     p.add_argument("--config", metavar="FILE.toml",

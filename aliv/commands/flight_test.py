@@ -19,8 +19,7 @@ from groundstation.link.protocol import load_signing_key
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "flight-test", help="arm a PX4 (SITL, HITL or real), take off, fly one of the seed's "
-                            "manoeuvres, land, and report its step metrics",
+        "flight-test",
         description="A scripted flight test through PX4's own interfaces (its commands and "
                     "offboard setpoints): arm, take off, hover at --altitude, fly the "
                     "manoeuvre, stop, land and disarm, then print the step metrics of `aliv "

@@ -17,9 +17,7 @@ from groundstation.link.protocol import load_signing_key
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "hil", help="hardware in the loop: simulate the vehicle for PX4 SITL or a board with "
-                    "SYS_HITL=1",
-        description="Simulate the ALIV3 for a flight controller over PX4's simulator "
+        "hil", description="Simulate the ALIV3 for a flight controller over PX4's simulator "
                     "interface: send HIL_SENSOR, HIL_GPS (and HIL_STATE_QUATERNION when "
                     "asked), take HIL_ACTUATOR_CONTROLS; lockstep with PX4 SITL, real time "
                     "with a HITL board. README: 'Fly it with PX4'.")

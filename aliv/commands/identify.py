@@ -30,7 +30,7 @@ from replay.identify import SERVO_NAMES, TRIM_PARAMS, Identification, identify
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("identify", help="servo trims and actuator effectiveness from a log")
+    p = sub.add_parser("identify")
     p.add_argument("log", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP recording")
     add_airframe_option(p)
     p.add_argument("-o", "--output", metavar="AIRFRAME.toml",

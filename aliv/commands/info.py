@@ -20,7 +20,7 @@ from replay.summary import format_text, summarize
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("info", help="what a flight log holds (ULog, tlog, MCAP)")
+    parser = sub.add_parser("info")
     parser.add_argument("log", help="a PX4 ULog, MAVLink tlog or MCAP file (told apart by "
                         "its content)")
     parser.add_argument("--json", action="store_true", help="print JSON")

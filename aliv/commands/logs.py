@@ -53,8 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                              "serves its log folder)")
     common.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing passphrase file: sign everything sent")
-    p = sub.add_parser("logs", help="list and download the vehicle's logs (MAVLink log "
-                       "protocol, MAVLink FTP)")
+    p = sub.add_parser("logs")
     p.add_argument("connection", help="udpin:HOST:PORT (PX4 SITL's API link: "
                    "udpin:127.0.0.1:14540), udpout:..., tcp:... or DEVICE,BAUD")
     actions = p.add_subparsers(dest="action", metavar="ACTION")

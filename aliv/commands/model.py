@@ -27,7 +27,7 @@ from groundstation.parameters.files import qgc_text
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("model", help="the airframe, linear hover model and LQR design")
+    parser = sub.add_parser("model")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
 

@@ -42,8 +42,7 @@ if TYPE_CHECKING:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("monitor", help="live ground station: telemetry, link health, ground "
-                       "estimate, recording")
+    p = sub.add_parser("monitor")
     p.add_argument("connection", help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                    "tcpin:HOST:PORT or a serial device DEVICE,BAUD")
     rec = p.add_mutually_exclusive_group()

@@ -53,7 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="wait at most S seconds for the vehicle (default 10)")
     common.add_argument("--sysid", type=int, metavar="N",
                         help="the vehicle's system id (default: the first heard)")
-    p = sub.add_parser("params", help="read and write the vehicle's parameters")
+    p = sub.add_parser("params")
     p.add_argument("connection", help="udpin:HOST:PORT, udpout:..., tcp:..., tcpin:... or "
                    "DEVICE,BAUD")
     actions = p.add_subparsers(dest="action", metavar="ACTION")

@@ -29,11 +29,11 @@ from flightdata.flight import Flight
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="a flight log (ULog, tlog, MCAP) in the browser view",
-                       description="Replay a flight log (ULog, tlog or aliv's MCAP) in the "
-                                   "browser: the whole flight in every plot with a cursor, "
-                                   "the events, the 3D vehicle at the cursor; seek, zoom, "
-                                   "play/pause, 0.1x-20x.")
+    p = sub.add_parser(
+        "replay", description="Replay a flight log (ULog, tlog or aliv's MCAP) in the "
+                    "browser: the whole flight in every plot with a cursor, "
+                    "the events, the 3D vehicle at the cursor; seek, zoom, "
+                    "play/pause, 0.1x-20x.")
     p.add_argument("log", metavar="LOG", help="a .ulg, .tlog or .mcap file")
     add_view_options(p)
     p.add_argument("--speed", type=float, default=1.0, metavar="X",

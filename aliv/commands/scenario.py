@@ -14,7 +14,7 @@ from analysis.simulation.sensor_noise import SENSOR_NOISE, noise_beside_r, senso
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("scenario", help="run one of the seed's closed-loop scenarios")
+    parser = sub.add_parser("scenario")
     parser.add_argument("name", nargs="?", help="scenario name (see --list)")
     parser.add_argument("--list", action="store_true", help="name the scenarios and exit")
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")

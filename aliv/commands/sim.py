@@ -37,8 +37,7 @@ from groundstation.link.protocol import load_signing_key
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "sim", help="a simulated ALIV3 speaking MAVLink like PX4 (SITL)",
-        description="Simulate the ALIV3 (plant, estimators, LQR, PX4-like modes) behind a "
+        "sim", description="Simulate the ALIV3 (plant, estimators, LQR, PX4-like modes) behind a "
                     "MAVLink endpoint, system 1 component 1, as PX4 SITL.")
     parser.add_argument("--connect", metavar="CONN", default=DEFAULT_CONNECTION,
                         help=f"MAVLink connection (default {DEFAULT_CONNECTION}, where a "

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("tune", help="tune the attitude EKF's Q and R on a log")
+    p = sub.add_parser("tune")
     p.add_argument("log", nargs="?", help="flight log: PX4 ULog, MAVLink tlog or an aliv MCAP "
                    "recording (or --across)")
     add_estimator_option(p, "the estimator tuned, with the knobs it searches", knobs=True)

@@ -16,8 +16,7 @@ from replay.vibration import format_text, plot, vibration_report
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("vibration", help="accelerometer and gyro spectra, peaks and "
-                            "vibration levels of a flight log")
+    parser = sub.add_parser("vibration")
     parser.add_argument("log", help="a PX4 ULog, MAVLink tlog or MCAP file")
     parser.add_argument("--plot", metavar="PNG", help="write the spectra to this PNG file")
     parser.add_argument("--json", action="store_true", help="print JSON")

@@ -241,9 +241,7 @@ def unreached() -> list[str]:
 
 # --- the command ----------------------------------------------------------------------------
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("warmup", help="compile the numba kernels ahead of time (scripts/"
-                       "in-venv does it after installing)",
-                       description="Compile every numba kernel once, so that the first "
+    p = sub.add_parser("warmup", description="Compile every numba kernel once, so that the first "
                                    "aliv demo, sim or estimate does not wait for them.")
     _add_options(p)
     p.set_defaults(run=run)
