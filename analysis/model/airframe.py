@@ -8,9 +8,9 @@ and are our assumptions (marked so below).
 A user describes another airframe by a mapping (a TOML file, read by
 ``aliv.airframe_file``) whose keys are the field names. Every key of
 :data:`REQUIRED_KEYS` must be given (silently inheriting ALIV3's mass for another vehicle
-would be wrong); the products of inertia, gravity and the output mapping have defaults. A
-missing or unknown key, a value of the wrong type or a non-physical value is refused with
-:class:`AirframeError`, whose message names the key.
+would be wrong); the products of inertia, gravity, the output mapping and the IMU's position
+have defaults (:data:`OPTIONAL_KEYS`). A missing or unknown key, a value of the wrong type or
+a non-physical value is refused with :class:`AirframeError`, whose message names the key.
 """
 
 from __future__ import annotations
@@ -71,6 +71,12 @@ class Airframe:
     #: Which actuator each autopilot output (servo1, servo2, ...) drives.
     output_mapping: tuple[str, ...] = field(default=DEFAULT_OUTPUT_MAPPING)
     gravity_m_s2: float = GRAVITY_M_S2
+    #: r of (17): the IMU's position from the centre of gravity, body FRD, m (named after
+    #: PX4's EKF2_IMU_POS_X/Y/Z, which say the same). The seed gives no r although (17) has
+    #: it; ALIV3's Pixhawk sits on the centre plate, at the centre of gravity, so 0.
+    imu_position_x_m: float = 0.0
+    imu_position_y_m: float = 0.0
+    imu_position_z_m: float = 0.0
 
     def __post_init__(self) -> None:
         validate_airframe(self)
@@ -111,6 +117,11 @@ class Airframe:
         return np.array([self.motor_pwm_max_us] * 4 + [self.servo_pwm_max_us] * 4)
 
     @property
+    def imu_position_m(self) -> np.ndarray:
+        """r of (17): the IMU from the centre of gravity, body FRD, m."""
+        return np.array([self.imu_position_x_m, self.imu_position_y_m, self.imu_position_z_m])
+
+    @property
     def output_to_actuator(self) -> np.ndarray:
         """Index array: ``actuators = outputs[output_to_actuator]`` (seed order from outputs)."""
         return np.array([self.output_mapping.index(name) for name in ACTUATOR_NAMES])
@@ -135,6 +146,7 @@ class Airframe:
         packed[layout.P_PWM_MIN : layout.P_PWM_MIN + 8] = self.pwm_min_us
         packed[layout.P_PWM_MAX : layout.P_PWM_MAX + 8] = self.pwm_max_us
         packed[layout.P_GRAVITY] = self.gravity_m_s2
+        packed[layout.P_IMU_POS : layout.P_IMU_POS + 3] = self.imu_position_m
         return packed
 
 
@@ -195,11 +207,15 @@ def validate_airframe(frame: Airframe) -> None:
 
 ALIV3 = Airframe()
 
+#: Keys an airframe description may leave out, taking ALIV3's value: zero products of inertia,
+#: standard gravity, the seed's output order and the IMU at the centre of gravity.
+OPTIONAL_KEYS: tuple[str, ...] = (
+    "ixy_kg_m2", "ixz_kg_m2", "iyz_kg_m2", "gravity_m_s2", "output_mapping",
+    "imu_position_x_m", "imu_position_y_m", "imu_position_z_m",
+)
 #: Keys an airframe description must give; the others have defaults.
 REQUIRED_KEYS: tuple[str, ...] = tuple(
-    f.name
-    for f in fields(Airframe)
-    if f.name not in ("ixy_kg_m2", "ixz_kg_m2", "iyz_kg_m2", "gravity_m_s2", "output_mapping")
+    f.name for f in fields(Airframe) if f.name not in OPTIONAL_KEYS
 )
 
 

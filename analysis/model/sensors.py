@@ -6,6 +6,7 @@ Conventions (PX4's, so the simulated vehicle's telemetry reads like a Pixhawk's)
   specific force of a vehicle at rest; the seed EKF negates it back (analysis.estimators).
   In flight the accelerometer also sees what the rotors do (F/m), including the horizontal
   force of tilted rotors: that is the corruption the seed uses the magnetometer against (3.2.1).
+  r is the airframe's IMU position (``Airframe.imu_position_*_m``, packed in the parameters).
       f = F/m + Omega' x r + Omega x (Omega x r) + mu_a                 (17)
 - Gyroscope: Omega + mu_g (18), rad/s.
 - Magnetometer: S^T N_I + mu_m (19), gauss, with N_I inclined as at a real site.
@@ -24,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from analysis.model.frames import body_to_ned
-from analysis.model.state import P_MASS, PHI, PSI, THETA, Z_POS
+from analysis.model.state import P_IMU_POS, P_MASS, PHI, PSI, THETA, Z_POS
 
 #: The standard atmosphere of (20): p = p0 (1 - h / BARO_SCALE_M)^BARO_EXPONENT (the
 #: barometer here, its inverse in analysis.estimators.altitude_kf)
@@ -68,8 +69,6 @@ class SensorConfig:
     baro_noise_pa: float = 2.0
     #: Earth field N_I in NED, gauss (inclined by default, as at any real site).
     earth_field_ned_gauss: tuple[float, float, float] = LISBON_FIELD_NED_GAUSS
-    #: IMU position relative to the centre of gravity, body FRD, m (r of (17)).
-    imu_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sea_level_pressure_pa: float = 101325.0
     #: Altitude of the NED origin above sea level, m.
     site_altitude_m: float = 0.0
@@ -87,10 +86,6 @@ class SensorConfig:
         return np.array(self.earth_field_ned_gauss, dtype=float)
 
     @property
-    def lever_arm(self) -> np.ndarray:
-        return np.array(self.imu_lever_arm_m, dtype=float)
-
-    @property
     def baro_noise_m(self) -> float:
         """The barometer's noise as a height (m): its Pa over dp/dh of (20) at the site."""
         h = self.site_altitude_m
@@ -100,12 +95,14 @@ class SensorConfig:
 
 
 @njit(cache=True)
-def accelerometer(state: np.ndarray, omega_dot: np.ndarray, rotor_force: np.ndarray,
-                  params: np.ndarray, lever_arm: np.ndarray) -> np.ndarray:
-    """Noise-free specific force at the IMU (17), body FRD, m/s^2."""
+def accelerometer(state: np.ndarray, omega_dot: np.ndarray, force: np.ndarray,
+                  params: np.ndarray) -> np.ndarray:
+    """Noise-free specific force at the IMU (17), body FRD, m/s^2: ``force`` (the
+    non-gravitational force, N) over the mass, and the IMU's motion about the centre of
+    gravity at r (the airframe's IMU position)."""
     omega = state[0:3]
-    return (rotor_force / params[P_MASS] + np.cross(omega_dot, lever_arm)
-            + np.cross(omega, np.cross(omega, lever_arm)))
+    r = params[P_IMU_POS:P_IMU_POS + 3]
+    return force / params[P_MASS] + np.cross(omega_dot, r) + np.cross(omega, np.cross(omega, r))
 
 
 @njit(cache=True)

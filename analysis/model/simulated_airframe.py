@@ -51,17 +51,18 @@ STANDARD_TEMPERATURE_C = 15.0
 
 # --- the sensors step, shared with the offline closed loop ---------------------------------
 @njit(cache=True)
-def specific_force_reading(state: np.ndarray, params: np.ndarray, lever_arm: np.ndarray,
-                           on_ground: bool, deriv: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-    """Noise-free accelerometer reading (17) at the plant state; standing on the ground,
-    friction holds it and the ground carries what the rotors do not, so it reads (0, 0, -g)
-    at rest. ``deriv`` (N_STATE,) and ``wrench`` (6,) are workspaces.
+def specific_force_reading(state: np.ndarray, params: np.ndarray, on_ground: bool,
+                           deriv: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Noise-free accelerometer reading (17) at the plant state, at the airframe's IMU
+    position; standing on the ground, friction holds it and the ground carries what the
+    rotors do not, so it reads (0, 0, -g) at rest. ``deriv`` (N_STATE,) and ``wrench`` (6,)
+    are workspaces.
 
     The PWM command does not enter: the rotors push with their lagged state, so only the
     rotor wrench and the rigid body's derivative are needed (not the actuators')."""
     rotor_wrench(state, params, wrench)
     rigid_body_derivative(state, wrench, params, deriv)
-    f = accelerometer(state, deriv[0:3], wrench[0:3], params, lever_arm)
+    f = accelerometer(state, deriv[0:3], wrench[0:3], params)
     if on_ground:
         f[0] = 0.0
         f[1] = 0.0
@@ -70,13 +71,12 @@ def specific_force_reading(state: np.ndarray, params: np.ndarray, lever_arm: np.
 
 
 @njit(cache=True)
-def read_imu(state: np.ndarray, params: np.ndarray, lever_arm: np.ndarray, on_ground: bool,
-             sigma_accel: float, sigma_gyro: float, accel_noise: np.ndarray,
-             gyro_noise: np.ndarray, accel: np.ndarray, gyro: np.ndarray, deriv: np.ndarray,
-             wrench: np.ndarray) -> None:
+def read_imu(state: np.ndarray, params: np.ndarray, on_ground: bool, sigma_accel: float,
+             sigma_gyro: float, accel_noise: np.ndarray, gyro_noise: np.ndarray,
+             accel: np.ndarray, gyro: np.ndarray, deriv: np.ndarray, wrench: np.ndarray) -> None:
     """Write one accelerometer (17) and gyroscope (18) sample into ``accel`` and ``gyro``;
     ``accel_noise`` and ``gyro_noise`` are standard-normal draws (3,) scaled by the sigmas."""
-    f = specific_force_reading(state, params, lever_arm, on_ground, deriv, wrench)
+    f = specific_force_reading(state, params, on_ground, deriv, wrench)
     for a in range(3):
         accel[a] = f[a] + sigma_accel * accel_noise[a]
         gyro[a] = state[a] + sigma_gyro * gyro_noise[a]
@@ -155,7 +155,6 @@ class SimulatedAirframe:
         self._next_mag_s = 0.0
         self._next_baro_s = 0.0
         self._field = self.sensors.field_ned
-        self._lever = self.sensors.lever_arm
         self._deriv, self._wrench = np.empty(N_STATE), np.empty(6)
         self._samples = [0, 0, 0]  # IMU, magnetometer, barometer samples taken
         self.readings = self._sample(initial=True)
@@ -186,8 +185,8 @@ class SimulatedAirframe:
     # --- sensors -----------------------------------------------------------------------
     def specific_force(self) -> np.ndarray:
         """Noise-free accelerometer reading (17), with the ground's push when standing."""
-        return specific_force_reading(self.state, self.params, self._lever, self.on_ground,
-                                      self._deriv, self._wrench)
+        return specific_force_reading(self.state, self.params, self.on_ground, self._deriv,
+                                      self._wrench)
 
     def _draw(self, sensor: int, size: int) -> np.ndarray:
         """Standard-normal noise for the next sample of ``sensor`` (0 IMU accelerometer and
@@ -207,7 +206,7 @@ class SimulatedAirframe:
         # barometer), so that a seed gives the flight it always gave
         imu_noise = self._draw(0, 6)
         accel, gyro = np.empty(3), np.empty(3)
-        read_imu(self.state, self.params, self._lever, self.on_ground, cfg.accel_noise_m_s2,
+        read_imu(self.state, self.params, self.on_ground, cfg.accel_noise_m_s2,
                  cfg.gyro_noise_rad_s, imu_noise[:3], imu_noise[3:], accel, gyro, self._deriv,
                  self._wrench)
         self._samples[0] += 1

@@ -37,4 +37,5 @@ P_TAU_SERVO = 25
 P_PWM_MIN = 26  # 8 entries
 P_PWM_MAX = 34  # 8 entries
 P_GRAVITY = 42
-N_PARAMS = 43
+P_IMU_POS = 43  # 3 entries: r of (17), the IMU from the centre of gravity, body FRD, m
+N_PARAMS = 46

@@ -172,12 +172,12 @@ class LoopControl(NamedTuple):
 
 
 class LoopSensors(NamedTuple):
-    """The sensors step's settings: the earth field (NED, gauss), the IMU's lever arm (m), the
-    sea-level pressure (Pa) and the site's altitude (m); the noise sigmas [accel, gyro, mag,
-    baro] and the standard-normal draws of each sensor (row i: its i-th sample)."""
+    """The sensors step's settings: the earth field (NED, gauss), the sea-level pressure (Pa)
+    and the site's altitude (m); the noise sigmas [accel, gyro, mag, baro] and the
+    standard-normal draws of each sensor (row i: its i-th sample). The IMU's position is the
+    airframe's, in the packed parameters."""
 
     field_ned: np.ndarray
-    lever_arm: np.ndarray
     sea_level_pa: float
     site_altitude_m: float
     sigma: np.ndarray
@@ -227,7 +227,7 @@ def _closed_loop_kernel(
     reference, trim, pwm_offset = control.reference, control.trim, control.pwm_offset
     k_att, k_alt, k_pos = control.k_att, control.k_alt, control.k_pos
     feedback, position_loop = control.feedback, control.position_loop
-    field_ned, lever_arm = sensors.field_ned, sensors.lever_arm
+    field_ned = sensors.field_ned
     sea_level_pa, site_altitude_m = sensors.sea_level_pa, sensors.site_altitude_m
     sigma, noise_accel, noise_gyro = sensors.sigma, sensors.noise_accel, sensors.noise_gyro
     noise_mag, noise_baro = sensors.noise_mag, sensors.noise_baro
@@ -260,7 +260,7 @@ def _closed_loop_kernel(
     for k in range(n_steps):
         if k % div_imu == 0:
             # --- sensors: the simulated airframe's sensors step, on its schedule ---------
-            read_imu(state, params, lever_arm, False, sigma[0], sigma[1], noise_accel[i_imu],
+            read_imu(state, params, False, sigma[0], sigma[1], noise_accel[i_imu],
                      noise_gyro[i_imu], accel, gyro, deriv, wrench)
             i_imu += 1
             new_mag = k >= next_mag
@@ -377,7 +377,7 @@ def run_closed_loop(
         FEEDBACK_MODES[feedback], bool(position_loop),
         np.zeros(8) if pwm_offset_us is None else np.asarray(pwm_offset_us, dtype=float))
     sensor_inputs = LoopSensors(
-        sensors.field_ned, sensors.lever_arm, float(sensors.sea_level_pressure_pa),
+        sensors.field_ned, float(sensors.sea_level_pressure_pa),
         float(sensors.site_altitude_m), sigma, noise.accel, noise.gyro, noise.mag, noise.baro)
     estimators = LoopEstimators(
         ekf_x, ekf_p, np.array(ekf.q, dtype=float), np.array(ekf.r, dtype=float),

@@ -4,6 +4,7 @@ linearisation against (22)-(23), and the LQR design."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from analysis.model.frames import body_to_ned
 from analysis.model.plant import Plant, hover_state, plant_derivative
 from analysis.model.rotors import forces_and_moments
 from analysis.model.sensors import SensorConfig, accelerometer, barometer, magnetometer
+from analysis.model.simulated_airframe import SimulatedAirframe
 from analysis.model.state import MOTOR0, N_STATE, PHI, PSI, SERVO0, THETA, U_VEL, X_POS, Z_POS
 
 PARAMS = ALIV3.as_array()
@@ -108,7 +110,7 @@ def test_sensors_at_rest_and_in_pitch():
     state[THETA] = math.radians(10)
     out, wrench = np.empty(N_STATE), np.empty(6)
     plant_derivative(state, ALIV3.trim_pwm_us, PARAMS, out, wrench)
-    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS, config.lever_arm)
+    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
     # hovering thrust only: specific force is -T/m along body z (PX4 convention)
     np.testing.assert_allclose(accel, [0, 0, -9.81], atol=1e-9)
     mag = magnetometer(state, config.field_ned)
@@ -119,13 +121,38 @@ def test_sensors_at_rest_and_in_pitch():
 
 
 def test_lever_arm_adds_centripetal_acceleration():
-    config = SensorConfig(imu_lever_arm_m=(0.1, 0.0, 0.0))
-    state = hover_state(ALIV3, 0.0)
+    """r of (17) is the airframe's IMU position: in a yaw spin the IMU reads the centripetal
+    Omega x (Omega x r) = -r^2 (r_x, r_y, 0), and the simulated sensors read it too."""
+    frame = replace(ALIV3, imu_position_x_m=0.1, imu_position_y_m=-0.05, imu_position_z_m=0.03)
+    params = frame.as_array()
+    state = hover_state(frame, 10.0)
     state[2] = 2.0  # yaw rate
     out, wrench = np.empty(N_STATE), np.empty(6)
-    plant_derivative(state, ALIV3.trim_pwm_us, PARAMS, out, wrench)
-    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS, config.lever_arm)
-    assert accel[0] == pytest.approx(-0.1 * 2.0**2, rel=1e-9)  # Omega x (Omega x r)
+    plant_derivative(state, frame.trim_pwm_us, params, out, wrench)
+    assert np.max(np.abs(out[0:3])) < 1e-9  # a steady spin: no angular acceleration
+    accel = accelerometer(state, out[0:3], wrench[0:3], params)
+    np.testing.assert_allclose(accel, [-0.1 * 2.0**2, 0.05 * 2.0**2, -9.81], atol=1e-9)
+    centre = accelerometer(state, out[0:3], wrench[0:3], PARAMS)  # ALIV3: r = 0
+    np.testing.assert_allclose(centre, [0.0, 0.0, -9.81], atol=1e-9)
+    body = SimulatedAirframe(airframe=frame, sensors=SensorConfig(), start_altitude_m=10.0)
+    body.state[2] = 2.0
+    np.testing.assert_allclose(body.specific_force(), accel, atol=1e-9)
+
+
+def test_lever_arm_adds_angular_acceleration_term():
+    """Omega' x r of (17): a roll acceleration read by an IMU below the centre of gravity."""
+    frame = replace(ALIV3, imu_position_z_m=0.1)
+    params = frame.as_array()
+    state = hover_state(frame, 10.0)
+    state[MOTOR0 + 1] += 20.0  # rotor 2 (left) harder: rolls right
+    out, wrench = np.empty(N_STATE), np.empty(6)
+    plant_derivative(state, frame.trim_pwm_us, params, out, wrench)
+    p_dot = out[0]
+    assert p_dot > 1.0
+    accel = accelerometer(state, out[0:3], wrench[0:3], params)
+    at_centre = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
+    # (p', 0, 0) x (0, 0, r_z) = (0, -p' r_z, 0)
+    np.testing.assert_allclose(accel - at_centre, [0.0, -0.1 * p_dot, 0.0], atol=1e-9)
 
 
 def test_linearisation_matches_seed_b():
@@ -183,6 +210,7 @@ def test_airframe_rejects_bad_values_naming_the_key():
         "ixx_kg_m2": 0.0,
         "motor_pwm_min_us": 2500.0,
         "servo_time_constant_s": "fast",
+        "imu_position_x_m": float("nan"),
     }
     for key, value in cases.items():
         with pytest.raises(AirframeError, match=key):
@@ -196,6 +224,18 @@ def test_airframe_rejects_bad_values_naming_the_key():
         del partial[key]
         with pytest.raises(AirframeError, match=key):
             airframe_from_mapping(partial)
+
+
+def test_imu_position_is_an_optional_key_at_the_centre_of_gravity():
+    """A description that leaves it out has its IMU at the centre of gravity (ALIV3's)."""
+    required = {k: v for k, v in airframe_to_mapping(ALIV3).items() if k in REQUIRED_KEYS}
+    for key in ("imu_position_x_m", "imu_position_y_m", "imu_position_z_m"):
+        assert key not in REQUIRED_KEYS
+    frame = airframe_from_mapping(required)
+    assert frame == ALIV3
+    np.testing.assert_allclose(frame.imu_position_m, 0.0)
+    placed = airframe_from_mapping({**required, "imu_position_x_m": 0.05})
+    np.testing.assert_allclose(placed.imu_position_m, [0.05, 0.0, 0.0])
 
 
 def test_airframe_round_trip_and_heavier_frame_hovers_higher_pwm():
