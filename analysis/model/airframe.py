@@ -8,9 +8,10 @@ and are our assumptions (marked so below).
 A user describes another airframe by a mapping (a TOML file, read by
 ``aliv.airframe_file``) whose keys are the field names. Every key of
 :data:`REQUIRED_KEYS` must be given (silently inheriting ALIV3's mass for another vehicle
-would be wrong); the products of inertia, gravity, the output mapping and the IMU's position
-have defaults (:data:`OPTIONAL_KEYS`). A missing or unknown key, a value of the wrong type or
-a non-physical value is refused with :class:`AirframeError`, whose message names the key.
+would be wrong); the products of inertia, gravity, the output mapping, the IMU's position and
+the linear drag have defaults (:data:`OPTIONAL_KEYS`: the drag's is per unit mass, so it
+scales with the vehicle it is given to). A missing or unknown key, a value of the wrong type
+or a non-physical value is refused with :class:`AirframeError`, whose message names the key.
 """
 
 from __future__ import annotations
@@ -77,6 +78,20 @@ class Airframe:
     imu_position_x_m: float = 0.0
     imu_position_y_m: float = 0.0
     imu_position_z_m: float = 0.0
+    #: Assumption (the seed has no drag): linear drag along body x and y, as a specific force
+    #: per m/s of airspeed at hover, 1/s: F_xy = -m k v_xy (still air: v is the body
+    #: velocity). It is the rotors' momentum (induced) drag, air crossing the discs losing its
+    #: in-plane momentum: proportional to the airspeed and to the mass flow through the discs
+    #: (the plant scales it with the rotors' speed, ``plant.plant_wrench``). 0.15 1/s is PX4's
+    #: default EKF2_MCOEF (src/modules/ekf2/params_drag.yaml, range 0-1), the coefficient
+    #: EKF2 predicts this drag with on a multirotor it is not told better of: on ALIV3 it is
+    #: 0.29 N per m/s. The quadratic body drag is left out: at PX4's default ballistic
+    #: coefficient (EKF2_BCOEF_X/Y, 100 kg/m^2) it is 0.006 m/s^2 at 1 m/s, 4 % of this.
+    linear_drag_xy_per_s: float = 0.15
+    #: Linear drag along body z (the rotor axis), 1/s. The momentum drag acts in the rotor
+    #: plane only (PX4 models x and y alone); along the axis the thrust's change with the
+    #: climb rate is a change of (3), which the seed writes without it: 0 by default.
+    linear_drag_z_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         validate_airframe(self)
@@ -122,6 +137,13 @@ class Airframe:
         return np.array([self.imu_position_x_m, self.imu_position_y_m, self.imu_position_z_m])
 
     @property
+    def drag_n_s_per_m(self) -> np.ndarray:
+        """The linear drag coefficients along body x, y and z at hover, N per m/s (F = -c V)."""
+        k = np.array([self.linear_drag_xy_per_s, self.linear_drag_xy_per_s,
+                      self.linear_drag_z_per_s])
+        return self.mass_kg * k
+
+    @property
     def output_to_actuator(self) -> np.ndarray:
         """Index array: ``actuators = outputs[output_to_actuator]`` (seed order from outputs)."""
         return np.array([self.output_mapping.index(name) for name in ACTUATOR_NAMES])
@@ -147,6 +169,7 @@ class Airframe:
         packed[layout.P_PWM_MAX : layout.P_PWM_MAX + 8] = self.pwm_max_us
         packed[layout.P_GRAVITY] = self.gravity_m_s2
         packed[layout.P_IMU_POS : layout.P_IMU_POS + 3] = self.imu_position_m
+        packed[layout.P_DRAG : layout.P_DRAG + 3] = self.drag_n_s_per_m
         return packed
 
 
@@ -170,6 +193,9 @@ def validate_airframe(frame: Airframe) -> None:
     for key in _POSITIVE_KEYS:
         if getattr(frame, key) <= 0:
             raise AirframeError(f"{key}: must be positive, got {getattr(frame, key)!r}")
+    for key in ("linear_drag_xy_per_s", "linear_drag_z_per_s"):
+        if getattr(frame, key) < 0:  # a negative drag would push the vehicle along
+            raise AirframeError(f"{key}: must not be negative, got {getattr(frame, key)!r}")
     if frame.torque_per_thrust_m < 0:
         raise AirframeError(f"torque_per_thrust_m: must not be negative, got "
                             f"{frame.torque_per_thrust_m!r}")
@@ -208,10 +234,12 @@ def validate_airframe(frame: Airframe) -> None:
 ALIV3 = Airframe()
 
 #: Keys an airframe description may leave out, taking ALIV3's value: zero products of inertia,
-#: standard gravity, the seed's output order and the IMU at the centre of gravity.
+#: standard gravity, the seed's output order, the IMU at the centre of gravity and PX4's
+#: default rotor drag per unit mass (mass-independent, so right for another vehicle too).
 OPTIONAL_KEYS: tuple[str, ...] = (
     "ixy_kg_m2", "ixz_kg_m2", "iyz_kg_m2", "gravity_m_s2", "output_mapping",
     "imu_position_x_m", "imu_position_y_m", "imu_position_z_m",
+    "linear_drag_xy_per_s", "linear_drag_z_per_s",
 )
 #: Keys an airframe description must give; the others have defaults.
 REQUIRED_KEYS: tuple[str, ...] = tuple(

@@ -1,4 +1,6 @@
-"""The tilt-quadrotor plant: actuators (1)-(4), rotor forces (5)-(10), rigid body (11)-(16).
+"""The tilt-quadrotor plant: actuators (1)-(4), rotor forces (5)-(10), rigid body (11)-(16),
+and a linear drag that the seed does not have (``Airframe.linear_drag_xy_per_s``: without it
+a constant side force accelerates the vehicle for ever).
 
 The plant is a block with an explicit state (:mod:`analysis.model.state`: 12 rigid-body states in
 the seed's order, then 4 lagged motor PWMs and 4 servo angles) and one input, the eight PWM
@@ -8,6 +10,7 @@ the input held constant over the step (zero-order hold, as an autopilot's output
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +20,18 @@ from analysis.model.actuators import actuator_derivative, rotor_thrust, rotor_to
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.rigid_body import rigid_body_derivative
 from analysis.model.rotors import add_rotor_wrench
-from analysis.model.state import MOTOR0, N_STATE, P_ARM, SERVO0, Z_POS
+from analysis.model.state import (
+    MOTOR0,
+    N_STATE,
+    P_ARM,
+    P_DRAG,
+    P_GRAVITY,
+    P_KT,
+    P_MASS,
+    SERVO0,
+    U_VEL,
+    Z_POS,
+)
 
 
 @njit(cache=True)
@@ -38,10 +52,31 @@ def rotor_wrench(state: np.ndarray, params: np.ndarray, wrench: np.ndarray) -> N
 
 
 @njit(cache=True)
+def plant_wrench(state: np.ndarray, params: np.ndarray, wrench: np.ndarray) -> None:
+    """Write the non-gravitational force and moment [F M] (body FRD): the rotors' (5)-(10)
+    and the linear drag -c V, per body axis, on the velocity relative to the air (still air:
+    the body velocity). The drag acts at the centre of gravity (no moment); F is what (13)
+    moves the body with and what the accelerometer (17) reads.
+
+    c is the airframe's at hover, scaled by the rotors' mean speed over hover's: the rotors'
+    momentum drag goes with the air they move, whose mass flow goes as sqrt(T), as the
+    rotor speed omega = K m_i of (1) does. So it is c near hover and none with the motors
+    stopped (a free fall)."""
+    rotor_wrench(state, params, wrench)
+    hover_pwm = math.sqrt(params[P_MASS] * params[P_GRAVITY] / (4.0 * params[P_KT]))
+    spin = 0.0
+    for i in range(4):
+        spin += state[MOTOR0 + i]
+    spin /= 4.0 * hover_pwm
+    for a in range(3):
+        wrench[a] -= spin * params[P_DRAG + a] * state[U_VEL + a]
+
+
+@njit(cache=True)
 def plant_derivative(state: np.ndarray, pwm: np.ndarray, params: np.ndarray,
                      out: np.ndarray, wrench: np.ndarray) -> None:
     """Write d(state)/dt into ``out`` for saturated ``pwm``; ``wrench`` receives [F M]."""
-    rotor_wrench(state, params, wrench)
+    plant_wrench(state, params, wrench)
     rigid_body_derivative(state, wrench, params, out)
     actuator_derivative(state, pwm, params, out)
 
@@ -100,7 +135,8 @@ class Plant:
                    duration_s / substeps, substeps)
 
     def derivative(self, pwm_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(d state/dt, rotor force) at the current state for a PWM command."""
+        """(d state/dt, non-gravitational force: the rotors' and the drag) at the current
+        state for a PWM command."""
         out = np.empty(N_STATE)
         wrench = np.empty(6)
         pwm = saturate_pwm(np.asarray(pwm_command, dtype=float), self.params)

@@ -6,6 +6,7 @@ Conventions (PX4's, so the simulated vehicle's telemetry reads like a Pixhawk's)
   specific force of a vehicle at rest; the seed EKF negates it back (analysis.estimators).
   In flight the accelerometer also sees what the rotors do (F/m), including the horizontal
   force of tilted rotors: that is the corruption the seed uses the magnetometer against (3.2.1).
+  F is every non-gravitational force, the drag's too (PX4's EKF2 reads the wind from it).
   r is the airframe's IMU position (``Airframe.imu_position_*_m``, packed in the parameters).
       f = F/m + Omega' x r + Omega x (Omega x r) + mu_a                 (17)
 - Gyroscope: Omega + mu_g (18), rad/s.

@@ -27,7 +27,7 @@ from numba import njit
 
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.frames import body_to_ned
-from analysis.model.plant import hover_state, plant_step, rotor_wrench
+from analysis.model.plant import hover_state, plant_step, plant_wrench
 from analysis.model.rigid_body import rigid_body_derivative
 from analysis.model.sensors import (
     SensorConfig,
@@ -59,8 +59,9 @@ def specific_force_reading(state: np.ndarray, params: np.ndarray, on_ground: boo
     are workspaces.
 
     The PWM command does not enter: the rotors push with their lagged state, so only the
-    rotor wrench and the rigid body's derivative are needed (not the actuators')."""
-    rotor_wrench(state, params, wrench)
+    plant's wrench (rotors and drag) and the rigid body's derivative are needed (not the
+    actuators')."""
+    plant_wrench(state, params, wrench)
     rigid_body_derivative(state, wrench, params, deriv)
     f = accelerometer(state, deriv[0:3], wrench[0:3], params)
     if on_ground:

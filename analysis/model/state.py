@@ -38,4 +38,5 @@ P_PWM_MIN = 26  # 8 entries
 P_PWM_MAX = 34  # 8 entries
 P_GRAVITY = 42
 P_IMU_POS = 43  # 3 entries: r of (17), the IMU from the centre of gravity, body FRD, m
-N_PARAMS = 46
+P_DRAG = 46  # 3 entries: linear drag per body axis x, y, z, N per m/s (Airframe.drag_n_s_per_m)
+N_PARAMS = 49

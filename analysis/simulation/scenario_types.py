@@ -18,6 +18,9 @@ from analysis.simulation.estimator_figures import OpenLoopEstimates
 from analysis.simulation.step_metrics import SETTLING_BAND, StepMetrics
 
 DEG = math.pi / 180.0
+#: A scenario's own figures by name (None where a figure does not exist for the run, as a
+#: terminal speed without drag).
+Figures = dict[str, float | bool | None]
 
 #: Reported signals: name -> (state index, scale from SI to the reported unit).
 SIGNALS: dict[str, tuple[int, float]] = {
@@ -109,7 +112,7 @@ class ScenarioResult:
     airframe: Airframe
     gains: ControllerGains
     config: SimulationConfig
-    extra: dict[str, float | bool] = field(default_factory=dict)
+    extra: Figures = field(default_factory=dict)
     open_loop: OpenLoopEstimates | None = None  # est-*: the estimators rerun open loop
 
     def signal(self, name: str, source: str = "truth") -> np.ndarray:

@@ -21,7 +21,8 @@ import numpy as np
 from analysis.control.linear_model import linearize_hover, seed_model
 from analysis.control.lqr import WEIGHT_SETS, design_controller
 from analysis.model.airframe import ALIV3, Airframe
-from analysis.model.state import PHI, PSI, THETA, X_POS, Z_POS
+from analysis.model.frames import body_to_ned
+from analysis.model.state import PHI, PSI, THETA, U_VEL, X_POS, Z_POS
 from analysis.simulation import flight_tests
 from analysis.simulation.closed_loop import FEEDBACK_MODES, SimulationConfig, run_closed_loop
 from analysis.simulation.estimator_figures import run_estimators_open_loop
@@ -31,6 +32,7 @@ from analysis.simulation.scenario_types import (
     SHAPINGS,
     SIGNALS,
     START_ALTITUDE_M,
+    Figures,
     Scenario,
     ScenarioResult,
     Step,
@@ -170,10 +172,10 @@ def run_scenario(name: str, seed: int = 0, airframe: Airframe = ALIV3,
     return result
 
 
-def _scenario_extras(result: ScenarioResult) -> dict[str, float | bool]:
+def _scenario_extras(result: ScenarioResult) -> Figures:
     """Figures particular to a scenario (what its seed figure is meant to show)."""
     log = result.log
-    extra: dict[str, float | bool] = {
+    extra: Figures = {
         "stable": bool(np.all(np.isfinite(log.truth))
                        and np.max(np.abs(log.truth[:, [PHI, THETA]])) < 60 * DEG),
     }
@@ -185,6 +187,13 @@ def _scenario_extras(result: ScenarioResult) -> dict[str, float | bool]:
         extra["peak_forward_m"] = float(np.max(x))
         extra["x_at_end_m"] = float(x[-1])
         extra["peak_speed_m_s"] = float(np.max(np.abs(np.gradient(x, log.time_s))))
+        # level at the end, it coasts on what speed is left until the drag has taken it:
+        # x' = -k x' leaves it x'/k further on (without drag it coasts for ever)
+        k = result.airframe.linear_drag_xy_per_s
+        end = log.truth[-1]
+        speed = float((body_to_ned(end[PHI], end[THETA], end[PSI]) @ end[U_VEL:U_VEL + 3])[0])
+        extra["x_speed_at_end_m_s"] = speed
+        extra["x_at_rest_m"] = float(x[-1] + speed / k) if k > 0 else None
     if result.scenario.name == "pitch-hold":
         extra.update(_pitch_hold_drift(result))
     if result.scenario.feedback != "truth":

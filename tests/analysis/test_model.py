@@ -155,6 +155,29 @@ def test_lever_arm_adds_angular_acceleration_term():
     np.testing.assert_allclose(accel - at_centre, [0.0, -0.1 * p_dot, 0.0], atol=1e-9)
 
 
+def test_linear_drag_slows_the_body_and_the_accelerometer_reads_it():
+    """Drag -c V along body x and y (c = m k, k PX4's EKF2_MCOEF): a level hover coasting at
+    u decays as exp(-k t), and the accelerometer reads the drag's -k u."""
+    k = ALIV3.linear_drag_xy_per_s
+    assert k == 0.15 and ALIV3.linear_drag_z_per_s == 0.0
+    np.testing.assert_allclose(ALIV3.drag_n_s_per_m, [1.903 * 0.15, 1.903 * 0.15, 0.0])
+    state = hover_state(ALIV3, 50.0)
+    state[U_VEL:U_VEL + 3] = [2.0, -1.0, 0.5]
+    out, wrench = np.empty(N_STATE), np.empty(6)
+    plant_derivative(state, ALIV3.trim_pwm_us, PARAMS, out, wrench)
+    np.testing.assert_allclose(out[U_VEL:U_VEL + 3], [-2.0 * k, 1.0 * k, 0.0], atol=1e-9)
+    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
+    np.testing.assert_allclose(accel, [-2.0 * k, 1.0 * k, -9.81], atol=1e-9)
+    plant = Plant(state=state.copy())
+    plant.step(ALIV3.trim_pwm_us, 2.0)
+    assert plant.state[U_VEL] == pytest.approx(2.0 * math.exp(-2.0 * k), rel=1e-6)
+    assert plant.state[U_VEL + 2] == pytest.approx(0.5, rel=1e-9)  # no drag along z
+    drag_free = replace(ALIV3, linear_drag_xy_per_s=0.0)
+    coasting = Plant(airframe=drag_free, state=state.copy())
+    coasting.step(drag_free.trim_pwm_us, 2.0)
+    assert coasting.state[U_VEL] == pytest.approx(2.0, rel=1e-9)
+
+
 def test_linearisation_matches_seed_b():
     model = linearize_hover(ALIV3)
     nonzero = SEED_B != 0
@@ -171,14 +194,20 @@ def test_linearisation_matches_seed_b():
     assert model.controllability_rank == 12
 
 
-def test_linearisation_has_gravity_coupling_that_seed_a_lacks():
+def test_linearisation_has_gravity_coupling_and_drag_that_seed_a_lacks():
     model = linearize_hover(ALIV3)
     assert model.A[U_VEL, THETA] == pytest.approx(-9.81)
     assert model.A[U_VEL + 1, PHI] == pytest.approx(9.81)
+    # the linear drag: u' = -k u, v' = -k v (none along z)
+    k = ALIV3.linear_drag_xy_per_s
+    assert model.A[U_VEL, U_VEL] == pytest.approx(-k)
+    assert model.A[U_VEL + 1, U_VEL + 1] == pytest.approx(-k)
+    assert model.A[U_VEL + 2, U_VEL + 2] == 0
     seed = seed_model().A
-    assert seed[U_VEL, THETA] == 0
+    assert seed[U_VEL, THETA] == 0 and seed[U_VEL, U_VEL] == 0
     diff = model.A - seed
     diff[U_VEL, THETA] = diff[U_VEL + 1, PHI] = 0
+    diff[U_VEL, U_VEL] = diff[U_VEL + 1, U_VEL + 1] = 0
     np.testing.assert_allclose(diff, 0, atol=1e-9)
     np.testing.assert_allclose(model.A[X_POS:, U_VEL:U_VEL + 3], np.eye(3), atol=1e-9)
 
@@ -210,6 +239,7 @@ def test_airframe_rejects_bad_values_naming_the_key():
         "ixx_kg_m2": 0.0,
         "motor_pwm_min_us": 2500.0,
         "servo_time_constant_s": "fast",
+        "linear_drag_xy_per_s": -0.1,
         "imu_position_x_m": float("nan"),
     }
     for key, value in cases.items():
@@ -226,16 +256,23 @@ def test_airframe_rejects_bad_values_naming_the_key():
             airframe_from_mapping(partial)
 
 
-def test_imu_position_is_an_optional_key_at_the_centre_of_gravity():
-    """A description that leaves it out has its IMU at the centre of gravity (ALIV3's)."""
+def test_imu_position_and_drag_are_optional_keys_with_their_defaults():
+    """A description that leaves them out has its IMU at the centre of gravity and PX4's
+    default rotor drag per unit mass, so a heavier vehicle gets a proportionally larger c."""
     required = {k: v for k, v in airframe_to_mapping(ALIV3).items() if k in REQUIRED_KEYS}
-    for key in ("imu_position_x_m", "imu_position_y_m", "imu_position_z_m"):
+    for key in ("imu_position_x_m", "imu_position_y_m", "imu_position_z_m",
+                "linear_drag_xy_per_s", "linear_drag_z_per_s"):
         assert key not in REQUIRED_KEYS
     frame = airframe_from_mapping(required)
     assert frame == ALIV3
     np.testing.assert_allclose(frame.imu_position_m, 0.0)
-    placed = airframe_from_mapping({**required, "imu_position_x_m": 0.05})
+    heavy = airframe_from_mapping({**required, "mass_kg": 3.806,
+                                   "thrust_per_pwm2_n_per_us2": 6.2e-6})
+    np.testing.assert_allclose(heavy.drag_n_s_per_m, 2.0 * ALIV3.drag_n_s_per_m)
+    placed = airframe_from_mapping({**required, "imu_position_x_m": 0.05,
+                                    "linear_drag_z_per_s": 0.3})
     np.testing.assert_allclose(placed.imu_position_m, [0.05, 0.0, 0.0])
+    np.testing.assert_allclose(placed.drag_n_s_per_m[2], 0.3 * placed.mass_kg)
 
 
 def test_airframe_round_trip_and_heavier_frame_hovers_higher_pwm():

@@ -18,7 +18,10 @@ def test_fig_11b_flies_forward_and_back_by_tilting_the_core():
     run = run_scenario("fore-aft")
     assert not SCENARIOS["fore-aft"].position_loop  # as flown: attitude and altitude only
     assert run.extra["peak_forward_m"] > 1.0 and run.extra["peak_speed_m_s"] > 0.5
-    assert abs(run.extra["x_at_end_m"]) < 0.1 * run.extra["peak_forward_m"]  # back again
+    # back again: level at the end, it coasts on the speed it has left until the drag has
+    # taken it (x_at_rest_m); without drag the symmetric pitches brought it back by the end
+    assert abs(run.extra["x_at_rest_m"]) < 0.1 * run.extra["peak_forward_m"]
+    assert abs(run.extra["x_speed_at_end_m_s"]) < 0.1 * run.extra["peak_speed_m_s"]
 
 
 def test_fig_12_reports_the_motors_and_the_servos_beside_the_yaw():
