@@ -77,9 +77,11 @@ SCENARIOS: dict[str, Scenario] = {
                  "2 m climb, 2 m descent, 1 m climb, flown on the truth; the seed's altitude "
                  "KF rerun open loop over the barometer", "fig 9", 22.0,
                  (Step("z_m", 2.0, -2.0), Step("z_m", 10.0, 2.0), Step("z_m", 16.0, -1.0))),
+        # 30 s: the drag's time constant is 6.7 s (PX4's default k), so the drift speed
+        # has settled to within 1 % over the last window
         Scenario("trim-fault",
-                 "a servo trim error (--trim-error-us) makes it drift left; the roll that "
-                 "holds position, measured", "sec 4.2", 12.0, (),
+                 "a servo trim error (--trim-error-us) makes it drift left, at a speed the "
+                 "drag settles; the roll that holds position, measured", "sec 4.2", 30.0, (),
                  position_loop=False),
         Scenario("yaw-90", "a 90 degree yaw command quickly reversed", "fig 11c", 8.0,
                  (Step("yaw_deg", 1.0, 90.0), Step("yaw_deg", 2.5, -90.0)),

@@ -11,12 +11,14 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from aliv.main import main
 from analysis.estimators.altitude_kf import Q_ALT_PRINTED, AltitudeKfConfig
+from analysis.model.airframe import ALIV3
 from analysis.simulation.estimator_figures import lag_s, run_estimators_open_loop
 from analysis.simulation.scenarios import ScenarioResult, run_scenario
 
@@ -71,6 +73,30 @@ def test_trim_fault_drifts_left_and_a_small_positive_roll_holds_it():
     # the other sign of error drifts right and needs a negative roll
     right = run_scenario("trim-fault", trim_error_us=30.0).extra
     assert right["drift_velocity_level_m_s"] > 0.2 and right["hold_roll_deg"] < -0.1
+
+
+def test_trim_fault_drift_settles_at_a_speed_and_the_holding_roll_stops_it():
+    """Issue 25: the drag turns the drift into a speed. It settles at F / (m k), which the
+    last window's v + a / k estimates; the holding roll leaves no terminal drift. Without
+    drag it accelerates for ever (0.16 m/s^2), and never settles."""
+    e = result("trim-fault").extra
+    assert e["drift_settled"]
+    assert abs(e["drift_acceleration_level_m_s2"]) < 0.01
+    assert e["drift_terminal_velocity_m_s"] == pytest.approx(e["drift_velocity_level_m_s"],
+                                                              rel=0.03)
+    assert e["drift_time_constant_s"] == pytest.approx(1.0 / ALIV3.linear_drag_xy_per_s)
+    assert abs(e["hold_drift_terminal_velocity_m_s"]) < 1e-3
+    # the roll that holds it balances the level drift's side force m k v_terminal by
+    # m g sin(roll): the reference's roll, as the loop (no integral action) flies both runs
+    # the same steady roll error under the trim error's roll moment
+    side = ALIV3.linear_drag_xy_per_s * abs(e["drift_terminal_velocity_m_s"])
+    assert e["hold_roll_reference_deg"] == pytest.approx(
+        np.degrees(np.arcsin(side / ALIV3.gravity_m_s2)), rel=0.05)
+    drag_free = run_scenario("trim-fault",
+                             airframe=replace(ALIV3, linear_drag_xy_per_s=0.0)).extra
+    assert not drag_free["drift_settled"]
+    assert drag_free["drift_terminal_velocity_m_s"] is None
+    assert drag_free["drift_acceleration_level_m_s2"] == pytest.approx(-0.16, abs=0.01)
 
 
 @pytest.mark.parametrize("name", ["yaw-90", "yaw-360"])
