@@ -4,6 +4,7 @@ linearisation against (22)-(23), and the LQR design."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from analysis.model.frames import body_to_ned
 from analysis.model.plant import Plant, hover_state, plant_derivative
 from analysis.model.rotors import forces_and_moments
 from analysis.model.sensors import SensorConfig, accelerometer, barometer, magnetometer
+from analysis.model.simulated_airframe import SimulatedAirframe
 from analysis.model.state import MOTOR0, N_STATE, PHI, PSI, SERVO0, THETA, U_VEL, X_POS, Z_POS
 
 PARAMS = ALIV3.as_array()
@@ -108,7 +110,7 @@ def test_sensors_at_rest_and_in_pitch():
     state[THETA] = math.radians(10)
     out, wrench = np.empty(N_STATE), np.empty(6)
     plant_derivative(state, ALIV3.trim_pwm_us, PARAMS, out, wrench)
-    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS, config.lever_arm)
+    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
     # hovering thrust only: specific force is -T/m along body z (PX4 convention)
     np.testing.assert_allclose(accel, [0, 0, -9.81], atol=1e-9)
     mag = magnetometer(state, config.field_ned)
@@ -119,13 +121,61 @@ def test_sensors_at_rest_and_in_pitch():
 
 
 def test_lever_arm_adds_centripetal_acceleration():
-    config = SensorConfig(imu_lever_arm_m=(0.1, 0.0, 0.0))
-    state = hover_state(ALIV3, 0.0)
+    """r of (17) is the airframe's IMU position: in a yaw spin the IMU reads the centripetal
+    Omega x (Omega x r) = -r^2 (r_x, r_y, 0), and the simulated sensors read it too."""
+    frame = replace(ALIV3, imu_position_x_m=0.1, imu_position_y_m=-0.05, imu_position_z_m=0.03)
+    params = frame.as_array()
+    state = hover_state(frame, 10.0)
     state[2] = 2.0  # yaw rate
     out, wrench = np.empty(N_STATE), np.empty(6)
+    plant_derivative(state, frame.trim_pwm_us, params, out, wrench)
+    assert np.max(np.abs(out[0:3])) < 1e-9  # a steady spin: no angular acceleration
+    accel = accelerometer(state, out[0:3], wrench[0:3], params)
+    np.testing.assert_allclose(accel, [-0.1 * 2.0**2, 0.05 * 2.0**2, -9.81], atol=1e-9)
+    centre = accelerometer(state, out[0:3], wrench[0:3], PARAMS)  # ALIV3: r = 0
+    np.testing.assert_allclose(centre, [0.0, 0.0, -9.81], atol=1e-9)
+    body = SimulatedAirframe(airframe=frame, sensors=SensorConfig(), start_altitude_m=10.0)
+    body.state[2] = 2.0
+    np.testing.assert_allclose(body.specific_force(), accel, atol=1e-9)
+
+
+def test_lever_arm_adds_angular_acceleration_term():
+    """Omega' x r of (17): a roll acceleration read by an IMU below the centre of gravity."""
+    frame = replace(ALIV3, imu_position_z_m=0.1)
+    params = frame.as_array()
+    state = hover_state(frame, 10.0)
+    state[MOTOR0 + 1] += 20.0  # rotor 2 (left) harder: rolls right
+    out, wrench = np.empty(N_STATE), np.empty(6)
+    plant_derivative(state, frame.trim_pwm_us, params, out, wrench)
+    p_dot = out[0]
+    assert p_dot > 1.0
+    accel = accelerometer(state, out[0:3], wrench[0:3], params)
+    at_centre = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
+    # (p', 0, 0) x (0, 0, r_z) = (0, -p' r_z, 0)
+    np.testing.assert_allclose(accel - at_centre, [0.0, -0.1 * p_dot, 0.0], atol=1e-9)
+
+
+def test_linear_drag_slows_the_body_and_the_accelerometer_reads_it():
+    """Drag -c V along body x and y (c = m k, k PX4's EKF2_MCOEF): a level hover coasting at
+    u decays as exp(-k t), and the accelerometer reads the drag's -k u."""
+    k = ALIV3.linear_drag_xy_per_s
+    assert k == 0.15 and ALIV3.linear_drag_z_per_s == 0.0
+    np.testing.assert_allclose(ALIV3.drag_n_s_per_m, [1.903 * 0.15, 1.903 * 0.15, 0.0])
+    state = hover_state(ALIV3, 50.0)
+    state[U_VEL:U_VEL + 3] = [2.0, -1.0, 0.5]
+    out, wrench = np.empty(N_STATE), np.empty(6)
     plant_derivative(state, ALIV3.trim_pwm_us, PARAMS, out, wrench)
-    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS, config.lever_arm)
-    assert accel[0] == pytest.approx(-0.1 * 2.0**2, rel=1e-9)  # Omega x (Omega x r)
+    np.testing.assert_allclose(out[U_VEL:U_VEL + 3], [-2.0 * k, 1.0 * k, 0.0], atol=1e-9)
+    accel = accelerometer(state, out[0:3], wrench[0:3], PARAMS)
+    np.testing.assert_allclose(accel, [-2.0 * k, 1.0 * k, -9.81], atol=1e-9)
+    plant = Plant(state=state.copy())
+    plant.step(ALIV3.trim_pwm_us, 2.0)
+    assert plant.state[U_VEL] == pytest.approx(2.0 * math.exp(-2.0 * k), rel=1e-6)
+    assert plant.state[U_VEL + 2] == pytest.approx(0.5, rel=1e-9)  # no drag along z
+    drag_free = replace(ALIV3, linear_drag_xy_per_s=0.0)
+    coasting = Plant(airframe=drag_free, state=state.copy())
+    coasting.step(drag_free.trim_pwm_us, 2.0)
+    assert coasting.state[U_VEL] == pytest.approx(2.0, rel=1e-9)
 
 
 def test_linearisation_matches_seed_b():
@@ -144,14 +194,20 @@ def test_linearisation_matches_seed_b():
     assert model.controllability_rank == 12
 
 
-def test_linearisation_has_gravity_coupling_that_seed_a_lacks():
+def test_linearisation_has_gravity_coupling_and_drag_that_seed_a_lacks():
     model = linearize_hover(ALIV3)
     assert model.A[U_VEL, THETA] == pytest.approx(-9.81)
     assert model.A[U_VEL + 1, PHI] == pytest.approx(9.81)
+    # the linear drag: u' = -k u, v' = -k v (none along z)
+    k = ALIV3.linear_drag_xy_per_s
+    assert model.A[U_VEL, U_VEL] == pytest.approx(-k)
+    assert model.A[U_VEL + 1, U_VEL + 1] == pytest.approx(-k)
+    assert model.A[U_VEL + 2, U_VEL + 2] == 0
     seed = seed_model().A
-    assert seed[U_VEL, THETA] == 0
+    assert seed[U_VEL, THETA] == 0 and seed[U_VEL, U_VEL] == 0
     diff = model.A - seed
     diff[U_VEL, THETA] = diff[U_VEL + 1, PHI] = 0
+    diff[U_VEL, U_VEL] = diff[U_VEL + 1, U_VEL + 1] = 0
     np.testing.assert_allclose(diff, 0, atol=1e-9)
     np.testing.assert_allclose(model.A[X_POS:, U_VEL:U_VEL + 3], np.eye(3), atol=1e-9)
 
@@ -183,6 +239,8 @@ def test_airframe_rejects_bad_values_naming_the_key():
         "ixx_kg_m2": 0.0,
         "motor_pwm_min_us": 2500.0,
         "servo_time_constant_s": "fast",
+        "linear_drag_xy_per_s": -0.1,
+        "imu_position_x_m": float("nan"),
     }
     for key, value in cases.items():
         with pytest.raises(AirframeError, match=key):
@@ -196,6 +254,25 @@ def test_airframe_rejects_bad_values_naming_the_key():
         del partial[key]
         with pytest.raises(AirframeError, match=key):
             airframe_from_mapping(partial)
+
+
+def test_imu_position_and_drag_are_optional_keys_with_their_defaults():
+    """A description that leaves them out has its IMU at the centre of gravity and PX4's
+    default rotor drag per unit mass, so a heavier vehicle gets a proportionally larger c."""
+    required = {k: v for k, v in airframe_to_mapping(ALIV3).items() if k in REQUIRED_KEYS}
+    for key in ("imu_position_x_m", "imu_position_y_m", "imu_position_z_m",
+                "linear_drag_xy_per_s", "linear_drag_z_per_s"):
+        assert key not in REQUIRED_KEYS
+    frame = airframe_from_mapping(required)
+    assert frame == ALIV3
+    np.testing.assert_allclose(frame.imu_position_m, 0.0)
+    heavy = airframe_from_mapping({**required, "mass_kg": 3.806,
+                                   "thrust_per_pwm2_n_per_us2": 6.2e-6})
+    np.testing.assert_allclose(heavy.drag_n_s_per_m, 2.0 * ALIV3.drag_n_s_per_m)
+    placed = airframe_from_mapping({**required, "imu_position_x_m": 0.05,
+                                    "linear_drag_z_per_s": 0.3})
+    np.testing.assert_allclose(placed.imu_position_m, [0.05, 0.0, 0.0])
+    np.testing.assert_allclose(placed.drag_n_s_per_m[2], 0.3 * placed.mass_kg)
 
 
 def test_airframe_round_trip_and_heavier_frame_hovers_higher_pwm():
