@@ -23,6 +23,10 @@ events that come before them wait, up to :data:`EVENTS_BEFORE_DEFINITIONS`, as
 QGroundControl's do). PX4 v1.14 sends most of its events a second time as a STATUSTEXT ending
 in a tab, for ground stations without events; with the definitions those copies are left out.
 
+The dialect is ``common`` until a HEARTBEAT from ArduPilot is heard, then ``ardupilotmega``
+(:func:`flightdata.mavlink.dialect.follow_heartbeat`): the frames of ArduPilot's own messages
+decode from the next chunk on (those in the chunk of that first heartbeat stay unknown).
+
 Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 :meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,
 :meth:`_regained`, :meth:`_event` and :meth:`_vehicle_said`.
@@ -38,7 +42,14 @@ from enum import StrEnum
 from typing import Any
 
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
-from flightdata.mavlink.dialect import MavlinkMessage, drop_partial_frame, mavlink
+from flightdata.mavlink.dialect import (
+    MavlinkMessage,
+    drop_partial_frame,
+    follow_heartbeat,
+    mavlink,
+    parser_dialect,
+    use_dialect,
+)
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -202,6 +213,17 @@ class MavlinkDecoder:
         #: per (sysid, compid): the events' sequence, so that one sent again is shown once
         self.event_sequences: dict[tuple[int, int], EventSequence] = {}
 
+    @property
+    def dialect(self) -> str:
+        """The MAVLink dialect the bytes are decoded with: ``common``, or ``ardupilotmega``
+        once a HEARTBEAT from ArduPilot has been heard (:mod:`flightdata.mavlink.dialect`)."""
+        return parser_dialect(self._parser)
+
+    def use_dialect(self, name: str) -> None:
+        """Decode with dialect ``name`` from the next chunk on (a log reader that knows its
+        vehicle's autopilot before the first frame)."""
+        use_dialect(self._parser, name)
+
     # --- the hot path ------------------------------------------------------------------
     def ingest(self, data: bytes, t_ns: int) -> int:
         """Decode one chunk as received at ground time ``t_ns``; returns the messages it held."""
@@ -241,6 +263,8 @@ class MavlinkDecoder:
         if mtype in CLASSIFYING and vehicle.kind is not SystemKind.VEHICLE:
             was_unheard = vehicle.kind is SystemKind.UNKNOWN
             vehicle.classify(msg, compid)
+            if mtype == "HEARTBEAT":
+                follow_heartbeat(self._parser, msg)  # ArduPilot: ardupilotmega from now on
             if was_unheard and vehicle.kind is not SystemKind.UNKNOWN:
                 self._unheard -= 1
         entry = DECODERS.get(mtype)

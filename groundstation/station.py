@@ -646,6 +646,7 @@ class GroundStation(MavlinkDecoder):
             "other_systems": others,
             "bad_frames": counters.bad_frames,
             "link_errors": counters.as_dict(),
+            "mavlink_dialect": self.dialect,
             "events": self.event_count,
             "forwarded_chunks": dict(self.forwarded),
             "vehicle_messages": self.vehicle_message_count,

@@ -17,6 +17,7 @@ mavgen's: 160, 106, 33, 77, 117, 251, 10, 232 (``tests/groundstation/test_extra_
 from __future__ import annotations
 
 import struct
+from types import ModuleType
 
 from pymavlink.dialects.v20 import common
 from pymavlink.generator.mavcrc import x25crc
@@ -123,14 +124,16 @@ def _message_class(msg_id: int, name: str,
 CLASSES: dict[str, type[common.MAVLink_message]] = {}
 
 
-def register() -> None:
-    """Add the messages to pymavlink's ``common`` dialect (once; a message pymavlink itself
-    already defines is left as it is)."""
+def register(dialect: ModuleType = common) -> None:
+    """Add the messages to a pymavlink dialect, ``common`` by default (``ardupilotmega``, which
+    includes common.xml, gets the same classes); once, and a message the dialect itself already
+    defines is left as it is."""
     for msg_id, name, fields in DEFINITIONS:
-        if msg_id in common.mavlink_map and name not in CLASSES:
+        mine = CLASSES.get(name)
+        if msg_id in dialect.mavlink_map and dialect.mavlink_map[msg_id] is not mine:
             continue
-        cls = CLASSES.get(name) or _message_class(msg_id, name, fields)
+        cls = mine or _message_class(msg_id, name, fields)
         CLASSES[name] = cls
-        common.mavlink_map[msg_id] = cls
-        setattr(common, f"MAVLINK_MSG_ID_{name}", msg_id)
-        setattr(common, cls.__name__, cls)
+        dialect.mavlink_map[msg_id] = cls
+        setattr(dialect, f"MAVLINK_MSG_ID_{name}", msg_id)
+        setattr(dialect, cls.__name__, cls)

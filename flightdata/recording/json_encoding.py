@@ -147,6 +147,21 @@ def _mavlink_classes() -> dict[str, Any]:
     return _mavlink_classes_cache
 
 
+def _ardupilot_class(msg_type: str) -> Any:
+    """ArduPilot's own message ``msg_type`` (pymavlink's ``ardupilotmega``), or None."""
+    from flightdata.mavlink.dialect import ARDUPILOT_DIALECT, dialect_module
+
+    found = _ARDUPILOT_CLASSES.get(msg_type)
+    if found is None and not _ARDUPILOT_CLASSES:
+        module = dialect_module(ARDUPILOT_DIALECT)
+        _ARDUPILOT_CLASSES.update({c.msgname: c for c in module.mavlink_map.values()})
+        found = _ARDUPILOT_CLASSES.get(msg_type)
+    return found
+
+
+_ARDUPILOT_CLASSES: dict[str, Any] = {}
+
+
 def _scalar_schema(ctype: str) -> dict[str, Any]:
     if ctype in ("float", "double"):
         return {"type": "number"}
@@ -185,12 +200,13 @@ def mavlink_json_schema(msg_type: str, example: Mapping[str, Any] | None = None
                         ) -> dict[str, Any]:
     """The jsonschema of ``/mavlink/<msg_type>`` payloads.
 
-    From pymavlink's ``common`` definition when it has ``msg_type``: every field with its JSON
+    From pymavlink's ``common`` definition when it has ``msg_type`` (else ``ardupilotmega``'s,
+    for ArduPilot's own messages): every field with its JSON
     type (integer with the C type's range, number, string, array), C type, unit and enum in its
     description, all fields required. Otherwise inferred from ``example`` (a field's first
     value), which is the best we can do for a message of another dialect.
     """
-    cls = _mavlink_classes().get(msg_type)
+    cls = _mavlink_classes().get(msg_type) or _ardupilot_class(msg_type)
     if cls is None:
         schema = _inferred_object_schema(example or {}, 0)
         schema["$schema"] = JSON_SCHEMA_DIALECT

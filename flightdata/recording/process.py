@@ -397,6 +397,8 @@ def _report(conn: Any, recorder: Recorder, exc: RecordingError, failed: bool) ->
 def _write_batch(recorder: Recorder, decoder: Any, schemas: dict[str, tuple[str, Any]],
                  view: memoryview) -> bool:
     """Replay one batch of calls on ``recorder``; True when it held a flush."""
+    from flightdata.mavlink.dialect import follow_heartbeat
+
     unpack = _ITEM.unpack_from
     head = _ITEM.size
     offset, end = 0, len(view)
@@ -412,6 +414,7 @@ def _write_batch(recorder: Recorder, decoder: Any, schemas: dict[str, tuple[str,
             except Exception:  # cannot happen for a frame the station decoded: keep its bytes
                 recorder.event(t_ns, "recorder_undecodable_frame", size=size)
                 continue
+            follow_heartbeat(decoder, msg)  # the station's dialect: ardupilotmega for ArduPilot
             recorder.mavlink_message(t_ns, msg)
         elif kind == _RAW:
             recorder.raw(t_ns, bytes(view[start:offset]))

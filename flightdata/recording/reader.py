@@ -232,6 +232,8 @@ def redecode_raw(paths: Path | str | Iterable[Path | str], *, include_bad: bool 
     os.environ.setdefault("MAVLINK20", "1")  # as groundstation.link.protocol: before pymavlink
     from pymavlink.dialects.v20 import common
 
+    from flightdata.mavlink.dialect import follow_heartbeat
+
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     parsers: dict[str, Any] = {}
@@ -249,5 +251,6 @@ def redecode_raw(paths: Path | str | Iterable[Path | str], *, include_bad: bool 
             for msg in decoded:
                 if not include_bad and msg.get_type() == "BAD_DATA":
                     continue
+                follow_heartbeat(parser, msg)  # ArduPilot: ardupilotmega, as the station
                 msg._timestamp = stamp
                 yield msg

@@ -132,10 +132,11 @@ def _events(ulog: Any) -> list[tuple[float, str, str]]:
 
 
 def _tlog(path: Path) -> Inventory:
-    from flightdata.mavlink.dialect import mavlink
-    from replay.formats.tlog import crc_ok, split_records
+    from replay.formats.tlog import crc_ok, dialect_tables, split_records, tlog_dialect
 
     records = split_records(path.read_bytes())
+    tables = dialect_tables(tlog_dialect(records))  # the reader's: ardupilotmega for ArduPilot
+    known = tables.crc_extra
     times: dict[int, list[int]] = defaultdict(list)
     sources: dict[int, Counter[str]] = defaultdict(Counter)
     bad: Counter[int] = Counter()
@@ -147,26 +148,23 @@ def _tlog(path: Path) -> Inventory:
             msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
         else:
             continue
-        if msg_id in mavlink.mavlink_map and not crc_ok(frame, msg_id):
+        if msg_id in known and not crc_ok(frame, msg_id, known):
             bad[msg_id] += 1
             continue
         times[msg_id].append(stamp)
         sources[msg_id][f"{sysid}/{compid}"] += 1
     out = Inventory(kind="MAVLink message")
-    for msg_id in sorted(set(times) | set(bad), key=_msg_name):
+
+    def name(msg_id: int) -> str:
+        return tables.names.get(msg_id, f"UNKNOWN_{msg_id}")
+
+    for msg_id in sorted(set(times) | set(bad), key=name):
         t = np.asarray(times.get(msg_id, []), dtype=np.float64) * 1e-6
         extra: dict[str, Any] = {"msg_id": msg_id, "sources": dict(sources.get(msg_id, {}))}
         if bad[msg_id]:
             extra["bad_crc"] = bad[msg_id]
-        out.entries.append(_entry(_msg_name(msg_id), 0, t, **extra))
+        out.entries.append(_entry(name(msg_id), 0, t, **extra))
     return out
-
-
-def _msg_name(msg_id: int) -> str:
-    from flightdata.mavlink.dialect import mavlink
-
-    cls = mavlink.mavlink_map.get(msg_id)
-    return cls.msgname if cls is not None else f"UNKNOWN_{msg_id}"
 
 
 def _mcap(path: Path) -> Inventory:

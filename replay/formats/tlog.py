@@ -14,10 +14,14 @@ PARAM_VALUE, AUTOPILOT_VERSION) goes through ``GroundStation.ingest`` at its rec
 The other frames are not decoded (that is what makes this faster than pymavlink's own tlog
 reader): they are counted, their CRC checked (fastcrc) so that a frame broken on the radio
 link is counted as bad, not as a message, and their sequence numbers give the link loss.
+
+The dialect is the vehicle's (:func:`tlog_dialect`): ``ardupilotmega`` when a HEARTBEAT in
+the file says ArduPilot, ``common`` (with PX4's extra messages) otherwise.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 import struct
 from collections import Counter
@@ -28,7 +32,7 @@ import numpy as np
 
 from flightdata.decoder import VEHICLE_WORDS
 from flightdata.flight import Flight
-from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.dialect import DIALECT, dialect_for, dialect_module, mavlink
 from flightdata.telemetry import DECODERS
 from replay.formats.detect import LogError
 from replay.formats.mavlink_replay import HOOKED, StationReplay
@@ -48,11 +52,33 @@ SIGNATURE_LEN = 13
 _RECORD_START = re.compile(rb"\x00[\x03-\x0e][\x00-\xff]{6}[\xfd\xfe]", re.DOTALL)
 _STAMP = struct.Struct(">Q")
 
-_IDS = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
-#: Message ids decoded through the ground station.
-INGESTED = frozenset(_IDS[name] for name in (*DECODERS, *HOOKED, *VEHICLE_WORDS)
-                     if name in _IDS)
-_CRC_EXTRA = {msg_id: bytes((cls.crc_extra,)) for msg_id, cls in mavlink.mavlink_map.items()}
+HEARTBEAT_ID = 0
+_AUTOPILOT_BYTE = 5  # HEARTBEAT's payload on the wire: custom_mode (4 bytes), type, autopilot
+
+
+@dataclass(frozen=True)
+class DialectTables:
+    """What the reader looks up per message id, for one dialect."""
+
+    name: str
+    ingested: frozenset[int]  # the ids decoded through the ground station
+    crc_extra: dict[int, bytes]  # every id the dialect knows
+    names: dict[int, str]
+
+
+@functools.cache
+def dialect_tables(name: str = DIALECT) -> DialectTables:
+    module = dialect_module(name)
+    ids = {cls.msgname: msg_id for msg_id, cls in module.mavlink_map.items()}
+    return DialectTables(
+        name, frozenset(ids[n] for n in (*DECODERS, *HOOKED, *VEHICLE_WORDS) if n in ids),
+        {msg_id: bytes((cls.crc_extra,)) for msg_id, cls in module.mavlink_map.items()},
+        {msg_id: cls.msgname for msg_id, cls in module.mavlink_map.items()})
+
+
+#: Message ids decoded through the ground station (the common dialect's).
+INGESTED = dialect_tables().ingested
+_CRC_EXTRA = dialect_tables().crc_extra
 
 
 @dataclass
@@ -103,15 +129,42 @@ def split_records(buf: bytes) -> TlogRecords:
     return out
 
 
-def crc_ok(frame: bytes, msg_id: int) -> bool:
-    """The frame's CRC (with its message's CRC extra) is right."""
+def frame_header(frame: bytes) -> tuple[int, int, int, int] | None:
+    """(seq, sysid, compid, msg id) of a MAVLink 1 or 2 frame; None when too short."""
+    if frame[0] == MARKER_V1:
+        return frame[2], frame[3], frame[4], frame[5]
+    if len(frame) < 12:
+        return None
+    return frame[4], frame[5], frame[6], frame[7] | (frame[8] << 8) | (frame[9] << 16)
+
+
+def tlog_dialect(records: TlogRecords) -> str:
+    """The dialect to read the tlog with: ``ardupilotmega`` when a HEARTBEAT (with a good CRC)
+    says ``MAV_AUTOPILOT_ARDUPILOTMEGA``, else ``common``
+    (:func:`flightdata.mavlink.dialect.dialect_for`)."""
+    for frame in records.frames:
+        header = frame_header(frame)
+        if header is None or header[3] != HEARTBEAT_ID or not crc_ok(frame, HEARTBEAT_ID):
+            continue
+        start = 6 if frame[0] == MARKER_V1 else 10
+        payload = frame[start:start + frame[1]]  # MAVLink 2 may cut trailing zero bytes
+        autopilot = payload[_AUTOPILOT_BYTE] if len(payload) > _AUTOPILOT_BYTE else 0
+        if dialect_for(autopilot) != DIALECT:
+            return dialect_for(autopilot)
+    return DIALECT
+
+
+def crc_ok(frame: bytes, msg_id: int, crc_extra: dict[int, bytes] | None = None) -> bool:
+    """The frame's CRC (with its message's CRC extra, of ``crc_extra``: common's by default)
+    is right."""
+    extra = (_CRC_EXTRA if crc_extra is None else crc_extra)[msg_id]
     sig = SIGNATURE_LEN if frame[0] == MARKER_V2 and frame[2] & 1 else 0
     end = len(frame) - 2 - sig
     if _mcrf4xx is not None:
-        crc = _mcrf4xx(_CRC_EXTRA[msg_id], _mcrf4xx(frame[1:end], 0xFFFF))
+        crc = _mcrf4xx(extra, _mcrf4xx(frame[1:end], 0xFFFF))
     else:  # pragma: no cover
         x = mavlink.x25crc(frame[1:end])
-        x.accumulate(_CRC_EXTRA[msg_id])
+        x.accumulate(extra)
         crc = x.crc
     return crc == frame[end] | (frame[end + 1] << 8)
 
@@ -141,15 +194,19 @@ def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
         raise LogError(f"{path}: not a ULog, MCAP or MAVLink tlog file (no ULog or MCAP magic"
                        f", and none of its {len(buf)} bytes make a tlog record)")
     replay = StationReplay(options, datagrams=True)
-    stats = _feed(records, replay)
+    tables = dialect_tables(tlog_dialect(records))
+    replay.decoder.use_dialect(tables.name)
+    stats = _feed(records, replay, tables)
     good = sum(stats.by_sysid.values())
     if good == 0:
         raise LogError(f"{path}: not a usable tlog: {len(records.frames)} records, none with "
                        "a valid MAVLink frame")
     parts = replay.flight_parts(stats.by_sysid)
-    warnings = _record_warnings(records) + _frame_warnings(stats, replay) + parts.warnings
+    warnings = (_record_warnings(records) + _frame_warnings(stats, replay, tables)
+                + parts.warnings)
     vehicle = parts.vehicle
     vehicle["mavlink"] = " and ".join(str(v) for v in sorted(stats.versions))
+    vehicle["mavlink_dialect"] = tables.name
     if not parts.topics:
         raise LogError(f"{path}: no flight topics in the tlog ({good} MAVLink frames, none "
                        "of a message the flight schema decodes)")
@@ -160,12 +217,12 @@ def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
                   record_times=np.asarray(records.stamps_us, dtype=np.float64) * 1e-6)
 
 
-def _feed(records: TlogRecords, replay: StationReplay) -> FrameStats:
+def _feed(records: TlogRecords, replay: StationReplay, tables: DialectTables) -> FrameStats:
     """Each frame to the station (decoded messages) or to the counters (the others)."""
     stats = FrameStats()
     ingest = replay.ingest
     counters = replay.decoder.health.counters
-    ingested, known = INGESTED, _CRC_EXTRA
+    ingested, known = tables.ingested, tables.crc_extra
     by_sysid, versions = stats.by_sysid, stats.versions
     last_seq: dict[tuple[int, int], int] = {}
     for ts, frame in zip(records.stamps_us, records.frames, strict=True):
@@ -187,7 +244,7 @@ def _feed(records: TlogRecords, replay: StationReplay) -> FrameStats:
                 stats.bad_crc_bytes += len(frame)
                 continue
         elif msg_id in known:
-            if not crc_ok(frame, msg_id):
+            if not crc_ok(frame, msg_id, known):
                 stats.bad_crc[msg_id] += 1
                 stats.bad_crc_bytes += len(frame)
                 continue
@@ -206,11 +263,6 @@ def _feed(records: TlogRecords, replay: StationReplay) -> FrameStats:
     return stats
 
 
-def _name(msg_id: int) -> str:
-    cls = mavlink.mavlink_map.get(msg_id)
-    return cls.msgname if cls is not None else "?"
-
-
 def _record_warnings(records: TlogRecords) -> list[str]:
     out = []
     if records.garbage:
@@ -222,17 +274,19 @@ def _record_warnings(records: TlogRecords) -> list[str]:
     return out
 
 
-def _frame_warnings(stats: FrameStats, replay: StationReplay) -> list[str]:
+def _frame_warnings(stats: FrameStats, replay: StationReplay,
+                    tables: DialectTables) -> list[str]:
     out = []
     if stats.bad_crc:
-        ids = ", ".join(f"{i} ({_name(i)}) x{n}" for i, n in stats.bad_crc.most_common(5))
+        ids = ", ".join(f"{i} ({tables.names.get(i, '?')}) x{n}"
+                        for i, n in stats.bad_crc.most_common(5))
         out.append(f"{sum(stats.bad_crc.values())} frames failed the CRC check "
                    f"({stats.bad_crc_bytes} bytes; message ids {ids}): broken or of another "
                    "dialect, skipped")
     if stats.unknown:
         ids = ", ".join(str(i) for i, _ in sorted(stats.unknown.items()))
-        out.append(f"{sum(stats.unknown.values())} frames of message ids the common dialect "
-                   f"does not know (ids {ids}): not decoded")
+        out.append(f"{sum(stats.unknown.values())} frames of message ids the {tables.name} "
+                   f"dialect does not know (ids {ids}): not decoded")
     sysid = replay.main_sysid(stats.by_sysid)
     lost = sum(n for (s, _), n in stats.lost.items() if s == sysid)
     got = sum(n for (s, _), n in stats.received.items() if s == sysid)
