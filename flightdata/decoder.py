@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
+from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
 from flightdata.mavlink.dialect import (
     MavlinkMessage,
@@ -324,7 +325,7 @@ class MavlinkDecoder:
         severity = LEVELS[msg.severity] if 0 <= msg.severity < 8 else \
             str(msg.severity)
         self._said(VehicleMessage(t, header.srcSystem, header.srcComponent, severity,
-                                  text.rstrip("\0").strip(), "statustext"))
+                                  plain_text(text), "statustext"))
 
     def _vehicle_event(self, msg: MavlinkMessage, t: float) -> VehicleEvent | None:
         assert self.event_definitions is not None

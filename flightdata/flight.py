@@ -24,6 +24,7 @@ far from the rest: docs/lab-notes.md).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,19 @@ import numpy as np
 #: rows): what :func:`json.dumps` takes, tuples as arrays.
 JsonValue: TypeAlias = (dict[str, "JsonValue"] | list["JsonValue"] | tuple["JsonValue", ...]
                         | str | int | float | bool | None)
+
+#: ANSI escape sequences: CSI (``ESC [ ... m``: PX4's console colours, which its logged
+#: messages and STATUSTEXT carry), OSC (``ESC ] ... BEL``) and the two-byte ones.
+_ANSI = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)|[@-Z\\-_])")
+
+
+def plain_text(text: str) -> str:
+    r"""What the vehicle said, as text to print or keep: its ANSI escape sequences (PX4's
+    ``\x1b[32mReady for takeoff!\x1b[0m``) taken out, NULs and the edges' blanks stripped."""
+    if "\x1b" in text:
+        text = _ANSI.sub("", text)
+    return text.replace("\0", "").strip()
+
 
 #: Samples further apart than this split the time line into clusters (span()).
 CLUSTER_GAP_S = 10.0

@@ -83,10 +83,10 @@ def summarize(flight: Flight, *, messages: bool = False, params: bool = False,
     out["message_levels"] = _levels(logged)
     out["problems"] = list(flight.warnings) + _message_problems(logged) + (
         inv.notes if inv else [])
-    out.update(_defaults(flight, inv, changed_params))
-    if messages:
-        out["logged_messages"] = [{"t": _num(t), "level": lv, "text": text, "source": src}
-                                  for t, lv, text, src in logged]
+    out.update(_defaults(flight, inv, changed_params, start))
+    if messages:  # t in the log's time base (epoch seconds for a tlog), t_flight_s from its start
+        out["logged_messages"] = [{"t": _num(t), "t_flight_s": _num(t - start, 3), "level": lv,
+                                   "text": text, "source": src} for t, lv, text, src in logged]
     if params:
         out["parameter_values"] = {k: _finite(v) for k, v in sorted(flight.parameters.items())}
     return out
@@ -121,7 +121,8 @@ def _message_problems(logged: list[tuple[float, str, str, str]]) -> list[str]:
     return out
 
 
-def _defaults(flight: Flight, inv: Inventory | None, listed: bool) -> dict[str, Any]:
+def _defaults(flight: Flight, inv: Inventory | None, listed: bool,
+              start: float) -> dict[str, Any]:
     """``default_parameters`` (how many of each kind the log has, or None with a note) and
     ``changed_from_default``; with ``listed`` the ``changed_parameters`` themselves and the
     changes made during the log."""
@@ -145,7 +146,8 @@ def _defaults(flight: Flight, inv: Inventory | None, listed: bool) -> dict[str, 
         out["changed_from_default"] = None
     if listed:
         out["changed_parameters"] = changed
-        out["changed_in_log"] = [{"t": _num(t), "name": name, "value": _finite(value)}
+        out["changed_in_log"] = [{"t": _num(t), "t_flight_s": _num(t - start, 3), "name": name,
+                                  "value": _finite(value)}
                                  for t, name, value in flight.parameter_changes]
     return out
 
@@ -228,9 +230,11 @@ def _table(title: str, rows: list[tuple[str, int, Any, Any, Any, str]]) -> list[
 def _lists_text(summary: dict[str, Any]) -> list[str]:
     out: list[str] = []
     if "logged_messages" in summary:
-        out.append(f"logged messages ({len(summary['logged_messages'])}):")
-        out += [f"  {m['t']:.3f}  {m['level']:<9} {'[event] ' if m['source'] == 'event' else ''}"
-                f"{m['text']}" for m in summary["logged_messages"] if m["t"] is not None]
+        out.append(f"logged messages ({len(summary['logged_messages'])}, at s from the log's "
+                   "start):")
+        out += [f"  {_flight_time(m)}  {m['level']:<9} "
+                f"{'[event] ' if m['source'] == 'event' else ''}{m['text']}"
+                for m in summary["logged_messages"] if m["t"] is not None]
     if "parameter_values" in summary:
         out.append(f"parameters ({len(summary['parameter_values'])}):")
         out += [f"  {name:<16} {_value(value)}"
@@ -245,10 +249,17 @@ def _lists_text(summary: dict[str, Any]) -> list[str]:
                     f"{_value(c['default'])}, airframe {_value(c['setup_default'])})"
                     for name, c in changed.items()]
         if summary["changed_in_log"]:
-            out.append(f"changed during the log ({len(summary['changed_in_log'])}):")
-            out += [f"  {c['t']:.3f}  {c['name']:<16} {_value(c['value'])}"
+            out.append(f"changed during the log ({len(summary['changed_in_log'])}, at s from "
+                       "the log's start):")
+            out += [f"  {_flight_time(c)}  {c['name']:<16} {_value(c['value'])}"
                     for c in summary["changed_in_log"]]
     return out
+
+
+def _flight_time(item: dict[str, Any]) -> str:
+    """When, in s from the log's start (its epoch or boot time when the start is unknown)."""
+    t = item.get("t_flight_s")
+    return f"{t:9.3f}" if t is not None else f"{item['t']:.3f}"
 
 
 def _value(value: float | None) -> str:

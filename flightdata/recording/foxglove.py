@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.frames import ned_to_flu_scalar, quaternion_ned_to_flu_scalar
 from analysis.model.rotors import ROTOR_POSITIONS_PER_ARM, rotor_axis
+from flightdata.flight import plain_text
 from flightdata.mavlink.param_values import TYPE_NAMES
 
 if TYPE_CHECKING:  # the dialect's import registers PX4's messages: writing JSON needs none
@@ -678,7 +679,7 @@ class LiveFoxglove(FoxgloveWriter):
             text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) \
                 else str(msg.text)
             self.write(log_time_ns, LOG_TOPIC, log_entry(
-                log_time_ns, level_of_severity(msg.severity), text,
+                log_time_ns, level_of_severity(msg.severity), plain_text(text),
                 f"vehicle {sysid} component {compid}"))
 
     def vehicle_message(self, log_time_ns: int, message: VehicleSaid) -> None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flightdata.decoder import is_vehicle_heartbeat
+from flightdata.flight import plain_text
 from flightdata.mavlink.dialect import MavlinkMessage, mavlink, px4_mode_name
 from flightdata.mavlink.param_values import decode_value, param_name
 
@@ -146,7 +147,7 @@ class VehicleWatch:
         self.home_alt_m = msg.altitude * 1e-3
 
     def _statustext(self, msg: MavlinkMessage) -> None:
-        text = msg.text.rstrip("\0").strip() if isinstance(msg.text, str) else str(msg.text)
+        text = plain_text(msg.text if isinstance(msg.text, str) else str(msg.text))
         message = VehicleMessage(self.clock_s, SEVERITY.get(msg.severity, str(msg.severity)),
                                  text)
         self.messages.append(message)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from flightdata.flight import Flight
+from flightdata.flight import Flight, plain_text
 from flightdata.mavlink.dialect import mavlink
 from flightdata.mavlink.px4_events import EventDefinitions, EventDefinitionsError
 from flightdata.recording.flight_layout import (
@@ -67,7 +67,8 @@ class _Collected:
             self.raw[rec.link].append((rec.log_time_ns, bytes(payload)))
         elif topic == LOG_MESSAGES_TOPIC and isinstance(payload, dict):
             self.messages.append((float(payload.get("t", rec.log_time_ns * 1e-9)),
-                                  str(payload.get("level", "")), str(payload.get("text", ""))))
+                                  str(payload.get("level", "")),
+                                  plain_text(str(payload.get("text", "")))))
         elif topic == EVENTS_TOPIC and isinstance(payload, dict):
             self.events.append((rec.log_time_ns, payload))
         elif isinstance(payload, dict):

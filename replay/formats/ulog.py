@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from flightdata.flight import Flight, robust_span
+from flightdata.flight import Flight, plain_text, robust_span
 from flightdata.topics import Table
 from replay.formats import ulog_topics as tp
 from replay.formats.detect import LogError
@@ -216,11 +216,11 @@ def _topics(data: tp.UlogData) -> tuple[dict[str, Table], Table | None, dict[int
 
 
 def _messages(ulog: Any) -> list[tuple[float, str, str]]:
-    """Logged messages, plain and tagged, in time order."""
+    """Logged messages, plain and tagged, in time order; PX4's ANSI colours taken out."""
     logged = list(ulog.logged_messages)
     for tagged in ulog.logged_messages_tagged.values():
         logged += tagged
-    out = [(m.timestamp * 1e-6, m.log_level_str(), m.message.rstrip("\t\n ")) for m in logged]
+    out = [(m.timestamp * 1e-6, m.log_level_str(), plain_text(m.message)) for m in logged]
     return sorted(out, key=lambda m: m[0])
 
 
