@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "demo": "demo", "replay": "replay", "info": "info", "convert": "convert",
     "warmup": "warmup", "identify": "identify", "batch": "batch", "catalogue": "catalogue",
     "vibration": "vibration", "flight-test": "flight_test", "logs": "logs",
+    "export": "export",
 }
 
 

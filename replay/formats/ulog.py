@@ -178,6 +178,15 @@ def read_ulog(path: Path, options: ReadOptions | None = None) -> Flight:
                   sources={k: data.sources.get(k, "") for k in topics})
 
 
+def load_ulog(path: Path) -> tuple[Any, list[str]]:
+    """pyulog's ULog of the file, read as :func:`read_ulog` reads it (a damaged file watched,
+    read again without its damage if pyulog goes round in circles on it; topics without a
+    timestamp field dropped), and the warnings about the file itself. For the raw topics
+    (:mod:`replay.formats.tables`)."""
+    buf = path.read_bytes()
+    return _load_with_repair(path, buf, walks_to_end(buf))
+
+
 def _load_with_repair(path: Path, buf: bytes, clean: bool) -> tuple[Any, list[str]]:
     """pyulog's ULog and the warnings about the file itself (what pyulog printed, what was
     damaged); a file pyulog goes round in circles on is read again without its damage."""
