@@ -167,7 +167,9 @@ def format_text(summary: dict[str, Any]) -> str:
     facts = [v.get("autopilot"), v.get("firmware"), v.get("hardware"), v.get("vehicle_type"),
              f"airframe {v['airframe']}" if v.get("airframe") else None,
              f"sysid {v['sysid']}" if v.get("sysid") else None,
-             f"MAVLink {v['mavlink']}" if v.get("mavlink") else None]
+             f"MAVLink {v['mavlink']}" + (f" ({v['mavlink_dialect']} dialect)"
+                                          if v.get("mavlink_dialect") else "")
+             if v.get("mavlink") else None]
     if any(facts):
         lines.append("vehicle: " + ", ".join(f for f in facts if f))
     if v.get("output_names"):

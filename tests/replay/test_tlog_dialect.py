@@ -28,6 +28,7 @@ from groundstation.station import GroundStation, StationConfig
 from replay.formats.inventory import inventory
 from replay.formats.reader import open_log
 from replay.formats.tlog import split_records
+from replay.summary import format_text, summarize
 from tests.helpers import flight_path
 
 T0_US = 1_700_000_000_000_000
@@ -118,6 +119,7 @@ def test_a_px4_tlog_stays_common_and_an_ardupilot_one_reads_ardupilotmega(tmp_pa
         f"{n} frames of message ids the common dialect does not know (ids 163): not decoded"]
     names = {e.name for e in inventory(px4_path, "tlog").entries}
     assert {"EVENT", "UNKNOWN_163"} <= names and "AHRS" not in names
+    assert "MAVLink 2 (common dialect)" in format_text(summarize(px4, complete=False))
 
     apm_path, _ = _tlog(tmp_path, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
     apm = open_log(apm_path)
