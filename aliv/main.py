@@ -57,6 +57,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "flight-test": ("flight_test", "arm a PX4 (SITL, HITL or real), take off, fly one of the "
                     "seed's manoeuvres, land, and report its step metrics"),
     "logs": ("logs", "list and download the vehicle's logs (MAVLink log protocol, MAVLink FTP)"),
+    "export": ("export", "every topic of a log (ULog, tlog, MCAP) as a CSV or Parquet table"),
 }
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from flightdata.flight import Flight, robust_span
+from flightdata.flight import Flight, plain_text, robust_span
 from flightdata.topics import Table
 from replay.formats import ulog_topics as tp
 from replay.formats.detect import LogError
@@ -178,6 +178,15 @@ def read_ulog(path: Path, options: ReadOptions | None = None) -> Flight:
                   sources={k: data.sources.get(k, "") for k in topics})
 
 
+def load_ulog(path: Path) -> tuple[Any, list[str]]:
+    """pyulog's ULog of the file, read as :func:`read_ulog` reads it (a damaged file watched,
+    read again without its damage if pyulog goes round in circles on it; topics without a
+    timestamp field dropped), and the warnings about the file itself. For the raw topics
+    (:mod:`replay.formats.tables`)."""
+    buf = path.read_bytes()
+    return _load_with_repair(path, buf, walks_to_end(buf))
+
+
 def _load_with_repair(path: Path, buf: bytes, clean: bool) -> tuple[Any, list[str]]:
     """pyulog's ULog and the warnings about the file itself (what pyulog printed, what was
     damaged); a file pyulog goes round in circles on is read again without its damage."""
@@ -216,11 +225,11 @@ def _topics(data: tp.UlogData) -> tuple[dict[str, Table], Table | None, dict[int
 
 
 def _messages(ulog: Any) -> list[tuple[float, str, str]]:
-    """Logged messages, plain and tagged, in time order."""
+    """Logged messages, plain and tagged, in time order; PX4's ANSI colours taken out."""
     logged = list(ulog.logged_messages)
     for tagged in ulog.logged_messages_tagged.values():
         logged += tagged
-    out = [(m.timestamp * 1e-6, m.log_level_str(), m.message.rstrip("\t\n ")) for m in logged]
+    out = [(m.timestamp * 1e-6, m.log_level_str(), plain_text(m.message)) for m in logged]
     return sorted(out, key=lambda m: m[0])
 
 
