@@ -198,6 +198,19 @@ AID_SOURCES = (
 )
 AID_TOPIC_PREFIX = "aid_"
 
+#: PX4's EKF2 innovation test ratios in estimator_status (``<name>_test_ratio``; ``hdg`` was
+#: ``mag`` before PX4 1.11), as topic ``estimator_checks`` keeps them.
+ESTIMATOR_TEST_RATIOS = (
+    ("hdg", "heading (magnetometer, GNSS or vision yaw)"), ("vel", "velocity"),
+    ("pos", "horizontal position"), ("hgt", "height"), ("tas", "true airspeed"),
+    ("hagl", "height above ground (range finder)"), ("beta", "synthetic sideslip"))
+#: ... and its status bit masks (PX4 msg/EstimatorStatus.msg)
+ESTIMATOR_FLAGS = (
+    ("innovation_check_flags", "bit mask: the innovation checks that failed"),
+    ("filter_fault_flags", "bit mask: numerical faults of the filter"),
+    ("gps_check_fail_flags", "bit mask: the GNSS quality checks that failed"),
+    ("solution_status_flags", "bit mask: ESTIMATOR_STATUS_FLAGS, what the solution is good for"))
+
 
 def aid_columns(dim: int) -> tuple[str, ...]:
     """The suffixes of an aid source's per-axis columns: ``""`` for one axis, else ``_0``..."""
@@ -359,7 +372,12 @@ TOPICS: tuple[Topic, ...] = (
            Column("epv_m", "m", "vertical position accuracy"),
            Column("fix_type", "", "0-1 no fix, 2 2D, 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed"),
            Column("satellites", "", "satellites used"),
-           Column("time_utc_s", "s", "the receiver's UTC time, s since the Unix epoch")),
+           Column("time_utc_s", "s", "the receiver's UTC time, s since the Unix epoch"),
+           log_columns=(
+               Column("noise_per_ms", "", "the receiver's noise level (PX4 "
+                      "vehicle_gps_position.noise_per_ms, u-blox MON-HW noisePerMS)"),
+               Column("jamming_indicator", "", "the receiver's jamming indicator, 0 (none) to "
+                      "255 (strong) (u-blox MON-HW jamInd)"))),
     _topic("actuator_motors", "motor commands, normalised 0..1 (-1..1 reversible); PX4 "
            "actuator_motors (logs)", (),
            *(Column(f"motor{i}", "", f"motor {i} command (NaN: unused)")
@@ -373,6 +391,22 @@ TOPICS: tuple[Topic, ...] = (
            *(Column(f"servo{i}", "", f"servo {i} command (NaN: unused)")
              for i in range(1, N_SERVOS + 1))),
     *(_aid_topic(*source) for source in AID_SOURCES),
+    _topic("rates_setpoint", "the rate controller's setpoint (logs; PX4 vehicle_rates_setpoint, "
+           "at the controller's rate: ATTITUDE_TARGET's rates are in attitude_setpoint)", (),
+           *_rates("body rate setpoint"),
+           Column("thrust", "", "collective thrust setpoint, normalised 0..1 (the norm of "
+                  "PX4's thrust_body, or its thrust before 1.11)")),
+    _topic("angular_velocity", "the body rates the rate controller flies on (logs; PX4 "
+           "vehicle_angular_velocity: the gyro filtered by IMU_GYRO_CUTOFF and the notches)",
+           (), *_rates("filtered body rate")),
+    _topic("hover_thrust", "PX4's hover thrust estimate (logs; hover_thrust_estimate)", (),
+           Column("hover_thrust", "", "the thrust that holds the vehicle, normalised 0..1"),
+           Column("hover_thrust_var", "", "its variance"),
+           Column("valid", "", "1: PX4 uses the estimate")),
+    _topic("estimator_checks", "PX4's EKF2 innovation test ratios and status flags (logs; "
+           "estimator_status): a test ratio over 1 is a rejected measurement", (),
+           *(Column(f"{name}_test_ratio", "", what) for name, what in ESTIMATOR_TEST_RATIOS),
+           *(Column(name, "", what) for name, what in ESTIMATOR_FLAGS)),
 )
 
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

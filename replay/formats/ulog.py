@@ -43,6 +43,8 @@ ULOG_TOPICS = [
     "actuator_motors", "actuator_servos", "vehicle_gps_position", "sensor_gps",
     "battery_status", "vehicle_attitude_groundtruth", "vehicle_local_position_groundtruth",
     "vehicle_global_position_groundtruth", "estimator_status_flags", "estimator_status",
+    "vehicle_rates_setpoint", "vehicle_angular_velocity", "rate_ctrl_status",
+    "hover_thrust_estimate",
 ]
 EPOCH_US = 1.0e15  # a stamp beyond this (31 years) is Unix time, not time since boot
 MAX_LISTED = 6  # topics named in one warning line

@@ -545,6 +545,39 @@ def _status_modes(f: Found) -> dict[str, Any]:
             "vehicle_type": np.nan if mav_type is None else float(mav_type)}
 
 
+def _rate_setpoint_thrust(f: Found) -> dict[str, Any]:
+    """The collective thrust: ``thrust`` (PX4 < 1.11) or the norm of ``thrust_body``."""
+    thrust = f.col("thrust")
+    body = f.cols("thrust_body[{}]", 3)
+    if thrust is None and body is not None:
+        thrust = np.sqrt(body[0] ** 2 + body[1] ** 2 + body[2] ** 2)
+    return {"thrust": thrust}
+
+
+def _angular_velocity(f: Found) -> dict[str, Any] | None:
+    """vehicle_angular_velocity's ``xyz`` (PX4 1.11 on), else rate_ctrl_status's rollspeed..
+    (PX4 1.9-1.10, which logged the controller's rates there)."""
+    xyz = f.cols("xyz[{}]", 3)
+    if xyz is None:
+        xyz = [f.col(k) for k in ("rollspeed", "pitchspeed", "yawspeed")]
+        if any(v is None for v in xyz):
+            return None  # newer rate_ctrl_status carries the integrators only
+    return {"roll_rate": xyz[0], "pitch_rate": xyz[1], "yaw_rate": xyz[2]}
+
+
+def _estimator_checks(f: Found) -> dict[str, Any] | None:
+    """The test ratios (``hdg_test_ratio`` was ``mag_test_ratio`` before PX4 1.11) and flags."""
+    out: dict[str, Any] = {}
+    for name, _ in schema.ESTIMATOR_TEST_RATIOS:
+        value = f.col(f"{name}_test_ratio")
+        if value is None and name == "hdg":
+            value = f.col("mag_test_ratio")
+        out[f"{name}_test_ratio"] = value
+    for name, _ in schema.ESTIMATOR_FLAGS:
+        out[name] = f.col(name)
+    return out if any(v is not None for v in out.values()) else None
+
+
 def _controls(prefix: str, count: int, f: Found) -> dict[str, Any] | None:
     """Normalised actuator controls ``control[i]`` as ``<prefix>1``..``<prefix><count>``."""
     values = f.cols("control[{}]", count)
@@ -565,7 +598,9 @@ TOPICS: tuple[UlogTopic, ...] = (
     UlogTopic("gps", ("vehicle_gps_position", "sensor_gps"), special=_gps_position,
               columns=(*_copies("fix_type", vn="vel_n_m_s", ve="vel_e_m_s", vd="vel_d_m_s",
                                 vel_valid="vel_ned_valid", speed_accuracy_m_s="s_variance_m_s",
-                                eph_m="eph", epv_m="epv", satellites="satellites_used"),
+                                eph_m="eph", epv_m="epv", satellites="satellites_used",
+                                noise_per_ms="noise_per_ms",
+                                jamming_indicator="jamming_indicator"),
                        Column("time_utc_s", ("time_utc_usec",), _utc_seconds))),
     UlogTopic("attitude", ("vehicle_attitude",), also=("attitude_quaternion",),
               columns=_RATES, fixed=(("from_quaternion", 1.0),), special=_attitude_angles),
@@ -591,6 +626,14 @@ TOPICS: tuple[UlogTopic, ...] = (
               special=partial(_controls, "servo", schema.N_SERVOS)),
     UlogTopic("estimator_sources", ("estimator_status_flags", "estimator_status"),
               special=_estimator_sources),
+    UlogTopic("rates_setpoint", ("vehicle_rates_setpoint",),
+              columns=_copies(roll_rate="roll", pitch_rate="pitch", yaw_rate="yaw"),
+              special=_rate_setpoint_thrust),
+    UlogTopic("angular_velocity", ("vehicle_angular_velocity", "rate_ctrl_status"),
+              special=_angular_velocity),
+    UlogTopic("hover_thrust", ("hover_thrust_estimate",),
+              columns=_copies("hover_thrust", "hover_thrust_var", "valid")),
+    UlogTopic("estimator_checks", ("estimator_status",), special=_estimator_checks),
     *(UlogTopic(f"{schema.AID_TOPIC_PREFIX}{name}",
                 tuple(f"estimator_aid_src_{n}" for n in (name, *_AID_OLD_NAMES.get(name, ()))),
                 special=partial(_aid_source, dim))

@@ -192,7 +192,8 @@ def test_ekf_selector_whipsaw_has_no_imu_but_opens(capsys):
     assert f.duration_s == pytest.approx(497, abs=2)
     assert main(["info", "--json", str(_log("ulog/ekf_selector_whipsaw.ulg"))]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert set(data["topics"]) == {"local_position", "status", "estimator_sources"}
+    assert set(data["topics"]) == {"local_position", "status", "estimator_sources",
+                                   "estimator_checks"}
 
 
 @pytest.mark.reallogs

@@ -54,7 +54,8 @@ def test_sample_ulog_info_json_is_complete_and_keeps_its_keys(capsys):
     assert main(["info", "--json", "--messages", "--changed-params", str(path)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert set(info) >= OLD_KEYS
-    assert len(info["topics"]) == 9 and info["messages"] == 4  # the schema's, estimator_sources too
+    # the schema's: estimator_sources, estimator_checks and rates_setpoint too
+    assert len(info["topics"]) == 11 and info["messages"] == 4
     assert len(info["log_topics"]) == 15 and info["log_topics_kind"] == "ULog topic"
     by_name = {e["name"]: e for e in info["log_topics"]}
     assert by_name["sensor_combined"]["samples"] == 17070
