@@ -38,6 +38,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("monitor", "live ground station: telemetry, link health, ground estimate, "
                 "recording"),
     "params": ("params", "read and write the vehicle's parameters"),
+    "report": ("report", "Flight Review's plots of a log in one offline HTML file: summary, "
+               "tracking, step response, power, GNSS, estimator, spectrogram, parameters"),
     "estimate": ("estimate", "rerun the attitude EKF and altitude KF over a log and compare "
                  "them with its reference"),
     "tune": ("tune", "tune the attitude EKF's Q and R on a log"),

@@ -1,5 +1,6 @@
-"""``aliv batch PATTERN...``: the per-log work of info, estimate, tune, identify and vibration
-over many logs on Dask distributed, into one Parquet catalogue (:mod:`replay.fleet`).
+"""``aliv batch PATTERN...``: the per-log work of info, estimate, tune, identify, vibration and
+report over many logs on Dask distributed, into one Parquet catalogue (:mod:`replay.fleet`);
+``--do report`` writes one flight report per log (``aliv report``) into ``--report-dir``.
 
 A LocalCluster with one worker process per core (``--workers N``), or an existing cluster
 (``--scheduler tcp://host:8786``; its workers read the logs by the same paths). Resumable: a
@@ -36,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="log files, folders or globs ('flights/**/*'; quote them); from a "
                         "folder or glob only .ulg, .ulog, .tlog and .mcap files are taken")
     p.add_argument("--do", type=_tasks, default=("info", "estimate"), metavar="TASKS",
-                   help="comma-separated: info, estimate, tune, identify, vibration "
+                   help="comma-separated: info, estimate, tune, identify, vibration, report "
                         "(default: info,estimate)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://host:8786); default: a local "
@@ -47,6 +48,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the catalogue to update (default: catalogue.parquet)")
     p.add_argument("--report", metavar="FLEET.html",
                    help="also write the fleet's self-contained HTML page")
+    p.add_argument("--report-dir", metavar="DIR",
+                   help="--do report: the folder for the logs' flight reports (default: "
+                        "CATALOGUE_reports beside the catalogue)")
     p.add_argument("--redo", action="store_true",
                    help="redo every log, even those already in the catalogue")
     add_estimator_option(p, "the attitude EKF of estimate and tune")
@@ -84,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     if not found.paths:
         raise ValueError(f"{' '.join(args.patterns)}: no log among the "
                          f"{len(found.ignored)} files matched (.ulg, .ulog, .tlog, .mcap)")
-    options = TaskOptions(args.estimator, args.holdout, args.max_evaluations)
+    options = TaskOptions(args.estimator, args.holdout, args.max_evaluations,
+                          report_folder(args, out) if "report" in args.do else "")
     result = run_batch(found.paths, args.do, options, out,
                        ClusterSpec(args.scheduler, args.workers), redo=args.redo,
                        progress=sys.stderr.isatty())
@@ -106,6 +111,19 @@ def run(args: argparse.Namespace) -> int:
             print(f"could not be done: {path} ({result.why_lost.get(path, '?')})")
         print(f"catalogue: {out}" + (f"; report: {written}" if written else ""))
     return 1 if result.lost else 0
+
+
+def report_folder(args: argparse.Namespace, catalogue: Path) -> str:
+    """``--report-dir``, or CATALOGUE_reports beside the catalogue; made if missing (its
+    parent must exist: a typo is one line, exit 2)."""
+    folder = (Path(args.report_dir) if args.report_dir
+              else catalogue.parent / f"{catalogue.stem}_reports")
+    if not folder.parent.is_dir():
+        raise ValueError(f"--report-dir {folder}: no directory {folder.parent}")
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--report-dir {folder}: not a directory")
+    folder.mkdir(exist_ok=True)
+    return str(folder.resolve())
 
 
 #: the carry-over matrix is N x N reruns: left out of the report beyond this many flights

@@ -4,8 +4,9 @@ Compares the rerun with the log's truth (simulator) or, without one, the vehicle
 estimate: RMSE, maximum error and lag per angle (deg, yaw wrapped) and for the altitude (m),
 and the innovations' NIS against their 95 % chi-square bounds (:mod:`replay.estimate`).
 ``--config`` takes the TOML ``aliv tune -o`` writes; ``-o`` writes the estimates as CSV or
-MCAP, ``--report`` one self-contained HTML file. A log without an IMU: one line naming the
-missing topics, exit 2.
+MCAP, ``--report`` the flight report of ``aliv report`` (one self-contained HTML file), its
+estimator section this rerun. A log without an IMU: one line naming the missing topics,
+exit 2.
 """
 
 from __future__ import annotations
@@ -14,10 +15,15 @@ import argparse
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from aliv.commands.common import load_flight, print_json
 from aliv.commands.estimator_option import add_estimator_option
 from replay.config import table_names
+
+if TYPE_CHECKING:
+    from flightdata.flight import FlightLike
+    from replay.estimate import Estimate
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--output-rate", type=float, metavar="HZ",
                    help="rows per second in -o (default: every IMU sample for CSV, 50 for "
                         "MCAP)")
-    p.add_argument("--report", metavar="OUT.html", help="write a self-contained HTML report")
+    p.add_argument("--report", metavar="OUT.html",
+                   help="write the flight report of `aliv report` (self-contained HTML) with "
+                        "this rerun as its estimator section")
     p.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
     p.add_argument("--no-velocity", action="store_true",
                    help="leave the velocity out (the full EKF's aiding, the INS EKF's "
@@ -84,12 +92,23 @@ def print_summary(s: dict, name: str) -> None:
         print(f"note: {w}")
 
 
+def write_estimate_report(path: str, flight: FlightLike, est: Estimate, estimator: str,
+                          name: str) -> None:
+    """The flight report (``aliv report``) with this rerun as its estimator section."""
+    from replay.flight_report import ReportOptions, flight_report, write_flight_report
+
+    report = flight_report(flight, ReportOptions(estimator, title=f"aliv estimate: {name} "
+                                                 f"({estimator} EKF)"), estimate=est)
+    try:
+        write_flight_report(path, report)
+    except OSError as exc:
+        raise ValueError(f"--report {path}: cannot write ({exc.strerror or exc})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from replay.estimate import estimate
     from replay.output import estimate_table, write_csv, write_mcap
     from replay.progress import Progress
-    from replay.report import write_report
-    from replay.vibration import vibration_report
 
     out = _output_path(args.output) if args.output else None
     if args.report and not Path(args.report).parent.is_dir():
@@ -118,9 +137,7 @@ def run(args: argparse.Namespace) -> int:
                 write_mcap(out[0], rows, args.estimator, name)
         if args.report:
             prog.stage(f"writing {Path(args.report).name}")
-            write_report(args.report, summary, est.rerun, est.reference,
-                         f"aliv estimate: {name} ({args.estimator} EKF)",
-                         vibration=vibration_report(flight))
+            write_estimate_report(args.report, flight, est, args.estimator, name)
     if args.json:
         print_json(summary)
     else:

@@ -3,8 +3,10 @@
 Each task calls the function its single-log command calls (``info``:
 :func:`replay.summary.summarize`, ``estimate``: :func:`replay.estimate.estimate`, ``tune``:
 :func:`replay.tune.tune` with :func:`replay.tune_json.tune_json`, ``identify``:
-:func:`replay.identify.identify`, ``vibration``: ``replay.vibration.vibration_report``), so a
-catalogue row holds the figures ``aliv <task> LOG --json`` prints. :func:`process_log` reads
+:func:`replay.identify.identify`, ``vibration``: ``replay.vibration.vibration_report``,
+``report``: :func:`replay.flight_report.flight_report`, its page written into
+``TaskOptions.report_dir``), so a catalogue row holds the figures ``aliv <task> LOG --json``
+prints. :func:`process_log` reads
 the log once and returns one row per task: the file's facts (hash, format, vehicle, firmware,
 start, duration, topics), the status (``ok`` or ``error`` with its one-line message), the
 whole JSON, and its figures flattened into typed columns (:data:`COLUMNS`).
@@ -27,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from flightdata.flight import Flight, JsonValue
 
-TASKS = ("info", "estimate", "tune", "identify", "vibration")
+TASKS = ("info", "estimate", "tune", "identify", "vibration", "report")
 ANGLES = ("roll", "pitch", "yaw")
 SERVOS = ("s_phi2", "s_phi4", "s_theta2", "s_theta4")
 ACTUATORS = ("m1", "m2", "m3", "m4", *SERVOS)
@@ -55,11 +57,14 @@ class TaskOptions:
     holdout: float = 0.4
     #: ``tune``: reruns at most per log
     max_evaluations: int = 150
+    #: ``report``: the folder the flight reports are written into (one per log)
+    report_dir: str = ""
 
     def key(self, task: str) -> str:
         """The options ``task`` depends on, as canonical JSON."""
         used = {"info": (), "identify": (), "vibration": (), "estimate": ("estimator",),
-                "tune": ("estimator", "holdout", "max_evaluations")}[task]
+                "tune": ("estimator", "holdout", "max_evaluations"),
+                "report": ("estimator", "report_dir")}[task]
         values = asdict(self)
         return json.dumps({k: values[k] for k in used}, sort_keys=True)
 
@@ -92,6 +97,10 @@ COLUMNS: dict[str, str] = {
     "identify_supported": "bool", "airborne_s": "double",
     **{f"trim_{s}_us{part}": "double" for s in SERVOS for part in ("", "_lo", "_hi")},
     **{f"effectiveness_{a}{part}": "double" for a in ACTUATORS for part in ("", "_lo", "_hi")},
+    # report
+    "report_path": "string", "report_bytes": "int64",
+    **{f"step_{figure}_{a}": "double" for a in ANGLES
+       for figure in ("rise_time_s", "overshoot_pct", "delay_s")},
     "result_json": "string",
 }
 
@@ -274,9 +283,35 @@ def _run_vibration(flight: Any, path: str, options: TaskOptions) -> tuple[dict, 
     return data, flatten_generic("vibration", data)
 
 
+def report_file(report_dir: str, path: str) -> Path:
+    """Where the report of the log at ``path`` goes: its name with .html, and 8 hex digits of
+    its path's hash, so that two logs of one name in two folders do not overwrite each
+    other."""
+    tag = hashlib.sha256(str(Path(path).resolve()).encode()).hexdigest()[:8]
+    return Path(report_dir) / f"{Path(path).stem}-{tag}.html"
+
+
+def _run_report(flight: Any, path: str, options: TaskOptions) -> tuple[dict, dict]:
+    from replay.flight_report import ReportOptions, flight_report, write_flight_report
+
+    if not options.report_dir:
+        raise ValueError("--do report: no folder for the reports (TaskOptions.report_dir)")
+    report = flight_report(flight, ReportOptions(options.estimator))
+    out = report_file(options.report_dir, path)
+    size = write_flight_report(out, report)
+    data = {**report.as_json(), "output": str(out), "size_bytes": size}
+    columns: dict[str, Any] = {"report_path": str(out), "report_bytes": size}
+    for axis in ANGLES:
+        fig = report.step_response.get(axis)
+        for figure in ("rise_time_s", "overshoot_pct", "delay_s"):
+            columns[f"step_{figure}_{axis}"] = (_num(fig.get(figure)) if isinstance(fig, dict)
+                                                else None)
+    return data, columns
+
+
 RUNNERS: dict[str, Callable[[Any, str, TaskOptions], tuple[dict, dict]]] = {
     "info": _run_info, "estimate": _run_estimate, "tune": _run_tune,
-    "identify": _run_identify, "vibration": _run_vibration,
+    "identify": _run_identify, "vibration": _run_vibration, "report": _run_report,
 }
 
 
