@@ -273,4 +273,7 @@ def _caution(response: np.ndarray, t_resp: np.ndarray, excited_s: float, rate: f
     if not final > 0.1:
         notes.append(f"the response settles at {final:.2f} of the step: no loop response "
                      "could be told from the data")
+    elif final < 0.5:  # a loop that holds its setpoint settles near 1
+        notes.append(f"the response settles at {final:.2f} of the step: the rate follows "
+                     "little of the setpoint in these windows, so its times mean little")
     return "; ".join(notes) or None
