@@ -230,7 +230,7 @@ def step_response(axis: str, t: np.ndarray, setpoint: np.ndarray, measured: np.n
     if not rate >= config.min_rate_hz:
         return none(f"the rates are logged at {rate:.1f} Hz: too slow for a step response "
                     f"(at least {config.min_rate_hz:g} Hz)" if math.isfinite(rate)
-                    else "no rate samples in flight")
+                    else "no rate samples while armed")
     n_win = int(config.window_s * rate)
     n_resp = int(config.response_s * rate)
     shift = max(1, n_win // config.superposition)
