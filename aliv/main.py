@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.metadata
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -66,10 +65,26 @@ def command_module(name: str) -> ModuleType:
 
 def version() -> str:
     """aliv's version as installed (the package metadata), or the source tree's."""
+    import importlib.metadata  # 50 ms: only for --version
+
     try:
         return importlib.metadata.version("aliv")
     except importlib.metadata.PackageNotFoundError:
         return "unknown (not installed)"
+
+
+class _Version(argparse.Action):
+    """``--version``, as argparse's own, but the version is looked up only when asked for."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS,
+                 help: str = "show program's version number and exit") -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        sys.stdout.write(f"aliv {version()}\n")
+        parser.exit()
 
 
 class _SubParsers(argparse._SubParsersAction):
@@ -88,7 +103,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = _Parser(prog="aliv", description="Ground station, HIL bridge and flight-log "
                      "analysis for the ALIV3 tilt-quadrotor.")
     parser.register("action", "parsers", _SubParsers)
-    parser.add_argument("--version", action="version", version=f"aliv {version()}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     chosen = _command_named(argv)

@@ -216,3 +216,24 @@ def test_an_unregistered_name_is_refused_in_one_line(capsys):
     assert "invalid choice: 'toy'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="estimator 'toy': expected one of full, seed, ins"):
         registry.estimator(TOY)
+
+
+def test_the_listing_says_what_the_registry_says():
+    """``--help`` reads :mod:`analysis.estimators.listing` (no kernel imported): its built-in
+    estimators are the registry's, with the same titles, knobs, live blocks and old names, and
+    once the registry is loaded the listing is the registry's own (a toy filter included)."""
+    from analysis.estimators import listing
+
+    assert registry.listed() == listing.BUILT_IN, (
+        "analysis/estimators/listing.py BUILT_IN must list the registry's estimators as "
+        "registry.listed() does")
+    assert listing.listed() == registry.listed()
+
+
+def test_the_help_lists_a_registered_estimator(toy, capsys):
+    with pytest.raises(SystemExit):
+        main(["tune", "--help"])
+    assert "toy: tau, r_tilt" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["monitor", "--help"])
+    assert "(full, seed, toy)" in " ".join(capsys.readouterr().out.split())

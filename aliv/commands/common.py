@@ -1,4 +1,9 @@
-"""Options and helpers shared by several subcommands."""
+"""Options and helpers shared by several subcommands.
+
+Every command module imports this one before it parses anything, so it imports nothing heavy:
+the airframe (numpy) and the log readers are imported by the helpers that need them, and a
+subcommand's ``--help`` waits for neither.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +12,11 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from aliv.airframe_file import load_airframe
-from analysis.model.airframe import ALIV3, Airframe
-from flightdata.flight import Flight, JsonValue
-from replay.formats.reader import open_log
+if TYPE_CHECKING:
+    from analysis.model.airframe import Airframe
+    from flightdata.flight import Flight, JsonValue
 
 
 def add_airframe_option(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +37,13 @@ def add_view_options(parser: argparse.ArgumentParser) -> None:
 
 
 def airframe_from_args(args: argparse.Namespace) -> Airframe:
-    return load_airframe(args.airframe) if args.airframe else ALIV3
+    if args.airframe:
+        from aliv.airframe_file import load_airframe
+
+        return load_airframe(args.airframe)
+    from analysis.model.airframe import ALIV3
+
+    return ALIV3
 
 
 def print_json(data: JsonValue) -> None:
@@ -63,6 +74,8 @@ def rounded(values: JsonValue, digits: int = 6) -> JsonValue:
 def load_flight(path: str | Path) -> Flight:
     """The log in ``path`` as a flight; ValueError (one line naming the file) if it cannot be
     read, so that every command reports a bad log the same way (exit 2)."""
+    from replay.formats.reader import open_log
+
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such file")

@@ -12,10 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from aliv.commands.choices import ACTUATOR_NAMES, NAME_OUTPUTS
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
-from analysis.model.airframe import ACTUATOR_NAMES
-from replay.convert import convert
-from replay.formats.options import NAME_OUTPUTS, ReadOptions
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,6 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.convert import convert
+    from replay.formats.options import ReadOptions
+
     airframe = airframe_from_args(args)
     options = ReadOptions(output_mapping=tuple(airframe.output_mapping),
                           name_outputs=args.name_outputs)

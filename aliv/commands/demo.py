@@ -40,12 +40,9 @@ from aliv.commands.common import (
     airframe_from_args,
 )
 from aliv.commands.monitor import LineView, open_station, view_config
-from flightdata.telemetry import TelemetryConfig
-from groundstation.link.connection import RATE_PROFILES, LinkConfig
-from groundstation.link.protocol import free_udp_port
-from groundstation.station import GroundStation, StationConfig
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the run imports the station: --help waits for none of it
+    from groundstation.station import GroundStation
     from web.live_panel import Status
     from web.live_station import LiveStation
     from web.view import LiveView, ViewConfig
@@ -184,6 +181,10 @@ def demo_view(station: GroundStation, settings: ViewConfig, start: VehicleStart,
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    from flightdata.telemetry import TelemetryConfig
+    from groundstation.link.connection import RATE_PROFILES, LinkConfig
+    from groundstation.link.protocol import free_udp_port
+    from groundstation.station import StationConfig
     from web.server import check_host
 
     airframe = airframe_from_args(args)

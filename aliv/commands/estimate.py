@@ -15,9 +15,10 @@ import math
 import sys
 from pathlib import Path
 
+from aliv.commands.choices import ALTITUDE_TABLE
 from aliv.commands.common import load_flight, print_json
 from aliv.commands.estimator_option import add_estimator_option
-from replay.config import table_names
+from analysis.estimators import listing
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_estimator_option(p, "the estimator rerun")
     p.add_argument("--config", metavar="FILE.toml",
                    help="estimator configuration: a table per estimator ("
-                        f"{', '.join(f'[{t}]' for t in table_names())}) with the config "
+                        f"{', '.join(f'[{t}]' for t in _tables())}) with the config "
                         "fields (q, r, r_acc, r_mag, r_pa2, accel_noise...), "
                         "as `aliv tune -o` writes")
     p.add_argument("-o", "--output", metavar="OUT",
@@ -41,6 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "measurement)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=run)
+
+
+def _tables() -> tuple[str, ...]:
+    """The tables a configuration file may hold (:func:`replay.config.table_names`, which
+    loads the registry): one per estimator and the altitude KF's."""
+    return (*listing.names(), ALTITUDE_TABLE)
 
 
 def load_configs_arg(path: str | None):

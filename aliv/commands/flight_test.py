@@ -8,13 +8,15 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import MANOEUVRES
 from aliv.commands.common import finite, print_json
 from aliv.commands.monitor import open_recorder
-from groundstation.flight_test.manoeuvres import MANOEUVRES, manoeuvre
-from groundstation.flight_test.runner import FlightTest, FlightTestConfig, FlightTestResult
-from groundstation.flight_test.vehicle import VehicleWatch
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports them: the flight test stands on the whole station
+    from groundstation.flight_test.runner import FlightTestConfig, FlightTestResult
+    from groundstation.flight_test.vehicle import VehicleWatch
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +54,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> FlightTestConfig:
+    from groundstation.flight_test.manoeuvres import manoeuvre
+    from groundstation.flight_test.runner import FlightTestConfig
+    from groundstation.link.protocol import load_signing_key
+
     m = manoeuvre(args.scenario)
     if not (math.isfinite(args.altitude) and 1.0 <= args.altitude <= 50.0):
         raise ValueError(f"--altitude must be 1..50 m above the take-off point, got "
@@ -69,6 +75,8 @@ def config_from_args(args: argparse.Namespace) -> FlightTestConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.flight_test.runner import FlightTest
+
     config = config_from_args(args)
     confirm = None if args.yes else _confirmation(args)
     recorder = open_recorder(Path(args.record)) if args.record else None

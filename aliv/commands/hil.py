@@ -6,13 +6,14 @@ import argparse
 import math
 import signal
 import sys
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import LOCKSTEP
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
-from groundstation.hil.bridge import HilBridge, HilConfig
-from groundstation.hil.lockstep import LockstepOption
-from groundstation.hil.plant import HilReport, PlantConfig
-from groundstation.hil.vision import VisionConfig
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports them: the plant and its flight controller are heavy
+    from groundstation.hil.bridge import HilBridge, HilConfig
+    from groundstation.hil.plant import HilReport
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--runs", type=int, metavar="N",
                         help="stop after N runs; a board that restarts starts a new run "
                              "(default: 1 with --duration, else until stopped)")
-    parser.add_argument("--lockstep", choices=[o.value for o in LockstepOption],
+    parser.add_argument("--lockstep", choices=list(LOCKSTEP),
                         default="auto", help="auto (default): lockstep when the board's "
                         "controls carry PX4 SITL's lockstep flag, real time for a HITL board")
     parser.add_argument("--speed", type=float, default=1.0, metavar="X",
@@ -64,6 +65,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> HilConfig:
+    from groundstation.hil.bridge import HilConfig
+    from groundstation.hil.lockstep import LockstepOption
+    from groundstation.hil.plant import PlantConfig
+    from groundstation.hil.vision import VisionConfig
+
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be a positive number of seconds, got "
                          f"{args.duration!r}")
@@ -99,6 +105,9 @@ def _mag_offset(text: str) -> tuple[float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.hil.bridge import HilBridge
+    from groundstation.link.protocol import load_signing_key
+
     config = config_from_args(args)
     key = load_signing_key(args.signing_key) if args.signing_key else None
     log = None if args.quiet else _log

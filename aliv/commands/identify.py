@@ -17,16 +17,18 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from aliv.airframe_file import airframe_toml
 from aliv.commands.common import (
     add_airframe_option,
     airframe_from_args,
     load_flight,
     print_json,
 )
-from analysis.model.airframe import ACTUATOR_NAMES, Airframe
-from replay.identify import SERVO_NAMES, TRIM_PARAMS, Identification, identify
+
+if TYPE_CHECKING:  # imported where used: replay.identify brings scipy, --help need not wait
+    from analysis.model.airframe import Airframe
+    from replay.identify import Identification
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -41,6 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def identified_airframe(model: Airframe, result: Identification) -> tuple[Airframe, list[str]]:
     """The model with what ``result`` identified, and comment lines saying what changed."""
+    from analysis.model.airframe import ACTUATOR_NAMES
+    from replay.identify import SERVO_NAMES, TRIM_PARAMS
+
     notes: list[str] = []
     trims = result.servo_trim_us
     changes: dict[str, float] = {}
@@ -101,6 +106,9 @@ def _why(result: Identification, why: str | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from aliv.airframe_file import airframe_toml
+    from replay.identify import identify
+
     model = airframe_from_args(args)
     flight = load_flight(args.log)
     result = identify(flight, model, source=str(args.log))

@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 
 from aliv.commands.common import print_json
-from replay.formats.reader import open_log
-from replay.summary import format_text, summarize
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.formats.reader import open_log
+    from replay.summary import format_text, summarize
+
     summary = summarize(open_log(args.log), messages=args.messages, params=args.params,
                         changed_params=args.changed_params)
     if args.json:

@@ -16,24 +16,14 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from aliv.commands.common import load_flight, print_json
-from flightdata.mavlink.dialect import MavlinkMessage
-from groundstation.link.connection import Link, LinkConfig
-from groundstation.link.ftp_client import FtpClient, FtpError
-from groundstation.link.protocol import load_signing_key
-from groundstation.log_download import (
-    LogClient,
-    LogDownloadError,
-    LogEntry,
-    ftp_log_files,
-    is_ulog,
-    match_ftp,
-    part_path,
-    resume_offset,
-)
-from groundstation.parameters.client import find_vehicle
+
+if TYPE_CHECKING:  # imported where used: the link brings pymavlink and numpy, --help need not
+    from flightdata.mavlink.dialect import MavlinkMessage
+    from groundstation.link.ftp_client import FtpClient
+    from groundstation.log_download import LogClient, LogEntry
 
 #: a serial link at this baud or slower is a telemetry radio's: the download leaves it room
 RADIO_BAUD = 230_400
@@ -77,6 +67,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.link.connection import Link, LinkConfig
+    from groundstation.link.ftp_client import FtpClient, FtpError
+    from groundstation.link.protocol import load_signing_key
+    from groundstation.log_download import LogClient, LogDownloadError, ftp_log_files, match_ftp
+    from groundstation.parameters.client import find_vehicle
+
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ValueError(f"--timeout must be a positive number of seconds, got {args.timeout!r}")
     rate = getattr(args, "rate_limit", None)
@@ -144,6 +140,8 @@ def _list(args: argparse.Namespace, sysid: int, entries: list[LogEntry]) -> int:
 
 def _download(args: argparse.Namespace, sysid: int, entries: list[LogEntry],
               logs: LogClient, ftp: FtpClient | None, rate_limit: float | None) -> int:
+    from groundstation.log_download import LogDownloadError
+
     if not entries:
         raise LogDownloadError(f"system {sysid} has no logs")
     if args.all:
@@ -169,6 +167,9 @@ def _download(args: argparse.Namespace, sysid: int, entries: list[LogEntry],
 
 def _one(args: argparse.Namespace, entry: LogEntry, folder: Path, logs: LogClient,
          ftp: FtpClient | None, rate_limit: float | None) -> dict[str, Any]:
+    from groundstation.link.ftp_client import FtpError
+    from groundstation.log_download import LogDownloadError, is_ulog, part_path, resume_offset
+
     final = folder / entry.file_name
     out: dict[str, Any] = {**entry.as_dict(), "path": str(final)}
     if final.is_file() and final.stat().st_size == entry.size:

@@ -3,27 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from aliv.airframe_file import airframe_toml
+from aliv.commands import choices
 from aliv.commands.common import (
     add_airframe_option,
     airframe_from_args,
     print_json,
 )
-from aliv.px4_airframe_file import airframe_script, check_file_name
-from analysis.control.linear_model import LinearModel, linearize_hover, seed_model
-from analysis.control.lqr import WEIGHT_SETS, design_controller
-from analysis.control.modes import attitude_modes, least_damped
-from analysis.control.px4_airframe import px4_airframe
-from analysis.model.airframe import ACTUATOR_NAMES
-from flightdata.mavlink.dialect import mavlink
-from flightdata.recording.writer import SOFTWARE_VERSION
-from groundstation.parameters.files import qgc_text
+
+if TYPE_CHECKING:  # the runs import them: --help waits for no scipy
+    import numpy as np
+
+    from analysis.control.linear_model import LinearModel
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -42,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     lqr = actions.add_parser("lqr", help="LQR gains of the attitude, altitude, position loops")
     add_airframe_option(lqr)
-    lqr.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="design",
+    lqr.add_argument("--weights", choices=sorted(choices.WEIGHT_SETS), default="design",
                      help="design: (24)-(26); simulation: (36) (default: design)")
     lqr.add_argument("--from", dest="source", choices=("seed", "model"), default="seed",
                      help="seed: design on (22)-(23), ALIV3 only; model: on the airframe's own "
@@ -57,7 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "both: why the LQR of (24), with only real poles on (22)-(23), rings on the "
                     "plant.")
     add_airframe_option(modes)
-    modes.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="design",
+    modes.add_argument("--weights", choices=sorted(choices.WEIGHT_SETS), default="design",
                        help="design: (24); simulation: (36) (default: design)")
     modes.add_argument("--gains-from", choices=("seed", "model"), default="seed",
                        help="the model the LQR is designed on (default: seed, (22)-(23))")
@@ -101,11 +97,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_airframe(args: argparse.Namespace) -> int:
+    from aliv.airframe_file import airframe_toml
+
     sys.stdout.write(airframe_toml(airframe_from_args(args)))
     return 0
 
 
 def run_linearize(args: argparse.Namespace) -> int:
+    from analysis.control.linear_model import linearize_hover
+    from analysis.model.airframe import ACTUATOR_NAMES
+
     model = linearize_hover(airframe_from_args(args))
     data = {
         "state": list(model.state_names),
@@ -127,6 +128,10 @@ def run_linearize(args: argparse.Namespace) -> int:
 
 
 def run_lqr(args: argparse.Namespace) -> int:
+    from analysis.control.linear_model import linearize_hover, seed_model
+    from analysis.control.lqr import WEIGHT_SETS, design_controller
+    from analysis.model.airframe import ACTUATOR_NAMES
+
     airframe = airframe_from_args(args)
     # (23) is ALIV3's: another airframe gets a one-line refusal, never ALIV3's gains
     model: LinearModel = (seed_model(airframe, strict=True) if args.source == "seed"
@@ -156,12 +161,16 @@ def _floats(text: str) -> tuple[float, ...]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}"
                                          ) from None
-    if not values or any(not np.isfinite(v) or v < 0 for v in values):
+    if not values or any(not math.isfinite(v) or v < 0 for v in values):
         raise argparse.ArgumentTypeError(f"expected numbers >= 0, got {text!r}")
     return values
 
 
 def run_modes(args: argparse.Namespace) -> int:
+    from analysis.control.linear_model import linearize_hover, seed_model
+    from analysis.control.lqr import WEIGHT_SETS, design_controller
+    from analysis.control.modes import attitude_modes, least_damped
+
     airframe = airframe_from_args(args)
     design: LinearModel = (seed_model(airframe, strict=True) if args.gains_from == "seed"
                            else linearize_hover(airframe))
@@ -197,6 +206,12 @@ def run_modes(args: argparse.Namespace) -> int:
 
 
 def run_px4_airframe(args: argparse.Namespace) -> int:
+    from aliv.px4_airframe_file import airframe_script, check_file_name
+    from analysis.control.px4_airframe import px4_airframe
+    from flightdata.mavlink.dialect import mavlink
+    from flightdata.recording.writer import SOFTWARE_VERSION
+    from groundstation.parameters.files import qgc_text
+
     if args.output:
         check_file_name(args.output)
     if not 1 <= args.sysid <= 255:

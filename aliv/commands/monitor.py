@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
+from aliv.commands import choices
 from aliv.commands.common import (
     add_airframe_option,
     add_view_options,
@@ -24,20 +25,14 @@ from aliv.commands.common import (
     finite,
     print_json,
 )
-from analysis.estimators.registry import canonical_estimator, live_estimator, live_names
-from flightdata.mavlink.px4_events import EventDefinitions
-from flightdata.telemetry import TelemetryConfig
-from groundstation.ground_estimate import GroundEstimateConfig
-from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
-from groundstation.link.protocol import load_signing_key
-from groundstation.parameters.fetch import ParamFetchConfig
-from groundstation.station import GroundStation, StationConfig, VehicleMessage
-from groundstation.vehicle_events import EventsConfig
+from analysis.estimators import listing
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # imported where used: --help waits for none of the station's modules
     from analysis.model.airframe import Airframe
     from flightdata.recording.process import RecorderProcess
     from flightdata.recording.writer import Recorder
+    from groundstation.station import GroundStation, StationConfig, VehicleMessage
+    from groundstation.vehicle_events import EventsConfig
     from web.view import ViewConfig
 
 
@@ -60,7 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing passphrase file: sign everything sent, accept "
                         "only correctly signed messages")
-    p.add_argument("--rates", choices=sorted(RATE_PROFILES), metavar="PROFILE",
+    p.add_argument("--rates", choices=choices.RATE_PROFILES, metavar="PROFILE",
                    help="ask the vehicle for a set of telemetry rates: usb (everything the "
                         "live view and the ground EKF use, HIGHRES_IMU at 250 Hz) or radio "
                         "(a few hertz, about 1 kB/s). By default none is asked: the vehicle "
@@ -78,7 +73,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ground-estimators", type=ground_estimators, default=("full", "seed"),
                    metavar="NAMES",
                    help="the ground's own estimate: the live estimators to run on the streamed "
-                        f"IMU, comma-separated ({', '.join(live_names())}), or none "
+                        f"IMU, comma-separated ({', '.join(listing.live_names())}), or none "
                         "(default: full,seed; the status line shows the first)")
     p.add_argument("--events", metavar="FILE",
                    help="PX4's event definitions (all_events.json[.xz], PX4's "
@@ -157,6 +152,13 @@ class _Both:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flightdata.telemetry import TelemetryConfig
+    from groundstation.ground_estimate import GroundEstimateConfig
+    from groundstation.link.connection import LinkConfig, parse_rate_options
+    from groundstation.link.protocol import load_signing_key
+    from groundstation.parameters.fetch import ParamFetchConfig
+    from groundstation.station import StationConfig
+
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
     rates = parse_rate_options(args.rate, args.rates)
@@ -193,6 +195,9 @@ def run(args: argparse.Namespace) -> int:
 
 def events_config(args: argparse.Namespace) -> EventsConfig:
     """``--events FILE`` and ``--no-events`` (a file that cannot be read: one line, exit 2)."""
+    from flightdata.mavlink.px4_events import EventDefinitions
+    from groundstation.vehicle_events import EventsConfig
+
     definitions = EventDefinitions.from_file(args.events) if args.events else None
     return EventsConfig(fetch=not args.no_events, request_missed=not args.no_events,
                         definitions=definitions)
@@ -201,6 +206,9 @@ def events_config(args: argparse.Namespace) -> EventsConfig:
 def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStation:
     """The link (LinkError: one line, exit 2), the recording (``--record``/``--no-record``)
     and the ground station on them; the link is closed again if the recording cannot open."""
+    from groundstation.link.connection import Link
+    from groundstation.station import GroundStation
+
     link = Link(config.link)
     try:
         recorder = None if args.no_record else open_recorder(
@@ -233,12 +241,18 @@ def open_recorder(folder: Path, in_process: bool = True) -> Recorder | RecorderP
 
 # --- text status ----------------------------------------------------------------------
 def ground_estimators(text: str) -> tuple[str, ...]:
-    """``--ground-estimators``: registered live estimators, comma-separated, or ``none``."""
+    """``--ground-estimators``: registered live estimators, comma-separated, or ``none``
+    (checked against the listing; the registry, with its kernels, only says what is wrong)."""
     if text.strip().lower() == "none":
         return ()
-    out = tuple(dict.fromkeys(canonical_estimator(n.strip()) for n in text.split(",")
+    out = tuple(dict.fromkeys(listing.canonical_estimator(n.strip()) for n in text.split(",")
                               if n.strip()))
+    live = listing.live_names()
     for name in out:
+        if name in live:
+            continue
+        from analysis.estimators.registry import live_estimator
+
         try:
             live_estimator(name)
         except ValueError as exc:

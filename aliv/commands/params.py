@@ -19,29 +19,13 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from aliv.commands.common import print_json
-from flightdata.mavlink.dialect import mavlink
-from groundstation.link.connection import Link, LinkConfig
-from groundstation.link.protocol import load_signing_key
-from groundstation.parameters.client import (
-    INT_TYPES,
-    TYPE_NAMES,
-    DiffRow,
-    ParamClient,
-    ParamError,
-    ParamsConfig,
-    diff,
-    find_vehicle,
-    format_value,
-    load_file,
-    params_file_text,
-    push,
-    same_value,
-    target_problems,
-    type_problems,
-)
-from groundstation.parameters.files import ParamFile, type_name
+
+if TYPE_CHECKING:  # imported where used: the link brings pymavlink and numpy, --help need not
+    from groundstation.parameters.client import DiffRow, ParamClient
+    from groundstation.parameters.files import ParamFile
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -88,6 +72,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.link.connection import Link, LinkConfig
+    from groundstation.link.protocol import load_signing_key
+    from groundstation.parameters.client import (
+        ParamClient,
+        ParamError,
+        ParamsConfig,
+        find_vehicle,
+        load_file,
+    )
+
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ParamError(f"--timeout {args.timeout}: expected a positive number of seconds")
     pfile = load_file(args.file) if args.action in ("push", "diff") else None  # before I/O
@@ -115,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_output(path: Path) -> None:
+    from groundstation.parameters.client import ParamError
+
     if path.is_dir():
         raise ParamError(f"{path}: is a directory; expected a file to write")
     if not path.parent.is_dir():
@@ -122,6 +118,8 @@ def _check_output(path: Path) -> None:
 
 
 def _list(client: ParamClient, args: argparse.Namespace) -> int:
+    from groundstation.parameters.client import TYPE_NAMES
+
     params = client.fetch_all()
     ordered = sorted(params.values(), key=lambda p: p.name)
     if args.json:
@@ -139,6 +137,8 @@ def _list(client: ParamClient, args: argparse.Namespace) -> int:
 
 
 def _get(client: ParamClient, args: argparse.Namespace) -> int:
+    from groundstation.parameters.client import TYPE_NAMES
+
     p = client.get(args.name)
     if args.json:
         print_json({"name": p.name, "value": _json_value(p.value, p.param_type),
@@ -149,6 +149,8 @@ def _get(client: ParamClient, args: argparse.Namespace) -> int:
 
 
 def _set(client: ParamClient, args: argparse.Namespace) -> int:
+    from groundstation.parameters.client import format_value, same_value
+
     before = client.get(args.name)
     after = client.set(args.name, args.value, before.param_type)
     kept = same_value(args.value, after.value, after.param_type)
@@ -169,6 +171,9 @@ def _set(client: ParamClient, args: argparse.Namespace) -> int:
 
 
 def _save(client: ParamClient, args: argparse.Namespace) -> int:
+    from flightdata.mavlink.dialect import mavlink
+    from groundstation.parameters.client import ParamError, params_file_text
+
     params = client.fetch_all()
     t = client.target
     try:
@@ -197,6 +202,9 @@ def _save(client: ParamClient, args: argparse.Namespace) -> int:
 
 
 def _diff(client: ParamClient, pfile: ParamFile, args: argparse.Namespace) -> int:
+    from groundstation.parameters.client import diff, target_problems
+    from groundstation.parameters.files import type_name
+
     current = client.fetch_all()
     rows = diff(current, pfile)
     counted = [r for r in rows if r.counts]
@@ -234,6 +242,8 @@ def _diff(client: ParamClient, pfile: ParamFile, args: argparse.Namespace) -> in
 
 
 def _diff_json(r: DiffRow) -> dict:
+    from groundstation.parameters.files import type_name
+
     v, f = r.vehicle, r.file
     kind = v.param_type if v is not None else (f.param_type if f is not None else None)
     return {"name": r.name, "status": r.status,
@@ -246,6 +256,8 @@ def _diff_json(r: DiffRow) -> dict:
 def _file_text(value: float, vehicle_type: int | None, entry) -> str:
     """A file's value in the vehicle's terms; a fraction where the vehicle has an integer
     shows as the fraction it is."""
+    from groundstation.parameters.client import INT_TYPES, format_value
+
     kind = vehicle_type if vehicle_type is not None else (entry.param_type or 9)
     if kind in INT_TYPES and math.isfinite(value) and value != int(value):
         return f"{value:.7g}"
@@ -253,12 +265,22 @@ def _file_text(value: float, vehicle_type: int | None, entry) -> str:
 
 
 def _file_json(value: float, vehicle_type: int | None) -> float | int | None:
+    from groundstation.parameters.client import INT_TYPES
+
     if vehicle_type in INT_TYPES and math.isfinite(value) and value != int(value):
         return value
     return _json_value(value, vehicle_type if vehicle_type is not None else 9)
 
 
 def _push(client: ParamClient, pfile: ParamFile, args: argparse.Namespace) -> int:
+    from groundstation.parameters.client import (
+        ParamError,
+        format_value,
+        push,
+        target_problems,
+        type_problems,
+    )
+
     problems = target_problems(pfile, client.target)
     if problems and not args.force:
         raise ParamError("; ".join(problems) + ": nothing sent (--force pushes it anyway)")
@@ -295,6 +317,8 @@ def _push(client: ParamClient, pfile: ParamFile, args: argparse.Namespace) -> in
 
 
 def _json_value(value: float, param_type: int) -> float | int | None:
+    from groundstation.parameters.client import INT_TYPES
+
     if not math.isfinite(value):
         return None
     return int(value) if param_type in INT_TYPES else value

@@ -18,6 +18,7 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from aliv.commands.common import (
     add_airframe_option,
@@ -25,7 +26,9 @@ from aliv.commands.common import (
     airframe_from_args,
     load_flight,
 )
-from flightdata.flight import Flight
+
+if TYPE_CHECKING:
+    from flightdata.flight import Flight
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

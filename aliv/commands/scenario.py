@@ -5,12 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from aliv.commands.choices import FEEDBACK_MODES, SENSOR_NOISE, SHAPINGS, TRIM_ERROR_US
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
-from analysis.control.linear_model import seed_describes
-from analysis.simulation.closed_loop import FEEDBACK_MODES, SimulationConfig
-from analysis.simulation.scenario_types import SHAPINGS
-from analysis.simulation.scenarios import SCENARIOS, TRIM_ERROR_US, run_scenario
-from analysis.simulation.sensor_noise import SENSOR_NOISE, noise_beside_r, sensors_for
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +40,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.control.linear_model import seed_describes
+    from analysis.simulation.closed_loop import SimulationConfig
+    from analysis.simulation.scenarios import SCENARIOS, run_scenario
+    from analysis.simulation.sensor_noise import noise_beside_r, sensors_for
+
     if args.list:
         for s in SCENARIOS.values():
             print(f"{s.name:20s} {s.figure:7s} {s.description}")

@@ -16,23 +16,25 @@ import math
 import signal
 import sys
 import threading
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import TRUTH
 from aliv.commands.common import (
     add_airframe_option,
     airframe_from_args,
     print_json,
 )
 from aliv.commands.estimator_option import add_estimator_option
-from analysis.control.flight_controller import TRUTH
-from groundstation.autopilot.endpoint import (
+from groundstation.autopilot.defaults import (
     DEFAULT_API_CONNECTION,
     DEFAULT_CONNECTION,
-    EndpointConfig,
-    SimSettings,
-    build_simulation,
+    STREAMS,
+    TRUTH_RATE_HZ,
+    parse_rate,
 )
-from groundstation.autopilot.streams import STREAMS, TRUTH_RATE_HZ, parse_rate
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports it: the simulated vehicle is the heavy part of aliv
+    from groundstation.autopilot.endpoint import SimSettings
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -89,6 +91,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def settings_from_args(args: argparse.Namespace) -> SimSettings:
+    from groundstation.autopilot.endpoint import EndpointConfig, SimSettings
+    from groundstation.link.protocol import load_signing_key
+
     if args.require_signing and not args.signing_key:
         raise ValueError("--require-signing needs --signing-key FILE")
     if not args.speed > 0:
@@ -111,6 +116,8 @@ def settings_from_args(args: argparse.Namespace) -> SimSettings:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.autopilot.endpoint import build_simulation
+
     endpoint = build_simulation(settings_from_args(args))
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())  # stop cleanly, as Ctrl-C

@@ -11,8 +11,6 @@ import argparse
 from pathlib import Path
 
 from aliv.commands.common import print_json
-from replay.formats.reader import open_log
-from replay.vibration import format_text, plot, vibration_report
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.formats.reader import open_log
+    from replay.vibration import format_text, plot, vibration_report
+
     if args.plot and not Path(args.plot).resolve().parent.is_dir():
         raise ValueError(f"--plot {args.plot}: no directory {Path(args.plot).parent}")
     report = vibration_report(open_log(args.log))

@@ -4,7 +4,9 @@ An estimator is one :class:`~analysis.estimators.entry.Estimator` (its own modul
 ``analysis/estimators/filters/full.py``) and one call to :func:`register`: the built-in ones
 are registered at the end of this module. :func:`estimator` looks one up by name (old spellings
 included: the seed's filter was "paper"), :func:`names` lists them for ``--estimator``,
-:func:`live_names` those with a live block. :class:`Configs` carries one configuration per
+:func:`live_names` those with a live block, :func:`listed` all of them as the command line
+lists them (:mod:`.listing` says the same of the built-in ones without loading them: a new
+built-in estimator is one line there too). :class:`Configs` carries one configuration per
 estimator and the height filters', as a configuration file's tables do.
 """
 
@@ -16,6 +18,7 @@ from analysis.estimators.altitude_kf import AltitudeKfConfig
 from analysis.estimators.entry import Estimator, HeightConfigs
 from analysis.estimators.filters import full, ins, seed
 from analysis.estimators.height_kf import HeightKfConfig
+from analysis.estimators.listing import Listed
 
 _REGISTRY: dict[str, Estimator] = {}
 _FORMER_NAMES: dict[str, str] = {}
@@ -70,6 +73,13 @@ def names() -> tuple[str, ...]:
 def live_names() -> tuple[str, ...]:
     """The estimators with a live block (the ground station's, the simulated vehicle's)."""
     return tuple(n for n, e in _REGISTRY.items() if e.live is not None)
+
+
+def listed() -> tuple[Listed, ...]:
+    """Every registered estimator as the command line lists it (:mod:`.listing`, which reads
+    this once the registry is loaded)."""
+    return tuple(Listed(e.name, e.title, tuple(k.name for k in e.knobs), e.live is not None,
+                        e.former_names) for e in _REGISTRY.values())
 
 
 def live_estimator(name: str) -> Estimator:

@@ -54,6 +54,10 @@ from analysis.simulation.vehicle import SimulatedVehicle
 from flightdata.mavlink.dialect import mavlink, px4_mode_name
 from flightdata.mavlink.px4_events import DEFINITIONS_PATH
 from groundstation.autopilot.commands import Command, CommandHandler, CommandOutcome
+from groundstation.autopilot.defaults import (  # noqa: F401  (DEFAULT_API_CONNECTION: here too)
+    DEFAULT_API_CONNECTION,
+    DEFAULT_CONNECTION,
+)
 from groundstation.autopilot.events import (
     ARMED_BY,
     DISARMED_BY,
@@ -85,9 +89,6 @@ from groundstation.parameters.server import ParamServer
 
 if TYPE_CHECKING:  # pymavlink must be imported through mavlink_io (MAVLink 2 first)
     from pymavlink.mavutil import mavfile
-
-DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # where PX4 SITL sends to a ground station
-DEFAULT_API_CONNECTION = "udpout:127.0.0.1:14540"  # PX4 SITL's API/offboard link (MAVSDK)
 
 #: Messages that change or read the vehicle's configuration or flight: with
 #: ``require_signing`` they must be signed with the key. Everything else (HEARTBEAT,

@@ -15,8 +15,10 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from flightdata.mavlink.dialect import mavlink
-from groundstation.hil.messages import LOCKSTEP_FLAG
 
+#: defined here, not in :mod:`.messages` beside the other flags: the messages module imports the
+#: flight controller (LQR, scipy), which ``aliv hil --help`` (``--lockstep``) need not wait for
+LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1
 HIL_MODE_FLAG = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
 
 

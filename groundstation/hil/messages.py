@@ -24,9 +24,9 @@ from analysis.model.frames import euler_to_quaternion
 from analysis.model.simulated_airframe import SensorReadings
 from analysis.model.state import PHI, PSI, THETA
 from flightdata.mavlink.dialect import mavlink
+from groundstation.hil.lockstep import LOCKSTEP_FLAG  # noqa: F401  (beside the other flags)
 
 EARTH_RADIUS_M = 6_378_137.0
-LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 

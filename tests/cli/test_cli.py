@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from aliv.airframe_file import airframe_toml
-from aliv.main import main
+from aliv.main import COMMANDS, main
 from analysis.control.linear_model import SEED_B
 from analysis.model.airframe import ALIV3
 
@@ -132,3 +132,57 @@ def test_console_script_is_installed():
     assert aliv.exists()
     proc = subprocess.run([str(aliv), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "scenario" in proc.stdout
+
+
+def test_the_parsers_names_are_their_sources():
+    """aliv/commands/choices.py copies the names the parsers offer from modules that import
+    numpy, scipy or numba; every copy must be its source."""
+    from aliv.commands import choices
+    from analysis.control.flight_controller import TRUTH
+    from analysis.control.lqr import WEIGHT_SETS
+    from analysis.model.airframe import ACTUATOR_NAMES
+    from analysis.simulation.closed_loop import FEEDBACK_MODES
+    from analysis.simulation.scenario_types import SHAPINGS
+    from analysis.simulation.scenarios import TRIM_ERROR_US
+    from analysis.simulation.sensor_noise import SENSOR_NOISE
+    from groundstation.flight_test.manoeuvres import MANOEUVRES
+    from groundstation.hil.lockstep import LockstepOption
+    from groundstation.link.connection import RATE_PROFILES
+    from replay.config import ALTITUDE
+    from replay.formats.options import NAME_OUTPUTS
+
+    assert tuple(sorted(WEIGHT_SETS)) == choices.WEIGHT_SETS
+    assert tuple(FEEDBACK_MODES) == choices.FEEDBACK_MODES
+    assert tuple(SHAPINGS) == choices.SHAPINGS
+    assert tuple(SENSOR_NOISE) == choices.SENSOR_NOISE
+    assert choices.TRIM_ERROR_US == TRIM_ERROR_US
+    assert tuple(o.value for o in LockstepOption) == choices.LOCKSTEP
+    assert choices.TRUTH == TRUTH
+    assert tuple(sorted(RATE_PROFILES)) == choices.RATE_PROFILES
+    assert choices.ALTITUDE_TABLE == ALTITUDE
+    assert tuple(ACTUATOR_NAMES) == choices.ACTUATOR_NAMES
+    assert tuple(NAME_OUTPUTS) == choices.NAME_OUTPUTS
+    assert tuple(MANOEUVRES) == choices.MANOEUVRES
+
+
+#: what no subcommand's --help may wait for (issue 26: each --help under 0.5 s)
+HEAVY = ("numpy", "scipy", "numba", "pymavlink", "matplotlib", "mcap", "pyulog", "dask",
+         "distributed", "pyarrow", "duckdb", "filterpy", "viser", "importlib.metadata")
+_HELP_IMPORTS = """
+import sys
+from aliv.main import COMMANDS, main
+try:
+    main([{command!r}, "--help"])
+except SystemExit:
+    pass
+sys.stderr.write(" ".join(m for m in {heavy!r} if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_a_subcommands_help_imports_nothing_heavy(command):
+    proc = subprocess.run([sys.executable, "-c", _HELP_IMPORTS.format(command=command,
+                                                                      heavy=HEAVY)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "usage: aliv" in proc.stdout, proc.stderr
+    assert proc.stderr == "", f"aliv {command} --help imports {proc.stderr}"
