@@ -155,7 +155,7 @@ class GroundStation(MavlinkDecoder):
         self.outs: list[Transport] = []
         try:
             for connection in config.outs:
-                self.outs.append(Transport(connection, GCS_FORWARD_SYSID, 0))
+                self.outs.append(Transport(connection, GCS_FORWARD_SYSID, 0, output=True))
         except BaseException:
             self.close()
             raise

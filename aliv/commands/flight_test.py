@@ -29,8 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "lost link ends it with one line, the vehicle told to land, exit 1. "
                     "README: 'Fly it with PX4'.")
     parser.add_argument("connection", help="the vehicle: udpin:127.0.0.1:14540 (PX4 SITL's "
-                        "API link; 14540+N for instance N), udpin:0.0.0.0:14550, or a serial "
-                        "device such as /dev/ttyUSB0,57600")
+                        "API link; 14540+N for instance N), udpin:0.0.0.0:14550 (a bare "
+                        "HOST:PORT is udpin, as pymavlink reads it), or a serial device such "
+                        "as /dev/ttyUSB0,57600")
     parser.add_argument("--scenario", required=True, metavar="NAME",
                         help="one of " + ", ".join(MANOEUVRES))
     parser.add_argument("--altitude", type=float, default=2.5, metavar="M",

@@ -23,9 +23,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "asked), take HIL_ACTUATOR_CONTROLS; lockstep with PX4 SITL, real time "
                     "with a HITL board. README: 'Fly it with PX4'.")
     parser.add_argument("connection", help="the board: tcpin:127.0.0.1:4560 (PX4 SITL "
-                        "connects here), tcp:HOST:PORT, udpin:HOST:PORT (listen), "
-                        "udpout:HOST:PORT (speak first), or a serial device such as "
-                        "/dev/ttyACM0,921600 (a HITL Pixhawk)")
+                        "connects here), tcp:HOST:PORT, udpin:HOST:PORT (listen; a bare "
+                        "HOST:PORT too, as pymavlink reads it), udpout:HOST:PORT (speak "
+                        "first), or a serial device such as /dev/ttyACM0,921600 (a HITL "
+                        "Pixhawk)")
     parser.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="end each run after S simulated seconds (default: run until "

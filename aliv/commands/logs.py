@@ -45,7 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="MAVLink 2 signing passphrase file: sign everything sent")
     p = sub.add_parser("logs")
     p.add_argument("connection", help="udpin:HOST:PORT (PX4 SITL's API link: "
-                   "udpin:127.0.0.1:14540), udpout:..., tcp:... or DEVICE,BAUD")
+                   "udpin:127.0.0.1:14540; a bare HOST:PORT is udpin too, as pymavlink and "
+                   "MAVProxy read it), udpout:..., tcp:... or DEVICE,BAUD")
     actions = p.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     actions.add_parser("list", parents=[common], help="the vehicle's logs, oldest first"
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                 ftp = None  # no FTP here: the log protocol serves alone
         if args.action == "list":
             return _list(args, target.sysid, entries)
-        radio = _looks_like_a_radio(args.connection, heard)
+        radio = _looks_like_a_radio(link.name, heard)  # with its kind: HOST:PORT is UDP
         limit = rate * 1000 if rate is not None else radio
         try:
             return _download(args, target.sysid, entries, logs, ftp, limit)

@@ -39,7 +39,8 @@ if TYPE_CHECKING:  # imported where used: --help waits for none of the station's
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor")
     p.add_argument("connection", help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                   "tcpin:HOST:PORT or a serial device DEVICE,BAUD")
+                   "tcpin:HOST:PORT, HOST:PORT (udpin: listen there, as pymavlink and "
+                   "MAVProxy's --master read it) or a serial device DEVICE,BAUD")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--record", metavar="DIR", default="recordings",
                      help="recording folder (default: ./recordings)")
@@ -66,7 +67,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", action="append", default=[], metavar="CONN",
                    help="forward everything both ways to CONN, as MAVProxy's --out, so that "
                         "QGroundControl or MAVSDK can share the vehicle, e.g. "
-                        "udpout:127.0.0.1:14551; repeatable")
+                        "udpout:127.0.0.1:14551 (a bare HOST:PORT is udpout here, as "
+                        "MAVProxy's --out reads it); repeatable")
     p.add_argument("--no-params", action="store_true",
                    help="do not fetch the vehicle's parameters (fetched by default, as "
                         "QGroundControl does, and so recorded)")

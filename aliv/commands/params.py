@@ -38,8 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     common.add_argument("--sysid", type=int, metavar="N",
                         help="the vehicle's system id (default: the first heard)")
     p = sub.add_parser("params")
-    p.add_argument("connection", help="udpin:HOST:PORT, udpout:..., tcp:..., tcpin:... or "
-                   "DEVICE,BAUD")
+    p.add_argument("connection", help="udpin:HOST:PORT, udpout:..., tcp:..., tcpin:..., "
+                   "HOST:PORT (udpin, as pymavlink and MAVProxy read it) or DEVICE,BAUD")
     actions = p.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     actions.add_parser("list", parents=[common], help="all parameters").set_defaults(run=run)

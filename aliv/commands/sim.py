@@ -43,8 +43,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "MAVLink endpoint, system 1 component 1, as PX4 SITL.")
     parser.add_argument("--connect", metavar="CONN", default=DEFAULT_CONNECTION,
                         help=f"MAVLink connection (default {DEFAULT_CONNECTION}, where a "
-                             "ground station listens; udpin:HOST:PORT, tcpin:..., a serial "
-                             "device)")
+                             "ground station listens; udpin:HOST:PORT, tcpin:..., a bare "
+                             "HOST:PORT as pymavlink reads it (udpin), a serial device)")
     parser.add_argument("--api", metavar="CONN|none", default=DEFAULT_API_CONNECTION,
                         help=f"the API/offboard link, as PX4 SITL's (default "
                              f"{DEFAULT_API_CONNECTION}, where MAVSDK listens); 'none': the "

@@ -135,7 +135,7 @@ class HilBridge:
         self.plant = HilPlant(airframe, self.config.plant_config())
         self.link = self._open(connection, signing_key)
         try:
-            self.forward = (Transport(forward, SIMULATOR_SYSID, SIMULATOR_COMPID)
+            self.forward = (Transport(forward, SIMULATOR_SYSID, SIMULATOR_COMPID, output=True)
                             if forward else None)
         except LinkError:
             self.link.close()

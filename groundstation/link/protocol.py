@@ -3,8 +3,10 @@
 MAVLink 2 and the ``common`` dialect throughout (:mod:`flightdata.mavlink.dialect`).
 Connection strings are pymavlink's: ``udpin:HOST:PORT``,
 ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device with
-``,BAUD`` (``/dev/ttyACM0,921600``). A connection that cannot be opened raises
-:class:`LinkError` with a one-line message.
+``,BAUD`` (``/dev/ttyACM0,921600``). A bare ``HOST:PORT`` is read as pymavlink's
+``mavlink_connection`` reads it (:func:`full_connection`): UDP, listening there, or sending
+there for an output (forwarding), as MAVProxy's ``--master`` and ``--out`` take it. A
+connection that cannot be opened raises :class:`LinkError` with a one-line message.
 
 Signing: a key file holds a passphrase; the key is its SHA-256, as MAVProxy's ``signing
 setup`` makes it.
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import ipaddress
+import re
 import socket
 import time
 from collections.abc import Callable, Iterable
@@ -28,13 +31,36 @@ class LinkError(Exception):
     """A link that cannot be opened or used: one line, for the user."""
 
 
+#: the kinds of network link, as pymavlink names them (``KIND:HOST:PORT``)
+NETWORK_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+#: a bare ``HOST:PORT``: a host with neither a path's slash nor a baud's comma, a port number
+_HOST_PORT = re.compile(r"[^\s:/,]+:\d+")
+
+
+def full_connection(connection: str, output: bool = False) -> str:
+    """``connection`` with its kind: a bare ``HOST:PORT`` as pymavlink's
+    ``mavlink_connection`` reads it, a UDP socket (any ``:`` and no known prefix is
+    ``mavudp``) that listens on HOST:PORT (``udpin:``, its ``input=True`` default, as
+    MAVProxy's ``--master 127.0.0.1:14550``), or, for an ``output``, one that sends there
+    (``udpout:``, ``input=False``, as MAVProxy opens its ``--out``). Anything else (a kind
+    given, a serial device, a file that exists) is returned unchanged."""
+    if (_HOST_PORT.fullmatch(connection) and connection.split(":")[0] not in NETWORK_KINDS
+            and not Path(connection).exists()):
+        return f"{'udpout' if output else 'udpin'}:{connection}"
+    return connection
+
+
 def open_connection(connection: str, source_system: int, source_component: int,
-                    signing_key: bytes | None = None) -> mavutil.mavfile:
-    """Open a pymavlink connection on MAVLink 2 / common, or raise :class:`LinkError`."""
+                    signing_key: bytes | None = None,
+                    output: bool = False) -> mavutil.mavfile:
+    """Open a pymavlink connection on MAVLink 2 / common, or raise :class:`LinkError`.
+    ``output``: the link forwards to another ground station (a bare HOST:PORT then sends
+    there; :func:`full_connection`)."""
     if not isinstance(connection, str) or not connection.strip():
         raise LinkError("empty connection string")
+    connection = full_connection(connection, output)
     kind = connection.split(":", 1)[0]
-    known = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+    known = NETWORK_KINDS
     baud = 57600
     device = connection
     if kind not in known:
@@ -46,7 +72,7 @@ def open_connection(connection: str, source_system: int, source_component: int,
                 raise LinkError(f"{connection}: baud rate {baud_text!r} is not a number") from None
         if not Path(device).exists():
             raise LinkError(f"{connection}: no such serial device (or use udpin:, udpout:, "
-                            "tcp:, tcpin:)")
+                            "tcp:, tcpin:, HOST:PORT)")
     elif connection.count(":") < 2:
         raise LinkError(f"{connection}: expected {kind}:HOST:PORT")
     try:

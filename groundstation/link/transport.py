@@ -31,7 +31,7 @@ import socket
 import time
 
 from flightdata.mavlink.dialect import drop_partial_frame, mavlink
-from groundstation.link.protocol import LinkError, mavutil, open_connection
+from groundstation.link.protocol import LinkError, full_connection, mavutil, open_connection
 
 #: the kernel receive buffer asked for on datagram links (capped by net.core.rmem_max)
 RECEIVE_BUFFER_BYTES = 4 * 2**20
@@ -48,8 +48,9 @@ class Transport:
 
     def __init__(self, connection: str, source_system: int, source_component: int,
                  signing_key: bytes | None = None, whole_frames_per_datagram: bool = True,
-                 read_size: int = 65536) -> None:
-        self.name = connection
+                 read_size: int = 65536, output: bool = False) -> None:
+        # with its kind: a bare HOST:PORT shows (and reopens) as the UDP link it is
+        self.name = full_connection(connection, output)
         self._source = (source_system, source_component)
         self._signing_key = signing_key
         self.whole_frames_per_datagram = whole_frames_per_datagram
@@ -58,7 +59,7 @@ class Transport:
         self.truncated = 0
         self.unanswered_senders = 0  # udpin datagrams from senders not taken as peers
         self.peer_generation = 0  # tcpin: clients accepted so far
-        self.conn = open_connection(connection, source_system, source_component, signing_key)
+        self.conn = open_connection(self.name, source_system, source_component, signing_key)
         self._kind_of_connection()
         self._enlarge_receive_buffer()
 
