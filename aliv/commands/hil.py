@@ -55,9 +55,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="add a hard-iron disturbance to the magnetometer, body FRD, gauss "
                              "(a compass beside steel or a power lead, as indoors where a "
                              "vehicle flies on --vision; default 0,0,0)")
-    parser.add_argument("--forward", metavar="CONN",
+    # --out, as aliv monitor and MAVProxy name forwarding; --forward, its first name, stays
+    parser.add_argument("--out", "--forward", dest="forward", metavar="CONN",
                         help="forward the board's other traffic to a ground station and back, "
-                             "e.g. udpout:127.0.0.1:14550")
+                             "e.g. udpout:127.0.0.1:14550 (a bare HOST:PORT is udpout here, as "
+                             "MAVProxy's --out reads it)")
     parser.add_argument("--signing-key", metavar="FILE", help="sign what is sent (passphrase file)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from aliv.airframe_file import airframe_toml
-from aliv.main import COMMANDS, main
+from aliv.main import COMMANDS, build_parser, main
 from analysis.control.linear_model import SEED_B
 from analysis.model.airframe import ALIV3
 
@@ -170,7 +170,7 @@ HEAVY = ("numpy", "scipy", "numba", "pymavlink", "matplotlib", "mcap", "pyulog",
          "distributed", "pyarrow", "duckdb", "filterpy", "viser", "importlib.metadata")
 _HELP_IMPORTS = """
 import sys
-from aliv.main import COMMANDS, main
+from aliv.main import COMMANDS, build_parser, main
 try:
     main([{command!r}, "--help"])
 except SystemExit:
@@ -186,3 +186,9 @@ def test_a_subcommands_help_imports_nothing_heavy(command):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "usage: aliv" in proc.stdout, proc.stderr
     assert proc.stderr == "", f"aliv {command} --help imports {proc.stderr}"
+
+
+@pytest.mark.parametrize("option", ["--out", "--forward"])
+def test_hil_forwards_with_out_as_monitor_does_and_forward_still(option):
+    argv = ["hil", "tcpin:127.0.0.1:4560", option, "udpout:127.0.0.1:14550"]
+    assert build_parser(argv).parse_args(argv).forward == "udpout:127.0.0.1:14550"
