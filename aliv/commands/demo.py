@@ -39,7 +39,7 @@ from aliv.commands.common import (
     add_view_options,
     airframe_from_args,
 )
-from aliv.commands.monitor import LineView, open_station, view_config
+from aliv.commands.monitor import LineView, open_station, vehicle_time, view_config
 
 if TYPE_CHECKING:  # the run imports the station: --help waits for none of it
     from groundstation.station import GroundStation
@@ -61,8 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "loop, monitor and record it, and show it in the browser.")
     add_view_options(p)
     p.add_argument("--duration", type=float, metavar="S",
-                   help="stop once the vehicle has flown S seconds (its own clock, from its "
-                        "first frame)")
+                   help="stop once the vehicle has flown S seconds of simulated time (its own "
+                        "clock, from its first frame; not wall time: its start and a busy "
+                        "machine do not count)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--record", metavar="DIR", default="recordings",
@@ -152,15 +153,6 @@ class VehicleStart:
                       "far)\n")
             out.flush()
         return False
-
-
-def vehicle_time(station: GroundStation) -> float | None:
-    """The vehicle's own clock: its newest ATTITUDE's boot time (s), None before one came."""
-    for sysid in station.vehicle_ids():
-        row = station.latest(sysid, "attitude")
-        if row is not None and math.isfinite(row["t_boot_s"]):
-            return float(row["t_boot_s"])
-    return None
 
 
 def demo_view(station: GroundStation, settings: ViewConfig, start: VehicleStart,

@@ -29,8 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "Pixhawk)")
     parser.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="end each run after S simulated seconds (default: run until "
-                             "stopped)")
+                        help="end each run after S seconds of simulated time, the vehicle's "
+                             "clock (in lockstep it runs at the board's pace, not the wall's; "
+                             "default: run until stopped)")
     parser.add_argument("--runs", type=int, metavar="N",
                         help="stop after N runs; a board that restarts starts a new run "
                              "(default: 1 with --duration, else until stopped)")

@@ -50,7 +50,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "process) or process (a writer process takes the JSON and MCAP work "
                         "off the receive path: about 1.35x the messages a second, on a second "
                         "core)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    # a watching command's --duration is wall time (aliv replay's too); the simulating ones
+    # (sim, hil, demo) count simulated time: README, "Durations"
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S seconds of wall-clock time, from the start (waiting for "
+                        "a vehicle included)")
+    p.add_argument("--vehicle-duration", type=float, metavar="S",
+                   help="stop once the vehicle's own clock (its boot time, ATTITUDE's "
+                        "time_boot_ms) has run S seconds since it was first heard, as `aliv "
+                        "demo --duration` counts: a slow start or a busy machine does not "
+                        "shorten the recording; with --duration too, whichever comes first")
     p.add_argument("--headless", action="store_true", help="text status only (no browser)")
     add_view_options(p)
     p.add_argument("--signing-key", metavar="FILE",
@@ -138,6 +147,41 @@ class _StopAtOnce:
         self.view.close()
 
 
+class UntilVehicleTime:
+    """A view that also stops the station once the vehicle's clock has run ``seconds``
+    (``--vehicle-duration``): the forward steps of :func:`vehicle_time` add up, so a reboot
+    (a clock that starts again) neither ends it nor starts the count again."""
+
+    def __init__(self, view: View, seconds: float) -> None:
+        self.view = view
+        self.seconds = seconds
+        self.elapsed = 0.0
+        self._last: float | None = None
+
+    def update(self, station: GroundStation) -> None:
+        self.view.update(station)
+        now = vehicle_time(station)
+        if now is None:
+            return
+        if self._last is not None and now > self._last:
+            self.elapsed += now - self._last
+        self._last = now
+        if self.elapsed >= self.seconds:
+            station.stop()
+
+    def close(self) -> None:
+        self.view.close()
+
+
+def vehicle_time(station: GroundStation) -> float | None:
+    """The vehicle's own clock: its newest ATTITUDE's boot time (s), None before one came."""
+    for sysid in station.vehicle_ids():
+        row = station.latest(sysid, "attitude")
+        if row is not None and math.isfinite(row["t_boot_s"]):
+            return float(row["t_boot_s"])
+    return None
+
+
 class _Both:
     """The browser view and the text status together."""
 
@@ -153,6 +197,11 @@ class _Both:
             view.close()
 
 
+def _positive_seconds(option: str, value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{option} {value}: expected a positive number of seconds")
+
+
 def run(args: argparse.Namespace) -> int:
     from flightdata.telemetry import TelemetryConfig
     from groundstation.ground_estimate import GroundEstimateConfig
@@ -161,8 +210,8 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.parameters.fetch import ParamFetchConfig
     from groundstation.station import StationConfig
 
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    _positive_seconds("--duration", args.duration)
+    _positive_seconds("--vehicle-duration", args.vehicle_duration)
     rates = parse_rate_options(args.rate, args.rates)
     airframe = airframe_from_args(args)
     key = load_signing_key(args.signing_key) if args.signing_key else None
@@ -175,6 +224,8 @@ def run(args: argparse.Namespace) -> int:
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
     view = (None if args.headless else browser_view(args, station)) or text_view(stream)
+    if args.vehicle_duration is not None:
+        view = UntilVehicleTime(view, args.vehicle_duration)
     previous = signal.signal(signal.SIGTERM, lambda *_: station.stop())
     try:
         station.run(args.duration, on_tick=view.update)

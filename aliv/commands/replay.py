@@ -42,7 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="initial playback speed, 0.1 to 20 (default 1)")
     p.add_argument("--duration", type=float, metavar="S",
-                   help="stop serving after S seconds (default: until Ctrl-C)")
+                   help="stop serving after S seconds of wall-clock time (not the log's: "
+                        "the playback speed does not change it; default: until Ctrl-C)")
     add_airframe_option(p)
     p.set_defaults(run=run)
 

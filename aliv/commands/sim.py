@@ -66,7 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                              "fast as possible)")
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S simulated seconds (default: until Ctrl-C)")
+                        help="stop after S seconds of simulated time, the vehicle's clock (S/X "
+                             "wall seconds at --speed X; default: until Ctrl-C)")
     add_estimator_option(parser, "what the controller is fed", live=True,
                          also=((TRUTH, "the simulator's truth"),))
     parser.add_argument("--rate", action="append", default=[], metavar="MSG=HZ",

@@ -192,3 +192,33 @@ def test_a_subcommands_help_imports_nothing_heavy(command):
 def test_hil_forwards_with_out_as_monitor_does_and_forward_still(option):
     argv = ["hil", "tcpin:127.0.0.1:4560", option, "udpout:127.0.0.1:14550"]
     assert build_parser(argv).parse_args(argv).forward == "udpout:127.0.0.1:14550"
+
+
+def test_monitor_vehicle_duration_counts_the_vehicles_clock_across_a_reboot():
+    """``aliv monitor --vehicle-duration S``: S seconds of the vehicle's own clock (ATTITUDE's
+    boot time), however long the ground waited; a reboot neither ends it nor restarts it."""
+    from aliv.commands.monitor import UntilVehicleTime
+    from flightdata.mavlink.dialect import mavlink
+    from tests.helpers import FakeClock, encoder, frame, heartbeat, offline_station
+
+    class Quiet:
+        def update(self, station: object) -> None: ...
+        def close(self) -> None: ...
+
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    stops: list[bool] = []
+    station.stop = lambda: stops.append(True)  # type: ignore[method-assign]
+    view = UntilVehicleTime(Quiet(), 10.0)
+    mav = encoder()
+    view.update(station)  # nothing heard yet: no clock to count
+    station.ingest(frame(mav, heartbeat()), clock())
+    for boot_s in (100.0, 104.0, 0.5, 5.5):  # 4 s, a reboot, 5 s more: 9 s of its clock
+        clock.advance(60.0)  # the ground's minutes do not count
+        station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+            int(boot_s * 1000), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)), clock())
+        view.update(station)
+    assert view.elapsed == pytest.approx(9.0) and not stops
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(6600, 0, 0, 0, 0, 0, 0)), clock())
+    view.update(station)
+    assert stops
