@@ -1,13 +1,16 @@
 """The ``aliv`` command line: one console script, one module per subcommand.
 
 Every failure the user can fix (a bad argument, a file that cannot be read, an airframe that
-makes no physical sense) ends in one line on stderr naming what is wrong, and exit code 2.
+makes no physical sense) ends in one line on stderr naming what is wrong, and exit code 2. A
+command line with ``--json`` also gets it on stdout, ``{"error": ..., "exit_code": 2, "command":
+...}``, where a script reads the command's JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -17,12 +20,20 @@ class CliError(Exception):
     """A problem with the user's input: printed as one line, exit code 2."""
 
 
+class _UsageError(SystemExit):
+    """A usage error, its line written: exit code 2, the message kept for ``--json``."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(2)
+        self.message = message
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (the usage text is one --help away)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
-        raise SystemExit(2)
+        raise _UsageError(message)
 
 
 #: the subcommands, as ``aliv --help`` lists them: name -> its module under ``aliv.commands``
@@ -138,15 +149,41 @@ def _is_user_error(exc: Exception) -> bool:
     return False
 
 
+def _asks_for_json(words: Sequence[str]) -> bool:
+    """The command line has ``--json`` (or argparse's abbreviation of it), before any ``--``."""
+    for word in words:
+        if word == "--":
+            return False
+        if word.startswith("--j") and "--json".startswith(word):
+            return True
+    return False
+
+
+def _json_error(message: str, command: str | None, exit_code: int = 2) -> None:
+    """The one-line error as JSON on stdout, where a ``--json`` caller reads the result."""
+    sys.stdout.write(json.dumps({"error": message, "exit_code": exit_code,
+                                 "command": command}) + "\n")
+    sys.stdout.flush()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser(words)
+        args = parser.parse_args(words)
+    except _UsageError as exc:
+        if _asks_for_json(words):
+            _json_error(exc.message, _command_named(words))
+        raise
     try:
         return int(args.run(args) or 0)
     except Exception as exc:
         if not _is_user_error(exc):
             raise
-        sys.stderr.write(f"aliv {args.command}: error: {exc}\n")
+        message = str(exc)
+        sys.stderr.write(f"aliv {args.command}: error: {message}\n")
+        if getattr(args, "json", False) or _asks_for_json(words):
+            _json_error(message, args.command)
         return 2
     except KeyboardInterrupt:
         return 130

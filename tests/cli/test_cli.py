@@ -222,3 +222,29 @@ def test_monitor_vehicle_duration_counts_the_vehicles_clock_across_a_reboot():
     station.ingest(frame(mav, mavlink.MAVLink_attitude_message(6600, 0, 0, 0, 0, 0, 0)), clock())
     view.update(station)
     assert stops
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["estimate", "/no/such/flight.ulg", "--json"], "/no/such/flight.ulg: no such file"),
+    (["estimate", "--json"], "the following arguments are required: log"),  # argparse's
+    (["model", "lqr", "--weights", "nope", "--json"], "invalid choice: 'nope'"),
+    (["model", "airframe", "--json"], "unrecognized arguments: --json"),  # it has none
+    (["info", "/no/such/flight.ulg", "--js"], "/no/such/flight.ulg"),  # argparse's abbreviation
+])
+def test_with_json_an_error_is_json_on_stdout_and_one_line_on_stderr(capsys, argv, says):
+    try:
+        code = main(argv)
+    except SystemExit as exit_:  # a usage error exits from argparse, as before
+        code = exit_.code
+    out, err = capsys.readouterr()
+    assert code == 2
+    data = json.loads(out)
+    assert data == {"error": data["error"], "exit_code": 2, "command": argv[0]}
+    assert says in data["error"]
+    assert len(err.splitlines()) == 1 and data["error"] in err
+
+
+def test_without_json_an_error_is_only_the_line_on_stderr(capsys):
+    assert main(["estimate", "/no/such/flight.ulg"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "aliv estimate: error: /no/such/flight.ulg: no such file\n"
