@@ -4,7 +4,8 @@ Records to ``./recordings`` by default (MCAP, files named by UTC start time, rot
 size: the recorder's business); ``--no-record`` records nothing. The status display is text
 (a refreshing table on a terminal, one line per second otherwise); without ``--headless`` the
 browser view (:mod:`web.view`) runs beside it (:func:`browser_view`). Ctrl-C or SIGTERM stop
-cleanly: the recording is closed, nothing already recorded is lost.
+cleanly: the recording is closed, nothing already recorded is lost. Exit code 1 when no vehicle
+was heard in the run, or the recording stopped (one line on stderr each).
 """
 
 from __future__ import annotations
@@ -227,6 +228,7 @@ def run(args: argparse.Namespace) -> int:
     if args.vehicle_duration is not None:
         view = UntilVehicleTime(view, args.vehicle_duration)
     previous = signal.signal(signal.SIGTERM, lambda *_: station.stop())
+    started = time.monotonic()
     try:
         station.run(args.duration, on_tick=view.update)
     except KeyboardInterrupt:
@@ -239,11 +241,16 @@ def run(args: argparse.Namespace) -> int:
             view.close()
     if args.json:
         print_json(finite(station.summary()))
+    failed = False
     if station.recorder_error:  # monitoring went on; what was recorded before is kept
         print(f"aliv monitor: the recording stopped: {station.recorder_error}",
               file=sys.stderr)
-        return 1
-    return 0
+        failed = True
+    if not station.vehicle_ids():  # a script's wrong port or a vehicle that is off: say so
+        print(f"aliv monitor: no vehicle heard on {station.link_name} in "
+              f"{time.monotonic() - started:.1f} s", file=sys.stderr)
+        failed = True
+    return 1 if failed else 0
 
 
 def events_config(args: argparse.Namespace) -> EventsConfig:

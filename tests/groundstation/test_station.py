@@ -560,6 +560,17 @@ def test_monitor_unopenable_connection_is_one_line_exit_2(capsys):
     assert main(["monitor", "udpin:127.0.0.1:1", "--rate", "NOPE=3", "--no-record"]) == 2
 
 
+@pytest.mark.realtime
+def test_monitor_that_hears_no_vehicle_in_its_duration_says_so_and_exits_1(capsys):
+    port = free_udp_port()
+    assert main(["monitor", f"127.0.0.1:{port}", "--headless", "--no-record", "--duration",
+                 "0.3", "--json"]) == 1
+    out, err = capsys.readouterr()
+    assert json.loads(out)["vehicles"] == {}
+    assert err.splitlines()[-1].startswith(f"aliv monitor: no vehicle heard on "
+                                           f"udpin:127.0.0.1:{port} in 0.")
+
+
 class FakeVehicle:
     """A vehicle on udpout for ``aliv monitor`` to find: heartbeats until the monitor's own
     heartbeat comes back (it is then reading the link), then ``count`` ATTITUDE messages

@@ -333,9 +333,12 @@ def test_monitor_takes_the_view_options(capsys):
                  "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--host 999.1.1.1" in err
+    # no vehicle on the link: the view ran, and the exit code says nothing was heard (issue 26)
     assert main(["monitor", link, "--port", "0", "--no-browser", "--no-record",
-                 "--duration", "0.5"]) == 0
-    assert "aliv monitor: open http://127.0.0.1:" in capsys.readouterr().out
+                 "--duration", "0.5"]) == 1
+    out, err = capsys.readouterr()
+    assert "aliv monitor: open http://127.0.0.1:" in out
+    assert err.startswith("aliv monitor: no vehicle heard on udpin:127.0.0.1:0 in ")
 
 
 # --- the commands ---------------------------------------------------------------------------
