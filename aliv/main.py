@@ -139,6 +139,24 @@ _USER_ERRORS = (("analysis.model.airframe", "AirframeError"),
                 ("groundstation.link.protocol", "LinkError"))
 
 
+#: the packages of aliv's optional extras (pyproject.toml), by the name they are imported as:
+#: a command that needs one that is not installed says which extra brings it
+EXTRAS = {"dask": "fleet", "distributed": "fleet", "pyarrow": "fleet", "duckdb": "fleet"}
+
+
+def missing_extra(exc: BaseException) -> str | None:
+    """The one line for an import of an extra's package that is not installed, else None."""
+    if not isinstance(exc, ModuleNotFoundError) or not exc.name:
+        return None
+    package = exc.name.split(".")[0]
+    extra = EXTRAS.get(package)
+    if extra is None:
+        return None
+    brings = ", ".join(p for p, e in EXTRAS.items() if e == extra)
+    return (f"{package} is not installed: it comes with aliv's {extra} extra ({brings}): "
+            f"pip install 'aliv[{extra}]' (scripts/in-venv installs it)")
+
+
 def _is_user_error(exc: Exception) -> bool:
     if isinstance(exc, CliError | ValueError):
         return True
@@ -175,12 +193,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         if _asks_for_json(words):
             _json_error(exc.message, _command_named(words))
         raise
+    except ModuleNotFoundError as exc:  # a command module that needs an extra at its top
+        message = missing_extra(exc)
+        if message is None:
+            raise
+        command = _command_named(words)
+        sys.stderr.write(f"aliv {command}: error: {message}\n")
+        if _asks_for_json(words):
+            _json_error(message, command)
+        return 2
     try:
         return int(args.run(args) or 0)
     except Exception as exc:
-        if not _is_user_error(exc):
-            raise
-        message = str(exc)
+        message = missing_extra(exc)
+        if message is None:
+            if not _is_user_error(exc):
+                raise
+            message = str(exc)
         sys.stderr.write(f"aliv {args.command}: error: {message}\n")
         if getattr(args, "json", False) or _asks_for_json(words):
             _json_error(message, args.command)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +15,8 @@ from aliv.airframe_file import airframe_toml
 from aliv.main import COMMANDS, build_parser, main
 from analysis.control.linear_model import SEED_B
 from analysis.model.airframe import ALIV3
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_json(capsys, *argv: str) -> dict:
@@ -248,3 +252,65 @@ def test_without_json_an_error_is_only_the_line_on_stderr(capsys):
     assert main(["estimate", "/no/such/flight.ulg"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "aliv estimate: error: /no/such/flight.ulg: no such file\n"
+
+
+_WITHOUT_FLEET = """
+import sys
+for name in ("dask", "distributed", "pyarrow", "duckdb"):
+    sys.modules[name] = None  # as if aliv[fleet] were not installed
+from aliv.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("argv", [["batch", "flights"], ["batch", "flights", "--do", "info"],
+                                  ["catalogue", "c.parquet"],
+                                  ["tune", "--across", "flights"]])
+def test_without_the_fleet_extra_a_fleet_command_names_it_in_one_line(argv, tmp_path):
+    proc = subprocess.run([sys.executable, "-c", _WITHOUT_FLEET, *argv, "--json"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert "pip install 'aliv[fleet]'" in proc.stderr
+    assert json.loads(proc.stdout)["error"] in proc.stderr
+
+
+def test_every_imported_package_is_declared():
+    """Each third-party package the product imports is in pyproject.toml's dependencies or an
+    extra (the tests' own in the test extra): not only there through another package."""
+    import ast
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = {_requirement_name(r) for r in project["dependencies"]}
+    extras = {name: {_requirement_name(r) for r in reqs}
+              for name, reqs in project["optional-dependencies"].items()}
+    # import name -> distribution name, where they differ
+    distribution = {"PIL": "pillow", "serial": "pyserial", "yaml": "pyyaml"}
+    own = {"aliv", "analysis", "flightdata", "groundstation", "replay", "web", "tests", "bench",
+           "scripts"}
+    missing = []
+    for folder in ("aliv", "analysis", "flightdata", "groundstation", "replay", "web", "tests"):
+        allowed = declared | extras["fleet"] | (extras["test"] if folder == "tests" else set())
+        for path in (ROOT / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    top = name.split(".")[0]
+                    if top in sys.stdlib_module_names or top in own:
+                        continue
+                    if distribution.get(top, top).lower() not in allowed:
+                        missing.append(f"{path.relative_to(ROOT)}: {top}")
+    # playwright drives the browser for the tests and the benchmark only (web/headless.py)
+    assert sorted(set(m for m in missing if not m.endswith(": playwright")
+                      or not m.startswith("web/"))) == []
+
+
+def _requirement_name(requirement: str) -> str:
+    return re.split(r"[\s<>=!~\[;(]", requirement, maxsplit=1)[0].lower()
