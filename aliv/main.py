@@ -1,14 +1,16 @@
 """The ``aliv`` command line: one console script, one module per subcommand.
 
 Every failure the user can fix (a bad argument, a file that cannot be read, an airframe that
-makes no physical sense) ends in one line on stderr naming what is wrong, and exit code 2.
+makes no physical sense) ends in one line on stderr naming what is wrong, and exit code 2. A
+command line with ``--json`` also gets it on stdout, ``{"error": ..., "exit_code": 2, "command":
+...}``, where a script reads the command's JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.metadata
+import json
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -18,12 +20,20 @@ class CliError(Exception):
     """A problem with the user's input: printed as one line, exit code 2."""
 
 
+class _UsageError(SystemExit):
+    """A usage error, its line written: exit code 2, the message kept for ``--json``."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(2)
+        self.message = message
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (the usage text is one --help away)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
-        raise SystemExit(2)
+        raise _UsageError(message)
 
 
 #: the subcommands, as ``aliv --help`` lists them: name -> its module under ``aliv.commands``
@@ -69,10 +79,26 @@ def command_module(name: str) -> ModuleType:
 
 def version() -> str:
     """aliv's version as installed (the package metadata), or the source tree's."""
+    import importlib.metadata  # 50 ms: only for --version
+
     try:
         return importlib.metadata.version("aliv")
     except importlib.metadata.PackageNotFoundError:
         return "unknown (not installed)"
+
+
+class _Version(argparse.Action):
+    """``--version``, as argparse's own, but the version is looked up only when asked for."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS,
+                 help: str = "show program's version number and exit") -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        sys.stdout.write(f"aliv {version()}\n")
+        parser.exit()
 
 
 class _SubParsers(argparse._SubParsersAction):
@@ -91,7 +117,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = _Parser(prog="aliv", description="Ground station, HIL bridge and flight-log "
                      "analysis for the ALIV3 tilt-quadrotor.")
     parser.register("action", "parsers", _SubParsers)
-    parser.add_argument("--version", action="version", version=f"aliv {version()}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     chosen = _command_named(argv)
@@ -116,6 +142,24 @@ _USER_ERRORS = (("analysis.model.airframe", "AirframeError"),
                 ("groundstation.link.protocol", "LinkError"))
 
 
+#: the packages of aliv's optional extras (pyproject.toml), by the name they are imported as:
+#: a command that needs one that is not installed says which extra brings it
+EXTRAS = {"dask": "fleet", "distributed": "fleet", "pyarrow": "fleet", "duckdb": "fleet"}
+
+
+def missing_extra(exc: BaseException) -> str | None:
+    """The one line for an import of an extra's package that is not installed, else None."""
+    if not isinstance(exc, ModuleNotFoundError) or not exc.name:
+        return None
+    package = exc.name.split(".")[0]
+    extra = EXTRAS.get(package)
+    if extra is None:
+        return None
+    brings = ", ".join(p for p, e in EXTRAS.items() if e == extra)
+    return (f"{package} is not installed: it comes with aliv's {extra} extra ({brings}): "
+            f"pip install 'aliv[{extra}]' (scripts/in-venv installs it)")
+
+
 def _is_user_error(exc: Exception) -> bool:
     if isinstance(exc, CliError | ValueError):
         return True
@@ -126,15 +170,52 @@ def _is_user_error(exc: Exception) -> bool:
     return False
 
 
+def _asks_for_json(words: Sequence[str]) -> bool:
+    """The command line has ``--json`` (or argparse's abbreviation of it), before any ``--``."""
+    for word in words:
+        if word == "--":
+            return False
+        if word.startswith("--j") and "--json".startswith(word):
+            return True
+    return False
+
+
+def _json_error(message: str, command: str | None, exit_code: int = 2) -> None:
+    """The one-line error as JSON on stdout, where a ``--json`` caller reads the result."""
+    sys.stdout.write(json.dumps({"error": message, "exit_code": exit_code,
+                                 "command": command}) + "\n")
+    sys.stdout.flush()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser(words)
+        args = parser.parse_args(words)
+    except _UsageError as exc:
+        if _asks_for_json(words):
+            _json_error(exc.message, _command_named(words))
+        raise
+    except ModuleNotFoundError as exc:  # a command module that needs an extra at its top
+        message = missing_extra(exc)
+        if message is None:
+            raise
+        command = _command_named(words)
+        sys.stderr.write(f"aliv {command}: error: {message}\n")
+        if _asks_for_json(words):
+            _json_error(message, command)
+        return 2
     try:
         return int(args.run(args) or 0)
     except Exception as exc:
-        if not _is_user_error(exc):
-            raise
-        sys.stderr.write(f"aliv {args.command}: error: {exc}\n")
+        message = missing_extra(exc)
+        if message is None:
+            if not _is_user_error(exc):
+                raise
+            message = str(exc)
+        sys.stderr.write(f"aliv {args.command}: error: {message}\n")
+        if getattr(args, "json", False) or _asks_for_json(words):
+            _json_error(message, args.command)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -39,13 +39,10 @@ from aliv.commands.common import (
     add_view_options,
     airframe_from_args,
 )
-from aliv.commands.monitor import LineView, open_station, view_config
-from flightdata.telemetry import TelemetryConfig
-from groundstation.link.connection import RATE_PROFILES, LinkConfig
-from groundstation.link.protocol import free_udp_port
-from groundstation.station import GroundStation, StationConfig
+from aliv.commands.monitor import LineView, open_station, vehicle_time, view_config
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the run imports the station: --help waits for none of it
+    from groundstation.station import GroundStation
     from web.live_panel import Status
     from web.live_station import LiveStation
     from web.view import LiveView, ViewConfig
@@ -64,8 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "loop, monitor and record it, and show it in the browser.")
     add_view_options(p)
     p.add_argument("--duration", type=float, metavar="S",
-                   help="stop once the vehicle has flown S seconds (its own clock, from its "
-                        "first frame)")
+                   help="stop once the vehicle has flown S seconds of simulated time (its own "
+                        "clock, from its first frame; not wall time: its start and a busy "
+                        "machine do not count)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--record", metavar="DIR", default="recordings",
@@ -157,15 +155,6 @@ class VehicleStart:
         return False
 
 
-def vehicle_time(station: GroundStation) -> float | None:
-    """The vehicle's own clock: its newest ATTITUDE's boot time (s), None before one came."""
-    for sysid in station.vehicle_ids():
-        row = station.latest(sysid, "attitude")
-        if row is not None and math.isfinite(row["t_boot_s"]):
-            return float(row["t_boot_s"])
-    return None
-
-
 def demo_view(station: GroundStation, settings: ViewConfig, start: VehicleStart,
               stream: TextIO) -> LiveView:
     """The live view (:class:`web.view.LiveView`), whose status says what the vehicle is
@@ -184,6 +173,10 @@ def demo_view(station: GroundStation, settings: ViewConfig, start: VehicleStart,
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    from flightdata.telemetry import TelemetryConfig
+    from groundstation.link.connection import RATE_PROFILES, LinkConfig
+    from groundstation.link.protocol import free_udp_port
+    from groundstation.station import StationConfig
     from web.server import check_host
 
     airframe = airframe_from_args(args)

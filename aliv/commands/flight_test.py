@@ -8,13 +8,15 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import MANOEUVRES
 from aliv.commands.common import finite, print_json
 from aliv.commands.monitor import open_recorder
-from groundstation.flight_test.manoeuvres import MANOEUVRES, manoeuvre
-from groundstation.flight_test.runner import FlightTest, FlightTestConfig, FlightTestResult
-from groundstation.flight_test.vehicle import VehicleWatch
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports them: the flight test stands on the whole station
+    from groundstation.flight_test.runner import FlightTestConfig, FlightTestResult
+    from groundstation.flight_test.vehicle import VehicleWatch
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,8 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "lost link ends it with one line, the vehicle told to land, exit 1. "
                     "README: 'Fly it with PX4'.")
     parser.add_argument("connection", help="the vehicle: udpin:127.0.0.1:14540 (PX4 SITL's "
-                        "API link; 14540+N for instance N), udpin:0.0.0.0:14550, or a serial "
-                        "device such as /dev/ttyUSB0,57600")
+                        "API link; 14540+N for instance N), udpin:0.0.0.0:14550 (a bare "
+                        "HOST:PORT is udpin, as pymavlink reads it), or a serial device such "
+                        "as /dev/ttyUSB0,57600")
     parser.add_argument("--scenario", required=True, metavar="NAME",
                         help="one of " + ", ".join(MANOEUVRES))
     parser.add_argument("--altitude", type=float, default=2.5, metavar="M",
@@ -52,6 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> FlightTestConfig:
+    from groundstation.flight_test.manoeuvres import manoeuvre
+    from groundstation.flight_test.runner import FlightTestConfig
+    from groundstation.link.protocol import load_signing_key
+
     m = manoeuvre(args.scenario)
     if not (math.isfinite(args.altitude) and 1.0 <= args.altitude <= 50.0):
         raise ValueError(f"--altitude must be 1..50 m above the take-off point, got "
@@ -69,6 +76,8 @@ def config_from_args(args: argparse.Namespace) -> FlightTestConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.flight_test.runner import FlightTest
+
     config = config_from_args(args)
     confirm = None if args.yes else _confirmation(args)
     recorder = open_recorder(Path(args.record)) if args.record else None

@@ -6,13 +6,14 @@ import argparse
 import math
 import signal
 import sys
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import LOCKSTEP
 from aliv.commands.common import add_airframe_option, airframe_from_args, print_json
-from groundstation.hil.bridge import HilBridge, HilConfig
-from groundstation.hil.lockstep import LockstepOption
-from groundstation.hil.plant import HilReport, PlantConfig
-from groundstation.hil.vision import VisionConfig
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports them: the plant and its flight controller are heavy
+    from groundstation.hil.bridge import HilBridge, HilConfig
+    from groundstation.hil.plant import HilReport
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,17 +23,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "asked), take HIL_ACTUATOR_CONTROLS; lockstep with PX4 SITL, real time "
                     "with a HITL board. README: 'Fly it with PX4'.")
     parser.add_argument("connection", help="the board: tcpin:127.0.0.1:4560 (PX4 SITL "
-                        "connects here), tcp:HOST:PORT, udpin:HOST:PORT (listen), "
-                        "udpout:HOST:PORT (speak first), or a serial device such as "
-                        "/dev/ttyACM0,921600 (a HITL Pixhawk)")
+                        "connects here), tcp:HOST:PORT, udpin:HOST:PORT (listen; a bare "
+                        "HOST:PORT too, as pymavlink reads it), udpout:HOST:PORT (speak "
+                        "first), or a serial device such as /dev/ttyACM0,921600 (a HITL "
+                        "Pixhawk)")
     parser.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="end each run after S simulated seconds (default: run until "
-                             "stopped)")
+                        help="end each run after S seconds of simulated time, the vehicle's "
+                             "clock (in lockstep it runs at the board's pace, not the wall's; "
+                             "default: run until stopped)")
     parser.add_argument("--runs", type=int, metavar="N",
                         help="stop after N runs; a board that restarts starts a new run "
                              "(default: 1 with --duration, else until stopped)")
-    parser.add_argument("--lockstep", choices=[o.value for o in LockstepOption],
+    parser.add_argument("--lockstep", choices=list(LOCKSTEP),
                         default="auto", help="auto (default): lockstep when the board's "
                         "controls carry PX4 SITL's lockstep flag, real time for a HITL board")
     parser.add_argument("--speed", type=float, default=1.0, metavar="X",
@@ -53,9 +56,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="add a hard-iron disturbance to the magnetometer, body FRD, gauss "
                              "(a compass beside steel or a power lead, as indoors where a "
                              "vehicle flies on --vision; default 0,0,0)")
-    parser.add_argument("--forward", metavar="CONN",
+    # --out, as aliv monitor and MAVProxy name forwarding; --forward, its first name, stays
+    parser.add_argument("--out", "--forward", dest="forward", metavar="CONN",
                         help="forward the board's other traffic to a ground station and back, "
-                             "e.g. udpout:127.0.0.1:14550")
+                             "e.g. udpout:127.0.0.1:14550 (a bare HOST:PORT is udpout here, as "
+                             "MAVProxy's --out reads it)")
     parser.add_argument("--signing-key", metavar="FILE", help="sign what is sent (passphrase file)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
@@ -64,6 +69,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> HilConfig:
+    from groundstation.hil.bridge import HilConfig
+    from groundstation.hil.lockstep import LockstepOption
+    from groundstation.hil.plant import PlantConfig
+    from groundstation.hil.vision import VisionConfig
+
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be a positive number of seconds, got "
                          f"{args.duration!r}")
@@ -99,6 +109,9 @@ def _mag_offset(text: str) -> tuple[float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.hil.bridge import HilBridge
+    from groundstation.link.protocol import load_signing_key
+
     config = config_from_args(args)
     key = load_signing_key(args.signing_key) if args.signing_key else None
     log = None if args.quiet else _log

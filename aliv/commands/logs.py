@@ -16,24 +16,14 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from aliv.commands.common import load_flight, print_json
-from flightdata.mavlink.dialect import MavlinkMessage
-from groundstation.link.connection import Link, LinkConfig
-from groundstation.link.ftp_client import FtpClient, FtpError
-from groundstation.link.protocol import load_signing_key
-from groundstation.log_download import (
-    LogClient,
-    LogDownloadError,
-    LogEntry,
-    ftp_log_files,
-    is_ulog,
-    match_ftp,
-    part_path,
-    resume_offset,
-)
-from groundstation.parameters.client import find_vehicle
+
+if TYPE_CHECKING:  # imported where used: the link brings pymavlink and numpy, --help need not
+    from flightdata.mavlink.dialect import MavlinkMessage
+    from groundstation.link.ftp_client import FtpClient
+    from groundstation.log_download import LogClient, LogEntry
 
 #: a serial link at this baud or slower is a telemetry radio's: the download leaves it room
 RADIO_BAUD = 230_400
@@ -55,7 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         help="MAVLink 2 signing passphrase file: sign everything sent")
     p = sub.add_parser("logs")
     p.add_argument("connection", help="udpin:HOST:PORT (PX4 SITL's API link: "
-                   "udpin:127.0.0.1:14540), udpout:..., tcp:... or DEVICE,BAUD")
+                   "udpin:127.0.0.1:14540; a bare HOST:PORT is udpin too, as pymavlink and "
+                   "MAVProxy read it), udpout:..., tcp:... or DEVICE,BAUD")
     actions = p.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     actions.add_parser("list", parents=[common], help="the vehicle's logs, oldest first"
@@ -77,6 +68,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.link.connection import Link, LinkConfig
+    from groundstation.link.ftp_client import FtpClient, FtpError
+    from groundstation.link.protocol import load_signing_key
+    from groundstation.log_download import LogClient, LogDownloadError, ftp_log_files, match_ftp
+    from groundstation.parameters.client import find_vehicle
+
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ValueError(f"--timeout must be a positive number of seconds, got {args.timeout!r}")
     rate = getattr(args, "rate_limit", None)
@@ -103,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                 ftp = None  # no FTP here: the log protocol serves alone
         if args.action == "list":
             return _list(args, target.sysid, entries)
-        radio = _looks_like_a_radio(args.connection, heard)
+        radio = _looks_like_a_radio(link.name, heard)  # with its kind: HOST:PORT is UDP
         limit = rate * 1000 if rate is not None else radio
         try:
             return _download(args, target.sysid, entries, logs, ftp, limit)
@@ -144,6 +141,8 @@ def _list(args: argparse.Namespace, sysid: int, entries: list[LogEntry]) -> int:
 
 def _download(args: argparse.Namespace, sysid: int, entries: list[LogEntry],
               logs: LogClient, ftp: FtpClient | None, rate_limit: float | None) -> int:
+    from groundstation.log_download import LogDownloadError
+
     if not entries:
         raise LogDownloadError(f"system {sysid} has no logs")
     if args.all:
@@ -169,6 +168,9 @@ def _download(args: argparse.Namespace, sysid: int, entries: list[LogEntry],
 
 def _one(args: argparse.Namespace, entry: LogEntry, folder: Path, logs: LogClient,
          ftp: FtpClient | None, rate_limit: float | None) -> dict[str, Any]:
+    from groundstation.link.ftp_client import FtpError
+    from groundstation.log_download import LogDownloadError, is_ulog, part_path, resume_offset
+
     final = folder / entry.file_name
     out: dict[str, Any] = {**entry.as_dict(), "path": str(final)}
     if final.is_file() and final.stat().st_size == entry.size:

@@ -4,7 +4,8 @@ Records to ``./recordings`` by default (MCAP, files named by UTC start time, rot
 size: the recorder's business); ``--no-record`` records nothing. The status display is text
 (a refreshing table on a terminal, one line per second otherwise); without ``--headless`` the
 browser view (:mod:`web.view`) runs beside it (:func:`browser_view`). Ctrl-C or SIGTERM stop
-cleanly: the recording is closed, nothing already recorded is lost.
+cleanly: the recording is closed, nothing already recorded is lost. Exit code 1 when no vehicle
+was heard in the run, or the recording stopped (one line on stderr each).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
+from aliv.commands import choices
 from aliv.commands.common import (
     add_airframe_option,
     add_view_options,
@@ -24,27 +26,22 @@ from aliv.commands.common import (
     finite,
     print_json,
 )
-from analysis.estimators.registry import canonical_estimator, live_estimator, live_names
-from flightdata.mavlink.px4_events import EventDefinitions
-from flightdata.telemetry import TelemetryConfig
-from groundstation.ground_estimate import GroundEstimateConfig
-from groundstation.link.connection import RATE_PROFILES, Link, LinkConfig, parse_rate_options
-from groundstation.link.protocol import load_signing_key
-from groundstation.parameters.fetch import ParamFetchConfig
-from groundstation.station import GroundStation, StationConfig, VehicleMessage
-from groundstation.vehicle_events import EventsConfig
+from analysis.estimators import listing
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # imported where used: --help waits for none of the station's modules
     from analysis.model.airframe import Airframe
     from flightdata.recording.process import RecorderProcess
     from flightdata.recording.writer import Recorder
+    from groundstation.station import GroundStation, StationConfig, VehicleMessage
+    from groundstation.vehicle_events import EventsConfig
     from web.view import ViewConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor")
     p.add_argument("connection", help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                   "tcpin:HOST:PORT or a serial device DEVICE,BAUD")
+                   "tcpin:HOST:PORT, HOST:PORT (udpin: listen there, as pymavlink and "
+                   "MAVProxy's --master read it) or a serial device DEVICE,BAUD")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--record", metavar="DIR", default="recordings",
                      help="recording folder (default: ./recordings)")
@@ -54,13 +51,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "process) or process (a writer process takes the JSON and MCAP work "
                         "off the receive path: about 1.35x the messages a second, on a second "
                         "core)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    # a watching command's --duration is wall time (aliv replay's too); the simulating ones
+    # (sim, hil, demo) count simulated time: README, "Durations"
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S seconds of wall-clock time, from the start (waiting for "
+                        "a vehicle included)")
+    p.add_argument("--vehicle-duration", type=float, metavar="S",
+                   help="stop once the vehicle's own clock (its boot time, ATTITUDE's "
+                        "time_boot_ms) has run S seconds since it was first heard, as `aliv "
+                        "demo --duration` counts: a slow start or a busy machine does not "
+                        "shorten the recording; with --duration too, whichever comes first")
     p.add_argument("--headless", action="store_true", help="text status only (no browser)")
     add_view_options(p)
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing passphrase file: sign everything sent, accept "
                         "only correctly signed messages")
-    p.add_argument("--rates", choices=sorted(RATE_PROFILES), metavar="PROFILE",
+    p.add_argument("--rates", choices=choices.RATE_PROFILES, metavar="PROFILE",
                    help="ask the vehicle for a set of telemetry rates: usb (everything the "
                         "live view and the ground EKF use, HIGHRES_IMU at 250 Hz) or radio "
                         "(a few hertz, about 1 kB/s). By default none is asked: the vehicle "
@@ -71,14 +77,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", action="append", default=[], metavar="CONN",
                    help="forward everything both ways to CONN, as MAVProxy's --out, so that "
                         "QGroundControl or MAVSDK can share the vehicle, e.g. "
-                        "udpout:127.0.0.1:14551; repeatable")
+                        "udpout:127.0.0.1:14551 (a bare HOST:PORT is udpout here, as "
+                        "MAVProxy's --out reads it); repeatable")
     p.add_argument("--no-params", action="store_true",
                    help="do not fetch the vehicle's parameters (fetched by default, as "
                         "QGroundControl does, and so recorded)")
     p.add_argument("--ground-estimators", type=ground_estimators, default=("full", "seed"),
                    metavar="NAMES",
                    help="the ground's own estimate: the live estimators to run on the streamed "
-                        f"IMU, comma-separated ({', '.join(live_names())}), or none "
+                        f"IMU, comma-separated ({', '.join(listing.live_names())}), or none "
                         "(default: full,seed; the status line shows the first)")
     p.add_argument("--events", metavar="FILE",
                    help="PX4's event definitions (all_events.json[.xz], PX4's "
@@ -141,6 +148,41 @@ class _StopAtOnce:
         self.view.close()
 
 
+class UntilVehicleTime:
+    """A view that also stops the station once the vehicle's clock has run ``seconds``
+    (``--vehicle-duration``): the forward steps of :func:`vehicle_time` add up, so a reboot
+    (a clock that starts again) neither ends it nor starts the count again."""
+
+    def __init__(self, view: View, seconds: float) -> None:
+        self.view = view
+        self.seconds = seconds
+        self.elapsed = 0.0
+        self._last: float | None = None
+
+    def update(self, station: GroundStation) -> None:
+        self.view.update(station)
+        now = vehicle_time(station)
+        if now is None:
+            return
+        if self._last is not None and now > self._last:
+            self.elapsed += now - self._last
+        self._last = now
+        if self.elapsed >= self.seconds:
+            station.stop()
+
+    def close(self) -> None:
+        self.view.close()
+
+
+def vehicle_time(station: GroundStation) -> float | None:
+    """The vehicle's own clock: its newest ATTITUDE's boot time (s), None before one came."""
+    for sysid in station.vehicle_ids():
+        row = station.latest(sysid, "attitude")
+        if row is not None and math.isfinite(row["t_boot_s"]):
+            return float(row["t_boot_s"])
+    return None
+
+
 class _Both:
     """The browser view and the text status together."""
 
@@ -156,9 +198,21 @@ class _Both:
             view.close()
 
 
+def _positive_seconds(option: str, value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{option} {value}: expected a positive number of seconds")
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    from flightdata.telemetry import TelemetryConfig
+    from groundstation.ground_estimate import GroundEstimateConfig
+    from groundstation.link.connection import LinkConfig, parse_rate_options
+    from groundstation.link.protocol import load_signing_key
+    from groundstation.parameters.fetch import ParamFetchConfig
+    from groundstation.station import StationConfig
+
+    _positive_seconds("--duration", args.duration)
+    _positive_seconds("--vehicle-duration", args.vehicle_duration)
     rates = parse_rate_options(args.rate, args.rates)
     airframe = airframe_from_args(args)
     key = load_signing_key(args.signing_key) if args.signing_key else None
@@ -171,7 +225,10 @@ def run(args: argparse.Namespace) -> int:
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
     view = (None if args.headless else browser_view(args, station)) or text_view(stream)
+    if args.vehicle_duration is not None:
+        view = UntilVehicleTime(view, args.vehicle_duration)
     previous = signal.signal(signal.SIGTERM, lambda *_: station.stop())
+    started = time.monotonic()
     try:
         station.run(args.duration, on_tick=view.update)
     except KeyboardInterrupt:
@@ -184,15 +241,23 @@ def run(args: argparse.Namespace) -> int:
             view.close()
     if args.json:
         print_json(finite(station.summary()))
+    failed = False
     if station.recorder_error:  # monitoring went on; what was recorded before is kept
         print(f"aliv monitor: the recording stopped: {station.recorder_error}",
               file=sys.stderr)
-        return 1
-    return 0
+        failed = True
+    if not station.vehicle_ids():  # a script's wrong port or a vehicle that is off: say so
+        print(f"aliv monitor: no vehicle heard on {station.link_name} in "
+              f"{time.monotonic() - started:.1f} s", file=sys.stderr)
+        failed = True
+    return 1 if failed else 0
 
 
 def events_config(args: argparse.Namespace) -> EventsConfig:
     """``--events FILE`` and ``--no-events`` (a file that cannot be read: one line, exit 2)."""
+    from flightdata.mavlink.px4_events import EventDefinitions
+    from groundstation.vehicle_events import EventsConfig
+
     definitions = EventDefinitions.from_file(args.events) if args.events else None
     return EventsConfig(fetch=not args.no_events, request_missed=not args.no_events,
                         definitions=definitions)
@@ -201,6 +266,9 @@ def events_config(args: argparse.Namespace) -> EventsConfig:
 def open_station(config: StationConfig, args: argparse.Namespace) -> GroundStation:
     """The link (LinkError: one line, exit 2), the recording (``--record``/``--no-record``)
     and the ground station on them; the link is closed again if the recording cannot open."""
+    from groundstation.link.connection import Link
+    from groundstation.station import GroundStation
+
     link = Link(config.link)
     try:
         recorder = None if args.no_record else open_recorder(
@@ -233,12 +301,18 @@ def open_recorder(folder: Path, in_process: bool = True) -> Recorder | RecorderP
 
 # --- text status ----------------------------------------------------------------------
 def ground_estimators(text: str) -> tuple[str, ...]:
-    """``--ground-estimators``: registered live estimators, comma-separated, or ``none``."""
+    """``--ground-estimators``: registered live estimators, comma-separated, or ``none``
+    (checked against the listing; the registry, with its kernels, only says what is wrong)."""
     if text.strip().lower() == "none":
         return ()
-    out = tuple(dict.fromkeys(canonical_estimator(n.strip()) for n in text.split(",")
+    out = tuple(dict.fromkeys(listing.canonical_estimator(n.strip()) for n in text.split(",")
                               if n.strip()))
+    live = listing.live_names()
     for name in out:
+        if name in live:
+            continue
+        from analysis.estimators.registry import live_estimator
+
         try:
             live_estimator(name)
         except ValueError as exc:

@@ -18,6 +18,7 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from aliv.commands.common import (
     add_airframe_option,
@@ -25,7 +26,9 @@ from aliv.commands.common import (
     airframe_from_args,
     load_flight,
 )
-from flightdata.flight import Flight
+
+if TYPE_CHECKING:
+    from flightdata.flight import Flight
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="initial playback speed, 0.1 to 20 (default 1)")
     p.add_argument("--duration", type=float, metavar="S",
-                   help="stop serving after S seconds (default: until Ctrl-C)")
+                   help="stop serving after S seconds of wall-clock time (not the log's: "
+                        "the playback speed does not change it; default: until Ctrl-C)")
     add_airframe_option(p)
     p.set_defaults(run=run)
 

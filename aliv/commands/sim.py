@@ -16,23 +16,25 @@ import math
 import signal
 import sys
 import threading
+from typing import TYPE_CHECKING
 
+from aliv.commands.choices import TRUTH
 from aliv.commands.common import (
     add_airframe_option,
     airframe_from_args,
     print_json,
 )
 from aliv.commands.estimator_option import add_estimator_option
-from analysis.control.flight_controller import TRUTH
-from groundstation.autopilot.endpoint import (
+from groundstation.autopilot.defaults import (
     DEFAULT_API_CONNECTION,
     DEFAULT_CONNECTION,
-    EndpointConfig,
-    SimSettings,
-    build_simulation,
+    STREAMS,
+    TRUTH_RATE_HZ,
+    parse_rate,
 )
-from groundstation.autopilot.streams import STREAMS, TRUTH_RATE_HZ, parse_rate
-from groundstation.link.protocol import load_signing_key
+
+if TYPE_CHECKING:  # the run imports it: the simulated vehicle is the heavy part of aliv
+    from groundstation.autopilot.endpoint import SimSettings
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -41,8 +43,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "MAVLink endpoint, system 1 component 1, as PX4 SITL.")
     parser.add_argument("--connect", metavar="CONN", default=DEFAULT_CONNECTION,
                         help=f"MAVLink connection (default {DEFAULT_CONNECTION}, where a "
-                             "ground station listens; udpin:HOST:PORT, tcpin:..., a serial "
-                             "device)")
+                             "ground station listens; udpin:HOST:PORT, tcpin:..., a bare "
+                             "HOST:PORT as pymavlink reads it (udpin), a serial device)")
     parser.add_argument("--api", metavar="CONN|none", default=DEFAULT_API_CONNECTION,
                         help=f"the API/offboard link, as PX4 SITL's (default "
                              f"{DEFAULT_API_CONNECTION}, where MAVSDK listens); 'none': the "
@@ -64,7 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                              "fast as possible)")
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S simulated seconds (default: until Ctrl-C)")
+                        help="stop after S seconds of simulated time, the vehicle's clock (S/X "
+                             "wall seconds at --speed X; default: until Ctrl-C)")
     add_estimator_option(parser, "what the controller is fed", live=True,
                          also=((TRUTH, "the simulator's truth"),))
     parser.add_argument("--rate", action="append", default=[], metavar="MSG=HZ",
@@ -89,6 +92,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def settings_from_args(args: argparse.Namespace) -> SimSettings:
+    from groundstation.autopilot.endpoint import EndpointConfig, SimSettings
+    from groundstation.link.protocol import load_signing_key
+
     if args.require_signing and not args.signing_key:
         raise ValueError("--require-signing needs --signing-key FILE")
     if not args.speed > 0:
@@ -111,6 +117,8 @@ def settings_from_args(args: argparse.Namespace) -> SimSettings:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.autopilot.endpoint import build_simulation
+
     endpoint = build_simulation(settings_from_args(args))
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())  # stop cleanly, as Ctrl-C

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,9 +12,11 @@ from pathlib import Path
 import pytest
 
 from aliv.airframe_file import airframe_toml
-from aliv.main import main
+from aliv.main import COMMANDS, build_parser, main
 from analysis.control.linear_model import SEED_B
 from analysis.model.airframe import ALIV3
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_json(capsys, *argv: str) -> dict:
@@ -132,3 +136,181 @@ def test_console_script_is_installed():
     assert aliv.exists()
     proc = subprocess.run([str(aliv), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "scenario" in proc.stdout
+
+
+def test_the_parsers_names_are_their_sources():
+    """aliv/commands/choices.py copies the names the parsers offer from modules that import
+    numpy, scipy or numba; every copy must be its source."""
+    from aliv.commands import choices
+    from analysis.control.flight_controller import TRUTH
+    from analysis.control.lqr import WEIGHT_SETS
+    from analysis.model.airframe import ACTUATOR_NAMES
+    from analysis.simulation.closed_loop import FEEDBACK_MODES
+    from analysis.simulation.scenario_types import SHAPINGS
+    from analysis.simulation.scenarios import TRIM_ERROR_US
+    from analysis.simulation.sensor_noise import SENSOR_NOISE
+    from groundstation.flight_test.manoeuvres import MANOEUVRES
+    from groundstation.hil.lockstep import LockstepOption
+    from groundstation.link.connection import RATE_PROFILES
+    from replay.config import ALTITUDE
+    from replay.formats.options import NAME_OUTPUTS
+
+    assert tuple(sorted(WEIGHT_SETS)) == choices.WEIGHT_SETS
+    assert tuple(FEEDBACK_MODES) == choices.FEEDBACK_MODES
+    assert tuple(SHAPINGS) == choices.SHAPINGS
+    assert tuple(SENSOR_NOISE) == choices.SENSOR_NOISE
+    assert choices.TRIM_ERROR_US == TRIM_ERROR_US
+    assert tuple(o.value for o in LockstepOption) == choices.LOCKSTEP
+    assert choices.TRUTH == TRUTH
+    assert tuple(sorted(RATE_PROFILES)) == choices.RATE_PROFILES
+    assert choices.ALTITUDE_TABLE == ALTITUDE
+    assert tuple(ACTUATOR_NAMES) == choices.ACTUATOR_NAMES
+    assert tuple(NAME_OUTPUTS) == choices.NAME_OUTPUTS
+    assert tuple(MANOEUVRES) == choices.MANOEUVRES
+
+
+#: what no subcommand's --help may wait for (issue 26: each --help under 0.5 s)
+HEAVY = ("numpy", "scipy", "numba", "pymavlink", "matplotlib", "mcap", "pyulog", "dask",
+         "distributed", "pyarrow", "duckdb", "filterpy", "viser", "importlib.metadata")
+_HELP_IMPORTS = """
+import sys
+from aliv.main import COMMANDS, build_parser, main
+try:
+    main([{command!r}, "--help"])
+except SystemExit:
+    pass
+sys.stderr.write(" ".join(m for m in {heavy!r} if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_a_subcommands_help_imports_nothing_heavy(command):
+    proc = subprocess.run([sys.executable, "-c", _HELP_IMPORTS.format(command=command,
+                                                                      heavy=HEAVY)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "usage: aliv" in proc.stdout, proc.stderr
+    assert proc.stderr == "", f"aliv {command} --help imports {proc.stderr}"
+
+
+@pytest.mark.parametrize("option", ["--out", "--forward"])
+def test_hil_forwards_with_out_as_monitor_does_and_forward_still(option):
+    argv = ["hil", "tcpin:127.0.0.1:4560", option, "udpout:127.0.0.1:14550"]
+    assert build_parser(argv).parse_args(argv).forward == "udpout:127.0.0.1:14550"
+
+
+def test_monitor_vehicle_duration_counts_the_vehicles_clock_across_a_reboot():
+    """``aliv monitor --vehicle-duration S``: S seconds of the vehicle's own clock (ATTITUDE's
+    boot time), however long the ground waited; a reboot neither ends it nor restarts it."""
+    from aliv.commands.monitor import UntilVehicleTime
+    from flightdata.mavlink.dialect import mavlink
+    from tests.helpers import FakeClock, encoder, frame, heartbeat, offline_station
+
+    class Quiet:
+        def update(self, station: object) -> None: ...
+        def close(self) -> None: ...
+
+    clock = FakeClock()
+    station, _ = offline_station(clock)
+    stops: list[bool] = []
+    station.stop = lambda: stops.append(True)  # type: ignore[method-assign]
+    view = UntilVehicleTime(Quiet(), 10.0)
+    mav = encoder()
+    view.update(station)  # nothing heard yet: no clock to count
+    station.ingest(frame(mav, heartbeat()), clock())
+    for boot_s in (100.0, 104.0, 0.5, 5.5):  # 4 s, a reboot, 5 s more: 9 s of its clock
+        clock.advance(60.0)  # the ground's minutes do not count
+        station.ingest(frame(mav, mavlink.MAVLink_attitude_message(
+            int(boot_s * 1000), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)), clock())
+        view.update(station)
+    assert view.elapsed == pytest.approx(9.0) and not stops
+    station.ingest(frame(mav, mavlink.MAVLink_attitude_message(6600, 0, 0, 0, 0, 0, 0)), clock())
+    view.update(station)
+    assert stops
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["estimate", "/no/such/flight.ulg", "--json"], "/no/such/flight.ulg: no such file"),
+    (["estimate", "--json"], "the following arguments are required: log"),  # argparse's
+    (["model", "lqr", "--weights", "nope", "--json"], "invalid choice: 'nope'"),
+    (["model", "airframe", "--json"], "unrecognized arguments: --json"),  # it has none
+    (["info", "/no/such/flight.ulg", "--js"], "/no/such/flight.ulg"),  # argparse's abbreviation
+])
+def test_with_json_an_error_is_json_on_stdout_and_one_line_on_stderr(capsys, argv, says):
+    try:
+        code = main(argv)
+    except SystemExit as exit_:  # a usage error exits from argparse, as before
+        code = exit_.code
+    out, err = capsys.readouterr()
+    assert code == 2
+    data = json.loads(out)
+    assert data == {"error": data["error"], "exit_code": 2, "command": argv[0]}
+    assert says in data["error"]
+    assert len(err.splitlines()) == 1 and data["error"] in err
+
+
+def test_without_json_an_error_is_only_the_line_on_stderr(capsys):
+    assert main(["estimate", "/no/such/flight.ulg"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "aliv estimate: error: /no/such/flight.ulg: no such file\n"
+
+
+_WITHOUT_FLEET = """
+import sys
+for name in ("dask", "distributed", "pyarrow", "duckdb"):
+    sys.modules[name] = None  # as if aliv[fleet] were not installed
+from aliv.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("argv", [["batch", "flights"], ["batch", "flights", "--do", "info"],
+                                  ["catalogue", "c.parquet"],
+                                  ["tune", "--across", "flights"]])
+def test_without_the_fleet_extra_a_fleet_command_names_it_in_one_line(argv, tmp_path):
+    proc = subprocess.run([sys.executable, "-c", _WITHOUT_FLEET, *argv, "--json"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert "pip install 'aliv[fleet]'" in proc.stderr
+    assert json.loads(proc.stdout)["error"] in proc.stderr
+
+
+def test_every_imported_package_is_declared():
+    """Each third-party package the product imports is in pyproject.toml's dependencies or an
+    extra (the tests' own in the test extra): not only there through another package."""
+    import ast
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = {_requirement_name(r) for r in project["dependencies"]}
+    extras = {name: {_requirement_name(r) for r in reqs}
+              for name, reqs in project["optional-dependencies"].items()}
+    # import name -> distribution name, where they differ
+    distribution = {"PIL": "pillow", "serial": "pyserial", "yaml": "pyyaml"}
+    own = {"aliv", "analysis", "flightdata", "groundstation", "replay", "web", "tests", "bench",
+           "scripts"}
+    missing = []
+    for folder in ("aliv", "analysis", "flightdata", "groundstation", "replay", "web", "tests"):
+        allowed = declared | extras["fleet"] | (extras["test"] if folder == "tests" else set())
+        for path in (ROOT / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    top = name.split(".")[0]
+                    if top in sys.stdlib_module_names or top in own:
+                        continue
+                    if distribution.get(top, top).lower() not in allowed:
+                        missing.append(f"{path.relative_to(ROOT)}: {top}")
+    # playwright drives the browser for the tests and the benchmark only (web/headless.py)
+    assert sorted(set(m for m in missing if not m.endswith(": playwright")
+                      or not m.startswith("web/"))) == []
+
+
+def _requirement_name(requirement: str) -> str:
+    return re.split(r"[\s<>=!~\[;(]", requirement, maxsplit=1)[0].lower()
