@@ -42,3 +42,6 @@ NAME_OUTPUTS = ("auto", "always", "never")
 #: ``aliv flight-test --scenario``: :data:`groundstation.flight_test.manoeuvres.MANOEUVRES`
 MANOEUVRES = ("hover", "att-step-roll", "att-step-pitch", "yaw-90", "yaw-360", "alt-step",
               "x-step")
+
+#: ``aliv export --format``: :data:`replay.export.FORMATS`
+EXPORT_FORMATS = ("csv", "parquet")

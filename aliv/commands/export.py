@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import argparse
 
+from aliv.commands.choices import EXPORT_FORMATS
 from aliv.commands.common import print_json
-from replay.export import FORMATS, export_tables, output_folder
-from replay.formats.tables import read_tables
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -29,13 +28,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--topics", metavar="A,B", help="only these, by exact name: a "
                         "table's (sensor_combined_0, ATTITUDE, /flight/imu) or a ULog topic's "
                         "(sensor_combined: all its instances)")
-    parser.add_argument("--format", choices=FORMATS, default="csv",
+    parser.add_argument("--format", choices=EXPORT_FORMATS, default="csv",
                         help="csv (default) or parquet (pyarrow)")
     parser.add_argument("--json", action="store_true", help="print what was written as JSON")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.export import export_tables, output_folder
+    from replay.formats.tables import read_tables
+
     folder = output_folder(args.output)  # before the log is read
     tables = read_tables(args.log)
     wanted = [t.strip() for t in (args.topics or "").split(",") if t.strip()]

@@ -153,6 +153,7 @@ def test_the_parsers_names_are_their_sources():
     from groundstation.hil.lockstep import LockstepOption
     from groundstation.link.connection import RATE_PROFILES
     from replay.config import ALTITUDE
+    from replay.export import FORMATS
     from replay.formats.options import NAME_OUTPUTS
 
     assert tuple(sorted(WEIGHT_SETS)) == choices.WEIGHT_SETS
@@ -167,6 +168,7 @@ def test_the_parsers_names_are_their_sources():
     assert tuple(ACTUATOR_NAMES) == choices.ACTUATOR_NAMES
     assert tuple(NAME_OUTPUTS) == choices.NAME_OUTPUTS
     assert tuple(MANOEUVRES) == choices.MANOEUVRES
+    assert tuple(FORMATS) == choices.EXPORT_FORMATS
 
 
 #: what no subcommand's --help may wait for (issue 26: each --help under 0.5 s)
@@ -292,7 +294,8 @@ def test_every_imported_package_is_declared():
            "scripts"}
     missing = []
     for folder in ("aliv", "analysis", "flightdata", "groundstation", "replay", "web", "tests"):
-        allowed = declared | extras["fleet"] | (extras["test"] if folder == "tests" else set())
+        allowed = declared.union(*(reqs for name, reqs in extras.items() if name != "test"),
+                                 extras["test"] if folder == "tests" else set())
         for path in (ROOT / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Import):
