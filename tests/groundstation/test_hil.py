@@ -140,8 +140,10 @@ def test_hil_cli_a_board_that_never_answers_is_a_one_line_error():
                            "--board-timeout", "1", "--json", "--quiet"], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2
-    assert proc.stdout == ""
     assert "HIL_ACTUATOR_CONTROLS" in proc.stderr and len(proc.stderr.splitlines()) == 1
+    # with --json the error is JSON on stdout too, with the exit code (issue 26)
+    error = json.loads(proc.stdout)
+    assert error["exit_code"] == 2 and error["error"] in proc.stderr
 
 
 @pytest.mark.parametrize("args, expected", [
