@@ -26,6 +26,8 @@ browser the time of a frame did not measurably change (it is the pixels).
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,17 +188,54 @@ class VehicleScene:
 class CameraFollow:
     """Moves every client's camera with the vehicle: camera and look-at point by the same
     step (viser's ``camera.position`` setter moves both), so the user's angle and distance,
-    orbited or zoomed in the browser, are kept. A client that has not reported its camera yet
-    is left alone."""
+    orbited or zoomed in the browser, are kept.
 
-    def __init__(self, server: viser.ViserServer, step_m: float, enabled: bool = True) -> None:
+    A client is left alone until it shows the view's initial camera (``server.initial_camera``:
+    :class:`SceneConfig`'s 1.9 m behind the vehicle). A page reports viser's own default
+    camera first (5.2 m from the origin) and takes the initial one a few seconds later on a
+    software renderer; a follow in between moved that default camera, the page then kept it,
+    and the live view (which follows from its first tick) showed the vehicle small from 5.2 m
+    where the replay (which follows only when the cursor moves) showed it from 1.9 m. A page
+    that never reports the initial camera (a URL that sets its own) is followed after
+    ``settle_s`` all the same."""
+
+    def __init__(self, server: viser.ViserServer, step_m: float, enabled: bool = True,
+                 settle_s: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.server = server
         self.step_m = step_m
         self.enabled = enabled
+        self.settle_s = settle_s
+        self._clock = clock
         # a client whose tab closed stays in get_clients() a moment: moving its camera then
         # makes viser warn of a message on a closed connection
         self._gone: set[int] = set()
+        self._connected: dict[int, float] = {}  # when each client connected
+        self._ready: set[int] = set()  # clients that have shown the initial camera
         server.on_client_disconnect(lambda client: self._gone.add(client.client_id))
+        server.on_client_connect(self._watch)
+
+    def _watch(self, client: viser.ClientHandle) -> None:
+        """Note when ``client`` came, and mark it ready when its camera shows the initial one
+        (its reports arrive whatever the follow is doing: a paused replay follows nothing)."""
+        self._connected.setdefault(client.client_id, self._clock())
+        client.camera.on_update(lambda camera: self._check(client.client_id, camera))
+
+    def _check(self, client_id: int, camera: viser.CameraHandle) -> None:
+        initial = self.server.initial_camera
+        if (np.allclose(camera.position, initial.position, atol=1e-2)
+                and np.allclose(camera.look_at, initial.look_at, atol=1e-2)):
+            self._ready.add(client_id)
+
+    def _settled(self, client_id: int, camera: viser.CameraHandle) -> bool:
+        """The client has shown the initial camera, or has had time to."""
+        if client_id not in self._ready:
+            self._check(client_id, camera)
+        if client_id not in self._ready:
+            since = self._connected.setdefault(client_id, self._clock())
+            if self._clock() - since < self.settle_s:
+                return False
+            self._ready.add(client_id)
+        return True
 
     def follow(self, target: np.ndarray) -> int:
         """Point the cameras at ``target`` (viser world); how many moved."""
@@ -208,6 +247,8 @@ class CameraFollow:
                 continue
             camera = client.camera
             try:
+                if not self._settled(client.client_id, camera):
+                    continue
                 delta = np.asarray(target, dtype=float) - camera.look_at
                 if float(np.linalg.norm(delta)) < self.step_m:
                     continue

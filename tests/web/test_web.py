@@ -609,6 +609,20 @@ def test_live_view_renders_and_its_plots_advance(browser):
         assert _colours(pixels) > 20, "the 3D canvas is one flat colour"
         status = page.inner_text("#aliv-status")
         assert "ARMED" in status and "system 1" in status
+        # the camera follows from the replay's 1.9 m (SceneConfig.camera_offset), not from
+        # viser's default 5.2 m that the page shows while it loads (issue 26)
+        near = float(np.linalg.norm(view.config.scene.camera_offset))
+
+        def camera() -> tuple[float, float]:
+            (client,) = view.server.get_clients().values()
+            cam = client.camera
+            pos = station.latest(1, "local_position")
+            vehicle = ned_to_viser((pos["x"], pos["y"], pos["z"]))
+            return (float(np.linalg.norm(cam.position - cam.look_at)),
+                    float(np.linalg.norm(cam.look_at - vehicle)))
+
+        assert _wait(lambda: abs(camera()[0] - near) < 0.05 and camera()[1] < 0.2, 20), \
+            (camera(), near)
         # the server's pose becomes the geometry of the latest sample: the feed stopped first,
         # so that no sample comes between the view's update and the comparison
         feed.stop.set()
