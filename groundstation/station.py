@@ -600,9 +600,35 @@ class GroundStation(MavlinkDecoder):
                 "ground_attitude": {
                     kind: _angles(self.latest(sysid, f"{GROUND_ESTIMATE_PREFIX}{kind}"))
                     for kind in self.ground_estimators},
+                **self._pilot_figures(sysid),
             }
         return {"t": now, "vehicles": vehicles, "link": self.health.counters.as_dict(),
                 "recording": self.recording, "recorder_error": self.recorder_error}
+
+    def _pilot_figures(self, sysid: int) -> dict[str, Any]:
+        """What a pilot looks at beside the mode: the battery (SYS_STATUS), the GNSS fix
+        (GPS_RAW_INT) and the altitude: the vehicle's own (LOCAL_POSITION_NED, up from its
+        origin), else the ground's altitude KF (up from where the station started it). Each
+        None until its message came."""
+        power, fix = self.latest(sysid, "sys_status"), self.latest(sysid, "gps")
+        battery = None if power is None else {
+            "voltage_v": _number(power["battery_voltage_v"]),
+            "current_a": _number(power["battery_current_a"]),
+            "remaining_pct": _number(power["battery_remaining_pct"])}
+        gps = None if fix is None else {
+            "fix_type": _number(fix["fix_type"]), "satellites": _number(fix["satellites"]),
+            "eph_m": _number(fix["eph_m"])}
+        altitude = None
+        sources = [("local_position", "local_position"),
+                   *((f"{GROUND_ESTIMATE_PREFIX}{kind}", f"ground {kind}")
+                     for kind in self.ground_estimators)]
+        for topic, name in sources:
+            row = self.latest(sysid, topic)
+            z = None if row is None else _number(row["z"])
+            if z is not None:
+                altitude = {"m": -z, "source": name}
+                break
+        return {"battery": battery, "gps": gps, "altitude": altitude}
 
     def summary(self) -> dict[str, Any]:
         """The end-of-run summary (``aliv monitor --json``)."""
@@ -656,6 +682,11 @@ class GroundStation(MavlinkDecoder):
             "recording": self.recording,
             "recorder_error": self.recorder_error,
         }
+
+
+def _number(value: Any) -> float | None:
+    """A finite number of a row, else None (JSON has no NaN)."""
+    return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
 
 
 def _angles(row: dict[str, Any] | None) -> dict[str, float] | None:

@@ -1,5 +1,5 @@
-"""The status panel: vehicle, armed, mode, a "link lost" banner, message rates; and the time of
-the sample the 3D view shows.
+"""The status panel: vehicle, armed, mode, a "link lost" banner, battery, GPS and altitude,
+message rates; and the time of the sample the 3D view shows.
 
 Until there is a vehicle to show, the panel's first line says what the view is waiting for
 (``Status.waiting``: a vehicle on a link; ``aliv demo``: its simulated vehicle compiling its
@@ -25,6 +25,7 @@ SAMPLE_ELEMENT_ID = "aliv-sample"
 STATUS_ELEMENT_ID = "aliv-status"
 LINK_LOST_ELEMENT_ID = "aliv-link-lost"
 WAITING_ELEMENT_ID = "aliv-waiting"
+PILOT_ELEMENT_ID = "aliv-pilot"
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,8 @@ class Status:
     mode: str | None = None
     link_lost: bool = False
     waiting: str | None = None  # e.g. "waiting for a vehicle on udpin:...": shown first
+    #: What a pilot looks at: battery, GPS, altitude (:func:`web.pilot.pilot_figures`).
+    pilot: tuple[str, ...] = ()
     rates_hz: tuple[tuple[str, float], ...] = ()
     lines: tuple[str, ...] = ()  # anything else, one line each (loss, recording, log...)
     warnings: tuple[str, ...] = field(default=())
@@ -58,6 +61,9 @@ def render_status(status: Status) -> str:
                  '<b style="color:#c92a2a">ARMED</b>' if status.armed else "disarmed")
         parts.append(f"<div><b>{e(status.title)}</b> {e(status.vehicle)} &middot; {armed}"
                      f" &middot; {e(status.mode or '-')}</div>")
+    if status.pilot:
+        parts.append(f'<div id="{PILOT_ELEMENT_ID}" style="font-weight:600">'
+                     + " &middot; ".join(e(p) for p in status.pilot) + "</div>")
     if status.rates_hz:
         rates = ", ".join(f"{e(name)} {hz:.0f}" for name, hz in status.rates_hz)
         parts.append(f'<div style="color:#495057">Hz: {rates}</div>')

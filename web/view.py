@@ -11,7 +11,8 @@
   The cursor starts where the vehicle first arms.
 
 Both views draw the vehicle at a readable size with the cameras following it (a toggle:
-:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel.
+:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel. Live, the panel
+gives the battery, GPS and altitude.
 
 Rates: the 3D at up to ``scene_hz`` (the pose is small: a few numbers per node), live as each
 new attitude sample arrives; the plots at ``plot_hz`` (each update sends whole windows; live,
@@ -42,6 +43,7 @@ from web.frames import attitude_wxyz, ned_to_viser
 from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
 from web.live_station import LiveStation
+from web.pilot import pilot_figures
 from web.playback import PlaybackClock, PlaybackConfig
 from web.plots import PlotConfig, PlotPanel, nice_step
 from web.replay_controls import ReplayControls
@@ -339,7 +341,7 @@ class LiveView:
             lines.append("other systems: " + ", ".join(others))
         return Status(title=self.config.model.name, vehicle=f"system {self.sysid}",
                       armed=bool(v["armed"]), mode=v["mode"],
-                      link_lost=bool(v["link_lost"]),
+                      link_lost=bool(v["link_lost"]), pilot=pilot_figures(v),
                       rates_hz=tuple((k, float(r)) for k, r in top),
                       lines=tuple(lines + _recording_lines(st)))
 

@@ -2,8 +2,10 @@
 
 Records to ``./recordings`` by default (MCAP, files named by UTC start time, rotated by
 size: the recorder's business); ``--no-record`` records nothing. The status display is text
-(a refreshing table on a terminal, one line per second otherwise); without ``--headless`` the
-browser view (:mod:`web.view`) runs beside it (:func:`browser_view`). Ctrl-C or SIGTERM stop
+(a refreshing table on a terminal, one line per second otherwise: mode, battery, GPS,
+altitude, link), with what the vehicles say as it comes; without ``--headless`` the browser
+view (:mod:`web.view`) runs beside it (:func:`browser_view`), with ``--headless`` what the
+vehicles say also goes to stderr with its time (:class:`VehicleWords`). Ctrl-C or SIGTERM stop
 cleanly: the recording is closed, nothing already recorded is lost. Exit code 1 when no vehicle
 was heard in the run, or the recording stopped (one line on stderr each).
 """
@@ -11,7 +13,9 @@ was heard in the run, or the recording stopped (one line on stderr each).
 from __future__ import annotations
 
 import argparse
+import io
 import math
+import os
 import signal
 import sys
 import time
@@ -224,7 +228,9 @@ def run(args: argparse.Namespace) -> int:
                                             if args.ground_estimators else None))
     station = open_station(config, args)
     stream = sys.stderr if args.json else sys.stdout
-    view = (None if args.headless else browser_view(args, station)) or text_view(stream)
+    # headless, nothing else shows what the vehicle says: on stderr too, with its time
+    view = ((None if args.headless else browser_view(args, station))
+            or text_view(stream, stamped=sys.stderr if args.headless else None))
     if args.vehicle_duration is not None:
         view = UntilVehicleTime(view, args.vehicle_duration)
     previous = signal.signal(signal.SIGTERM, lambda *_: station.stop())
@@ -341,6 +347,14 @@ def _params(fetch: dict[str, Any] | None) -> str:
     return f" params {fetch['received']}/{count}{'?' if fetch['gave_up'] else ''}"
 
 
+def _pilot(v: dict[str, Any]) -> str:
+    """Battery, GPS and altitude, as the browser's panel words them (web.pilot: plain
+    Python, no browser packages)."""
+    from web.pilot import pilot_figures
+
+    return ", ".join(pilot_figures(v))
+
+
 def status_lines(status: dict[str, Any]) -> list[str]:
     """One line per vehicle and one for the link: what the text views print."""
     lines = []
@@ -349,7 +363,7 @@ def status_lines(status: dict[str, Any]) -> list[str]:
         top = sorted(v["rates_hz"].items(), key=lambda kv: -kv[1])[:4]
         lines.append(
             f"sys {sysid} {'ARMED' if v['armed'] else 'disarmed'} {v['mode'] or '-'}"
-            f"{' LINK LOST' if v['link_lost'] else ''} | {v['msgs_per_s']:.0f} msg/s "
+            f"{' LINK LOST' if v['link_lost'] else ''} | {_pilot(v)} | {v['msgs_per_s']:.0f} msg/s "
             f"{v['bytes_per_s'] / 1000:.1f} kB/s loss {v['loss_pct']:.1f}% "
             f"(now {v['recent_loss_pct']:.1f}%) hb {'-' if hb is None else f'{hb:.1f}s'}"
             f" reboots {v['reboots']}{_params(v['parameters'])} | att {_deg(v['attitude'])} ground "
@@ -368,11 +382,20 @@ def status_lines(status: dict[str, Any]) -> list[str]:
 
 class VehicleWords:
     """The lines of what the vehicles said since the last look: STATUSTEXT and PX4's events
-    (its arming checks and health among them), as they come."""
+    (its arming checks and health among them), as they come.
 
-    def __init__(self) -> None:
+    ``stamped`` (``--headless``: stderr) also gets each one as it comes, with the time it
+    was said, ``[12:04:31] WARNING text``, as a pilot reads a ground station's messages: the
+    status stream's lines (``sys 1 WARNING: text``) are kept, unless both streams go to the
+    same place (``--json`` puts the status on stderr, a terminal shows both), where each
+    message would come twice: there the stamped line alone."""
+
+    def __init__(self, status_stream: TextIO | None = None,
+                 stamped: TextIO | None = None) -> None:
         self._seen = 0
         self._definitions: tuple[str | None, str | None] = (None, None)
+        self.stamped = stamped
+        self.unstamped = stamped is None or not same_place(status_stream, stamped)
 
     def new_lines(self, station: GroundStation) -> list[str]:
         lines = []
@@ -386,27 +409,56 @@ class VehicleWords:
         count = station.vehicle_message_count
         fresh = min(count - self._seen, len(station.vehicle_messages))
         self._seen = count
-        if fresh > 0:
-            lines += [_said(m) for m in list(station.vehicle_messages)[-fresh:]]
+        said = list(station.vehicle_messages)[-fresh:] if fresh > 0 else []
+        if self.stamped is not None and said:
+            for m in said:
+                self.stamped.write(stamped_line(m) + "\n")
+            self.stamped.flush()
+        if self.unstamped:
+            lines += [_said(m) for m in said]
         return lines
+
+
+def same_place(a: TextIO | None, b: TextIO | None) -> bool:
+    """Whether two streams end up in one place: one object, or one open file (a terminal,
+    ``2>&1``)."""
+    if a is None or b is None:
+        return False
+    if a is b:
+        return True
+    try:
+        return os.path.samestat(os.fstat(a.fileno()), os.fstat(b.fileno()))
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        return False
+
+
+def stamped_line(message: VehicleMessage) -> str:
+    """``[12:04:31] ERROR Vehicle is in safety configuration [arming check]``: the local time
+    it was said (ground time), the severity, the text, a PX4 event's group."""
+    clock = time.strftime("%H:%M:%S", time.localtime(message.t))
+    return f"[{clock}] {message.severity} {message.text}{_group(message)}"
 
 
 def _said(message: VehicleMessage) -> str:
     """``sys 1 ERROR: Vehicle is in safety configuration [arming check]``: the group of a
     PX4 event (an arming check, health) after its text, as QGroundControl lists them apart."""
+    return f"sys {message.sysid} {message.severity}: {message.text}{_group(message)}"
+
+
+def _group(message: VehicleMessage) -> str:
     group = message.event.group if message.event is not None else ""
-    tag = f" [{group.replace('_', ' ')}]" if group not in ("", "default") else ""
-    return f"sys {message.sysid} {message.severity}: {message.text}{tag}"
+    return f" [{group.replace('_', ' ')}]" if group not in ("", "default") else ""
 
 
 class LineView:
     """One status line per second (stdout not a terminal: logs, pipes, CI)."""
 
-    def __init__(self, stream: TextIO, period_s: float = 1.0) -> None:
+    def __init__(self, stream: TextIO, period_s: float = 1.0,
+                 stamped: TextIO | None = None) -> None:
         self.stream = stream
         self.period_s = period_s
         self._next = time.monotonic() + period_s
-        self._said = VehicleWords()
+        self._said = VehicleWords(stream, stamped)
 
     def update(self, station: GroundStation) -> None:
         for line in self._said.new_lines(station):
@@ -429,7 +481,8 @@ class LineView:
 class RichView:
     """A refreshing table on a terminal (rich)."""
 
-    def __init__(self, stream: TextIO, period_s: float = 0.25) -> None:
+    def __init__(self, stream: TextIO, period_s: float = 0.25,
+                 stamped: TextIO | None = None) -> None:
         from rich.console import Console
         from rich.live import Live
 
@@ -437,7 +490,7 @@ class RichView:
         self._live.start()
         self.period_s = period_s
         self._next = 0.0
-        self._said = VehicleWords()
+        self._said = VehicleWords(stream, stamped)
 
     def update(self, station: GroundStation) -> None:
         for line in self._said.new_lines(station):
@@ -452,8 +505,8 @@ class RichView:
         from rich.table import Table
 
         table = Table(title="aliv monitor", expand=False)
-        for col in ("sys", "armed", "mode", "msg/s", "loss %", "hb s", "reboots",
-                    "onboard r/p/y deg", "ground r/p/y deg", "top rates Hz"):
+        for col in ("sys", "armed", "mode", "battery, GPS, alt", "msg/s", "loss %", "hb s",
+                    "reboots", "onboard r/p/y deg", "ground r/p/y deg", "top rates Hz"):
             table.add_column(col)
         for sysid, v in status["vehicles"].items():
             hb = v["since_heartbeat_s"]
@@ -461,6 +514,7 @@ class RichView:
             table.add_row(
                 str(sysid), "[red]ARMED[/]" if v["armed"] else "disarmed",
                 (v["mode"] or "-") + (" [red]LINK LOST[/]" if v["link_lost"] else ""),
+                _pilot(v),
                 f"{v['msgs_per_s']:.0f}", f"{v['loss_pct']:.1f} ({v['recent_loss_pct']:.1f})",
                 "-" if hb is None else f"{hb:.1f}", str(v["reboots"]), _deg(v["attitude"]),
                 _ground(v),
@@ -472,10 +526,12 @@ class RichView:
         self._live.stop()
 
 
-def text_view(stream: TextIO) -> View:
+def text_view(stream: TextIO, stamped: TextIO | None = None) -> View:
+    """The text status on ``stream``; ``stamped`` also gets the vehicles' messages with
+    their times (``--headless``: stderr)."""
     if stream.isatty():
         try:
-            return RichView(stream)
+            return RichView(stream, stamped=stamped)
         except ImportError:
             pass
-    return LineView(stream)
+    return LineView(stream, stamped=stamped)

@@ -238,6 +238,63 @@ def test_ground_stations_and_radios_are_not_vehicles():
     assert summary["other_systems"]["51"]["kind"] == "radio"
 
 
+def test_the_status_gives_battery_gps_and_altitude_and_headless_prints_what_is_said():
+    """What a pilot looks at (SYS_STATUS, GPS_RAW_INT, LOCAL_POSITION_NED) in the station's
+    status, the monitor's status line and the browser's panel; and headless, each STATUSTEXT
+    on stderr as it comes, with its time."""
+    import io
+
+    from aliv.commands.monitor import LineView, same_place, status_lines
+    from web.pilot import pilot_figures
+
+    clock = FakeClock()
+    station, _ = offline_station(clock, ground_estimate=None)
+    mav = encoder()
+    station.ingest(frame(mav, heartbeat(armed=True)), clock())
+    v = station.status()["vehicles"][1]
+    assert (v["battery"], v["gps"], v["altitude"]) == (None, None, None)
+    assert pilot_figures(v) == ("battery -", "GPS -", "alt -")
+    for msg in (
+            mavlink.MAVLink_sys_status_message(0, 0, 0, 250, 15_830, 1_240, 87, 0, 0, 0, 0, 0,
+                                               0),
+            mavlink.MAVLink_gps_raw_int_message(
+                0, 3, 473_977_420, 85_455_940, 488_000, 80, 120, 150, 9000, 12,
+                h_acc=900, v_acc=1400),
+            mavlink.MAVLink_local_position_ned_message(1000, 1.0, 2.0, -2.5, 0.0, 0.0, 0.0)):
+        station.ingest(frame(mav, msg), clock())
+    v = station.status()["vehicles"][1]
+    assert v["battery"] == {"voltage_v": pytest.approx(15.83), "current_a": pytest.approx(12.4),
+                            "remaining_pct": 87.0}
+    assert v["gps"] == {"fix_type": 3.0, "satellites": 12.0, "eph_m": pytest.approx(0.9)}
+    assert v["altitude"] == {"m": 2.5, "source": "local_position"}
+    figures = "battery 15.8 V 87%, GPS 3D fix 12 sat eph 0.9 m, alt 2.5 m"
+    assert f"sys 1 ARMED POSCTL | {figures} | " in status_lines(station.status())[0]
+    json.dumps(station.status())  # still JSON (no NaN)
+
+    status, stderr = io.StringIO(), io.StringIO()
+    view = LineView(status, stamped=stderr)
+    station.ingest(frame(mav, mavlink.MAVLink_statustext_message(
+        mavlink.MAV_SEVERITY_WARNING, b"Low battery")), clock())
+    view.update(station)
+    said = time.strftime("%H:%M:%S", time.localtime(clock() * 1e-9))
+    assert stderr.getvalue() == f"[{said}] WARNING Low battery\n"
+    assert "sys 1 WARNING: Low battery\n" in status.getvalue()  # kept where it was
+    view.update(station)
+    assert stderr.getvalue().count("Low battery") == 1  # once
+    # --json: the status is on stderr too: there the stamped line alone
+    both = io.StringIO()
+    view = LineView(both, stamped=both)
+    view.update(station)
+    station.ingest(frame(mav, mavlink.MAVLink_statustext_message(
+        mavlink.MAV_SEVERITY_CRITICAL, b"Failsafe activated")), clock())
+    view.update(station)
+    assert both.getvalue().count("Failsafe activated") == 1
+    assert f"[{said}] CRITICAL Failsafe activated\n" in both.getvalue()
+    with open(os.devnull, "w") as a, open(os.devnull, "w") as b:
+        assert same_place(a, b) and not same_place(a, io.StringIO())
+    station.close()
+
+
 def test_attitude_from_quaternion_when_no_attitude_message():
     clock = FakeClock()
     station, _ = offline_station(clock)

@@ -566,10 +566,15 @@ class Telemetry(threading.Thread):
                                                                -1.5, 0, 0, 0)]
             if t - last_hb >= 1.0:
                 last_hb = t
-                msgs.append(mavlink.MAVLink_heartbeat_message(
+                msgs += [mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                     mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    px4_custom_mode(3), mavlink.MAV_STATE_ACTIVE, 3))
+                    px4_custom_mode(3), mavlink.MAV_STATE_ACTIVE, 3),
+                    mavlink.MAVLink_sys_status_message(0, 0, 0, 250, 15_830, 1_240, 87, 0, 0,
+                                                       0, 0, 0, 0),
+                    mavlink.MAVLink_gps_raw_int_message(us, 3, 473_977_420, 85_455_940,
+                                                        488_000, 80, 120, 150, 9000, 12,
+                                                        h_acc=900)]
             self.station.ingest(b"".join(m.pack(mav) for m in msgs), self.station.clock())
             self.station.poll(0.0)
             self.view.update(self.station)
@@ -609,6 +614,10 @@ def test_live_view_renders_and_its_plots_advance(browser):
         assert _colours(pixels) > 20, "the 3D canvas is one flat colour"
         status = page.inner_text("#aliv-status")
         assert "ARMED" in status and "system 1" in status
+        # what a pilot looks at (issue 26)
+        assert _wait(lambda: "battery 15.8 V 87%" in page.inner_text("#aliv-status"), 10)
+        assert "GPS 3D fix 12 sat eph 0.9 m" in page.inner_text("#aliv-pilot")
+        assert "alt 1.5 m" in page.inner_text("#aliv-pilot")
         # the camera follows from the replay's 1.9 m (SceneConfig.camera_offset), not from
         # viser's default 5.2 m that the page shows while it loads (issue 26)
         near = float(np.linalg.norm(view.config.scene.camera_offset))
