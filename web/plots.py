@@ -197,18 +197,50 @@ class PlotPanel:
             Plot(p.title, kept, p.axes) for p in cfg.plots
             if (kept := tuple(s for s in p.series
                               if source is None or source.has(s.topic, s.column))))
-        empty = np.full(cfg.points, np.nan)
-        self.x = x = time_grid(0.0, cfg.window_s, cfg.points)  # -window .. 0
+        self.server = server
+        self.x = time_grid(0.0, cfg.window_s, cfg.points)  # -window .. 0
         self.handles: dict[str, viser.GuiUplotHandle] = {}
         self.ranges: dict[str, dict[str, tuple[float, float]]] = {}
         for plot in self.plots:
-            self.ranges[plot.title] = {scale: (0.0, 1.0) for scale, _ in plot.axes}
-            self.handles[plot.title] = server.gui.add_uplot(
-                data=(x, *([empty] * len(plot.series))),
-                series=uplot_series(plot, "s before now"),
-                scales=self._scales(plot), axes=uplot_axes(plot), title=plot.title,
-                height=cfg.height_px, cursor={"show": True}, padding=(12, 12, 0, 0),
-                legend={"show": True, "live": False})
+            self.handles[plot.title] = self._chart(plot)
+        # the field picker's plots (web.field_picker), under the fixed ones
+        self.added: list[str] = []
+        self.added_folder = server.gui.add_folder("added plots", visible=False)
+
+    def _chart(self, plot: Plot) -> viser.GuiUplotHandle:
+        """An empty chart of ``plot`` in the current container (the next update fills it)."""
+        cfg = self.config
+        empty = np.full(cfg.points, np.nan)
+        self.ranges[plot.title] = {scale: (0.0, 1.0) for scale, _ in plot.axes}
+        return self.server.gui.add_uplot(
+            data=(self.x, *([empty] * len(plot.series))),
+            series=uplot_series(plot, "s before now"),
+            scales=self._scales(plot), axes=uplot_axes(plot), title=plot.title,
+            height=cfg.height_px, cursor={"show": True}, padding=(12, 12, 0, 0),
+            legend={"show": True, "live": False})
+
+    def add_plot(self, plot: Plot) -> bool:
+        """Add ``plot`` under the fixed ones (the next update draws it); False when a plot
+        of that title is there already."""
+        if plot.title in self.handles:
+            return False
+        with self.added_folder:
+            self.handles[plot.title] = self._chart(plot)
+        self.plots = (*self.plots, plot)
+        self.added.append(plot.title)
+        self.added_folder.visible = True
+        return True
+
+    def remove_plot(self, title: str) -> bool:
+        """Remove an added plot (the fixed ones stay); False when there is none so titled."""
+        if title not in self.added:
+            return False
+        self.handles.pop(title).remove()
+        self.ranges.pop(title, None)
+        self.plots = tuple(p for p in self.plots if p.title != title)
+        self.added.remove(title)
+        self.added_folder.visible = bool(self.added)
+        return True
 
     def _scales(self, plot: Plot) -> dict[str, uplot.Scale]:
         # x is seconds before the cursor: the same array every update, so uPlot's x scale

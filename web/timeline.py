@@ -143,14 +143,14 @@ class TimelinePlots:
         self._ys: dict[str, list[np.ndarray]] = {}
         self.ranges: dict[str, dict[str, tuple[float, float]]] = {}
         self.handles: dict[str, viser.GuiUplotHandle] = {}
+        self.server = server
         self._resample()
         for plot in self.plots:
-            self.handles[plot.title] = server.gui.add_uplot(
-                data=insert_cursor(self.x, self._ys[plot.title], None),
-                series=(*uplot_series(plot, "s"), _cursor_series()),
-                scales=self._scales(plot), axes=uplot_axes(plot), title=plot.title,
-                height=cfg.height_px, cursor=_cursor_options(), padding=(12, 12, 0, 0),
-                legend={"show": True, "live": False})
+            self.handles[plot.title] = self._chart(plot)
+        # the field picker's plots (web.field_picker) go here, under the fixed ones; the
+        # folder is hidden while it holds none
+        self.added: list[str] = []
+        self.added_folder = server.gui.add_folder("added plots", visible=False)
         self._event_x, self._event_ys = self._event_rows()
         lanes: list[uplot.Series] = [{"label": "s"}]
         for kind, color in KINDS:
@@ -167,26 +167,38 @@ class TimelinePlots:
         self.events_html = server.gui.add_html(render_events(self.events, None))
 
     # --- data ------------------------------------------------------------------------
+    def _chart(self, plot: Plot) -> viser.GuiUplotHandle:
+        """The uPlot chart of ``plot`` (resampled already) in the current container."""
+        cfg = self.config
+        return self.server.gui.add_uplot(
+            data=insert_cursor(self.x, self._ys[plot.title], self.cursor_s),
+            series=(*uplot_series(plot, "s"), _cursor_series()),
+            scales=self._scales(plot), axes=uplot_axes(plot), title=plot.title,
+            height=cfg.height_px, cursor=_cursor_options(), padding=(12, 12, 0, 0),
+            legend={"show": True, "live": False})
+
     def _resample(self) -> None:
         """Each plot's series on the grid of the current range, and their y ranges."""
-        t = self.source.t_start + self.x
         for plot in self.plots:
-            ys = []
-            for s in plot.series:
-                cols = self.source.topics[s.topic]
-                values = hold(cols["t"], np.asarray(cols[s.column], dtype=float), t,
-                              s.max_gap_s)
-                ys.append(values * s.scale if s.scale != 1.0 else values)
-            self._ys[plot.title] = ys
-            ranges = {}
-            for scale, _ in plot.axes:
-                block = np.concatenate([y for y, s in zip(ys, plot.series, strict=True)
-                                        if s.axis == scale] or [np.array([math.nan])])
-                finite = block[np.isfinite(block)]
-                lo, hi = ((float(finite.min()), float(finite.max())) if len(finite)
-                          else (math.nan, math.nan))
-                ranges[scale] = stable_range(None, lo, hi)
-            self.ranges[plot.title] = ranges
+            self._resample_plot(plot)
+
+    def _resample_plot(self, plot: Plot) -> None:
+        t = self.source.t_start + self.x
+        ys = []
+        for s in plot.series:
+            cols = self.source.topics[s.topic]
+            values = hold(cols["t"], np.asarray(cols[s.column], dtype=float), t, s.max_gap_s)
+            ys.append(values * s.scale if s.scale != 1.0 else values)
+        self._ys[plot.title] = ys
+        ranges = {}
+        for scale, _ in plot.axes:
+            block = np.concatenate([y for y, s in zip(ys, plot.series, strict=True)
+                                    if s.axis == scale] or [np.array([math.nan])])
+            finite = block[np.isfinite(block)]
+            lo, hi = ((float(finite.min()), float(finite.max())) if len(finite)
+                      else (math.nan, math.nan))
+            ranges[scale] = stable_range(None, lo, hi)
+        self.ranges[plot.title] = ranges
 
     def _event_rows(self) -> tuple[np.ndarray, list[np.ndarray]]:
         """x: the timeline's ends, and each event's time then a row just after it where every
@@ -233,6 +245,31 @@ class TimelinePlots:
             self.handles[plot.title].scales = self._scales(plot)
         self.events_handle.scales = self._event_scales()
         self._push()
+
+    def add_plot(self, plot: Plot) -> bool:
+        """Add ``plot`` under the fixed ones, on the same range and cursor; False when a plot
+        of that title is there already or its series have no data."""
+        if plot.title in self.handles or not all(_has_data(self.source, s) for s in plot.series):
+            return False
+        self.plots = (*self.plots, plot)
+        self._resample_plot(plot)
+        with self.added_folder:
+            self.handles[plot.title] = self._chart(plot)
+        self.added.append(plot.title)
+        self.added_folder.visible = True
+        return True
+
+    def remove_plot(self, title: str) -> bool:
+        """Remove an added plot (the fixed ones stay); False when there is none so titled."""
+        if title not in self.added:
+            return False
+        self.handles.pop(title).remove()
+        self.plots = tuple(p for p in self.plots if p.title != title)
+        self._ys.pop(title, None)
+        self.ranges.pop(title, None)
+        self.added.remove(title)
+        self.added_folder.visible = bool(self.added)
+        return True
 
     def show_cursor(self, cursor_s: float) -> None:
         """Move the cursor line of every plot (and the highlighted event) to ``cursor_s``."""

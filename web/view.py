@@ -11,8 +11,10 @@
   The cursor starts where the vehicle first arms.
 
 Both views draw the vehicle at a readable size with the cameras following it (a toggle:
-:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel. Live, the panel
-gives the battery, GPS and altitude.
+:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel; both have the
+field picker (:mod:`web.field_picker`: a plot of any numeric field, the replay's on its
+timeline and cursor, the live one's on its window). Live, the panel gives the battery, GPS
+and altitude.
 
 Rates: the 3D at up to ``scene_hz`` (the pose is small: a few numbers per node), live as each
 new attitude sample arrives; the plots at ``plot_hz`` (each update sends whole windows; live,
@@ -39,6 +41,14 @@ import viser
 
 from flightdata.flight import FlightLike
 from web.events import Event, describe_vehicle, first_armed_s, flies_aliv3, flight_events
+from web.field_picker import (
+    FieldPicker,
+    FieldPlots,
+    carry_out,
+    flight_fields,
+    live_fields,
+    sample_gap_s,
+)
 from web.frames import attitude_wxyz, ned_to_viser
 from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
@@ -236,7 +246,23 @@ class LiveView:
         # under the plots, what happened: live, the arming and mode changes and what the
         # vehicle said (its STATUSTEXTs and PX4's events, as text)
         self._events_html = server.gui.add_html(render_events((), None))
+        self.picker = FieldPicker(server, {})
         return plots
+
+    def _pick_fields(self, source: LiveSource, t_now: float) -> None:
+        """The topics the station holds, for the picker; and the plots asked for."""
+        self.picker.set_fields(live_fields(self.station, source.sysid))
+
+        def gap_s(topic: str) -> float:
+            cols = source.columns(topic, t_now - 30.0, t_now)
+            return sample_gap_s(cols["t"]) if cols is not None else 0.5
+
+        plots = self.layout.plots
+        if carry_out(self.picker.take(), plots, gap_s):
+            self.picker.show_added(plots.added)
+            self._plot_count = len(plots.plots)
+            self._plot_due = Throttle(self.config.plot_hz * max(self._plot_count, 1))
+            self._next_plot %= max(self._plot_count, 1)
 
     def _note_events(self, status: Status, t_s: float) -> None:
         """Append an event for each change of armed state or mode, and show the list."""
@@ -321,6 +347,8 @@ class LiveView:
                 self.layout.plots.update(source, t_now, (self._next_plot,))
             self._next_plot = (self._next_plot + 1) % self._plot_count
         if status:
+            if source is not None:
+                self._pick_fields(source, t_now)
             shown = self.status(station)
             self.layout.panel.show(shown)
             if shown.vehicle is not None:
@@ -409,9 +437,7 @@ class ReplayView:
         self.title, self.firmware = describe_vehicle(vehicle, flies_aliv3(vehicle))
         self.clock = PlaybackClock(self.source.duration_s, cfg.playback)
         self.clock.seek(self.start_s)
-        motors = cfg.model.motor_columns if not cfg.model.tilting else None
-        self.layout = _Layout(cfg, stream or sys.stdout, what, lambda server: TimelinePlots(
-            server, self.source, self.events, cfg.timeline, motor_channels=motors))
+        self.layout = _Layout(cfg, stream or sys.stdout, what, self._make_plots)
         self.server = self.layout.server
         self.url = self.layout.url
         self.scene = self.layout.scene
@@ -429,6 +455,28 @@ class ReplayView:
         self._trail_at: float | None = None  # ... of the trail drawn
         self.draw(self.start_s)
         self.layout.panel.show(self.status(self.start_s))
+
+    def _make_plots(self, server: viser.ViserServer) -> TimelinePlots:
+        cfg = self.config
+        motors = cfg.model.motor_columns if not cfg.model.tilting else None
+        timeline = TimelinePlots(server, self.source, self.events, cfg.timeline,
+                                 motor_channels=motors)
+        self.picker = FieldPicker(server, flight_fields(self.source.topics),
+                                  on_request=self._wake)
+        return timeline
+
+    def _wake(self) -> None:
+        """A request of the picker: the loop carries it out at once."""
+        controls = getattr(self, "controls", None)
+        if controls is not None:
+            controls.changed.set()
+
+    def apply_field_requests(self) -> None:
+        """The plots the picker asked for (in the loop's thread, which owns the timeline)."""
+        plots: FieldPlots = self.timeline
+        topics = self.source.topics
+        if carry_out(self.picker.take(), plots, lambda topic: sample_gap_s(topics[topic]["t"])):
+            self.picker.show_added(self.timeline.added)
 
     @property
     def t_origin(self) -> float:
@@ -483,9 +531,10 @@ class ReplayView:
             user = self.controls.changed.is_set()
             self.controls.changed.clear()
             zoom = self.controls.take_zoom()
-            if zoom is not None:
-                with self.server.atomic():  # the new ranges arrive with their data
+            with self.server.atomic():  # the new ranges and plots arrive with their data
+                if zoom is not None:
                     self.timeline.set_range(*zoom)
+                self.apply_field_requests()
             cursor = self.clock.position()
             # the 3D follows every move; the trail at its own rate while the cursor moves, at
             # once after a user's action; the plots' cursor (every chart's whole data) at

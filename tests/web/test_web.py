@@ -771,6 +771,19 @@ def test_replay_slider_moves_the_vehicle(browser):
         assert np.allclose(view.scene.body.wxyz, _expected_body(flight, 5.0).wxyz)
         motors = view.layout.plots.handles["Motors (us)"]  # the cursor line there
         assert _wait(lambda: list(motors.data[0][motors.data[-1] == 1.0]) == [5.0])
+        # the field picker, from the page: local_position's z joins the plots, on the cursor
+        page.get_by_label("topic").click()
+        page.get_by_role("option", name="local_position").click()
+        page.get_by_label("field", exact=True).click()
+        page.get_by_role("option", name="z", exact=True).click()
+        page.get_by_role("button", name="Add plot").click()
+        title = "local_position.z (m)"
+        page.wait_for_function("(t) => Array.from(document.querySelectorAll('.u-title'))"
+                               ".some(e => e.textContent === t)", arg=title, timeout=30_000,
+                               polling=100)
+        added = view.timeline.handles[title]
+        assert list(added.data[0][added.data[-1] == 1.0]) == [5.0]
+        assert np.nanmin(added.data[1]) == -2.0  # z from -1 to -2 m: the whole flight
         # play, at 10x, from the page's button
         view.controls.speed.value = "10x"
         assert view.clock.speed == 10.0
