@@ -8,8 +8,8 @@ Modules, from the bottom up:
 * :mod:`web.sources`: the live station's buffers or a replayed ``Flight``, read alike;
 * :mod:`web.scene`, :mod:`web.plots`, :mod:`web.live_panel`, :mod:`web.replay_controls`:
   the 3D scene, the uPlot charts, the status panel, the replay's controls;
-* :mod:`web.field_picker`, :mod:`web.pilot`: a plot of any field, the battery, GPS and
-  altitude as text;
+* :mod:`web.field_picker`, :mod:`web.flight_path`, :mod:`web.pilot`: a plot of any field,
+  the path from above, the battery, GPS and altitude as text;
 * :mod:`web.playback`: the replay's clock (pure);
 * :mod:`web.server`: starting viser on 127.0.0.1, the URL, the browser;
 * :mod:`web.view`: :class:`~web.view.LiveView` and :class:`~web.view.ReplayView`;

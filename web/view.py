@@ -13,8 +13,9 @@
 Both views draw the vehicle at a readable size with the cameras following it (a toggle:
 :class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel; both have the
 field picker (:mod:`web.field_picker`: a plot of any numeric field, the replay's on its
-timeline and cursor, the live one's on its window). Live, the panel gives the battery, GPS
-and altitude.
+timeline and cursor, the live one's on its window) and the path from above
+(:mod:`web.flight_path`: the replay's whole path with the cursor's point, live what the ring
+buffers hold with the newest point). Live, the panel gives the battery, GPS and altitude.
 
 Rates: the 3D at up to ``scene_hz`` (the pose is small: a few numbers per node), live as each
 new attitude sample arrives; the plots at ``plot_hz`` (each update sends whole windows; live,
@@ -49,6 +50,7 @@ from web.field_picker import (
     live_fields,
     sample_gap_s,
 )
+from web.flight_path import FlightPath, FlightPathPanel, flight_path
 from web.frames import attitude_wxyz, ned_to_viser
 from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
@@ -96,6 +98,9 @@ class ViewConfig:
     #: The trail is the mean position over bins this long: the estimate's altitude noise
     #: (tenths of a metre at 30 Hz from a barometer) would draw a zigzag, not a path.
     trail_bin_s: float = 0.25
+    #: Live, the flight path shows this much of the past (what the ring buffers still hold
+    #: of it: about two minutes of LOCAL_POSITION_NED at 30 Hz).
+    path_s: float = 600.0
     #: A setpoint older than this (relative to the attitude shown) draws no ghost.
     setpoint_max_age_s: float = 1.0
     plots_width_px: int = 480
@@ -240,6 +245,12 @@ class LiveView:
         self._attitude_samples = -1  # the attitude sample count at the last frame
         self._said = 0  # the station's vehicle messages shown in the events strip
         self._last_frame = -math.inf  # time.monotonic() of the last frame
+        with self.server.gui.add_folder("flight path"):
+            self.path_panel = FlightPathPanel(self.server, empty="no position yet")
+        # live, home is the first point seen and GNSS metres are about the first fix seen:
+        # the ring buffers' window moves on, the picture must not
+        self._home: tuple[float, float] | None = None
+        self._origin: tuple[float, float] | None = None
 
     def _make_plots(self, server: viser.ViserServer) -> PlotPanel:
         plots = PlotPanel(server, self.config.plots, None)
@@ -263,6 +274,18 @@ class LiveView:
             self._plot_count = len(plots.plots)
             self._plot_due = Throttle(self.config.plot_hz * max(self._plot_count, 1))
             self._next_plot %= max(self._plot_count, 1)
+
+    def _show_path(self, source: LiveSource, t_now: float) -> None:
+        """The path of what the ring buffers hold (the last minutes), home where it began."""
+        window = self.config.path_s
+        topics = {name: cols for name in ("local_position", "truth", "gps")
+                  if (cols := source.columns(name, t_now - window, t_now)) is not None}
+        path = flight_path(topics, self._origin)
+        if path is None:
+            return
+        if self._home is None or path.origin != self._origin:
+            self._home, self._origin = path.home, path.origin
+        self.path_panel.show(dataclasses.replace(path, home=self._home), t_now)
 
     def _note_events(self, status: Status, t_s: float) -> None:
         """Append an event for each change of armed state or mode, and show the list."""
@@ -329,15 +352,17 @@ class LiveView:
         t_now = station.clock() * 1e-9
         if not self.server.get_clients():  # nobody watching: a new client gets the next frame
             source = None
+        trail = scene and self._trail_due.due(now)
         if source is not None and scene:
-            frame, t_sample = scene_frame(source, t_now, self.config,
-                                          with_trail=self._trail_due.due(now))
+            frame, t_sample = scene_frame(source, t_now, self.config, with_trail=trail)
             with self.server.atomic():
                 self.scene.show(frame)
                 self.layout.panel.show_sample(t_sample, station.started_t,
                                               self.layout.servos_deg(frame))
                 if frame.body is not None and self._follow_due.due(now):
                     self.layout.camera.follow(frame.body.position)
+            if trail:
+                self._show_path(source, t_now)
             self.server.flush()  # send the frame now, not at the end of viser's 1/60 s window
             self.frames += 1
         if scene:
@@ -445,6 +470,9 @@ class ReplayView:
         try:
             with self.server.gui.add_folder("replay"):
                 self.controls = ReplayControls(self.server, self.clock)
+            with self.server.gui.add_folder("flight path"):
+                self.path_panel = FlightPathPanel(self.server)
+            self.path: FlightPath | None = flight_path(self.source.topics)
         except BaseException:
             self.layout.close()
             raise
@@ -494,6 +522,7 @@ class ReplayView:
                 self.layout.camera.follow(frame.body.position)
             if plots:
                 self.timeline.show_cursor(cursor_s)
+                self.path_panel.show(self.path, t)
         self.server.flush()
         self.cursor_shown = cursor_s
         if plots:

@@ -1,8 +1,9 @@
-"""The field picker (web/field_picker.py), in the replay and the live view.
+"""The field picker (web/field_picker.py) and the flight path from above (web/flight_path.py),
+in the replay and the live view.
 
 Server side only: what viser would send (the handles' data, scales, options and HTML). The
 page itself: ``test_replay_slider_moves_the_vehicle`` in test_web.py adds a plot from the
-browser.
+browser and watches the path's cursor.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import pytest
 from flightdata.mavlink.dialect import mavlink
 from tests.helpers import FakeClock, FakeFlight, encoder, frame, heartbeat, offline_station
 from web.field_picker import NO_PLOT, flight_fields, sample_gap_s
+from web.flight_path import CURSOR_ELEMENT_ID, flight_path, to_metres
 from web.server import ServerConfig
 from web.view import LiveView, ReplayView, ViewConfig
 
@@ -88,6 +90,40 @@ def test_the_picker_lists_numeric_fields_and_adds_a_plot_on_the_timeline():
     assert sample_gap_s(T0 + np.arange(0.0, 5.0, 1.0)) == 3.0
 
 
+def test_the_path_from_above_from_local_position_else_gnss():
+    flight = _flight()
+    path = flight_path(flight.topics)
+    local = flight.topics["local_position"]
+    assert path.source == "local_position" and path.home == (0.0, 0.0)
+    assert np.array_equal(path.north, local["x"]) and np.array_equal(path.east, local["y"])
+    assert path.at(T0 + 5.0) == (1.0, pytest.approx(0.0, abs=1e-9))
+    assert path.at(T0 - 1.0) is None
+    # no local position: GNSS latitude and longitude in metres about the first fix; rows
+    # without a fix (a receiver reports 0, 0 there) left out
+    t = T0 + np.arange(4.0)
+    gps = {"t": t, "lat_deg": np.array([0.0, 47.0, 47.0001, 47.0001]),
+           "lon_deg": np.array([0.0, 8.0, 8.0, 8.0002]), "fix_type": np.array([0, 3, 3, 3.0])}
+    path = flight_path({"gps": gps})
+    assert path.origin == (47.0, 8.0) and path.home == (0.0, 0.0) and len(path.t) == 3
+    assert path.north[1] == pytest.approx(11.12, abs=0.01)  # 1e-4 deg of latitude
+    assert path.east[2] == pytest.approx(0.0002 * 111_195 * math.cos(math.radians(47)), 1e-6)
+    truth = {"t": t, "lat_deg": np.full(4, 10.0), "lon_deg": np.full(4, 20.0)}
+    assert flight_path({"gps": gps, "truth": truth}).source.startswith("truth")
+    assert flight_path({"attitude": flight.topics["attitude"]}) is None
+    assert to_metres(np.array([47.0]), np.array([8.0]), (47.0, 8.0))[0][0] == 0.0
+    # the replay draws it, the vehicle at the cursor
+    view = ReplayView(flight, CONFIG, stream=io.StringIO())
+    try:
+        view.draw(5.0)
+        page = view.path_panel.handle.content
+        assert f'id="{CURSOR_ELEMENT_ID}" data-north="1.0" data-east="0.0"' in page
+        assert "<polyline" in page and "home" in page and "from local_position" in page
+        view.draw(10.0)
+        assert 'data-north="2.0"' in view.path_panel.handle.content
+    finally:
+        view.close()
+
+
 def test_the_live_picker_offers_what_the_station_holds_and_the_panel_the_pilots_figures():
     clock = FakeClock()
     station, _ = offline_station(clock, ground_estimate=None)
@@ -119,6 +155,8 @@ def test_the_live_picker_offers_what_the_station_holds_and_the_panel_the_pilots_
         volts = plots.handles["sys_status.battery_voltage_v (V)"].data[1]
         assert np.nanmax(volts) == pytest.approx(15.8)  # held across its 1 s gaps
         assert np.isfinite(volts[-25:]).all()
+        view._show_path(source, t_now)
+        assert 'data-north="2.9"' in view.path_panel.handle.content  # now, 2.9 m north
         status = view.status(station)
         assert status.pilot == ("battery 15.8 V 80%", "GPS -", "alt 2.0 m")
         view.layout.panel.show(status)

@@ -771,6 +771,8 @@ def test_replay_slider_moves_the_vehicle(browser):
         assert np.allclose(view.scene.body.wxyz, _expected_body(flight, 5.0).wxyz)
         motors = view.layout.plots.handles["Motors (us)"]  # the cursor line there
         assert _wait(lambda: list(motors.data[0][motors.data[-1] == 1.0]) == [5.0])
+        # the path from above marks the vehicle at the cursor: 1 m north at 5 s
+        assert _wait(lambda: page.get_attribute("#aliv-path-cursor", "data-north") == "1.0")
         # the field picker, from the page: local_position's z joins the plots, on the cursor
         page.get_by_label("topic").click()
         page.get_by_role("option", name="local_position").click()
