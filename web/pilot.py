@@ -50,6 +50,7 @@ def altitude_text(altitude: Mapping[str, Any] | None) -> str:
     if metres is None:
         return "alt -"
     source = str((altitude or {}).get("source", ""))
+    metres = round(metres, 1) + 0.0  # on the ground: "0.0", not "-0.0"
     return f"alt {metres:.1f} m" + ("" if source == "local_position" else f" ({source})")
 
 

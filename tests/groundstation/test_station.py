@@ -245,7 +245,7 @@ def test_the_status_gives_battery_gps_and_altitude_and_headless_prints_what_is_s
     import io
 
     from aliv.commands.monitor import LineView, same_place, status_lines
-    from web.pilot import pilot_figures
+    from web.pilot import altitude_text, pilot_figures
 
     clock = FakeClock()
     station, _ = offline_station(clock, ground_estimate=None)
@@ -254,6 +254,7 @@ def test_the_status_gives_battery_gps_and_altitude_and_headless_prints_what_is_s
     v = station.status()["vehicles"][1]
     assert (v["battery"], v["gps"], v["altitude"]) == (None, None, None)
     assert pilot_figures(v) == ("battery -", "GPS -", "alt -")
+    assert altitude_text({"m": -0.04, "source": "local_position"}) == "alt 0.0 m"  # not -0.0
     for msg in (
             mavlink.MAVLink_sys_status_message(0, 0, 0, 250, 15_830, 1_240, 87, 0, 0, 0, 0, 0,
                                                0),
