@@ -361,10 +361,10 @@ class LiveView:
                                               self.layout.servos_deg(frame))
                 if frame.body is not None and self._follow_due.due(now):
                     self.layout.camera.follow(frame.body.position)
-            if trail:
-                self._show_path(source, t_now)
             self.server.flush()  # send the frame now, not at the end of viser's 1/60 s window
             self.frames += 1
+            if trail:  # after the frame: the path (a few ms) must not delay it
+                self._show_path(source, t_now)
         if scene:
             self._last_frame = now
         if source is not None and plots and self._plot_count:
