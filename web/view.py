@@ -33,7 +33,7 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -45,6 +45,7 @@ from web.events import Event, describe_vehicle, first_armed_s, flies_aliv3, flig
 from web.field_picker import (
     FieldPicker,
     FieldPlots,
+    FieldRequest,
     carry_out,
     flight_fields,
     live_fields,
@@ -499,11 +500,13 @@ class ReplayView:
         if controls is not None:
             controls.changed.set()
 
-    def apply_field_requests(self) -> None:
-        """The plots the picker asked for (in the loop's thread, which owns the timeline)."""
+    def apply_field_requests(self, requests: Sequence[FieldRequest] | None = None) -> None:
+        """The plots the picker asked for (``requests``, by default those it holds), in the
+        loop's thread, which owns the timeline."""
         plots: FieldPlots = self.timeline
         topics = self.source.topics
-        if carry_out(self.picker.take(), plots, lambda topic: sample_gap_s(topics[topic]["t"])):
+        asked = self.picker.take() if requests is None else requests
+        if carry_out(asked, plots, lambda topic: sample_gap_s(topics[topic]["t"])):
             self.picker.show_added(self.timeline.added)
 
     @property
@@ -559,11 +562,12 @@ class ReplayView:
                 break
             user = self.controls.changed.is_set()
             self.controls.changed.clear()
-            zoom = self.controls.take_zoom()
-            with self.server.atomic():  # the new ranges and plots arrive with their data
-                if zoom is not None:
-                    self.timeline.set_range(*zoom)
-                self.apply_field_requests()
+            zoom, fields = self.controls.take_zoom(), self.picker.take()
+            if zoom is not None or fields:
+                with self.server.atomic():  # the new ranges and plots arrive with their data
+                    if zoom is not None:
+                        self.timeline.set_range(*zoom)
+                    self.apply_field_requests(fields)
             cursor = self.clock.position()
             # the 3D follows every move; the trail at its own rate while the cursor moves, at
             # once after a user's action; the plots' cursor (every chart's whole data) at
