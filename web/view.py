@@ -11,7 +11,11 @@
   The cursor starts where the vehicle first arms.
 
 Both views draw the vehicle at a readable size with the cameras following it (a toggle:
-:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel.
+:class:`~web.scene.CameraFollow`), and an ALIV3's servo angles in the panel; both have the
+field picker (:mod:`web.field_picker`: a plot of any numeric field, the replay's on its
+timeline and cursor, the live one's on its window) and the path from above
+(:mod:`web.flight_path`: the replay's whole path with the cursor's point, live what the ring
+buffers hold with the newest point). Live, the panel gives the battery, GPS and altitude.
 
 Rates: the 3D at up to ``scene_hz`` (the pose is small: a few numbers per node), live as each
 new attitude sample arrives; the plots at ``plot_hz`` (each update sends whole windows; live,
@@ -29,7 +33,7 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -38,10 +42,21 @@ import viser
 
 from flightdata.flight import FlightLike
 from web.events import Event, describe_vehicle, first_armed_s, flies_aliv3, flight_events
+from web.field_picker import (
+    FieldPicker,
+    FieldPlots,
+    FieldRequest,
+    carry_out,
+    flight_fields,
+    live_fields,
+    sample_gap_s,
+)
+from web.flight_path import FlightPath, FlightPathPanel, flight_path
 from web.frames import attitude_wxyz, ned_to_viser
 from web.geometry import NodePose, VehicleModel, body_pose, rotor_state, servo_angles_deg
 from web.live_panel import LivePanel, Status
 from web.live_station import LiveStation
+from web.pilot import pilot_figures
 from web.playback import PlaybackClock, PlaybackConfig
 from web.plots import PlotConfig, PlotPanel, nice_step
 from web.replay_controls import ReplayControls
@@ -84,6 +99,9 @@ class ViewConfig:
     #: The trail is the mean position over bins this long: the estimate's altitude noise
     #: (tenths of a metre at 30 Hz from a barometer) would draw a zigzag, not a path.
     trail_bin_s: float = 0.25
+    #: Live, the flight path shows this much of the past (what the ring buffers still hold
+    #: of it: about two minutes of LOCAL_POSITION_NED at 30 Hz).
+    path_s: float = 600.0
     #: A setpoint older than this (relative to the attitude shown) draws no ghost.
     setpoint_max_age_s: float = 1.0
     plots_width_px: int = 480
@@ -228,13 +246,47 @@ class LiveView:
         self._attitude_samples = -1  # the attitude sample count at the last frame
         self._said = 0  # the station's vehicle messages shown in the events strip
         self._last_frame = -math.inf  # time.monotonic() of the last frame
+        with self.server.gui.add_folder("flight path"):
+            self.path_panel = FlightPathPanel(self.server, empty="no position yet")
+        # live, home is the first point seen and GNSS metres are about the first fix seen:
+        # the ring buffers' window moves on, the picture must not
+        self._home: tuple[float, float] | None = None
+        self._origin: tuple[float, float] | None = None
 
     def _make_plots(self, server: viser.ViserServer) -> PlotPanel:
         plots = PlotPanel(server, self.config.plots, None)
         # under the plots, what happened: live, the arming and mode changes and what the
         # vehicle said (its STATUSTEXTs and PX4's events, as text)
         self._events_html = server.gui.add_html(render_events((), None))
+        self.picker = FieldPicker(server, {})
         return plots
+
+    def _pick_fields(self, source: LiveSource, t_now: float) -> None:
+        """The topics the station holds, for the picker; and the plots asked for."""
+        self.picker.set_fields(live_fields(self.station, source.sysid))
+
+        def gap_s(topic: str) -> float:
+            cols = source.columns(topic, t_now - 30.0, t_now)
+            return sample_gap_s(cols["t"]) if cols is not None else 0.5
+
+        plots = self.layout.plots
+        if carry_out(self.picker.take(), plots, gap_s):
+            self.picker.show_added(plots.added)
+            self._plot_count = len(plots.plots)
+            self._plot_due = Throttle(self.config.plot_hz * max(self._plot_count, 1))
+            self._next_plot %= max(self._plot_count, 1)
+
+    def _show_path(self, source: LiveSource, t_now: float) -> None:
+        """The path of what the ring buffers hold (the last minutes), home where it began."""
+        window = self.config.path_s
+        topics = {name: cols for name in ("local_position", "truth", "gps")
+                  if (cols := source.columns(name, t_now - window, t_now)) is not None}
+        path = flight_path(topics, self._origin)
+        if path is None:
+            return
+        if self._home is None or path.origin != self._origin:
+            self._home, self._origin = path.home, path.origin
+        self.path_panel.show(dataclasses.replace(path, home=self._home), t_now)
 
     def _note_events(self, status: Status, t_s: float) -> None:
         """Append an event for each change of armed state or mode, and show the list."""
@@ -301,9 +353,9 @@ class LiveView:
         t_now = station.clock() * 1e-9
         if not self.server.get_clients():  # nobody watching: a new client gets the next frame
             source = None
+        trail = scene and self._trail_due.due(now)
         if source is not None and scene:
-            frame, t_sample = scene_frame(source, t_now, self.config,
-                                          with_trail=self._trail_due.due(now))
+            frame, t_sample = scene_frame(source, t_now, self.config, with_trail=trail)
             with self.server.atomic():
                 self.scene.show(frame)
                 self.layout.panel.show_sample(t_sample, station.started_t,
@@ -312,6 +364,8 @@ class LiveView:
                     self.layout.camera.follow(frame.body.position)
             self.server.flush()  # send the frame now, not at the end of viser's 1/60 s window
             self.frames += 1
+            if trail:  # after the frame: the path (a few ms) must not delay it
+                self._show_path(source, t_now)
         if scene:
             self._last_frame = now
         if source is not None and plots and self._plot_count:
@@ -319,6 +373,8 @@ class LiveView:
                 self.layout.plots.update(source, t_now, (self._next_plot,))
             self._next_plot = (self._next_plot + 1) % self._plot_count
         if status:
+            if source is not None:
+                self._pick_fields(source, t_now)
             shown = self.status(station)
             self.layout.panel.show(shown)
             if shown.vehicle is not None:
@@ -339,7 +395,7 @@ class LiveView:
             lines.append("other systems: " + ", ".join(others))
         return Status(title=self.config.model.name, vehicle=f"system {self.sysid}",
                       armed=bool(v["armed"]), mode=v["mode"],
-                      link_lost=bool(v["link_lost"]),
+                      link_lost=bool(v["link_lost"]), pilot=pilot_figures(v),
                       rates_hz=tuple((k, float(r)) for k, r in top),
                       lines=tuple(lines + _recording_lines(st)))
 
@@ -407,9 +463,7 @@ class ReplayView:
         self.title, self.firmware = describe_vehicle(vehicle, flies_aliv3(vehicle))
         self.clock = PlaybackClock(self.source.duration_s, cfg.playback)
         self.clock.seek(self.start_s)
-        motors = cfg.model.motor_columns if not cfg.model.tilting else None
-        self.layout = _Layout(cfg, stream or sys.stdout, what, lambda server: TimelinePlots(
-            server, self.source, self.events, cfg.timeline, motor_channels=motors))
+        self.layout = _Layout(cfg, stream or sys.stdout, what, self._make_plots)
         self.server = self.layout.server
         self.url = self.layout.url
         self.scene = self.layout.scene
@@ -417,6 +471,9 @@ class ReplayView:
         try:
             with self.server.gui.add_folder("replay"):
                 self.controls = ReplayControls(self.server, self.clock)
+            with self.server.gui.add_folder("flight path"):
+                self.path_panel = FlightPathPanel(self.server)
+            self.path: FlightPath | None = flight_path(self.source.topics)
         except BaseException:
             self.layout.close()
             raise
@@ -427,6 +484,30 @@ class ReplayView:
         self._trail_at: float | None = None  # ... of the trail drawn
         self.draw(self.start_s)
         self.layout.panel.show(self.status(self.start_s))
+
+    def _make_plots(self, server: viser.ViserServer) -> TimelinePlots:
+        cfg = self.config
+        motors = cfg.model.motor_columns if not cfg.model.tilting else None
+        timeline = TimelinePlots(server, self.source, self.events, cfg.timeline,
+                                 motor_channels=motors)
+        self.picker = FieldPicker(server, flight_fields(self.source.topics),
+                                  on_request=self._wake)
+        return timeline
+
+    def _wake(self) -> None:
+        """A request of the picker: the loop carries it out at once."""
+        controls = getattr(self, "controls", None)
+        if controls is not None:
+            controls.changed.set()
+
+    def apply_field_requests(self, requests: Sequence[FieldRequest] | None = None) -> None:
+        """The plots the picker asked for (``requests``, by default those it holds), in the
+        loop's thread, which owns the timeline."""
+        plots: FieldPlots = self.timeline
+        topics = self.source.topics
+        asked = self.picker.take() if requests is None else requests
+        if carry_out(asked, plots, lambda topic: sample_gap_s(topics[topic]["t"])):
+            self.picker.show_added(self.timeline.added)
 
     @property
     def t_origin(self) -> float:
@@ -444,6 +525,7 @@ class ReplayView:
                 self.layout.camera.follow(frame.body.position)
             if plots:
                 self.timeline.show_cursor(cursor_s)
+                self.path_panel.show(self.path, t)
         self.server.flush()
         self.cursor_shown = cursor_s
         if plots:
@@ -480,10 +562,12 @@ class ReplayView:
                 break
             user = self.controls.changed.is_set()
             self.controls.changed.clear()
-            zoom = self.controls.take_zoom()
-            if zoom is not None:
-                with self.server.atomic():  # the new ranges arrive with their data
-                    self.timeline.set_range(*zoom)
+            zoom, fields = self.controls.take_zoom(), self.picker.take()
+            if zoom is not None or fields:
+                with self.server.atomic():  # the new ranges and plots arrive with their data
+                    if zoom is not None:
+                        self.timeline.set_range(*zoom)
+                    self.apply_field_requests(fields)
             cursor = self.clock.position()
             # the 3D follows every move; the trail at its own rate while the cursor moves, at
             # once after a user's action; the plots' cursor (every chart's whole data) at

@@ -566,10 +566,15 @@ class Telemetry(threading.Thread):
                                                                -1.5, 0, 0, 0)]
             if t - last_hb >= 1.0:
                 last_hb = t
-                msgs.append(mavlink.MAVLink_heartbeat_message(
+                msgs += [mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                     mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    px4_custom_mode(3), mavlink.MAV_STATE_ACTIVE, 3))
+                    px4_custom_mode(3), mavlink.MAV_STATE_ACTIVE, 3),
+                    mavlink.MAVLink_sys_status_message(0, 0, 0, 250, 15_830, 1_240, 87, 0, 0,
+                                                       0, 0, 0, 0),
+                    mavlink.MAVLink_gps_raw_int_message(us, 3, 473_977_420, 85_455_940,
+                                                        488_000, 80, 120, 150, 9000, 12,
+                                                        h_acc=900)]
             self.station.ingest(b"".join(m.pack(mav) for m in msgs), self.station.clock())
             self.station.poll(0.0)
             self.view.update(self.station)
@@ -609,6 +614,24 @@ def test_live_view_renders_and_its_plots_advance(browser):
         assert _colours(pixels) > 20, "the 3D canvas is one flat colour"
         status = page.inner_text("#aliv-status")
         assert "ARMED" in status and "system 1" in status
+        # what a pilot looks at (issue 26)
+        assert _wait(lambda: "battery 15.8 V 87%" in page.inner_text("#aliv-status"), 10)
+        assert "GPS 3D fix 12 sat eph 0.9 m" in page.inner_text("#aliv-pilot")
+        assert "alt 1.5 m" in page.inner_text("#aliv-pilot")
+        # the camera follows from the replay's 1.9 m (SceneConfig.camera_offset), not from
+        # viser's default 5.2 m that the page shows while it loads (issue 26)
+        near = float(np.linalg.norm(view.config.scene.camera_offset))
+
+        def camera() -> tuple[float, float]:
+            (client,) = view.server.get_clients().values()
+            cam = client.camera
+            pos = station.latest(1, "local_position")
+            vehicle = ned_to_viser((pos["x"], pos["y"], pos["z"]))
+            return (float(np.linalg.norm(cam.position - cam.look_at)),
+                    float(np.linalg.norm(cam.look_at - vehicle)))
+
+        assert _wait(lambda: abs(camera()[0] - near) < 0.05 and camera()[1] < 0.2, 20), \
+            (camera(), near)
         # the server's pose becomes the geometry of the latest sample: the feed stopped first,
         # so that no sample comes between the view's update and the comparison
         feed.stop.set()
@@ -748,6 +771,21 @@ def test_replay_slider_moves_the_vehicle(browser):
         assert np.allclose(view.scene.body.wxyz, _expected_body(flight, 5.0).wxyz)
         motors = view.layout.plots.handles["Motors (us)"]  # the cursor line there
         assert _wait(lambda: list(motors.data[0][motors.data[-1] == 1.0]) == [5.0])
+        # the path from above marks the vehicle at the cursor: 1 m north at 5 s
+        assert _wait(lambda: page.get_attribute("#aliv-path-cursor", "data-north") == "1.0")
+        # the field picker, from the page: local_position's z joins the plots, on the cursor
+        page.get_by_label("topic").click()
+        page.get_by_role("option", name="local_position").click()
+        page.get_by_label("field", exact=True).click()
+        page.get_by_role("option", name="z", exact=True).click()
+        page.get_by_role("button", name="Add plot").click()
+        title = "local_position.z (m)"
+        page.wait_for_function("(t) => Array.from(document.querySelectorAll('.u-title'))"
+                               ".some(e => e.textContent === t)", arg=title, timeout=30_000,
+                               polling=100)
+        added = view.timeline.handles[title]
+        assert list(added.data[0][added.data[-1] == 1.0]) == [5.0]
+        assert np.nanmin(added.data[1]) == -2.0  # z from -1 to -2 m: the whole flight
         # play, at 10x, from the page's button
         view.controls.speed.value = "10x"
         assert view.clock.speed == 10.0
