@@ -205,18 +205,11 @@ def _tlog(path: Path) -> LogTables:
         crc_ok,
         dialect_tables,
         frame_header,
-        split_records,
+        read_records,
         tlog_dialect,
     )
 
-    try:
-        buf = path.read_bytes()
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    records = split_records(buf)
-    if not records.frames:
-        raise LogError(f"{path}: not a ULog, MCAP or MAVLink tlog file (no ULog or MCAP magic"
-                       f", and none of its {len(buf)} bytes make a tlog record)")
+    records = read_records(path)
     dialect = tlog_dialect(records)
     tables = dialect_tables(dialect)
     module = dialect_module(dialect)

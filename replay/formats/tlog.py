@@ -182,9 +182,8 @@ class FrameStats:
     received: Counter[tuple[int, int]] = field(default_factory=Counter)
 
 
-def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
-    """The flight in a tlog (LogError when no MAVLink frame can be read from it)."""
-    options = options or ReadOptions()
+def read_records(path: Path) -> TlogRecords:
+    """The tlog's records (LogError when the file cannot be read or holds none)."""
     try:
         buf = path.read_bytes()
     except OSError as exc:
@@ -193,6 +192,13 @@ def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
     if not records.frames:
         raise LogError(f"{path}: not a ULog, MCAP or MAVLink tlog file (no ULog or MCAP magic"
                        f", and none of its {len(buf)} bytes make a tlog record)")
+    return records
+
+
+def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
+    """The flight in a tlog (LogError when no MAVLink frame can be read from it)."""
+    options = options or ReadOptions()
+    records = read_records(path)
     replay = StationReplay(options, datagrams=True)
     tables = dialect_tables(tlog_dialect(records))
     replay.decoder.use_dialect(tables.name)
