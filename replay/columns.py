@@ -34,3 +34,21 @@ def monotonic(t: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
     if t.shape[0] < 2 or bool(np.all(t[1:] > t[:-1])):
         return (t, *(np.asarray(c) for c in columns))
     return _sorted_unique(t, *columns)
+
+
+def held(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``values`` (logged at ``t_src``, in any order) held until the next sample, at the times
+    ``t``: a zero-order hold, with the first value before the first sample (:func:`held_from`
+    for NaN there)."""
+    order = np.argsort(t_src, kind="stable")
+    t_src, values = t_src[order], values[order]
+    i = np.searchsorted(t_src, t, side="right") - 1
+    return values[np.clip(i, 0, len(values) - 1)]
+
+
+def held_from(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:func:`held` of float ``values``, NaN before the first sample and without any."""
+    if len(values) == 0:
+        return np.full(np.shape(t), np.nan)
+    out = held(t_src, np.asarray(values, dtype=np.float64), t)
+    return np.where(t >= np.min(t_src), out, np.nan)

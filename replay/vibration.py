@@ -39,6 +39,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from flightdata.flight import Flight
+from replay.columns import held
 from replay.vehicle_clock import on_vehicle_clock
 
 #: Flight Review's bands for vehicle_imu_status.accel_vibration_metric, m/s^2 (see the doc).
@@ -129,15 +130,6 @@ def _extra_topics(flight: Flight) -> dict[tuple[str, int], dict[str, np.ndarray]
     return ulog_datasets(flight.path, EXTRA_TOPICS)
 
 
-def _held(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``values`` (logged at ``t_src``) held until the next sample, at the times ``t``; the
-    first value before the first sample."""
-    order = np.argsort(t_src, kind="stable")
-    t_src, values = t_src[order], values[order]
-    i = np.searchsorted(t_src, t, side="right") - 1
-    return values[np.clip(i, 0, len(values) - 1)]
-
-
 def _motor_command(flight: Flight) -> tuple[np.ndarray, np.ndarray] | None:
     """(t, mean normalised command 0..1 of the motors) from actuator_motors, or from the PWM
     of actuator_outputs' first four channels (1000-2000 us)."""
@@ -171,17 +163,17 @@ def _phases(flight: Flight, t: np.ndarray, extra: dict, config: VibrationConfig
     armed = None
     if flight.has("status", "armed"):
         st = flight.topics["status"]
-        armed = _held(np.asarray(st["t"], dtype=np.float64),
-                      np.nan_to_num(np.asarray(st["armed"], dtype=np.float64)) > 0.5, t)
+        armed = held(np.asarray(st["t"], dtype=np.float64),
+                     np.nan_to_num(np.asarray(st["armed"], dtype=np.float64)) > 0.5, t)
     if land is not None and "landed" in land and len(land["t"]):
-        landed = _held(land["t"], np.asarray(land["landed"]) > 0, t)
+        landed = held(land["t"], np.asarray(land["landed"]) > 0, t)
         flying = ~landed if armed is None else (armed & ~landed)
         source = "vehicle_land_detected.landed" + (" and the arming state" if armed is not None
                                                     else "")
     elif armed is not None:
         command = _motor_command(flight)
         if command is not None:
-            lifting = _held(command[0], np.nan_to_num(command[1]) > config.flying_command, t)
+            lifting = held(command[0], np.nan_to_num(command[1]) > config.flying_command, t)
             flying, source = armed & lifting, ("the arming state and the motor command "
                                                f"(above {config.flying_command:.2f})")
         else:
@@ -364,7 +356,7 @@ def _metric(extra: dict, imu: dict, t: np.ndarray, mask: np.ndarray, estimate: b
     for (name, multi), d in sorted(extra.items()):
         if name != "vehicle_imu_status" or "accel_vibration_metric" not in d:
             continue
-        inside = _held(t, mask, d["t"]) & (d["t"] >= t0) & (d["t"] <= t1)
+        inside = held(t, mask, d["t"]) & (d["t"] >= t0) & (d["t"] <= t1)
         logged[str(multi)] = _stats(np.asarray(d["accel_vibration_metric"], float)[inside],
                                     ACCEL_METRIC_BANDS,
                                     f"vehicle_imu_status[{multi}].accel_vibration_metric",
@@ -372,7 +364,7 @@ def _metric(extra: dict, imu: dict, t: np.ndarray, mask: np.ndarray, estimate: b
     out: dict[str, Any] = {"accel_vibration_metric": logged} if logged else {}
     est = extra.get(("estimator_status", 0))
     if not logged and est is not None and np.any(est.get("vibe[2]", 0)):
-        inside = _held(t, mask, est["t"]) & (est["t"] >= t0) & (est["t"] <= t1)
+        inside = held(t, mask, est["t"]) & (est["t"] >= t0) & (est["t"] <= t1)
         out["delta_velocity_vibe"] = _stats(np.asarray(est["vibe[2]"], float)[inside],
                                             DELTA_VELOCITY_BANDS, "estimator_status.vibe[2]",
                                             "m/s")

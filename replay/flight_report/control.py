@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from flightdata.flight import JsonValue
+from replay.columns import held_from
 from replay.flight_report.plots import (
     COLORS3,
     GRAY,
@@ -25,14 +26,6 @@ from replay.flight_report.plots import (
     time_figure,
 )
 from replay.flight_report.step_response import AXES, StepResponse, step_response
-
-
-def _held(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """A setpoint held between its updates, at the times ``t`` (NaN before the first)."""
-    i = np.searchsorted(t_src, t, side="right") - 1
-    out = values[np.clip(i, 0, max(len(values) - 1, 0))] if len(values) else np.full(t.shape,
-                                                                                     np.nan)
-    return np.where(i >= 0, out, np.nan)
 
 
 def rate_sources(ctx: Context) -> tuple[str | None, str | None]:
@@ -103,7 +96,7 @@ def step_responses(ctx: Context) -> dict[str, StepResponse] | str:
     t = ctx.times(meas)
     t_sp = ctx.times(sp)
     keep = ctx.armed(t)
-    return {axis: step_response(axis, t, _held(t_sp, ctx.column(sp, f"{axis}_rate"), t),
+    return {axis: step_response(axis, t, held_from(t_sp, ctx.column(sp, f"{axis}_rate"), t),
                                 ctx.column(meas, f"{axis}_rate"), keep) for axis in AXES}
 
 
