@@ -171,7 +171,7 @@ class HilPlant:
             self._next_state_s += 1.0 / rate
             self.report.state_messages += 1
         if self.vision.due(t):
-            out.append(self.vision.message(self.body.truth, self.body.ned_velocity, t, t_us))
+            out.append(self.vision.message(self.body.truth, self.body.ned_velocity, t_us))
             self.report.vision_messages = self.vision.sent
         out.append(self.sensor_message())
         return out

@@ -70,7 +70,7 @@ class VisionSource:
     def due(self, time_s: float) -> bool:
         return self.config.enabled and time_s + 1e-9 >= self._next_s
 
-    def message(self, truth: np.ndarray, velocity_ned: np.ndarray, time_s: float,
+    def message(self, truth: np.ndarray, velocity_ned: np.ndarray,
                 time_usec: int) -> mavlink.MAVLink_odometry_message:
         """The vision sample of the truth now (the plant's 12 states, its NED velocity)."""
         cfg = self.config

@@ -59,6 +59,10 @@ GROUP_LABELS = {"velocity": ("v_n", "v_e", "v_d"), "baro": ("z",), "gps_height":
 #: the external groups of the run (:mod:`.ins_external`) and the PX4 sources that fill them
 EXTERNAL_GROUPS = {"ext_pos": ("ev_pos",), "ext_height": ("ev_hgt", "rng_hgt"),
                    "ext_yaw": ("ev_yaw", "gps_yaw")}
+#: each external group's fields of :class:`InsExternal`: the values, their mask, their R
+EXTERNAL_FIELDS = {"ext_pos": ("pos", "pos_mask", "r_pos"),
+                   "ext_height": ("height", "height_mask", "r_height"),
+                   "ext_yaw": ("yaw", "yaw_mask", "r_yaw")}
 MAG_SOURCES = ("mag_3d", "mag_hdg")
 
 
@@ -71,26 +75,20 @@ def external_aiding(inputs: SensorInputs) -> tuple[InsExternal | None, dict[str,
               "ext_height": onboard_source(fused, HEIGHT_SOURCES),
               "ext_yaw": onboard_source(fused, YAW_SOURCES)}
     names: dict[str, str] = {}
-    external = InsExternal.none(inputs.samples)
-    parts = {}
+    changes: dict[str, np.ndarray] = {}
     for group, source in chosen.items():
         aid = inputs.logged_aid.get(LOGGED_AID_OF_SOURCE.get(source or "", ""))
         if source not in EXTERNAL_GROUPS[group] or aid is None or not aid.fused.any():
             continue
         value, mask = hold_onto(inputs.t, aid.t[aid.fused], aid.observation[aid.fused])
         variance, _ = hold_onto(inputs.t, aid.t[aid.fused], aid.variance[aid.fused])
-        parts[group] = (value if group == "ext_pos" else value[:, 0], mask,
-                        variance if group == "ext_pos" else variance[:, 0])
+        if group != "ext_pos":  # one row: the height's or the heading's
+            value, variance = value[:, 0], variance[:, 0]
+        changes.update(zip(EXTERNAL_FIELDS[group], (value, mask, variance), strict=True))
         names[group] = LOGGED_AID_OF_SOURCE[source]
     if not names:
         return None, {}
-    pos, height, yaw = (parts.get(g) for g in ("ext_pos", "ext_height", "ext_yaw"))
-    external = external._replace(
-        **({} if pos is None else {"pos": pos[0], "pos_mask": pos[1], "r_pos": pos[2]}),
-        **({} if height is None else {"height": height[0], "height_mask": height[1],
-                                      "r_height": height[2]}),
-        **({} if yaw is None else {"yaw": yaw[0], "yaw_mask": yaw[1], "r_yaw": yaw[2]}))
-    return external, names
+    return InsExternal.none(inputs.samples)._replace(**changes), names
 
 
 def ins_config(inputs: SensorInputs, base: InsEkfConfig) -> tuple[InsEkfConfig, tuple[str, ...]]:
