@@ -45,12 +45,12 @@ from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
 from flightdata.mavlink.dialect import (
     MavlinkMessage,
-    drop_partial_frame,
     follow_heartbeat,
     mavlink,
     parser_dialect,
     use_dialect,
 )
+from flightdata.mavlink.framing import FrameReader
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -198,7 +198,8 @@ class MavlinkDecoder:
             parser = mavlink.MAVLink(None)
             parser.robust_parsing = True
         self._parser = parser
-        self._datagrams = config.datagrams
+        #: the chunks' frames, as ``parser.parse_buffer`` would give them (compiled split)
+        self.frames = FrameReader(parser, config.datagrams)
         self.vehicles: dict[int, Any] = {}  # sysid -> VehicleState (or a subclass)
         self.health = LinkHealth(config.health)
         self.events: deque[Event] = deque(maxlen=config.event_history)
@@ -232,10 +233,10 @@ class MavlinkDecoder:
         counters.bytes += len(data)
         counters.chunks += 1
         self._raw(data, t_ns)
-        parser = self._parser
-        msgs = parser.parse_buffer(data) or ()
-        if self._datagrams and parser.buf_len():
-            drop_partial_frame(parser)
+        frames = self.frames
+        truncated = frames.truncated
+        msgs = frames.split(data)
+        if frames.truncated != truncated:
             counters.truncated_frames += 1
         t = t_ns * 1e-9
         for msg in msgs:

@@ -1,0 +1,352 @@
+"""MAVLink frames found in a chunk of bytes at compiled speed, with pymavlink's verdicts.
+
+pymavlink's ``MAVLink.parse_buffer`` is the reference for what a byte stream holds, and it
+is pure Python: about 11 us a message on this machine, most of it in walking the buffer a
+frame at a time, the CRC and building the message object. :func:`split_frames` walks a whole
+datagram or read chunk in one numba call: it finds each frame by its marker and length,
+checks the CRC with the dialect's ``crc_extra`` and returns one row per item, as pymavlink
+(robust parsing) would return one message per item:
+
+- a frame whose CRC checks (:data:`MESSAGE`), to be decoded;
+- a frame of an id the dialect lacks (:data:`UNKNOWN`: pymavlink's ``UNKNOWN_<id>``, whose
+  CRC cannot be checked);
+- a run of bytes that starts no frame (:data:`BAD_PREFIX`), a frame whose CRC fails
+  (:data:`BAD_CRC`), a MAVLink 2 frame with incompatibility flags other than "signed"
+  (:data:`BAD_FLAGS`): pymavlink's ``BAD_DATA``, with its reason.
+
+What is left at the end, a frame not yet whole, is the caller's (a datagram's is dropped, a
+stream's waits for the next read). pymavlink skips a bad frame whole (it does not search for
+the next marker inside it) and a run of non-marker bytes as one item; so does the kernel, so
+that both split any byte string at the same places (``tests/flightdata/test_framing.py``
+checks it on the shared tlogs, aliv's recordings and fuzzed datagrams).
+
+:class:`FrameReader` turns the rows into pymavlink's own message objects (the dialect's
+classes, ``MAVLink_bad_data``, ``MAVLink_unknown``) without pymavlink's per-frame parse: the
+payload is unpacked with the class's ``struct`` and the object filled in one step, with the
+same fields, header, ``_msgbuf`` and ``_crc`` as ``parse_buffer`` gives. Signed frames are
+checked with the parser's own signing state (``check_signature``) when a key is set, with
+pymavlink's counters and rules, so ``require_signing`` works the same.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from flightdata.mavlink.dialect import mavlink
+
+# --- the kinds of item (column KIND) ----------------------------------------------------
+MESSAGE = 0
+UNKNOWN = 1
+BAD_PREFIX = 2
+BAD_CRC = 3
+BAD_FLAGS = 4
+
+# --- the columns of a row ---------------------------------------------------------------
+START, LENGTH, KIND, MSG_ID, SYSID, COMPID, SEQ, INCOMPAT, COMPAT, CRC = range(10)
+N_COLUMNS = 10
+
+MARKER_V1 = 0xFE
+MARKER_V2 = 0xFD
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+#: crc_extra tables cover ids below this (every dialect's ids are: ardupilotmega's top is 52001)
+ID_TABLE_SIZE = 1 << 16
+
+
+@njit(cache=True, nogil=True)
+def x25_crc(buf: np.ndarray, start: int, end: int, extra: int) -> int:
+    """CRC-16/MCRF4XX of ``buf[start:end]`` then the byte ``extra`` (MAVLink's checksum)."""
+    crc = 0xFFFF
+    for i in range(start, end + 1):
+        b = buf[i] if i < end else extra
+        tmp = (b ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@njit(cache=True, nogil=True)
+def split_frames(buf: np.ndarray, crc_extra: np.ndarray, out: np.ndarray) -> tuple[int, int]:
+    """Split ``buf`` (uint8) into rows of ``out`` (int64, N_COLUMNS wide, at least
+    ``len(buf) + 1`` rows); ``crc_extra[id]`` is the id's CRC extra, or -1 when the dialect
+    lacks it. Returns (rows written, bytes consumed): the bytes after the consumed ones are
+    the start of a frame not yet whole."""
+    n = buf.size
+    i = 0
+    k = 0
+    while i < n:
+        b = buf[i]
+        if b != MARKER_V1 and b != MARKER_V2:  # a run of bytes that starts no frame
+            j = i + 1
+            while j < n and buf[j] != MARKER_V1 and buf[j] != MARKER_V2:
+                j += 1
+            out[k, START] = i
+            out[k, LENGTH] = j - i
+            out[k, KIND] = BAD_PREFIX
+            k += 1
+            i = j
+            continue
+        if n - i < 3:
+            break
+        payload = buf[i + 1]
+        if b == MARKER_V2:
+            incompat = buf[i + 2]
+            signature = SIGNATURE_LEN if incompat & IFLAG_SIGNED else 0
+            total = payload + 12 + signature
+        else:
+            incompat = 0
+            signature = 0
+            total = payload + 8
+        if n - i < total:
+            break
+        row = out[k]
+        row[START] = i
+        row[LENGTH] = total
+        row[INCOMPAT] = incompat
+        if b == MARKER_V2:
+            row[COMPAT] = buf[i + 3]
+            row[SEQ] = buf[i + 4]
+            row[SYSID] = buf[i + 5]
+            row[COMPID] = buf[i + 6]
+            msg_id = buf[i + 7] | (np.int64(buf[i + 8]) << 8) | (np.int64(buf[i + 9]) << 16)
+        else:
+            row[COMPAT] = 0
+            row[SEQ] = buf[i + 2]
+            row[SYSID] = buf[i + 3]
+            row[COMPID] = buf[i + 4]
+            msg_id = np.int64(buf[i + 5])
+        row[MSG_ID] = msg_id
+        crc_at = i + total - 2 - signature
+        row[CRC] = buf[crc_at] | (np.int64(buf[crc_at + 1]) << 8)
+        if incompat & ~IFLAG_SIGNED:
+            row[KIND] = BAD_FLAGS
+        else:
+            extra = crc_extra[msg_id] if msg_id < crc_extra.size else -1
+            if extra < 0:
+                row[KIND] = UNKNOWN
+            elif x25_crc(buf, i + 1, crc_at, extra) == row[CRC]:
+                row[KIND] = MESSAGE
+            else:
+                row[KIND] = BAD_CRC
+        k += 1
+        i += total
+    return k, i
+
+
+# --- the dialect's tables -------------------------------------------------------------
+_TABLES: dict[str, np.ndarray] = {}
+
+
+def crc_extra_table(module: Any) -> np.ndarray:
+    """int16[ID_TABLE_SIZE]: each id's CRC extra in dialect ``module``, -1 where unknown.
+    Built once per dialect; PX4's extra messages are in the map by then."""
+    table = _TABLES.get(module.__name__)
+    if table is None or int((table >= 0).sum()) != len(module.mavlink_map):
+        table = np.full(ID_TABLE_SIZE, -1, dtype=np.int16)
+        for msg_id, cls in module.mavlink_map.items():
+            table[msg_id] = cls.crc_extra
+        _TABLES[module.__name__] = table
+    return table
+
+
+def _message_builder(cls: type) -> Callable[[tuple], list]:
+    """The field values of ``cls`` in its field order from its wire-order tuple, exactly as
+    pymavlink's ``decode`` arranges them (arrays as lists, strings without trailing NULs)."""
+    orders, lengths = cls.orders, cls.lengths
+    sample = cls.unpacker.unpack(bytes(cls.unpacker.size))
+    if sum(lengths) == len(lengths):
+        plan = [(orders[i], 1) for i in range(len(orders))]
+    else:
+        plan = []
+        for i in range(len(orders)):
+            order = orders[i]
+            length = lengths[order]
+            tip = sum(lengths[:order])
+            scalar = length == 1 or isinstance(sample[tip], bytes)
+            plan.append((tip, 1 if scalar else length))
+    strings = frozenset(i for i, (tip, length) in enumerate(plan)
+                        if length == 1 and isinstance(sample[tip], bytes))
+    simple = all(length == 1 for _, length in plan)
+    picks = tuple(tip for tip, _ in plan)
+
+    if simple and not strings:
+        def build(t: tuple) -> list:
+            return [t[p] for p in picks]
+    else:
+        def build(t: tuple) -> list:
+            values = [t[tip] if length == 1 else list(t[tip:tip + length])
+                      for tip, length in plan]
+            for i in strings:
+                values[i] = values[i].rstrip(b"\x00")
+            return values
+    return build
+
+
+class _Decoding:
+    """What :class:`FrameReader` needs of one message class."""
+
+    __slots__ = ("cls", "unpack", "size", "build", "names", "template")
+
+    def __init__(self, cls: type) -> None:
+        self.cls = cls
+        self.unpack = cls.unpacker.unpack
+        self.size = cls.unpacker.size
+        self.build = _message_builder(cls)
+        self.names = tuple(cls.fieldnames)
+        # what pymavlink's MAVLink_message.__init__ and the class's __init__ set
+        self.template = {
+            "_payload": None, "_msgbuf": None, "_crc": None, "_fieldnames": cls.fieldnames,
+            "_type": cls.msgname, "_signed": False, "_link_id": None, "_instances": None,
+            "_instance_field": cls.instance_field, "_instance_offset": cls.instance_offset,
+        }
+
+
+class FrameReader:
+    """Chunks of bytes into the messages ``parser.parse_buffer`` would give (see the module
+    docstring). ``parser`` is the link's pymavlink parser: its dialect (its class, which
+    :func:`flightdata.mavlink.dialect.use_dialect` switches) and its signing state are used;
+    its own buffer is not.
+
+    ``datagrams``: each chunk holds whole frames; a frame cut short at its end is dropped and
+    counted in :attr:`truncated` (as :func:`~flightdata.mavlink.dialect.drop_partial_frame`
+    does for pymavlink). Otherwise the bytes wait for the next chunk."""
+
+    def __init__(self, parser: mavlink.MAVLink, datagrams: bool = True) -> None:
+        self.parser = parser
+        self.datagrams = datagrams
+        self.truncated = 0
+        self._rest = b""
+        self._rows = np.zeros((4096, N_COLUMNS), dtype=np.int64)
+        self._module: Any = None
+        self._table = np.zeros(0, dtype=np.int16)
+        self._decodings: dict[int, _Decoding] = {}
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes of a frame not yet whole (a stream's; a datagram's are dropped)."""
+        return len(self._rest)
+
+    def _dialect(self) -> None:
+        module = sys.modules[type(self.parser).__module__]
+        if module is not self._module:
+            self._module = module
+            self._table = crc_extra_table(module)
+            self._decodings = {}
+
+    def split(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """The messages of one chunk, BAD_DATA and UNKNOWN_<id> included, in order."""
+        if self._rest:
+            data = self._rest + data
+            self._rest = b""
+        n = len(data)
+        if n == 0:
+            return []
+        if type(self.parser) is not self._module_class:
+            self._dialect()
+        rows = self._rows
+        if rows.shape[0] <= n:
+            rows = self._rows = np.zeros((2 * n + 1, N_COLUMNS), dtype=np.int64)
+        count, used = split_frames(np.frombuffer(data, dtype=np.uint8), self._table, rows)
+        if used < n:
+            if self.datagrams:
+                self.truncated += 1
+            else:
+                self._rest = bytes(data[used:])
+        msgs = []
+        signing = self.parser.signing
+        for start, length, kind, msg_id, sysid, compid, seq, incompat, compat, crc in \
+                rows[:count].tolist():
+            frame = bytearray(data[start:start + length])
+            if kind == MESSAGE:
+                if incompat & IFLAG_SIGNED or signing.secret_key is not None:
+                    msgs.append(self._signed(frame, msg_id, incompat, compat, seq, sysid,
+                                             compid, crc))
+                    continue
+                msgs.append(self._decode(frame, msg_id, incompat, compat, seq, sysid, compid,
+                                         crc, 0))
+            elif kind == UNKNOWN:
+                msgs.append(mavlink.MAVLink_unknown(msg_id, frame))
+            else:
+                msgs.append(mavlink.MAVLink_bad_data(
+                    frame, _reason(kind, self._module, msg_id, crc, frame, incompat)))
+        return msgs
+
+    @property
+    def _module_class(self) -> type | None:
+        return None if self._module is None else self._module.MAVLink
+
+    def _decode(self, frame: bytearray, msg_id: int, incompat: int, compat: int, seq: int,
+                sysid: int, compid: int, crc: int, signature: int) -> mavlink.MAVLink_message:
+        decoding = self._decodings.get(msg_id)
+        if decoding is None:
+            decoding = self._decodings[msg_id] = _Decoding(self._module.mavlink_map[msg_id])
+        header = 10 if frame[0] == MARKER_V2 else 6
+        payload = frame[header:len(frame) - 2 - signature]
+        size = decoding.size
+        if len(payload) != size:  # MAVLink 2 drops trailing zeros; extensions a v1 lacks
+            payload = payload[:size] if len(payload) > size else \
+                payload + bytes(size - len(payload))
+        m = decoding.cls.__new__(decoding.cls)
+        fields = m.__dict__
+        fields.update(decoding.template)
+        fields.update(zip(decoding.names, decoding.build(decoding.unpack(payload)),
+                          strict=True))
+        fields["_msgbuf"] = frame
+        fields["_payload"] = frame[6:len(frame) - 2 - signature]
+        fields["_crc"] = crc
+        fields["_header"] = mavlink.MAVLink_header(msg_id, incompat, compat, frame[1], seq,
+                                                   sysid, compid)
+        return m
+
+    def _signed(self, frame: bytearray, msg_id: int, incompat: int, compat: int, seq: int,
+                sysid: int, compid: int, crc: int) -> mavlink.MAVLink_message:
+        """A frame with a signature, or any frame while a signing key is set: pymavlink's
+        rules (``decode``'s signing block), with its counters."""
+        signature = SIGNATURE_LEN if incompat & IFLAG_SIGNED else 0
+        signing = self.parser.signing
+        sig_ok = False
+        if signature:
+            signing.sig_count += 1
+        if signing.secret_key is not None:
+            accept = False
+            if signature:
+                sig_ok = self.parser.check_signature(frame, sysid, compid)
+                accept = sig_ok
+                if sig_ok:
+                    signing.goodsig_count += 1
+                else:
+                    signing.badsig_count += 1
+            if not accept and signing.allow_unsigned_callback is not None:
+                accept = signing.allow_unsigned_callback(self.parser, msg_id)
+                if accept:
+                    signing.unsigned_count += 1
+                else:
+                    signing.reject_count += 1
+            if not accept:
+                return mavlink.MAVLink_bad_data(frame, "Invalid signature")
+        msg = self._decode(frame, msg_id, incompat, compat, seq, sysid, compid, crc,
+                           signature)
+        msg._signed = sig_ok
+        if sig_ok:
+            msg._link_id = frame[-13]
+        return msg
+
+
+def _reason(kind: int, module: Any, msg_id: int, crc: int, frame: bytearray,
+            incompat: int) -> str:
+    """pymavlink's reason for a BAD_DATA item, word for word (the health counters sort them
+    by it)."""
+    if kind == BAD_PREFIX:
+        return "Bad prefix"
+    if kind == BAD_FLAGS:  # pymavlink has reset its expected length to a v2 header's by then
+        return f"invalid incompat_flags 0x{incompat:x} 0x{frame[0]:x} 12"
+    signature = SIGNATURE_LEN if incompat & IFLAG_SIGNED else 0
+    body = bytes(frame[1:len(frame) - 2 - signature])
+    extra = module.mavlink_map[msg_id].crc_extra if msg_id in module.mavlink_map else 0
+    expected = mavlink.x25crc(body + bytes((extra,))).crc
+    return f"invalid MAVLink CRC in msgID {msg_id} 0x{crc:04x} should be 0x{expected:04x}"
