@@ -63,6 +63,8 @@ from flightdata.telemetry import (
 )
 from flightdata.timesync import ClockSync, TimeSyncConfig
 
+NAN = math.nan
+
 #: HEARTBEAT types that are not vehicles: ground stations, peripherals, companions.
 NOT_VEHICLE_TYPES = frozenset({
     mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB,
@@ -270,16 +272,16 @@ class MavlinkDecoder:
             if was_unheard and vehicle.kind is not SystemKind.UNKNOWN:
                 self._unheard -= 1
         entry = DECODERS.get(mtype)
-        tg, tb = t, math.nan
+        tg, tb = t, NAN
         if entry is not None:
             decoder, clock = entry
             if clock is not None:
                 tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
                 if tb == 0.0:  # an unset stamp: no boot time
-                    tb = math.nan
+                    tb = NAN
                 elif clock is CLOCK_US_OR_UNIX:
                     if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
-                        tb = math.nan
+                        tb = NAN
                     else:
                         sync = vehicle.clock(compid)
                         tg = sync.to_ground(tb) if sync.synced else t

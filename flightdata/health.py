@@ -77,7 +77,13 @@ class ComponentHealth:
             self._count()
             return
         ahead = (seq - self._max_ext) & 0xFF
-        silent = self._frames_in_silence(t)
+        # _frames_in_silence, inline: this runs for every frame
+        since = self._received_since
+        if t is None or since < 32:
+            silent = 0.0
+        else:
+            span = self.last_t - self.first_t
+            silent = (t - self.last_t) * since / span if span > 0 else 0.0
         if silent >= 128:  # a burst went by unseen: forward, by as many wraps as it held
             step = ahead + 256 * max(0, round((silent - ahead) / 256))
         elif ahead == 0:
@@ -101,7 +107,8 @@ class ComponentHealth:
             return
         self._max_ext += step
         self._window = ((self._window << step) | 1) & WINDOW_MASK
-        self._count()
+        self.received += 1
+        self._received_since += 1
 
     def _count(self) -> None:
         self.received += 1

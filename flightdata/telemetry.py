@@ -16,6 +16,7 @@ shows a gap rather than a spike that ruins its scale); each is counted per topic
 from __future__ import annotations
 
 import math
+import struct
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -62,6 +63,11 @@ class RingBuffer:
         self._numeric = tuple(i for i in range(len(self.names)) if i not in self._text)
         self._col = {name: j for j, name in enumerate(self.names[i] for i in self._numeric)}
         self._data = np.full((capacity, len(self._numeric)), np.nan)
+        # a row is written with struct into the array's own memory: half the time of numpy's
+        # row assignment from a tuple, on the hot path (every message)
+        self._row_bytes = 8 * len(self._numeric)
+        self._memory = memoryview(self._data).cast("B")
+        self._pack_row = struct.Struct(f"{len(self._numeric)}d").pack_into
         self._texts = {self.names[i]: np.full(capacity, "", dtype=object) for i in self._text}
         self._next = 0  # slot of the next row
         self.total = 0  # rows ever appended
@@ -77,7 +83,7 @@ class RingBuffer:
             for k in self._text:
                 self._texts[self.names[k]][i] = row[k]
         else:
-            self._data[i] = row
+            self._pack_row(self._memory, i * self._row_bytes, *row)
         self._next = i + 1 if i + 1 < self.capacity else 0
         self.total += 1
 
@@ -143,15 +149,23 @@ class TelemetryConfig:
 
 
 class _Checked:
-    """A topic's buffer with the columns that have a limit checked on append."""
+    """A topic's buffer with the columns that have a limit checked on append.
 
-    __slots__ = ("buffer", "checks", "topic")
+    ``valid(row)`` is one generated expression, ``-limit <= row[i] <= limit and ...`` over
+    the checked columns (false for NaN too): a loop over the checks costs twice as much, on
+    every message."""
+
+    __slots__ = ("buffer", "checks", "topic", "valid")
 
     def __init__(self, buffer: RingBuffer) -> None:
         self.buffer = buffer
         self.topic = buffer.topic.name
         self.checks = tuple((i, c.limit) for i, c in enumerate(buffer.topic.columns)
                             if c.limit is not None)
+        terms = " and ".join(f"{-float(limit)!r} <= row[{i}] <= {float(limit)!r}"
+                             for i, limit in self.checks) or "True"
+        self.valid: Callable[[Sequence[float]], bool] = eval(  # noqa: S307 - our own text
+            f"lambda row: {terms}", {"inf": math.inf})
 
 
 #: Decoder signature: (vehicle, msg, t_ground_s, t_boot_s) -> None
@@ -202,11 +216,8 @@ class VehicleTelemetry:
         checked = self._checked.get(name)
         if checked is None:
             checked = self._make(name)
-        for i, limit in checked.checks:
-            v = row[i]
-            if not -limit <= v <= limit:  # also true for NaN
-                row = self._blank(checked, row)
-                break
+        if not checked.valid(row):  # a NaN or an absurd value
+            row = self._blank(checked, row)
         checked.buffer.append(row)
 
     def _blank(self, checked: _Checked, row: tuple) -> tuple:

@@ -86,8 +86,13 @@ class StationConfig:
     timesync: TimeSyncConfig = field(default_factory=TimeSyncConfig)
     health: HealthConfig = field(default_factory=HealthConfig)
     ground_estimate: GroundEstimateConfig | None = field(default_factory=GroundEstimateConfig)
-    #: Record each decoded message (beside the raw bytes, which are always recorded).
-    record_messages: bool = True
+    #: Each decoded message as JSON (``/mavlink/<MSG>``, for Foxglove's plots) beside the raw
+    #: bytes, which are always recorded. None (the default): where it costs the receive path
+    #: nothing, that is when the recorder is a writer process, which decodes the raw chunks
+    #: itself (``RecorderProcess.derive_messages``); an inline recorder keeps the raw bytes
+    #: (``aliv convert`` decodes them later). True: always (inline, about 5 us a message on
+    #: the receive path, as much as the rest of the station). False: never.
+    record_messages: bool | None = None
     pose_rate_hz: float = 30.0
     tick_period_s: float = 1.0
     event_history: int = 1000
@@ -145,6 +150,7 @@ class GroundStation(MavlinkDecoder):
         self.foxglove = (LiveFoxglove(recorder) if hasattr(recorder, "json_message")
                          else None)
         self.recorder_error: str | None = None
+        self._record_messages = self._messages_recorded_here(recorder, datagrams)
         self.started_t = clock() * 1e-9
         self._next_tick = self.started_t + config.tick_period_s
         self._closed_reported = False
@@ -167,6 +173,21 @@ class GroundStation(MavlinkDecoder):
         self.vehicle_message_hooks: list[Callable[[VehicleMessage], None]] = []
         if config.events.definitions is not None:
             self.use_event_definitions(config.events.definitions)
+
+    def _messages_recorded_here(self, recorder: RecorderLike | None, datagrams: bool) -> bool:
+        """Whether this process records each decoded message (``record_messages``), after
+        asking a writer process to decode them from the raw chunks instead. A signed link's
+        messages are not left to it: the child has no key, and would record the frames the
+        station rejected."""
+        wanted = self.config.record_messages
+        if recorder is None or wanted is False:
+            return False
+        derive = getattr(recorder, "derive_messages", None)
+        signed = self.link is not None and self.link.config.signing_key is not None
+        if derive is not None and not signed:
+            derive(self.link_name, datagrams)
+            return False
+        return wanted is True or derive is not None
 
     # --- the loop ----------------------------------------------------------------------
     def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
@@ -262,7 +283,7 @@ class GroundStation(MavlinkDecoder):
         if extra is not None:
             extra(self, vehicle, health, msg, tg, tb, t_ns)
         rec = self.recorder
-        if rec is not None and self.config.record_messages:
+        if rec is not None and self._record_messages:
             try:
                 record = getattr(rec, "mavlink_message", None)
                 if record is not None:  # the recorder takes the message itself (one pass)

@@ -185,7 +185,10 @@ def run(args: argparse.Namespace) -> int:
     port = free_udp_port()
     config = StationConfig(link=LinkConfig(f"udpin:127.0.0.1:{port}",
                                            rates_hz=RATE_PROFILES["usb"]),
-                           telemetry=TelemetryConfig(output_mapping=airframe.output_mapping))
+                           telemetry=TelemetryConfig(output_mapping=airframe.output_mapping),
+                           # a simulated vehicle's few hundred messages a second: its
+                           # recording has the decoded JSON channels too, for Foxglove
+                           record_messages=True)
     station = open_station(config, args)
     vehicle = None
     view = None

@@ -51,10 +51,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="recording folder (default: ./recordings)")
     rec.add_argument("--no-record", action="store_true", help="record nothing")
     p.add_argument("--record-writer", choices=("inline", "process"), default="inline",
-                   help="where the recording is written: inline (default: in the receiving "
-                        "process) or process (a writer process takes the JSON and MCAP work "
-                        "off the receive path: about 1.35x the messages a second, on a second "
-                        "core)")
+                   help="where the recording is written: inline (default: the raw bytes "
+                        "and Foxglove's channels, from the receiving process) or process (a "
+                        "writer process on a second core, which also decodes the raw bytes "
+                        "into the JSON channels /mavlink/<MSG>)")
+    p.add_argument("--record-messages", action="store_true",
+                   help="also record each decoded message as JSON (/mavlink/<MSG>, for "
+                        "Foxglove's plots) from the receiving process, at about 5 us a "
+                        "message; --record-writer process writes them without that cost, and "
+                        "aliv convert makes them from any recording later")
     # a watching command's --duration is wall time (aliv replay's too); the simulating ones
     # (sim, hil, demo) count simulated time: README, "Durations"
     p.add_argument("--duration", type=float, metavar="S",
@@ -224,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
                            telemetry=TelemetryConfig(output_mapping=airframe.output_mapping),
                            params=ParamFetchConfig(enabled=not args.no_params),
                            outs=tuple(args.out), events=events_config(args),
+                           record_messages=True if args.record_messages else None,
                            ground_estimate=(GroundEstimateConfig(kinds=args.ground_estimators)
                                             if args.ground_estimators else None))
     station = open_station(config, args)

@@ -76,7 +76,7 @@ def split_frames(buf: np.ndarray, crc_extra: np.ndarray, out: np.ndarray) -> tup
     ``len(buf) + 1`` rows); ``crc_extra[id]`` is the id's CRC extra, or -1 when the dialect
     lacks it. Returns (rows written, bytes consumed): the bytes after the consumed ones are
     the start of a frame not yet whole."""
-    n = buf.size
+    n = len(buf)
     i = 0
     k = 0
     while i < n:
@@ -154,56 +154,58 @@ def crc_extra_table(module: Any) -> np.ndarray:
     return table
 
 
-def _message_builder(cls: type) -> Callable[[tuple], list]:
-    """The field values of ``cls`` in its field order from its wire-order tuple, exactly as
-    pymavlink's ``decode`` arranges them (arrays as lists, strings without trailing NULs)."""
+def _field_expressions(cls: type) -> list[str]:
+    """Python expressions over ``t`` (the payload unpacked in wire order) giving each field
+    of ``cls`` in its field order, exactly as pymavlink's ``decode`` arranges them: arrays as
+    lists, strings without their trailing NULs."""
     orders, lengths = cls.orders, cls.lengths
     sample = cls.unpacker.unpack(bytes(cls.unpacker.size))
-    if sum(lengths) == len(lengths):
-        plan = [(orders[i], 1) for i in range(len(orders))]
-    else:
-        plan = []
-        for i in range(len(orders)):
-            order = orders[i]
+    arrays = sum(lengths) != len(lengths)
+    out = []
+    for i in range(len(orders)):
+        order = orders[i]
+        if not arrays:  # pymavlink's own shortcut: no array, the i-th field is t[order]
+            tip, length = order, 1
+        else:
             length = lengths[order]
             tip = sum(lengths[:order])
-            scalar = length == 1 or isinstance(sample[tip], bytes)
-            plan.append((tip, 1 if scalar else length))
-    strings = frozenset(i for i, (tip, length) in enumerate(plan)
-                        if length == 1 and isinstance(sample[tip], bytes))
-    simple = all(length == 1 for _, length in plan)
-    picks = tuple(tip for tip, _ in plan)
-
-    if simple and not strings:
-        def build(t: tuple) -> list:
-            return [t[p] for p in picks]
-    else:
-        def build(t: tuple) -> list:
-            values = [t[tip] if length == 1 else list(t[tip:tip + length])
-                      for tip, length in plan]
-            for i in strings:
-                values[i] = values[i].rstrip(b"\x00")
-            return values
-    return build
+        if isinstance(sample[tip], bytes):
+            out.append(f"t[{tip}].rstrip(b'\\x00')")
+        elif length == 1:
+            out.append(f"t[{tip}]")
+        else:
+            out.append(f"list(t[{tip}:{tip + length}])")
+    return out
 
 
-class _Decoding:
-    """What :class:`FrameReader` needs of one message class."""
-
-    __slots__ = ("cls", "unpack", "size", "build", "names", "template")
-
-    def __init__(self, cls: type) -> None:
-        self.cls = cls
-        self.unpack = cls.unpacker.unpack
-        self.size = cls.unpacker.size
-        self.build = _message_builder(cls)
-        self.names = tuple(cls.fieldnames)
-        # what pymavlink's MAVLink_message.__init__ and the class's __init__ set
-        self.template = {
-            "_payload": None, "_msgbuf": None, "_crc": None, "_fieldnames": cls.fieldnames,
-            "_type": cls.msgname, "_signed": False, "_link_id": None, "_instances": None,
-            "_instance_field": cls.instance_field, "_instance_offset": cls.instance_offset,
-        }
+def _constructor(cls: type) -> Callable[..., mavlink.MAVLink_message]:
+    """``make(frame, start, end, header, crc)``: the message of class ``cls`` whose payload
+    is ``frame[start:end]``, with every attribute pymavlink's ``decode`` and the class's
+    ``__init__`` set, built as one dict. The function is generated (as pymavlink's own
+    classes are) so that the fields are a constant-key dict display: about three times
+    faster than calling the class."""
+    size = cls.unpacker.size
+    names = list(cls.fieldnames)
+    values = _field_expressions(cls)
+    fields = "".join(f"{name!r}: {value}, " for name, value in zip(names, values, strict=True))
+    source = (
+        "def make(frame, start, end, header, crc):\n"
+        "    if end - start >= SIZE:\n"  # a longer payload: extensions this dialect lacks
+        "        t = unpack_from(frame, start)\n"
+        "    else:\n"  # MAVLink 2 drops trailing zeros; a MAVLink 1 frame has no extensions
+        "        t = unpack_from(frame[start:end] + ZEROS)\n"
+        "    m = new(cls)\n"
+        "    m.__dict__ = {'_header': header, '_payload': frame[6:end], '_msgbuf': frame, "
+        "'_crc': crc, '_fieldnames': FIELDNAMES, '_type': TYPE, '_signed': False, "
+        "'_link_id': None, '_instances': None, '_instance_field': INSTANCE_FIELD, "
+        f"'_instance_offset': INSTANCE_OFFSET, {fields}}}\n"
+        "    return m\n")
+    scope = {"SIZE": size, "ZEROS": bytes(size), "unpack_from": cls.unpacker.unpack_from,
+             "new": object.__new__, "cls": cls, "FIELDNAMES": cls.fieldnames,
+             "TYPE": cls.msgname, "INSTANCE_FIELD": cls.instance_field,
+             "INSTANCE_OFFSET": cls.instance_offset}
+    exec(compile(source, f"<aliv decode {cls.msgname}>", "exec"), scope)  # noqa: S102
+    return scope["make"]
 
 
 class FrameReader:
@@ -223,8 +225,9 @@ class FrameReader:
         self._rest = b""
         self._rows = np.zeros((4096, N_COLUMNS), dtype=np.int64)
         self._module: Any = None
+        self._dialect_class: type | None = None
         self._table = np.zeros(0, dtype=np.int16)
-        self._decodings: dict[int, _Decoding] = {}
+        self._constructors: dict[int, Callable[..., mavlink.MAVLink_message]] = {}
 
     @property
     def pending_bytes(self) -> int:
@@ -235,75 +238,62 @@ class FrameReader:
         module = sys.modules[type(self.parser).__module__]
         if module is not self._module:
             self._module = module
+            self._dialect_class = module.MAVLink
             self._table = crc_extra_table(module)
-            self._decodings = {}
+            self._constructors = {}
 
     def split(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The messages of one chunk, BAD_DATA and UNKNOWN_<id> included, in order."""
+        if data.__class__ is not bytes:  # the kernel is compiled for bytes
+            data = bytes(data)
         if self._rest:
             data = self._rest + data
             self._rest = b""
         n = len(data)
         if n == 0:
             return []
-        if type(self.parser) is not self._module_class:
+        if type(self.parser) is not self._dialect_class:
             self._dialect()
         rows = self._rows
         if rows.shape[0] <= n:
             rows = self._rows = np.zeros((2 * n + 1, N_COLUMNS), dtype=np.int64)
-        count, used = split_frames(np.frombuffer(data, dtype=np.uint8), self._table, rows)
+        count, used = split_frames(data, self._table, rows)
         if used < n:
             if self.datagrams:
                 self.truncated += 1
             else:
-                self._rest = bytes(data[used:])
+                self._rest = data[used:]
         msgs = []
-        signing = self.parser.signing
+        append = msgs.append
+        constructors = self._constructors
+        header_of = mavlink.MAVLink_header
+        signing = self.parser.signing.secret_key is not None
         for start, length, kind, msg_id, sysid, compid, seq, incompat, compat, crc in \
                 rows[:count].tolist():
-            frame = bytearray(data[start:start + length])
+            frame = data[start:start + length]
             if kind == MESSAGE:
-                if incompat & IFLAG_SIGNED or signing.secret_key is not None:
-                    msgs.append(self._signed(frame, msg_id, incompat, compat, seq, sysid,
-                                             compid, crc))
+                if incompat or signing:  # signed (any other flag is BAD_FLAGS)
+                    append(self._signed(frame, msg_id, incompat, compat, seq, sysid, compid,
+                                        crc))
                     continue
-                msgs.append(self._decode(frame, msg_id, incompat, compat, seq, sysid, compid,
-                                         crc, 0))
+                make = constructors.get(msg_id)
+                if make is None:
+                    make = self._constructor(msg_id)
+                append(make(frame, 10 if frame[0] == MARKER_V2 else 6, length - 2,
+                            header_of(msg_id, incompat, compat, frame[1], seq, sysid, compid),
+                            crc))
             elif kind == UNKNOWN:
-                msgs.append(mavlink.MAVLink_unknown(msg_id, frame))
+                append(mavlink.MAVLink_unknown(msg_id, frame))
             else:
-                msgs.append(mavlink.MAVLink_bad_data(
+                append(mavlink.MAVLink_bad_data(
                     frame, _reason(kind, self._module, msg_id, crc, frame, incompat)))
         return msgs
 
-    @property
-    def _module_class(self) -> type | None:
-        return None if self._module is None else self._module.MAVLink
+    def _constructor(self, msg_id: int) -> Callable[..., mavlink.MAVLink_message]:
+        make = self._constructors[msg_id] = _constructor(self._module.mavlink_map[msg_id])
+        return make
 
-    def _decode(self, frame: bytearray, msg_id: int, incompat: int, compat: int, seq: int,
-                sysid: int, compid: int, crc: int, signature: int) -> mavlink.MAVLink_message:
-        decoding = self._decodings.get(msg_id)
-        if decoding is None:
-            decoding = self._decodings[msg_id] = _Decoding(self._module.mavlink_map[msg_id])
-        header = 10 if frame[0] == MARKER_V2 else 6
-        payload = frame[header:len(frame) - 2 - signature]
-        size = decoding.size
-        if len(payload) != size:  # MAVLink 2 drops trailing zeros; extensions a v1 lacks
-            payload = payload[:size] if len(payload) > size else \
-                payload + bytes(size - len(payload))
-        m = decoding.cls.__new__(decoding.cls)
-        fields = m.__dict__
-        fields.update(decoding.template)
-        fields.update(zip(decoding.names, decoding.build(decoding.unpack(payload)),
-                          strict=True))
-        fields["_msgbuf"] = frame
-        fields["_payload"] = frame[6:len(frame) - 2 - signature]
-        fields["_crc"] = crc
-        fields["_header"] = mavlink.MAVLink_header(msg_id, incompat, compat, frame[1], seq,
-                                                   sysid, compid)
-        return m
-
-    def _signed(self, frame: bytearray, msg_id: int, incompat: int, compat: int, seq: int,
+    def _signed(self, frame: bytes, msg_id: int, incompat: int, compat: int, seq: int,
                 sysid: int, compid: int, crc: int) -> mavlink.MAVLink_message:
         """A frame with a signature, or any frame while a signing key is set: pymavlink's
         rules (``decode``'s signing block), with its counters."""
@@ -329,15 +319,17 @@ class FrameReader:
                     signing.reject_count += 1
             if not accept:
                 return mavlink.MAVLink_bad_data(frame, "Invalid signature")
-        msg = self._decode(frame, msg_id, incompat, compat, seq, sysid, compid, crc,
-                           signature)
+        make = self._constructors.get(msg_id) or self._constructor(msg_id)
+        header = mavlink.MAVLink_header(msg_id, incompat, compat, frame[1], seq, sysid, compid)
+        msg = make(frame, 10 if frame[0] == MARKER_V2 else 6, len(frame) - 2 - signature,
+                   header, crc)
         msg._signed = sig_ok
         if sig_ok:
             msg._link_id = frame[-13]
         return msg
 
 
-def _reason(kind: int, module: Any, msg_id: int, crc: int, frame: bytearray,
+def _reason(kind: int, module: Any, msg_id: int, crc: int, frame: bytes,
             incompat: int) -> str:
     """pymavlink's reason for a BAD_DATA item, word for word (the health counters sort them
     by it)."""

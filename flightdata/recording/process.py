@@ -47,7 +47,9 @@ if TYPE_CHECKING:  # the dialect's import registers PX4's messages: the frames a
 
 # A batch is a sequence of items: kind (1 byte), log time (u64 ns), payload length (u32), payload.
 _ITEM = struct.Struct("<BQI")
-_RAW, _FRAME, _CALL = 1, 2, 3  # raw chunk on the default link, decoded frame, pickled call
+# raw chunk on the default link, decoded frame, pickled call, raw chunk of the vehicle's link
+# whose messages the child decodes (derive_messages)
+_RAW, _FRAME, _CALL, _RAW_DECODED = 1, 2, 3, 4
 _U64_MAX = 2**64 - 1
 
 
@@ -98,6 +100,7 @@ class RecorderProcess:
         self._batch_bytes = self.process_config.batch_bytes
         self._batch_age_ns = int(self.process_config.batch_age_s * 1e9)
         self._json_topics: set[str] = set()
+        self._derived_link: str | None = None
         ctx = multiprocessing.get_context("spawn")  # no fork: the station may run threads
         self._conn, child_conn = ctx.Pipe(duplex=True)
         self._child = ctx.Process(target=_writer_main, args=(child_conn, self.folder,
@@ -121,10 +124,24 @@ class RecorderProcess:
         if self._dead:
             self.dropped += 1
             return
-        if link or data.__class__ is not bytes or not _clean(log_time_ns):
-            self._call("raw", log_time_ns, data, link)
-            return
-        self._add(_RAW, log_time_ns, data)
+        if data.__class__ is bytes and _clean(log_time_ns):
+            if link == self._derived_link:
+                self._add(_RAW_DECODED, log_time_ns, data)
+                return
+            if not link:
+                self._add(_RAW, log_time_ns, data)
+                return
+        self._call("raw", log_time_ns, data, link)
+
+    def derive_messages(self, link: str, datagrams: bool = True) -> None:
+        """Have the child decode the raw chunks of ``link`` (the vehicle's) and write each
+        message as JSON (``/mavlink/<MSG>``), as the station's ``mavlink_message`` calls
+        would: the receive path then hands over each chunk once, and the decoding for the
+        recording runs on the child's core (:class:`~flightdata.mavlink.framing.FrameReader`,
+        the station's own splitter, with the same dialect switch on an ArduPilot
+        HEARTBEAT). ``datagrams``: the chunks hold whole frames (a UDP link)."""
+        self._derived_link = link
+        self._call("derive", 0, link, datagrams)
 
     def mavlink_message(self, log_time_ns: int, msg: MavlinkMessage) -> None:
         """A decoded pymavlink message: its frame's bytes go to the child."""
@@ -352,6 +369,7 @@ def _writer_main(conn: Any, folder: Path, config: RecorderConfig) -> None:
     mavlink_json_schema("HEARTBEAT")  # loads the dialect's schemas now, not on the hot path
     conn.send(("ready", _state_of(recorder)))
     decoder = mavlink.MAVLink(None)
+    derived = _Derived()
     schemas: dict[str, tuple[str, Any]] = {}
     idle_s = max(min(config.max_chunk_age_s / 4, 0.05), 0.001)
     failed = False
@@ -370,7 +388,7 @@ def _writer_main(conn: Any, folder: Path, config: RecorderConfig) -> None:
         if not batch:
             break
         try:
-            flushed = _write_batch(recorder, decoder, schemas, memoryview(batch))
+            flushed = _write_batch(recorder, decoder, derived, schemas, memoryview(batch))
         except RecordingError as exc:
             failed = _report(conn, recorder, exc, failed)
             flushed = False
@@ -394,8 +412,35 @@ def _report(conn: Any, recorder: Recorder, exc: RecordingError, failed: bool) ->
     return True
 
 
-def _write_batch(recorder: Recorder, decoder: Any, schemas: dict[str, tuple[str, Any]],
-                 view: memoryview) -> bool:
+class _Derived:
+    """The child's side of :meth:`RecorderProcess.derive_messages`: the link whose chunks
+    are decoded, and its splitter."""
+
+    def __init__(self) -> None:
+        self.link = ""
+        self.reader: Any = None
+
+    def start(self, link: str, datagrams: bool) -> None:
+        from flightdata.mavlink.dialect import mavlink
+        from flightdata.mavlink.framing import FrameReader
+
+        self.link = link
+        self.reader = FrameReader(mavlink.MAVLink(None), datagrams)
+
+    def write(self, recorder: Recorder, t_ns: int, data: bytes) -> None:
+        """The chunk as received, then each message it holds, as the station records them."""
+        from flightdata.mavlink.dialect import follow_heartbeat
+
+        recorder.raw(t_ns, data, link=self.link)
+        reader = self.reader
+        for msg in reader.split(data):
+            if msg._header.msgId >= 0:  # BAD_DATA and UNKNOWN_<id> are in the raw bytes only
+                follow_heartbeat(reader.parser, msg)
+                recorder.mavlink_message(t_ns, msg)
+
+
+def _write_batch(recorder: Recorder, decoder: Any, derived: _Derived,
+                 schemas: dict[str, tuple[str, Any]], view: memoryview) -> bool:
     """Replay one batch of calls on ``recorder``; True when it held a flush."""
     from flightdata.mavlink.dialect import follow_heartbeat
 
@@ -416,6 +461,8 @@ def _write_batch(recorder: Recorder, decoder: Any, schemas: dict[str, tuple[str,
                 continue
             follow_heartbeat(decoder, msg)  # the station's dialect: ardupilotmega for ArduPilot
             recorder.mavlink_message(t_ns, msg)
+        elif kind == _RAW_DECODED:
+            derived.write(recorder, t_ns, bytes(view[start:offset]))
         elif kind == _RAW:
             recorder.raw(t_ns, bytes(view[start:offset]))
         else:
@@ -430,6 +477,8 @@ def _write_batch(recorder: Recorder, decoder: Any, schemas: dict[str, tuple[str,
             elif name == "event":
                 kind_name, details = args
                 recorder.event(t, kind_name, **details)
+            elif name == "derive":
+                derived.start(*args)
             elif name == "flush":
                 recorder.flush(sync=args[0])
                 flushed = True

@@ -92,8 +92,9 @@ def _frames() -> list[bytes]:
     return out
 
 
-def _record(recorder) -> list:
-    station = GroundStation(StationConfig(ground_estimate=None), recorder=recorder)
+def _record(recorder, record_messages: bool | None = None) -> list:
+    station = GroundStation(StationConfig(ground_estimate=None,
+                                          record_messages=record_messages), recorder=recorder)
     for i, frame in enumerate(_frames()):
         station.ingest(frame, T0_NS + i * 20_000_000)
     station.close()
@@ -102,14 +103,30 @@ def _record(recorder) -> list:
 
 
 def test_the_writer_process_records_what_the_recorder_records(tmp_path: Path) -> None:
-    in_process = _record(Recorder(tmp_path / "in"))
+    """The child decodes the raw chunks itself (derive_messages): the same records as an
+    inline recorder asked for the decoded messages (``record_messages=True``); only their
+    order within one chunk's time differs (each chunk's messages follow its raw bytes)."""
+    in_process = _record(Recorder(tmp_path / "in"), record_messages=True)
     writer = RecorderProcess(tmp_path / "child")
     child = _record(writer)
     topics = {topic for topic, _, _ in in_process}
     assert {"/mavlink/raw", "/mavlink/ATTITUDE", "/mavlink/STATUSTEXT", "/events", "/tf",
             "/pose", LOCATION_TOPIC, LOG_TOPIC, VEHICLE_MODEL_TOPIC} <= topics
-    assert child == in_process
+
+    def in_order(records: list) -> list:
+        return sorted(records, key=lambda r: (r[1], r[0], repr(r[2])))
+
+    assert in_order(child) == in_order(in_process)
     assert writer.closed and scan_recording(writer.paths[0]).complete
+
+
+def test_an_inline_recorder_keeps_the_raw_bytes_and_not_their_json(tmp_path: Path) -> None:
+    """By default the receive path records each chunk once: the decoded JSON channels are
+    the writer process's (or aliv convert's), and the raw channel decodes to the same."""
+    records = _record(Recorder(tmp_path / "in"))
+    topics = {topic for topic, _, _ in records}
+    assert "/mavlink/raw" in topics and {"/tf", "/pose", LOG_TOPIC} <= topics
+    assert not {t for t in topics if t.startswith("/mavlink/") and t != "/mavlink/raw"}
 
 
 def test_a_writer_that_fails_reports_one_recording_error(tmp_path: Path) -> None:

@@ -78,7 +78,8 @@ def pump(station: GroundStation, until, what: str = "the station to take the mes
 # --- decoding, units, mapping -----------------------------------------------------------
 def test_decoding_units_and_output_mapping(live):
     mapping = ("m2", "m1", "m3", "m4", "s_theta4", "s_phi4", "s_theta2", "s_phi2")
-    station, v, rec, _ = live(telemetry=TelemetryConfig(output_mapping=mapping))
+    station, v, rec, _ = live(telemetry=TelemetryConfig(output_mapping=mapping),
+                              record_messages=True)
     m = v.mav
     sent_at = time.time()
     m.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
@@ -696,7 +697,7 @@ def test_monitor_records_and_prints_a_json_summary(tmp_path, capsys):
     try:
         # the duration only ends a test whose vehicle never got through (its waits: 120 s)
         assert main(["monitor", f"udpin:127.0.0.1:{port}", "--duration", "300", "--json",
-                     "--record", str(folder), "--headless"]) == 0
+                     "--record", str(folder), "--headless", "--record-messages"]) == 0
     finally:
         done.wait(300)
         sender.join()
@@ -716,11 +717,13 @@ def test_monitor_records_and_prints_a_json_summary(tmp_path, capsys):
 @pytest.mark.realtime
 def test_monitor_ctrl_c_closes_the_recording(tmp_path):
     """Ctrl-C once the monitor is up and has recorded what it was sent: its browser view
-    started (not --headless), which on a fresh machine takes a while."""
+    started (not --headless), which on a fresh machine takes a while. The writer process
+    decodes the raw bytes into /mavlink/ATTITUDE itself."""
     port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "aliv.main", "monitor", f"udpin:127.0.0.1:{port}",
-         "--record", str(tmp_path), "--json", "--no-browser", "--port", "0"], cwd=ROOT,
+         "--record", str(tmp_path), "--json", "--no-browser", "--port", "0",
+         "--record-writer", "process"], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     vehicle = FakeVehicle(port)
