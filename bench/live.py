@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import socket
 import sys
 import tempfile
@@ -104,13 +105,13 @@ def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
 
 
 def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
-                datagrams: bool = True, record: bool = True,
-                writer_process: bool = False) -> float:
+                datagrams: bool = True, record: bool = True, writer_process: bool = False,
+                record_messages: bool | None = None) -> float:
     from flightdata.recording.process import RecorderProcess
     from flightdata.recording.writer import Recorder
 
     with tempfile.TemporaryDirectory() as folder:
-        config = StationConfig(datagrams=datagrams,
+        config = StationConfig(datagrams=datagrams, record_messages=record_messages,
                                ground_estimate=GroundEstimateConfig() if ground_estimate
                                else None)
         recorder = None
@@ -122,13 +123,16 @@ def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
         decoded = 0
         for i, chunk in enumerate(chunks):
             decoded += station.ingest(chunk, t_ns + i * 4_000_000)
+        # the end of a poll: what waits for it (the ground estimate's last batch) is done
+        station.periodic((t_ns + len(chunks) * 4_000_000) * 1e-9)
         if recorder is not None:  # timed: every message is written (a writer process's too),
             recorder.flush()  # but not the file's end, whose fsync is not throughput
         elapsed = time.perf_counter() - t0
         station.close()
         assert station.recorder_error is None, station.recorder_error
-        if recorder is not None:
-            assert recorder.message_count >= n_msgs, (recorder.message_count, n_msgs)
+        if recorder is not None:  # every chunk (and, decoded, every message) is in the file
+            wanted = len(chunks) + (n_msgs if writer_process or record_messages else 0)
+            assert recorder.message_count >= wanted, (recorder.message_count, wanted)
     assert decoded == n_msgs, (decoded, n_msgs)
     return n_msgs / elapsed
 
@@ -217,20 +221,27 @@ def run(quick: bool = False) -> dict[str, float]:
         return round(max(_throughput(kw.pop("chunks", datagrams), n, **kw)
                          for _ in range(repeats)))
 
-    out: dict[str, float] = {"live_bench_messages": float(n)}
+    out: dict[str, float] = {"live_bench_messages": float(n),
+                             "live_load_average_1min_before": round(os.getloadavg()[0], 2)}
     out["live_msgs_per_s"] = best()  # decode + ring buffers + time sync + health + recording
     out["live_msgs_per_s_with_ground_estimate"] = best(ground_estimate=True)
     out["live_msgs_per_s_no_recording"] = best(record=False)
     out["live_msgs_per_s_4k_chunks"] = best(chunks=chunks, datagrams=False)
     out["live_msgs_per_s_writer_process"] = best(writer_process=True)
+    # the decoded JSON channels written inline too (--record-messages)
+    out["live_msgs_per_s_record_messages"] = best(record_messages=True)
     parse = max(_parse_only(datagrams, n) for _ in range(repeats))
     out["parse_buffer_only_msgs_per_s"] = round(parse)
-    out["live_vs_parse_ratio"] = round(out["live_msgs_per_s"] / parse, 3)
-    out["live_vs_parse_ratio_no_recording"] = round(out["live_msgs_per_s_no_recording"] / parse,
-                                                    3)
-    out["live_vs_parse_ratio_writer_process"] = round(
-        out["live_msgs_per_s_writer_process"] / parse, 3)
+    for key, name in (("live_vs_parse_ratio", "live_msgs_per_s"),
+                      ("live_vs_parse_ratio_with_ground_estimate",
+                       "live_msgs_per_s_with_ground_estimate"),
+                      ("live_vs_parse_ratio_no_recording", "live_msgs_per_s_no_recording"),
+                      ("live_vs_parse_ratio_writer_process", "live_msgs_per_s_writer_process"),
+                      ("live_vs_parse_ratio_record_messages",
+                       "live_msgs_per_s_record_messages")):
+        out[key] = round(out[name] / parse, 3)
     out.update(_latency(3.0 if quick else 10.0))
+    out["live_load_average_1min_after"] = round(os.getloadavg()[0], 2)
     return out
 
 

@@ -54,7 +54,7 @@ from flightdata.mavlink.framing import FrameReader
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
-    CLOCK_US32,
+    CLOCK_US,
     CLOCK_US_OR_UNIX,
     DECODERS,
     UNIX_EPOCH_US_FLOOR,
@@ -203,6 +203,8 @@ class MavlinkDecoder:
         #: the chunks' frames, as ``parser.parse_buffer`` would give them (compiled split)
         self.frames = FrameReader(parser, config.datagrams)
         self.vehicles: dict[int, Any] = {}  # sysid -> VehicleState (or a subclass)
+        #: (sysid, compid) -> (vehicle, its health, its clock): the hot path's one look-up
+        self._sources: dict[tuple[int, int], tuple[Any, ComponentHealth, ClockSync]] = {}
         self.health = LinkHealth(config.health)
         self.events: deque[Event] = deque(maxlen=config.event_history)
         self.event_count = 0
@@ -246,23 +248,20 @@ class MavlinkDecoder:
         return len(msgs)
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
-        mtype = msg._type
         header = msg._header
         if header.msgId < 0:
-            self._not_decoded(msg, mtype, t)
+            self._not_decoded(msg, msg._type, t)
             return
+        mtype = msg._type
         sysid, compid = header.srcSystem, header.srcComponent
-        vehicle = self.vehicles.get(sysid)
-        if vehicle is None:
-            if mtype != "HEARTBEAT" and self._unheard >= self.decoder_config.max_unheard_systems:
-                self.health.counters.unheard_system(sysid)
+        # (vehicle, health, clock) of a component heard before: one look-up per message
+        source = self._sources.get((sysid, compid))
+        if source is None:
+            source = self._new_source(sysid, compid, mtype, t)
+            if source is None:
                 return
-            vehicle = self._new_vehicle(sysid, compid, mtype, t)
-            self._unheard += 1
-        health = self.health.components.get((sysid, compid))
-        if health is None:
-            health = self.health.component(sysid, compid, t)
-        elif health.link_lost:
+        vehicle, health, sync = source
+        if health.link_lost:
             self._regained(vehicle, health, t)
         if mtype in CLASSIFYING and vehicle.kind is not SystemKind.VEHICLE:
             was_unheard = vehicle.kind is SystemKind.UNKNOWN
@@ -279,20 +278,19 @@ class MavlinkDecoder:
                 tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
                 if tb == 0.0:  # an unset stamp: no boot time
                     tb = NAN
+                elif clock is CLOCK_MS or clock is CLOCK_US:
+                    tg, rebooted = sync.observe(tb, t)
+                    if rebooted:
+                        self._rebooted(vehicle, health, tb, t)
                 elif clock is CLOCK_US_OR_UNIX:
                     if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
                         tb = NAN
-                    else:
-                        sync = vehicle.clock(compid)
-                        tg = sync.to_ground(tb) if sync.synced else t
-                elif clock is CLOCK_US32:
-                    sync = vehicle.clock(compid)
+                    elif sync.synced:
+                        tg = sync.to_ground(tb)
+                else:  # CLOCK_US32
                     tb = sync.unwrap_us32(tb)
-                    tg = sync.to_ground(tb) if sync.synced else t
-                else:
-                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
-                    if rebooted:
-                        self._rebooted(vehicle, health, tb, t)
+                    if sync.synced:
+                        tg = sync.to_ground(tb)
             decoder(vehicle.telemetry, msg, tg, tb)
         health.sequence(header.seq, t)
         health.counts[mtype] += 1
@@ -304,6 +302,21 @@ class MavlinkDecoder:
         self._decoded(vehicle, health, msg, tg, tb, t_ns)
         for hook in self.message_hooks:
             hook(msg, tg)
+
+    def _new_source(self, sysid: int, compid: int, mtype: str, t: float
+                    ) -> tuple[Any, ComponentHealth, ClockSync] | None:
+        """The first frame of a component: its vehicle (new, unless too many systems have
+        not sent a HEARTBEAT: then None, the frame is only counted), health and clock."""
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            if mtype != "HEARTBEAT" and self._unheard >= self.decoder_config.max_unheard_systems:
+                self.health.counters.unheard_system(sysid)
+                return None
+            vehicle = self._new_vehicle(sysid, compid, mtype, t)
+            self._unheard += 1
+        health = self.health.component(sysid, compid, t)
+        source = self._sources[(sysid, compid)] = (vehicle, health, vehicle.clock(compid))
+        return source
 
     # --- what the vehicle says -----------------------------------------------------------
     def _words(self, msg: MavlinkMessage, mtype: str, t: float) -> None:
