@@ -156,8 +156,8 @@ def crc_extra_table(module: Any) -> np.ndarray:
 
 def _field_expressions(cls: type) -> list[str]:
     """Python expressions over ``t`` (the payload unpacked in wire order) giving each field
-    of ``cls`` in its field order, exactly as pymavlink's ``decode`` arranges them: arrays as
-    lists, strings without their trailing NULs."""
+    of ``cls`` in its field order, exactly as pymavlink's ``decode`` passes them to the
+    class: arrays as lists, strings without their trailing NULs."""
     orders, lengths = cls.orders, cls.lengths
     sample = cls.unpacker.unpack(bytes(cls.unpacker.size))
     arrays = sum(lengths) != len(lengths)
@@ -178,34 +178,53 @@ def _field_expressions(cls: type) -> list[str]:
     return out
 
 
+#: a char field as the generated classes' ``__init__`` keeps it: the bytes beside the text
+_TEXT = ("'_{name}_raw': (s{i} := {value}), "
+         "{name!r}: s{i}.split(b'\\x00', 1)[0].decode('ascii', errors='replace'), ")
+
+
 def _constructor(cls: type) -> Callable[..., mavlink.MAVLink_message]:
     """``make(frame, start, end, header, crc)``: the message of class ``cls`` whose payload
     is ``frame[start:end]``, with every attribute pymavlink's ``decode`` and the class's
-    ``__init__`` set, built as one dict. The function is generated (as pymavlink's own
-    classes are) so that the fields are a constant-key dict display: about three times
-    faster than calling the class."""
-    size = cls.unpacker.size
-    names = list(cls.fieldnames)
+    ``__init__`` set. The function is generated (as pymavlink's own classes are) so that the
+    object's attributes are one constant-key dict display: about three times faster than
+    calling the class. It is checked against the class itself on two payloads; a class whose
+    ``__init__`` does something else is called (the same objects, at pymavlink's cost)."""
     values = _field_expressions(cls)
-    fields = "".join(f"{name!r}: {value}, " for name, value in zip(names, values, strict=True))
+    fields = "".join(
+        _TEXT.format(name=name, value=value, i=i) if value.endswith(".rstrip(b'\\x00')")
+        else f"{name!r}: {value}, "
+        for i, (name, value) in enumerate(zip(cls.fieldnames, values, strict=True)))
+    unpack = ("    if end - start >= SIZE:\n"  # a longer payload: extensions this dialect lacks
+              "        t = unpack_from(frame, start)\n"
+              "    else:\n"  # MAVLink 2 drops trailing zeros; a MAVLink 1 frame, extensions
+              "        t = unpack_from(frame[start:end] + ZEROS)\n")
+    decoded = ("'_header': header, '_payload': frame[6:end], '_msgbuf': frame, '_crc': crc, "
+               "'_signed': False, '_link_id': None")
     source = (
-        "def make(frame, start, end, header, crc):\n"
-        "    if end - start >= SIZE:\n"  # a longer payload: extensions this dialect lacks
-        "        t = unpack_from(frame, start)\n"
-        "    else:\n"  # MAVLink 2 drops trailing zeros; a MAVLink 1 frame has no extensions
-        "        t = unpack_from(frame[start:end] + ZEROS)\n"
+        "def make(frame, start, end, header, crc):\n" + unpack +
         "    m = new(cls)\n"
-        "    m.__dict__ = {'_header': header, '_payload': frame[6:end], '_msgbuf': frame, "
-        "'_crc': crc, '_fieldnames': FIELDNAMES, '_type': TYPE, '_signed': False, "
-        "'_link_id': None, '_instances': None, '_instance_field': INSTANCE_FIELD, "
+        f"    m.__dict__ = {{{decoded}, '_fieldnames': FIELDNAMES, '_type': TYPE, "
+        "'_instances': None, '_instance_field': INSTANCE_FIELD, "
         f"'_instance_offset': INSTANCE_OFFSET, {fields}}}\n"
+        "    return m\n"
+        "def called(frame, start, end, header, crc):\n" + unpack +
+        f"    m = cls({', '.join(values)})\n"
+        f"    m.__dict__.update({{{decoded}}})\n"
         "    return m\n")
+    size = cls.unpacker.size
     scope = {"SIZE": size, "ZEROS": bytes(size), "unpack_from": cls.unpacker.unpack_from,
              "new": object.__new__, "cls": cls, "FIELDNAMES": cls.fieldnames,
              "TYPE": cls.msgname, "INSTANCE_FIELD": cls.instance_field,
              "INSTANCE_OFFSET": cls.instance_offset}
     exec(compile(source, f"<aliv decode {cls.msgname}>", "exec"), scope)  # noqa: S102
-    return scope["make"]
+    make, called = scope["make"], scope["called"]
+    for payload in (bytes(size), bytes((i * 37 + 11) % 256 for i in range(size))):
+        frame = bytes(10) + payload + bytes(2)
+        if vars(make(frame, 10, 10 + size, None, 0)) != vars(called(frame, 10, 10 + size,
+                                                                    None, 0)):
+            return called
+    return make
 
 
 class FrameReader:
