@@ -208,11 +208,15 @@ def warm_up(stream: TextIO = sys.stderr) -> dict[str, float]:
 
 
 def kernels() -> dict[str, Callable]:
-    """Every numba kernel defined in analysis/, by its dotted name."""
+    """Every numba kernel defined in analysis/ and flightdata/, by its dotted name."""
     from numba.core.dispatcher import Dispatcher
 
+    import flightdata  # the frame splitter's kernels (flightdata.mavlink.framing)
+
     found: dict[str, Callable] = {}
-    for info in pkgutil.walk_packages(analysis.__path__, "analysis."):
+    infos = [*pkgutil.walk_packages(analysis.__path__, "analysis."),
+             *pkgutil.walk_packages(flightdata.__path__, "flightdata.")]
+    for info in infos:
         module = importlib.import_module(info.name)
         for name, obj in vars(module).items():
             if isinstance(obj, Dispatcher) and obj.py_func.__module__ == module.__name__:

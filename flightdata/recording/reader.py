@@ -233,24 +233,25 @@ def redecode_raw(paths: Path | str | Iterable[Path | str], *, include_bad: bool 
     from pymavlink.dialects.v20 import common
 
     from flightdata.mavlink.dialect import follow_heartbeat
+    from flightdata.mavlink.framing import FrameReader
 
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
-    parsers: dict[str, Any] = {}
+    readers: dict[str, Any] = {}
     for path in paths:
         for record in RecordingReader(path).records(topics=(RAW_TOPIC,)):
-            parser = parsers.get(record.link)
-            if parser is None:
+            reader = readers.get(record.link)
+            if reader is None:  # the station's splitter, frames kept across reads
                 parser = common.MAVLink(None)
                 parser.robust_parsing = True
-                parsers[record.link] = parser
-            decoded = parser.parse_buffer(record.payload)
+                reader = readers[record.link] = FrameReader(parser, datagrams=False)
+            decoded = reader.split(record.payload)
             if not decoded:
                 continue
             stamp = record.log_time_ns / 1e9
             for msg in decoded:
                 if not include_bad and msg.get_type() == "BAD_DATA":
                     continue
-                follow_heartbeat(parser, msg)  # ArduPilot: ardupilotmega, as the station
+                follow_heartbeat(reader.parser, msg)  # ArduPilot: ardupilotmega, as the station
                 msg._timestamp = stamp
                 yield msg

@@ -4,8 +4,9 @@ the HIL plant's link to the board both read through :class:`Transport`.
 Reading is done here rather than with pymavlink's ``recv_msg``/``recv_match``, which parse one
 message per call and hand out no bytes: :meth:`Transport.read` returns each chunk exactly as it
 came (a UDP datagram, or what a serial port or TCP socket had), so a recorder keeps garbage
-too, and :meth:`Transport.parse` decodes a chunk with ``mav.parse_buffer`` (robust parsing: bad
-bytes come back as BAD_DATA messages). UDP and serial are read through the connection's own
+too, and :meth:`Transport.parse` decodes a chunk as ``mav.parse_buffer`` would (robust
+parsing: bad bytes come back as BAD_DATA messages), with the compiled splitter of
+:mod:`flightdata.mavlink.framing`. UDP and serial are read through the connection's own
 ``recv``; TCP sockets directly, because pymavlink's TCP ``recv`` prints to stdout on EOF and a
 closed ``tcpin`` peer would otherwise spin (the socket stays readable at EOF).
 
@@ -30,7 +31,8 @@ import select
 import socket
 import time
 
-from flightdata.mavlink.dialect import drop_partial_frame, mavlink
+from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.framing import FrameReader
 from groundstation.link.protocol import LinkError, full_connection, mavutil, open_connection
 
 #: the kernel receive buffer asked for on datagram links (capped by net.core.rmem_max)
@@ -60,6 +62,7 @@ class Transport:
         self.unanswered_senders = 0  # udpin datagrams from senders not taken as peers
         self.peer_generation = 0  # tcpin: clients accepted so far
         self.conn = open_connection(self.name, source_system, source_component, signing_key)
+        self._frames: FrameReader | None = None
         self._kind_of_connection()
         self._enlarge_receive_buffer()
 
@@ -199,12 +202,16 @@ class Transport:
         c.fd = c.listen.fileno()
 
     def parse(self, chunk: bytes) -> list:
-        """Decode a chunk: messages, BAD_DATA and UNKNOWN_* included, in order."""
-        mav = self.conn.mav
-        msgs = mav.parse_buffer(chunk) or []
-        if self.is_datagram and self.whole_frames_per_datagram and mav.buf_len():
-            drop_partial_frame(mav)
-            self.truncated += 1
+        """Decode a chunk: messages, BAD_DATA and UNKNOWN_* included, in order (the
+        station's compiled splitter, :class:`~flightdata.mavlink.framing.FrameReader`, with
+        the connection's parser's dialect and signing)."""
+        reader = self._frames
+        if reader is None or reader.parser is not self.conn.mav:  # new, or reopened
+            reader = self._frames = FrameReader(
+                self.conn.mav, self.is_datagram and self.whole_frames_per_datagram)
+        truncated = reader.truncated
+        msgs = reader.split(chunk)
+        self.truncated += reader.truncated - truncated
         return msgs
 
     def receive(self, timeout: float) -> list:
