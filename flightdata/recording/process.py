@@ -3,12 +3,16 @@
 Why: on the live path, turning every decoded message into JSON and an MCAP record costs as
 much as decoding it, and a thread would not help (the GIL). :class:`RecorderProcess` has the
 :class:`~flightdata.recording.writer.Recorder`'s calls; in the station's process each call
-only appends to a batch: the raw chunk as received, or, for a decoded message, its frame's
-bytes (``msg._msgbuf``, already checked by the station's parser). A spawned child receives
-the batches through a pipe, decodes each frame again with pymavlink's own ``decode`` (the
-same fields as the station's message) and calls a real ``Recorder``, so the files are the
-ones the in-process recorder writes: raw, ``/mavlink/<TYPE>``, events, ``/tf``, ``/pose``
-and every JSON channel (Foxglove's), in call order.
+only appends to a batch. The station hands over each raw chunk of the vehicle's link once
+(:meth:`RecorderProcess.derive_messages`): the child splits it with the station's own
+:class:`~flightdata.mavlink.framing.FrameReader` and writes each message as JSON
+(``/mavlink/<TYPE>``) after the chunk, so the receive path pays for one item per chunk. On a
+signed link (the child has no key) the station hands over, for each message it accepted,
+the frame's bytes (``msg._msgbuf``), which the child decodes again with pymavlink's own
+``decode``. The child calls a real ``Recorder``, so the files hold what the in-process
+recorder writes when asked for the decoded messages: raw, ``/mavlink/<TYPE>``, events,
+``/tf``, ``/pose`` and every JSON channel (Foxglove's), in call order (a chunk's messages
+follow its raw bytes).
 
 Crash safety. A batch goes to the child when it holds ``batch_bytes`` or when its first item
 is ``batch_age_s`` old (checked at each call and at :meth:`poll`); the child ends its chunks
