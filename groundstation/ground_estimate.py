@@ -21,6 +21,18 @@ offline one is centred, zero phase), used while the newest velocity is fresh.
 A sample with a NaN or infinite accelerometer or gyroscope value is skipped (counted in
 ``skipped``); a bad magnetometer or pressure value is treated as "not updated". A vehicle
 reboot restarts the filters (they initialise again on the next ``init_samples`` samples).
+
+Batches (issue 27): stepped one sample at a time the two estimators cost about 80 us a sample
+in Python around their small kernels, a third of the receive path's budget at 250 Hz. So
+:meth:`GroundEstimate.imu` only stages a sample (its values as one row of a preallocated
+array, :mod:`analysis.estimators.live_batch`), and the staged samples are stepped together,
+one kernel call per estimator (:meth:`~analysis.estimators.live.LiveEstimator.update_batch`),
+once they span ``batch_s`` of vehicle time (20 ms by default: the browser view draws at 30 Hz)
+or when :meth:`GroundEstimate.flush` is called (the station does at every poll, so a quiet link
+holds nothing back, and before a reboot's restart and at its close). Each sample's row keeps
+its own times, and the rows are those of stepping each sample at once (the tests compare them).
+An estimator without a batch step (a registered live block of another kind) still steps as
+each sample comes.
 """
 
 from __future__ import annotations
@@ -31,19 +43,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.estimators.entry import LiveSettings
-from analysis.estimators.registry import live_estimator
-from analysis.model.simulated_airframe import (
-    IMU_UPDATED,
-    MAG_UPDATED,
-    PRESSURE_UPDATED,
-    SensorReadings,
+from analysis.estimators.entry import BatchedLiveFilter, LiveAttitudeFilter, LiveSettings
+from analysis.estimators.live_batch import (
+    OUT_COLUMNS,
+    STAGED_COLUMNS,
+    T_GROUND,
+    T,
+    staged_linear_accel,
+    staged_readings,
 )
+from analysis.estimators.registry import live_estimator
+from analysis.model.simulated_airframe import IMU_UPDATED, MAG_UPDATED, PRESSURE_UPDATED
 from flightdata.schema import ground_estimate_topic
 
 ABS_PRESSURE_BIT = 1 << 9  # HIGHRES_IMU / HIL_SENSOR fields_updated
 #: A stream of SCALED_PRESSURE is "current" when one came within this time.
 BARO_STALE_S = 2.0
+#: The most samples staged at once: a batch is stepped when full, whatever its span (a
+#: vehicle clock that stands still or runs back must not grow it).
+BATCH_CAPACITY = 256
+#: The standard atmosphere's pressure (Pa): what the filters are given before any reading
+#: (they do not fuse it: no reading is marked new).
+NO_PRESSURE_PA = 101325.0
+#: One velocity: (t_boot s, v_north, v_east, v_down m/s).
+Velocity = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -55,64 +78,92 @@ class GroundEstimateConfig:
     velocity_window_s: float | None = 0.3
     velocity_min_samples: int = 3
     velocity_stale_s: float = 0.2
+    #: the staged samples are stepped once they span this much vehicle time (s); 0 steps
+    #: each sample as it comes
+    batch_s: float = 0.02
 
     def __post_init__(self) -> None:
         for kind in self.kinds:
             live_estimator(kind)  # a registered estimator with a live block
+        if not self.batch_s >= 0.0:
+            raise ValueError(f"batch_s must be >= 0 s, got {self.batch_s}")
 
 
 class GroundEstimate:
-    """The live filters of one vehicle. ``imu`` returns rows for ``ground_estimate_<kind>``."""
+    """The live filters of one vehicle. ``imu`` and ``flush`` return the rows for
+    ``ground_estimate_<kind>`` of the samples stepped (module docstring)."""
 
     def __init__(self, sysid: int, config: GroundEstimateConfig | None = None) -> None:
         self.sysid = sysid
         self.config = config or GroundEstimateConfig()
         entries = {kind: live_estimator(kind) for kind in self.config.kinds}
         settings = LiveSettings(init_samples=self.config.init_samples)
-        self.estimators = {kind: entry.live(settings) for kind, entry in entries.items()}
+        self.estimators: dict[str, LiveAttitudeFilter] = {
+            kind: entry.live(settings) for kind, entry in entries.items()}
         self.aided = {kind for kind, entry in entries.items() if entry.live_aided}
         self.topics = {kind: ground_estimate_topic(kind, entry.title).name
                        for kind, entry in entries.items()}
+        # (estimator, its topic, aided) of those with a batch step, and of the others
+        self._batched: list[tuple[BatchedLiveFilter, str, bool]] = []
+        self._each: list[tuple[LiveAttitudeFilter, str, bool]] = []
+        for kind, est in self.estimators.items():
+            if isinstance(est, BatchedLiveFilter):
+                self._batched.append((est, self.topics[kind], kind in self.aided))
+            else:
+                self._each.append((est, self.topics[kind], kind in self.aided))
+        self._staged = np.zeros((BATCH_CAPACITY, STAGED_COLUMNS))
+        self._out = np.zeros((BATCH_CAPACITY, OUT_COLUMNS))
         self.skipped = 0
         self.reset()
 
     def reset(self) -> None:
+        """Restart the filters (a reboot); samples still staged are dropped (:meth:`flush`
+        first to keep their rows)."""
         for est in self.estimators.values():
             est.reset()
-        self._mag = np.zeros(3)
+        self._mag = (0.0, 0.0, 0.0)
         self._pressure_pa = math.nan
         self._baro_t = -math.inf
         self._new_baro = False
         self.samples = 0
-        self._velocities: deque[tuple[float, np.ndarray]] = deque(maxlen=256)
+        self._velocities: deque[Velocity] = deque(maxlen=256)
+        self._slope: tuple[float, float, float] | None = None  # of the velocities in the deque
+        self._fitted = False  # is _slope that of the deque as it is?
         self.aided_samples = 0  # IMU samples the aided filters took with a linear acceleration
+        self._pending = 0  # samples staged, not stepped yet
+        self._pending_t0 = 0.0  # the vehicle time of the first of them
 
+    # --- the velocity aiding --------------------------------------------------------------
     def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
         """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""
-        if math.isfinite(t_boot + v_ned[0] + v_ned[1] + v_ned[2]):
-            if self._velocities and t_boot <= self._velocities[-1][0]:
+        vn, ve, vd = v_ned
+        if math.isfinite(t_boot + vn + ve + vd):
+            vel = self._velocities
+            if vel and t_boot <= vel[-1][0]:
                 return  # an older or repeated sample adds nothing to a causal slope
-            self._velocities.append((t_boot, np.array(v_ned, dtype=float)))
+            vel.append((t_boot, vn, ve, vd))
+            self._fitted = False
 
-    def _linear_accel(self, t_boot: float) -> np.ndarray | None:
+    def _linear_accel(self, t_boot: float) -> tuple[float, float, float] | None:
         """dv/dt (NED m/s^2) at ``t_boot`` from the velocities just before it, or None."""
         cfg = self.config
         window = cfg.velocity_window_s
         vel = self._velocities
         if window is None or not vel or t_boot - vel[-1][0] > cfg.velocity_stale_s:
             return None
-        while vel and vel[0][0] < t_boot - window:
-            vel.popleft()
+        start = t_boot - window
+        if vel[0][0] < start:
+            while vel and vel[0][0] < start:
+                vel.popleft()
+            self._fitted = False
         if len(vel) < cfg.velocity_min_samples:
             return None
-        t = np.fromiter((s[0] for s in vel), dtype=float, count=len(vel))
-        v = np.stack([s[1] for s in vel])
-        tc = t - t.mean()
-        sxx = float(tc @ tc)
-        if sxx <= 1e-12:
-            return None
-        return tc @ (v - v.mean(axis=0)) / sxx  # the least-squares slope
+        if not self._fitted:  # the window changed (~60 times a second): fit it again
+            self._slope = least_squares_slope(vel)
+            self._fitted = True
+        return self._slope
 
+    # --- the sensors ----------------------------------------------------------------------
     def pressure(self, pressure_pa: float, t_ground: float) -> None:
         """A SCALED_PRESSURE reading (Pa)."""
         if math.isfinite(pressure_pa) and pressure_pa > 0:
@@ -121,19 +172,21 @@ class GroundEstimate:
             self._new_baro = True
 
     def imu(self, m, t_ground: float, t_boot: float) -> list[tuple[str, tuple]]:
-        """Step on one HIGHRES_IMU / HIL_SENSOR message; the rows to store."""
-        accel = (m.xacc, m.yacc, m.zacc)
-        gyro = (m.xgyro, m.ygyro, m.zgyro)
+        """Take one HIGHRES_IMU / HIL_SENSOR message; the rows to store (those of a batch
+        stepped now, and of the estimators that step each sample)."""
+        ax, ay, az = m.xacc, m.yacc, m.zacc
+        gx, gy, gz = m.xgyro, m.ygyro, m.zgyro
         # one sum is NaN or infinite when any term is (or when values are absurd: skip too)
-        if not math.isfinite(accel[0] + accel[1] + accel[2] + gyro[0] + gyro[1] + gyro[2]
-                             + t_boot):
+        if not math.isfinite(ax + ay + az + gx + gy + gz + t_boot):
             self.skipped += 1
             return []
         fields = m.fields_updated or 0xFFFF  # 0: an old sender that never sets the bits
         updated = IMU_UPDATED
-        if fields & MAG_UPDATED and math.isfinite(m.xmag + m.ymag + m.zmag):
-            self._mag = np.array((m.xmag, m.ymag, m.zmag))
-            updated |= MAG_UPDATED
+        if fields & MAG_UPDATED:
+            mag = (m.xmag, m.ymag, m.zmag)
+            if math.isfinite(mag[0] + mag[1] + mag[2]):
+                self._mag = mag
+                updated |= MAG_UPDATED
         if t_ground - self._baro_t < BARO_STALE_S:
             if self._new_baro:
                 updated |= PRESSURE_UPDATED
@@ -143,25 +196,86 @@ class GroundEstimate:
             if math.isfinite(p) and p > 0:
                 self._pressure_pa = p
                 updated |= PRESSURE_UPDATED
-        if not math.isfinite(self._pressure_pa):
+        pressure = self._pressure_pa
+        if not math.isfinite(pressure):
             updated &= ~PRESSURE_UPDATED
-        readings = SensorReadings(t_boot, np.array(accel), np.array(gyro), self._mag,
-                                  self._pressure_pa if math.isfinite(self._pressure_pa)
-                                  else 101325.0, m.temperature, updated)
+            pressure = NO_PRESSURE_PA
         self.samples += 1
-        rows = []
-        accel_ned = self._linear_accel(t_boot) if self.aided else None
-        if accel_ned is not None:
+        a_lin = self._linear_accel(t_boot) if self.aided else None
+        if a_lin is None:
+            aided, a_lin = 0.0, (0.0, 0.0, 0.0)
+        else:
+            aided = 1.0
             self.aided_samples += 1
-        for kind, est in self.estimators.items():
-            est.update(readings, accel_ned if kind in self.aided else None)
+        i = self._pending
+        mx, my, mz = self._mag
+        self._staged[i] = (t_boot, ax, ay, az, gx, gy, gz, mx, my, mz, pressure, m.temperature,
+                           updated, aided, a_lin[0], a_lin[1], a_lin[2], t_ground)
+        rows = self._step_each(i) if self._each else []
+        if i == 0:
+            self._pending_t0 = t_boot
+        self._pending = i + 1
+        if t_boot - self._pending_t0 >= self.config.batch_s or i + 1 == BATCH_CAPACITY:
+            rows += self.flush()
+        return rows
+
+    # --- stepping -------------------------------------------------------------------------
+    def flush(self) -> list[tuple[str, tuple]]:
+        """Step the staged samples now; their rows."""
+        n = self._pending
+        if n == 0 or not self._batched:
+            self._pending = 0
+            return []
+        self._pending = 0
+        staged, out, sysid = self._staged, self._out, self.sysid
+        t_ground = staged[:n, T_GROUND].tolist()
+        t_boot = staged[:n, T].tolist()
+        rows: list[tuple[str, tuple]] = []
+        for est, topic, aided in self._batched:
+            first = est.update_batch(staged, n, out, aided)
+            rows += [(topic, (tg, tb, sysid, *r)) for tg, tb, r in
+                     zip(t_ground[first:], t_boot[first:], out[first:n].tolist(), strict=True)]
+        return rows
+
+    def _step_each(self, i: int) -> list[tuple[str, tuple]]:
+        """The estimators without a batch step, on staged sample i."""
+        s = self._staged[i]
+        readings = staged_readings(s)
+        a_lin = staged_linear_accel(s)
+        rows = []
+        for est, topic, aided in self._each:
+            est.update(readings, a_lin if aided else None)
             if est.ready:
                 a, z = est.attitude, est.altitude
-                rows.append((self.topics[kind], (t_ground, t_boot, self.sysid, float(a[0]),
-                                                 float(a[1]), float(a[2]), float(z[1]),
-                                                 float(z[0]))))
+                rows.append((topic, (float(s[T_GROUND]), float(s[T]), self.sysid, float(a[0]),
+                                     float(a[1]), float(a[2]), float(z[1]), float(z[0]))))
         return rows
 
     @property
     def ready(self) -> bool:
         return any(est.ready for est in self.estimators.values())
+
+
+def least_squares_slope(samples: deque[Velocity]) -> tuple[float, float, float] | None:
+    """The least-squares slope dv/dt of (t, v) samples (NED m/s^2), or None when their times
+    do not spread: S_tv / S_tt with S_tt = sum t^2 - (sum t)^2 / n and S_tv = sum t v -
+    sum t sum v / n, one pass in plain Python (the window holds ten or so samples: numpy's
+    arrays would cost more than the sums). The times are taken from the first one's, so the
+    sums do not lose the slope to the size of the boot time."""
+    t0 = samples[0][0]
+    st = stt = sn = se = sd = stn = ste = std = 0.0
+    for t, vn, ve, vd in samples:
+        t -= t0
+        st += t
+        stt += t * t
+        sn += vn
+        se += ve
+        sd += vd
+        stn += t * vn
+        ste += t * ve
+        std += t * vd
+    mean_t = st / len(samples)
+    sxx = stt - st * mean_t
+    if sxx <= 1e-12:
+        return None
+    return (stn - mean_t * sn) / sxx, (ste - mean_t * se) / sxx, (std - mean_t * sd) / sxx

@@ -239,6 +239,10 @@ class GroundStation(MavlinkDecoder):
                 self.link.close()
             for out in self.outs:
                 out.close()
+            # nothing comes in any more: the ground estimate's last samples into the
+            # buffers, which outlive the close (last, so that no error here keeps the
+            # recording or the link open)
+            self._flush_estimates()
 
     def __enter__(self) -> GroundStation:
         return self
@@ -331,6 +335,14 @@ class GroundStation(MavlinkDecoder):
         if vehicle.estimate is not None:
             for name, row in vehicle.estimate.imu(msg, tg, tb):
                 vehicle.telemetry.append(name, row)
+
+    def _flush_estimates(self) -> None:
+        """Step the ground estimate's staged samples now (it steps them in batches of 20 ms
+        of vehicle time: a quiet link, a reboot or the close must not hold them back)."""
+        for vehicle in self.vehicles.values():
+            if vehicle.estimate is not None:
+                for name, row in vehicle.estimate.flush():
+                    vehicle.telemetry.append(name, row)
 
     def _velocity(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
                   t_ns: int) -> None:
@@ -431,6 +443,8 @@ class GroundStation(MavlinkDecoder):
     def _rebooted(self, vehicle: Vehicle, health: ComponentHealth, boot_s: float,
                   t: float) -> None:
         if vehicle.estimate is not None:
+            for name, row in vehicle.estimate.flush():  # the samples from before the reboot
+                vehicle.telemetry.append(name, row)
             vehicle.estimate.reset()
         super()._rebooted(vehicle, health, boot_s, t)
         if vehicle.autopilot_compid == health.compid:
@@ -457,7 +471,9 @@ class GroundStation(MavlinkDecoder):
                     messages=n, reason=why)
 
     def periodic(self, now: float) -> None:
-        """Heartbeat, link-lost checks and, once per tick, rates and ``link`` rows."""
+        """Heartbeat, link-lost checks, the ground estimate's pending samples and, once per
+        tick, rates and ``link`` rows."""
+        self._flush_estimates()
         if self.link is not None:
             self.link.service(now)
             if self.link.closed and not self._closed_reported:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -85,6 +85,16 @@ class LiveAttitudeFilter(Protocol):
     def reset(self) -> None: ...
 
     def update(self, r: SensorReadings, linear_accel_ned: np.ndarray | None = None) -> None: ...
+
+
+@runtime_checkable
+class BatchedLiveFilter(LiveAttitudeFilter, Protocol):
+    """A live filter that also steps many staged IMU samples in one call (the ground station's
+    batches, :mod:`analysis.estimators.live_batch`; :meth:`analysis.estimators.live.
+    LiveEstimator.update_batch` says what it does)."""
+
+    def update_batch(self, staged: np.ndarray, n: int, out: np.ndarray,
+                     aided: bool = True) -> int: ...
 
 
 #: The offline rerun: the inputs, the estimator's configuration, the height filters' and the

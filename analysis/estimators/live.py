@@ -5,6 +5,10 @@ or the full model) steps on each IMU sample using the latest magnetometer readin
 altitude KF steps on each new barometer reading, as on the vehicle. The first
 ``init_samples`` IMU samples, taken at rest, initialise them: the earth field (full EKF), the
 magnetometer calibration (seed EKF), the barometric reference and the starting attitude.
+
+Two ways to step: :meth:`LiveEstimator.update` on one :class:`SensorReadings` (the simulated
+vehicle, the HIL bridge), or :meth:`LiveEstimator.update_batch` on many staged samples at once
+(the ground station, :mod:`.live_batch`: one kernel call for the batch, the same estimates).
 """
 
 from __future__ import annotations
@@ -37,6 +41,16 @@ from analysis.estimators import (
     seed_measurement_into,
 )
 from analysis.estimators.entry import LiveSettings
+from analysis.estimators.live_batch import (
+    PITCH,
+    ROLL,
+    YAW,
+    Z_DOT,
+    Z,
+    full_live_batch,
+    seed_live_batch,
+    staged_readings,
+)
 from analysis.model.frames import wrap_angle
 from analysis.model.simulated_airframe import SensorReadings
 
@@ -104,6 +118,13 @@ class LiveEstimator:
         self._r_acc, self._r_mag = arr(cfg.full.r_acc), arr(cfg.full.r_mag)
         self._r_seed, self._q_alt = arr(cfg.seed.r), arr(cfg.altitude.q)
         self._r_acc_aided = arr(cfg.full.r_acc_aided)
+        # the batch kernels' scalars as floats: an int in a configuration would compile them
+        # again for other argument types
+        f, p = cfg.full, cfg.seed
+        self._full_scalars = (float(f.g), float(f.inflate_scale), float(f.gate))
+        self._aided_scalars = (float(f.aided_inflate_scale), float(f.aided_gate))
+        self._seed_scalars = (float(p.declination_rad), float(p.g))
+        self._p_sea = float(cfg.altitude.p_sea)
 
     # --- stepping ----------------------------------------------------------------------
     def update(self, r: SensorReadings, linear_accel_ned: np.ndarray | None = None) -> None:
@@ -124,6 +145,45 @@ class LiveEstimator:
         self._correct(r, linear_accel_ned)
         self._last_t = r.time_s
         self._last_gyro = np.asarray(r.gyro_rad_s, dtype=float).copy()
+
+    def update_batch(self, staged: np.ndarray, n: int, out: np.ndarray,
+                     aided: bool = True) -> int:
+        """Step on the staged samples ``staged[:n]`` (rows of :mod:`.live_batch`'s columns)
+        as :meth:`update` would on each in turn (``aided``: with the staged linear
+        acceleration where there is one), and write each sample's estimate into ``out[k]``
+        (roll, pitch, yaw, z, z_dot). Returns the first sample with an estimate: the filters
+        initialise on the first ``init_samples`` samples since the start (n: still then)."""
+        k = 0
+        while k < n and not self.ready:  # the initialisation, once per start: in Python
+            self.update(staged_readings(staged[k]))  # (takes no linear acceleration)
+            k += 1
+        if not self.ready:
+            return n
+        first = k - 1 if k else 0  # k > 0: staged[k - 1] initialised, its estimate is out
+        if k:
+            a, z = self.attitude, self.altitude
+            row = out[k - 1]
+            row[ROLL], row[PITCH], row[YAW], row[Z], row[Z_DOT] = a[0], a[1], a[2], z[1], z[0]
+        if k == n:
+            return first
+        if self.config.kind == "full":
+            g, inflate_scale, gate = self._full_scalars
+            aided_inflate_scale, aided_gate = self._aided_scalars
+            self._last_t, self._last_baro_t = full_live_batch(
+                staged, k, n, out, self._x, self._P, self._kf_x, self._kf_P, self._last_gyro,
+                self._last_t, self._last_baro_t, self._work, self._n_I, g, self._q_full,
+                self._r_acc, inflate_scale, gate, aided, self._r_acc_aided,
+                aided_inflate_scale, aided_gate, self._r_mag, self._q_alt, self._r_alt,
+                self._h_ref, self._p_sea)
+        else:
+            declination_rad, g = self._seed_scalars
+            self._last_t, self._last_baro_t = seed_live_batch(
+                staged, k, n, out, self._x, self._P, self._kf_x, self._kf_P, self._last_gyro,
+                self._last_t, self._last_baro_t, self._y, self._alignment, declination_rad,
+                g, self._q_seed, self._r_seed, self._q_alt, self._r_alt, self._h_ref,
+                self._p_sea)
+        self._publish()
+        return first
 
     def _initialise(self) -> None:
         cfg = self.config
