@@ -60,7 +60,7 @@ def _feed(stream: list[tuple[str, object, float, float]], buffers: bool) -> tupl
     flush = getattr(estimate, "flush", None)
     next_flush = stream[0][2] + FLUSH_S
     n_imu = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for kind, value, tg, tb in stream:
         if kind == "imu":
             n_imu += 1
@@ -78,7 +78,7 @@ def _feed(stream: list[tuple[str, object, float, float]], buffers: bool) -> tupl
             if buffers:
                 for name, row in rows:
                     telemetry.append(name, row)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     assert estimate.aided_samples > 0.9 * n_imu - 100, "the aiding did not run"
     return elapsed, n_imu
 
@@ -88,7 +88,7 @@ def run(quick: bool = False) -> dict[str, float]:
     _feed(stream[:2000], True)  # compiles the kernels
 
     def best(buffers: bool) -> float:
-        return min(s / n for s, n in (_feed(stream, buffers) for _ in range(3))) * 1e6
+        return min(s / n for s, n in (_feed(stream, buffers) for _ in range(5))) * 1e6
 
     return {"ground_estimate_us_per_imu_sample": round(best(False), 2),
             "ground_estimate_us_per_imu_sample_with_buffers": round(best(True), 2)}

@@ -38,6 +38,7 @@ each sample comes.
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
 from dataclasses import dataclass
 
@@ -45,7 +46,6 @@ import numpy as np
 
 from analysis.estimators.entry import BatchedLiveFilter, LiveAttitudeFilter, LiveSettings
 from analysis.estimators.live_batch import (
-    OUT_COLUMNS,
     STAGED_COLUMNS,
     T_GROUND,
     T,
@@ -65,6 +65,10 @@ BATCH_CAPACITY = 256
 #: The standard atmosphere's pressure (Pa): what the filters are given before any reading
 #: (they do not fuse it: no reading is marked new).
 NO_PRESSURE_PA = 101325.0
+#: A row of topic ``ground_estimate_<kind>``: t, t_boot_s, sysid, then the estimate as the
+#: batch kernels write it (roll, pitch, yaw, z, z_dot: analysis.estimators.live_batch's out).
+ROW_COLUMNS = 8
+ESTIMATE = 3
 #: One velocity: (t_boot s, v_north, v_east, v_down m/s).
 Velocity = tuple[float, float, float, float]
 
@@ -112,7 +116,17 @@ class GroundEstimate:
             else:
                 self._each.append((est, self.topics[kind], kind in self.aided))
         self._staged = np.zeros((BATCH_CAPACITY, STAGED_COLUMNS))
-        self._out = np.zeros((BATCH_CAPACITY, OUT_COLUMNS))
+        # a sample is written with struct into the array's own memory: less than half the
+        # time of numpy's row assignment from a tuple, on every IMU sample
+        self._staged_memory = memoryview(self._staged).cast("B")
+        self._stage = struct.Struct(f"{STAGED_COLUMNS}d").pack_into
+        self._staged_bytes = self._staged.strides[0]  # of one sample
+        # the batch's rows: its times, the sysid, and the estimate the kernels write (into
+        # the view of those columns), so a row is one tolist away
+        self._rows = np.zeros((BATCH_CAPACITY, ROW_COLUMNS))
+        self._rows[:, 2] = sysid
+        self._estimates = self._rows[:, ESTIMATE:]
+        self._batch_s = self.config.batch_s
         self.skipped = 0
         self.reset()
 
@@ -126,9 +140,10 @@ class GroundEstimate:
         self._baro_t = -math.inf
         self._new_baro = False
         self.samples = 0
-        self._velocities: deque[Velocity] = deque(maxlen=256)
-        self._slope: tuple[float, float, float] | None = None  # of the velocities in the deque
-        self._fitted = False  # is _slope that of the deque as it is?
+        window = self.config.velocity_window_s
+        self._velocities = VelocityWindow(rebase_s=max(1.0, 3.0 * (window or 0.0)))
+        self._slope: tuple[float, float, float] | None = None  # of the velocities' window
+        self._fitted = False  # is _slope that of the window as it is?
         self.aided_samples = 0  # IMU samples the aided filters took with a linear acceleration
         self._pending = 0  # samples staged, not stepped yet
         self._pending_t0 = 0.0  # the vehicle time of the first of them
@@ -137,9 +152,9 @@ class GroundEstimate:
     def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
         """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""
         vn, ve, vd = v_ned
-        if math.isfinite(t_boot + vn + ve + vd):
+        if self.config.velocity_window_s is not None and math.isfinite(t_boot + vn + ve + vd):
             vel = self._velocities
-            if vel and t_boot <= vel[-1][0]:
+            if vel.samples and t_boot <= vel.samples[-1][0]:
                 return  # an older or repeated sample adds nothing to a causal slope
             vel.append((t_boot, vn, ve, vd))
             self._fitted = False
@@ -149,17 +164,16 @@ class GroundEstimate:
         cfg = self.config
         window = cfg.velocity_window_s
         vel = self._velocities
-        if window is None or not vel or t_boot - vel[-1][0] > cfg.velocity_stale_s:
+        samples = vel.samples
+        if window is None or not samples or t_boot - samples[-1][0] > cfg.velocity_stale_s:
             return None
-        start = t_boot - window
-        if vel[0][0] < start:
-            while vel and vel[0][0] < start:
-                vel.popleft()
+        if samples[0][0] < t_boot - window:
+            vel.drop_older(t_boot - window)
             self._fitted = False
-        if len(vel) < cfg.velocity_min_samples:
+        if len(samples) < cfg.velocity_min_samples:
             return None
-        if not self._fitted:  # the window changed (~60 times a second): fit it again
-            self._slope = least_squares_slope(vel)
+        if not self._fitted:  # the window changed (~60 times a second)
+            self._slope = vel.slope()
             self._fitted = True
         return self._slope
 
@@ -209,13 +223,14 @@ class GroundEstimate:
             self.aided_samples += 1
         i = self._pending
         mx, my, mz = self._mag
-        self._staged[i] = (t_boot, ax, ay, az, gx, gy, gz, mx, my, mz, pressure, m.temperature,
-                           updated, aided, a_lin[0], a_lin[1], a_lin[2], t_ground)
+        self._stage(self._staged_memory, i * self._staged_bytes, t_boot, ax, ay, az, gx, gy,
+                    gz, mx, my, mz, pressure, m.temperature, updated, aided, a_lin[0],
+                    a_lin[1], a_lin[2], t_ground)  # the columns of live_batch
         rows = self._step_each(i) if self._each else []
         if i == 0:
             self._pending_t0 = t_boot
         self._pending = i + 1
-        if t_boot - self._pending_t0 >= self.config.batch_s or i + 1 == BATCH_CAPACITY:
+        if t_boot - self._pending_t0 >= self._batch_s or i + 1 == BATCH_CAPACITY:
             rows += self.flush()
         return rows
 
@@ -227,14 +242,13 @@ class GroundEstimate:
             self._pending = 0
             return []
         self._pending = 0
-        staged, out, sysid = self._staged, self._out, self.sysid
-        t_ground = staged[:n, T_GROUND].tolist()
-        t_boot = staged[:n, T].tolist()
+        staged, block = self._staged, self._rows
+        block[:n, 0] = staged[:n, T_GROUND]
+        block[:n, 1] = staged[:n, T]
         rows: list[tuple[str, tuple]] = []
         for est, topic, aided in self._batched:
-            first = est.update_batch(staged, n, out, aided)
-            rows += [(topic, (tg, tb, sysid, *r)) for tg, tb, r in
-                     zip(t_ground[first:], t_boot[first:], out[first:n].tolist(), strict=True)]
+            first = est.update_batch(staged, n, self._estimates, aided)
+            rows += [(topic, tuple(r)) for r in block[first:n].tolist()]
         return rows
 
     def _step_each(self, i: int) -> list[tuple[str, tuple]]:
@@ -256,26 +270,74 @@ class GroundEstimate:
         return any(est.ready for est in self.estimators.values())
 
 
-def least_squares_slope(samples: deque[Velocity]) -> tuple[float, float, float] | None:
-    """The least-squares slope dv/dt of (t, v) samples (NED m/s^2), or None when their times
-    do not spread: S_tv / S_tt with S_tt = sum t^2 - (sum t)^2 / n and S_tv = sum t v -
-    sum t sum v / n, one pass in plain Python (the window holds ten or so samples: numpy's
-    arrays would cost more than the sums). The times are taken from the first one's, so the
-    sums do not lose the slope to the size of the boot time."""
-    t0 = samples[0][0]
-    st = stt = sn = se = sd = stn = ste = std = 0.0
-    for t, vn, ve, vd in samples:
-        t -= t0
-        st += t
-        stt += t * t
-        sn += vn
-        se += ve
-        sd += vd
-        stn += t * vn
-        ste += t * ve
-        std += t * vd
-    mean_t = st / len(samples)
-    sxx = stt - st * mean_t
-    if sxx <= 1e-12:
-        return None
-    return (stn - mean_t * sn) / sxx, (ste - mean_t * se) / sxx, (std - mean_t * sd) / sxx
+class VelocityWindow:
+    """The velocities of the aiding's window, oldest first (at most ``maxlen``), with the
+    sums of their least-squares slope dv/dt = S_tv / S_tt (S_tt = sum t^2 - (sum t)^2 / n,
+    S_tv = sum t v - sum t sum v / n), kept as velocities come and go: one in or out adds or
+    takes its own terms, a few float operations, where a fit over the window would go
+    through all of them, about 60 times a second.
+
+    The times in the sums are taken from a reference time, moved to the oldest velocity (the
+    sums built again from the window) once that is ``rebase_s`` past it, and to the first
+    velocity into an empty window: so the terms stay of the window's size, and the slope
+    keeps its digits on a boot time of hours."""
+
+    def __init__(self, rebase_s: float = 1.0, maxlen: int = 256) -> None:
+        self.samples: deque[Velocity] = deque()
+        self.rebase_s = rebase_s
+        self.maxlen = maxlen
+        self._rebuild()
+
+    def append(self, sample: Velocity) -> None:
+        """A velocity newer than the window's."""
+        samples = self.samples
+        if len(samples) == self.maxlen:
+            self._add(samples.popleft(), -1.0)
+        samples.append(sample)
+        if len(samples) == 1 or samples[0][0] - self._t_ref > self.rebase_s:
+            self._rebuild()
+        else:
+            self._add(sample, 1.0)
+
+    def drop_older(self, start: float) -> None:
+        """The velocities before ``start`` leave the window."""
+        samples = self.samples
+        while samples and samples[0][0] < start:
+            self._add(samples.popleft(), -1.0)
+        if samples and samples[0][0] - self._t_ref > self.rebase_s:
+            self._rebuild()
+
+    def slope(self) -> tuple[float, float, float] | None:
+        """dv/dt (NED m/s^2) of the window, or None when its times do not spread."""
+        n = len(self.samples)
+        if n == 0:
+            return None
+        mean_t = self._st / n
+        sxx = self._stt - self._st * mean_t
+        if sxx <= 1e-12:
+            return None
+        return ((self._stn - mean_t * self._sn) / sxx, (self._ste - mean_t * self._se) / sxx,
+                (self._std - mean_t * self._sd) / sxx)
+
+    def _add(self, sample: Velocity, sign: float) -> None:
+        """One velocity's terms into the sums (sign 1) or out of them (-1: the same terms
+        negated, exactly)."""
+        t, vn, ve, vd = sample
+        t -= self._t_ref
+        w = sign * t
+        self._st += w
+        self._stt += w * t
+        self._sn += sign * vn
+        self._se += sign * ve
+        self._sd += sign * vd
+        self._stn += w * vn
+        self._ste += w * ve
+        self._std += w * vd
+
+    def _rebuild(self) -> None:
+        samples = self.samples
+        self._t_ref = samples[0][0] if samples else 0.0
+        self._st = self._stt = self._sn = self._se = self._sd = 0.0
+        self._stn = self._ste = self._std = 0.0
+        for sample in samples:
+            self._add(sample, 1.0)

@@ -7,7 +7,7 @@ link."""
 from __future__ import annotations
 
 import math
-from collections import defaultdict, deque
+from collections import defaultdict
 
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ from flightdata.mavlink.dialect import mavlink
 from groundstation.ground_estimate import (
     GroundEstimate,
     GroundEstimateConfig,
-    least_squares_slope,
+    VelocityWindow,
 )
 from tests.groundstation.per_sample_ground_estimate import PerSampleGroundEstimate
 from tests.helpers import FakeClock, encoder, frame, heartbeat, offline_station
@@ -181,15 +181,24 @@ def test_a_batch_waits_at_most_batch_s_of_vehicle_time():
     assert est.samples == 60 and est.ready
 
 
-def test_the_slope_is_the_least_squares_fit():
+def test_the_window_keeps_the_least_squares_slope_as_velocities_come_and_go():
     rng = np.random.default_rng(3)
-    for _ in range(20):
-        t = 5000.0 + np.sort(rng.uniform(0.0, 0.3, 9))  # a long flight's boot time
-        v = rng.normal(0.0, 3.0, (9, 3)) + 10.0
-        samples = deque((ti, *vi) for ti, vi in zip(t.tolist(), v.tolist(), strict=True))
-        want = np.polyfit(t - t[0], v, 1)[0]
-        np.testing.assert_allclose(least_squares_slope(samples), want, rtol=1e-9, atol=1e-9)
-    assert least_squares_slope(deque([(1.0, 0.0, 0.0, 0.0)] * 3)) is None  # no spread
+    window = VelocityWindow(rebase_s=1.2)
+    t = 5000.0  # a long flight's boot time
+    for k in range(20000):  # 30 Hz for 11 minutes, a 0.3 s window
+        t += rng.uniform(0.02, 0.045)
+        window.append((t, *(rng.normal(0.0, 3.0, 3) + 10.0 + 0.5 * k).tolist()))
+        window.drop_older(t - 0.3)
+        if k > 0 and k % 997 == 0 or k == 19999:
+            times = np.array([s[0] for s in window.samples])
+            v = np.array([s[1:] for s in window.samples])
+            want = np.polyfit(times - times[0], v, 1)[0]
+            np.testing.assert_allclose(window.slope(), want, rtol=1e-9, atol=1e-9)
+    still = VelocityWindow()
+    for _ in range(3):
+        still.append((1.0, 0.0, 0.0, 0.0))
+    assert still.slope() is None  # no spread in time
+    assert VelocityWindow().slope() is None
 
 
 def test_the_station_steps_what_waits_at_its_poll_and_its_close():
