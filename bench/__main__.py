@@ -13,8 +13,8 @@ import sys
 import time
 
 BENCHMARKS = ("bench.simulation", "bench.estimators", "bench.recording", "bench.live",
-              "bench.rerun", "bench.replay", "bench.web", "bench.hil", "bench.batch",
-              "bench.hostile", "bench.cli")
+              "bench.ground_estimate", "bench.rerun", "bench.replay", "bench.web", "bench.hil",
+              "bench.batch", "bench.hostile", "bench.cli")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -182,8 +182,8 @@ class LiveEstimator:
                 self._last_t, self._last_baro_t, self._y, self._alignment, declination_rad,
                 g, self._q_seed, self._r_seed, self._q_alt, self._r_alt, self._h_ref,
                 self._p_sea)
-        # the estimate of the batch's last sample, as _publish would make it from the state
-        # (the kernel wrapped the yaw already): a third of its time, once per batch
+        # the estimate of the batch's last sample, as _publish makes it from the state (the
+        # kernel wrapped the yaw already)
         self.attitude = out[n - 1, ROLL:YAW + 1].copy()
         if self.config.kind == "full":
             self.gyro_bias = self._x[3:6].copy()

@@ -2,7 +2,7 @@
 
 The ground station receives about 250 IMU samples a second per vehicle and steps two live
 estimators on each (:mod:`groundstation.ground_estimate`). One sample at a time
-(:meth:`.live.LiveEstimator.update`) the filters' arithmetic is a few microseconds, but the
+(:meth:`.live.LiveEstimator.update`) the filters' arithmetic is under a microsecond, but the
 Python around each small kernel call (one call per predict and per update, the arrays and
 :class:`SensorReadings` made for it) is tens of microseconds. So the station stages the
 samples into one array (one row per sample, :data:`STAGED_COLUMNS` wide) and steps a batch of

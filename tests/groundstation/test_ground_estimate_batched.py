@@ -153,6 +153,11 @@ def test_the_batches_give_the_rows_of_stepping_each_sample(stream, reference, ba
         np.testing.assert_allclose(got, np.array(want), rtol=0, atol=1e-9, err_msg=topic)
     assert (new.skipped, new.samples, new.aided_samples, new.ready) == (
         old.skipped, old.samples, old.aided_samples, old.ready)
+    for kind, est in new.estimators.items():  # what the live blocks publish, as each step's
+        was = old.estimators[kind]
+        for name in ("attitude", "gyro_bias", "altitude"):
+            np.testing.assert_allclose(getattr(est, name), getattr(was, name), rtol=0,
+                                       atol=1e-9, err_msg=f"{kind} {name}")
     assert new.skipped == 1 and new.aided_samples > 200  # the stream's cases were there
 
 
