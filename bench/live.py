@@ -211,26 +211,33 @@ def _latency(seconds: float) -> dict[str, float]:
 
 def run(quick: bool = False) -> dict[str, float]:
     seconds = 20.0 if quick else 100.0
-    repeats = 1 if quick else 3
+    repeats = 2 if quick else 3
     datagrams, n = make_datagrams(seconds)
     stream = b"".join(datagrams)
     chunks = [stream[i:i + 4096] for i in range(0, len(stream), 4096)]
     _throughput(datagrams[:500], _count(datagrams[:500]), ground_estimate=True)  # warm up
 
-    def best(**kw) -> float:
-        return round(max(_throughput(kw.pop("chunks", datagrams), n, **kw)
-                         for _ in range(repeats)))
-
+    variants: dict[str, dict] = {
+        "live_msgs_per_s": {},  # decode + ring buffers + time sync + health + recording
+        "live_msgs_per_s_with_ground_estimate": {"ground_estimate": True},
+        "live_msgs_per_s_no_recording": {"record": False},
+        "live_msgs_per_s_4k_chunks": {"chunks": chunks, "datagrams": False},
+        "live_msgs_per_s_writer_process": {"writer_process": True},
+        # the decoded JSON channels written inline too (--record-messages)
+        "live_msgs_per_s_record_messages": {"record_messages": True},
+    }
     out: dict[str, float] = {"live_bench_messages": float(n),
                              "live_load_average_1min_before": round(os.getloadavg()[0], 2)}
-    out["live_msgs_per_s"] = best()  # decode + ring buffers + time sync + health + recording
-    out["live_msgs_per_s_with_ground_estimate"] = best(ground_estimate=True)
-    out["live_msgs_per_s_no_recording"] = best(record=False)
-    out["live_msgs_per_s_4k_chunks"] = best(chunks=chunks, datagrams=False)
-    out["live_msgs_per_s_writer_process"] = best(writer_process=True)
-    # the decoded JSON channels written inline too (--record-messages)
-    out["live_msgs_per_s_record_messages"] = best(record_messages=True)
-    parse = max(_parse_only(datagrams, n) for _ in range(repeats))
+    # interleaved, the best of each: a ratio compares runs that met the same machine
+    runs: dict[str, list[float]] = {name: [] for name in (*variants, "parse")}
+    for _ in range(repeats):
+        for name, kw in variants.items():
+            kw = dict(kw)
+            runs[name].append(_throughput(kw.pop("chunks", datagrams), n, **kw))
+        runs["parse"].append(_parse_only(datagrams, n))
+    for name in variants:
+        out[name] = round(max(runs[name]))
+    parse = max(runs["parse"])
     out["parse_buffer_only_msgs_per_s"] = round(parse)
     for key, name in (("live_vs_parse_ratio", "live_msgs_per_s"),
                       ("live_vs_parse_ratio_with_ground_estimate",

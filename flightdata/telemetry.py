@@ -87,6 +87,24 @@ class RingBuffer:
         self._next = i + 1 if i + 1 < self.capacity else 0
         self.total += 1
 
+    def append_block(self, block: np.ndarray) -> None:
+        """Rows at once (a float array, rows x every column; numeric topics only): the
+        ground estimate's batch, in one or two slice copies."""
+        if self._text:
+            raise ValueError(f"{self.topic.name} has text columns: append its rows one by one")
+        n = len(block)
+        if n > self.capacity:  # only the newest fit
+            self.total += n - self.capacity
+            block = block[n - self.capacity:]
+            n = self.capacity
+        i = self._next
+        first = min(n, self.capacity - i)
+        self._data[i:i + first] = block[:first]
+        if first < n:  # wraps round
+            self._data[:n - first] = block[first:]
+        self._next = (i + n) % self.capacity
+        self.total += n
+
     def _order(self) -> np.ndarray | slice:
         if self.total <= self.capacity:
             return slice(0, self.total)
@@ -219,6 +237,23 @@ class VehicleTelemetry:
         if not checked.valid(row):  # a NaN or an absurd value
             row = self._blank(checked, row)
         checked.buffer.append(row)
+
+    def append_block(self, name: str, block: np.ndarray) -> None:
+        """Rows at once (rows x every column), blanked and counted as :meth:`append` does."""
+        checked = self._checked.get(name)
+        if checked is None:
+            checked = self._make(name)
+        if checked.checks and len(block):
+            columns = [i for i, _ in checked.checks]
+            limits = np.array([limit for _, limit in checked.checks])
+            bad = ~(np.abs(block[:, columns]) <= limits)  # also true for NaN
+            if bad.any():
+                block = block.copy()
+                values = block[:, columns]
+                values[bad] = NAN
+                block[:, columns] = values
+                self.invalid_values[checked.topic] += int(bad.sum())
+        checked.buffer.append_block(block)
 
     def _blank(self, checked: _Checked, row: tuple) -> tuple:
         values = list(row)

@@ -185,7 +185,7 @@ class GroundEstimate:
             self._baro_t = t_ground
             self._new_baro = True
 
-    def imu(self, m, t_ground: float, t_boot: float) -> list[tuple[str, tuple]]:
+    def imu(self, m, t_ground: float, t_boot: float) -> list[tuple[str, np.ndarray]]:
         """Take one HIGHRES_IMU / HIL_SENSOR message; the rows to store (those of a batch
         stepped now, and of the estimators that step each sample)."""
         ax, ay, az = m.xacc, m.yacc, m.zacc
@@ -235,8 +235,8 @@ class GroundEstimate:
         return rows
 
     # --- stepping -------------------------------------------------------------------------
-    def flush(self) -> list[tuple[str, tuple]]:
-        """Step the staged samples now; their rows."""
+    def flush(self) -> list[tuple[str, np.ndarray]]:
+        """Step the staged samples now; their rows, a block (rows x columns) per topic."""
         n = self._pending
         if n == 0 or not self._batched:
             self._pending = 0
@@ -245,13 +245,14 @@ class GroundEstimate:
         staged, block = self._staged, self._rows
         block[:n, 0] = staged[:n, T_GROUND]
         block[:n, 1] = staged[:n, T]
-        rows: list[tuple[str, tuple]] = []
+        rows: list[tuple[str, np.ndarray]] = []
         for est, topic, aided in self._batched:
             first = est.update_batch(staged, n, self._estimates, aided)
-            rows += [(topic, tuple(r)) for r in block[first:n].tolist()]
+            if first < n:
+                rows.append((topic, block[first:n].copy()))  # the block is the next batch's
         return rows
 
-    def _step_each(self, i: int) -> list[tuple[str, tuple]]:
+    def _step_each(self, i: int) -> list[tuple[str, np.ndarray]]:
         """The estimators without a batch step, on staged sample i."""
         s = self._staged[i]
         readings = staged_readings(s)
@@ -261,8 +262,8 @@ class GroundEstimate:
             est.update(readings, a_lin if aided else None)
             if est.ready:
                 a, z = est.attitude, est.altitude
-                rows.append((topic, (float(s[T_GROUND]), float(s[T]), self.sysid, float(a[0]),
-                                     float(a[1]), float(a[2]), float(z[1]), float(z[0]))))
+                rows.append((topic, np.array([[s[T_GROUND], s[T], self.sysid, a[0], a[1],
+                                                a[2], z[1], z[0]]], dtype=float)))
         return rows
 
     @property

@@ -354,16 +354,16 @@ class GroundStation(MavlinkDecoder):
     def _imu(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
              t_ns: int) -> None:
         if vehicle.estimate is not None:
-            for name, row in vehicle.estimate.imu(msg, tg, tb):
-                vehicle.telemetry.append(name, row)
+            for name, block in vehicle.estimate.imu(msg, tg, tb):
+                vehicle.telemetry.append_block(name, block)
 
     def _flush_estimates(self) -> None:
         """Step the ground estimate's staged samples now (it steps them in batches of 20 ms
         of vehicle time: a quiet link, a reboot or the close must not hold them back)."""
         for vehicle in self.vehicles.values():
             if vehicle.estimate is not None:
-                for name, row in vehicle.estimate.flush():
-                    vehicle.telemetry.append(name, row)
+                for name, block in vehicle.estimate.flush():
+                    vehicle.telemetry.append_block(name, block)
 
     def _velocity(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
                   t_ns: int) -> None:
@@ -464,8 +464,8 @@ class GroundStation(MavlinkDecoder):
     def _rebooted(self, vehicle: Vehicle, health: ComponentHealth, boot_s: float,
                   t: float) -> None:
         if vehicle.estimate is not None:
-            for name, row in vehicle.estimate.flush():  # the samples from before the reboot
-                vehicle.telemetry.append(name, row)
+            for name, block in vehicle.estimate.flush():  # the samples from before the reboot
+                vehicle.telemetry.append_block(name, block)
             vehicle.estimate.reset()
         super()._rebooted(vehicle, health, boot_s, t)
         if vehicle.autopilot_compid == health.compid:

@@ -101,9 +101,9 @@ def _feed(estimate: GroundEstimate | PerSampleGroundEstimate, stream: list[tuple
     rows: dict[str, list[tuple]] = defaultdict(list)
     last_flush = -math.inf
 
-    def take(new: list[tuple[str, tuple]]) -> None:
-        for topic, row in new:
-            rows[topic].append(row)
+    def take(new: list) -> None:
+        for topic, block in new:  # a block of rows (batched), or one row (per sample)
+            rows[topic].extend(map(tuple, np.atleast_2d(block).tolist()))
 
     for item in stream:
         kind = item[0]
@@ -178,7 +178,8 @@ def test_a_batch_waits_at_most_batch_s_of_vehicle_time():
         m = mavlink.MAVLink_highres_imu_message(k * 4000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0.2,
                                                 0.0, 0.4, 1013.25, 0.0, 0.0, 25.0, 0x1FFF, 0)
         rows = est.imu(m, 100.0 + k * DT, k * DT)
-        stepped += [row[1] for topic, row in rows if topic == "ground_estimate_full"]
+        stepped += [t_boot for topic, block in rows if topic == "ground_estimate_full"
+                    for t_boot in block[:, 1]]
         if k >= 5:  # initialised: each sample stepped has a row
             oldest_waiting = stepped[-1] + DT if stepped else 0.0
             assert k * DT - oldest_waiting < 0.02, k  # (a sample already stepped: < 0)

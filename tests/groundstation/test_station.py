@@ -340,6 +340,32 @@ def test_ring_buffer_bounds_latest_and_window():
     assert status.all()["mode"].tolist() == ["MODE2", "MODE3", "MODE4", "MODE5"]
 
 
+def test_a_block_of_rows_is_what_its_rows_one_by_one_are():
+    """The ground estimate's batches go in as blocks: the same buffer, wrap-around, a block
+    longer than the buffer and the blanking of absurd values included."""
+    from flightdata.telemetry import VehicleTelemetry
+
+    rows = np.array([(1000.0 + 0.004 * i, 0.004 * i, 1, 0.01 * i, -0.02, 3.0, 0.1, -2.0)
+                     for i in range(300)])
+    rows[17, 3] = math.nan
+    rows[40, 5] = 1e9  # beyond the limit of a yaw angle
+    one_by_one, blocks = VehicleTelemetry(1), VehicleTelemetry(1)
+    topic = "ground_estimate_full"
+    for row in rows:
+        one_by_one.append(topic, tuple(row))
+    for start, stop in ((0, 7), (7, 90), (90, 91), (91, 300)):
+        blocks.append_block(topic, rows[start:stop])
+    small = RingBuffer(schema.topic(topic), capacity=64)
+    small.append_block(rows[:50])
+    small.append_block(rows[50:])  # longer than the buffer: its newest rows
+    for name, column in blocks.buffers[topic].all().items():
+        np.testing.assert_array_equal(column, one_by_one.buffers[topic].all()[name])
+    assert blocks.invalid_values == one_by_one.invalid_values == {topic: 2}
+    assert small.total == 300 and small.all()["t"].tolist() == rows[-64:, 0].tolist()
+    with pytest.raises(ValueError, match="text columns"):
+        RingBuffer(schema.topic("status"), capacity=4).append_block(np.zeros((1, 11)))
+
+
 # --- rates, loss, silence ---------------------------------------------------------------
 def test_rates_from_a_timed_stream_and_loss_from_sequence_numbers(live):
     clock = FakeClock()
