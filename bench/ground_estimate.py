@@ -66,8 +66,8 @@ def _feed(stream: list[tuple[str, object, float, float]], buffers: bool) -> tupl
             n_imu += 1
             rows = estimate.imu(value, tg, tb)
             if buffers:
-                for name, row in rows:
-                    telemetry.append(name, row)
+                for name, block in rows:
+                    telemetry.append_block(name, block)
         elif kind == "velocity":
             estimate.velocity(tb, value)
         else:
@@ -76,8 +76,8 @@ def _feed(stream: list[tuple[str, object, float, float]], buffers: bool) -> tupl
             next_flush = tg + FLUSH_S
             rows = flush()
             if buffers:
-                for name, row in rows:
-                    telemetry.append(name, row)
+                for name, block in rows:
+                    telemetry.append_block(name, block)
     elapsed = time.process_time() - t0
     assert estimate.aided_samples > 0.9 * n_imu - 100, "the aiding did not run"
     return elapsed, n_imu

@@ -173,13 +173,15 @@ class _Checked:
     the checked columns (false for NaN too): a loop over the checks costs twice as much, on
     every message."""
 
-    __slots__ = ("buffer", "checks", "topic", "valid")
+    __slots__ = ("block_checks", "buffer", "checks", "topic", "valid")
 
     def __init__(self, buffer: RingBuffer) -> None:
         self.buffer = buffer
         self.topic = buffer.topic.name
         self.checks = tuple((i, c.limit) for i, c in enumerate(buffer.topic.columns)
                             if c.limit is not None)
+        self.block_checks = (np.array([i for i, _ in self.checks], dtype=np.intp),
+                             np.array([limit for _, limit in self.checks], dtype=float))
         terms = " and ".join(f"{-float(limit)!r} <= row[{i}] <= {float(limit)!r}"
                              for i, limit in self.checks) or "True"
         self.valid: Callable[[Sequence[float]], bool] = eval(  # noqa: S307 - our own text
@@ -244,15 +246,14 @@ class VehicleTelemetry:
         if checked is None:
             checked = self._make(name)
         if checked.checks and len(block):
-            columns = [i for i, _ in checked.checks]
-            limits = np.array([limit for _, limit in checked.checks])
-            bad = ~(np.abs(block[:, columns]) <= limits)  # also true for NaN
-            if bad.any():
+            columns, limits = checked.block_checks
+            values = block[:, columns]
+            good = np.abs(values) <= limits  # false for NaN too
+            if not good.all():
                 block = block.copy()
-                values = block[:, columns]
-                values[bad] = NAN
+                values[~good] = NAN
                 block[:, columns] = values
-                self.invalid_values[checked.topic] += int(bad.sum())
+                self.invalid_values[checked.topic] += int(good.size - good.sum())
         checked.buffer.append_block(block)
 
     def _blank(self, checked: _Checked, row: tuple) -> tuple:

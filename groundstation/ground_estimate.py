@@ -27,9 +27,12 @@ in Python around their small kernels, a third of the receive path's budget at 25
 :meth:`GroundEstimate.imu` only stages a sample (its values as one row of a preallocated
 array, :mod:`analysis.estimators.live_batch`), and the staged samples are stepped together,
 one kernel call per estimator (:meth:`~analysis.estimators.live.LiveEstimator.update_batch`),
-once they span ``batch_s`` of vehicle time (20 ms by default: the browser view draws at 30 Hz)
-or when :meth:`GroundEstimate.flush` is called (the station does at every poll, so a quiet link
-holds nothing back, and before a reboot's restart and at its close). Each sample's row keeps
+when :meth:`GroundEstimate.flush` is called (the station does at the end of every poll, so
+at a vehicle's pace each poll's few samples are stepped at once and nothing is held back, and
+before a reboot's restart and at its close), or once they span ``batch_s`` of vehicle time
+(0.1 s by default): the bound within one long poll, when a backlog is read. A batch's fixed
+cost (two kernel calls, two blocks into the ring buffers, about 25 us) is then spread over 25
+samples. Each sample's row keeps
 its own times, and the rows are those of stepping each sample at once (the tests compare them).
 An estimator without a batch step (a registered live block of another kind) still steps as
 each sample comes.
@@ -82,9 +85,9 @@ class GroundEstimateConfig:
     velocity_window_s: float | None = 0.3
     velocity_min_samples: int = 3
     velocity_stale_s: float = 0.2
-    #: the staged samples are stepped once they span this much vehicle time (s); 0 steps
-    #: each sample as it comes
-    batch_s: float = 0.02
+    #: the staged samples are stepped once they span this much vehicle time (s), if no
+    #: flush came first (the station's poll flushes); 0 steps each sample as it comes
+    batch_s: float = 0.1
 
     def __post_init__(self) -> None:
         for kind in self.kinds:
