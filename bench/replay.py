@@ -2,9 +2,9 @@
 
 * ``tlog_msgs_per_s``: flight.tlog (23 min of a real ArduCopter radio link, 76,791 records,
   MAVLink 1, 1,314 broken frames) read into the flight schema with
-  :func:`replay.formats.tlog.read_tlog` (records split, the schema's messages decoded through the
-  live ground station's ``ingest``, the rest counted and CRC-checked), records per second,
-  best of the repeats.
+  :func:`replay.formats.tlog.read_tlog` (records split and CRC-checked in compiled passes, the
+  schema's messages decoded as the live ground station's decoder does, the most frequent in
+  numpy columns, the rest counted), records per second, best of the repeats.
 * ``pymavlink_msgs_per_s``: pymavlink's own tlog reader on the same file in the same run,
   ``mavutil.mavlink_connection(path)`` and a ``recv_match()`` loop to the end (messages it
   returns per second, best of the repeats). It only decodes; ours also fills the schema.
@@ -61,7 +61,7 @@ def run(quick: bool) -> dict[str, object]:
     from replay.formats.tlog import read_tlog, split_records
 
     repeats = 2 if quick else 5
-    records = len(split_records(TLOG.read_bytes()).frames)
+    records = len(split_records(TLOG.read_bytes()))
     ours_s, flight = _best(lambda: read_tlog(TLOG), repeats)
     theirs_s, count = _best(lambda: _pymavlink_count(TLOG), repeats)
     ulog_s, _ = _best(lambda: open_log(ULOG), repeats)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from collections import Counter, defaultdict
+from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,37 +132,41 @@ def _events(ulog: Any) -> list[tuple[float, str, str]]:
 
 
 def _tlog(path: Path) -> Inventory:
-    from replay.formats.tlog import crc_ok, dialect_tables, split_records, tlog_dialect
+    from replay.formats.tlog import dialect_tables, split_records, tlog_dialect
+    from replay.formats.tlog_frames import COMPID, MSG_ID, STAMP, SYSID
 
     records = split_records(path.read_bytes())
-    tables = dialect_tables(tlog_dialect(records))  # the reader's: ardupilotmega for ArduPilot
-    known = tables.crc_extra
-    times: dict[int, list[int]] = defaultdict(list)
-    sources: dict[int, Counter[str]] = defaultdict(Counter)
-    bad: Counter[int] = Counter()
-    for stamp, frame in zip(records.stamps_us, records.frames, strict=True):
-        if frame[0] == 0xFE:
-            sysid, compid, msg_id = frame[3], frame[4], frame[5]
-        elif len(frame) >= 10:
-            sysid, compid = frame[5], frame[6]
-            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
-        else:
-            continue
-        if msg_id in known and not crc_ok(frame, msg_id, known):
-            bad[msg_id] += 1
-            continue
-        times[msg_id].append(stamp)
-        sources[msg_id][f"{sysid}/{compid}"] += 1
+    dialect = tlog_dialect(records)  # the reader's: ardupilotmega for ArduPilot
+    tables = dialect_tables(dialect)
+    ids = records.column(MSG_ID)
+    _, crc_ok = records.verdicts(dialect)
+    bad = records.known(dialect) & ~crc_ok  # an unknown id's CRC cannot be checked: kept
+    rows = records.rows[~bad]
     out = Inventory(kind="MAVLink message")
 
     def name(msg_id: int) -> str:
         return tables.names.get(msg_id, f"UNKNOWN_{msg_id}")
 
-    for msg_id in sorted(set(times) | set(bad), key=name):
-        t = np.asarray(times.get(msg_id, []), dtype=np.float64) * 1e-6
-        extra: dict[str, Any] = {"msg_id": msg_id, "sources": dict(sources.get(msg_id, {}))}
-        if bad[msg_id]:
-            extra["bad_crc"] = bad[msg_id]
+    bad_ids, bad_n = np.unique(ids[bad], return_counts=True)
+    bad_count = dict(zip(bad_ids.tolist(), bad_n.tolist(), strict=True))
+    order = np.argsort(rows[:, MSG_ID], kind="stable")  # each id's frames, in file order
+    rows = rows[order]
+    kept_ids = np.unique(rows[:, MSG_ID])
+    starts = np.searchsorted(rows[:, MSG_ID], kept_ids, side="left").tolist()
+    ends = np.searchsorted(rows[:, MSG_ID], kept_ids, side="right").tolist()
+    bounds = dict(zip(kept_ids.tolist(), zip(starts, ends, strict=True), strict=True))
+    for msg_id in sorted(set(bounds) | set(bad_count), key=name):
+        lo, hi = bounds.get(msg_id, (0, 0))
+        mine = rows[lo:hi]
+        t = mine[:, STAMP].astype(np.float64) * 1e-6
+        keys = mine[:, SYSID] * 256 + mine[:, COMPID]
+        found, first, counts = np.unique(keys, return_index=True, return_counts=True)
+        by_first = np.argsort(first, kind="stable")  # as counting one by one inserts them
+        sources = {f"{k >> 8}/{k & 0xFF}": n for k, n in
+                   zip(found[by_first].tolist(), counts[by_first].tolist(), strict=True)}
+        extra: dict[str, Any] = {"msg_id": msg_id, "sources": sources}
+        if bad_count.get(msg_id):
+            extra["bad_crc"] = bad_count[msg_id]
         out.entries.append(_entry(name(msg_id), 0, t, **extra))
     return out
 

@@ -18,24 +18,66 @@ reading, applies the output-naming rule (:mod:`replay.formats.output_names`) and
 from __future__ import annotations
 
 import math
+import sys
 from collections import Counter, defaultdict
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from analysis.model.frames import euler_to_quaternion_scalar
 from flightdata import schema
-from flightdata.decoder import DecoderConfig, MavlinkDecoder, is_vehicle_heartbeat
-from flightdata.mavlink.dialect import mavlink
+from flightdata.decoder import (
+    DecoderConfig,
+    MavlinkDecoder,
+    VehicleState,
+    is_vehicle_heartbeat,
+)
+from flightdata.mavlink.dialect import ARDUPILOT_DIALECT, mavlink, parser_dialect
+from flightdata.mavlink.framing import IFLAG_SIGNED, MESSAGE, crc_extra_table
 from flightdata.mavlink.param_values import decode_value
 from flightdata.mavlink.px4_events import EventDefinitions
-from flightdata.telemetry import TelemetryConfig
+from flightdata.telemetry import (
+    CLOCK_MS,
+    CLOCK_US32,
+    CLOCK_US_OR_UNIX,
+    DECODERS,
+    UNIX_EPOCH_US_FLOOR,
+    TelemetryConfig,
+    VehicleTelemetry,
+)
 from flightdata.topics import Table, concat, sort_by_time, table
+from replay.formats.mavlink_columns import (
+    COLUMN_DECODERS,
+    WRITERS,
+    ColumnDecoder,
+    blank_invalid,
+    payload_dtype,
+    payloads,
+    topic_rows,
+)
 from replay.formats.options import ReadOptions
 from replay.formats.output_names import apply_names, decide, enum_name, mavlink_can_be_aliv3
+from replay.formats.tlog_frames import (
+    COMPID,
+    LENGTH,
+    MSG_ID,
+    SEQ,
+    START,
+    SYSID,
+    VERSION,
+    verdicts,
+)
 
 #: Ring-buffer rows per topic; drained at half of it.
 CAPACITY = 8192
+#: Frames split and decoded per batch by :meth:`StationReplay.ingest_frames`: each message
+#: adds at most one row to a topic, so a batch cannot wrap a ring buffer between drains.
+BATCH = CAPACITY // 2
+#: Bytes of frames split per call (``FrameReader`` allocates its table by the chunk's size)
+SPLIT_BYTES = 3000
+HEARTBEAT_ID = 0
 #: Messages the hook keeps beyond the topics (the vehicle's words, STATUSTEXT and PX4's
 #: events, are the decoder's ``vehicle_messages``).
 HOOKED = frozenset({"HEARTBEAT", "PARAM_VALUE", "AUTOPILOT_VERSION"})
@@ -82,10 +124,11 @@ class StationReplay:
             datagrams=datagrams, event_history=MESSAGE_HISTORY,
             telemetry=TelemetryConfig(output_mapping=options.output_mapping,
                                       capacity_by_topic=caps, default_capacity=CAPACITY))
-        self.decoder = MavlinkDecoder(config)
+        self.decoder = ReplayDecoder(config)
         if event_definitions is not None:  # PX4's events read as the live station read them
             self.decoder.set_event_definitions(event_definitions)
         self.decoder.message_hooks.append(self._hook)
+        self.decoder.column_safe_hooks.append(self._hook)  # it keeps no columned message
         self._parts: dict[tuple[int, str], list[dict[str, np.ndarray]]] = defaultdict(list)
         self._seen: dict[tuple[int, str], int] = {}
         self._drained_at = 0
@@ -99,9 +142,18 @@ class StationReplay:
         if decoder.health.counters.frames - self._drained_at >= CAPACITY // 2:
             self.drain()
 
+    def ingest_frames(self, data: bytes, rows: np.ndarray, t_ns: np.ndarray) -> None:
+        """Whole frames of ``data`` (``rows``: :mod:`replay.formats.tlog_frames`'s columns of
+        each), frame i received at ``t_ns[i]``: what :meth:`ingest` of each in turn gives,
+        at a fraction of its cost (:meth:`ReplayDecoder.ingest_frames`)."""
+        for lo in range(0, rows.shape[0], BATCH):
+            self.decoder.ingest_frames(data, rows[lo:lo + BATCH], t_ns[lo:lo + BATCH])
+            self.drain()
+
     def drain(self) -> None:
         """Move the rows added since the last drain out of the ring buffers."""
         self._drained_at = self.decoder.health.counters.frames
+        pending = self.decoder.pending
         for sysid, vehicle in self.decoder.vehicles.items():
             for name, buf in vehicle.telemetry.buffers.items():
                 key = (sysid, name)
@@ -111,6 +163,9 @@ class StationReplay:
                         raise RuntimeError(f"replay buffer of {name} overflowed")
                     self._parts[key].append(buf.last(new))
                     self._seen[key] = buf.total
+                blocks = pending.pop(key, None)  # rows decoded in columns (never both)
+                if blocks:
+                    self._parts[key].extend(blocks)
 
     def _hook(self, msg: Any, tg: float) -> None:
         mtype = msg._type
@@ -264,6 +319,311 @@ class StationReplay:
                 current[name] = value
                 changes.append((t, name, value))
         return params, changes
+
+
+class ReplayTelemetry(VehicleTelemetry):
+    """A replayed vehicle's telemetry: notes at which frame of the replay (the decoder's
+    ``position``) each topic's first invalid value came, so that the counts of values
+    blanked in columns join ``invalid_values`` in the order counting one by one gives."""
+
+    def __init__(self, sysid: int, config: TelemetryConfig, decoder: ReplayDecoder) -> None:
+        super().__init__(sysid, config)
+        self._decoder = decoder
+        self.first_invalid: dict[str, int] = {}
+
+    def _blank(self, checked: Any, row: tuple) -> tuple:
+        self.first_invalid.setdefault(checked.topic, self._decoder.position)
+        return super()._blank(checked, row)
+
+
+class ReplayDecoder(MavlinkDecoder):
+    """The decoder of a replay: the live one, and a way to feed it many frames at once
+    (:meth:`ingest_frames`) with the messages of :data:`~replay.formats.mavlink_columns.
+    COLUMN_DECODERS` decoded in columns."""
+
+    #: decode in columns (False: every message one by one through ``_message``)
+    columns = True
+
+    def __init__(self, config: DecoderConfig, parser: mavlink.MAVLink | None = None) -> None:
+        super().__init__(config, parser)
+        #: message hooks that do nothing with the columned messages (they are not called
+        #: for those); another hook in ``message_hooks`` turns the columns off
+        self.column_safe_hooks: list[Callable[[Any, float], None]] = []
+        #: (sysid, topic) -> rows decoded in columns, for the replay to drain
+        self.pending: dict[tuple[int, str], list[dict[str, np.ndarray]]] = defaultdict(list)
+        #: frames taken by ingest_frames so far
+        self.position = 0
+        self._columned: dict[str, dict[int, tuple[ColumnDecoder, np.dtype]]] = {}
+
+    def _make_vehicle(self, sysid: int, t: float) -> VehicleState:
+        vehicle = super()._make_vehicle(sysid, t)
+        vehicle.telemetry = ReplayTelemetry(sysid, self.decoder_config.telemetry, self)
+        return vehicle
+
+    def ingest_frames(self, data: bytes, rows: np.ndarray, t_ns: np.ndarray) -> None:
+        """Whole frames of ``data`` (``rows``: :mod:`replay.formats.tlog_frames`'s columns of
+        each: START, LENGTH, MSG_ID, SYSID, COMPID, SEQ, VERSION), frame i received at
+        ``t_ns[i]``: what :meth:`ingest` of each in turn does (``_raw`` aside: a replay's bytes
+        are recorded already), the same topics, events, health and counters.
+
+        The frames' verdicts come from one compiled pass; the messages of the columned ids
+        (:mod:`replay.formats.mavlink_columns`) get their clocks, vehicles and health one by
+        one here, as ``_message`` gives them, and their rows in columns afterwards (in
+        :attr:`pending`); the other frames are split into pymavlink's messages a few KiB at a
+        time and go through ``_message``. A HEARTBEAT may switch the dialect
+        (:func:`~flightdata.mavlink.dialect.follow_heartbeat`): the frames after it are then
+        taken again, with the new one."""
+        done = 0
+        while done < rows.shape[0]:
+            done += self._ingest_frames(data, rows[done:], t_ns[done:])
+
+    def _column_plan(self, module: Any) -> dict[int, tuple[ColumnDecoder, np.dtype]]:
+        """The dialect's ids decoded in columns, with their decoders and payload dtypes."""
+        plan = self._columned.get(module.__name__)
+        if plan is None:
+            plan = self._columned[module.__name__] = {}
+            for msg_id, cls in module.mavlink_map.items():
+                decoder = COLUMN_DECODERS.get(cls.msgname)
+                dtype = payload_dtype(cls) if decoder is not None else None
+                if decoder is not None and dtype is not None:
+                    plan[msg_id] = (decoder, dtype)
+        return plan
+
+    def _in_columns(self, data: bytes, rows: np.ndarray, kind: np.ndarray,
+                    module: Any) -> np.ndarray:
+        """Which frames are decoded in columns: messages (CRC checked) of a columned id,
+        unsigned (a signed one counts in the parser's signing), of topics whose every writer
+        among these frames is one of them (a topic's rows come one way or the other)."""
+        n = rows.shape[0]
+        none = np.zeros(n, dtype=np.bool_)
+        if (not self.columns or self._parser.signing.secret_key is not None
+                or any(h not in self.column_safe_hooks for h in self.message_hooks)
+                or type(self)._decoded is not MavlinkDecoder._decoded):
+            return none
+        plan = self._column_plan(module)
+        ids = rows[:, MSG_ID]
+        message = kind == MESSAGE
+        buf = np.frombuffer(data, dtype=np.uint8)
+        signed = (rows[:, VERSION] == 2) & ((buf[rows[:, START] + 2] & IFLAG_SIGNED) != 0)
+        columned = message & ~signed & np.isin(ids, np.fromiter(plan, np.int64, len(plan)))
+        names = {msg_id: cls.msgname for msg_id, cls in module.mavlink_map.items()}
+        present = {names[i]: i for i in np.unique(ids[message]).tolist()}
+        for topic in {c.topic for c, _ in plan.values()}:
+            writers = [i for name, i in present.items() if name in WRITERS[topic]]
+            if not writers:
+                continue
+            writing = message & np.isin(ids, writers)
+            if (writing & ~columned).any():
+                columned &= ~writing
+        return columned
+
+    def _ingest_frames(self, data: bytes, rows: np.ndarray, t_ns: np.ndarray) -> int:
+        """:meth:`ingest_frames` up to a switch of dialect; returns the frames taken."""
+        parser = self._parser
+        module = sys.modules[type(parser).__module__]
+        kind, _ = verdicts(data, rows, crc_extra_table(module))
+        columned = self._in_columns(data, rows, kind, module)
+        batch = _Columned(data, rows, np.flatnonzero(columned), self._column_plan(module))
+        # follow_heartbeat switches a parser to ardupilotmega, once: until then a HEARTBEAT
+        # ends a split, so that no frame after it is split with the old dialect
+        others = self._messages(data, rows[~columned],
+                                parser_dialect(parser) != ARDUPILOT_DIALECT)
+        base = self.position
+        taken, tg, tb = self._decode(rows, t_ns, batch, others)
+        counters = self.health.counters
+        counters.bytes += int(rows[:taken, LENGTH].sum())
+        counters.chunks += taken
+        self.position = base + taken
+        kept = np.array([t is not None for t in tg[:taken]] + [False] * (rows.shape[0] - taken),
+                        dtype=np.bool_)
+        tg_array = np.array([math.nan if t is None else t for t in tg], dtype=np.float64)
+        self._column_rows(rows, batch, kept, tg_array, np.array(tb), base)
+        return taken
+
+    def _decode(self, rows: np.ndarray, t_ns: np.ndarray, batch: _Columned,
+                others: Iterator[Any]) -> tuple[int, list[float | None], list[float]]:
+        """Each frame in turn: a columned one's vehicle, health and clock as
+        ``MavlinkDecoder._message`` gives them (its row comes in columns, afterwards), the
+        others through ``_message``. Returns (frames taken: fewer when the dialect switched,
+        then each columned frame's ground time, None when not decoded, and boot time)."""
+        n = rows.shape[0]
+        tg_out: list[float | None] = [None] * n
+        tb_out: list[float] = [math.nan] * n
+        message = self._message
+        dialect = type(self._parser)
+        vehicles = self.vehicles
+        components = self.health.components
+        counters = self.health.counters
+        budget = self.decoder_config.max_unheard_systems
+        nan = math.nan
+        base = self.position
+        sysids, compids = rows[:, SYSID].tolist(), rows[:, COMPID].tolist()
+        seqs, lengths = rows[:, SEQ].tolist(), rows[:, LENGTH].tolist()
+        times, boots = t_ns.tolist(), batch.boots
+        topics, clocks = batch.topics, batch.clocks
+        for i, mtype in enumerate(batch.names):
+            t_n = times[i]
+            t = t_n * 1e-9
+            if mtype is None:  # one by one
+                self.position = base + i
+                msg = next(others)
+                message(msg, t, t_n)
+                if msg._type == "HEARTBEAT" and type(self._parser) is not dialect:
+                    return i + 1, tg_out, tb_out  # the rest again, with the new dialect
+                continue
+            # _message for a message with no state but its clock (not classifying, not the
+            # vehicle's words, not hooked), up to its decoder
+            sysid, compid = sysids[i], compids[i]
+            vehicle = vehicles.get(sysid)
+            if vehicle is None:
+                if self._unheard >= budget:
+                    counters.unheard_system(sysid)
+                    continue
+                vehicle = self._new_vehicle(sysid, compid, mtype, t)
+                self._unheard += 1
+            health = components.get((sysid, compid))
+            if health is None:
+                health = self.health.component(sysid, compid, t)
+            elif health.link_lost:
+                self._regained(vehicle, health, t)
+            tg, tb = t, nan
+            clock = clocks[i]
+            if clock is not None:
+                tb = boots[i]
+                if tb == 0.0:  # an unset stamp: no boot time
+                    tb = nan
+                elif clock is CLOCK_US_OR_UNIX:
+                    if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
+                        tb = nan
+                    else:
+                        sync = vehicle.clock(compid)
+                        tg = sync.to_ground(tb) if sync.synced else t
+                elif clock is CLOCK_US32:
+                    sync = vehicle.clock(compid)
+                    tb = sync.unwrap_us32(tb)
+                    tg = sync.to_ground(tb) if sync.synced else t
+                else:
+                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
+                    if rebooted:
+                        self._rebooted(vehicle, health, tb, t)
+            tg_out[i], tb_out[i] = tg, tb
+            telemetry = vehicle.telemetry
+            if topics[i] not in telemetry.buffers:  # created where its first row would be
+                telemetry.buffer(topics[i])
+            # and after it
+            health.sequence(seqs[i], t)
+            health.counts[mtype] += 1
+            health.bytes += lengths[i]
+            health.last_t = t
+            counters.frames += 1
+        return n, tg_out, tb_out
+
+    def _messages(self, data: bytes, rows: np.ndarray, heartbeat_ends: bool
+                  ) -> Iterator[Any]:
+        """pymavlink's messages of whole frames, one each, split a few KiB at a time (the
+        frame reader sizes its table by its chunk), and up to each HEARTBEAT when
+        ``heartbeat_ends`` (the dialect may switch after it)."""
+        view = memoryview(data)
+        spans = rows[:, [START, LENGTH, MSG_ID]].tolist()
+        group: list[memoryview] = []
+        size = 0
+        for k, (start, length, msg_id) in enumerate(spans):
+            group.append(view[start:start + length])
+            size += length
+            if (size > SPLIT_BYTES or k == len(spans) - 1
+                    or (heartbeat_ends and msg_id == HEARTBEAT_ID)):
+                msgs = self.frames.split(b"".join(group))
+                if len(msgs) != len(group):
+                    raise ValueError("ingest_frames takes whole frames, one each")
+                yield from msgs
+                group, size = [], 0
+
+    def _column_rows(self, rows: np.ndarray, batch: _Columned, kept: np.ndarray,
+                     tg: np.ndarray, tb: np.ndarray, base: int) -> None:
+        """The rows of the columned frames that were decoded, per vehicle and topic in the
+        frames' order, into :attr:`pending`; and what their decoders leave behind in the
+        vehicle's telemetry (the last attitude's time and pose, the last position)."""
+        sysids = rows[:, SYSID]
+        groups: dict[tuple[int, str], list[tuple[ColumnDecoder, np.ndarray, np.ndarray]]] = \
+            defaultdict(list)
+        for msg_id, where in batch.by_id.items():
+            decoder = batch.plan[msg_id][0]
+            ok = kept[where]
+            for sysid in np.unique(sysids[where[ok]]).tolist():
+                mine = ok & (sysids[where] == sysid)
+                groups[(sysid, decoder.topic)].append((decoder, where[mine],
+                                                       batch.records[msg_id][mine]))
+        touched = set()
+        for (sysid, name), parts in groups.items():
+            telemetry = self.vehicles[sysid].telemetry
+            topic = schema.TOPICS_BY_NAME[name]
+            blocks, order, checked = [], [], []
+            for decoder, where, recs in parts:
+                blocks.append(topic_rows(telemetry, decoder, recs, tg[where], tb[where]))
+                order.append(where)
+                checked.append(np.full(where.size, decoder.checked))
+                self._left_behind(telemetry, decoder.name, blocks[-1])
+            at = np.concatenate(order)
+            arrival = np.argsort(at, kind="stable")
+            block = np.concatenate(blocks)[arrival]
+            count, first = blank_invalid(topic, block, np.concatenate(checked)[arrival])
+            if count:
+                telemetry.invalid_values[name] += count
+                telemetry.first_invalid.setdefault(name, base + int(at[arrival][first]))
+                touched.add(sysid)
+            self.pending[(sysid, name)].append(
+                {column: block[:, j] for j, column in enumerate(topic.column_names)})
+        for sysid in touched:  # the order of first invalid values, as one by one
+            telemetry = self.vehicles[sysid].telemetry
+            first = telemetry.first_invalid
+            telemetry.invalid_values = Counter(dict(sorted(
+                telemetry.invalid_values.items(), key=lambda kv: first.get(kv[0], -1))))
+
+    @staticmethod
+    def _left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:
+        """What the decoder of ``name`` keeps of its last message (``block``: its rows)."""
+        if name == "ATTITUDE":
+            telemetry.last_attitude_msg_t = float(block[-1, 0])
+            roll, pitch, yaw = block[:, 3], block[:, 4], block[:, 5]
+            finite = np.flatnonzero(np.isfinite(roll + pitch + yaw))
+            if finite.size:
+                k = finite[-1]
+                telemetry.quaternion = euler_to_quaternion_scalar(
+                    float(roll[k]), float(pitch[k]), float(yaw[k]))
+        elif name == "LOCAL_POSITION_NED":
+            telemetry.position_ned = (float(block[-1, 3]), float(block[-1, 4]),
+                                      float(block[-1, 5]))
+
+
+class _Columned:
+    """The columned frames of a batch: per id where they are and their payloads; per frame
+    (None, NaN for the others) the decoder's message, topic, clock and boot stamp as the
+    decoder reads it (``time_boot_ms * 1e-3`` or ``time_usec * 1e-6``, in float64)."""
+
+    def __init__(self, data: bytes, rows: np.ndarray, columned: np.ndarray,
+                 plan: dict[int, tuple[ColumnDecoder, np.dtype]]) -> None:
+        n = rows.shape[0]
+        self.plan = plan
+        self.by_id: dict[int, np.ndarray] = {}
+        self.records: dict[int, np.ndarray] = {}
+        self.names: list[str | None] = [None] * n
+        self.topics: list[str | None] = [None] * n
+        self.clocks: list[str | None] = [None] * n
+        boots = np.full(n, math.nan)
+        ids = rows[columned, MSG_ID]
+        for msg_id in np.unique(ids).tolist():
+            where = self.by_id[msg_id] = columned[ids == msg_id]
+            decoder, dtype = plan[msg_id]
+            records = self.records[msg_id] = payloads(data, rows[where, START], dtype)
+            clock = DECODERS[decoder.name][1]
+            if clock is CLOCK_MS:
+                boots[where] = records["time_boot_ms"].astype(np.float64) * 1e-3
+            elif clock is not None:
+                boots[where] = records["time_usec"].astype(np.float64) * 1e-6
+            for i in where.tolist():
+                self.names[i], self.topics[i], self.clocks[i] = \
+                    decoder.name, decoder.topic, clock
+        self.boots: list[float] = boots.tolist()
 
 
 def _same(a: float, b: float) -> bool:

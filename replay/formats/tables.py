@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,44 +201,36 @@ _NUMPY_TYPES = {"uint8_t": "u1", "int8_t": "i1", "uint16_t": "<u2", "int16_t": "
 
 def _tlog(path: Path) -> LogTables:
     from flightdata.mavlink.dialect import dialect_module
-    from replay.formats.tlog import (
-        crc_ok,
-        dialect_tables,
-        frame_header,
-        read_records,
-        tlog_dialect,
-    )
+    from replay.formats.tlog import dialect_tables, read_records, tlog_dialect
+    from replay.formats.tlog_frames import MSG_ID
 
     records = read_records(path)
     dialect = tlog_dialect(records)
     tables = dialect_tables(dialect)
     module = dialect_module(dialect)
-    by_id: dict[int, list[tuple[int, bytes]]] = defaultdict(list)
-    unknown: Counter[int] = Counter()
-    bad: Counter[int] = Counter()
-    for stamp, frame in zip(records.stamps_us, records.frames, strict=True):
-        header = frame_header(frame)
-        if header is None:
-            continue
-        msg_id = header[3]
-        if msg_id not in tables.crc_extra:
-            unknown[msg_id] += 1
-        elif not crc_ok(frame, msg_id, tables.crc_extra):
-            bad[msg_id] += 1
-        else:
-            by_id[msg_id].append((stamp, frame))
-    names = {tables.names[i]: i for i in sorted(by_id, key=lambda i: tables.names[i])}
+    ids = records.column(MSG_ID)
+    known = records.known(dialect)
+    _, crc_ok = records.verdicts(dialect)
+    good = known & crc_ok
+    unknown_ids, unknown_n = np.unique(ids[~known], return_counts=True)
+    bad_ids, bad_n = np.unique(ids[known & ~crc_ok], return_counts=True)
+    names = {tables.names[i]: i for i in sorted(np.unique(ids[good]).tolist(),
+                                                 key=lambda i: tables.names[i])}
     notes = [f"read with the {dialect} dialect"]
-    if bad:
-        notes.append(f"{sum(bad.values())} frames failing the CRC check left out (ids "
-                     f"{', '.join(f'{i} x{n}' for i, n in sorted(bad.items()))})")
-    if unknown:
-        notes.append(f"{sum(unknown.values())} frames of message ids the {dialect} dialect "
-                     f"does not know left out (ids {', '.join(map(str, sorted(unknown)))})")
+    if bad_ids.size:
+        listed = ", ".join(f"{i} x{n}" for i, n in zip(bad_ids.tolist(), bad_n.tolist(),
+                                                      strict=True))
+        notes.append(f"{int(bad_n.sum())} frames failing the CRC check left out (ids "
+                     f"{listed})")
+    if unknown_ids.size:
+        notes.append(f"{int(unknown_n.sum())} frames of message ids the {dialect} dialect "
+                     f"does not know left out (ids {', '.join(map(str, unknown_ids.tolist()))})")
 
     def build(name: str) -> np.ndarray:
         msg_id = names[name]
-        return mavlink_table(module.mavlink_map[msg_id], by_id[msg_id])
+        mine = np.flatnonzero(good & (ids == msg_id)).tolist()
+        stamped = [(records.stamps_us[i], records.frames[i]) for i in mine]
+        return mavlink_table(module.mavlink_map[msg_id], stamped)
 
     return LogTables(path, "tlog", list(names), notes=notes, _build=build)
 

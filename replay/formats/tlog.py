@@ -2,18 +2,20 @@
 
 A tlog is a run of records, each an 8-byte big-endian time stamp (microseconds since 1970,
 when the ground station received it) and one MAVLink 1 or 2 frame. :func:`split_records`
-walks them: a frame's length comes from its header, so no parser runs over the time stamps;
-bytes that make no record (a time stamp outside 2000-2100 or no frame marker after it) are
-skipped to the next plausible record (found by a regular expression, at C speed) and counted;
-a final record cut short is reported.
+walks them in one compiled call (:mod:`replay.formats.tlog_frames`): a frame's length comes
+from its header, so no parser runs over the time stamps; bytes that make no record (a time
+stamp outside 2000-2100 or no frame marker after it) are skipped to the next plausible record
+and counted; a final record cut short is reported. A second compiled pass checks every
+frame's CRC with the dialect's CRC extras.
 
-Decoding is the live ground station's (:mod:`replay.formats.mavlink_replay`): each frame of a
-message
-the flight schema or the flight's facts need (the decoders' messages, HEARTBEAT, STATUSTEXT,
-PARAM_VALUE, AUTOPILOT_VERSION) goes through ``GroundStation.ingest`` at its record's time.
-The other frames are not decoded (that is what makes this faster than pymavlink's own tlog
-reader): they are counted, their CRC checked (fastcrc) so that a frame broken on the radio
-link is counted as bad, not as a message, and their sequence numbers give the link loss.
+Decoding is the live ground station's (:mod:`replay.formats.mavlink_replay`): the frames of
+the messages the flight schema or the flight's facts need (the decoders' messages,
+HEARTBEAT, STATUSTEXT, PARAM_VALUE, AUTOPILOT_VERSION) go to the station's decoder at their
+records' times (:meth:`~replay.formats.mavlink_replay.StationReplay.ingest_frames`: what its
+``ingest`` of each frame would give). The other frames are not decoded (that is what makes
+this faster than pymavlink's own tlog reader): numpy over the records' columns counts them,
+their CRC verdicts tell a frame broken on the radio link from a message, and their sequence
+numbers give the link loss.
 
 The dialect is the vehicle's (:func:`tlog_dialect`): ``ardupilotmega`` when a HEARTBEAT in
 the file says ArduPilot, ``common`` (with PX4's extra messages) otherwise.
@@ -22,8 +24,6 @@ the file says ArduPilot, ``common`` (with PX4's extra messages) otherwise.
 from __future__ import annotations
 
 import functools
-import re
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,25 +32,24 @@ import numpy as np
 
 from flightdata.decoder import VEHICLE_WORDS
 from flightdata.flight import Flight
-from flightdata.mavlink.dialect import DIALECT, dialect_for, dialect_module, mavlink
+from flightdata.mavlink.dialect import DIALECT, dialect_for, dialect_module
+from flightdata.mavlink.framing import MESSAGE, crc_extra_table
 from flightdata.telemetry import DECODERS
 from replay.formats.detect import LogError
 from replay.formats.mavlink_replay import HOOKED, StationReplay
 from replay.formats.options import ReadOptions
-
-try:  # what pymavlink's own CRC uses when present (C speed)
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:  # pragma: no cover - fastcrc comes with pymavlink
-    _mcrf4xx = None
-
-T_MIN_US = 946_684_800 * 10**6  # 2000-01-01
-T_MAX_US = 4_102_444_800 * 10**6  # 2100-01-01
-MARKER_V1, MARKER_V2 = 0xFE, 0xFD
-_MARKERS = frozenset((MARKER_V1, MARKER_V2))
-SIGNATURE_LEN = 13
-# A record start: a time stamp whose top bytes put it in 2000-2100, then a frame marker.
-_RECORD_START = re.compile(rb"\x00[\x03-\x0e][\x00-\xff]{6}[\xfd\xfe]", re.DOTALL)
-_STAMP = struct.Struct(">Q")
+from replay.formats.tlog_frames import (
+    COMPID,
+    LENGTH,
+    MSG_ID,
+    SEQ,
+    STAMP,
+    START,
+    SYSID,
+    VERSION,
+    index_tlog,
+    verdicts,
+)
 
 HEARTBEAT_ID = 0
 _AUTOPILOT_BYTE = 5  # HEARTBEAT's payload on the wire: custom_mode (4 bytes), type, autopilot
@@ -65,6 +64,10 @@ class DialectTables:
     crc_extra: dict[int, bytes]  # every id the dialect knows
     names: dict[int, str]
 
+    @functools.cached_property
+    def ingested_ids(self) -> np.ndarray:
+        return np.array(sorted(self.ingested), dtype=np.int64)
+
 
 @functools.cache
 def dialect_tables(name: str = DIALECT) -> DialectTables:
@@ -78,95 +81,86 @@ def dialect_tables(name: str = DIALECT) -> DialectTables:
 
 #: Message ids decoded through the ground station (the common dialect's).
 INGESTED = dialect_tables().ingested
-_CRC_EXTRA = dialect_tables().crc_extra
 
 
-@dataclass
 class TlogRecords:
-    """The records of one tlog: stamps (us since 1970) and frames, and what was not one."""
+    """The records of one tlog (:func:`split_records`): per record its stamp (us since 1970),
+    where its frame is and the frame's header, as the columns of
+    :mod:`replay.formats.tlog_frames`; and what was not one."""
 
-    size_bytes: int
-    stamps_us: list[int] = field(default_factory=list)
-    frames: list[bytes] = field(default_factory=list)
-    garbage: list[tuple[int, int]] = field(default_factory=list)  # (offset, bytes)
-    truncated_bytes: int = 0  # a last record cut short
+    def __init__(self, data: bytes, rows: np.ndarray, garbage: np.ndarray,
+                 truncated_bytes: int) -> None:
+        self.data = data
+        self.rows = rows  # int64, one row per record (tlog_frames.STAMP ... VERSION)
+        self.garbage: list[tuple[int, int]] = [(int(a), int(n)) for a, n in garbage.tolist()]
+        self.truncated_bytes = truncated_bytes  # a last record cut short
+        self._verdicts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    @property
+    def size_bytes(self) -> int:
+        return len(self.data)
+
+    def __len__(self) -> int:
+        return self.rows.shape[0]
+
+    def column(self, index: int) -> np.ndarray:
+        """One column of the records (``tlog_frames.STAMP``, ``MSG_ID``, ...)."""
+        return self.rows[:, index]
+
+    @functools.cached_property
+    def stamps_us(self) -> list[int]:
+        return self.rows[:, STAMP].tolist()
+
+    @functools.cached_property
+    def frames(self) -> list[bytes]:
+        data = self.data
+        return [data[a:a + n] for a, n in self.rows[:, [START, LENGTH]].tolist()]
 
     @property
     def garbage_bytes(self) -> int:
         return sum(n for _, n in self.garbage)
 
+    def known(self, dialect: str) -> np.ndarray:
+        """Which frames are of an id ``dialect`` knows."""
+        table = crc_extra_table(dialect_module(dialect))
+        ids = self.rows[:, MSG_ID]
+        return (ids < table.size) & (table[np.minimum(ids, table.size - 1)] >= 0)
+
+    def verdicts(self, dialect: str) -> tuple[np.ndarray, np.ndarray]:
+        """(kind, crc_ok) of each frame with ``dialect``'s CRC extras
+        (:func:`replay.formats.tlog_frames.check_frames`)."""
+        found = self._verdicts.get(dialect)
+        if found is None:
+            table = crc_extra_table(dialect_module(dialect))
+            found = self._verdicts[dialect] = verdicts(self.data, self.rows, table)
+        return found
+
 
 def split_records(buf: bytes) -> TlogRecords:
-    """Walk the records of a whole tlog held in ``buf``."""
-    n = len(buf)
-    out = TlogRecords(n)
-    stamps, frames = out.stamps_us, out.frames
-    unpack = _STAMP.unpack_from
-    pos = 0
-    while pos + 10 <= n:
-        ts = unpack(buf, pos)[0]
-        marker = buf[pos + 8]
-        if marker in _MARKERS and T_MIN_US <= ts <= T_MAX_US:
-            if marker == MARKER_V1:
-                end = pos + 16 + buf[pos + 9]  # stamp, 6 header bytes, payload, 2 CRC
-            elif pos + 11 <= n:
-                end = pos + 20 + buf[pos + 9] + (SIGNATURE_LEN if buf[pos + 10] & 1 else 0)
-            else:
-                end = n + 1
-            if end > n:
-                out.truncated_bytes = n - pos
-                return out
-            stamps.append(ts)
-            frames.append(buf[pos + 8:end])
-            pos = end
-            continue
-        found = _RECORD_START.search(buf, pos + 1)
-        nxt = found.start() if found else n
-        out.garbage.append((pos, nxt - pos))
-        pos = nxt
-    if pos < n:
-        out.truncated_bytes = n - pos
-    return out
-
-
-def frame_header(frame: bytes) -> tuple[int, int, int, int] | None:
-    """(seq, sysid, compid, msg id) of a MAVLink 1 or 2 frame; None when too short."""
-    if frame[0] == MARKER_V1:
-        return frame[2], frame[3], frame[4], frame[5]
-    if len(frame) < 12:
-        return None
-    return frame[4], frame[5], frame[6], frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    """Walk the records of a whole tlog held in ``buf`` (one compiled call)."""
+    rows, garbage, truncated = index_tlog(buf)
+    return TlogRecords(buf, rows, garbage, truncated)
 
 
 def tlog_dialect(records: TlogRecords) -> str:
     """The dialect to read the tlog with: ``ardupilotmega`` when a HEARTBEAT (with a good CRC)
     says ``MAV_AUTOPILOT_ARDUPILOTMEGA``, else ``common``
     (:func:`flightdata.mavlink.dialect.dialect_for`)."""
-    for frame in records.frames:
-        header = frame_header(frame)
-        if header is None or header[3] != HEARTBEAT_ID or not crc_ok(frame, HEARTBEAT_ID):
-            continue
-        start = 6 if frame[0] == MARKER_V1 else 10
-        payload = frame[start:start + frame[1]]  # MAVLink 2 may cut trailing zero bytes
-        autopilot = payload[_AUTOPILOT_BYTE] if len(payload) > _AUTOPILOT_BYTE else 0
-        if dialect_for(autopilot) != DIALECT:
-            return dialect_for(autopilot)
+    rows = records.rows[records.column(MSG_ID) == HEARTBEAT_ID]
+    if rows.shape[0] == 0:
+        return DIALECT
+    # HEARTBEAT's CRC extra is the same in every dialect: common's table checks them
+    _, ok = verdicts(records.data, rows, crc_extra_table(dialect_module(DIALECT)))
+    rows = rows[ok]
+    buf = np.frombuffer(records.data, dtype=np.uint8)
+    payload_at = rows[:, START] + np.where(rows[:, VERSION] == 1, 6, 10)
+    # MAVLink 2 may cut trailing zero bytes: a payload too short for it says 0 (generic)
+    has_byte = buf[rows[:, START] + 1] > _AUTOPILOT_BYTE
+    autopilot = np.where(has_byte, buf[np.where(has_byte, payload_at + _AUTOPILOT_BYTE, 0)], 0)
+    for value in autopilot[np.sort(np.unique(autopilot, return_index=True)[1])].tolist():
+        if dialect_for(value) != DIALECT:
+            return dialect_for(value)
     return DIALECT
-
-
-def crc_ok(frame: bytes, msg_id: int, crc_extra: dict[int, bytes] | None = None) -> bool:
-    """The frame's CRC (with its message's CRC extra, of ``crc_extra``: common's by default)
-    is right."""
-    extra = (_CRC_EXTRA if crc_extra is None else crc_extra)[msg_id]
-    sig = SIGNATURE_LEN if frame[0] == MARKER_V2 and frame[2] & 1 else 0
-    end = len(frame) - 2 - sig
-    if _mcrf4xx is not None:
-        crc = _mcrf4xx(extra, _mcrf4xx(frame[1:end], 0xFFFF))
-    else:  # pragma: no cover
-        x = mavlink.x25crc(frame[1:end])
-        x.accumulate(extra)
-        crc = x.crc
-    return crc == frame[end] | (frame[end + 1] << 8)
 
 
 @dataclass
@@ -189,7 +183,7 @@ def read_records(path: Path) -> TlogRecords:
     except OSError as exc:
         raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
     records = split_records(buf)
-    if not records.frames:
+    if not len(records):
         raise LogError(f"{path}: not a ULog, MCAP or MAVLink tlog file (no ULog or MCAP magic"
                        f", and none of its {len(buf)} bytes make a tlog record)")
     return records
@@ -205,7 +199,7 @@ def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
     stats = _feed(records, replay, tables)
     good = sum(stats.by_sysid.values())
     if good == 0:
-        raise LogError(f"{path}: not a usable tlog: {len(records.frames)} records, none with "
+        raise LogError(f"{path}: not a usable tlog: {len(records)} records, none with "
                        "a valid MAVLink frame")
     parts = replay.flight_parts(stats.by_sysid)
     warnings = (_record_warnings(records) + _frame_warnings(stats, replay, tables)
@@ -220,53 +214,55 @@ def read_tlog(path: Path, options: ReadOptions | None = None) -> Flight:
                   parameters=parts.parameters, messages=parts.messages, warnings=warnings,
                   time_base="unix", parameter_changes=parts.parameter_changes,
                   sources=parts.sources,
-                  record_times=np.asarray(records.stamps_us, dtype=np.float64) * 1e-6)
+                  record_times=records.column(STAMP).astype(np.float64) * 1e-6)
 
 
 def _feed(records: TlogRecords, replay: StationReplay, tables: DialectTables) -> FrameStats:
-    """Each frame to the station (decoded messages) or to the counters (the others)."""
+    """The frames of the ingested ids to the station, all frames to the counters.
+
+    The counters are numpy over the records' columns. A frame of an ingested id is bad when
+    the station finds it bad (its verdict: a bad CRC or bad flags); any other frame of a
+    known id when its CRC fails (flags aside); a frame of an id the dialect lacks cannot be
+    checked and counts as received, as do the good ones. Link loss: per (sysid, compid), the
+    sequence gaps between its good frames, a gap of 128 or more being a reorder or a restart.
+    """
+    kind, crc_ok = records.verdicts(tables.name)
+    ids = records.column(MSG_ID)
+    ingested = np.isin(ids, tables.ingested_ids)
+    known = records.known(tables.name)
+    rows = records.rows[ingested]
+    replay.ingest_frames(records.data, rows, rows[:, STAMP] * 1000)
+
+    bad = np.where(ingested, kind != MESSAGE, known & ~crc_ok)
+    good = ~bad
     stats = FrameStats()
-    ingest = replay.ingest
-    counters = replay.decoder.health.counters
-    ingested, known = tables.ingested, tables.crc_extra
-    by_sysid, versions = stats.by_sysid, stats.versions
-    last_seq: dict[tuple[int, int], int] = {}
-    for ts, frame in zip(records.stamps_us, records.frames, strict=True):
-        if frame[0] == MARKER_V1:
-            seq, sysid, compid, msg_id = frame[2], frame[3], frame[4], frame[5]
-            version = 1
-        else:
-            if len(frame) < 12:
-                counters.length_errors += 1
-                continue
-            seq, sysid, compid = frame[4], frame[5], frame[6]
-            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
-            version = 2
-        if msg_id in ingested:
-            before = counters.bad_frames
-            ingest(frame, ts * 1000)
-            if counters.bad_frames != before:
-                stats.bad_crc[msg_id] += 1
-                stats.bad_crc_bytes += len(frame)
-                continue
-        elif msg_id in known:
-            if not crc_ok(frame, msg_id, known):
-                stats.bad_crc[msg_id] += 1
-                stats.bad_crc_bytes += len(frame)
-                continue
-        else:
-            stats.unknown[msg_id] += 1
-        by_sysid[sysid] += 1
-        versions[version] += 1
-        key = (sysid, compid)
-        last = last_seq.get(key)
-        if last is not None:
-            gap = (seq - last - 1) & 0xFF
-            if 0 < gap < 128:  # a larger gap is a reorder or a restart, not loss
-                stats.lost[key] += gap
-        last_seq[key] = seq
-        stats.received[key] += 1
+    stats.bad_crc = _tally(ids[bad])
+    stats.bad_crc_bytes = int(records.column(LENGTH)[bad].sum())
+    stats.unknown = _tally(ids[~known])
+    sysids = records.column(SYSID)[good]
+    stats.by_sysid = _tally(sysids)
+    stats.versions = _tally(records.column(VERSION)[good])
+    keys = (sysids << 8) | records.column(COMPID)[good]
+    seqs = records.column(SEQ)[good]
+    order = np.argsort(keys, kind="stable")  # each component's frames, in their order
+    keys, seqs = keys[order], seqs[order]
+    gaps = (seqs[1:] - seqs[:-1] - 1) & 0xFF
+    lossy = (keys[1:] == keys[:-1]) & (gaps > 0) & (gaps < 128)
+    lost = _tally(keys[1:][lossy], gaps[lossy])
+    stats.lost = Counter({(k >> 8, k & 0xFF): n for k, n in lost.items()})
+    stats.received = Counter({(k >> 8, k & 0xFF): n for k, n in _tally(keys).items()})
     return stats
+
+
+def _tally(values: np.ndarray, weights: np.ndarray | None = None) -> Counter[int]:
+    """A Counter of ``values`` (summing ``weights``, else counting), its keys in the order
+    of their first occurrence, as counting one by one would insert them (``most_common``
+    breaks ties by that order)."""
+    keys, first, inverse = np.unique(values, return_index=True, return_inverse=True)
+    sums = np.bincount(inverse, weights=weights, minlength=keys.size)
+    order = np.argsort(first, kind="stable")
+    return Counter(dict(zip(keys[order].tolist(), sums[order].astype(np.int64).tolist(),
+                            strict=True)))
 
 
 def _record_warnings(records: TlogRecords) -> list[str]:

@@ -1,0 +1,261 @@
+"""The flight schema's rows of many MAVLink messages of one id at once: numpy over their
+payloads, for a replay (:class:`replay.formats.mavlink_replay.ReplayDecoder`).
+
+The live decoder (:mod:`flightdata.telemetry`) turns each message into one row in Python:
+about 3.5 us a message, most of a tlog's reading time once the frames are split at compiled
+speed. A replay has all frames at hand, so for the messages a log carries most (IMU, attitude,
+GPS, pressure, outputs, battery, local position) the rows are computed per id: the payloads
+of all frames of the id, zero-padded to the message's size (MAVLink 2 drops trailing zeros, a
+MAVLink 1 frame lacks the extensions: pymavlink pads both) and viewed through the message's
+numpy dtype (:func:`payload_dtype`), then the decoder's formulas on whole columns.
+
+Each ``_<message>`` below is the twin of the :class:`~flightdata.telemetry.VehicleTelemetry`
+method of the same name, formula for formula, in the same order of operations and in float64
+(every field is converted first: numpy 2 keeps float32 for ``float32 array * 100.0`` where
+Python computes in double), with ``math``'s cosine and sine per value where the decoder calls
+them (numpy's may differ in the last bit). ``tests/replay/test_mavlink_columns.py`` checks
+every twin against its decoder on random payloads, bit for bit, and the replay with and
+without them on every shared tlog; a decoder changed without its twin fails there.
+
+What is left to the per-message path: messages with state between messages beyond the clock
+(HEARTBEAT; ATTITUDE_QUATERNION, whose attitude fallback reads the time of the last
+ATTITUDE), text (STATUSTEXT), what the replay's hook keeps (PARAM_VALUE, AUTOPILOT_VERSION)
+and the rare ones.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from flightdata import schema
+from flightdata.telemetry import DECODERS, NAN, UNIX_EPOCH_US_FLOOR, VehicleTelemetry
+
+_STRUCT_TO_NUMPY = {"Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2",
+                    "B": "u1", "b": "i1", "f": "<f4", "d": "<f8"}
+_TOKEN = re.compile(r"(\d*)([a-zA-Z])")
+
+
+def payload_dtype(cls: type) -> np.dtype | None:
+    """The numpy dtype of a pymavlink message class's payload (its ``unpacker`` format,
+    packed, little-endian), fields by name; None when it has text (char) fields."""
+    spec: Any = cls
+    fields: list[tuple[Any, ...]] = []
+    tokens = _TOKEN.findall(spec.unpacker.format.lstrip("<"))
+    for (count, code), name in zip(tokens, spec.ordered_fieldnames, strict=True):
+        if code not in _STRUCT_TO_NUMPY:
+            return None
+        n = int(count or 1)
+        fields.append((name, _STRUCT_TO_NUMPY[code], (n,)) if n > 1 else
+                      (name, _STRUCT_TO_NUMPY[code]))
+    dtype = np.dtype(fields)
+    return dtype if dtype.itemsize == spec.unpacker.size else None
+
+
+@njit(cache=True, nogil=True)
+def _gather(buf: np.ndarray, starts: np.ndarray, out: np.ndarray) -> None:
+    """Row r of ``out`` (zeroed, uint8, one message's size wide): the payload of the frame at
+    ``starts[r]``, cut or zero-padded to the width, as pymavlink pads it."""
+    size = out.shape[1]
+    for r in range(starts.size):
+        start = starts[r]
+        at = start + (10 if buf[start] == 0xFD else 6)
+        n = min(np.int64(buf[start + 1]), size)
+        for i in range(n):
+            out[r, i] = buf[at + i]
+
+
+def payloads(data: bytes, starts: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The payloads of the (whole, checked) frames at ``starts`` of ``data``, as one record
+    of ``dtype`` each."""
+    out = np.zeros((starts.size, dtype.itemsize), dtype=np.uint8)
+    _gather(np.frombuffer(data, dtype=np.uint8), starts, out)
+    return out.view(dtype).reshape(starts.size)
+
+
+class Fields:
+    """A message's fields as float64 columns (``m.xacc``), as the decoders read them."""
+
+    def __init__(self, records: np.ndarray) -> None:
+        self._records = records
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            column = self._records[name]
+        except (KeyError, ValueError):
+            raise AttributeError(name) from None
+        with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
+            value = column.astype(np.float64)
+        setattr(self, name, value)
+        return value
+
+
+#: A twin: (telemetry, fields, t ground, t boot) -> the row's columns (arrays or scalars).
+Twin = Callable[[VehicleTelemetry, Fields, np.ndarray, np.ndarray], tuple[Any, ...]]
+
+
+def _where(condition: np.ndarray, a: Any, b: Any) -> np.ndarray:
+    return np.where(condition, a, b).astype(np.float64)
+
+
+def _cos(x: np.ndarray) -> np.ndarray:
+    return np.array([math.cos(v) for v in x.tolist()], dtype=np.float64)
+
+
+def _sin(x: np.ndarray) -> np.ndarray:
+    return np.array([math.sin(v) for v in x.tolist()], dtype=np.float64)
+
+
+# --- the twins (flightdata.telemetry.VehicleTelemetry's decoders) ------------------------
+def _attitude(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+              ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed,
+            0.0)
+
+
+def _highres_imu(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                 ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag,
+            m.ymag, m.zmag, m.temperature, m.abs_pressure * 100.0, m.fields_updated, m.id,
+            schema.IMU_SOURCE_HIGHRES, 0.0)
+
+
+def _hil_sensor(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag,
+            m.ymag, m.zmag, m.temperature, m.abs_pressure * 100.0, m.fields_updated, m.id,
+            schema.IMU_SOURCE_HIL_SENSOR, 0.0)
+
+
+def _scaled_imu(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                ) -> tuple[Any, ...]:
+    g = 9.80665e-3  # mG -> m/s^2
+    return (t, tb, tel.sysid, m.xacc * g, m.yacc * g, m.zacc * g, m.xgyro * 1e-3,
+            m.ygyro * 1e-3, m.zgyro * 1e-3, m.xmag * 1e-3, m.ymag * 1e-3, m.zmag * 1e-3,
+            m.temperature * 0.01, NAN, NAN, 0.0, schema.IMU_SOURCE_SCALED, 0.0)
+
+
+def _raw_imu(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+             ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag,
+            m.ymag, m.zmag, m.temperature * 0.01, NAN, NAN, m.id, schema.IMU_SOURCE_RAW, 1.0)
+
+
+def _scaled_pressure(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                     ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.press_abs * 100.0, m.press_diff * 100.0,
+            m.temperature * 0.01)
+
+
+def _servo_output_raw(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                      ) -> tuple[Any, ...]:
+    raw = tuple(getattr(m, f"servo{i}_raw") for i in range(1, 17))
+    port0 = m.port == 0
+    named = tuple(_where(port0, raw[i], NAN) for i in tel._actuator_index)
+    return (t, tb, tel.sysid, *named, *raw, m.port)
+
+
+def _local_position_ned(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                        ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+
+
+def _gps_raw_int(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                 ) -> tuple[Any, ...]:
+    speed = _where(m.vel == 0xFFFF, NAN, m.vel * 1e-2)
+    course = _where(m.cog == 0xFFFF, NAN, (m.cog * 1e-2) * (math.pi / 180.0))  # radians()
+
+    def accuracy_m(value: np.ndarray) -> np.ndarray:
+        return _where(value > 0, value * 1e-3, NAN)
+
+    stamp = m.time_usec
+    utc = _where(stamp > UNIX_EPOCH_US_FLOOR, stamp * 1e-6, NAN)
+    return (t, tb, tel.sysid, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, speed * _cos(course),
+            speed * _sin(course), NAN, 0.0, accuracy_m(m.vel_acc), accuracy_m(m.h_acc),
+            accuracy_m(m.v_acc), m.fix_type,
+            _where(m.satellites_visible == 255, NAN, m.satellites_visible), utc)
+
+
+def _sys_status(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                ) -> tuple[Any, ...]:
+    volts = _where(m.voltage_battery == 0xFFFF, NAN, m.voltage_battery * 1e-3)
+    amps = _where(m.current_battery == -1, NAN, m.current_battery * 1e-2)
+    remaining = _where(m.battery_remaining == -1, NAN, m.battery_remaining)
+    return (t, tb, tel.sysid, volts, amps, remaining, m.load * 0.1, m.drop_rate_comm * 0.01,
+            m.errors_comm, m.onboard_control_sensors_present,
+            m.onboard_control_sensors_enabled, m.onboard_control_sensors_health)
+
+
+@dataclass(frozen=True)
+class ColumnDecoder:
+    """What the replay needs of a message decoded in columns."""
+
+    name: str  # the message
+    topic: str
+    twin: Twin
+    #: its decoder checks the limits (``VehicleTelemetry.append``); RAW_IMU's does not
+    checked: bool = True
+
+
+#: Message -> its column decoder (the decoders' clocks are DECODERS's).
+COLUMN_DECODERS: dict[str, ColumnDecoder] = {c.name: c for c in (
+    ColumnDecoder("ATTITUDE", "attitude", _attitude),
+    ColumnDecoder("HIGHRES_IMU", "imu", _highres_imu),
+    ColumnDecoder("HIL_SENSOR", "imu", _hil_sensor),
+    ColumnDecoder("SCALED_IMU", "imu", _scaled_imu),
+    ColumnDecoder("RAW_IMU", "imu", _raw_imu, checked=False),
+    ColumnDecoder("SCALED_PRESSURE", "baro", _scaled_pressure),
+    ColumnDecoder("SERVO_OUTPUT_RAW", "actuator_outputs", _servo_output_raw),
+    ColumnDecoder("LOCAL_POSITION_NED", "local_position", _local_position_ned),
+    ColumnDecoder("GPS_RAW_INT", "gps", _gps_raw_int),
+    ColumnDecoder("SYS_STATUS", "sys_status", _sys_status),
+)}
+assert set(COLUMN_DECODERS) <= set(DECODERS)
+
+#: Topic -> every message whose decoder may write it (the schema's sources): a topic is
+#: decoded in columns only while all of those in the frames at hand are.
+WRITERS: dict[str, frozenset[str]] = {
+    tp.name: frozenset(tp.sources) | frozenset(
+        c.name for c in COLUMN_DECODERS.values() if c.topic == tp.name)
+    for tp in schema.TOPICS}
+
+
+def topic_rows(tel: VehicleTelemetry, decoder: ColumnDecoder, records: np.ndarray,
+               t: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """The rows (float64, one per message, the topic's live columns) of messages of one id
+    and one vehicle: payload ``records`` (:func:`payloads`), ground and boot times."""
+    values = decoder.twin(tel, Fields(records), t, tb)
+    topic = schema.TOPICS_BY_NAME[decoder.topic]
+    if len(values) != len(topic.columns):
+        raise ValueError(f"{decoder.name}: {len(values)} values for {len(topic.columns)} "
+                         f"columns of {topic.name}")
+    block = np.empty((records.shape[0], len(values)), dtype=np.float64)
+    for j, value in enumerate(values):
+        block[:, j] = value
+    return block
+
+
+def blank_invalid(topic: schema.Topic, block: np.ndarray, checked: np.ndarray
+                  ) -> tuple[int, int]:
+    """``VehicleTelemetry.append``'s check on rows ``block`` (those where ``checked``): a
+    value beyond its column's limit, or NaN, becomes NaN. Returns (values blanked, the first
+    row with one, -1 when none)."""
+    bad_rows = np.zeros(block.shape[0], dtype=np.bool_)
+    count = 0
+    for j, column in enumerate(topic.columns):
+        if column.limit is None:
+            continue
+        v = block[:, j]
+        with np.errstate(invalid="ignore"):
+            bad = ~((-column.limit <= v) & (v <= column.limit)) & checked
+        if bad.any():
+            v[bad] = NAN
+            count += int(bad.sum())
+            bad_rows |= bad
+    return count, int(np.argmax(bad_rows)) if count else -1
