@@ -253,19 +253,13 @@ class MavlinkDecoder:
             self._not_decoded(msg, msg._type, t)
             return
         mtype = msg._type
-        sysid, compid = header.srcSystem, header.srcComponent
-        # (vehicle, health, clock) of a component heard before: one look-up per message
-        source = self._sources.get((sysid, compid))
+        source = self._source(header.srcSystem, header.srcComponent, mtype, t)
         if source is None:
-            source = self._new_source(sysid, compid, mtype, t)
-            if source is None:
-                return
-        vehicle, health, sync = source
-        if health.link_lost:
-            self._regained(vehicle, health, t)
+            return
+        vehicle, health, _ = source
         if mtype in CLASSIFYING and vehicle.kind is not SystemKind.VEHICLE:
             was_unheard = vehicle.kind is SystemKind.UNKNOWN
-            vehicle.classify(msg, compid)
+            vehicle.classify(msg, header.srcComponent)
             if mtype == "HEARTBEAT":
                 follow_heartbeat(self._parser, msg)  # ArduPilot: ardupilotmega from now on
             if was_unheard and vehicle.kind is not SystemKind.UNKNOWN:
@@ -275,33 +269,29 @@ class MavlinkDecoder:
         if entry is not None:
             decoder, clock = entry
             if clock is not None:
-                tb = msg.time_boot_ms * 1e-3 if clock is CLOCK_MS else msg.time_usec * 1e-6
-                if tb == 0.0:  # an unset stamp: no boot time
-                    tb = NAN
-                elif clock is CLOCK_MS or clock is CLOCK_US:
-                    tg, rebooted = sync.observe(tb, t)
-                    if rebooted:
-                        self._rebooted(vehicle, health, tb, t)
-                elif clock is CLOCK_US_OR_UNIX:
-                    if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
-                        tb = NAN
-                    elif sync.synced:
-                        tg = sync.to_ground(tb)
-                else:  # CLOCK_US32
-                    tb = sync.unwrap_us32(tb)
-                    if sync.synced:
-                        tg = sync.to_ground(tb)
+                tg, tb = self._times(source, clock, msg.time_boot_ms * 1e-3 if clock is CLOCK_MS
+                                     else msg.time_usec * 1e-6, t)
             decoder(vehicle.telemetry, msg, tg, tb)
-        health.sequence(header.seq, t)
-        health.counts[mtype] += 1
-        health.bytes += len(msg._msgbuf)
-        health.last_t = t
-        self.health.counters.frames += 1
+        self._counted(health, header.seq, mtype, len(msg._msgbuf), t)
         if mtype in VEHICLE_WORDS:
             self._words(msg, mtype, t)
         self._decoded(vehicle, health, msg, tg, tb, t_ns)
         for hook in self.message_hooks:
             hook(msg, tg)
+
+    # --- the steps of a message (the tlog reader's columns take them too) -----------------
+    def _source(self, sysid: int, compid: int, mtype: str, t: float
+                ) -> tuple[Any, ComponentHealth, ClockSync] | None:
+        """(vehicle, health, clock) of the component a frame of type ``mtype`` came from at
+        ground time ``t`` (s); None when it is only counted (too many systems unheard)."""
+        source = self._sources.get((sysid, compid))  # one look-up per message
+        if source is None:
+            source = self._new_source(sysid, compid, mtype, t)
+            if source is None:
+                return None
+        elif source[1].link_lost:
+            self._regained(source[0], source[1], t)
+        return source
 
     def _new_source(self, sysid: int, compid: int, mtype: str, t: float
                     ) -> tuple[Any, ComponentHealth, ClockSync] | None:
@@ -317,6 +307,34 @@ class MavlinkDecoder:
         health = self.health.component(sysid, compid, t)
         source = self._sources[(sysid, compid)] = (vehicle, health, vehicle.clock(compid))
         return source
+
+    def _times(self, source: tuple[Any, ComponentHealth, ClockSync], clock: str, tb: float,
+               t: float) -> tuple[float, float]:
+        """(ground time, boot time) of a message received at ``t`` and stamped ``tb`` (s) by
+        a clock of kind ``clock``; the boot time NaN when the stamp is none (0 or UTC)."""
+        if tb == 0.0:  # an unset stamp: no boot time
+            return t, NAN
+        vehicle, health, sync = source
+        if clock is CLOCK_MS or clock is CLOCK_US:
+            tg, rebooted = sync.observe(tb, t)
+            if rebooted:
+                self._rebooted(vehicle, health, tb, t)
+            return tg, tb
+        if clock is CLOCK_US_OR_UNIX:
+            if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
+                return t, NAN
+            return (sync.to_ground(tb) if sync.synced else t), tb
+        tb = sync.unwrap_us32(tb)  # CLOCK_US32
+        return (sync.to_ground(tb) if sync.synced else t), tb
+
+    def _counted(self, health: ComponentHealth, seq: int, mtype: str, nbytes: int,
+                 t: float) -> None:
+        """A decoded frame into its component's health: sequence, counts, bytes, time."""
+        health.sequence(seq, t)
+        health.counts[mtype] += 1
+        health.bytes += nbytes
+        health.last_t = t
+        self.health.counters.frames += 1
 
     # --- what the vehicle says -----------------------------------------------------------
     def _words(self, msg: MavlinkMessage, mtype: str, t: float) -> None:

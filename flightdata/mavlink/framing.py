@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,9 @@ MARKER_V1 = 0xFE
 MARKER_V2 = 0xFD
 SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
+#: rows of a FrameReader's table at first (a datagram holds a few frames; a read of a serial
+#: port or a file's buffer, more: the table grows)
+ROWS = 1024
 #: crc_extra tables cover ids below this (every dialect's ids are: ardupilotmega's top is 52001)
 ID_TABLE_SIZE = 1 << 16
 
@@ -72,14 +76,15 @@ def x25_crc(buf: np.ndarray, start: int, end: int, extra: int) -> int:
 
 @njit(cache=True, nogil=True)
 def split_frames(buf: np.ndarray, crc_extra: np.ndarray, out: np.ndarray) -> tuple[int, int]:
-    """Split ``buf`` (uint8) into rows of ``out`` (int64, N_COLUMNS wide, at least
-    ``len(buf) + 1`` rows); ``crc_extra[id]`` is the id's CRC extra, or -1 when the dialect
-    lacks it. Returns (rows written, bytes consumed): the bytes after the consumed ones are
-    the start of a frame not yet whole."""
+    """Split ``buf`` (bytes) into rows of ``out`` (int64, N_COLUMNS wide); ``crc_extra[id]``
+    is the id's CRC extra, or -1 when the dialect lacks it. Returns (rows written, bytes
+    consumed): the bytes after the consumed ones are the start of a frame not yet whole, or,
+    when ``out`` is full, the rest to split next."""
     n = len(buf)
     i = 0
     k = 0
-    while i < n:
+    rows = out.shape[0]
+    while i < n and k < rows:
         b = buf[i]
         if b != MARKER_V1 and b != MARKER_V2:  # a run of bytes that starts no frame
             j = i + 1
@@ -142,7 +147,7 @@ def split_frames(buf: np.ndarray, crc_extra: np.ndarray, out: np.ndarray) -> tup
 _TABLES: dict[str, np.ndarray] = {}
 
 
-def crc_extra_table(module: Any) -> np.ndarray:
+def crc_extra_table(module: ModuleType) -> np.ndarray:
     """int16[ID_TABLE_SIZE]: each id's CRC extra in dialect ``module``, -1 where unknown.
     Built once per dialect; PX4's extra messages are in the map by then."""
     table = _TABLES.get(module.__name__)
@@ -242,7 +247,7 @@ class FrameReader:
         self.datagrams = datagrams
         self.truncated = 0
         self._rest = b""
-        self._rows = np.zeros((4096, N_COLUMNS), dtype=np.int64)
+        self._rows = np.empty((ROWS, N_COLUMNS), dtype=np.int64)  # grows for a big read
         self._module: Any = None
         self._dialect_class: type | None = None
         self._table = np.zeros(0, dtype=np.int16)
@@ -274,9 +279,14 @@ class FrameReader:
         if type(self.parser) is not self._dialect_class:
             self._dialect()
         rows = self._rows
-        if rows.shape[0] <= n:
-            rows = self._rows = np.zeros((2 * n + 1, N_COLUMNS), dtype=np.int64)
         count, used = split_frames(data, self._table, rows)
+        while count == len(rows) and used < n:  # the table is full: a bigger one, the rest
+            grown = np.empty((2 * len(rows), N_COLUMNS), dtype=np.int64)
+            grown[:count] = rows[:count]
+            rows = self._rows = grown
+            more, step = split_frames(data[used:], self._table, rows[count:])
+            rows[count:count + more, START] += used
+            count, used = count + more, used + step
         if used < n:
             if self.datagrams:
                 self.truncated += 1

@@ -40,10 +40,7 @@ from flightdata.mavlink.param_values import decode_value
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.telemetry import (
     CLOCK_MS,
-    CLOCK_US32,
-    CLOCK_US_OR_UNIX,
     DECODERS,
-    UNIX_EPOCH_US_FLOOR,
     TelemetryConfig,
     VehicleTelemetry,
 )
@@ -451,10 +448,6 @@ class ReplayDecoder(MavlinkDecoder):
         tb_out: list[float] = [math.nan] * n
         message = self._message
         dialect = type(self._parser)
-        vehicles = self.vehicles
-        components = self.health.components
-        counters = self.health.counters
-        budget = self.decoder_config.max_unheard_systems
         nan = math.nan
         base = self.position
         sysids, compids = rows[:, SYSID].tolist(), rows[:, COMPID].tolist()
@@ -471,51 +464,20 @@ class ReplayDecoder(MavlinkDecoder):
                 if msg._type == "HEARTBEAT" and type(self._parser) is not dialect:
                     return i + 1, tg_out, tb_out  # the rest again, with the new dialect
                 continue
-            # _message for a message with no state but its clock (not classifying, not the
-            # vehicle's words, not hooked), up to its decoder
-            sysid, compid = sysids[i], compids[i]
-            vehicle = vehicles.get(sysid)
-            if vehicle is None:
-                if self._unheard >= budget:
-                    counters.unheard_system(sysid)
-                    continue
-                vehicle = self._new_vehicle(sysid, compid, mtype, t)
-                self._unheard += 1
-            health = components.get((sysid, compid))
-            if health is None:
-                health = self.health.component(sysid, compid, t)
-            elif health.link_lost:
-                self._regained(vehicle, health, t)
+            # _message's steps for a message with no state but its clock (not classifying,
+            # not the vehicle's words, not hooked), its decoder aside
+            source = self._source(sysids[i], compids[i], mtype, t)
+            if source is None:
+                continue
             tg, tb = t, nan
             clock = clocks[i]
             if clock is not None:
-                tb = boots[i]
-                if tb == 0.0:  # an unset stamp: no boot time
-                    tb = nan
-                elif clock is CLOCK_US_OR_UNIX:
-                    if tb * 1e6 > UNIX_EPOCH_US_FLOOR:  # a UTC time, not the boot clock
-                        tb = nan
-                    else:
-                        sync = vehicle.clock(compid)
-                        tg = sync.to_ground(tb) if sync.synced else t
-                elif clock is CLOCK_US32:
-                    sync = vehicle.clock(compid)
-                    tb = sync.unwrap_us32(tb)
-                    tg = sync.to_ground(tb) if sync.synced else t
-                else:
-                    tg, rebooted = vehicle.clock(compid).observe(tb, t)
-                    if rebooted:
-                        self._rebooted(vehicle, health, tb, t)
+                tg, tb = self._times(source, clock, boots[i], t)
             tg_out[i], tb_out[i] = tg, tb
-            telemetry = vehicle.telemetry
+            telemetry = source[0].telemetry
             if topics[i] not in telemetry.buffers:  # created where its first row would be
                 telemetry.buffer(topics[i])
-            # and after it
-            health.sequence(seqs[i], t)
-            health.counts[mtype] += 1
-            health.bytes += lengths[i]
-            health.last_t = t
-            counters.frames += 1
+            self._counted(source[1], seqs[i], mtype, lengths[i], t)
         return n, tg_out, tb_out
 
     def _messages(self, data: bytes, rows: np.ndarray, heartbeat_ends: bool

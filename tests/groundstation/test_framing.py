@@ -233,3 +233,15 @@ def test_a_signed_link_is_checked_with_pymavlink_s_rules_and_counters() -> None:
     assert {c: getattr(ours.mav.signing, c) for c in counters} == \
         {c: getattr(theirs.mav.signing, c) for c in counters}
     assert theirs.mav.signing.goodsig_count == 5 and theirs.mav.signing.reject_count >= 2
+
+
+def test_a_read_of_many_frames_outgrows_the_table_and_splits_the_same() -> None:
+    """A serial port's or a file's big read holds thousands of frames: more rows than the
+    reader's first table (ROWS), which grows; the messages are those of pymavlink."""
+    from flightdata.mavlink.framing import ROWS
+
+    rng = random.Random(5)
+    frames = _frames(rng)
+    read = b"".join(_mutate(frames, rng) for _ in range(3 * ROWS))
+    assert assert_same_messages([read[:len(read) // 2], read[len(read) // 2:]],
+                                datagrams=False) > 2 * ROWS
