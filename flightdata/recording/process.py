@@ -371,6 +371,7 @@ def _writer_main(conn: Any, folder: Path, config: RecorderConfig) -> None:
             "paths": [], "message_count": 0, "dropped": 0, "skipped_poses": 0}))
         return
     mavlink_json_schema("HEARTBEAT")  # loads the dialect's schemas now, not on the hot path
+    _Derived.warm_up()  # and the frame splitter's kernel (numba's cache)
     conn.send(("ready", _state_of(recorder)))
     decoder = mavlink.MAVLink(None)
     derived = _Derived()
@@ -430,6 +431,14 @@ class _Derived:
 
         self.link = link
         self.reader = FrameReader(mavlink.MAVLink(None), datagrams)
+
+    @staticmethod
+    def warm_up() -> None:
+        """The splitter's kernel loaded (or compiled) now, not at the first chunk."""
+        from flightdata.mavlink.dialect import mavlink
+        from flightdata.mavlink.framing import FrameReader
+
+        FrameReader(mavlink.MAVLink(None)).split(b"\xfd")
 
     def write(self, recorder: Recorder, t_ns: int, data: bytes) -> None:
         """The chunk as received, then each message it holds, as the station records them."""
