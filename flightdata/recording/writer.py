@@ -46,10 +46,11 @@ from __future__ import annotations
 import contextlib
 import errno
 import math
+import operator
 import os
 import time
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
@@ -338,7 +339,8 @@ class Recorder:
         self._closed = False
         self._dead = True  # until a file is open
         self._seq = 0
-        self._field_names: dict[str, tuple[str, ...]] = {}  # by message type, for all files
+        #: by message type, for all files: msg -> {field: value}
+        self._field_getters: dict[str, Callable[[Any], dict[str, Any]]] = {}
         self._max_age_ns = int(config.max_chunk_age_s * 1e9)
         self._fsync_ns = (None if config.fsync_interval_s is None
                           else int(config.fsync_interval_s * 1e9))
@@ -386,10 +388,10 @@ class Recorder:
             self.dropped += 1
             return
         msg_type = msg._type
-        names = self._field_names.get(msg_type)
-        if names is None:
-            names = self._field_names[msg_type] = tuple(msg._fieldnames)
-        fields = {n: getattr(msg, n) for n in names}
+        fields_of = self._field_getters.get(msg_type)
+        if fields_of is None:
+            fields_of = self._field_getters[msg_type] = _fields_getter(tuple(msg._fieldnames))
+        fields = fields_of(msg)
         channel_id = self._message_channels.get(msg_type)
         if channel_id is None:
             channel_id = self._register_message(msg_type, fields)
@@ -644,6 +646,18 @@ class Recorder:
         raise RecordingError(
             path, f"recording to {path} stopped: {what} failed ({_oserror_text(exc)}); what was "
                   "written before stays readable up to its last complete chunk") from exc
+
+
+def _fields_getter(names: tuple[str, ...]) -> Callable[[Any], dict[str, Any]]:
+    """msg -> {field: value} for a message type's ``names``: one C-level ``attrgetter`` (a
+    dict comprehension of getattr costs twice as much, on every message recorded)."""
+    if not names:
+        return lambda msg: {}
+    if len(names) == 1:
+        name = names[0]
+        return lambda msg: {name: getattr(msg, name)}
+    get = operator.attrgetter(*names)
+    return lambda msg: dict(zip(names, get(msg), strict=True))
 
 
 def _finish_quietly(writer: ChunkWriter, fd: int) -> None:
