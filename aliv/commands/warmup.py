@@ -143,6 +143,39 @@ def _reruns() -> None:
         run_altitude_kf(AltitudeKfConfig(), baro["t"], baro["pressure_pa"], store_cov=store_cov)
 
 
+def _logs() -> None:
+    """``aliv info``, ``estimate`` and ``batch`` on a tlog: its compiled record walk, frame
+    checks and column decoders, on a few seconds of a vehicle written to a temporary tlog."""
+    import struct
+    import tempfile
+
+    from flightdata.mavlink.dialect import mavlink
+    from replay.formats.tlog import read_tlog
+
+    mav = mavlink.MAVLink(None, 1, 1)
+    records = bytearray()
+    for i in range(500):
+        t_us = 1_800_000_000_000_000 + 4000 * i
+        msgs = [mavlink.MAVLink_highres_imu_message(4000 * i + 1, 0.0, 0.0, -9.81, 0.0, 0.0,
+                                                    0.0, 0.2, 0.0, 0.4, 1013.25, 0.0, 0.0,
+                                                    20.0, 0x1FFF, 0),
+                mavlink.MAVLink_attitude_message(4 * i + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+        if i % 5 == 0:
+            msgs += [mavlink.MAVLink_scaled_pressure_message(4 * i + 1, 1013.25, 0.0, 2000, 0),
+                     mavlink.MAVLink_servo_output_raw_message(4000 * i + 1, 0,
+                                                              *([1500] * 16)),
+                     mavlink.MAVLink_local_position_ned_message(4 * i + 1, 0.0, 0.0, 0.0, 0.0,
+                                                                0.0, 0.0)]
+        if i % 250 == 0:
+            msgs.append(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        for msg in msgs:
+            records += struct.pack(">Q", t_us) + bytes(msg.pack(mav))
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "warmup.tlog"
+        path.write_bytes(bytes(records))
+        read_tlog(path)
+
+
 def _closed_loop() -> None:
     """``aliv scenario``: the closed-loop kernel (one scenario compiles it for all)."""
     from analysis.simulation.scenarios import run_scenario
@@ -172,6 +205,7 @@ STAGES: tuple[tuple[str, str, Callable[[], None]], ...] = (
     ("vehicle", "the simulated vehicle (aliv sim, aliv demo)", _vehicle),
     ("ground", "the ground station's estimate (aliv monitor)", _ground_station),
     ("reruns", "the estimators over a log (aliv estimate, aliv tune)", _reruns),
+    ("logs", "reading a tlog (aliv info, aliv estimate on a tlog)", _logs),
     ("closed_loop", "the closed loop (aliv scenario)", _closed_loop),
     ("others", "the kernels only real flights or the tests reach", _model),
 )
