@@ -4,8 +4,9 @@
   ATTITUDE 50, ATTITUDE_QUATERNION 50, SERVO_OUTPUT_RAW 50, LOCAL_POSITION_NED 30,
   ATTITUDE_TARGET 20, SCALED_PRESSURE 20, POSITION_TARGET_LOCAL_NED 10,
   ACTUATOR_OUTPUT_STATUS 10, SYS_STATUS 1, HEARTBEAT 1), grouped in datagrams as PX4 sends
-  them (what is due in one 4 ms loop), fed through ``GroundStation.ingest`` - the code path
-  of the live loop after ``recv``: raw recording, parse_buffer, decode, ring buffers, time
+  them (what is due in one 4 ms loop), handed to ``GroundStation.ingest_chunks`` in batches of
+  poll's ``max_chunks`` (256), as the live loop does at saturation - its code path after
+  ``recv``: raw recording, parse_buffer, decode, ring buffers, time
   sync, health and the recording of every decoded message and pose with the real MCAP
   :class:`~flightdata.recording.writer.Recorder`, timed until the recorder's last chunk is
   written (``flush()``: every message is in the file; not the file's final fsync). One core.
@@ -13,7 +14,8 @@
   without recording, in 4 KiB stream chunks (serial/TCP), with the recorder in a writer
   process (:class:`~flightdata.recording.process.RecorderProcess`, two cores, timed until
   the child has written everything), and pymavlink's ``parse_buffer`` alone on the same
-  bytes, for scale.
+  bytes, for scale. ``live_msgs_per_s_per_datagram``: ``ingest`` of each datagram alone
+  (a poll at a vehicle's pace reads one or two).
 * ``live_vs_parse_ratio``: ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s`` in the
   same run (the issue's target is 0.8); ``live_vs_parse_ratio_no_recording`` is the ceiling
   any recorder design can reach (decoding, health and ring buffers alone), and
@@ -49,6 +51,8 @@ MIX_HZ = {"HIGHRES_IMU": 250, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
           "SCALED_PRESSURE": 20, "POSITION_TARGET_LOCAL_NED": 10, "ACTUATOR_OUTPUT_STATUS": 10,
           "SYS_STATUS": 1, "HEARTBEAT": 1}
 TICK_S = 0.004
+#: chunks poll() reads at most before decoding them together (its max_chunks)
+POLL_CHUNKS = 256
 
 
 def _message(name: str, t: float, rng: np.random.Generator):
@@ -106,7 +110,7 @@ def make_datagrams(seconds: float) -> tuple[list[bytes], int]:
 
 def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
                 datagrams: bool = True, record: bool = True, writer_process: bool = False,
-                record_messages: bool | None = None) -> float:
+                record_messages: bool | None = None, batch: int = POLL_CHUNKS) -> float:
     from flightdata.recording.process import RecorderProcess
     from flightdata.recording.writer import Recorder
 
@@ -121,8 +125,14 @@ def _throughput(chunks: list[bytes], n_msgs: int, ground_estimate: bool = False,
         t_ns = time.time_ns()
         t0 = time.perf_counter()
         decoded = 0
-        for i, chunk in enumerate(chunks):
-            decoded += station.ingest(chunk, t_ns + i * 4_000_000)
+        times = [t_ns + i * 4_000_000 for i in range(len(chunks))]
+        if batch == 1:  # a chunk at a time (a vehicle's pace: one datagram per poll)
+            for chunk, t in zip(chunks, times, strict=True):
+                decoded += station.ingest(chunk, t)
+        else:  # as poll() hands a backlog over, at saturation
+            for lo in range(0, len(chunks), batch):
+                decoded += station.ingest_chunks(chunks[lo:lo + batch], times[lo:lo + batch])
+                station.periodic(times[min(lo + batch, len(chunks)) - 1] * 1e-9)  # poll's end
         # the end of a poll: what waits for it (the ground estimate's last batch) is done
         station.periodic((t_ns + len(chunks) * 4_000_000) * 1e-9)
         if recorder is not None:  # timed: every message is written (a writer process's too),
@@ -225,6 +235,8 @@ def run(quick: bool = False) -> dict[str, float]:
         "live_msgs_per_s_writer_process": {"writer_process": True},
         # the decoded JSON channels written inline too (--record-messages)
         "live_msgs_per_s_record_messages": {"record_messages": True},
+        # ingest() per datagram, as poll() at a vehicle's pace
+        "live_msgs_per_s_per_datagram": {"batch": 1},
     }
     out: dict[str, float] = {"live_bench_messages": float(n),
                              "live_load_average_1min_before": round(os.getloadavg()[0], 2)}
@@ -245,7 +257,8 @@ def run(quick: bool = False) -> dict[str, float]:
                       ("live_vs_parse_ratio_no_recording", "live_msgs_per_s_no_recording"),
                       ("live_vs_parse_ratio_writer_process", "live_msgs_per_s_writer_process"),
                       ("live_vs_parse_ratio_record_messages",
-                       "live_msgs_per_s_record_messages")):
+                       "live_msgs_per_s_record_messages"),
+                      ("live_vs_parse_ratio_per_datagram", "live_msgs_per_s_per_datagram")):
         out[key] = round(out[name] / parse, 3)
     out.update(_latency(3.0 if quick else 10.0))
     out["live_load_average_1min_after"] = round(os.getloadavg()[0], 2)

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -246,6 +246,30 @@ class MavlinkDecoder:
         for msg in msgs:
             self._message(msg, t, t_ns)
         return len(msgs)
+
+    def ingest_chunks(self, chunks: Sequence[bytes], t_ns: Sequence[int]) -> int:
+        """Chunk i received at ground time ``t_ns[i]``, for each in turn: what :meth:`ingest`
+        of each gives (the same topics, events, health and recording, in the same order),
+        with the frames of all split in one compiled pass (the live loop's read of a backlog,
+        :meth:`groundstation.station.GroundStation.poll`). Returns the messages they held."""
+        if len(chunks) != len(t_ns):
+            raise ValueError(f"{len(chunks)} chunks, {len(t_ns)} times")
+        counters = self.health.counters
+        message = self._message
+        raw = self._raw
+        count = 0
+        for data, t_n, (msgs, cut) in zip(chunks, t_ns, self.frames.split_chunks(chunks),
+                                          strict=True):
+            counters.bytes += len(data)
+            counters.chunks += 1
+            raw(data, t_n)
+            if cut:
+                counters.truncated_frames += 1
+            t = t_n * 1e-9
+            for msg in msgs:
+                message(msg, t, t_n)
+            count += len(msgs)
+        return count
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
         header = msg._header

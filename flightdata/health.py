@@ -8,9 +8,10 @@ Per component (sysid, compid), because each has its own sequence counter:
   the hole its absence made, and is counted as out of order; a repeat is a duplicate. So
   reordering and jitter cost no loss (the first version counted every late frame as lost).
   A step of 128 or more is ambiguous in 8 bits (late, or a burst of lost frames): it is read
-  as a burst when the silence before it held that many frames at the component's own rate,
-  with as many wraps as the silence held. After a reboot or a lost link the count restarts
-  (the gap over an outage says nothing: it may have wrapped any number of times).
+  as a burst when the silence before it held that many frames at the component's own rate
+  (and lasted :data:`SILENCE_MIN_S` at least), with as many wraps as the silence held. After
+  a reboot or a lost link the count restarts (the gap over an outage says nothing: it may
+  have wrapped any number of times).
 * "link lost" after ``lost_after_s`` (3 s) without any message from a component that has
   sent a heartbeat (a component that never heartbeats cannot be judged by its silence), and
   "regained" at its next message.
@@ -29,6 +30,11 @@ from dataclasses import dataclass, field
 #: Distinct unknown message ids tallied one by one; frames of further ids only counted.
 MAX_UNKNOWN_IDS = 64
 WINDOW_MASK = (1 << 256) - 1  # the 256 frames behind the highest that 8 bits can tell apart
+#: A silence shorter than this is never read as a burst of lost frames: the live loop reads
+#: a backlog of chunks at once (``GroundStation.poll``), each stamped as it is read, so the
+#: frames of one read look faster than the link and the time between two reads (the decoding
+#: of the first) like a silence of hundreds of frames. 128 frames are half a second at 250 Hz.
+SILENCE_MIN_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -79,7 +85,7 @@ class ComponentHealth:
         ahead = (seq - self._max_ext) & 0xFF
         # _frames_in_silence, inline: this runs for every frame
         since = self._received_since
-        if t is None or since < 32:
+        if t is None or since < 32 or t - self.last_t < SILENCE_MIN_S:
             silent = 0.0
         else:
             span = self.last_t - self.first_t
@@ -117,7 +123,7 @@ class ComponentHealth:
     def _frames_in_silence(self, t: float | None) -> float:
         """How many frames the silence before this one held, at the component's own rate
         (0 without the history to tell)."""
-        if t is None or self._received_since < 32:
+        if t is None or self._received_since < 32 or t - self.last_t < SILENCE_MIN_S:
             return 0.0
         span = self.last_t - self.first_t
         return (t - self.last_t) * self._received_since / span if span > 0 else 0.0

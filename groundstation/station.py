@@ -193,22 +193,26 @@ class GroundStation(MavlinkDecoder):
     def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
         """Wait up to ``timeout`` s for data, take what is there, do the periodic work.
         Returns the number of chunks read."""
-        chunks = 0
+        chunks: list[bytes] = []
+        times: list[int] = []
         link = self.link
         if link is not None and link.wait(timeout):
-            while chunks < max_chunks:
+            while len(chunks) < max_chunks:
                 data = link.read()
                 if not data:
                     break
                 for out in self.outs:
                     out.write(data)
                     self.forwarded["to_outs"] += 1
-                self.ingest(data, self.clock())
-                chunks += 1
+                chunks.append(data)
+                times.append(self.clock())  # each stamped when read, as ingest would be
+            # a backlog is decoded together (one frame split, hot ids in columns); a
+            # vehicle's pace gives a chunk or two, as cheap as ingest
+            self.ingest_chunks(chunks, times)
         for out in self.outs:
             self._from_out(out)
         self.periodic(self.clock() * 1e-9)
-        return chunks
+        return len(chunks)
 
     def _from_out(self, out: Transport) -> None:
         """What a forwarded peer sends goes to the vehicle as it is, and into the

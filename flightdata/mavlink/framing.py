@@ -31,7 +31,7 @@ pymavlink's counters and rules, so ``require_signing`` works the same.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from types import ModuleType
 from typing import Any
 
@@ -141,6 +141,34 @@ def split_frames(buf: np.ndarray, crc_extra: np.ndarray, out: np.ndarray) -> tup
         k += 1
         i += total
     return k, i
+
+
+@njit(cache=True, nogil=True)
+def split_chunks(buf: np.ndarray, ends: np.ndarray, crc_extra: np.ndarray, out: np.ndarray,
+                 datagrams: bool, first: int, k: int, lo: int, row_ends: np.ndarray,
+                 starts: np.ndarray, cut: np.ndarray) -> tuple[int, int, int]:
+    """:func:`split_frames` of chunks laid end to end in ``buf`` (chunk c ends at
+    ``ends[c]``), from chunk ``first``, row ``k`` and byte ``lo`` on, each chunk split as a
+    call of its own would split it: a datagram's cut frame is dropped (``cut[c]``), a
+    stream's rest starts the next chunk's split. ``row_ends[c]``: the rows up to chunk c's
+    end; ``starts[c]``: the byte its split began at. Returns (the chunk reached, rows,
+    byte): short of the end when ``out`` may not hold the next chunk's rows (at most one
+    per byte), for the caller to grow it and go on."""
+    c = first
+    while c < ends.size:
+        hi = ends[c]
+        if out.shape[0] - k < hi - lo:
+            break
+        starts[c] = lo
+        n, used = split_frames(buf[lo:hi], crc_extra, out[k:])
+        for r in range(k, k + n):
+            out[r, START] += lo
+        k += n
+        row_ends[c] = k
+        cut[c] = datagrams and lo + used < hi
+        lo = hi if datagrams else lo + used
+        c += 1
+    return c, k, lo
 
 
 # --- the dialect's tables -------------------------------------------------------------
@@ -292,13 +320,65 @@ class FrameReader:
                 self.truncated += 1
             else:
                 self._rest = data[used:]
+        return self._messages(data, rows[:count])
+
+    def split_chunks(self, chunks: Sequence[bytes]) -> Iterator[tuple[list[Any], bool]]:
+        """Per chunk, in order: (its messages, whether it ended in a frame cut short), as
+        :meth:`split` of each in turn gives them, with one compiled pass over them all.
+
+        Lazy: a chunk's messages are built when it is reached, and when the dialect has
+        switched since the pass (an ArduPilot HEARTBEAT decoded in an earlier chunk), the
+        rest are split again with the new one, as :meth:`split` would from the next chunk."""
+        n = len(chunks)
+        if n == 0:
+            return
+        rest = self._rest
+        data = rest + b"".join(chunks)
+        self._rest = b""
+        sizes = np.fromiter((len(c) for c in chunks), np.int64, n)
+        ends = np.cumsum(sizes) + len(rest)
+        row_ends = np.zeros(n, dtype=np.int64)
+        starts = np.zeros(n, dtype=np.int64)  # where each chunk's split begins (rest and all)
+        cut = np.zeros(n, dtype=np.bool_)
+        buf = np.frombuffer(data, dtype=np.uint8)
+        first, lo = 0, 0
+        while first < n:
+            if type(self.parser) is not self._dialect_class:
+                self._dialect()
+            dialect = self._dialect_class
+            reached, k = first, int(row_ends[first - 1]) if first else 0
+            while reached < n:
+                reached, k, lo = split_chunks(buf, ends, self._table, self._rows,
+                                              self.datagrams, reached, k, lo, row_ends,
+                                              starts, cut)
+                if reached < n:  # the table could be too small for the next chunk: grow it
+                    need = k + int(ends[reached]) - lo
+                    grown = np.empty((max(2 * len(self._rows), need), N_COLUMNS),
+                                     dtype=np.int64)
+                    grown[:k] = self._rows[:k]
+                    self._rows = grown
+            for c in range(first, n):
+                if type(self.parser) is not dialect:  # switched: the rest again
+                    first, lo = c, int(starts[c])
+                    break
+                rows = self._rows[(int(row_ends[c - 1]) if c else 0):int(row_ends[c])]
+                if cut[c]:
+                    self.truncated += 1
+                yield self._messages(data, rows), bool(cut[c])
+            else:
+                first = n
+        if not self.datagrams:
+            self._rest = data[lo:]
+
+    def _messages(self, data: bytes, rows: np.ndarray) -> list[Any]:
+        """pymavlink's message objects of ``rows`` of ``data``."""
         msgs = []
         append = msgs.append
         constructors = self._constructors
         header_of = mavlink.MAVLink_header
         signing = self.parser.signing.secret_key is not None
         for start, length, kind, msg_id, sysid, compid, seq, incompat, compat, crc in \
-                rows[:count].tolist():
+                rows.tolist():
             frame = data[start:start + length]
             if kind == MESSAGE:
                 if incompat or signing:  # signed (any other flag is BAD_FLAGS)

@@ -1,0 +1,166 @@
+"""``GroundStation.ingest_chunks`` (the live loop's batch of chunks) against ``ingest`` of each
+chunk in turn: the same ring buffers, events, summary and recording, whatever the batch.
+
+The stream: the bench's realistic mix, ArduPilot tlogs (the dialect switches at their first
+HEARTBEAT, flight.tlog has bad CRCs), a reboot, a lost and regained link, garbage, a frame cut
+at the end of a datagram and an unknown id; as datagrams and as a byte stream in odd reads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench.live import make_datagrams
+from flightdata.mavlink.dialect import mavlink
+from groundstation.station import GroundStation, StationConfig
+from replay.formats.tlog import split_records
+from tests.helpers import FakeClock, encoder, frame, heartbeat
+
+FLIGHTS = Path("/work/shared/flights/tlog")
+T0_NS = int(1.8e9 * 1e9)
+
+
+class LogRecorder:
+    """Every call, with its arguments, in order."""
+
+    paths = ["fake.mcap"]
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[Any, ...]] = []
+
+    def raw(self, log_time_ns: int, data: bytes, link: str = "") -> None:
+        self.calls.append(("raw", log_time_ns, bytes(data), link))
+
+    def message(self, log_time_ns: int, msg_type: str, fields: dict, sysid: int,
+                compid: int) -> None:
+        self.calls.append(("message", log_time_ns, msg_type, repr(fields), sysid, compid))
+
+    def event(self, log_time_ns: int, kind: str, **details: object) -> None:
+        self.calls.append(("event", log_time_ns, kind, repr(sorted(details.items()))))
+
+    def pose(self, log_time_ns: int, sysid: int, position_ned_m, quaternion_wxyz) -> None:
+        self.calls.append(("pose", log_time_ns, sysid, repr(position_ned_m),
+                           repr(quaternion_wxyz)))
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _own_segments() -> list[list[bytes]]:
+    """Segments of datagrams (the link is silent between them): the bench's mix with
+    garbage, a cut frame and an unknown id in it; a reboot; the mix again."""
+    mix, _ = make_datagrams(3.0)
+    mav = encoder()
+    bad = bytearray(frame(mav, mavlink.MAVLink_attitude_message(5000, 0, 0, 0, 0, 0, 0)))
+    bad[-1] ^= 0xFF  # its CRC
+    unknown = bytearray(frame(mav, heartbeat()))
+    unknown[7] = 0xF0  # an id the dialect lacks (its CRC cannot be checked)
+    cut = frame(mav, mavlink.MAVLink_attitude_message(5004, 0, 0, 0, 0, 0, 0))
+    odd = [b"\x01\x02garbage", bytes(bad), bytes(unknown), cut[:-5] , b"",
+           mix[100] + cut[:9], b"\xfd\x09"]
+    first = mix[:300] + odd + mix[300:]
+    rebooted = []  # the boot clock back near zero
+    for k in range(200):
+        ms = 500 + 4 * k
+        rebooted.append(frame(mav, mavlink.MAVLink_attitude_message(ms, 0.1, 0, 0, 0, 0, 0))
+                        + frame(mav, mavlink.MAVLink_highres_imu_message(
+                            ms * 1000, 0, 0, -9.8, 0, 0, 0, 0.2, 0, 0.4, 1013, 0, 0, 25,
+                            0x1FFF, 0)))
+    return [first, rebooted + mix[400:800]]
+
+
+def _segments() -> list[list[bytes]]:
+    tlogs = []
+    for name, records in (("test.tlog", None), ("flight.tlog", 3000)):
+        path = FLIGHTS / name
+        if path.exists():
+            tlogs.append(split_records(path.read_bytes()).frames[:records])
+    return _own_segments() + tlogs
+
+
+def _run(segments: list[list[bytes]], batch: int | None, datagrams: bool,
+         **config: Any) -> tuple[GroundStation, LogRecorder]:
+    clock = FakeClock()
+    rec = LogRecorder()
+    station = GroundStation(StationConfig(datagrams=datagrams, **config), recorder=rec,
+                            clock=clock)
+    for segment in segments:
+        chunks = segment if datagrams else _reads(b"".join(segment))
+        times = [clock() + k * 4_000_000 for k in range(len(chunks))]
+        if batch is None:
+            for chunk, t in zip(chunks, times, strict=True):
+                station.ingest(chunk, t)
+        else:
+            for lo in range(0, len(chunks), batch):
+                station.ingest_chunks(chunks[lo:lo + batch], times[lo:lo + batch])
+                station._flush_estimates()  # the end of each poll
+        clock.ns = times[-1] + 4_000_000
+        station.periodic(clock() * 1e-9)
+        clock.advance(5.0)  # silence: the link is lost, and regained by the next segment
+        station.periodic(clock() * 1e-9)
+    station._flush_estimates()
+    return station, rec
+
+
+def _reads(stream: bytes) -> list[bytes]:
+    """A stream in reads of odd sizes (frames cut anywhere)."""
+    sizes = [1, 7, 300, 4096, 13, 2000]
+    out, at, k = [], 0, 0
+    while at < len(stream):
+        out.append(stream[at:at + sizes[k % len(sizes)]])
+        at += sizes[k % len(sizes)]
+        k += 1
+    return out
+
+
+def _state(station: GroundStation, rec: LogRecorder) -> dict[str, Any]:
+    buffers = {}
+    for sysid, vehicle in station.vehicles.items():
+        for name, buf in vehicle.telemetry.buffers.items():
+            buffers[(sysid, name)] = buf.all()
+    return {"buffers": buffers, "events": [e.as_dict() for e in station.events],
+            "summary": station.summary(), "counters": station.health.counters.as_dict(),
+            "calls": rec.calls, "said": [m.as_dict() for m in station.vehicle_messages],
+            "invalid": {s: dict(v.telemetry.invalid_values)
+                        for s, v in station.vehicles.items()}}
+
+
+def _assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert a["buffers"].keys() == b["buffers"].keys()
+    for key, columns in a["buffers"].items():
+        theirs = b["buffers"][key]
+        assert columns.keys() == theirs.keys(), key
+        for name, values in columns.items():
+            np.testing.assert_array_equal(values, theirs[name], err_msg=f"{key} {name}")
+    for part in ("events", "summary", "counters", "said", "invalid"):
+        assert a[part] == b[part], part
+    assert len(a["calls"]) == len(b["calls"])
+    for i, (x, y) in enumerate(zip(a["calls"], b["calls"], strict=True)):
+        assert x == y, f"record {i}"
+
+
+@pytest.mark.parametrize("datagrams", [True, False])
+def test_batches_of_chunks_give_what_each_chunk_gives(datagrams):
+    segments = _segments()
+    reference = _state(*_run(segments, None, datagrams))
+    assert reference["counters"]["truncated_frames"] or not datagrams
+    assert reference["summary"]["vehicles"]["1"]["reboots"] >= 1
+    assert any(e["kind"] == "link_regained" for e in reference["events"])
+    assert reference["summary"]["mavlink_dialect"] == "ardupilotmega"
+    for batch in (1, 7, 256):
+        _assert_same(_state(*_run(segments, batch, datagrams)), reference)
+
+
+def test_batches_without_the_ground_estimate_and_with_every_message_recorded():
+    segments = _segments()[:2]
+    config = {"ground_estimate": None, "record_messages": True}
+    reference = _state(*_run(segments, None, True, **config))
+    for batch in (7, 256):
+        _assert_same(_state(*_run(segments, batch, True, **config)), reference)
