@@ -20,8 +20,8 @@ PACKAGES = ("aliv", "analysis", "flightdata", "groundstation", "replay", "web")
 
 SCHEMA = ("flightdata.schema", "flightdata.flight", "flightdata.topics")
 MAVLINK = ("flightdata.mavlink",)
-DECODING = ("flightdata.decoder", "flightdata.telemetry", "flightdata.timesync",
-            "flightdata.health")
+DECODING = ("flightdata.decoder", "flightdata.columns", "flightdata.telemetry",
+            "flightdata.timesync", "flightdata.health")
 RECORDING = ("flightdata.recording",)
 FLIGHTDATA = (*SCHEMA, *MAVLINK, *DECODING, *RECORDING)
 LINK = ("groundstation.link",)

@@ -26,8 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from analysis.model.frames import euler_to_quaternion_scalar
 from flightdata import schema
+from flightdata.columns import (
+    Columned,
+    Plan,
+    all_writers_columned,
+    blank_invalid,
+    column_plan,
+)
 from flightdata.decoder import (
     DecoderConfig,
     MavlinkDecoder,
@@ -38,22 +44,8 @@ from flightdata.mavlink.dialect import ARDUPILOT_DIALECT, mavlink, parser_dialec
 from flightdata.mavlink.framing import IFLAG_SIGNED, MESSAGE, crc_extra_table
 from flightdata.mavlink.param_values import decode_value
 from flightdata.mavlink.px4_events import EventDefinitions
-from flightdata.telemetry import (
-    CLOCK_MS,
-    DECODERS,
-    TelemetryConfig,
-    VehicleTelemetry,
-)
+from flightdata.telemetry import TelemetryConfig, VehicleTelemetry
 from flightdata.topics import Table, concat, sort_by_time, table
-from replay.formats.mavlink_columns import (
-    COLUMN_DECODERS,
-    WRITERS,
-    ColumnDecoder,
-    blank_invalid,
-    payload_dtype,
-    payloads,
-    topic_rows,
-)
 from replay.formats.options import ReadOptions
 from replay.formats.output_names import apply_names, decide, enum_name, mavlink_can_be_aliv3
 from replay.formats.tlog_frames import (
@@ -335,7 +327,7 @@ class ReplayTelemetry(VehicleTelemetry):
 
 class ReplayDecoder(MavlinkDecoder):
     """The decoder of a replay: the live one, and a way to feed it many frames at once
-    (:meth:`ingest_frames`) with the messages of :data:`~replay.formats.mavlink_columns.
+    (:meth:`ingest_frames`) with the messages of :data:`~flightdata.columns.
     COLUMN_DECODERS` decoded in columns."""
 
     #: decode in columns (False: every message one by one through ``_message``)
@@ -350,7 +342,6 @@ class ReplayDecoder(MavlinkDecoder):
         self.pending: dict[tuple[int, str], list[dict[str, np.ndarray]]] = defaultdict(list)
         #: frames taken by ingest_frames so far
         self.position = 0
-        self._columned: dict[str, dict[int, tuple[ColumnDecoder, np.dtype]]] = {}
 
     def _make_vehicle(self, sysid: int, t: float) -> VehicleState:
         vehicle = super()._make_vehicle(sysid, t)
@@ -364,7 +355,7 @@ class ReplayDecoder(MavlinkDecoder):
         are recorded already), the same topics, events, health and counters.
 
         The frames' verdicts come from one compiled pass; the messages of the columned ids
-        (:mod:`replay.formats.mavlink_columns`) get their clocks, vehicles and health one by
+        (:mod:`flightdata.columns`) get their clocks, vehicles and health one by
         one here, as ``_message`` gives them, and their rows in columns afterwards (in
         :attr:`pending`); the other frames are split into pymavlink's messages a few KiB at a
         time and go through ``_message``. A HEARTBEAT may switch the dialect
@@ -374,17 +365,9 @@ class ReplayDecoder(MavlinkDecoder):
         while done < rows.shape[0]:
             done += self._ingest_frames(data, rows[done:], t_ns[done:])
 
-    def _column_plan(self, module: Any) -> dict[int, tuple[ColumnDecoder, np.dtype]]:
+    def _column_plan(self, module: Any) -> Plan:
         """The dialect's ids decoded in columns, with their decoders and payload dtypes."""
-        plan = self._columned.get(module.__name__)
-        if plan is None:
-            plan = self._columned[module.__name__] = {}
-            for msg_id, cls in module.mavlink_map.items():
-                decoder = COLUMN_DECODERS.get(cls.msgname)
-                dtype = payload_dtype(cls) if decoder is not None else None
-                if decoder is not None and dtype is not None:
-                    plan[msg_id] = (decoder, dtype)
-        return plan
+        return column_plan(module)
 
     def _in_columns(self, data: bytes, rows: np.ndarray, kind: np.ndarray,
                     module: Any) -> np.ndarray:
@@ -404,15 +387,7 @@ class ReplayDecoder(MavlinkDecoder):
         signed = (rows[:, VERSION] == 2) & ((buf[rows[:, START] + 2] & IFLAG_SIGNED) != 0)
         columned = message & ~signed & np.isin(ids, np.fromiter(plan, np.int64, len(plan)))
         names = {msg_id: cls.msgname for msg_id, cls in module.mavlink_map.items()}
-        present = {names[i]: i for i in np.unique(ids[message]).tolist()}
-        for topic in {c.topic for c, _ in plan.values()}:
-            writers = [i for name, i in present.items() if name in WRITERS[topic]]
-            if not writers:
-                continue
-            writing = message & np.isin(ids, writers)
-            if (writing & ~columned).any():
-                columned &= ~writing
-        return columned
+        return all_writers_columned(names, ids, message, columned, plan)
 
     def _ingest_frames(self, data: bytes, rows: np.ndarray, t_ns: np.ndarray) -> int:
         """:meth:`ingest_frames` up to a switch of dialect; returns the frames taken."""
@@ -420,7 +395,8 @@ class ReplayDecoder(MavlinkDecoder):
         module = sys.modules[type(parser).__module__]
         kind, _ = verdicts(data, rows, crc_extra_table(module))
         columned = self._in_columns(data, rows, kind, module)
-        batch = _Columned(data, rows, np.flatnonzero(columned), self._column_plan(module))
+        batch = Columned(data, rows[:, START], rows[:, MSG_ID], np.flatnonzero(columned),
+                         self._column_plan(module))
         # follow_heartbeat switches a parser to ardupilotmega, once: until then a HEARTBEAT
         # ends a split, so that no frame after it is split with the old dialect
         others = self._messages(data, rows[~columned],
@@ -437,7 +413,7 @@ class ReplayDecoder(MavlinkDecoder):
         self._column_rows(rows, batch, kept, tg_array, np.array(tb), base)
         return taken
 
-    def _decode(self, rows: np.ndarray, t_ns: np.ndarray, batch: _Columned,
+    def _decode(self, rows: np.ndarray, t_ns: np.ndarray, batch: Columned,
                 others: Iterator[Any]) -> tuple[int, list[float | None], list[float]]:
         """Each frame in turn: a columned one's vehicle, health and clock as
         ``MavlinkDecoder._message`` gives them (its row comes in columns, afterwards), the
@@ -500,38 +476,20 @@ class ReplayDecoder(MavlinkDecoder):
                 yield from msgs
                 group, size = [], 0
 
-    def _column_rows(self, rows: np.ndarray, batch: _Columned, kept: np.ndarray,
+    def _column_rows(self, rows: np.ndarray, batch: Columned, kept: np.ndarray,
                      tg: np.ndarray, tb: np.ndarray, base: int) -> None:
         """The rows of the columned frames that were decoded, per vehicle and topic in the
         frames' order, into :attr:`pending`; and what their decoders leave behind in the
         vehicle's telemetry (the last attitude's time and pose, the last position)."""
-        sysids = rows[:, SYSID]
-        groups: dict[tuple[int, str], list[tuple[ColumnDecoder, np.ndarray, np.ndarray]]] = \
-            defaultdict(list)
-        for msg_id, where in batch.by_id.items():
-            decoder = batch.plan[msg_id][0]
-            ok = kept[where]
-            for sysid in np.unique(sysids[where[ok]]).tolist():
-                mine = ok & (sysids[where] == sysid)
-                groups[(sysid, decoder.topic)].append((decoder, where[mine],
-                                                       batch.records[msg_id][mine]))
         touched = set()
-        for (sysid, name), parts in groups.items():
+        for sysid, topic, block, at, checked in batch.blocks(
+                self.vehicles, rows[:, SYSID], kept, tg, tb):
             telemetry = self.vehicles[sysid].telemetry
-            topic = schema.TOPICS_BY_NAME[name]
-            blocks, order, checked = [], [], []
-            for decoder, where, recs in parts:
-                blocks.append(topic_rows(telemetry, decoder, recs, tg[where], tb[where]))
-                order.append(where)
-                checked.append(np.full(where.size, decoder.checked))
-                self._left_behind(telemetry, decoder.name, blocks[-1])
-            at = np.concatenate(order)
-            arrival = np.argsort(at, kind="stable")
-            block = np.concatenate(blocks)[arrival]
-            count, first = blank_invalid(topic, block, np.concatenate(checked)[arrival])
+            name = topic.name
+            count, first = blank_invalid(topic, block, checked)
             if count:
                 telemetry.invalid_values[name] += count
-                telemetry.first_invalid.setdefault(name, base + int(at[arrival][first]))
+                telemetry.first_invalid.setdefault(name, base + int(at[first]))
                 touched.add(sysid)
             self.pending[(sysid, name)].append(
                 {column: block[:, j] for j, column in enumerate(topic.column_names)})
@@ -540,52 +498,6 @@ class ReplayDecoder(MavlinkDecoder):
             first = telemetry.first_invalid
             telemetry.invalid_values = Counter(dict(sorted(
                 telemetry.invalid_values.items(), key=lambda kv: first.get(kv[0], -1))))
-
-    @staticmethod
-    def _left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:
-        """What the decoder of ``name`` keeps of its last message (``block``: its rows)."""
-        if name == "ATTITUDE":
-            telemetry.last_attitude_msg_t = float(block[-1, 0])
-            roll, pitch, yaw = block[:, 3], block[:, 4], block[:, 5]
-            finite = np.flatnonzero(np.isfinite(roll + pitch + yaw))
-            if finite.size:
-                k = finite[-1]
-                telemetry.quaternion = euler_to_quaternion_scalar(
-                    float(roll[k]), float(pitch[k]), float(yaw[k]))
-        elif name == "LOCAL_POSITION_NED":
-            telemetry.position_ned = (float(block[-1, 3]), float(block[-1, 4]),
-                                      float(block[-1, 5]))
-
-
-class _Columned:
-    """The columned frames of a batch: per id where they are and their payloads; per frame
-    (None, NaN for the others) the decoder's message, topic, clock and boot stamp as the
-    decoder reads it (``time_boot_ms * 1e-3`` or ``time_usec * 1e-6``, in float64)."""
-
-    def __init__(self, data: bytes, rows: np.ndarray, columned: np.ndarray,
-                 plan: dict[int, tuple[ColumnDecoder, np.dtype]]) -> None:
-        n = rows.shape[0]
-        self.plan = plan
-        self.by_id: dict[int, np.ndarray] = {}
-        self.records: dict[int, np.ndarray] = {}
-        self.names: list[str | None] = [None] * n
-        self.topics: list[str | None] = [None] * n
-        self.clocks: list[str | None] = [None] * n
-        boots = np.full(n, math.nan)
-        ids = rows[columned, MSG_ID]
-        for msg_id in np.unique(ids).tolist():
-            where = self.by_id[msg_id] = columned[ids == msg_id]
-            decoder, dtype = plan[msg_id]
-            records = self.records[msg_id] = payloads(data, rows[where, START], dtype)
-            clock = DECODERS[decoder.name][1]
-            if clock is CLOCK_MS:
-                boots[where] = records["time_boot_ms"].astype(np.float64) * 1e-3
-            elif clock is not None:
-                boots[where] = records["time_usec"].astype(np.float64) * 1e-6
-            for i in where.tolist():
-                self.names[i], self.topics[i], self.clocks[i] = \
-                    decoder.name, decoder.topic, clock
-        self.boots: list[float] = boots.tolist()
 
 
 def _same(a: float, b: float) -> bool:

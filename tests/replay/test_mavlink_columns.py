@@ -1,4 +1,4 @@
-"""Messages decoded in columns (replay.formats.mavlink_columns, ReplayDecoder.ingest_frames)
+"""Messages decoded in columns (flightdata.columns, ReplayDecoder.ingest_frames)
 against the live decoder one message at a time: the same rows bit for bit, the same decoder
 state (vehicles, clocks, health, counters, events) and the same Flight."""
 
@@ -13,11 +13,7 @@ import numpy as np
 import pytest
 
 from flightdata import schema
-from flightdata.mavlink.dialect import dialect_module, mavlink
-from flightdata.mavlink.framing import FrameReader
-from flightdata.telemetry import DECODERS, TelemetryConfig, VehicleTelemetry
-from replay.formats import mavlink_replay
-from replay.formats.mavlink_columns import (
+from flightdata.columns import (
     COLUMN_DECODERS,
     WRITERS,
     blank_invalid,
@@ -25,6 +21,10 @@ from replay.formats.mavlink_columns import (
     payloads,
     topic_rows,
 )
+from flightdata.mavlink.dialect import dialect_module, mavlink
+from flightdata.mavlink.framing import FrameReader
+from flightdata.telemetry import DECODERS, TelemetryConfig, VehicleTelemetry
+from replay.formats import mavlink_replay
 from replay.formats.mavlink_replay import StationReplay
 from replay.formats.options import ReadOptions
 from replay.formats.tlog import read_tlog, split_records

@@ -1,10 +1,12 @@
 """The flight schema's rows of many MAVLink messages of one id at once: numpy over their
-payloads, for a replay (:class:`replay.formats.mavlink_replay.ReplayDecoder`).
+payloads, for a replay (:class:`replay.formats.mavlink_replay.ReplayDecoder`) and the live
+station's batches of chunks (:meth:`flightdata.decoder.MavlinkDecoder.ingest_chunks`).
 
 The live decoder (:mod:`flightdata.telemetry`) turns each message into one row in Python:
 about 3.5 us a message, most of a tlog's reading time once the frames are split at compiled
-speed. A replay has all frames at hand, so for the messages a log carries most (IMU, attitude,
-GPS, pressure, outputs, battery, local position) the rows are computed per id: the payloads
+speed. A replay has all frames at hand (and the live station a backlog's), so for the
+messages a log carries most (IMU, attitude, GPS, pressure, outputs, battery, local position)
+the rows are computed per id: the payloads
 of all frames of the id, zero-padded to the message's size (MAVLink 2 drops trailing zeros, a
 MAVLink 1 frame lacks the extensions: pymavlink pads both) and viewed through the message's
 numpy dtype (:func:`payload_dtype`), then the decoder's formulas on whole columns.
@@ -27,15 +29,24 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable
+from collections import defaultdict
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from analysis.model.frames import euler_to_quaternion_scalar
 from flightdata import schema
-from flightdata.telemetry import DECODERS, NAN, UNIX_EPOCH_US_FLOOR, VehicleTelemetry
+from flightdata.telemetry import (
+    CLOCK_MS,
+    DECODERS,
+    NAN,
+    UNIX_EPOCH_US_FLOOR,
+    VehicleTelemetry,
+)
 
 _STRUCT_TO_NUMPY = {"Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2",
                     "B": "u1", "b": "i1", "f": "<f4", "d": "<f8"}
@@ -259,3 +270,115 @@ def blank_invalid(topic: schema.Topic, block: np.ndarray, checked: np.ndarray
             count += int(bad.sum())
             bad_rows |= bad
     return count, int(np.argmax(bad_rows)) if count else -1
+
+
+#: A dialect's ids decoded in columns: id -> (its decoder, its payload dtype).
+Plan = dict[int, tuple[ColumnDecoder, np.dtype]]
+_PLANS: dict[str, Plan] = {}
+
+
+def column_plan(module: ModuleType) -> Plan:
+    """The ids of dialect ``module`` decoded in columns, with their decoders and dtypes."""
+    plan = _PLANS.get(module.__name__)
+    if plan is None:
+        plan = _PLANS[module.__name__] = {}
+        for msg_id, cls in module.mavlink_map.items():
+            decoder = COLUMN_DECODERS.get(cls.msgname)
+            dtype = payload_dtype(cls) if decoder is not None else None
+            if decoder is not None and dtype is not None:
+                plan[msg_id] = (decoder, dtype)
+    return plan
+
+
+def all_writers_columned(names: dict[int, str], ids: np.ndarray, message: np.ndarray,
+                         columned: np.ndarray, plan: Plan) -> np.ndarray:
+    """``columned`` (frames of ids ``ids``; ``message``: those that are messages) less the
+    frames of topics some of whose writers among these frames are not columned: a topic's
+    rows of a batch come one way or the other, so that they stay in arrival order."""
+    present = {names[i]: i for i in np.unique(ids[message]).tolist()}
+    for topic in {c.topic for c, _ in plan.values()}:
+        writers = [i for name, i in present.items() if name in WRITERS[topic]]
+        if not writers:
+            continue
+        writing = message & np.isin(ids, writers)
+        if (writing & ~columned).any():
+            columned = columned & ~writing
+    return columned
+
+
+class Columned:
+    """The columned frames of a batch (their indices ``columned`` among frames starting at
+    ``starts`` of ``data``, of ids ``ids``): per id where they are and their payloads; per
+    frame (None, NaN for the others) the decoder's message, topic, clock and boot stamp as
+    the decoder reads it (``time_boot_ms * 1e-3`` or ``time_usec * 1e-6``, in float64)."""
+
+    def __init__(self, data: bytes, starts: np.ndarray, ids: np.ndarray, columned: np.ndarray,
+                 plan: Plan) -> None:
+        n = starts.shape[0]
+        self.plan = plan
+        self.by_id: dict[int, np.ndarray] = {}
+        self.records: dict[int, np.ndarray] = {}
+        self.names: list[str | None] = [None] * n
+        self.topics: list[str | None] = [None] * n
+        self.clocks: list[str | None] = [None] * n
+        boots = np.full(n, math.nan)
+        chosen = ids[columned]
+        for msg_id in np.unique(chosen).tolist():
+            where = self.by_id[msg_id] = columned[chosen == msg_id]
+            decoder, dtype = plan[msg_id]
+            records = self.records[msg_id] = payloads(data, starts[where], dtype)
+            clock = DECODERS[decoder.name][1]
+            if clock is CLOCK_MS:
+                boots[where] = records["time_boot_ms"].astype(np.float64) * 1e-3
+            elif clock is not None:
+                boots[where] = records["time_usec"].astype(np.float64) * 1e-6
+            for i in where.tolist():
+                self.names[i], self.topics[i], self.clocks[i] = \
+                    decoder.name, decoder.topic, clock
+        self.boots: list[float] = boots.tolist()
+
+    def blocks(self, vehicles: dict[int, Any], sysids: np.ndarray, kept: np.ndarray,
+               tg: np.ndarray, tb: np.ndarray
+               ) -> Iterator[tuple[int, schema.Topic, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per vehicle and topic: (sysid, topic, its rows in the frames' order, each row's
+        frame index, whether its decoder checks the limits), for the frames ``kept`` (those
+        decoded: their vehicle known), with each frame's ground and boot times ``tg``,
+        ``tb``. What the decoders leave behind in the telemetry (the last attitude's time
+        and pose, the last position) is left there."""
+        groups: dict[tuple[int, str], list[tuple[ColumnDecoder, np.ndarray, np.ndarray]]] = \
+            defaultdict(list)
+        for msg_id, where in self.by_id.items():
+            decoder = self.plan[msg_id][0]
+            ok = kept[where]
+            for sysid in np.unique(sysids[where[ok]]).tolist():
+                mine = ok & (sysids[where] == sysid)
+                groups[(sysid, decoder.topic)].append((decoder, where[mine],
+                                                       self.records[msg_id][mine]))
+        for (sysid, name), parts in groups.items():
+            telemetry = vehicles[sysid].telemetry
+            topic = schema.TOPICS_BY_NAME[name]
+            blocks, order, checked = [], [], []
+            for decoder, where, recs in parts:
+                blocks.append(topic_rows(telemetry, decoder, recs, tg[where], tb[where]))
+                order.append(where)
+                checked.append(np.full(where.size, decoder.checked))
+                left_behind(telemetry, decoder.name, blocks[-1])
+            at = np.concatenate(order)
+            arrival = np.argsort(at, kind="stable")
+            yield (sysid, topic, np.concatenate(blocks)[arrival], at[arrival],
+                   np.concatenate(checked)[arrival])
+
+
+def left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:
+    """What the decoder of ``name`` keeps of its last message (``block``: its rows)."""
+    if name == "ATTITUDE":
+        telemetry.last_attitude_msg_t = float(block[-1, 0])
+        roll, pitch, yaw = block[:, 3], block[:, 4], block[:, 5]
+        finite = np.flatnonzero(np.isfinite(roll + pitch + yaw))
+        if finite.size:
+            k = finite[-1]
+            telemetry.quaternion = euler_to_quaternion_scalar(
+                float(roll[k]), float(pitch[k]), float(yaw[k]))
+    elif name == "LOCAL_POSITION_NED":
+        telemetry.position_ned = (float(block[-1, 3]), float(block[-1, 4]),
+                                  float(block[-1, 5]))
