@@ -35,12 +35,17 @@ Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from types import ModuleType
 from typing import Any
 
+import numpy as np
+
+from flightdata.columns import COLUMN_DECODERS, Columned, all_writers_columned, column_plan
 from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
 from flightdata.mavlink.dialect import (
@@ -50,7 +55,19 @@ from flightdata.mavlink.dialect import (
     parser_dialect,
     use_dialect,
 )
-from flightdata.mavlink.framing import FrameReader
+from flightdata.mavlink.framing import (
+    COMPID,
+    INCOMPAT,
+    KIND,
+    LENGTH,
+    MESSAGE,
+    MSG_ID,
+    SEQ,
+    START,
+    SYSID,
+    FrameBatch,
+    FrameReader,
+)
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -124,6 +141,21 @@ CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
 VEHICLE_WORDS = frozenset({"STATUSTEXT", "EVENT"})
 #: EVENTs kept until the definitions come (QGroundControl keeps 50)
 EVENTS_BEFORE_DEFINITIONS = 50
+#: Chunks from which a batch is decoded in columns: below, numpy's fixed cost per id and
+#: topic (some tens of us) is more than the columns save (a few us a message).
+COLUMN_BATCH = 16
+#: The columned messages whose decoders check their rows' limits (``append_block`` does).
+CHECKED_COLUMNS = frozenset(c.name for c in COLUMN_DECODERS.values() if c.checked)
+_NAMES: dict[str, dict[int, str]] = {}
+
+
+def _message_names(module: ModuleType) -> dict[int, str]:
+    """Id -> message name in dialect ``module``."""
+    names = _NAMES.get(module.__name__)
+    if names is None or len(names) != len(module.mavlink_map):
+        names = _NAMES[module.__name__] = {i: cls.msgname
+                                          for i, cls in module.mavlink_map.items()}
+    return names
 
 
 @dataclass(frozen=True)
@@ -251,9 +283,17 @@ class MavlinkDecoder:
         """Chunk i received at ground time ``t_ns[i]``, for each in turn: what :meth:`ingest`
         of each gives (the same topics, events, health and recording, in the same order),
         with the frames of all split in one compiled pass (the live loop's read of a backlog,
-        :meth:`groundstation.station.GroundStation.poll`). Returns the messages they held."""
+        :meth:`groundstation.station.GroundStation.poll`) and, from :data:`COLUMN_BATCH`
+        chunks on, the messages :meth:`_column_types` allows decoded in columns
+        (:mod:`flightdata.columns`). Returns the messages they held."""
         if len(chunks) != len(t_ns):
             raise ValueError(f"{len(chunks)} chunks, {len(t_ns)} times")
+        if len(chunks) >= COLUMN_BATCH and self._parser.signing.secret_key is None:
+            allowed = self._column_types()
+            if allowed:
+                batch = self.frames.frame_rows(chunks)
+                if batch is not None:  # None: an ArduPilot HEARTBEAT may switch the dialect
+                    return self._ingest_columned(chunks, t_ns, batch, allowed)
         counters = self.health.counters
         message = self._message
         raw = self._raw
@@ -270,6 +310,83 @@ class MavlinkDecoder:
                 message(msg, t, t_n)
             count += len(msgs)
         return count
+
+    def _column_types(self) -> frozenset[str]:
+        """The messages of :data:`~flightdata.columns.COLUMN_DECODERS` that may be decoded in
+        columns now: their rows are the decoder's and nothing else is done with them (no
+        message hook, no subclass's ``_decoded``; a subclass that knows what its own does
+        with which says so here). RAW_IMU's rows are not checked, as ``append_block`` does."""
+        if self.message_hooks or type(self)._decoded is not MavlinkDecoder._decoded:
+            return frozenset()
+        return CHECKED_COLUMNS
+
+    def _ingest_columned(self, chunks: Sequence[bytes], t_ns: Sequence[int],
+                         batch: FrameBatch, allowed: frozenset[str]) -> int:
+        """:meth:`ingest_chunks` with the frames of ``allowed`` messages in columns: each
+        one's vehicle, clock and health in turn, as ``_message`` gives them, the others
+        through ``_message``, then the columned rows into the ring buffers, a block per
+        vehicle and topic (every writer of a topic in the batch is columned, or none is)."""
+        rows = batch.rows
+        module = sys.modules[type(self._parser).__module__]
+        plan = column_plan(module)
+        names = _message_names(module)
+        ids, message = rows[:, MSG_ID], rows[:, KIND] == MESSAGE
+        wanted = [i for i, (d, _) in plan.items() if d.name in allowed]
+        columned = message & (rows[:, INCOMPAT] == 0) & np.isin(ids, wanted)
+        columned = all_writers_columned(names, ids, message, columned, plan)
+        cols = Columned(batch.data, rows[:, START], ids, np.flatnonzero(columned), plan)
+        others = iter(self.frames.messages(batch.data, rows[~columned]))
+        n = len(rows)
+        tg_out = np.full(n, NAN)
+        tb_out = np.full(n, NAN)
+        kept = np.zeros(n, dtype=np.bool_)
+        self._each_frame(chunks, t_ns, batch, cols, others, tg_out, tb_out, kept)
+        for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
+                                                     tg_out, tb_out):
+            self.vehicles[sysid].telemetry.append_block(topic.name, block)
+        return n
+
+    def _each_frame(self, chunks: Sequence[bytes], t_ns: Sequence[int], batch: FrameBatch,
+                    cols: Columned, others: Iterator[MavlinkMessage], tg_out: np.ndarray,
+                    tb_out: np.ndarray, kept: np.ndarray) -> None:
+        """The frames of a columned batch in turn, chunk by chunk as ``ingest`` takes them:
+        a columned one's vehicle, clock and health (its ground and boot times into
+        ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
+        counters = self.health.counters
+        message, raw, source_of, times_of, counted = (
+            self._message, self._raw, self._source, self._times, self._counted)
+        rows = batch.rows
+        sysids, compids = rows[:, SYSID].tolist(), rows[:, COMPID].tolist()
+        seqs, lengths = rows[:, SEQ].tolist(), rows[:, LENGTH].tolist()
+        mtypes, topics, clocks, boots = cols.names, cols.topics, cols.clocks, cols.boots
+        cut, row_ends = batch.cut.tolist(), batch.row_ends.tolist()
+        i = 0
+        for c, (data, t_n) in enumerate(zip(chunks, t_ns, strict=True)):
+            counters.bytes += len(data)
+            counters.chunks += 1
+            raw(data, t_n)
+            if cut[c]:
+                counters.truncated_frames += 1
+            t = t_n * 1e-9
+            while i < row_ends[c]:
+                mtype = mtypes[i]
+                if mtype is None:  # one by one
+                    message(next(others), t, t_n)
+                    i += 1
+                    continue
+                # _message's steps for a message whose only state is its clock
+                source = source_of(sysids[i], compids[i], mtype, t)
+                if source is not None:
+                    tg, tb = t, NAN
+                    clock = clocks[i]
+                    if clock is not None:
+                        tg, tb = times_of(source, clock, boots[i], t)
+                    tg_out[i], tb_out[i], kept[i] = tg, tb, True
+                    telemetry = source[0].telemetry
+                    if topics[i] not in telemetry.buffers:  # where its first row would be
+                        telemetry.buffer(topics[i])
+                    counted(source[1], seqs[i], mtype, lengths[i], t)
+                i += 1
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
         header = msg._header

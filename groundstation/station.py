@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from flightdata.decoder import (
+    CHECKED_COLUMNS,
     DecoderConfig,
     Event,
     MavlinkDecoder,
@@ -311,6 +312,26 @@ class GroundStation(MavlinkDecoder):
                 self.foxglove.message(t_ns, mtype, msg, header.srcSystem, header.srcComponent)
             except Exception as exc:
                 self._recording_failed(exc, t_ns)
+
+    def _column_types(self) -> frozenset[str]:
+        """The columned messages (:meth:`MavlinkDecoder.ingest_chunks`) whose work here is
+        none in this configuration: without a ground estimate, the IMU, pressure and
+        velocity feed nothing; without a recorder, attitudes record no pose (with one, a
+        pose takes the attitude and the position of its moment, and the vehicle model the
+        outputs then); GPS_RAW_INT is drawn on Foxglove's map; every message recorded, or a
+        hook, takes them all one by one."""
+        if self.message_hooks or self._record_messages:
+            return frozenset()
+        types = set(CHECKED_COLUMNS)
+        if self.config.ground_estimate is not None:
+            types -= {"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE", "LOCAL_POSITION_NED"}
+        if self.recorder is not None:
+            types -= {"ATTITUDE", "LOCAL_POSITION_NED"}
+            if self.foxglove is not None:
+                types -= {"SERVO_OUTPUT_RAW", *LIVE_MESSAGES}
+        # a message with work of its own here not named above is never columned
+        assert not types & (set(_EXTRA) - _COLUMNED_EXTRAS), types & set(_EXTRA)
+        return frozenset(types)
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -751,3 +772,6 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "RESPONSE_EVENT_ERROR": GroundStation._event_error,
     "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }
+#: the messages of _EXTRA whose work _column_types knows when it is none
+_COLUMNED_EXTRAS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE",
+                              "LOCAL_POSITION_NED", "ATTITUDE"})

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.dialect import ARDUPILOT_DIALECT, mavlink, parser_dialect
 
 # --- the kinds of item (column KIND) ----------------------------------------------------
 MESSAGE = 0
@@ -55,6 +55,7 @@ MARKER_V1 = 0xFE
 MARKER_V2 = 0xFD
 SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
+AUTOPILOT_ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # a HEARTBEAT's, for the kernels
 #: rows of a FrameReader's table at first (a datagram holds a few frames; a read of a serial
 #: port or a file's buffer, more: the table grows)
 ROWS = 1024
@@ -260,6 +261,41 @@ def _constructor(cls: type) -> Callable[..., mavlink.MAVLink_message]:
     return make
 
 
+class FrameBatch:
+    """Chunks laid end to end (after a stream's rest) and their frames' rows: chunk c's are
+    ``rows[row_ends[c - 1]:row_ends[c]]`` (:meth:`rows_of`), ``cut[c]`` when it ended in a
+    frame cut short (a datagram's, dropped)."""
+
+    def __init__(self, rest: bytes, chunks: Sequence[bytes]) -> None:
+        n = len(chunks)
+        self.data = rest + b"".join(chunks)
+        self.buf = np.frombuffer(self.data, dtype=np.uint8)
+        sizes = np.fromiter((len(c) for c in chunks), np.int64, n)
+        self.ends = np.cumsum(sizes) + len(rest)
+        self.row_ends = np.zeros(n, dtype=np.int64)
+        self.starts = np.zeros(n, dtype=np.int64)  # where each chunk's split begins
+        self.cut = np.zeros(n, dtype=np.bool_)
+        self.rows = np.zeros((0, N_COLUMNS), dtype=np.int64)  # a view of the reader's table
+        self.lo = 0  # the bytes after this are a stream's rest
+
+    def rows_of(self, c: int) -> np.ndarray:
+        return self.rows[(int(self.row_ends[c - 1]) if c else 0):int(self.row_ends[c])]
+
+
+@njit(cache=True, nogil=True)
+def _ardupilot_heartbeat(buf: np.ndarray, rows: np.ndarray, n: int) -> bool:
+    """Whether a HEARTBEAT (id 0) among the ``n`` message rows says ArduPilot (its autopilot
+    byte, the payload's sixth; a MAVLink 2 payload cut before it has it zero)."""
+    for r in range(n):
+        if rows[r, KIND] != MESSAGE or rows[r, MSG_ID] != 0:
+            continue
+        start = rows[r, START]
+        v2 = buf[start] == MARKER_V2
+        if buf[start + 1] > 5 and buf[start + (10 if v2 else 6) + 5] == AUTOPILOT_ARDUPILOT:
+            return True
+    return False
+
+
 class FrameReader:
     """Chunks of bytes into the messages ``parser.parse_buffer`` would give (see the module
     docstring). ``parser`` is the link's pymavlink parser: its dialect (its class, which
@@ -329,46 +365,63 @@ class FrameReader:
         Lazy: a chunk's messages are built when it is reached, and when the dialect has
         switched since the pass (an ArduPilot HEARTBEAT decoded in an earlier chunk), the
         rest are split again with the new one, as :meth:`split` would from the next chunk."""
-        n = len(chunks)
-        if n == 0:
+        if not chunks:
             return
-        rest = self._rest
-        data = rest + b"".join(chunks)
+        batch = FrameBatch(self._rest, chunks)
         self._rest = b""
-        sizes = np.fromiter((len(c) for c in chunks), np.int64, n)
-        ends = np.cumsum(sizes) + len(rest)
-        row_ends = np.zeros(n, dtype=np.int64)
-        starts = np.zeros(n, dtype=np.int64)  # where each chunk's split begins (rest and all)
-        cut = np.zeros(n, dtype=np.bool_)
-        buf = np.frombuffer(data, dtype=np.uint8)
-        first, lo = 0, 0
+        n = len(chunks)
+        first = 0
         while first < n:
-            if type(self.parser) is not self._dialect_class:
-                self._dialect()
-            dialect = self._dialect_class
-            reached, k = first, int(row_ends[first - 1]) if first else 0
-            while reached < n:
-                reached, k, lo = split_chunks(buf, ends, self._table, self._rows,
-                                              self.datagrams, reached, k, lo, row_ends,
-                                              starts, cut)
-                if reached < n:  # the table could be too small for the next chunk: grow it
-                    need = k + int(ends[reached]) - lo
-                    grown = np.empty((max(2 * len(self._rows), need), N_COLUMNS),
-                                     dtype=np.int64)
-                    grown[:k] = self._rows[:k]
-                    self._rows = grown
+            dialect = self._pass(batch, first)
             for c in range(first, n):
                 if type(self.parser) is not dialect:  # switched: the rest again
-                    first, lo = c, int(starts[c])
+                    first = c
                     break
-                rows = self._rows[(int(row_ends[c - 1]) if c else 0):int(row_ends[c])]
-                if cut[c]:
+                if batch.cut[c]:
                     self.truncated += 1
-                yield self._messages(data, rows), bool(cut[c])
+                yield self._messages(batch.data, batch.rows_of(c)), bool(batch.cut[c])
             else:
                 first = n
         if not self.datagrams:
-            self._rest = data[lo:]
+            self._rest = batch.data[batch.lo:]
+
+    def frame_rows(self, chunks: Sequence[bytes]) -> FrameBatch | None:
+        """The rows of chunks as :meth:`split_chunks` splits them (:class:`FrameBatch`; the
+        messages are the caller's: :meth:`messages`); None, the reader untouched, when a
+        HEARTBEAT from ArduPilot among them could switch the dialect before the next."""
+        batch = FrameBatch(self._rest, chunks)
+        self._pass(batch, 0)
+        if parser_dialect(self.parser) != ARDUPILOT_DIALECT and _ardupilot_heartbeat(
+                batch.data, batch.rows, len(batch.rows)):
+            return None
+        self.truncated += int(batch.cut.sum())
+        self._rest = batch.data[batch.lo:] if not self.datagrams else b""
+        return batch
+
+    def messages(self, data: bytes, rows: np.ndarray) -> list[Any]:
+        """pymavlink's message objects of frame rows ``rows`` of ``data`` (a batch's)."""
+        return self._messages(data, rows)
+
+    def _pass(self, batch: FrameBatch, first: int) -> type:
+        """The kernel over ``batch`` from chunk ``first`` on, the table grown as needed, in
+        the parser's dialect (returned: its class)."""
+        if type(self.parser) is not self._dialect_class:
+            self._dialect()
+        n = len(batch.ends)
+        lo = int(batch.starts[first]) if first else 0
+        reached, k = first, int(batch.row_ends[first - 1]) if first else 0
+        while reached < n:
+            reached, k, lo = split_chunks(batch.buf, batch.ends, self._table, self._rows,
+                                          self.datagrams, reached, k, lo, batch.row_ends,
+                                          batch.starts, batch.cut)
+            if reached < n:  # the table could be too small for the next chunk: grow it
+                need = k + int(batch.ends[reached]) - lo
+                grown = np.empty((max(2 * len(self._rows), need), N_COLUMNS), dtype=np.int64)
+                grown[:k] = self._rows[:k]
+                self._rows = grown
+        batch.rows, batch.lo = self._rows[:k], lo
+        assert self._dialect_class is not None
+        return self._dialect_class
 
     def _messages(self, data: bytes, rows: np.ndarray) -> list[Any]:
         """pymavlink's message objects of ``rows`` of ``data``."""

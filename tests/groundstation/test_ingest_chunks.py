@@ -86,11 +86,11 @@ def _segments() -> list[list[bytes]]:
 
 
 def _run(segments: list[list[bytes]], batch: int | None, datagrams: bool,
-         **config: Any) -> tuple[GroundStation, LogRecorder]:
+         record: bool = True, **config: Any) -> tuple[GroundStation, LogRecorder]:
     clock = FakeClock()
     rec = LogRecorder()
-    station = GroundStation(StationConfig(datagrams=datagrams, **config), recorder=rec,
-                            clock=clock)
+    station = GroundStation(StationConfig(datagrams=datagrams, **config),
+                            recorder=rec if record else None, clock=clock)
     for segment in segments:
         chunks = segment if datagrams else _reads(b"".join(segment))
         times = [clock() + k * 4_000_000 for k in range(len(chunks))]
@@ -154,13 +154,38 @@ def test_batches_of_chunks_give_what_each_chunk_gives(datagrams):
     assert reference["summary"]["vehicles"]["1"]["reboots"] >= 1
     assert any(e["kind"] == "link_regained" for e in reference["events"])
     assert reference["summary"]["mavlink_dialect"] == "ardupilotmega"
-    for batch in (1, 7, 256):
+    for batch in (1, 7, 16, 256):
         _assert_same(_state(*_run(segments, batch, datagrams)), reference)
 
 
-def test_batches_without_the_ground_estimate_and_with_every_message_recorded():
-    segments = _segments()[:2]
-    config = {"ground_estimate": None, "record_messages": True}
-    reference = _state(*_run(segments, None, True, **config))
-    for batch in (7, 256):
-        _assert_same(_state(*_run(segments, batch, True, **config)), reference)
+@pytest.mark.parametrize("config", [
+    {"ground_estimate": None, "record_messages": True},  # every message one by one
+    {"ground_estimate": None},  # IMU, pressure, outputs... in columns
+    {"ground_estimate": None, "record": False},  # attitude and position too
+    {"record": False},
+])
+@pytest.mark.parametrize("datagrams", [True, False])
+def test_batches_in_columns_give_what_each_chunk_gives(config, datagrams):
+    segments = _segments()
+    reference = _state(*_run(segments, None, datagrams, **config))
+    for batch in (16, 256):
+        _assert_same(_state(*_run(segments, batch, datagrams, **config)), reference)
+
+
+def test_columns_are_used_where_they_can_be():
+    """The batches above do take the columned path (not only the one-by-one one)."""
+    station, _ = _run(_segments()[:1], None, True, record=False, ground_estimate=None)
+    assert {"HIGHRES_IMU", "ATTITUDE", "SERVO_OUTPUT_RAW"} <= station._column_types()
+    calls = []
+    original = GroundStation._ingest_columned
+
+    def spy(self, *args: Any) -> int:
+        calls.append(len(args[0]))
+        return original(self, *args)
+
+    GroundStation._ingest_columned = spy  # type: ignore[method-assign]
+    try:
+        _run(_segments()[:2], 256, True, record=False, ground_estimate=None)
+    finally:
+        GroundStation._ingest_columned = original  # type: ignore[method-assign]
+    assert calls and max(calls) == 256
