@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections import defaultdict
+from collections import defaultdict, namedtuple
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import ModuleType
@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from analysis.model.frames import euler_to_quaternion_scalar
+from analysis.model.frames import euler_to_quaternion_scalar, quaternion_to_euler_scalar
 from flightdata import schema
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -203,6 +203,27 @@ def _sys_status(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
             m.onboard_control_sensors_enabled, m.onboard_control_sensors_health)
 
 
+def _attitude_target(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                     ) -> tuple[Any, ...]:
+    q = m.q
+    euler = [quaternion_to_euler_scalar(*v) for v in q.tolist()]  # math's, per value
+    roll, pitch, yaw = (np.array([e[k] for e in euler], dtype=np.float64) for k in range(3))
+    return (t, tb, tel.sysid, roll, pitch, yaw, m.body_roll_rate, m.body_pitch_rate,
+            m.body_yaw_rate, m.thrust, m.type_mask)
+
+
+def _position_target_local_ned(tel: VehicleTelemetry, m: Fields, t: np.ndarray,
+                               tb: np.ndarray) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw,
+            m.yaw_rate, m.type_mask, m.coordinate_frame)
+
+
+def _actuator_output_status(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                            ) -> tuple[Any, ...]:
+    values = m.actuator  # the dialect's 32 (topic_rows checks the topic has as many)
+    return (t, tb, tel.sysid, m.active, *(values[:, k] for k in range(values.shape[1])))
+
+
 @dataclass(frozen=True)
 class ColumnDecoder:
     """What the replay needs of a message decoded in columns."""
@@ -226,6 +247,9 @@ COLUMN_DECODERS: dict[str, ColumnDecoder] = {c.name: c for c in (
     ColumnDecoder("LOCAL_POSITION_NED", "local_position", _local_position_ned),
     ColumnDecoder("GPS_RAW_INT", "gps", _gps_raw_int),
     ColumnDecoder("SYS_STATUS", "sys_status", _sys_status),
+    ColumnDecoder("ATTITUDE_TARGET", "attitude_setpoint", _attitude_target),
+    ColumnDecoder("POSITION_TARGET_LOCAL_NED", "position_setpoint", _position_target_local_ned),
+    ColumnDecoder("ACTUATOR_OUTPUT_STATUS", "actuator_output_status", _actuator_output_status),
 )}
 assert set(COLUMN_DECODERS) <= set(DECODERS)
 
@@ -337,6 +361,15 @@ class Columned:
                     decoder.name, decoder.topic, clock
         self.boots: list[float] = boots.tolist()
 
+    def values(self, msg_id: int) -> list[Any]:
+        """The columned messages of ``msg_id``, in order, each as a named tuple of its
+        fields as pymavlink gives them (Python numbers: a float32 widened exactly), for work
+        that reads a message's fields one message at a time (``m.xacc``)."""
+        records = self.records[msg_id]
+        row = _row_class(self.plan[msg_id][0].name, records.dtype)
+        make = row._make
+        return [make(r) for r in records.tolist()]
+
     def blocks(self, vehicles: dict[int, Any], sysids: np.ndarray, kept: np.ndarray,
                tg: np.ndarray, tb: np.ndarray
                ) -> Iterator[tuple[int, schema.Topic, np.ndarray, np.ndarray, np.ndarray]]:
@@ -367,6 +400,17 @@ class Columned:
             arrival = np.argsort(at, kind="stable")
             yield (sysid, topic, np.concatenate(blocks)[arrival], at[arrival],
                    np.concatenate(checked)[arrival])
+
+
+_ROWS: dict[tuple[str, np.dtype], type] = {}
+
+
+def _row_class(name: str, dtype: np.dtype) -> Any:
+    """A named tuple class of ``dtype``'s fields."""
+    row = _ROWS.get((name, dtype))
+    if row is None:
+        row = _ROWS[(name, dtype)] = namedtuple(name, dtype.names)
+    return row
 
 
 def left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:

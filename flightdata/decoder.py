@@ -147,6 +147,9 @@ COLUMN_BATCH = 16
 #: The columned messages whose decoders check their rows' limits (``append_block`` does).
 CHECKED_COLUMNS = frozenset(c.name for c in COLUMN_DECODERS.values() if c.checked)
 _NAMES: dict[str, dict[int, str]] = {}
+#: What is done with a columned message beyond its row: (vehicle, health, its fields, ground
+#: time s, boot time s, reception time ns), as ``_decoded`` is called.
+ColumnWork = Callable[[Any, ComponentHealth, Any, float, float, int], None]
 
 
 def _message_names(module: ModuleType) -> dict[int, str]:
@@ -320,6 +323,12 @@ class MavlinkDecoder:
             return frozenset()
         return CHECKED_COLUMNS
 
+    def _column_work(self) -> dict[str, ColumnWork]:
+        """Per columned message, what is done with each beyond its row (a subclass's
+        ``_decoded`` work, given the message's fields as :meth:`Columned.values` gives
+        them), in turn with the other frames; none by default."""
+        return {}
+
     def _ingest_columned(self, chunks: Sequence[bytes], t_ns: Sequence[int],
                          batch: FrameBatch, allowed: frozenset[str]) -> int:
         """:meth:`ingest_chunks` with the frames of ``allowed`` messages in columns: each
@@ -337,20 +346,26 @@ class MavlinkDecoder:
         cols = Columned(batch.data, rows[:, START], ids, np.flatnonzero(columned), plan)
         others = iter(self.frames.messages(batch.data, rows[~columned]))
         n = len(rows)
+        work: list[Any] = [None] * n  # per frame: (its work, its fields) when it has work
+        for name, step in self._column_work().items():
+            for msg_id, where in cols.by_id.items():
+                if plan[msg_id][0].name == name:
+                    for i, values in zip(where.tolist(), cols.values(msg_id), strict=True):
+                        work[i] = (step, values)
         tg_out = np.full(n, NAN)
         tb_out = np.full(n, NAN)
         kept = np.zeros(n, dtype=np.bool_)
-        self._each_frame(chunks, t_ns, batch, cols, others, tg_out, tb_out, kept)
+        self._each_frame(chunks, t_ns, batch, cols, others, work, tg_out, tb_out, kept)
         for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
                                                      tg_out, tb_out):
             self.vehicles[sysid].telemetry.append_block(topic.name, block)
         return n
 
     def _each_frame(self, chunks: Sequence[bytes], t_ns: Sequence[int], batch: FrameBatch,
-                    cols: Columned, others: Iterator[MavlinkMessage], tg_out: np.ndarray,
-                    tb_out: np.ndarray, kept: np.ndarray) -> None:
+                    cols: Columned, others: Iterator[MavlinkMessage], work: list[Any],
+                    tg_out: np.ndarray, tb_out: np.ndarray, kept: np.ndarray) -> None:
         """The frames of a columned batch in turn, chunk by chunk as ``ingest`` takes them:
-        a columned one's vehicle, clock and health (its ground and boot times into
+        a columned one's vehicle, clock, health and ``work`` (its ground and boot times into
         ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
         counters = self.health.counters
         message, raw, source_of, times_of, counted = (
@@ -386,6 +401,9 @@ class MavlinkDecoder:
                     if topics[i] not in telemetry.buffers:  # where its first row would be
                         telemetry.buffer(topics[i])
                     counted(source[1], seqs[i], mtype, lengths[i], t)
+                    step = work[i]
+                    if step is not None:  # where _message calls _decoded
+                        step[0](source[0], source[1], step[1], tg, tb, t_n)
                 i += 1
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:

@@ -315,23 +315,39 @@ class GroundStation(MavlinkDecoder):
 
     def _column_types(self) -> frozenset[str]:
         """The columned messages (:meth:`MavlinkDecoder.ingest_chunks`) whose work here is
-        none in this configuration: without a ground estimate, the IMU, pressure and
-        velocity feed nothing; without a recorder, attitudes record no pose (with one, a
-        pose takes the attitude and the position of its moment, and the vehicle model the
-        outputs then); GPS_RAW_INT is drawn on Foxglove's map; every message recorded, or a
-        hook, takes them all one by one."""
+        done from their fields in turn (:meth:`_column_work`: the ground estimate's IMU,
+        pressure and velocity, the position a pose takes) or is none: not an attitude while
+        poses are recorded (its pose takes the quaternion of its moment), nor the outputs
+        while Foxglove's vehicle model reads the newest, nor a message Foxglove draws; none
+        when every message is recorded or a hook takes them."""
         if self.message_hooks or self._record_messages:
             return frozenset()
         types = set(CHECKED_COLUMNS)
-        if self.config.ground_estimate is not None:
-            types -= {"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE", "LOCAL_POSITION_NED"}
         if self.recorder is not None:
-            types -= {"ATTITUDE", "LOCAL_POSITION_NED"}
+            types.discard("ATTITUDE")
             if self.foxglove is not None:
                 types -= {"SERVO_OUTPUT_RAW", *LIVE_MESSAGES}
-        # a message with work of its own here not named above is never columned
-        assert not types & (set(_EXTRA) - _COLUMNED_EXTRAS), types & set(_EXTRA)
-        return frozenset(types)
+        # work of its own that _column_work does not do keeps a message one by one
+        idle = {"ATTITUDE"}  # no pose without a recorder
+        if self.config.ground_estimate is None:  # no estimate to feed
+            idle |= {"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
+        return frozenset(types - (set(_EXTRA) - set(self._column_work()) - idle))
+
+    def _column_work(self) -> dict[str, Callable[..., None]]:
+        """_EXTRA's work of the columned messages, from their fields, in turn with the other
+        frames (the estimate's velocities and pressures before the IMU samples after them)."""
+        work: dict[str, Callable[..., None]] = {"LOCAL_POSITION_NED": self._position}
+        if self.config.ground_estimate is not None:
+            work.update(HIGHRES_IMU=self._imu, HIL_SENSOR=self._imu,
+                        SCALED_PRESSURE=self._pressure)
+        return work
+
+    def _position(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                  tb: float, t_ns: int) -> None:
+        """A columned LOCAL_POSITION_NED: the position its decoder leaves for the next pose,
+        and the estimate's velocity."""
+        vehicle.telemetry.position_ned = (msg.x, msg.y, msg.z)
+        self._velocity(vehicle, health, msg, tg, tb, t_ns)
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -772,6 +788,4 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "RESPONSE_EVENT_ERROR": GroundStation._event_error,
     "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }
-#: the messages of _EXTRA whose work _column_types knows when it is none
-_COLUMNED_EXTRAS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE",
-                              "LOCAL_POSITION_NED", "ATTITUDE"})
+
