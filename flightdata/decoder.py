@@ -15,6 +15,7 @@ Use::
     decoder = MavlinkDecoder(DecoderConfig())
     decoder.message_hooks.append(lambda msg, t_ground: ...)   # after each decoded message
     decoder.ingest(chunk, t_ns)                               # ground time of reception, ns
+    decoder.ingest_chunks(chunks, times_ns)                   # a backlog: the same, cheaper
     decoder.vehicles[1].telemetry.buffers["attitude"].last(10)
 
 What the vehicle says to its pilot is kept in ``vehicle_messages``: STATUSTEXT, and PX4's
@@ -26,6 +27,14 @@ in a tab, for ground stations without events; with the definitions those copies 
 The dialect is ``common`` until a HEARTBEAT from ArduPilot is heard, then ``ardupilotmega``
 (:func:`flightdata.mavlink.dialect.follow_heartbeat`): the frames of ArduPilot's own messages
 decode from the next chunk on (those in the chunk of that first heartbeat stay unknown).
+
+:meth:`MavlinkDecoder.ingest_chunks` takes many chunks at once (the live loop's backlog): the
+same result as ``ingest`` of each in turn, with one compiled frame split over them and, from
+:data:`COLUMN_BATCH` chunks on, the most frequent messages' rows in numpy columns
+(:mod:`flightdata.columns`) while their vehicle, clock and health are still taken one frame at
+a time, in order with the others. A subclass says which messages may be columned
+(:meth:`~MavlinkDecoder._column_types`) and does its own work on them from their fields
+(:meth:`~MavlinkDecoder._column_work`).
 
 Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 :meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,

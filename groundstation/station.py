@@ -3,7 +3,9 @@
 :class:`GroundStation` reads the link, records every chunk of raw bytes as received, decodes
 it into the flight schema's ring buffers (one set per vehicle), maps boot times to the ground
 clock, keeps link health, runs the ground estimate and records decoded messages, poses and
-events. It is single-threaded: :meth:`GroundStation.poll` does one round, :meth:`run` loops.
+events. It is single-threaded: :meth:`GroundStation.poll` does one round (the chunks waiting,
+up to ``max_chunks``, each stamped as read, decoded together by ``ingest_chunks``), :meth:`run`
+loops.
 
 Read API (for the text status, the coming browser view, tests):
 
