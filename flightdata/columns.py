@@ -366,9 +366,13 @@ class Columned:
         fields as pymavlink gives them (Python numbers: a float32 widened exactly), for work
         that reads a message's fields one message at a time (``m.xacc``)."""
         records = self.records[msg_id]
-        row = _row_class(self.plan[msg_id][0].name, records.dtype)
+        row = row_class(self.plan[msg_id][0].name, records.dtype)
         make = row._make
-        return [make(r) for r in records.tolist()]
+        values = records.tolist()
+        if any(records.dtype[k].shape for k in range(len(records.dtype))):
+            values = [tuple(v.tolist() if v.__class__ is np.ndarray else v for v in r)
+                      for r in values]  # arrays as lists of Python numbers, as pymavlink's
+        return [make(r) for r in values]
 
     def blocks(self, vehicles: dict[int, Any], sysids: np.ndarray, kept: np.ndarray,
                tg: np.ndarray, tb: np.ndarray
@@ -405,11 +409,13 @@ class Columned:
 _ROWS: dict[tuple[str, np.dtype], type] = {}
 
 
-def _row_class(name: str, dtype: np.dtype) -> Any:
-    """A named tuple class of ``dtype``'s fields."""
+def row_class(name: str, dtype: np.dtype) -> type:
+    """A named tuple class of ``dtype``'s fields, its ``_type`` the message's name (as
+    pymavlink's ``msg._type``)."""
     row = _ROWS.get((name, dtype))
     if row is None:
         row = _ROWS[(name, dtype)] = namedtuple(name, dtype.names)
+        row._type = name
     return row
 
 

@@ -316,12 +316,9 @@ class GroundStation(MavlinkDecoder):
                 self._recording_failed(exc, t_ns)
 
     def _column_types(self) -> frozenset[str]:
-        """The columned messages (:meth:`MavlinkDecoder.ingest_chunks`) whose work here is
-        done from their fields in turn (:meth:`_column_work`: the ground estimate's IMU,
-        pressure and velocity, the position a pose takes) or is none: not an attitude while
-        poses are recorded (its pose takes the quaternion of its moment), nor the outputs
-        while Foxglove's vehicle model reads the newest, nor a message Foxglove draws; none
-        when every message is recorded or a hook takes them."""
+        """The columned messages whose work here is none or done from their fields
+        (:meth:`_column_work`): no attitude while poses (of its moment) are recorded, no
+        outputs while Foxglove's vehicle model reads the newest, nor what Foxglove draws."""
         if self.message_hooks or self._record_messages:
             return frozenset()
         types = set(CHECKED_COLUMNS)
@@ -329,11 +326,20 @@ class GroundStation(MavlinkDecoder):
             types.discard("ATTITUDE")
             if self.foxglove is not None:
                 types -= {"SERVO_OUTPUT_RAW", *LIVE_MESSAGES}
-        # work of its own that _column_work does not do keeps a message one by one
-        idle = {"ATTITUDE"}  # no pose without a recorder
-        if self.config.ground_estimate is None:  # no estimate to feed
-            idle |= {"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
+        # work that _column_work does not do keeps a message one by one (an attitude's pose
+        # is none without a recorder, the IMU's and pressure's without an estimate)
+        idle = {"ATTITUDE"} | ({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
+                               if self.config.ground_estimate is None else set())
         return frozenset(types - (set(_EXTRA) - set(self._column_work()) - idle))
+
+    def _field_types(self) -> frozenset[str]:
+        """Those decoded from their fields whose work here reads only them (FIELD_EXTRAS)."""
+        if self.message_hooks or self._record_messages:
+            return frozenset()
+        types = set(super()._field_types()) - (set(_EXTRA) - FIELD_EXTRAS)
+        if self.foxglove is not None and self.recorder is not None:
+            types -= LIVE_MESSAGES
+        return frozenset(types)
 
     def _column_work(self) -> dict[str, Callable[..., None]]:
         """_EXTRA's work of the columned messages, from their fields, in turn with the other
@@ -346,8 +352,7 @@ class GroundStation(MavlinkDecoder):
 
     def _position(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
                   tb: float, t_ns: int) -> None:
-        """A columned LOCAL_POSITION_NED: the position its decoder leaves for the next pose,
-        and the estimate's velocity."""
+        """A columned LOCAL_POSITION_NED: the next pose's position, the estimate's velocity."""
         vehicle.telemetry.position_ned = (msg.x, msg.y, msg.z)
         self._velocity(vehicle, health, msg, tg, tb, t_ns)
 
@@ -790,4 +795,6 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "RESPONSE_EVENT_ERROR": GroundStation._event_error,
     "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }
-
+#: _EXTRA's messages whose work reads only their fields (a named tuple of them will do)
+FIELD_EXTRAS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE", "LOCAL_POSITION_NED",
+                          "ATTITUDE", "ATTITUDE_QUATERNION"})

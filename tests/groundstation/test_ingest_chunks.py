@@ -66,9 +66,15 @@ def _own_segments() -> list[list[bytes]]:
     odd = [b"\x01\x02garbage", bytes(bad), bytes(unknown), cut[:-5] , b"",
            mix[100] + cut[:9], b"\xfd\x09"]
     first = mix[:300] + odd + mix[300:]
-    rebooted = []  # the boot clock back near zero
+    rng = np.random.default_rng(5)
+    rebooted = []  # the boot clock back near zero; setpoints with arrays of odd floats
     for k in range(200):
         ms = 500 + 4 * k
+        q = rng.normal(size=4)
+        rebooted.append(frame(mav, mavlink.MAVLink_attitude_target_message(
+            ms, 0, list(q / np.linalg.norm(q)), 0.1, 0.2, 0.3, 0.5)) + frame(
+            mav, mavlink.MAVLink_actuator_output_status_message(
+                ms * 1000, 3, list(rng.normal(size=32)))))
         rebooted.append(frame(mav, mavlink.MAVLink_attitude_message(ms, 0.1, 0, 0, 0, 0, 0))
                         + frame(mav, mavlink.MAVLink_highres_imu_message(
                             ms * 1000, 0, 0, -9.8, 0, 0, 0, 0.2, 0, 0.4, 1013, 0, 0, 25,
