@@ -15,6 +15,7 @@ Use::
     decoder = MavlinkDecoder(DecoderConfig())
     decoder.message_hooks.append(lambda msg, t_ground: ...)   # after each decoded message
     decoder.ingest(chunk, t_ns)                               # ground time of reception, ns
+    decoder.ingest_chunks(chunks, times_ns)                   # a backlog: the same, cheaper
     decoder.vehicles[1].telemetry.buffers["attitude"].last(10)
 
 What the vehicle says to its pilot is kept in ``vehicle_messages``: STATUSTEXT, and PX4's
@@ -27,6 +28,14 @@ The dialect is ``common`` until a HEARTBEAT from ArduPilot is heard, then ``ardu
 (:func:`flightdata.mavlink.dialect.follow_heartbeat`): the frames of ArduPilot's own messages
 decode from the next chunk on (those in the chunk of that first heartbeat stay unknown).
 
+:meth:`MavlinkDecoder.ingest_chunks` takes many chunks at once (the live loop's backlog): the
+same result as ``ingest`` of each in turn, with one compiled frame split over them and, from
+:data:`COLUMN_BATCH` chunks on, the most frequent messages' rows in numpy columns
+(:mod:`flightdata.columns`) while their vehicle, clock and health are still taken one frame at
+a time, in order with the others. A subclass says which messages may be columned
+(:meth:`~MavlinkDecoder._column_types`) and does its own work on them from their fields
+(:meth:`~MavlinkDecoder._column_work`).
+
 Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 :meth:`_decoded` (each decoded message), :meth:`_new_vehicle`, :meth:`_rebooted`,
 :meth:`_regained`, :meth:`_event` and :meth:`_vehicle_said`.
@@ -35,12 +44,25 @@ Subclasses add behaviour at named points: :meth:`_raw` (each chunk as received),
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from types import ModuleType
 from typing import Any
 
+import numpy as np
+
+from flightdata.columns import (
+    COLUMN_DECODERS,
+    Columned,
+    all_writers_columned,
+    column_plan,
+    payload_dtype,
+    payloads,
+    row_class,
+)
 from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
 from flightdata.mavlink.dialect import (
@@ -50,7 +72,19 @@ from flightdata.mavlink.dialect import (
     parser_dialect,
     use_dialect,
 )
-from flightdata.mavlink.framing import FrameReader
+from flightdata.mavlink.framing import (
+    COMPID,
+    INCOMPAT,
+    KIND,
+    LENGTH,
+    MESSAGE,
+    MSG_ID,
+    SEQ,
+    START,
+    SYSID,
+    FrameBatch,
+    FrameReader,
+)
 from flightdata.mavlink.px4_events import LEVELS, EventDefinitions, EventSequence, VehicleEvent
 from flightdata.telemetry import (
     CLOCK_MS,
@@ -124,6 +158,40 @@ CLASSIFYING = frozenset({"HEARTBEAT", "RADIO_STATUS"})
 VEHICLE_WORDS = frozenset({"STATUSTEXT", "EVENT"})
 #: EVENTs kept until the definitions come (QGroundControl keeps 50)
 EVENTS_BEFORE_DEFINITIONS = 50
+#: Chunks from which a batch is decoded in columns: below, numpy's fixed cost per id and
+#: topic (some tens of us) is more than the columns save (a few us a message).
+COLUMN_BATCH = 16
+#: The columned messages whose decoders check their rows' limits (``append_block`` does).
+CHECKED_COLUMNS = frozenset(c.name for c in COLUMN_DECODERS.values() if c.checked)
+_NAMES: dict[str, dict[int, str]] = {}
+#: The messages that may be decoded from their fields (:meth:`MavlinkDecoder._field_types`).
+FIELD_TYPES = frozenset(DECODERS) - CLASSIFYING - VEHICLE_WORDS
+_FIELD_PLANS: dict[str, dict[int, tuple[str, np.dtype]]] = {}
+
+
+def _field_plan(module: ModuleType) -> dict[int, tuple[str, np.dtype]]:
+    """Id -> (name, payload dtype) of the dialect's messages of FIELD_TYPES with one (no
+    text fields)."""
+    plan = _FIELD_PLANS.get(module.__name__)
+    if plan is None or len(plan) == 0:
+        plan = _FIELD_PLANS[module.__name__] = {}
+        for msg_id, cls in module.mavlink_map.items():
+            dtype = payload_dtype(cls) if cls.msgname in FIELD_TYPES else None
+            if dtype is not None:
+                plan[msg_id] = (cls.msgname, dtype)
+    return plan
+#: What is done with a columned message beyond its row: (vehicle, health, its fields, ground
+#: time s, boot time s, reception time ns), as ``_decoded`` is called.
+ColumnWork = Callable[[Any, ComponentHealth, Any, float, float, int], None]
+
+
+def _message_names(module: ModuleType) -> dict[int, str]:
+    """Id -> message name in dialect ``module``."""
+    names = _NAMES.get(module.__name__)
+    if names is None or len(names) != len(module.mavlink_map):
+        names = _NAMES[module.__name__] = {i: cls.msgname
+                                          for i, cls in module.mavlink_map.items()}
+    return names
 
 
 @dataclass(frozen=True)
@@ -246,6 +314,191 @@ class MavlinkDecoder:
         for msg in msgs:
             self._message(msg, t, t_ns)
         return len(msgs)
+
+    def ingest_chunks(self, chunks: Sequence[bytes], t_ns: Sequence[int]) -> int:
+        """Chunk i received at ground time ``t_ns[i]``, for each in turn: what :meth:`ingest`
+        of each gives (the same topics, events, health and recording, in the same order),
+        with the frames of all split in one compiled pass (the live loop's read of a backlog,
+        :meth:`groundstation.station.GroundStation.poll`) and, from :data:`COLUMN_BATCH`
+        chunks on, the messages :meth:`_column_types` allows decoded in columns
+        (:mod:`flightdata.columns`). Returns the messages they held."""
+        if len(chunks) != len(t_ns):
+            raise ValueError(f"{len(chunks)} chunks, {len(t_ns)} times")
+        if len(chunks) >= COLUMN_BATCH and self._parser.signing.secret_key is None:
+            allowed, fielded = self._column_types(), self._field_types()
+            if allowed or fielded:
+                batch = self.frames.frame_rows(chunks)
+                if batch is not None:  # None: an ArduPilot HEARTBEAT may switch the dialect
+                    return self._ingest_columned(chunks, t_ns, batch, allowed, fielded)
+        counters = self.health.counters
+        message = self._message
+        raw = self._raw
+        count = 0
+        for data, t_n, (msgs, cut) in zip(chunks, t_ns, self.frames.split_chunks(chunks),
+                                          strict=True):
+            counters.bytes += len(data)
+            counters.chunks += 1
+            raw(data, t_n)
+            if cut:
+                counters.truncated_frames += 1
+            t = t_n * 1e-9
+            for msg in msgs:
+                message(msg, t, t_n)
+            count += len(msgs)
+        return count
+
+    def _column_types(self) -> frozenset[str]:
+        """The messages of :data:`~flightdata.columns.COLUMN_DECODERS` that may be decoded in
+        columns now: their rows are the decoder's and nothing else is done with them (no
+        message hook, no subclass's ``_decoded``; a subclass that knows what its own does
+        with which says so here). RAW_IMU's rows are not checked, as ``append_block`` does."""
+        if self.message_hooks or type(self)._decoded is not MavlinkDecoder._decoded:
+            return frozenset()
+        return CHECKED_COLUMNS
+
+    def _field_types(self) -> frozenset[str]:
+        """The messages of a columned batch that may be decoded one by one from their fields
+        as numpy reads them (a named tuple per message, :meth:`Columned.values`) instead of
+        pymavlink's object: those whose decoder and ``_decoded`` read only their fields
+        (not HEARTBEAT, RADIO_STATUS, the vehicle's words; none while a hook takes them)."""
+        if self.message_hooks:
+            return frozenset()
+        return FIELD_TYPES
+
+    def _column_work(self) -> dict[str, ColumnWork]:
+        """Per columned message, what is done with each beyond its row (a subclass's
+        ``_decoded`` work, given the message's fields as :meth:`Columned.values` gives
+        them), in turn with the other frames; none by default."""
+        return {}
+
+    def _ingest_columned(self, chunks: Sequence[bytes], t_ns: Sequence[int],
+                         batch: FrameBatch, allowed: frozenset[str],
+                         fielded: frozenset[str]) -> int:
+        """:meth:`ingest_chunks` with the frames of ``allowed`` messages in columns: each
+        one's vehicle, clock and health in turn, as ``_message`` gives them, those of
+        ``fielded`` through ``_message``'s steps from their fields, the others through
+        ``_message``, then the columned rows into the ring buffers, a block per vehicle and
+        topic (every writer of a topic in the batch is columned, or none is)."""
+        rows = batch.rows
+        module = sys.modules[type(self._parser).__module__]
+        plan = column_plan(module)
+        names = _message_names(module)
+        ids, message = rows[:, MSG_ID], rows[:, KIND] == MESSAGE
+        wanted = [i for i, (d, _) in plan.items() if d.name in allowed]
+        columned = message & (rows[:, INCOMPAT] == 0) & np.isin(ids, wanted)
+        columned = all_writers_columned(names, ids, message, columned, plan)
+        cols = Columned(batch.data, rows[:, START], ids, np.flatnonzero(columned), plan)
+        n = len(rows)
+        fields: list[Any] = [None] * n  # per frame: (name, decoder, clock, its fields)
+        taken = columned | self._from_fields(batch, module, message & ~columned, fielded,
+                                             fields)
+        others = iter(self.frames.messages(batch.data, rows[~taken]))
+        work: list[Any] = [None] * n  # per frame: (its work, its fields) when it has work
+        for name, step in self._column_work().items():
+            for msg_id, where in cols.by_id.items():
+                if plan[msg_id][0].name == name:
+                    for i, values in zip(where.tolist(), cols.values(msg_id), strict=True):
+                        work[i] = (step, values)
+        tg_out = np.full(n, NAN)
+        tb_out = np.full(n, NAN)
+        kept = np.zeros(n, dtype=np.bool_)
+        self._each_frame(chunks, t_ns, batch, cols, others, work, fields, tg_out, tb_out,
+                         kept)
+        for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
+                                                     tg_out, tb_out):
+            self.vehicles[sysid].telemetry.append_block(topic.name, block)
+        return n
+
+    def _from_fields(self, batch: FrameBatch, module: ModuleType, candidates: np.ndarray,
+                     fielded: frozenset[str], fields: list[Any]) -> np.ndarray:
+        """The frames among ``candidates`` (unsigned messages) of ``fielded`` messages with a
+        payload dtype: each one's (name, decoder, clock, fields) into ``fields``."""
+        rows = batch.rows
+        ids = rows[:, MSG_ID]
+        plan = _field_plan(module)
+        wanted = [i for i, (name, _) in plan.items() if name in fielded]
+        chosen = candidates & (rows[:, INCOMPAT] == 0) & np.isin(ids, wanted)
+        where_all = np.flatnonzero(chosen)
+        for msg_id in np.unique(ids[where_all]).tolist():
+            name, dtype = plan[msg_id]
+            where = where_all[ids[where_all] == msg_id]
+            records = payloads(batch.data, rows[where, START], dtype).tolist()
+            if any(dtype[k].shape for k in range(len(dtype))):  # arrays: lists, as pymavlink's
+                records = [tuple(v.tolist() if v.__class__ is np.ndarray else v for v in r)
+                           for r in records]
+            make = row_class(name, dtype)._make
+            decoder, clock = DECODERS[name]
+            for i, values in zip(where.tolist(), records, strict=True):
+                fields[i] = (name, decoder, clock, make(values))
+        return chosen
+
+    def _each_frame(self, chunks: Sequence[bytes], t_ns: Sequence[int], batch: FrameBatch,
+                    cols: Columned, others: Iterator[MavlinkMessage], work: list[Any],
+                    fields: list[Any], tg_out: np.ndarray, tb_out: np.ndarray,
+                    kept: np.ndarray) -> None:
+        """The frames of a columned batch in turn, chunk by chunk as ``ingest`` takes them:
+        a columned one's vehicle, clock, health and ``work`` (its ground and boot times into
+        ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
+        counters = self.health.counters
+        message, raw, source_of, times_of, counted = (
+            self._message, self._raw, self._source, self._times, self._counted)
+        rows = batch.rows
+        sysids, compids = rows[:, SYSID].tolist(), rows[:, COMPID].tolist()
+        seqs, lengths = rows[:, SEQ].tolist(), rows[:, LENGTH].tolist()
+        mtypes, topics, clocks, boots = cols.names, cols.topics, cols.clocks, cols.boots
+        cut, row_ends = batch.cut.tolist(), batch.row_ends.tolist()
+        i = 0
+        for c, (data, t_n) in enumerate(zip(chunks, t_ns, strict=True)):
+            counters.bytes += len(data)
+            counters.chunks += 1
+            raw(data, t_n)
+            if cut[c]:
+                counters.truncated_frames += 1
+            t = t_n * 1e-9
+            while i < row_ends[c]:
+                mtype = mtypes[i]
+                if mtype is None:  # one by one
+                    field = fields[i]
+                    if field is None:
+                        message(next(others), t, t_n)
+                    else:
+                        self._fields_message(sysids[i], compids[i], seqs[i], lengths[i],
+                                             field, t, t_n)
+                    i += 1
+                    continue
+                # _message's steps for a message whose only state is its clock
+                source = source_of(sysids[i], compids[i], mtype, t)
+                if source is not None:
+                    tg, tb = t, NAN
+                    clock = clocks[i]
+                    if clock is not None:
+                        tg, tb = times_of(source, clock, boots[i], t)
+                    tg_out[i], tb_out[i], kept[i] = tg, tb, True
+                    telemetry = source[0].telemetry
+                    if topics[i] not in telemetry.buffers:  # where its first row would be
+                        telemetry.buffer(topics[i])
+                    counted(source[1], seqs[i], mtype, lengths[i], t)
+                    step = work[i]
+                    if step is not None:  # where _message calls _decoded
+                        step[0](source[0], source[1], step[1], tg, tb, t_n)
+                i += 1
+
+    def _fields_message(self, sysid: int, compid: int, seq: int, length: int,
+                        field: tuple[str, Any, str | None, Any], t: float, t_ns: int) -> None:
+        """:meth:`_message`'s steps for a message of :meth:`_field_types` (no classifying,
+        no words, no hooks), its fields a named tuple."""
+        mtype, decoder, clock, m = field
+        source = self._source(sysid, compid, mtype, t)
+        if source is None:
+            return
+        vehicle, health, _ = source
+        tg, tb = t, NAN
+        if clock is not None:
+            tg, tb = self._times(source, clock, m.time_boot_ms * 1e-3 if clock is CLOCK_MS
+                                 else m.time_usec * 1e-6, t)
+        decoder(vehicle.telemetry, m, tg, tb)
+        self._counted(health, seq, mtype, length, t)
+        self._decoded(vehicle, health, m, tg, tb, t_ns)
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
         header = msg._header

@@ -3,7 +3,9 @@
 :class:`GroundStation` reads the link, records every chunk of raw bytes as received, decodes
 it into the flight schema's ring buffers (one set per vehicle), maps boot times to the ground
 clock, keeps link health, runs the ground estimate and records decoded messages, poses and
-events. It is single-threaded: :meth:`GroundStation.poll` does one round, :meth:`run` loops.
+events. It is single-threaded: :meth:`GroundStation.poll` does one round (the chunks waiting,
+up to ``max_chunks``, each stamped as read, decoded together by ``ingest_chunks``), :meth:`run`
+loops.
 
 Read API (for the text status, the coming browser view, tests):
 
@@ -30,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from flightdata.decoder import (
+    CHECKED_COLUMNS,
     DecoderConfig,
     Event,
     MavlinkDecoder,
@@ -193,22 +196,26 @@ class GroundStation(MavlinkDecoder):
     def poll(self, timeout: float = 0.05, max_chunks: int = 256) -> int:
         """Wait up to ``timeout`` s for data, take what is there, do the periodic work.
         Returns the number of chunks read."""
-        chunks = 0
+        chunks: list[bytes] = []
+        times: list[int] = []
         link = self.link
         if link is not None and link.wait(timeout):
-            while chunks < max_chunks:
+            while len(chunks) < max_chunks:
                 data = link.read()
                 if not data:
                     break
                 for out in self.outs:
                     out.write(data)
                     self.forwarded["to_outs"] += 1
-                self.ingest(data, self.clock())
-                chunks += 1
+                chunks.append(data)
+                times.append(self.clock())  # each stamped when read, as ingest would be
+            # a backlog is decoded together (one frame split, hot ids in columns); a
+            # vehicle's pace gives a chunk or two, as cheap as ingest
+            self.ingest_chunks(chunks, times)
         for out in self.outs:
             self._from_out(out)
         self.periodic(self.clock() * 1e-9)
-        return chunks
+        return len(chunks)
 
     def _from_out(self, out: Transport) -> None:
         """What a forwarded peer sends goes to the vehicle as it is, and into the
@@ -307,6 +314,47 @@ class GroundStation(MavlinkDecoder):
                 self.foxglove.message(t_ns, mtype, msg, header.srcSystem, header.srcComponent)
             except Exception as exc:
                 self._recording_failed(exc, t_ns)
+
+    def _column_types(self) -> frozenset[str]:
+        """The columned messages whose work here is none or done from their fields
+        (:meth:`_column_work`): no attitude while poses (of its moment) are recorded, no
+        outputs while Foxglove's vehicle model reads the newest, nor what Foxglove draws."""
+        if self.message_hooks or self._record_messages:
+            return frozenset()
+        types = set(CHECKED_COLUMNS)
+        if self.recorder is not None:
+            types.discard("ATTITUDE")
+            if self.foxglove is not None:
+                types -= {"SERVO_OUTPUT_RAW", *LIVE_MESSAGES}
+        # work that _column_work does not do keeps a message one by one (an attitude's pose
+        # is none without a recorder, the IMU's and pressure's without an estimate)
+        idle = {"ATTITUDE"} | ({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
+                               if self.config.ground_estimate is None else set())
+        return frozenset(types - (set(_EXTRA) - set(self._column_work()) - idle))
+
+    def _field_types(self) -> frozenset[str]:
+        """Those decoded from their fields whose work here reads only them (FIELD_EXTRAS)."""
+        if self.message_hooks or self._record_messages:
+            return frozenset()
+        types = set(super()._field_types()) - (set(_EXTRA) - FIELD_EXTRAS)
+        if self.foxglove is not None and self.recorder is not None:
+            types -= LIVE_MESSAGES
+        return frozenset(types)
+
+    def _column_work(self) -> dict[str, Callable[..., None]]:
+        """_EXTRA's work of the columned messages, from their fields, in turn with the other
+        frames (the estimate's velocities and pressures before the IMU samples after them)."""
+        work: dict[str, Callable[..., None]] = {"LOCAL_POSITION_NED": self._position}
+        if self.config.ground_estimate is not None:
+            work.update(HIGHRES_IMU=self._imu, HIL_SENSOR=self._imu,
+                        SCALED_PRESSURE=self._pressure)
+        return work
+
+    def _position(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                  tb: float, t_ns: int) -> None:
+        """A columned LOCAL_POSITION_NED: the next pose's position, the estimate's velocity."""
+        vehicle.telemetry.position_ned = (msg.x, msg.y, msg.z)
+        self._velocity(vehicle, health, msg, tg, tb, t_ns)
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -747,3 +795,6 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "RESPONSE_EVENT_ERROR": GroundStation._event_error,
     "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }
+#: _EXTRA's messages whose work reads only their fields (a named tuple of them will do)
+FIELD_EXTRAS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE", "LOCAL_POSITION_NED",
+                          "ATTITUDE", "ATTITUDE_QUATERNION"})
