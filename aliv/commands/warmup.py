@@ -109,6 +109,7 @@ def _ground_station() -> None:
     station = GroundStation(StationConfig())
     mav = mavlink.MAVLink(None, 1, 1)
     t_ns = station.clock()
+    chunks: list[bytes] = []
     for i in range(250):
         frames = [mavlink.MAVLink_highres_imu_message(
             4000 * i + 1, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.25, 0.0, 0.0,
@@ -118,7 +119,11 @@ def _ground_station() -> None:
         if i % 8 == 0:
             frames.append(mavlink.MAVLink_local_position_ned_message(
                 4 * i + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-        station.ingest(b"".join(bytes(f.pack(mav)) for f in frames), t_ns + 4_000_000 * i)
+        chunks.append(b"".join(bytes(f.pack(mav)) for f in frames))
+    # a chunk at a time (a vehicle's pace), then a backlog as poll() reads it: one batch
+    for i, chunk in enumerate(chunks[:50]):
+        station.ingest(chunk, t_ns + 4_000_000 * i)
+    station.ingest_chunks(chunks[50:], [t_ns + 4_000_000 * i for i in range(50, len(chunks))])
     station.close()
 
 
