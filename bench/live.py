@@ -5,21 +5,25 @@
   ATTITUDE_TARGET 20, SCALED_PRESSURE 20, POSITION_TARGET_LOCAL_NED 10,
   ACTUATOR_OUTPUT_STATUS 10, SYS_STATUS 1, HEARTBEAT 1), grouped in datagrams as PX4 sends
   them (what is due in one 4 ms loop), handed to ``GroundStation.ingest_chunks`` in batches of
-  poll's ``max_chunks`` (256), as the live loop does at saturation - its code path after
-  ``recv``: raw recording, parse_buffer, decode, ring buffers, time
-  sync, health and the recording of every decoded message and pose with the real MCAP
-  :class:`~flightdata.recording.writer.Recorder`, timed until the recorder's last chunk is
-  written (``flush()``: every message is in the file; not the file's final fsync). One core.
+  poll's ``max_chunks`` (256), as the live loop reads them at saturation - its code path after
+  ``recv``: the compiled frame split, decoding, ring buffers, time sync, health, and the
+  recording with the real MCAP :class:`~flightdata.recording.writer.Recorder` (each chunk's
+  raw bytes, poses, Foxglove's channels: the default), then the end of the poll
+  (``periodic``), timed until the recorder's last chunk is written (``flush()``: everything
+  is in the file; not the file's final fsync). One core.
   Also given: the same with the ground estimate (both EKFs and the KF on every IMU sample),
   without recording, in 4 KiB stream chunks (serial/TCP), with the recorder in a writer
   process (:class:`~flightdata.recording.process.RecorderProcess`, two cores, timed until
-  the child has written everything), and pymavlink's ``parse_buffer`` alone on the same
-  bytes, for scale. ``live_msgs_per_s_per_datagram``: ``ingest`` of each datagram alone
-  (a poll at a vehicle's pace reads one or two).
+  the child has written everything, the decoded JSON channels included), with the decoded
+  JSON channels written inline too (``_record_messages``, ``monitor --record-messages``),
+  and pymavlink's ``parse_buffer`` alone on the same bytes, for scale.
+  ``live_msgs_per_s_per_datagram``: ``ingest`` of each datagram alone (a poll at a vehicle's
+  pace reads one or two). The variants and the parse run interleaved, the best of each.
 * ``live_vs_parse_ratio``: ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s`` in the
-  same run (the issue's target is 0.8); ``live_vs_parse_ratio_no_recording`` is the ceiling
-  any recorder design can reach (decoding, health and ring buffers alone), and
-  ``live_vs_parse_ratio_writer_process`` the writer process's.
+  same run (issue 27's target is 1.0; ``live_vs_parse_ratio_with_ground_estimate``'s 0.8);
+  ``live_vs_parse_ratio_no_recording`` is the ceiling any recorder design can reach
+  (decoding, health and ring buffers alone). The machine's 1-minute load average is given
+  before and after (``live_load_average_1min_before``, ``_after``).
 * ``live_latency_p99_ms``: a sender process sends HIGHRES_IMU at 250 Hz (with ATTITUDE and
   SERVO_OUTPUT_RAW at 50 Hz) over loopback UDP, each stamped with its Unix send time; the
   station's receive loop takes the difference when the sample has been decoded and stored.
