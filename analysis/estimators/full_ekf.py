@@ -379,6 +379,17 @@ def full_ekf_run(
 # --------------------------------------------------------------------------------------------
 # Earth field and initial state from the first samples
 # --------------------------------------------------------------------------------------------
+def _mean_unit_field(mag: np.ndarray) -> np.ndarray | None:
+    """The mean of the unit field vectors of the readings that have one (a zero reading is
+    none: a vehicle without a magnetometer sends zeros); None when no reading has."""
+    m = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
+    norms = np.linalg.norm(m, axis=1)
+    read = norms > 0.0
+    if not read.any():
+        return None
+    return (m[read] / norms[read, None]).mean(axis=0)
+
+
 def estimate_earth_field(
     accel_f: np.ndarray, mag: np.ndarray, declination_rad: float = 0.0
 ) -> np.ndarray:
@@ -387,24 +398,28 @@ def estimate_earth_field(
     The mean specific force gives roll/pitch, the mean normalised field is levelled with them;
     its inclination I = atan2(m_down, |m_horizontal|) gives
     ``n_I = (cos I cos D, cos I sin D, sin I)`` with D the declination (positive east; D = 0
-    makes psi a magnetic heading)."""
+    makes psi a magnetic heading). Without a field read (every sample zero: no
+    magnetometer), the inclination is taken as 0."""
     f = np.asarray(accel_f, dtype=np.float64).reshape(-1, 3).mean(axis=0)
-    m = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
-    m = (m / np.linalg.norm(m, axis=1, keepdims=True)).mean(axis=0)
+    m = _mean_unit_field(mag)
+    d = float(declination_rad)
+    if m is None:
+        return np.array([math.cos(d), math.sin(d), 0.0])
     roll, pitch = accel_roll_pitch(f[0], f[1], f[2])
     lx, ly, lz = level_field(roll, pitch, m[0], m[1], m[2])
     inc = math.atan2(lz, math.hypot(lx, ly))
-    d = float(declination_rad)
     return np.array([math.cos(inc) * math.cos(d), math.cos(inc) * math.sin(d), math.sin(inc)])
 
 
 def full_initial_state(accel_f: np.ndarray, mag: np.ndarray, n_I: np.ndarray) -> np.ndarray:
     """Initial x = [roll, pitch, psi, 0, 0, 0] from one (or the mean of a few) samples:
-    accelerometer roll/pitch, and the heading that turns the levelled field onto n_I."""
+    accelerometer roll/pitch, and the heading that turns the levelled field onto n_I (north,
+    0, without a field read)."""
     f = np.asarray(accel_f, dtype=np.float64).reshape(-1, 3).mean(axis=0)
-    m = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
-    m = (m / np.linalg.norm(m, axis=1, keepdims=True)).mean(axis=0)
+    m = _mean_unit_field(mag)
     roll, pitch = accel_roll_pitch(f[0], f[1], f[2])
+    if m is None:
+        return np.array([roll, pitch, 0.0, 0.0, 0.0, 0.0])
     lx, ly, _ = level_field(roll, pitch, m[0], m[1], m[2])
     n = np.asarray(n_I, dtype=np.float64)
     psi = math.atan2(-ly, lx) + math.atan2(n[1], n[0])

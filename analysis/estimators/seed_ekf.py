@@ -99,7 +99,10 @@ def mag_level_alignment(mag_level: np.ndarray) -> np.ndarray:
     The smallest rotation doing so (Rodrigues), so that heading is untouched at the start.
     """
     n = np.asarray(mag_level, dtype=np.float64)
-    n = n / np.linalg.norm(n)
+    norm = float(np.linalg.norm(n))
+    if not norm > 0.0:  # no field read: nothing to calibrate
+        return np.eye(3)
+    n = n / norm
     axis = np.cross(n, [0.0, 0.0, 1.0])
     s, c = np.linalg.norm(axis), float(n[2])
     if s < 1e-12:
@@ -127,6 +130,9 @@ def seed_measurement_into(
     y[3] = gyro[1]
     y[4] = gyro[2]
     nrm = math.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
+    if not nrm > 0.0:  # no field read (a vehicle without a magnetometer): rows 6-8 not measured
+        y[5] = y[6] = y[7] = math.nan
+        return
     nx, ny, nz = mag[0] / nrm, mag[1] / nrm, mag[2] / nrm
     cx = alignment[0, 0] * nx + alignment[0, 1] * ny + alignment[0, 2] * nz
     cy = alignment[1, 0] * nx + alignment[1, 1] * ny + alignment[1, 2] * nz
@@ -192,8 +198,11 @@ def seed_initial_state(
     """Initial [phi, theta, psi]: accelerometer roll/pitch and tilt-compensated heading."""
     f = np.asarray(accel_f, dtype=np.float64)
     m = np.asarray(mag, dtype=np.float64)
-    m = m / np.linalg.norm(m)
+    norm = float(np.linalg.norm(m))
     roll, pitch = accel_roll_pitch(f[0], f[1], f[2])
+    if not norm > 0.0:  # no field read: no heading to start from, north by convention
+        return np.array([roll, pitch, 0.0])
+    m = m / norm
     psi = tilt_compensated_heading(roll, pitch, m[0], m[1], m[2], float(declination_rad))
     return np.array([roll, pitch, psi])
 

@@ -227,3 +227,24 @@ def test_the_station_steps_what_waits_at_its_poll_and_its_close():
         0x1FFF, 0)), clock())
     station.close()
     assert buffer.total == 62 - 10 + 2
+
+
+@pytest.mark.parametrize("fields_updated", [0x003F | 0x0E00, 0x1FFF])
+def test_a_vehicle_without_a_magnetometer_gets_roll_and_pitch_not_a_traceback(fields_updated):
+    """HIGHRES_IMU with a zero field (no magnetometer fitted: with or without its bits in
+    fields_updated): both filters start north and fuse the accelerometer only, and the
+    station goes on (a zero field used to divide by zero in the seed filter's kernel)."""
+    station, _ = offline_station(FakeClock())
+    mav = encoder()
+    roll = 0.2  # tilted: the accelerometer alone says so
+    for i in range(500):
+        station.ingest(frame(mav, mavlink.MAVLink_highres_imu_message(
+            4000 * i + 1, 0.0, -GRAVITY_M_S2 * math.sin(roll), -GRAVITY_M_S2 * math.cos(roll),
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, fields_updated, 0)),
+            10**18 + 4_000_000 * i)
+    station.periodic(2e9)
+    for kind in ("seed", "full"):
+        row = station.latest(1, f"ground_estimate_{kind}")
+        assert row["roll"] == pytest.approx(roll, abs=0.01), kind
+        assert row["pitch"] == pytest.approx(0.0, abs=0.01) and row["yaw"] == 0.0, kind
+    assert not station.vehicles[1].telemetry.invalid_values
