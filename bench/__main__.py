@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import time
 
@@ -23,7 +24,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", action="append", metavar="MODULE",
                         help="run only these benchmark modules (e.g. bench.simulation)")
     args = parser.parse_args(argv)
-    results: dict[str, object] = {"quick": args.quick}
+    # the machine's load beside the figures: a ratio is measured in one run, and a busy
+    # machine shows in both its terms, but not equally
+    results: dict[str, object] = {"quick": args.quick,
+                                  "load_average_1min_start": round(os.getloadavg()[0], 2)}
     started = time.perf_counter()
     for name in args.only or BENCHMARKS:
         module = importlib.import_module(name)
@@ -31,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         results.update(module.run(args.quick))
         print(f"{name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     results["bench_elapsed_s"] = round(time.perf_counter() - started, 1)
+    results["load_average_1min_end"] = round(os.getloadavg()[0], 2)
     json.dump(results, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0
