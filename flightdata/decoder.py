@@ -59,9 +59,6 @@ from flightdata.columns import (
     Columned,
     all_writers_columned,
     column_plan,
-    payload_dtype,
-    payloads,
-    row_class,
 )
 from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
@@ -164,22 +161,8 @@ COLUMN_BATCH = 16
 #: The columned messages whose decoders check their rows' limits (``append_block`` does).
 CHECKED_COLUMNS = frozenset(c.name for c in COLUMN_DECODERS.values() if c.checked)
 _NAMES: dict[str, dict[int, str]] = {}
-#: The messages that may be decoded from their fields (:meth:`MavlinkDecoder._field_types`).
-FIELD_TYPES = frozenset(DECODERS) - CLASSIFYING - VEHICLE_WORDS
-_FIELD_PLANS: dict[str, dict[int, tuple[str, np.dtype]]] = {}
 
 
-def _field_plan(module: ModuleType) -> dict[int, tuple[str, np.dtype]]:
-    """Id -> (name, payload dtype) of the dialect's messages of FIELD_TYPES with one (no
-    text fields)."""
-    plan = _FIELD_PLANS.get(module.__name__)
-    if plan is None or len(plan) == 0:
-        plan = _FIELD_PLANS[module.__name__] = {}
-        for msg_id, cls in module.mavlink_map.items():
-            dtype = payload_dtype(cls) if cls.msgname in FIELD_TYPES else None
-            if dtype is not None:
-                plan[msg_id] = (cls.msgname, dtype)
-    return plan
 #: What is done with a columned message beyond its row: (vehicle, health, its fields, ground
 #: time s, boot time s, reception time ns), as ``_decoded`` is called.
 ColumnWork = Callable[[Any, ComponentHealth, Any, float, float, int], None]
@@ -325,11 +308,11 @@ class MavlinkDecoder:
         if len(chunks) != len(t_ns):
             raise ValueError(f"{len(chunks)} chunks, {len(t_ns)} times")
         if len(chunks) >= COLUMN_BATCH and self._parser.signing.secret_key is None:
-            allowed, fielded = self._column_types(), self._field_types()
-            if allowed or fielded:
+            allowed = self._column_types()
+            if allowed:
                 batch = self.frames.frame_rows(chunks)
                 if batch is not None:  # None: an ArduPilot HEARTBEAT may switch the dialect
-                    return self._ingest_columned(chunks, t_ns, batch, allowed, fielded)
+                    return self._ingest_columned(chunks, t_ns, batch, allowed)
         counters = self.health.counters
         message = self._message
         raw = self._raw
@@ -356,15 +339,6 @@ class MavlinkDecoder:
             return frozenset()
         return CHECKED_COLUMNS
 
-    def _field_types(self) -> frozenset[str]:
-        """The messages of a columned batch that may be decoded one by one from their fields
-        as numpy reads them (a named tuple per message, :meth:`Columned.values`) instead of
-        pymavlink's object: those whose decoder and ``_decoded`` read only their fields
-        (not HEARTBEAT, RADIO_STATUS, the vehicle's words; none while a hook takes them)."""
-        if self.message_hooks:
-            return frozenset()
-        return FIELD_TYPES
-
     def _column_work(self) -> dict[str, ColumnWork]:
         """Per columned message, what is done with each beyond its row (a subclass's
         ``_decoded`` work, given the message's fields as :meth:`Columned.values` gives
@@ -372,12 +346,10 @@ class MavlinkDecoder:
         return {}
 
     def _ingest_columned(self, chunks: Sequence[bytes], t_ns: Sequence[int],
-                         batch: FrameBatch, allowed: frozenset[str],
-                         fielded: frozenset[str]) -> int:
+                         batch: FrameBatch, allowed: frozenset[str]) -> int:
         """:meth:`ingest_chunks` with the frames of ``allowed`` messages in columns: each
-        one's vehicle, clock and health in turn, as ``_message`` gives them, those of
-        ``fielded`` through ``_message``'s steps from their fields, the others through
-        ``_message``, then the columned rows into the ring buffers, a block per vehicle and
+        one's vehicle, clock and health in turn, as ``_message`` gives them, the others
+        through ``_message``, then the columned rows into the ring buffers, a block per vehicle and
         topic (every writer of a topic in the batch is columned, or none is)."""
         rows = batch.rows
         module = sys.modules[type(self._parser).__module__]
@@ -389,10 +361,7 @@ class MavlinkDecoder:
         columned = all_writers_columned(names, ids, message, columned, plan)
         cols = Columned(batch.data, rows[:, START], ids, np.flatnonzero(columned), plan)
         n = len(rows)
-        fields: list[Any] = [None] * n  # per frame: (name, decoder, clock, its fields)
-        taken = columned | self._from_fields(batch, module, message & ~columned, fielded,
-                                             fields)
-        others = iter(self.frames.messages(batch.data, rows[~taken]))
+        others = iter(self.frames.messages(batch.data, rows[~columned]))
         work: list[Any] = [None] * n  # per frame: (its work, its fields) when it has work
         for name, step in self._column_work().items():
             for msg_id, where in cols.by_id.items():
@@ -402,40 +371,15 @@ class MavlinkDecoder:
         tg_out = np.full(n, NAN)
         tb_out = np.full(n, NAN)
         kept = np.zeros(n, dtype=np.bool_)
-        self._each_frame(chunks, t_ns, batch, cols, others, work, fields, tg_out, tb_out,
-                         kept)
+        self._each_frame(chunks, t_ns, batch, cols, others, work, tg_out, tb_out, kept)
         for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
                                                      tg_out, tb_out):
             self.vehicles[sysid].telemetry.append_block(topic.name, block)
         return n
 
-    def _from_fields(self, batch: FrameBatch, module: ModuleType, candidates: np.ndarray,
-                     fielded: frozenset[str], fields: list[Any]) -> np.ndarray:
-        """The frames among ``candidates`` (unsigned messages) of ``fielded`` messages with a
-        payload dtype: each one's (name, decoder, clock, fields) into ``fields``."""
-        rows = batch.rows
-        ids = rows[:, MSG_ID]
-        plan = _field_plan(module)
-        wanted = [i for i, (name, _) in plan.items() if name in fielded]
-        chosen = candidates & (rows[:, INCOMPAT] == 0) & np.isin(ids, wanted)
-        where_all = np.flatnonzero(chosen)
-        for msg_id in np.unique(ids[where_all]).tolist():
-            name, dtype = plan[msg_id]
-            where = where_all[ids[where_all] == msg_id]
-            records = payloads(batch.data, rows[where, START], dtype).tolist()
-            if any(dtype[k].shape for k in range(len(dtype))):  # arrays: lists, as pymavlink's
-                records = [tuple(v.tolist() if v.__class__ is np.ndarray else v for v in r)
-                           for r in records]
-            make = row_class(name, dtype)._make
-            decoder, clock = DECODERS[name]
-            for i, values in zip(where.tolist(), records, strict=True):
-                fields[i] = (name, decoder, clock, make(values))
-        return chosen
-
     def _each_frame(self, chunks: Sequence[bytes], t_ns: Sequence[int], batch: FrameBatch,
                     cols: Columned, others: Iterator[MavlinkMessage], work: list[Any],
-                    fields: list[Any], tg_out: np.ndarray, tb_out: np.ndarray,
-                    kept: np.ndarray) -> None:
+                    tg_out: np.ndarray, tb_out: np.ndarray, kept: np.ndarray) -> None:
         """The frames of a columned batch in turn, chunk by chunk as ``ingest`` takes them:
         a columned one's vehicle, clock, health and ``work`` (its ground and boot times into
         ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
@@ -458,12 +402,7 @@ class MavlinkDecoder:
             while i < row_ends[c]:
                 mtype = mtypes[i]
                 if mtype is None:  # one by one
-                    field = fields[i]
-                    if field is None:
-                        message(next(others), t, t_n)
-                    else:
-                        self._fields_message(sysids[i], compids[i], seqs[i], lengths[i],
-                                             field, t, t_n)
+                    message(next(others), t, t_n)
                     i += 1
                     continue
                 # _message's steps for a message whose only state is its clock
@@ -482,23 +421,6 @@ class MavlinkDecoder:
                     if step is not None:  # where _message calls _decoded
                         step[0](source[0], source[1], step[1], tg, tb, t_n)
                 i += 1
-
-    def _fields_message(self, sysid: int, compid: int, seq: int, length: int,
-                        field: tuple[str, Any, str | None, Any], t: float, t_ns: int) -> None:
-        """:meth:`_message`'s steps for a message of :meth:`_field_types` (no classifying,
-        no words, no hooks), its fields a named tuple."""
-        mtype, decoder, clock, m = field
-        source = self._source(sysid, compid, mtype, t)
-        if source is None:
-            return
-        vehicle, health, _ = source
-        tg, tb = t, NAN
-        if clock is not None:
-            tg, tb = self._times(source, clock, m.time_boot_ms * 1e-3 if clock is CLOCK_MS
-                                 else m.time_usec * 1e-6, t)
-        decoder(vehicle.telemetry, m, tg, tb)
-        self._counted(health, seq, mtype, length, t)
-        self._decoded(vehicle, health, m, tg, tb, t_ns)
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:
         header = msg._header

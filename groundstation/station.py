@@ -332,15 +332,6 @@ class GroundStation(MavlinkDecoder):
                                if self.config.ground_estimate is None else set())
         return frozenset(types - (set(_EXTRA) - set(self._column_work()) - idle))
 
-    def _field_types(self) -> frozenset[str]:
-        """Those decoded from their fields whose work here reads only them (FIELD_EXTRAS)."""
-        if self.message_hooks or self._record_messages:
-            return frozenset()
-        types = set(super()._field_types()) - (set(_EXTRA) - FIELD_EXTRAS)
-        if self.foxglove is not None and self.recorder is not None:
-            types -= LIVE_MESSAGES
-        return frozenset(types)
-
     def _column_work(self) -> dict[str, Callable[..., None]]:
         """_EXTRA's work of the columned messages, from their fields, in turn with the other
         frames (the estimate's velocities and pressures before the IMU samples after them)."""
@@ -795,6 +786,3 @@ _EXTRA: dict[str, Callable[..., None]] = {
     "RESPONSE_EVENT_ERROR": GroundStation._event_error,
     "FILE_TRANSFER_PROTOCOL": GroundStation._ftp,
 }
-#: _EXTRA's messages whose work reads only their fields (a named tuple of them will do)
-FIELD_EXTRAS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE", "LOCAL_POSITION_NED",
-                          "ATTITUDE", "ATTITUDE_QUATERNION"})
