@@ -397,12 +397,18 @@ class GroundStation(MavlinkDecoder):
                 vehicle.telemetry.append_block(name, block)
 
     def _flush_estimates(self) -> None:
-        """Step the ground estimate's staged samples now (it steps them in batches of 20 ms
-        of vehicle time: a quiet link, a reboot or the close must not hold them back)."""
+        """Step the ground estimate's staged samples now (it steps them at the end of each
+        poll or once they span 0.1 s of vehicle time: a quiet link, a reboot or the close
+        must not hold them back)."""
         for vehicle in self.vehicles.values():
-            if vehicle.estimate is not None:
-                for name, block in vehicle.estimate.flush():
-                    vehicle.telemetry.append_block(name, block)
+            self._flush_estimate(vehicle)
+
+    @staticmethod
+    def _flush_estimate(vehicle: Vehicle) -> None:
+        """One vehicle's staged samples stepped, their rows into its buffers."""
+        if vehicle.estimate is not None:
+            for name, block in vehicle.estimate.flush():
+                vehicle.telemetry.append_block(name, block)
 
     def _velocity(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
                   t_ns: int) -> None:
@@ -503,8 +509,7 @@ class GroundStation(MavlinkDecoder):
     def _rebooted(self, vehicle: Vehicle, health: ComponentHealth, boot_s: float,
                   t: float) -> None:
         if vehicle.estimate is not None:
-            for name, block in vehicle.estimate.flush():  # the samples from before the reboot
-                vehicle.telemetry.append_block(name, block)
+            self._flush_estimate(vehicle)  # the samples from before the reboot
             vehicle.estimate.reset()
         super()._rebooted(vehicle, health, boot_s, t)
         if vehicle.autopilot_compid == health.compid:
