@@ -300,13 +300,15 @@ class MavlinkDecoder:
 
     def ingest_chunks(self, chunks: Sequence[bytes], t_ns: Sequence[int]) -> int:
         """Chunk i received at ground time ``t_ns[i]``, for each in turn: what :meth:`ingest`
-        of each gives (the same topics, events, health and recording, in the same order),
+        of each gives (the same topics, events, health and recording, in the same order, but
+        that every chunk's raw bytes are recorded first, as read: :meth:`_raw_chunks`),
         with the frames of all split in one compiled pass (the live loop's read of a backlog,
         :meth:`groundstation.station.GroundStation.poll`) and, from :data:`COLUMN_BATCH`
         chunks on, the messages :meth:`_column_types` allows decoded in columns
         (:mod:`flightdata.columns`). Returns the messages they held."""
         if len(chunks) != len(t_ns):
             raise ValueError(f"{len(chunks)} chunks, {len(t_ns)} times")
+        self._raw_chunks(chunks, t_ns)  # as read, before what they hold
         if len(chunks) >= COLUMN_BATCH and self._parser.signing.secret_key is None:
             allowed = self._column_types()
             if allowed:
@@ -315,13 +317,11 @@ class MavlinkDecoder:
                     return self._ingest_columned(chunks, t_ns, batch, allowed)
         counters = self.health.counters
         message = self._message
-        raw = self._raw
         count = 0
         for data, t_n, (msgs, cut) in zip(chunks, t_ns, self.frames.split_chunks(chunks),
                                           strict=True):
             counters.bytes += len(data)
             counters.chunks += 1
-            raw(data, t_n)
             if cut:
                 counters.truncated_frames += 1
             t = t_n * 1e-9
@@ -384,8 +384,8 @@ class MavlinkDecoder:
         a columned one's vehicle, clock, health and ``work`` (its ground and boot times into
         ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
         counters = self.health.counters
-        message, raw, source_of, times_of, counted = (
-            self._message, self._raw, self._source, self._times, self._counted)
+        message, source_of, times_of, counted = (
+            self._message, self._source, self._times, self._counted)
         rows = batch.rows
         sysids, compids = rows[:, SYSID].tolist(), rows[:, COMPID].tolist()
         seqs, lengths = rows[:, SEQ].tolist(), rows[:, LENGTH].tolist()
@@ -395,7 +395,6 @@ class MavlinkDecoder:
         for c, (data, t_n) in enumerate(zip(chunks, t_ns, strict=True)):
             counters.bytes += len(data)
             counters.chunks += 1
-            raw(data, t_n)
             if cut[c]:
                 counters.truncated_frames += 1
             t = t_n * 1e-9
@@ -598,6 +597,12 @@ class MavlinkDecoder:
                                        for v in self.vehicles.values()))
 
     # --- points where a subclass adds behaviour ------------------------------------------
+    def _raw_chunks(self, chunks: Sequence[bytes], t_ns: Sequence[int]) -> None:
+        """The chunks of one :meth:`ingest_chunks`, each at its time, before they are decoded
+        (a subclass that records them may take them at once)."""
+        for data, t_n in zip(chunks, t_ns, strict=True):
+            self._raw(data, t_n)
+
     def _raw(self, data: bytes, t_ns: int) -> None:
         """Each chunk, before it is parsed (the live station records it here)."""
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -46,7 +46,6 @@ from flightdata.mavlink.param_values import param_name
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
 from flightdata.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
-from flightdata.schema import GROUND_ESTIMATE_PREFIX
 from flightdata.telemetry import RingBuffer, TelemetryConfig
 from flightdata.timesync import TimeSyncConfig
 from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
@@ -54,6 +53,7 @@ from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns
 from groundstation.link.transport import Transport
 from groundstation.parameters.fetch import ParamFetch, ParamFetchConfig
+from groundstation.station_report import station_status, station_summary
 from groundstation.vehicle_events import EventsConfig, EventService
 
 __all__ = ["Event", "GroundStation", "StationConfig", "Vehicle", "VehicleMessage"]
@@ -286,6 +286,17 @@ class GroundStation(MavlinkDecoder):
                 rec.raw(t_ns, data, link=self.link_name)
             except Exception as exc:  # a full disk must not stop the monitoring
                 self._recording_failed(exc, t_ns)
+
+    def _raw_chunks(self, chunks: Sequence[bytes], t_ns: Sequence[int]) -> None:
+        rec = self.recorder
+        many = getattr(rec, "raw_chunks", None)
+        if many is None:  # a recorder of one chunk at a time
+            super()._raw_chunks(chunks, t_ns)
+            return
+        try:
+            many(t_ns, chunks, link=self.link_name)
+        except Exception as exc:
+            self._recording_failed(exc, t_ns[0])
 
     def _decoded(self, vehicle: Vehicle, health: ComponentHealth, msg: Any, tg: float,
                  tb: float, t_ns: int) -> None:
@@ -649,131 +660,11 @@ class GroundStation(MavlinkDecoder):
 
     def status(self) -> dict[str, Any]:
         """Live state of every vehicle and of the link, JSON-ready."""
-        now = self.clock() * 1e-9
-        vehicles = {}
-        for sysid in self.vehicle_ids():
-            vehicle = self.vehicles[sysid]
-            comps = [h for (s, _), h in self.health.components.items() if s == sysid]
-            tel = vehicle.telemetry
-            rates: dict[str, float] = {}
-            for h in comps:
-                for k, v in h.rates_hz.items():
-                    rates[k] = rates.get(k, 0.0) + v
-            received = sum(h.received for h in comps)
-            lost = sum(h.lost for h in comps)
-            hb = [h.last_heartbeat_t for h in comps if not math.isnan(h.last_heartbeat_t)]
-            vehicles[sysid] = {
-                "armed": tel.armed, "mode": tel.mode, "autopilot": tel.autopilot,
-                "vehicle_type": tel.vehicle_type, "system_status": tel.system_status,
-                "components": sorted(h.compid for h in comps),
-                "rates_hz": rates,
-                "msgs_per_s": sum(h.msgs_per_s for h in comps),
-                "bytes_per_s": sum(h.bytes_per_s for h in comps),
-                "loss_pct": 100.0 * lost / (received + lost) if received + lost else 0.0,
-                "recent_loss_pct": max((h.recent_loss_pct for h in comps), default=0.0),
-                "since_heartbeat_s": now - max(hb) if hb else None,
-                "link_lost": any(h.link_lost for h in comps),
-                "reboots": vehicle.reboots,
-                "stream_acks": dict(vehicle.stream_acks),
-                "parameters": vehicle.params.status() if vehicle.params else None,
-                "invalid_values": dict(tel.invalid_values),
-                "attitude": _angles(self.latest(sysid, "attitude")),
-                "ground_attitude": {
-                    kind: _angles(self.latest(sysid, f"{GROUND_ESTIMATE_PREFIX}{kind}"))
-                    for kind in self.ground_estimators},
-                **self._pilot_figures(sysid),
-            }
-        return {"t": now, "vehicles": vehicles, "link": self.health.counters.as_dict(),
-                "recording": self.recording, "recorder_error": self.recorder_error}
-
-    def _pilot_figures(self, sysid: int) -> dict[str, Any]:
-        """What a pilot looks at beside the mode: the battery (SYS_STATUS), the GNSS fix
-        (GPS_RAW_INT) and the altitude: the vehicle's own (LOCAL_POSITION_NED, up from its
-        origin), else the ground's altitude KF (up from where the station started it). Each
-        None until its message came."""
-        power, fix = self.latest(sysid, "sys_status"), self.latest(sysid, "gps")
-        battery = None if power is None else {
-            "voltage_v": _number(power["battery_voltage_v"]),
-            "current_a": _number(power["battery_current_a"]),
-            "remaining_pct": _number(power["battery_remaining_pct"])}
-        gps = None if fix is None else {
-            "fix_type": _number(fix["fix_type"]), "satellites": _number(fix["satellites"]),
-            "eph_m": _number(fix["eph_m"])}
-        altitude = None
-        sources = [("local_position", "local_position"),
-                   *((f"{GROUND_ESTIMATE_PREFIX}{kind}", f"ground {kind}")
-                     for kind in self.ground_estimators)]
-        for topic, name in sources:
-            row = self.latest(sysid, topic)
-            z = None if row is None else _number(row["z"])
-            if z is not None:
-                altitude = {"m": -z, "source": name}
-                break
-        return {"battery": battery, "gps": gps, "altitude": altitude}
+        return station_status(self)
 
     def summary(self) -> dict[str, Any]:
         """The end-of-run summary (``aliv monitor --json``)."""
-        vehicles, others = {}, {}
-        for sysid, comps in self.health.by_vehicle().items():
-            vehicle = self.vehicles.get(sysid)
-            if vehicle is None:
-                continue
-            if not self.is_listed(vehicle):
-                others[str(sysid)] = {"kind": str(vehicle.kind),
-                                      "components": [h.compid for h in comps],
-                                      "messages": sum(sum(h.counts.values()) for h in comps)}
-                continue
-            messages: dict[str, int] = {}
-            rates: dict[str, float] = {}
-            for h in comps:
-                for k, n in h.counts.items():
-                    messages[k] = messages.get(k, 0) + n
-                for k, r in h.average_rates_hz().items():
-                    rates[k] = rates.get(k, 0.0) + r
-            received = sum(h.received for h in comps)
-            lost = sum(h.lost for h in comps)
-            span = max(max(h.last_t for h in comps) - vehicle.first_t, 1e-9)
-            vehicles[str(sysid)] = {
-                "messages": dict(sorted(messages.items())),
-                "rates_hz": {k: round(v, 3) for k, v in sorted(rates.items())},
-                "loss_pct": round(100.0 * lost / (received + lost), 3) if received + lost
-                else 0.0,
-                "bytes_per_s": round(sum(h.bytes for h in comps) / span, 1),
-                "link_lost_events": sum(h.lost_events for h in comps),
-                "reboots": vehicle.reboots,
-                "out_of_order": sum(h.out_of_order for h in comps),
-                "invalid_values": dict(vehicle.telemetry.invalid_values),
-                "components": [h.compid for h in comps],
-                "parameters": vehicle.params.status() if vehicle.params else None,
-            }
-        counters = self.health.counters
-        return {
-            "duration_s": round(self.clock() * 1e-9 - self.started_t, 3),
-            "vehicles": vehicles,
-            "other_systems": others,
-            "bad_frames": counters.bad_frames,
-            "link_errors": counters.as_dict(),
-            "mavlink_dialect": self.dialect,
-            "events": self.event_count,
-            "forwarded_chunks": dict(self.forwarded),
-            "vehicle_messages": self.vehicle_message_count,
-            "px4_events": {**self.event_service.status(),
-                           "definitions": self.event_definitions_source,
-                           "definitions_problem": self.event_definitions_problem},
-            "recording": self.recording,
-            "recorder_error": self.recorder_error,
-        }
-
-
-def _number(value: Any) -> float | None:
-    """A finite number of a row, else None (JSON has no NaN)."""
-    return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
-
-
-def _angles(row: dict[str, Any] | None) -> dict[str, float] | None:
-    if row is None:
-        return None
-    return {k: (None if math.isnan(row[k]) else row[k]) for k in ("roll", "pitch", "yaw")}
+        return station_summary(self)
 
 
 _EXTRA: dict[str, Callable[..., None]] = {

@@ -27,8 +27,9 @@ FLIGHTDATA = (*SCHEMA, *MAVLINK, *DECODING, *RECORDING)
 LINK = ("groundstation.link",)
 PARAMETERS = ("groundstation.parameters",)
 HIL = ("groundstation.hil",)
-STATION = ("groundstation.station", "groundstation.ground_estimate",
-           "groundstation.vehicle_events", "groundstation.log_download")
+STATION = ("groundstation.station", "groundstation.station_report",
+           "groundstation.ground_estimate", "groundstation.vehicle_events",
+           "groundstation.log_download")
 AUTOPILOT = ("groundstation.autopilot",)
 FLIGHT_TEST = ("groundstation.flight_test",)
 FORMATS = ("replay.formats",)

@@ -33,11 +33,10 @@ payload)``, which the recorder has (:class:`JsonSink`).
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from analysis.model.airframe import ALIV3, Airframe
 from analysis.model.frames import ned_to_flu_scalar, quaternion_ned_to_flu_scalar
@@ -425,8 +424,7 @@ class ModelLook:
     arrow_rgba: tuple[float, float, float, float] = (0.1, 0.8, 0.3, 1.0)
 
 
-@dataclass(frozen=True)
-class RotorDrawing:
+class RotorDrawing(NamedTuple):
     """One rotor as drawn, body FLU: where it is, its disc's orientation (local +z along the
     thrust), its tilts and thrust."""
 
@@ -484,33 +482,6 @@ def disc_quaternion_flu(tilt_phi: float, tilt_theta: float) -> Quaternion:
     return quaternion_ned_to_flu_scalar(*_multiply(qy, qx))
 
 
-@functools.lru_cache(maxsize=8)
-def _rotor_positions_flu(airframe: Airframe) -> tuple[tuple[float, float, float], ...]:
-    """r_1..r_4 in body FLU, m."""
-    return tuple(ned_to_flu_scalar(*(float(c) * airframe.arm_m for c in r))
-                 for r in ROTOR_POSITIONS_PER_ARM)
-
-
-def rotor_drawings(airframe: Airframe, outputs: Mapping[str, Any] | None
-                   ) -> tuple[RotorDrawing, ...]:
-    """The four rotors for one actuator_outputs row ({m1..m4, s_phi2..s_theta4: us}; None:
-    untilted and stopped)."""
-    values = outputs or {}
-
-    def pwm(name: str | None) -> float:
-        value = _number(values.get(name)) if name is not None else None
-        return math.nan if value is None else value
-
-    drawings = []
-    for i, position in enumerate(_rotor_positions_flu(airframe)):
-        phi_servo, theta_servo = TILT_SERVOS[i]
-        phi = servo_angle_rad(airframe, pwm(phi_servo)) if phi_servo else 0.0
-        theta = servo_angle_rad(airframe, pwm(theta_servo)) if theta_servo else 0.0
-        drawings.append(RotorDrawing(position, disc_quaternion_flu(phi, theta), phi, theta,
-                                     motor_thrust_n(airframe, pwm(MOTORS[i]))))
-    return tuple(drawings)
-
-
 def _vec(v: tuple[float, float, float]) -> dict[str, float]:
     return {"x": v[0], "y": v[1], "z": v[2]}
 
@@ -523,62 +494,131 @@ def _rgba(c: tuple[float, float, float, float]) -> dict[str, float]:
     return {"r": c[0], "g": c[1], "b": c[2], "a": c[3]}
 
 
+def _pwm(values: Mapping[str, Any], name: str) -> float:
+    """An output's PWM (us) from an actuator_outputs row; NaN when missing or not a number."""
+    value = _number(values.get(name))
+    return math.nan if value is None else value
+
+
 _IDENTITY: Quaternion = (1.0, 0.0, 0.0, 0.0)
 # +x (an arrow's direction) onto +z (the disc's axis): -90 degrees about y.
 _X_TO_Z: Quaternion = (math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0)
 
 
-@functools.lru_cache(maxsize=8)
-def _static_cubes(airframe: Airframe, look: ModelLook) -> tuple[dict[str, Any], ...]:
-    """The core and the four arms (they never move in the body frame)."""
-    cubes = [{"pose": {"position": _vec((0.0, 0.0, 0.0)), "orientation": _quat(_IDENTITY)},
-              "size": _vec(look.core_m), "color": _rgba(look.core_rgba)}]
-    w = look.arm_width_m
-    for x, y, z in _rotor_positions_flu(airframe):
-        length = math.hypot(x, y)
-        cubes.append({"pose": {"position": _vec((x / 2, y / 2, z / 2)),
-                               "orientation": _quat(_IDENTITY)},
-                      "size": _vec((length, w, w) if abs(x) >= abs(y) else (w, length, w)),
-                      "color": _rgba(look.arm_rgba)})
-    return tuple(cubes)
+class VehicleModel:
+    """The ALIV3 as drawn for one airframe and look. What never moves in the body frame (the
+    core and arms, each rotor's place, the sizes and colours) is built once, so a scene
+    (:meth:`scene`, at up to 10 Hz per vehicle on the receive path) makes only the rotors'
+    tilts and thrusts. The dicts built once are shared by every scene: they are written, not
+    changed."""
+
+    def __init__(self, airframe: Airframe = ALIV3, look: ModelLook = ModelLook()) -> None:
+        self.airframe = airframe
+        self.look = look
+        #: r_1..r_4 in body FLU, m
+        self.positions_flu = tuple(ned_to_flu_scalar(*(float(c) * airframe.arm_m for c in r))
+                                   for r in ROTOR_POSITIONS_PER_ARM)
+        cubes = [{"pose": {"position": _vec((0.0, 0.0, 0.0)), "orientation": _quat(_IDENTITY)},
+                  "size": _vec(look.core_m), "color": _rgba(look.core_rgba)}]
+        w = look.arm_width_m
+        for x, y, z in self.positions_flu:
+            length = math.hypot(x, y)
+            cubes.append({"pose": {"position": _vec((x / 2, y / 2, z / 2)),
+                                   "orientation": _quat(_IDENTITY)},
+                          "size": _vec((length, w, w) if abs(x) >= abs(y) else (w, length, w)),
+                          "color": _rgba(look.arm_rgba)})
+        self._cubes = tuple(cubes)  # the core and the four arms
+        self._positions = tuple(_vec(p) for p in self.positions_flu)
+        d = 2 * look.rotor_radius_m
+        self._disc_size = _vec((d, d, look.rotor_thickness_m))
+        self._disc_colours = tuple(_rgba(look.front_rotor_rgba if i == 0 else
+                                         look.tilting_rotor_rgba if TILT_SERVOS[i][0] else
+                                         look.rotor_rgba) for i in range(4))
+        self._arrow_colour = _rgba(look.arrow_rgba)
+        self._untilted = disc_quaternion_flu(0.0, 0.0)
+
+    def rotors(self, outputs: Mapping[str, Any] | None) -> tuple[RotorDrawing, ...]:
+        """The four rotors for one actuator_outputs row ({m1..m4, s_phi2..s_theta4: us};
+        None: untilted and stopped)."""
+        values = outputs or {}
+        airframe = self.airframe
+        drawings = []
+        for i, position in enumerate(self.positions_flu):
+            phi_servo, theta_servo = TILT_SERVOS[i]
+            if phi_servo is None or theta_servo is None:  # rotors 1 and 3 do not tilt
+                phi = theta = 0.0
+                disc = self._untilted
+            else:
+                phi = servo_angle_rad(airframe, _pwm(values, phi_servo))
+                theta = servo_angle_rad(airframe, _pwm(values, theta_servo))
+                disc = disc_quaternion_flu(phi, theta)
+            drawings.append(RotorDrawing(position, disc, phi, theta,
+                                         motor_thrust_n(airframe, _pwm(values, MOTORS[i]))))
+        return tuple(drawings)
+
+    def scene(self, log_time_ns: int, sysid: int, outputs: Mapping[str, Any] | None
+              ) -> dict[str, Any]:
+        """A ``foxglove.SceneUpdate``: the ALIV3 in ``base_link_<sysid>`` with its rotors as
+        the PWMs in ``outputs`` command (see the module doc)."""
+        rotors = self.rotors(outputs)
+        arrow_m_per_n = self.look.arrow_m_per_n
+        cylinders, arrows = [], []
+        for i, rotor in enumerate(rotors):
+            position = self._positions[i]
+            cylinders.append({"pose": {"position": position,
+                                       "orientation": _quat(rotor.disc_wxyz)},
+                              "size": self._disc_size, "bottom_scale": 1.0, "top_scale": 1.0,
+                              "color": self._disc_colours[i]})
+            shaft = arrow_m_per_n * rotor.thrust_n
+            running = shaft > 0
+            arrows.append({"pose": {"position": position,
+                                    "orientation": _quat(_multiply(rotor.disc_wxyz, _X_TO_Z))},
+                           "shaft_length": shaft, "shaft_diameter": 0.012 if running else 0.0,
+                           "head_length": 0.04 if running else 0.0,
+                           "head_diameter": 0.03 if running else 0.0,
+                           "color": self._arrow_colour})
+        metadata = []
+        for i in (1, 3):
+            metadata.append({"key": f"rotor{i + 1}_tilt_phi_deg",
+                             "value": f"{math.degrees(rotors[i].tilt_phi_rad):.1f}"})
+            metadata.append({"key": f"rotor{i + 1}_tilt_theta_deg",
+                             "value": f"{math.degrees(rotors[i].tilt_theta_rad):.1f}"})
+        for i, rotor in enumerate(rotors):
+            metadata.append({"key": f"rotor{i + 1}_thrust_n", "value": f"{rotor.thrust_n:.2f}"})
+        entity = {"timestamp": stamp(log_time_ns), "frame_id": f"{BODY_FRAME_PREFIX}{sysid}",
+                  "id": f"aliv3_{sysid}", "lifetime": {"sec": 0, "nsec": 0},
+                  "frame_locked": True, "metadata": metadata, "arrows": arrows,
+                  "cubes": list(self._cubes), "cylinders": cylinders}
+        return {"deletions": [], "entities": [entity]}
+
+
+_DEFAULT_LOOK = ModelLook()
+#: the models drawn, by airframe and look (frozen dataclasses: equal ones draw the same)
+_MODELS: dict[tuple[Airframe, ModelLook], VehicleModel] = {}
+
+
+def vehicle_model_of(airframe: Airframe = ALIV3, look: ModelLook = _DEFAULT_LOOK
+                     ) -> VehicleModel:
+    """The (shared) :class:`VehicleModel` of ``airframe`` drawn with ``look``."""
+    model = _MODELS.get((airframe, look))
+    if model is None:
+        if len(_MODELS) >= 8:  # a sweep over airframes must not grow it without end
+            _MODELS.clear()
+        model = _MODELS[(airframe, look)] = VehicleModel(airframe, look)
+    return model
+
+
+def rotor_drawings(airframe: Airframe, outputs: Mapping[str, Any] | None
+                   ) -> tuple[RotorDrawing, ...]:
+    """The four rotors for one actuator_outputs row (:meth:`VehicleModel.rotors`)."""
+    return vehicle_model_of(airframe).rotors(outputs)
 
 
 def vehicle_scene(log_time_ns: int, sysid: int, outputs: Mapping[str, Any] | None,
-                  airframe: Airframe = ALIV3, look: ModelLook = ModelLook()) -> dict[str, Any]:
-    """A ``foxglove.SceneUpdate``: the ALIV3 in ``base_link_<sysid>`` with its rotors as the
-    PWMs in ``outputs`` command (see the module doc)."""
-    rotors = rotor_drawings(airframe, outputs)
-    cylinders, arrows = [], []
-    d = 2 * look.rotor_radius_m
-    for i, rotor in enumerate(rotors):
-        colour = (look.front_rotor_rgba if i == 0 else
-                  look.tilting_rotor_rgba if TILT_SERVOS[i][0] else look.rotor_rgba)
-        cylinders.append({"pose": {"position": _vec(rotor.position_flu),
-                                   "orientation": _quat(rotor.disc_wxyz)},
-                          "size": _vec((d, d, look.rotor_thickness_m)),
-                          "bottom_scale": 1.0, "top_scale": 1.0, "color": _rgba(colour)})
-        shaft = look.arrow_m_per_n * rotor.thrust_n
-        running = shaft > 0
-        arrows.append({"pose": {"position": _vec(rotor.position_flu),
-                                "orientation": _quat(_multiply(rotor.disc_wxyz, _X_TO_Z))},
-                       "shaft_length": shaft, "shaft_diameter": 0.012 if running else 0.0,
-                       "head_length": 0.04 if running else 0.0,
-                       "head_diameter": 0.03 if running else 0.0,
-                       "color": _rgba(look.arrow_rgba)})
-    metadata = []
-    for i in (1, 3):
-        metadata.append({"key": f"rotor{i + 1}_tilt_phi_deg",
-                         "value": f"{math.degrees(rotors[i].tilt_phi_rad):.1f}"})
-        metadata.append({"key": f"rotor{i + 1}_tilt_theta_deg",
-                         "value": f"{math.degrees(rotors[i].tilt_theta_rad):.1f}"})
-    for i, rotor in enumerate(rotors):
-        metadata.append({"key": f"rotor{i + 1}_thrust_n", "value": f"{rotor.thrust_n:.2f}"})
-    frame = f"{BODY_FRAME_PREFIX}{sysid}"
-    entity = {"timestamp": stamp(log_time_ns), "frame_id": frame, "id": f"aliv3_{sysid}",
-              "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": True, "metadata": metadata,
-              "arrows": arrows, "cubes": list(_static_cubes(airframe, look)),
-              "cylinders": cylinders}
-    return {"deletions": [], "entities": [entity]}
+                  airframe: Airframe = ALIV3, look: ModelLook = _DEFAULT_LOOK
+                  ) -> dict[str, Any]:
+    """A ``foxglove.SceneUpdate`` of ``airframe`` (:meth:`VehicleModel.scene`)."""
+    return vehicle_model_of(airframe, look).scene(log_time_ns, sysid, outputs)
 
 
 # --- parameters -----------------------------------------------------------------------------

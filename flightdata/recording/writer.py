@@ -50,7 +50,7 @@ import operator
 import os
 import time
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
@@ -365,6 +365,44 @@ class Recorder:
             data = _as_bytes(data)
         self._put(channel_id, log_time_ns, data)
 
+    def raw_chunks(self, log_times_ns: Sequence[int], chunks: Sequence[bytes], link: str = ""
+                   ) -> None:
+        """Chunks as received on ``link``, in order, chunk i at ``log_times_ns[i]``: what
+        :meth:`raw` of each records, in one call. The station hands over a poll's backlog so
+        (up to 256 chunks); a call chain per chunk was a third of the recording's cost. The
+        open chunk's age is checked once, after them."""
+        if len(log_times_ns) != len(chunks):
+            raise ValueError(f"{len(chunks)} chunks, {len(log_times_ns)} times")
+        channel_id = 0
+        i = 0
+        try:
+            for i, (log_time_ns, data) in enumerate(zip(log_times_ns, chunks, strict=True)):
+                if self._dead:  # as raw() counts each chunk it cannot record
+                    self.dropped += len(chunks) - i
+                    return
+                if channel_id == 0:  # again after a chunk is written: it may rotate the file
+                    channel_id = self._raw_channels.get(link) or self._register_raw(link)
+                if data.__class__ is not bytes:
+                    data = _as_bytes(data)
+                if not (log_time_ns.__class__ is int and 0 <= log_time_ns <= _U64_MAX):
+                    log_time_ns = _clean_time(log_time_ns)
+                seq = self._seq
+                self._seq = (seq + 1) & 0xFFFFFFFF
+                try:
+                    self._add_message(channel_id, log_time_ns, data, log_time_ns, seq)
+                except OSError as exc:
+                    self._fail(exc, "writing")
+                self.message_count += 1
+                position = self._sink.position
+                if position != self._position:  # a full chunk written
+                    self._chunk_written(position, force_sync=False)
+                    channel_id = 0
+        except RecordingError:  # the chunks after the one that failed, as raw() counts them
+            self.dropped += len(chunks) - i - 1
+            raise
+        if not self._dead:
+            self._check_age()
+
     def message(self, log_time_ns: int, msg_type: str, fields: Mapping[str, Any], sysid: int,
                 compid: int) -> None:
         """A decoded message: its fields (``msg.to_dict()`` will do) as JSON."""
@@ -527,6 +565,11 @@ class Recorder:
         if position != self._position:  # the writer has just written a full chunk
             self._chunk_written(position, force_sync=False)
             return
+        self._check_age()
+
+    def _check_age(self) -> None:
+        """End the open chunk once it is ``max_chunk_age_s`` old (its age counts from its
+        first message)."""
         now = time.monotonic_ns()
         if self._chunk_t0 == 0:
             self._chunk_t0 = now

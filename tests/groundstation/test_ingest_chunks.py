@@ -147,9 +147,14 @@ def _assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
             np.testing.assert_array_equal(values, theirs[name], err_msg=f"{key} {name}")
     for part in ("events", "summary", "counters", "said", "invalid"):
         assert a[part] == b[part], part
-    assert len(a["calls"]) == len(b["calls"])
-    for i, (x, y) in enumerate(zip(a["calls"], b["calls"], strict=True)):
-        assert x == y, f"record {i}"
+    # a batch's raw chunks are recorded first, as read (ingest_chunks' _raw_chunks): the raw
+    # records and the others are each in the same order, whatever the batches
+    for raw in (True, False):
+        mine = [c for c in a["calls"] if (c[0] == "raw") == raw]
+        theirs = [c for c in b["calls"] if (c[0] == "raw") == raw]
+        assert len(mine) == len(theirs)
+        for i, (x, y) in enumerate(zip(mine, theirs, strict=True)):
+            assert x == y, f"{'raw' if raw else 'other'} record {i}"
 
 
 @pytest.mark.parametrize("datagrams", [True, False])

@@ -557,6 +557,69 @@ def test_disk_full_raises_one_recording_error_and_keeps_the_file_readable(
     assert b"".join(got) == stream[:len(got) * 60]
 
 
+def _raw_records(paths: list[Path]) -> list[tuple]:
+    return [(r.topic, r.log_time_ns, r.sequence, r.payload) for path in paths
+            for r in RecordingReader(path)]
+
+
+def test_raw_chunks_records_what_raw_of_each_records(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A poll's backlog in one call (Recorder.raw_chunks): the same records, sequence numbers
+    and files (rotated mid-batch) as raw() of each chunk; on a full disk the same one error
+    and the same count of dropped chunks."""
+    stream, _ = _packed_stream(6000, garbage=False)
+    chunks = [stream[i:i + 97] for i in range(0, len(stream), 97)]
+    times = [10**15 + 4_000_000 * i for i in range(len(chunks))]
+    rng = random.Random(3)
+    cuts = [0]
+    while cuts[-1] < len(chunks):
+        cuts.append(min(len(chunks), cuts[-1] + rng.choice([1, 2, 16, 255, 256])))
+
+    def record(folder: Path, batched: bool, limit: int | None = None) -> Recorder:
+        written = {"n": 0}
+
+        def filling_disk(fd: int, data) -> int:
+            room = limit - written["n"]
+            if room <= 0:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            n = os.write(fd, bytes(data[:room]))
+            written["n"] += n
+            return n
+
+        if limit is not None:
+            monkeypatch.setattr(recorder_module, "_write_fd", filling_disk)
+        rec = Recorder(folder, rotate_bytes=30_000, chunk_bytes=4096)
+        errors = []
+        for lo, hi in zip(cuts, cuts[1:], strict=False):
+            try:
+                if batched:
+                    rec.raw_chunks(times[lo:hi], chunks[lo:hi], link="udp")
+                else:
+                    for t, chunk in zip(times[lo:hi], chunks[lo:hi], strict=True):
+                        try:
+                            rec.raw(t, chunk, link="udp")
+                        except RecordingError as exc:
+                            errors.append(exc)
+            except RecordingError as exc:
+                errors.append(exc)
+        rec.flush()
+        rec.close()
+        monkeypatch.undo()
+        rec.errors = errors  # type: ignore[attr-defined]
+        return rec
+
+    each = record(tmp_path / "each", batched=False)
+    batched = record(tmp_path / "batched", batched=True)
+    assert len(each.paths) >= 3 and len(batched.paths) == len(each.paths)
+    assert _raw_records(batched.paths) == _raw_records(each.paths)
+    assert b"".join(r[3] for r in _raw_records(batched.paths)) == stream
+    full = [record(tmp_path / name, batched=name == "full_batched", limit=20_000)
+            for name in ("full_each", "full_batched")]
+    assert [len(r.errors) for r in full] == [1, 1]
+    assert full[0].dropped == full[1].dropped > 0
+    assert full[0].message_count == full[1].message_count
+
+
 _RLIMIT_CHILD = textwrap.dedent("""
     import resource, signal, sys
     sys.path.insert(0, {root!r})
