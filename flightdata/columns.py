@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from analysis.model.airframe import ACTUATOR_NAMES
 from analysis.model.frames import euler_to_quaternion_scalar, quaternion_to_euler_scalar
 from flightdata import schema
 from flightdata.telemetry import (
@@ -432,3 +433,5 @@ def left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> No
     elif name == "LOCAL_POSITION_NED":
         telemetry.position_ned = (float(block[-1, 3]), float(block[-1, 4]),
                                   float(block[-1, 5]))
+    elif name == "SERVO_OUTPUT_RAW":  # the named PWMs follow t, t_boot_s, sysid
+        telemetry.outputs = tuple(block[-1, 3:3 + len(ACTUATOR_NAMES)].tolist())

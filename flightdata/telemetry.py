@@ -115,7 +115,10 @@ class RingBuffer:
         if self.total == 0:
             return None
         i = self._next - 1 if self._next else self.capacity - 1
-        out: dict[str, float | str] = {n: float(self._data[i, j]) for n, j in self._col.items()}
+        values = self._data[i].tolist()  # Python floats, in the numeric columns' order
+        if not self._texts:  # they are all the columns
+            return dict(zip(self.names, values, strict=True))
+        out: dict[str, float | str] = dict(zip(self._col, values, strict=True))
         for name, arr in self._texts.items():
             out[name] = arr[i]
         return {n: out[n] for n in self.names}
@@ -207,6 +210,9 @@ class VehicleTelemetry:
         #: Latest attitude quaternion (w x y z), for poses; None until an attitude arrives.
         self.quaternion: tuple[float, float, float, float] | None = None
         self.position_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        #: The newest SERVO_OUTPUT_RAW's PWMs of ACTUATOR_NAMES (us; NaN for a port other
+        #: than 0), as its actuator_outputs row has them: for the vehicle model
+        self.outputs: tuple[float, ...] | None = None
         # latest HEARTBEAT facts, for the status display
         self.armed = False
         self.mode = ""
@@ -328,9 +334,13 @@ class VehicleTelemetry:
                m.servo6_raw, m.servo7_raw, m.servo8_raw, m.servo9_raw, m.servo10_raw,
                m.servo11_raw, m.servo12_raw, m.servo13_raw, m.servo14_raw, m.servo15_raw,
                m.servo16_raw)
-        ix = self._actuator_index
-        named = tuple(raw[i] for i in ix) if m.port == 0 else (NAN,) * 8
+        named = self.outputs = self.named_outputs(raw, m.port)
         self.append("actuator_outputs", (t, tb, self.sysid, *named, *raw, m.port))
+
+    def named_outputs(self, raw: Sequence[float], port: int) -> tuple[float, ...]:
+        """The PWMs of ACTUATOR_NAMES among a SERVO_OUTPUT_RAW's channels (the output
+        mapping's); NaN for a port other than 0 (servo9 and up carry none of them)."""
+        return tuple(raw[i] for i in self._actuator_index) if port == 0 else (NAN,) * 8
 
     def actuator_output_status(self, m, t: float, tb: float) -> None:
         values = tuple(m.actuator)

@@ -31,6 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from analysis.model.airframe import ACTUATOR_NAMES
 from flightdata.decoder import (
     CHECKED_COLUMNS,
     DecoderConfig,
@@ -328,15 +329,15 @@ class GroundStation(MavlinkDecoder):
 
     def _column_types(self) -> frozenset[str]:
         """The columned messages whose work here is none or done from their fields
-        (:meth:`_column_work`): no attitude while poses (of its moment) are recorded, no
-        outputs while Foxglove's vehicle model reads the newest, nor what Foxglove draws."""
+        (:meth:`_column_work`): no attitude while poses (of its moment) are recorded, nor
+        what Foxglove draws."""
         if self.message_hooks or self._record_messages:
             return frozenset()
         types = set(CHECKED_COLUMNS)
         if self.recorder is not None:
             types.discard("ATTITUDE")
             if self.foxglove is not None:
-                types -= {"SERVO_OUTPUT_RAW", *LIVE_MESSAGES}
+                types -= LIVE_MESSAGES
         # work that _column_work does not do keeps a message one by one (an attitude's pose
         # is none without a recorder, the IMU's and pressure's without an estimate)
         idle = {"ATTITUDE"} | ({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
@@ -347,6 +348,8 @@ class GroundStation(MavlinkDecoder):
         """_EXTRA's work of the columned messages, from their fields, in turn with the other
         frames (the estimate's velocities and pressures before the IMU samples after them)."""
         work: dict[str, Callable[..., None]] = {"LOCAL_POSITION_NED": self._position}
+        if self.foxglove is not None and self.recorder is not None:
+            work["SERVO_OUTPUT_RAW"] = self._outputs
         if self.config.ground_estimate is not None:
             work.update(HIGHRES_IMU=self._imu, HIL_SENSOR=self._imu,
                         SCALED_PRESSURE=self._pressure)
@@ -357,6 +360,15 @@ class GroundStation(MavlinkDecoder):
         """A columned LOCAL_POSITION_NED: the next pose's position, the estimate's velocity."""
         vehicle.telemetry.position_ned = (msg.x, msg.y, msg.z)
         self._velocity(vehicle, health, msg, tg, tb, t_ns)
+
+    @staticmethod
+    def _outputs(vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+                 t_ns: int) -> None:
+        """A columned SERVO_OUTPUT_RAW: the PWMs the next vehicle model draws."""
+        tel = vehicle.telemetry
+        tel.outputs = tel.named_outputs((msg.servo1_raw, msg.servo2_raw, msg.servo3_raw,
+                                         msg.servo4_raw, msg.servo5_raw, msg.servo6_raw,
+                                         msg.servo7_raw, msg.servo8_raw), msg.port)
 
     # --- message-specific work beyond decoding -----------------------------------------
     def _heartbeat(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
@@ -442,8 +454,9 @@ class GroundStation(MavlinkDecoder):
             rec.pose(t_ns, vehicle.sysid, vehicle.telemetry.position_ned, q)
             fox = self.foxglove
             if fox is not None and fox.model_due(vehicle.sysid, tg):
-                fox.vehicle_model(t_ns, vehicle.sysid, tg,
-                                  self.latest(vehicle.sysid, "actuator_outputs"))
+                outputs = vehicle.telemetry.outputs
+                fox.vehicle_model(t_ns, vehicle.sysid, tg, None if outputs is None
+                                  else dict(zip(ACTUATOR_NAMES, outputs, strict=True)))
         except Exception as exc:
             self._recording_failed(exc, t_ns)
 

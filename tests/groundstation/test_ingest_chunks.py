@@ -8,6 +8,7 @@ at the end of a datagram and an unknown id; as datagrams and as a byte stream in
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,8 @@ import pytest
 
 from bench.live import make_datagrams
 from flightdata.mavlink.dialect import mavlink
+from flightdata.recording.foxglove import VEHICLE_MODEL_TOPIC
+from flightdata.recording.json_encoding import to_json
 from groundstation.station import GroundStation, StationConfig
 from replay.formats.tlog import split_records
 from tests.helpers import FakeClock, encoder, frame, heartbeat
@@ -45,6 +48,11 @@ class LogRecorder:
     def pose(self, log_time_ns: int, sysid: int, position_ned_m, quaternion_wxyz) -> None:
         self.calls.append(("pose", log_time_ns, sysid, repr(position_ned_m),
                            repr(quaternion_wxyz)))
+
+    def json_message(self, log_time_ns: int, topic: str, schema_name: str,
+                     schema: dict, payload: object) -> None:
+        """Foxglove's channels (the vehicle model, the map, the log panel, parameters)."""
+        self.calls.append(("json", log_time_ns, topic, to_json(payload)))
 
     def flush(self) -> None:
         pass
@@ -165,6 +173,9 @@ def test_batches_of_chunks_give_what_each_chunk_gives(datagrams):
     assert reference["summary"]["vehicles"]["1"]["reboots"] >= 1
     assert any(e["kind"] == "link_regained" for e in reference["events"])
     assert reference["summary"]["mavlink_dialect"] == "ardupilotmega"
+    models = [json.loads(c[3])["entities"][0]["metadata"] for c in reference["calls"]
+              if c[:3:2] == ("json", VEHICLE_MODEL_TOPIC)]
+    assert len(models) > 10 and len({repr(m) for m in models}) > 1  # outputs that change
     for batch in (1, 7, 16, 256):
         _assert_same(_state(*_run(segments, batch, datagrams)), reference)
 
