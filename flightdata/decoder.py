@@ -50,7 +50,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from types import ModuleType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -242,6 +242,17 @@ class VehicleState:
         return c
 
 
+class ColumnedBatch(NamedTuple):
+    """A batch being decoded in columns: its columns, its frames' rows (FrameReader's), their
+    ground and boot times (NaN until a frame is decoded), and the event frames not taken."""
+
+    columns: Columned
+    rows: np.ndarray
+    t_ground: np.ndarray
+    t_boot: np.ndarray
+    events: list[int]
+
+
 class MavlinkDecoder:
     """Bytes in, per-vehicle flight-schema topics out (see the module docstring)."""
 
@@ -269,6 +280,9 @@ class MavlinkDecoder:
             maxlen=EVENTS_BEFORE_DEFINITIONS)
         #: per (sysid, compid): the events' sequence, so that one sent again is shown once
         self.event_sequences: dict[tuple[int, int], EventSequence] = {}
+        #: while a columned batch is decoded: it, and its event frames (those of
+        #: :meth:`_column_events`, in arrival order) not taken yet (:meth:`_take_events`)
+        self.columned_now: ColumnedBatch | None = None
 
     @property
     def dialect(self) -> str:
@@ -345,6 +359,18 @@ class MavlinkDecoder:
         them), in turn with the other frames; none by default."""
         return {}
 
+    def _column_events(self) -> frozenset[str]:
+        """The columned messages a subclass takes as blocks of events, in arrival order
+        (:meth:`_take_events`), not one call each; none by default."""
+        return frozenset()
+
+    def _take_events(self) -> None:
+        """The event frames of ``columned_now`` since the last call (``columned_now.events``:
+        frame indices, emptied here), at the end of the batch or earlier when the subclass
+        must see them now (before a reboot's restart); a subclass's."""
+        if self.columned_now is not None:
+            self.columned_now.events.clear()
+
     def _ingest_columned(self, chunks: Sequence[bytes], t_ns: Sequence[int],
                          batch: FrameBatch, allowed: frozenset[str]) -> int:
         """:meth:`ingest_chunks` with the frames of ``allowed`` messages in columns: each
@@ -368,10 +394,21 @@ class MavlinkDecoder:
                 if plan[msg_id][0].name == name:
                     for i, values in zip(where.tolist(), cols.values(msg_id), strict=True):
                         work[i] = (step, values)
+        event_names = self._column_events()
+        is_event = np.zeros(n, dtype=np.bool_)
+        for msg_id, where in cols.by_id.items():
+            if plan[msg_id][0].name in event_names:
+                is_event[where] = True
         tg_out = np.full(n, NAN)
         tb_out = np.full(n, NAN)
         kept = np.zeros(n, dtype=np.bool_)
-        self._each_frame(chunks, t_ns, batch, cols, others, work, tg_out, tb_out, kept)
+        self.columned_now = ColumnedBatch(cols, rows, tg_out, tb_out, [])
+        try:
+            self._each_frame(chunks, t_ns, batch, cols, others, work, is_event.tolist(),
+                             tg_out, tb_out, kept)
+            self._take_events()
+        finally:
+            self.columned_now = None
         for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
                                                      tg_out, tb_out):
             self.vehicles[sysid].telemetry.append_block(topic.name, block)
@@ -379,10 +416,12 @@ class MavlinkDecoder:
 
     def _each_frame(self, chunks: Sequence[bytes], t_ns: Sequence[int], batch: FrameBatch,
                     cols: Columned, others: Iterator[MavlinkMessage], work: list[Any],
-                    tg_out: np.ndarray, tb_out: np.ndarray, kept: np.ndarray) -> None:
+                    is_event: list[bool], tg_out: np.ndarray, tb_out: np.ndarray,
+                    kept: np.ndarray) -> None:
         """The frames of a columned batch in turn, chunk by chunk as ``ingest`` takes them:
         a columned one's vehicle, clock, health and ``work`` (its ground and boot times into
-        ``tg_out``, ``tb_out``, ``kept`` when decoded), the others through ``_message``."""
+        ``tg_out``, ``tb_out``, ``kept`` when decoded; an event frame into ``columned_now``'s
+        events), the others through ``_message``."""
         counters = self.health.counters
         message, source_of, times_of, counted = (
             self._message, self._source, self._times, self._counted)
@@ -391,6 +430,8 @@ class MavlinkDecoder:
         seqs, lengths = rows[:, SEQ].tolist(), rows[:, LENGTH].tolist()
         mtypes, topics, clocks, boots = cols.names, cols.topics, cols.clocks, cols.boots
         cut, row_ends = batch.cut.tolist(), batch.row_ends.tolist()
+        assert self.columned_now is not None
+        event = self.columned_now.events.append
         i = 0
         for c, (data, t_n) in enumerate(zip(chunks, t_ns, strict=True)):
             counters.bytes += len(data)
@@ -419,6 +460,8 @@ class MavlinkDecoder:
                     step = work[i]
                     if step is not None:  # where _message calls _decoded
                         step[0](source[0], source[1], step[1], tg, tb, t_n)
+                    if is_event[i]:
+                        event(i)
                 i += 1
 
     def _message(self, msg: MavlinkMessage, t: float, t_ns: int) -> None:

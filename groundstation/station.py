@@ -31,7 +31,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
+
 from analysis.model.airframe import ACTUATOR_NAMES
+from flightdata.columns import Columned
 from flightdata.decoder import (
     CHECKED_COLUMNS,
     DecoderConfig,
@@ -43,13 +46,37 @@ from flightdata.decoder import (
 )
 from flightdata.health import ComponentHealth, HealthConfig
 from flightdata.mavlink.dialect import mavlink
+from flightdata.mavlink.framing import SYSID
 from flightdata.mavlink.param_values import param_name
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
 from flightdata.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITIONS_TOPIC
 from flightdata.telemetry import RingBuffer, TelemetryConfig
 from flightdata.timesync import TimeSyncConfig
-from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
+from groundstation.ground_estimate import (
+    ABS_PRESSURE,
+    EVENT_COLUMNS,
+    FIELDS_UPDATED,
+    IMU,
+    PRESSURE,
+    PRESSURE_PA,
+    TEMPERATURE,
+    VD,
+    VE,
+    VELOCITY,
+    VN,
+    XACC,
+    XGYRO,
+    XMAG,
+    YACC,
+    YGYRO,
+    YMAG,
+    ZACC,
+    ZGYRO,
+    ZMAG,
+    GroundEstimate,
+    GroundEstimateConfig,
+)
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns
 from groundstation.link.transport import Transport
@@ -342,24 +369,47 @@ class GroundStation(MavlinkDecoder):
         # is none without a recorder, the IMU's and pressure's without an estimate)
         idle = {"ATTITUDE"} | ({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
                                if self.config.ground_estimate is None else set())
-        return frozenset(types - (set(_EXTRA) - set(self._column_work()) - idle))
+        done = set(self._column_work()) | self._column_events()
+        return frozenset(types - (set(_EXTRA) - done - idle))
 
     def _column_work(self) -> dict[str, Callable[..., None]]:
         """_EXTRA's work of the columned messages, from their fields, in turn with the other
-        frames (the estimate's velocities and pressures before the IMU samples after them)."""
+        frames (the ground estimate's are events: :meth:`_column_events`)."""
         work: dict[str, Callable[..., None]] = {"LOCAL_POSITION_NED": self._position}
         if self.foxglove is not None and self.recorder is not None:
             work["SERVO_OUTPUT_RAW"] = self._outputs
-        if self.config.ground_estimate is not None:
-            work.update(HIGHRES_IMU=self._imu, HIL_SENSOR=self._imu,
-                        SCALED_PRESSURE=self._pressure)
         return work
 
-    def _position(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
-                  tb: float, t_ns: int) -> None:
-        """A columned LOCAL_POSITION_NED: the next pose's position, the estimate's velocity."""
+    def _column_events(self) -> frozenset[str]:
+        """The ground estimate's samples, pressures and velocities: a block of events per
+        vehicle (:meth:`_take_events`), staged by one kernel call."""
+        return ESTIMATE_EVENTS if self.config.ground_estimate is not None else frozenset()
+
+    def _take_events(self) -> None:
+        """The columned batch's estimate events so far into each vehicle's estimate, in
+        arrival order (:meth:`.GroundEstimate.take_block`), their rows into its buffers."""
+        batch = self.columned_now
+        if batch is None or not batch.events:
+            return
+        frames = np.array(batch.events, dtype=np.intp)
+        batch.events.clear()
+        sysids = batch.rows[frames, SYSID]
+        for sysid in np.unique(sysids).tolist():
+            vehicle = self.vehicles[sysid]
+            if vehicle.estimate is None:
+                continue
+            mine = frames[sysids == sysid]
+            kinds, values = estimate_events(batch.columns, mine)
+            for name, block in vehicle.estimate.take_block(
+                    kinds, batch.t_ground[mine], batch.t_boot[mine], values):
+                vehicle.telemetry.append_block(name, block)
+
+    @staticmethod
+    def _position(vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
+                  t_ns: int) -> None:
+        """A columned LOCAL_POSITION_NED: the next pose's position (its velocity is an
+        event of the estimate's)."""
         vehicle.telemetry.position_ned = (msg.x, msg.y, msg.z)
-        self._velocity(vehicle, health, msg, tg, tb, t_ns)
 
     @staticmethod
     def _outputs(vehicle: Vehicle, health: ComponentHealth, msg, tg: float, tb: float,
@@ -426,9 +476,10 @@ class GroundStation(MavlinkDecoder):
         for vehicle in self.vehicles.values():
             self._flush_estimate(vehicle)
 
-    @staticmethod
-    def _flush_estimate(vehicle: Vehicle) -> None:
-        """One vehicle's staged samples stepped, their rows into its buffers."""
+    def _flush_estimate(self, vehicle: Vehicle) -> None:
+        """One vehicle's staged samples stepped (after the events of a columned batch
+        decoded so far: a reboot's restart comes after them), their rows into its buffers."""
+        self._take_events()
         if vehicle.estimate is not None:
             for name, block in vehicle.estimate.flush():
                 vehicle.telemetry.append_block(name, block)
@@ -678,6 +729,45 @@ class GroundStation(MavlinkDecoder):
     def summary(self) -> dict[str, Any]:
         """The end-of-run summary (``aliv monitor --json``)."""
         return station_summary(self)
+
+
+#: The columned messages the ground estimate takes (columned_now's events)
+ESTIMATE_EVENTS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE",
+                             "LOCAL_POSITION_NED"})
+#: An IMU event's values: the fields, in the columns of GroundEstimate.take_block
+_IMU_FIELDS = {XACC: "xacc", YACC: "yacc", ZACC: "zacc", XGYRO: "xgyro", YGYRO: "ygyro",
+               ZGYRO: "zgyro", XMAG: "xmag", YMAG: "ymag", ZMAG: "zmag",
+               ABS_PRESSURE: "abs_pressure", TEMPERATURE: "temperature",
+               FIELDS_UPDATED: "fields_updated"}
+
+
+def estimate_events(columns: Columned, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(kinds, values) of :meth:`.GroundEstimate.take_block` for the columned ``frames``
+    (indices in arrival order) of :data:`ESTIMATE_EVENTS`: their fields as the one-by-one
+    handlers read them (float32 widened; SCALED_PRESSURE's hPa times 100)."""
+    kinds = np.zeros(len(frames), dtype=np.int8)
+    values = np.zeros((len(frames), EVENT_COLUMNS))
+    for msg_id, where in columns.by_id.items():
+        name = columns.plan[msg_id][0].name
+        if name not in ESTIMATE_EVENTS:
+            continue
+        at = np.flatnonzero(np.isin(frames, where, assume_unique=True))
+        if not at.size:
+            continue
+        records = columns.records[msg_id][np.searchsorted(where, frames[at])]
+        with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
+            if name == "SCALED_PRESSURE":
+                kinds[at] = PRESSURE
+                values[at, PRESSURE_PA] = records["press_abs"].astype(np.float64) * 100.0
+            elif name == "LOCAL_POSITION_NED":
+                kinds[at] = VELOCITY
+                for column, field_name in ((VN, "vx"), (VE, "vy"), (VD, "vz")):
+                    values[at, column] = records[field_name]
+            else:
+                kinds[at] = IMU
+                for column, field_name in _IMU_FIELDS.items():
+                    values[at, column] = records[field_name]
+    return kinds, values
 
 
 _EXTRA: dict[str, Callable[..., None]] = {
