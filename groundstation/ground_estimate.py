@@ -36,17 +36,26 @@ samples. Each sample's row keeps
 its own times, and the rows are those of stepping each sample at once (the tests compare them).
 An estimator without a batch step (a registered live block of another kind) still steps as
 each sample comes.
+
+Blocks of events: the staging itself (the checks, the latched readings, the velocity window's
+slope) is one numba kernel, :func:`analysis.estimators.live_staging.stage_events`, over the
+state it keeps in two small arrays. :meth:`GroundEstimate.take_block` hands it a poll's
+backlog as the station decodes it, numpy columns of events in arrival order (:data:`IMU`,
+:data:`PRESSURE`, :data:`VELOCITY`), which it stages in one call between the batches it steps;
+:meth:`~GroundEstimate.imu`, :meth:`~GroundEstimate.pressure` and
+:meth:`~GroundEstimate.velocity` are that kernel on a block of one event (a call of about a
+microsecond), so both ways give the same rows.
 """
 
 from __future__ import annotations
 
-import math
 import struct
-from collections import deque
+from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.estimators import live_staging as staging
 from analysis.estimators.entry import BatchedLiveFilter, LiveAttitudeFilter, LiveSettings
 from analysis.estimators.live_batch import (
     STAGED_COLUMNS,
@@ -55,25 +64,50 @@ from analysis.estimators.live_batch import (
     staged_linear_accel,
     staged_readings,
 )
+from analysis.estimators.live_staging import (  # the events of take_block, re-exported
+    ABS_PRESSURE,
+    ABS_PRESSURE_BIT,
+    BARO_STALE_S,
+    EVENT_COLUMNS,
+    FIELDS_UPDATED,
+    IMU,
+    NO_PRESSURE_PA,
+    PRESSURE,
+    PRESSURE_PA,
+    TEMPERATURE,
+    VD,
+    VE,
+    VELOCITY,
+    VN,
+    XACC,
+    XGYRO,
+    XMAG,
+    YACC,
+    YGYRO,
+    YMAG,
+    ZACC,
+    ZGYRO,
+    ZMAG,
+    stage_events,
+)
 from analysis.estimators.registry import live_estimator
-from analysis.model.simulated_airframe import IMU_UPDATED, MAG_UPDATED, PRESSURE_UPDATED
 from flightdata.schema import ground_estimate_topic
 
-ABS_PRESSURE_BIT = 1 << 9  # HIGHRES_IMU / HIL_SENSOR fields_updated
-#: A stream of SCALED_PRESSURE is "current" when one came within this time.
-BARO_STALE_S = 2.0
+__all__ = [
+    "ABS_PRESSURE", "ABS_PRESSURE_BIT", "BARO_STALE_S", "BATCH_CAPACITY", "EVENT_COLUMNS",
+    "FIELDS_UPDATED", "IMU", "NO_PRESSURE_PA", "PRESSURE", "PRESSURE_PA", "TEMPERATURE", "VD",
+    "VE", "VELOCITY", "VN", "XACC", "XGYRO", "XMAG", "YACC", "YGYRO", "YMAG", "ZACC", "ZGYRO",
+    "ZMAG", "GroundEstimate", "GroundEstimateConfig",
+]
+
 #: The most samples staged at once: a batch is stepped when full, whatever its span (a
 #: vehicle clock that stands still or runs back must not grow it).
 BATCH_CAPACITY = 256
-#: The standard atmosphere's pressure (Pa): what the filters are given before any reading
-#: (they do not fuse it: no reading is marked new).
-NO_PRESSURE_PA = 101325.0
 #: A row of topic ``ground_estimate_<kind>``: t, t_boot_s, sysid, then the estimate as the
 #: batch kernels write it (roll, pitch, yaw, z, z_dot: analysis.estimators.live_batch's out).
 ROW_COLUMNS = 8
 ESTIMATE = 3
-#: One velocity: (t_boot s, v_north, v_east, v_down m/s).
-Velocity = tuple[float, float, float, float]
+Rows = list[tuple[str, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -97,14 +131,15 @@ class GroundEstimateConfig:
 
 
 class GroundEstimate:
-    """The live filters of one vehicle. ``imu`` and ``flush`` return the rows for
-    ``ground_estimate_<kind>`` of the samples stepped (module docstring)."""
+    """The live filters of one vehicle. ``imu``, ``take_block`` and ``flush`` return the rows
+    for ``ground_estimate_<kind>`` of the samples stepped (module docstring)."""
 
     def __init__(self, sysid: int, config: GroundEstimateConfig | None = None) -> None:
         self.sysid = sysid
         self.config = config or GroundEstimateConfig()
-        entries = {kind: live_estimator(kind) for kind in self.config.kinds}
-        settings = LiveSettings(init_samples=self.config.init_samples)
+        cfg = self.config
+        entries = {kind: live_estimator(kind) for kind in cfg.kinds}
+        settings = LiveSettings(init_samples=cfg.init_samples)
         self.estimators: dict[str, LiveAttitudeFilter] = {
             kind: entry.live(settings) for kind, entry in entries.items()}
         self.aided = {kind for kind, entry in entries.items() if entry.live_aided}
@@ -119,18 +154,28 @@ class GroundEstimate:
             else:
                 self._each.append((est, self.topics[kind], kind in self.aided))
         self._staged = np.zeros((BATCH_CAPACITY, STAGED_COLUMNS))
-        # a sample is written with struct into the array's own memory: less than half the
-        # time of numpy's row assignment from a tuple, on every IMU sample
-        self._staged_memory = memoryview(self._staged).cast("B")
-        self._stage = struct.Struct(f"{STAGED_COLUMNS}d").pack_into
-        self._staged_bytes = self._staged.strides[0]  # of one sample
+        # the staging's state (readings, counters, the velocity window), which the kernel
+        # updates in place, a message at a time or a block at a time
+        self._state, self._window = staging.new_state()
+        self._settings = staging.settings(
+            cfg.velocity_window_s, cfg.velocity_min_samples, cfg.velocity_stale_s, cfg.batch_s,
+            bool(self.aided), bool(self._each))
+        # one event, a message at a time: its times and values written with struct into one
+        # array's memory (t_ground, t_boot, the values: views of it), then one kernel call
+        self._event = np.zeros(2 + EVENT_COLUMNS)
+        self._event_memory = memoryview(self._event).cast("B")
+        self._one_tg, self._one_tb = self._event[0:1], self._event[1:2]
+        self._one_values = self._event[2:].reshape(1, EVENT_COLUMNS)
+        self._pack_imu = struct.Struct(f"{2 + EVENT_COLUMNS}d").pack_into
+        self._pack_three = struct.Struct("3d").pack_into
+        self._pack_five = struct.Struct("5d").pack_into
+        self._kind = {kind: np.array([kind], dtype=np.int8)
+                      for kind in (IMU, PRESSURE, VELOCITY)}
         # the batch's rows: its times, the sysid, and the estimate the kernels write (into
         # the view of those columns), so a row is one tolist away
         self._rows = np.zeros((BATCH_CAPACITY, ROW_COLUMNS))
         self._rows[:, 2] = sysid
         self._estimates = self._rows[:, ESTIMATE:]
-        self._batch_s = self.config.batch_s
-        self.skipped = 0
         self.reset()
 
     def reset(self) -> None:
@@ -138,124 +183,107 @@ class GroundEstimate:
         first to keep their rows)."""
         for est in self.estimators.values():
             est.reset()
-        self._mag = (0.0, 0.0, 0.0)
-        self._pressure_pa = math.nan
-        self._baro_t = -math.inf
-        self._new_baro = False
-        self.samples = 0
-        window = self.config.velocity_window_s
-        self._velocities = VelocityWindow(rebase_s=max(1.0, 3.0 * (window or 0.0)))
-        self._slope: tuple[float, float, float] | None = None  # of the velocities' window
-        self._fitted = False  # is _slope that of the window as it is?
-        self.aided_samples = 0  # IMU samples the aided filters took with a linear acceleration
-        self._pending = 0  # samples staged, not stepped yet
-        self._pending_t0 = 0.0  # the vehicle time of the first of them
+        staging.restart(self._state)
 
-    # --- the velocity aiding --------------------------------------------------------------
+    @property
+    def samples(self) -> int:
+        """IMU samples taken since the start."""
+        return int(self._state[staging.SAMPLES])
+
+    @property
+    def aided_samples(self) -> int:
+        """IMU samples the aided filters took with a linear acceleration, since the start."""
+        return int(self._state[staging.AIDED_SAMPLES])
+
+    @property
+    def skipped(self) -> int:
+        """IMU samples skipped (a NaN or infinite value), over every start."""
+        return int(self._state[staging.SKIPPED])
+
+    # --- the events, a message at a time --------------------------------------------------
     def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
         """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""
-        vn, ve, vd = v_ned
-        if self.config.velocity_window_s is not None and math.isfinite(t_boot + vn + ve + vd):
-            vel = self._velocities
-            if vel.samples and t_boot <= vel.samples[-1][0]:
-                return  # an older or repeated sample adds nothing to a causal slope
-            vel.append((t_boot, vn, ve, vd))
-            self._fitted = False
+        self._pack_five(self._event_memory, 0, 0.0, t_boot, *v_ned)
+        self._take_one(VELOCITY)
 
-    def _linear_accel(self, t_boot: float) -> tuple[float, float, float] | None:
-        """dv/dt (NED m/s^2) at ``t_boot`` from the velocities just before it, or None."""
-        cfg = self.config
-        window = cfg.velocity_window_s
-        vel = self._velocities
-        samples = vel.samples
-        if window is None or not samples or t_boot - samples[-1][0] > cfg.velocity_stale_s:
-            return None
-        if samples[0][0] < t_boot - window:
-            vel.drop_older(t_boot - window)
-            self._fitted = False
-        if len(samples) < cfg.velocity_min_samples:
-            return None
-        if not self._fitted:  # the window changed (~60 times a second)
-            self._slope = vel.slope()
-            self._fitted = True
-        return self._slope
-
-    # --- the sensors ----------------------------------------------------------------------
     def pressure(self, pressure_pa: float, t_ground: float) -> None:
         """A SCALED_PRESSURE reading (Pa)."""
-        if math.isfinite(pressure_pa) and pressure_pa > 0:
-            self._pressure_pa = pressure_pa
-            self._baro_t = t_ground
-            self._new_baro = True
+        self._pack_three(self._event_memory, 0, t_ground, 0.0, pressure_pa)
+        self._take_one(PRESSURE)
 
-    def imu(self, m, t_ground: float, t_boot: float) -> list[tuple[str, np.ndarray]]:
+    def imu(self, m, t_ground: float, t_boot: float) -> Rows:
         """Take one HIGHRES_IMU / HIL_SENSOR message; the rows to store (those of a batch
         stepped now, and of the estimators that step each sample)."""
-        ax, ay, az = m.xacc, m.yacc, m.zacc
-        gx, gy, gz = m.xgyro, m.ygyro, m.zgyro
-        # one sum is NaN or infinite when any term is (or when values are absurd: skip too)
-        if not math.isfinite(ax + ay + az + gx + gy + gz + t_boot):
-            self.skipped += 1
-            return []
-        fields = m.fields_updated or 0xFFFF  # 0: an old sender that never sets the bits
-        updated = IMU_UPDATED
-        if fields & MAG_UPDATED:
-            mag = (m.xmag, m.ymag, m.zmag)
-            if math.isfinite(mag[0] + mag[1] + mag[2]):
-                self._mag = mag
-                updated |= MAG_UPDATED
-        if t_ground - self._baro_t < BARO_STALE_S:
-            if self._new_baro:
-                updated |= PRESSURE_UPDATED
-                self._new_baro = False
-        elif fields & ABS_PRESSURE_BIT:
-            p = m.abs_pressure * 100.0
-            if math.isfinite(p) and p > 0:
-                self._pressure_pa = p
-                updated |= PRESSURE_UPDATED
-        pressure = self._pressure_pa
-        if not math.isfinite(pressure):
-            updated &= ~PRESSURE_UPDATED
-            pressure = NO_PRESSURE_PA
-        self.samples += 1
-        a_lin = self._linear_accel(t_boot) if self.aided else None
-        if a_lin is None:
-            aided, a_lin = 0.0, (0.0, 0.0, 0.0)
-        else:
-            aided = 1.0
-            self.aided_samples += 1
-        i = self._pending
-        mx, my, mz = self._mag
-        self._stage(self._staged_memory, i * self._staged_bytes, t_boot, ax, ay, az, gx, gy,
-                    gz, mx, my, mz, pressure, m.temperature, updated, aided, a_lin[0],
-                    a_lin[1], a_lin[2], t_ground)  # the columns of live_batch
-        rows = self._step_each(i) if self._each else []
-        if i == 0:
-            self._pending_t0 = t_boot
-        self._pending = i + 1
-        if t_boot - self._pending_t0 >= self._batch_s or i + 1 == BATCH_CAPACITY:
+        self._pack_imu(self._event_memory, 0, t_ground, t_boot, m.xacc, m.yacc, m.zacc,
+                       m.xgyro, m.ygyro, m.zgyro, m.xmag, m.ymag, m.zmag, m.abs_pressure,
+                       m.temperature, m.fields_updated or 0)  # the columns of live_staging
+        return self._take_one(IMU)
+
+    def _take_one(self, kind: int) -> Rows:
+        """The event just written into ``self._event``, through the block's kernel."""
+        _, stop = stage_events(self._kind[kind], self._one_tg, self._one_tb, self._one_values,
+                               0, self._staged, self._state, self._window, self._settings)
+        return self._act(stop) if stop else []
+
+    # --- the events, a block at a time ----------------------------------------------------
+    def take_block(self, kinds: np.ndarray, t_ground: np.ndarray, t_boot: np.ndarray,
+                   values: np.ndarray) -> Rows:
+        """Take a block of events in arrival order, as :meth:`imu`, :meth:`pressure` and
+        :meth:`velocity` would one by one (the same rows, counters and state after), with
+        the staging in one kernel call between the batches it steps. ``kinds`` (n,) int8:
+        :data:`IMU`, :data:`PRESSURE`, :data:`VELOCITY`; ``t_ground``, ``t_boot`` (n,) s (a
+        pressure reads t_ground, a velocity t_boot); ``values`` (n, :data:`EVENT_COLUMNS`):
+        an IMU event's columns :data:`XACC` .. :data:`FIELDS_UPDATED` (abs_pressure in hPa),
+        a pressure's :data:`PRESSURE_PA` (Pa), a velocity's :data:`VN`, :data:`VE`,
+        :data:`VD`. Returns the rows stepped, one block per topic, in time order; samples
+        may stay staged for the next flush."""
+        # one type for the kernel: the station's columns are these already (no copy)
+        kinds = np.ascontiguousarray(kinds, dtype=np.int8)
+        t_ground = np.ascontiguousarray(t_ground, dtype=np.float64)
+        t_boot = np.ascontiguousarray(t_boot, dtype=np.float64)
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        if values.ndim != 2 or values.shape[1] != EVENT_COLUMNS or not (
+                len(kinds) == len(t_ground) == len(t_boot) == len(values)):
+            raise ValueError(f"a block of events: kinds, t_ground, t_boot (n,) and values "
+                             f"(n, {EVENT_COLUMNS}); got {kinds.shape}, {t_ground.shape}, "
+                             f"{t_boot.shape}, {values.shape}")
+        n = len(kinds)
+        i = 0
+        rows: Rows = []
+        while i < n:
+            i, stop = stage_events(kinds, t_ground, t_boot, values, i, self._staged,
+                                   self._state, self._window, self._settings)
+            if stop:
+                rows += self._act(stop)
+        return _by_topic(rows)
+
+    # --- stepping -------------------------------------------------------------------------
+    def _act(self, stop: int) -> Rows:
+        """What the staging kernel stopped for: the per-sample estimators on the sample just
+        staged, the batch to step."""
+        rows = (self._step_each(int(self._state[staging.PENDING]) - 1)
+                if stop & staging.STAGED_ONE else [])
+        if stop & staging.STEP_BATCH:
             rows += self.flush()
         return rows
 
-    # --- stepping -------------------------------------------------------------------------
-    def flush(self) -> list[tuple[str, np.ndarray]]:
+    def flush(self) -> Rows:
         """Step the staged samples now; their rows, a block (rows x columns) per topic."""
-        n = self._pending
+        n = int(self._state[staging.PENDING])
+        self._state[staging.PENDING] = 0.0
         if n == 0 or not self._batched:
-            self._pending = 0
             return []
-        self._pending = 0
         staged, block = self._staged, self._rows
         block[:n, 0] = staged[:n, T_GROUND]
         block[:n, 1] = staged[:n, T]
-        rows: list[tuple[str, np.ndarray]] = []
+        rows: Rows = []
         for est, topic, aided in self._batched:
             first = est.update_batch(staged, n, self._estimates, aided)
             if first < n:
                 rows.append((topic, block[first:n].copy()))  # the block is the next batch's
         return rows
 
-    def _step_each(self, i: int) -> list[tuple[str, np.ndarray]]:
+    def _step_each(self, i: int) -> Rows:
         """The estimators without a batch step, on staged sample i."""
         s = self._staged[i]
         readings = staged_readings(s)
@@ -274,74 +302,12 @@ class GroundEstimate:
         return any(est.ready for est in self.estimators.values())
 
 
-class VelocityWindow:
-    """The velocities of the aiding's window, oldest first (at most ``maxlen``), with the
-    sums of their least-squares slope dv/dt = S_tv / S_tt (S_tt = sum t^2 - (sum t)^2 / n,
-    S_tv = sum t v - sum t sum v / n), kept as velocities come and go: one in or out adds or
-    takes its own terms, a few float operations, where a fit over the window would go
-    through all of them, about 60 times a second.
-
-    The times in the sums are taken from a reference time, moved to the oldest velocity (the
-    sums built again from the window) once that is ``rebase_s`` past it, and to the first
-    velocity into an empty window: so the terms stay of the window's size, and the slope
-    keeps its digits on a boot time of hours."""
-
-    def __init__(self, rebase_s: float = 1.0, maxlen: int = 256) -> None:
-        self.samples: deque[Velocity] = deque()
-        self.rebase_s = rebase_s
-        self.maxlen = maxlen
-        self._rebuild()
-
-    def append(self, sample: Velocity) -> None:
-        """A velocity newer than the window's."""
-        samples = self.samples
-        if len(samples) == self.maxlen:
-            self._add(samples.popleft(), -1.0)
-        samples.append(sample)
-        if len(samples) == 1 or samples[0][0] - self._t_ref > self.rebase_s:
-            self._rebuild()
-        else:
-            self._add(sample, 1.0)
-
-    def drop_older(self, start: float) -> None:
-        """The velocities before ``start`` leave the window."""
-        samples = self.samples
-        while samples and samples[0][0] < start:
-            self._add(samples.popleft(), -1.0)
-        if samples and samples[0][0] - self._t_ref > self.rebase_s:
-            self._rebuild()
-
-    def slope(self) -> tuple[float, float, float] | None:
-        """dv/dt (NED m/s^2) of the window, or None when its times do not spread."""
-        n = len(self.samples)
-        if n == 0:
-            return None
-        mean_t = self._st / n
-        sxx = self._stt - self._st * mean_t
-        if sxx <= 1e-12:
-            return None
-        return ((self._stn - mean_t * self._sn) / sxx, (self._ste - mean_t * self._se) / sxx,
-                (self._std - mean_t * self._sd) / sxx)
-
-    def _add(self, sample: Velocity, sign: float) -> None:
-        """One velocity's terms into the sums (sign 1) or out of them (-1: the same terms
-        negated, exactly)."""
-        t, vn, ve, vd = sample
-        t -= self._t_ref
-        w = sign * t
-        self._st += w
-        self._stt += w * t
-        self._sn += sign * vn
-        self._se += sign * ve
-        self._sd += sign * vd
-        self._stn += w * vn
-        self._ste += w * ve
-        self._std += w * vd
-
-    def _rebuild(self) -> None:
-        samples = self.samples
-        self._t_ref = samples[0][0] if samples else 0.0
-        self._st = self._stt = self._sn = self._se = self._sd = 0.0
-        self._stn = self._ste = self._std = 0.0
-        for sample in samples:
-            self._add(sample, 1.0)
+def _by_topic(rows: Rows) -> Rows:
+    """The rows as one block per topic (in the order of their first block), rows in order."""
+    if len(rows) <= 1:
+        return rows
+    blocks: dict[str, list[np.ndarray]] = defaultdict(list)
+    for topic, block in rows:
+        blocks[topic].append(block)
+    return [(topic, parts[0] if len(parts) == 1 else np.concatenate(parts))
+            for topic, parts in blocks.items()]

@@ -14,11 +14,7 @@ import pytest
 
 from analysis.model.airframe import GRAVITY_M_S2
 from flightdata.mavlink.dialect import mavlink
-from groundstation.ground_estimate import (
-    GroundEstimate,
-    GroundEstimateConfig,
-    VelocityWindow,
-)
+from groundstation.ground_estimate import GroundEstimate, GroundEstimateConfig
 from tests.groundstation.per_sample_ground_estimate import PerSampleGroundEstimate
 from tests.helpers import FakeClock, encoder, frame, heartbeat, offline_station
 
