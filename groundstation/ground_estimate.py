@@ -200,6 +200,13 @@ class GroundEstimate:
         """IMU samples skipped (a NaN or infinite value), over every start."""
         return int(self._state[staging.SKIPPED])
 
+    def _linear_accel(self, t_boot: float) -> np.ndarray | None:
+        """dv/dt (NED m/s^2) at ``t_boot`` from the velocities just before it, or None: what
+        an IMU sample at ``t_boot`` would take (the window's older velocities leave it)."""
+        if not staging.linear_accel(self._state, self._window, t_boot, self._settings):
+            return None
+        return self._state[staging.SLOPE:staging.SLOPE + 3].copy()
+
     # --- the events, a message at a time --------------------------------------------------
     def velocity(self, t_boot: float, v_ned: tuple[float, float, float]) -> None:
         """A LOCAL_POSITION_NED velocity (m/s) stamped with the vehicle's boot time (s)."""

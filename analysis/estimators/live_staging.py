@@ -71,8 +71,9 @@ WINDOW_CAPACITY = 256
 #: the latest magnetometer reading (3), the latest pressure (Pa, NaN: none), the ground time of
 #: the last SCALED_PRESSURE (s), 1.0 while that reading waits for an IMU sample
 _MAG, _PRESSURE, _BARO_T, _NEW_BARO = 0, 3, 4, 5
-#: the window's slope (3), 1.0 when there is one, 1.0 when it is that of the window as it is
-_SLOPE, _HAS_SLOPE, _FITTED = 6, 9, 10
+#: the window's slope (3: what linear_accel found), 1.0 when there is one, 1.0 when it is that
+#: of the window as it is
+SLOPE, _HAS_SLOPE, _FITTED = 6, 9, 10
 #: counters: IMU samples taken since the start, those with a linear acceleration, the samples
 #: skipped (NaN; kept over a restart); the samples staged and not stepped, the time of the first
 SAMPLES, AIDED_SAMPLES, SKIPPED, PENDING, PENDING_T0 = 11, 12, 13, 14, 15
@@ -203,7 +204,7 @@ def window_slope(state: np.ndarray, out: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def _linear_accel(state: np.ndarray, window: np.ndarray, t_boot: float,
+def linear_accel(state: np.ndarray, window: np.ndarray, t_boot: float,
                   settings: np.ndarray) -> bool:
     """Is there a linear acceleration (state's slope) at ``t_boot``, from the velocities just
     before it? The window's velocities older than the window leave it."""
@@ -220,7 +221,7 @@ def _linear_accel(state: np.ndarray, window: np.ndarray, t_boot: float,
     if state[_COUNT] < settings[_MIN_SAMPLES]:
         return False
     if state[_FITTED] == 0.0:  # the window changed (~60 times a second)
-        state[_HAS_SLOPE] = 1.0 if window_slope(state, state[_SLOPE:_SLOPE + 3]) else 0.0
+        state[_HAS_SLOPE] = 1.0 if window_slope(state, state[SLOPE:SLOPE + 3]) else 0.0
         state[_FITTED] = 1.0
     return state[_HAS_SLOPE] != 0.0
 
@@ -280,7 +281,7 @@ def _imu(state: np.ndarray, window: np.ndarray, t_ground: float, t_boot: float,
         updated &= ~PRESSURE_UPDATED
         pressure = NO_PRESSURE_PA
     state[SAMPLES] += 1.0
-    aided = settings[_AIDED] != 0.0 and _linear_accel(state, window, t_boot, settings)
+    aided = settings[_AIDED] != 0.0 and linear_accel(state, window, t_boot, settings)
     k = int(state[PENDING])
     s = staged[k]
     s[row.T] = t_boot
@@ -293,7 +294,7 @@ def _imu(state: np.ndarray, window: np.ndarray, t_ground: float, t_boot: float,
     if aided:
         state[AIDED_SAMPLES] += 1.0
         s[row.AIDED] = 1.0
-        s[row.A_LIN:row.A_LIN + 3] = state[_SLOPE:_SLOPE + 3]
+        s[row.A_LIN:row.A_LIN + 3] = state[SLOPE:SLOPE + 3]
     else:
         s[row.AIDED] = 0.0
         s[row.A_LIN:row.A_LIN + 3] = 0.0
