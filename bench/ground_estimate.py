@@ -6,7 +6,11 @@
 station's periodic flush every 50 ms (its poll timeout), and returns microseconds per IMU
 sample: ``ground_estimate_us_per_imu_sample`` for the estimate's calls alone (both default
 estimators and the altitude KF), ``ground_estimate_us_per_imu_sample_with_buffers`` with the
-rows appended to the ring buffers too (what the live path pays). The messages are built
+rows appended to the ring buffers too (what the live path pays), and
+``ground_estimate_us_per_imu_sample_block`` for the same events as numpy columns through one
+:meth:`~groundstation.ground_estimate.GroundEstimate.take_block` and a flush (the station's
+way with a poll's backlog; here the whole stream is one block, so it is the staging kernel's
+and the batches' cost without a per-poll call). The messages and columns are built
 beforehand; compile time is excluded (one warm-up pass). Issue 27 asks for at most about
 5-8 us a sample, so the estimate keeps up at wire speed.
 
@@ -24,7 +28,17 @@ import numpy as np
 from analysis.model.airframe import GRAVITY_M_S2
 from flightdata.mavlink.dialect import mavlink
 from flightdata.telemetry import VehicleTelemetry
-from groundstation.ground_estimate import GroundEstimate
+from groundstation.ground_estimate import (
+    EVENT_COLUMNS,
+    IMU,
+    PRESSURE,
+    PRESSURE_PA,
+    VD,
+    VELOCITY,
+    VN,
+    XACC,
+    GroundEstimate,
+)
 
 TICK_S = 0.004  # one IMU sample
 FLUSH_S = 0.05  # the station's poll timeout: periodic() runs at least this often
@@ -83,15 +97,56 @@ def _feed(stream: list[tuple[str, object, float, float]], buffers: bool) -> tupl
     return elapsed, n_imu
 
 
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def columns(stream: list[tuple[str, object, float, float]]) -> Columns:
+    """The stream as the station's decoded columns: kinds, t_ground, t_boot, values."""
+    n = len(stream)
+    kinds = np.zeros(n, dtype=np.int8)
+    t_ground, t_boot, values = np.zeros(n), np.zeros(n), np.zeros((n, EVENT_COLUMNS))
+    for i, (kind, value, tg, tb) in enumerate(stream):
+        t_ground[i], t_boot[i] = tg, tb
+        if kind == "imu":
+            m = value
+            kinds[i] = IMU
+            values[i, XACC:] = (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag,
+                                m.ymag, m.zmag, m.abs_pressure, m.temperature,
+                                m.fields_updated)
+        elif kind == "velocity":
+            kinds[i] = VELOCITY
+            values[i, VN:VD + 1] = value
+        else:
+            kinds[i] = PRESSURE
+            values[i, PRESSURE_PA] = value
+    return kinds, t_ground, t_boot, values
+
+
+def _feed_block(block: Columns) -> tuple[float, int]:
+    """Seconds spent and IMU samples fed, the events as one block."""
+    estimate = GroundEstimate(1)
+    t0 = time.process_time()
+    estimate.take_block(*block)
+    estimate.flush()
+    elapsed = time.process_time() - t0
+    n_imu = int(np.sum(block[0] == IMU))
+    assert estimate.samples == n_imu and estimate.aided_samples > 0.9 * n_imu - 100
+    return elapsed, n_imu
+
+
 def run(quick: bool = False) -> dict[str, float]:
     stream = sensor_stream(10.0 if quick else 60.0)
+    block = columns(stream)
     _feed(stream[:2000], True)  # compiles the kernels
+    _feed_block(columns(stream[:2000]))
 
     def best(buffers: bool) -> float:
         return min(s / n for s, n in (_feed(stream, buffers) for _ in range(5))) * 1e6
 
+    block_us = min(s / n for s, n in (_feed_block(block) for _ in range(5))) * 1e6
     return {"ground_estimate_us_per_imu_sample": round(best(False), 2),
-            "ground_estimate_us_per_imu_sample_with_buffers": round(best(True), 2)}
+            "ground_estimate_us_per_imu_sample_with_buffers": round(best(True), 2),
+            "ground_estimate_us_per_imu_sample_block": round(block_us, 2)}
 
 
 if __name__ == "__main__":

@@ -244,11 +244,12 @@ class GroundEstimate:
         a pressure's :data:`PRESSURE_PA` (Pa), a velocity's :data:`VN`, :data:`VE`,
         :data:`VD`. Returns the rows stepped, one block per topic, in time order; samples
         may stay staged for the next flush."""
-        # one type for the kernel: the station's columns are these already (no copy)
-        kinds = np.ascontiguousarray(kinds, dtype=np.int8)
-        t_ground = np.ascontiguousarray(t_ground, dtype=np.float64)
-        t_boot = np.ascontiguousarray(t_boot, dtype=np.float64)
-        values = np.ascontiguousarray(values, dtype=np.float64)
+        # one signature for the kernel (the warm-up's: contiguous and writeable, as the
+        # station's columns are already, so no copy)
+        kinds = np.require(kinds, np.int8, "CW")
+        t_ground = np.require(t_ground, np.float64, "CW")
+        t_boot = np.require(t_boot, np.float64, "CW")
+        values = np.require(values, np.float64, "CW")
         if values.ndim != 2 or values.shape[1] != EVENT_COLUMNS or not (
                 len(kinds) == len(t_ground) == len(t_boot) == len(values)):
             raise ValueError(f"a block of events: kinds, t_ground, t_boot (n,) and values "
