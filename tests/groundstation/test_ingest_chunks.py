@@ -63,7 +63,8 @@ class LogRecorder:
 
 def _own_segments() -> list[list[bytes]]:
     """Segments of datagrams (the link is silent between them): the bench's mix with
-    garbage, a cut frame and an unknown id in it; a reboot; the mix again."""
+    garbage, a cut frame and an unknown id in it; a reboot; the mix again; the mix and a
+    reboot."""
     mix, _ = make_datagrams(3.0)
     mav = encoder()
     bad = bytearray(frame(mav, mavlink.MAVLink_attitude_message(5000, 0, 0, 0, 0, 0, 0)))
@@ -87,7 +88,9 @@ def _own_segments() -> list[list[bytes]]:
                         + frame(mav, mavlink.MAVLink_highres_imu_message(
                             ms * 1000, 0, 0, -9.8, 0, 0, 0, 0.2, 0, 0.4, 1013, 0, 0, 25,
                             0x1FFF, 0)))
-    return [first, rebooted + mix[400:800]]
+    # and one in the middle of a batch: the estimate's samples before it are stepped by the
+    # filters from before the restart
+    return [first, rebooted + mix[400:800], mix[500:600] + rebooted[:100]]
 
 
 def _segments() -> list[list[bytes]]:
@@ -170,7 +173,7 @@ def test_batches_of_chunks_give_what_each_chunk_gives(datagrams):
     segments = _segments()
     reference = _state(*_run(segments, None, datagrams))
     assert reference["counters"]["truncated_frames"] or not datagrams
-    assert reference["summary"]["vehicles"]["1"]["reboots"] >= 1
+    assert reference["summary"]["vehicles"]["1"]["reboots"] >= 2
     assert any(e["kind"] == "link_regained" for e in reference["events"])
     assert reference["summary"]["mavlink_dialect"] == "ardupilotmega"
     models = [json.loads(c[3])["entities"][0]["metadata"] for c in reference["calls"]
