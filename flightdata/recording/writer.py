@@ -471,8 +471,8 @@ class Recorder:
             self.dropped += 1
             return
         try:
-            n, e, d = (float(v) for v in position_ned_m)
-            w, x, y, z = (float(v) for v in quaternion_wxyz_body_to_ned)
+            n, e, d = map(float, position_ned_m)
+            w, x, y, z = map(float, quaternion_wxyz_body_to_ned)
         except (TypeError, ValueError, OverflowError):
             self.skipped_poses += 1
             return
@@ -495,8 +495,8 @@ class Recorder:
         pose = to_json({"timestamp": stamp, "frame_id": WORLD_FRAME,
                         "pose": {"position": position, "orientation": rotation}})
         # Looked up before each write: the first may rotate the file (new channel ids).
-        self._put(self._pose_channels()[0], log_time_ns, transform)
-        self._put(self._pose_channels()[1], log_time_ns, pose)
+        self._put(self._tf_channel or self._pose_channels()[0], log_time_ns, transform)
+        self._put(self._pose_channel or self._pose_channels()[1], log_time_ns, pose)
 
     def _pose_channels(self) -> tuple[int, int]:
         if self._tf_channel == 0:
