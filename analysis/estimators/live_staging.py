@@ -315,7 +315,8 @@ def stage_events(kinds: np.ndarray, t_ground: np.ndarray, t_boot: np.ndarray,
     """Take events ``start``, ``start + 1``, ... in order into the state and the staged rows,
     until the end or until the caller must act: the batch to step (STEP_BATCH: it spans the
     batch's time or fills ``staged``), or a sample staged with ``settings`` asking to stop
-    after each (STAGED_ONE). Returns (the next event to take, why it stopped: 0 at the end)."""
+    after each (STAGED_ONE). An event of another kind is passed over. Returns (the next event
+    to take, why it stopped: 0 at the end)."""
     for i in range(start, kinds.shape[0]):
         kind = kinds[i]
         if kind == IMU:
