@@ -91,6 +91,7 @@ from analysis.estimators.live_staging import (  # the events of take_block, re-e
     stage_events,
 )
 from analysis.estimators.registry import live_estimator
+from flightdata.columns import Columned
 from flightdata.schema import ground_estimate_topic
 
 __all__ = [
@@ -319,3 +320,43 @@ def _by_topic(rows: Rows) -> Rows:
         blocks[topic].append(block)
     return [(topic, parts[0] if len(parts) == 1 else np.concatenate(parts))
             for topic, parts in blocks.items()]
+
+
+# --- the events of a columned batch (the station's) ----------------------------------------
+#: The columned messages the ground estimate takes (columned_now's events)
+ESTIMATE_EVENTS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE",
+                             "LOCAL_POSITION_NED"})
+#: An IMU event's values: the fields, in the columns of GroundEstimate.take_block
+_IMU_FIELDS = {XACC: "xacc", YACC: "yacc", ZACC: "zacc", XGYRO: "xgyro", YGYRO: "ygyro",
+               ZGYRO: "zgyro", XMAG: "xmag", YMAG: "ymag", ZMAG: "zmag",
+               ABS_PRESSURE: "abs_pressure", TEMPERATURE: "temperature",
+               FIELDS_UPDATED: "fields_updated"}
+
+
+def estimate_events(columns: Columned, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(kinds, values) of :meth:`.GroundEstimate.take_block` for the columned ``frames``
+    (indices in arrival order) of :data:`ESTIMATE_EVENTS`: their fields as the one-by-one
+    handlers read them (float32 widened; SCALED_PRESSURE's hPa times 100)."""
+    kinds = np.zeros(len(frames), dtype=np.int8)
+    values = np.zeros((len(frames), EVENT_COLUMNS))
+    for msg_id, where in columns.by_id.items():
+        name = columns.plan[msg_id][0].name
+        if name not in ESTIMATE_EVENTS:
+            continue
+        at = np.flatnonzero(np.isin(frames, where, assume_unique=True))
+        if not at.size:
+            continue
+        records = columns.records[msg_id][np.searchsorted(where, frames[at])]
+        with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
+            if name == "SCALED_PRESSURE":
+                kinds[at] = PRESSURE
+                values[at, PRESSURE_PA] = records["press_abs"].astype(np.float64) * 100.0
+            elif name == "LOCAL_POSITION_NED":
+                kinds[at] = VELOCITY
+                for column, field_name in ((VN, "vx"), (VE, "vy"), (VD, "vz")):
+                    values[at, column] = records[field_name]
+            else:
+                kinds[at] = IMU
+                for column, field_name in _IMU_FIELDS.items():
+                    values[at, column] = records[field_name]
+    return kinds, values

@@ -34,7 +34,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from analysis.model.airframe import ACTUATOR_NAMES
-from flightdata.columns import Columned
 from flightdata.decoder import (
     CHECKED_COLUMNS,
     DecoderConfig,
@@ -54,28 +53,10 @@ from flightdata.recording.writer import EVENT_DEFINITIONS_SCHEMA, EVENT_DEFINITI
 from flightdata.telemetry import RingBuffer, TelemetryConfig
 from flightdata.timesync import TimeSyncConfig
 from groundstation.ground_estimate import (
-    ABS_PRESSURE,
-    EVENT_COLUMNS,
-    FIELDS_UPDATED,
-    IMU,
-    PRESSURE,
-    PRESSURE_PA,
-    TEMPERATURE,
-    VD,
-    VE,
-    VELOCITY,
-    VN,
-    XACC,
-    XGYRO,
-    XMAG,
-    YACC,
-    YGYRO,
-    YMAG,
-    ZACC,
-    ZGYRO,
-    ZMAG,
+    ESTIMATE_EVENTS,
     GroundEstimate,
     GroundEstimateConfig,
+    estimate_events,
 )
 from groundstation.link.connection import Link, LinkConfig
 from groundstation.link.protocol import ground_time_ns
@@ -729,45 +710,6 @@ class GroundStation(MavlinkDecoder):
     def summary(self) -> dict[str, Any]:
         """The end-of-run summary (``aliv monitor --json``)."""
         return station_summary(self)
-
-
-#: The columned messages the ground estimate takes (columned_now's events)
-ESTIMATE_EVENTS = frozenset({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE",
-                             "LOCAL_POSITION_NED"})
-#: An IMU event's values: the fields, in the columns of GroundEstimate.take_block
-_IMU_FIELDS = {XACC: "xacc", YACC: "yacc", ZACC: "zacc", XGYRO: "xgyro", YGYRO: "ygyro",
-               ZGYRO: "zgyro", XMAG: "xmag", YMAG: "ymag", ZMAG: "zmag",
-               ABS_PRESSURE: "abs_pressure", TEMPERATURE: "temperature",
-               FIELDS_UPDATED: "fields_updated"}
-
-
-def estimate_events(columns: Columned, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(kinds, values) of :meth:`.GroundEstimate.take_block` for the columned ``frames``
-    (indices in arrival order) of :data:`ESTIMATE_EVENTS`: their fields as the one-by-one
-    handlers read them (float32 widened; SCALED_PRESSURE's hPa times 100)."""
-    kinds = np.zeros(len(frames), dtype=np.int8)
-    values = np.zeros((len(frames), EVENT_COLUMNS))
-    for msg_id, where in columns.by_id.items():
-        name = columns.plan[msg_id][0].name
-        if name not in ESTIMATE_EVENTS:
-            continue
-        at = np.flatnonzero(np.isin(frames, where, assume_unique=True))
-        if not at.size:
-            continue
-        records = columns.records[msg_id][np.searchsorted(where, frames[at])]
-        with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
-            if name == "SCALED_PRESSURE":
-                kinds[at] = PRESSURE
-                values[at, PRESSURE_PA] = records["press_abs"].astype(np.float64) * 100.0
-            elif name == "LOCAL_POSITION_NED":
-                kinds[at] = VELOCITY
-                for column, field_name in ((VN, "vx"), (VE, "vy"), (VD, "vz")):
-                    values[at, column] = records[field_name]
-            else:
-                kinds[at] = IMU
-                for column, field_name in _IMU_FIELDS.items():
-                    values[at, column] = records[field_name]
-    return kinds, values
 
 
 _EXTRA: dict[str, Callable[..., None]] = {
