@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import re
 from collections import defaultdict, namedtuple
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -129,6 +129,20 @@ def _attitude(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
               ) -> tuple[Any, ...]:
     return (t, tb, tel.sysid, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed,
             0.0)
+
+
+def _attitude_quaternion(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                         ) -> tuple[Any, ...]:
+    return (t, tb, tel.sysid, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed)
+
+
+def _attitude_of_quaternion(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
+                            ) -> tuple[Any, ...]:
+    """An ATTITUDE_QUATERNION's ``attitude`` row, where no ATTITUDE came for a while."""
+    euler = [quaternion_to_euler_scalar(*v) for v in
+             zip(m.q1.tolist(), m.q2.tolist(), m.q3.tolist(), m.q4.tolist(), strict=True)]
+    roll, pitch, yaw = (np.array([e[k] for e in euler], dtype=np.float64) for k in range(3))
+    return (t, tb, tel.sysid, roll, pitch, yaw, m.rollspeed, m.pitchspeed, m.yawspeed, 1.0)
 
 
 def _highres_imu(tel: VehicleTelemetry, m: Fields, t: np.ndarray, tb: np.ndarray
@@ -239,6 +253,7 @@ class ColumnDecoder:
 #: Message -> its column decoder (the decoders' clocks are DECODERS's).
 COLUMN_DECODERS: dict[str, ColumnDecoder] = {c.name: c for c in (
     ColumnDecoder("ATTITUDE", "attitude", _attitude),
+    ColumnDecoder("ATTITUDE_QUATERNION", "attitude_quaternion", _attitude_quaternion),
     ColumnDecoder("HIGHRES_IMU", "imu", _highres_imu),
     ColumnDecoder("HIL_SENSOR", "imu", _hil_sensor),
     ColumnDecoder("SCALED_IMU", "imu", _scaled_imu),
@@ -253,6 +268,9 @@ COLUMN_DECODERS: dict[str, ColumnDecoder] = {c.name: c for c in (
     ColumnDecoder("ACTUATOR_OUTPUT_STATUS", "actuator_output_status", _actuator_output_status),
 )}
 assert set(COLUMN_DECODERS) <= set(DECODERS)
+#: ATTITUDE_QUATERNION's second row, in ``attitude``, when no ATTITUDE came within
+#: ``attitude_fallback_s`` (``VehicleTelemetry.attitude_quaternion``; :meth:`Columned.blocks`)
+QUATERNION_FALLBACK = ColumnDecoder("ATTITUDE_QUATERNION", "attitude", _attitude_of_quaternion)
 
 #: Topic -> every message whose decoder may write it (the schema's sources): a topic is
 #: decoded in columns only while all of those in the frames at hand are.
@@ -376,13 +394,16 @@ class Columned:
         return [make(r) for r in values]
 
     def blocks(self, vehicles: dict[int, Any], sysids: np.ndarray, kept: np.ndarray,
-               tg: np.ndarray, tb: np.ndarray
+               tg: np.ndarray, tb: np.ndarray,
+               attitude_before: Mapping[int, float] | None = None
                ) -> Iterator[tuple[int, schema.Topic, np.ndarray, np.ndarray, np.ndarray]]:
         """Per vehicle and topic: (sysid, topic, its rows in the frames' order, each row's
         frame index, whether its decoder checks the limits), for the frames ``kept`` (those
         decoded: their vehicle known), with each frame's ground and boot times ``tg``,
         ``tb``. What the decoders leave behind in the telemetry (the last attitude's time
-        and pose, the last position) is left there."""
+        and pose, the last position) is left there. ``attitude_before``: each vehicle's
+        ``last_attitude_msg_t`` before these frames (default: as the telemetry has it now),
+        for ATTITUDE_QUATERNION's fallback rows (:data:`QUATERNION_FALLBACK`)."""
         groups: dict[tuple[int, str], list[tuple[ColumnDecoder, np.ndarray, np.ndarray]]] = \
             defaultdict(list)
         for msg_id, where in self.by_id.items():
@@ -392,6 +413,13 @@ class Columned:
                 mine = ok & (sysids[where] == sysid)
                 groups[(sysid, decoder.topic)].append((decoder, where[mine],
                                                        self.records[msg_id][mine]))
+        for (sysid, name), parts in list(groups.items()):
+            if name == "attitude_quaternion":
+                fallback = _fallback_part(vehicles[sysid].telemetry, parts,
+                                          groups.get((sysid, "attitude"), []), tg,
+                                          attitude_before)
+                if fallback is not None:
+                    groups[(sysid, "attitude")].append(fallback)
         for (sysid, name), parts in groups.items():
             telemetry = vehicles[sysid].telemetry
             topic = schema.TOPICS_BY_NAME[name]
@@ -400,7 +428,10 @@ class Columned:
                 blocks.append(topic_rows(telemetry, decoder, recs, tg[where], tb[where]))
                 order.append(where)
                 checked.append(np.full(where.size, decoder.checked))
-                left_behind(telemetry, decoder.name, blocks[-1])
+                if decoder is not QUATERNION_FALLBACK:
+                    left_behind(telemetry, decoder.name, blocks[-1])
+            if name == "attitude":
+                _attitude_left_behind(telemetry, parts, blocks)
             at = np.concatenate(order)
             arrival = np.argsort(at, kind="stable")
             yield (sysid, topic, np.concatenate(blocks)[arrival], at[arrival],
@@ -420,17 +451,58 @@ def row_class(name: str, dtype: np.dtype) -> type:
     return row
 
 
-def left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:
-    """What the decoder of ``name`` keeps of its last message (``block``: its rows)."""
-    if name == "ATTITUDE":
+def _fallback_part(telemetry: VehicleTelemetry,
+                   quaternions: list[tuple[ColumnDecoder, np.ndarray, np.ndarray]],
+                   attitudes: list[tuple[ColumnDecoder, np.ndarray, np.ndarray]],
+                   tg: np.ndarray, attitude_before: Mapping[int, float] | None
+                   ) -> tuple[ColumnDecoder, np.ndarray, np.ndarray] | None:
+    """The ATTITUDE_QUATERNIONs of one vehicle (``quaternions``: its parts of topic
+    attitude_quaternion) that also give an ``attitude`` row: those more than
+    ``attitude_fallback_s`` after the vehicle's last ATTITUDE (in ``attitudes``, or before
+    these frames), as ``VehicleTelemetry.attitude_quaternion`` decides one by one."""
+    where, records = quaternions[0][1], quaternions[0][2]
+    att = [w for d, w, _ in attitudes if d.name == "ATTITUDE"]
+    att_where = att[0] if att else np.zeros(0, dtype=np.intp)
+    before = (telemetry.last_attitude_msg_t if attitude_before is None
+              else attitude_before.get(telemetry.sysid, -math.inf))
+    previous = np.searchsorted(att_where, where) - 1  # the last ATTITUDE before each
+    last = np.where(previous >= 0, tg[att_where[np.maximum(previous, 0)]] if att_where.size
+                    else before, before)
+    due = tg[where] - last > telemetry.config.attitude_fallback_s
+    if not due.any():
+        return None
+    return QUATERNION_FALLBACK, where[due], records[due]
+
+
+def _attitude_left_behind(telemetry: VehicleTelemetry,
+                          parts: list[tuple[ColumnDecoder, np.ndarray, np.ndarray]],
+                          blocks: list[np.ndarray]) -> None:
+    """The pose the last attitude leaves (``telemetry.quaternion``): the last finite
+    ATTITUDE's, or a later fallback ATTITUDE_QUATERNION's own quaternion (NaN or not, as
+    one by one); and the last ATTITUDE's time."""
+    best, pose = -1, None
+    for (decoder, where, records), block in zip(parts, blocks, strict=True):
+        if decoder is QUATERNION_FALLBACK:
+            k = int(where[-1])
+            if k > best:
+                r = records[-1]
+                best, pose = k, tuple(float(r[f]) for f in ("q1", "q2", "q3", "q4"))
+            continue
         telemetry.last_attitude_msg_t = float(block[-1, 0])
         roll, pitch, yaw = block[:, 3], block[:, 4], block[:, 5]
         finite = np.flatnonzero(np.isfinite(roll + pitch + yaw))
-        if finite.size:
+        if finite.size and int(where[finite[-1]]) > best:
             k = finite[-1]
-            telemetry.quaternion = euler_to_quaternion_scalar(
+            best, pose = int(where[k]), euler_to_quaternion_scalar(
                 float(roll[k]), float(pitch[k]), float(yaw[k]))
-    elif name == "LOCAL_POSITION_NED":
+    if pose is not None:
+        telemetry.quaternion = pose
+
+
+def left_behind(telemetry: VehicleTelemetry, name: str, block: np.ndarray) -> None:
+    """What the decoder of ``name`` keeps of its last message (``block``: its rows), but an
+    attitude's (:func:`_attitude_left_behind`)."""
+    if name == "LOCAL_POSITION_NED":
         telemetry.position_ned = (float(block[-1, 3]), float(block[-1, 4]),
                                   float(block[-1, 5]))
     elif name == "SERVO_OUTPUT_RAW":  # the named PWMs follow t, t_boot_s, sysid

@@ -402,6 +402,9 @@ class MavlinkDecoder:
         tg_out = np.full(n, NAN)
         tb_out = np.full(n, NAN)
         kept = np.zeros(n, dtype=np.bool_)
+        # the attitudes' times before the batch: the work of a subclass may move them on
+        attitude_before = {sysid: v.telemetry.last_attitude_msg_t
+                           for sysid, v in self.vehicles.items()}
         self.columned_now = ColumnedBatch(cols, rows, tg_out, tb_out, [])
         try:
             self._each_frame(chunks, t_ns, batch, cols, others, work, is_event.tolist(),
@@ -410,7 +413,7 @@ class MavlinkDecoder:
         finally:
             self.columned_now = None
         for sysid, topic, block, _, _ in cols.blocks(self.vehicles, rows[:, SYSID], kept,
-                                                     tg_out, tb_out):
+                                                     tg_out, tb_out, attitude_before):
             self.vehicles[sysid].telemetry.append_block(topic.name, block)
         return n
 

@@ -282,22 +282,33 @@ class VehicleTelemetry:
                                m.get_srcComponent()))
 
     def attitude(self, m, t: float, tb: float) -> None:
+        self.attitude_pose(t, m.roll, m.pitch, m.yaw)
+        self.append("attitude", (t, tb, self.sysid, m.roll, m.pitch, m.yaw, m.rollspeed,
+                                 m.pitchspeed, m.yawspeed, 0.0))
+
+    def attitude_pose(self, t: float, roll: float, pitch: float, yaw: float) -> None:
+        """What an ATTITUDE at ``t`` leaves for the next pose: its time, its quaternion."""
         self.last_attitude_msg_t = t
         # a non-finite angle (anyone may send one: unsigned links take every frame) gives no
         # pose; its row is stored with NaN and counted, as every out-of-range value is
-        if math.isfinite(m.roll + m.pitch + m.yaw):
-            self.quaternion = euler_to_quaternion_scalar(m.roll, m.pitch, m.yaw)
-        self.append("attitude", (t, tb, self.sysid, m.roll, m.pitch, m.yaw, m.rollspeed,
-                                 m.pitchspeed, m.yawspeed, 0.0))
+        if math.isfinite(roll + pitch + yaw):
+            self.quaternion = euler_to_quaternion_scalar(roll, pitch, yaw)
 
     def attitude_quaternion(self, m, t: float, tb: float) -> None:
         self.append("attitude_quaternion", (t, tb, self.sysid, m.q1, m.q2, m.q3, m.q4,
                                             m.rollspeed, m.pitchspeed, m.yawspeed))
-        if t - self.last_attitude_msg_t > self.config.attitude_fallback_s:
+        if self.quaternion_pose(t, (m.q1, m.q2, m.q3, m.q4)):
             roll, pitch, yaw = quaternion_to_euler_scalar(m.q1, m.q2, m.q3, m.q4)
-            self.quaternion = (m.q1, m.q2, m.q3, m.q4)
             self.append("attitude", (t, tb, self.sysid, roll, pitch, yaw, m.rollspeed,
                                      m.pitchspeed, m.yawspeed, 1.0))
+
+    def quaternion_pose(self, t: float, q: tuple[float, float, float, float]) -> bool:
+        """An ATTITUDE_QUATERNION at ``t``: whether it stands in for ATTITUDE (none came for
+        ``attitude_fallback_s``), and then its quaternion is the next pose's."""
+        if t - self.last_attitude_msg_t > self.config.attitude_fallback_s:
+            self.quaternion = q
+            return True
+        return False
 
     def highres_imu(self, m, t: float, tb: float) -> None:
         self.append("imu", (t, tb, self.sysid, m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro,

@@ -342,14 +342,13 @@ class GroundStation(MavlinkDecoder):
         if self.message_hooks or self._record_messages:
             return frozenset()
         types = set(CHECKED_COLUMNS)
-        if self.recorder is not None:
-            types.discard("ATTITUDE")
-            if self.foxglove is not None:
-                types -= LIVE_MESSAGES
+        if self.recorder is not None and self.foxglove is not None:
+            types -= LIVE_MESSAGES
         # work that _column_work does not do keeps a message one by one (an attitude's pose
         # is none without a recorder, the IMU's and pressure's without an estimate)
-        idle = {"ATTITUDE"} | ({"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
-                               if self.config.ground_estimate is None else set())
+        idle = ({"ATTITUDE", "ATTITUDE_QUATERNION"} if self.recorder is None else set()) | (
+            {"HIGHRES_IMU", "HIL_SENSOR", "SCALED_PRESSURE"}
+            if self.config.ground_estimate is None else set())
         done = set(self._column_work()) | self._column_events()
         return frozenset(types - (set(_EXTRA) - done - idle))
 
@@ -357,9 +356,25 @@ class GroundStation(MavlinkDecoder):
         """_EXTRA's work of the columned messages, from their fields, in turn with the other
         frames (the ground estimate's are events: :meth:`_column_events`)."""
         work: dict[str, Callable[..., None]] = {"LOCAL_POSITION_NED": self._position}
-        if self.foxglove is not None and self.recorder is not None:
-            work["SERVO_OUTPUT_RAW"] = self._outputs
+        if self.recorder is not None:  # the poses, of their moment
+            work.update(ATTITUDE=self._attitude_columned,
+                        ATTITUDE_QUATERNION=self._quaternion_columned)
+            if self.foxglove is not None:
+                work["SERVO_OUTPUT_RAW"] = self._outputs
         return work
+
+    def _attitude_columned(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                           tb: float, t_ns: int) -> None:
+        """A columned ATTITUDE: the pose it leaves (its row comes with the columns), then
+        the pose recorded when one is due."""
+        vehicle.telemetry.attitude_pose(tg, msg.roll, msg.pitch, msg.yaw)
+        self._attitude(vehicle, health, msg, tg, tb, t_ns)
+
+    def _quaternion_columned(self, vehicle: Vehicle, health: ComponentHealth, msg, tg: float,
+                             tb: float, t_ns: int) -> None:
+        """A columned ATTITUDE_QUATERNION: as :meth:`_attitude_columned`."""
+        vehicle.telemetry.quaternion_pose(tg, (msg.q1, msg.q2, msg.q3, msg.q4))
+        self._attitude(vehicle, health, msg, tg, tb, t_ns)
 
     def _column_events(self) -> frozenset[str]:
         """The ground estimate's samples, pressures and velocities: a block of events per

@@ -63,8 +63,8 @@ class LogRecorder:
 
 def _own_segments() -> list[list[bytes]]:
     """Segments of datagrams (the link is silent between them): the bench's mix with
-    garbage, a cut frame and an unknown id in it; a reboot; the mix again; the mix and a
-    reboot."""
+    garbage, a cut frame and an unknown id in it; a reboot; the mix again; the mix, a
+    reboot, and ATTITUDE_QUATERNION without ATTITUDE."""
     mix, _ = make_datagrams(3.0)
     mav = encoder()
     bad = bytearray(frame(mav, mavlink.MAVLink_attitude_message(5000, 0, 0, 0, 0, 0, 0)))
@@ -90,7 +90,18 @@ def _own_segments() -> list[list[bytes]]:
                             0x1FFF, 0)))
     # and one in the middle of a batch: the estimate's samples before it are stepped by the
     # filters from before the restart
-    return [first, rebooted + mix[400:800], mix[500:600] + rebooted[:100]]
+    # ATTITUDE_QUATERNION alone for two seconds (it fills the attitude after one), then
+    # ATTITUDE again
+    alone = []
+    for k in range(500):
+        ms = 2000 + 4 * k
+        q = rng.normal(size=4)
+        datagram = frame(mav, mavlink.MAVLink_attitude_quaternion_message(
+            ms, *(q / np.linalg.norm(q)), 0.1, 0.2, 0.3, [0.0] * 4))
+        if k >= 400:
+            datagram += frame(mav, mavlink.MAVLink_attitude_message(ms, 0.2, 0, 0, 0, 0, 0))
+        alone.append(datagram)
+    return [first, rebooted + mix[400:800], mix[500:600] + rebooted[:100] + alone]
 
 
 def _segments() -> list[list[bytes]]:
@@ -176,6 +187,10 @@ def test_batches_of_chunks_give_what_each_chunk_gives(datagrams):
     assert reference["summary"]["vehicles"]["1"]["reboots"] >= 2
     assert any(e["kind"] == "link_regained" for e in reference["events"])
     assert reference["summary"]["mavlink_dialect"] == "ardupilotmega"
+    if datagrams:  # (a stream's reads, 4 ms apart, hold seconds of it: no gap of 1 s)
+        last, _ = _run(_own_segments()[2:], None, datagrams)  # (the tlogs' push them out)
+        attitude = last.buffer(1, "attitude").all()["from_quaternion"]
+        assert 0 < np.nansum(attitude) < len(attitude)  # some rows stand in for ATTITUDE
     models = [json.loads(c[3])["entities"][0]["metadata"] for c in reference["calls"]
               if c[:3:2] == ("json", VEHICLE_MODEL_TOPIC)]
     assert len(models) > 10 and len({repr(m) for m in models}) > 1  # outputs that change

@@ -131,11 +131,13 @@ def test_every_topic_a_decoder_writes_lists_it_as_a_writer():
 
 # --- a replay fed frame by frame and in columns -------------------------------------------
 def _px4_like(steps: int, seed: int, *, quaternions: bool = False, unheard: int = 0,
-              signed: bool = False, ardupilot_at: int | None = None) -> bytes:
+              signed: bool = False, ardupilot_at: int | None = None,
+              no_attitude: range = range(0)) -> bytes:
     """A tlog of the messages decoded in columns and those that are not, with odd values, a
     reboot, a frame longer than its message; optionally ATTITUDE_QUATERNION (attitude
     then one by one), systems that never send a HEARTBEAT, signed frames, an ArduPilot
-    HEARTBEAT then ArduPilot's own messages (the dialect switches)."""
+    HEARTBEAT then ArduPilot's own messages (the dialect switches); no ATTITUDE in steps
+    ``no_attitude`` (ATTITUDE_QUATERNION fills ``attitude`` after a second)."""
     rng = np.random.default_rng(seed)
     apm = dialect_module("ardupilotmega")
     mav = mavlink.MAVLink(None, 1, 1)
@@ -163,8 +165,9 @@ def _px4_like(steps: int, seed: int, *, quaternions: bool = False, unheard: int 
         autopilot = 3 if ardupilot_at is not None and i >= ardupilot_at else 12
         if i % 50 == 0:
             put(mavlink.MAVLink_heartbeat_message(2, autopilot, 129, 4 << 16, 4, 3), t_us)
-        put(mavlink.MAVLink_attitude_message(boot, f(), f(), f(), f(), f(), f()), t_us,
-            sign=signed and i % 10 == 3)
+        if i not in no_attitude:
+            put(mavlink.MAVLink_attitude_message(boot, f(), f(), f(), f(), f(), f()), t_us,
+                sign=signed and i % 10 == 3)
         if quaternions and i % 3 == 0:
             put(mavlink.MAVLink_attitude_quaternion_message(boot, *[f() for _ in range(7)]),
                 t_us)
@@ -210,6 +213,8 @@ def _px4_like(steps: int, seed: int, *, quaternions: bool = False, unheard: int 
 SYNTHETIC = {
     "plain": dict(steps=1500, seed=1),
     "quaternions": dict(steps=1200, seed=2, quaternions=True),
+    "quaternions_alone": dict(steps=1200, seed=6, quaternions=True,
+                              no_attitude=range(200, 700)),
     "unheard": dict(steps=1200, seed=3, unheard=25),
     "signed": dict(steps=1200, seed=4, signed=True),
     "ardupilot": dict(steps=1200, seed=5, ardupilot_at=500),
