@@ -386,12 +386,9 @@ class Columned:
         that reads a message's fields one message at a time (``m.xacc``)."""
         records = self.records[msg_id]
         row = row_class(self.plan[msg_id][0].name, records.dtype)
-        make = row._make
-        values = records.tolist()
-        if any(records.dtype[k].shape for k in range(len(records.dtype))):
-            values = [tuple(v.tolist() if v.__class__ is np.ndarray else v for v in r)
-                      for r in values]  # arrays as lists of Python numbers, as pymavlink's
-        return [make(r) for r in values]
+        # column by column (an array field as lists of Python numbers, as pymavlink's)
+        columns = [records[name].tolist() for name in records.dtype.names]
+        return list(map(row._make, zip(*columns, strict=True)))
 
     def blocks(self, vehicles: dict[int, Any], sysids: np.ndarray, kept: np.ndarray,
                tg: np.ndarray, tb: np.ndarray,

@@ -119,6 +119,34 @@ class ChunkWriter:
         if len(records) > self._chunk_bytes:
             self._end_chunk()
 
+    def add_messages(self, channel_id: int, log_times: list[int],
+                     datas: list[bytes | bytearray | memoryview], first_sequence: int,
+                     start: int = 0) -> int:
+        """Messages ``start``.. of one channel into the open chunk, message k with sequence
+        ``first_sequence + k - start``, up to the one that fills the chunk: that chunk is
+        left to :meth:`flush` (see :attr:`full`). Returns how many were added."""
+        records = self._records
+        entries = self._index.get(channel_id)
+        if entries is None:
+            entries = self._index[channel_id] = []
+        head, opcode, limit = _MESSAGE_HEAD, Opcode.MESSAGE, self._chunk_bytes
+        sequence = first_sequence
+        for k in range(start, len(datas)):
+            data, log_time = datas[k], log_times[k]
+            entries += (log_time, len(records))
+            records += head(opcode, _MESSAGE_FIXED + len(data), channel_id,
+                            sequence & 0xFFFFFFFF, log_time, log_time)
+            records += data
+            sequence += 1
+            if len(records) > limit:
+                break
+        return sequence - first_sequence
+
+    @property
+    def full(self) -> bool:
+        """The open chunk holds more than ``chunk_bytes``: :meth:`flush` it."""
+        return len(self._records) > self._chunk_bytes
+
     # --- records outside the hot path ---------------------------------------------------
     def start(self, profile: str = "", library: str = "") -> None:
         builder = RecordBuilder()

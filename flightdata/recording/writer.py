@@ -373,32 +373,33 @@ class Recorder:
         open chunk's age is checked once, after them."""
         if len(log_times_ns) != len(chunks):
             raise ValueError(f"{len(chunks)} chunks, {len(log_times_ns)} times")
-        channel_id = 0
-        i = 0
+        times = [t if t.__class__ is int and 0 <= t <= _U64_MAX else _clean_time(t)
+                 for t in log_times_ns]
+        datas = [d if d.__class__ is bytes else _as_bytes(d) for d in chunks]
+        n = len(datas)
+        done = 0  # chunks handed to the writer (the one whose write failed included)
         try:
-            for i, (log_time_ns, data) in enumerate(zip(log_times_ns, chunks, strict=True)):
+            while done < n:
                 if self._dead:  # as raw() counts each chunk it cannot record
-                    self.dropped += len(chunks) - i
+                    self.dropped += n - done
                     return
-                if channel_id == 0:  # again after a chunk is written: it may rotate the file
-                    channel_id = self._raw_channels.get(link) or self._register_raw(link)
-                if data.__class__ is not bytes:
-                    data = _as_bytes(data)
-                if not (log_time_ns.__class__ is int and 0 <= log_time_ns <= _U64_MAX):
-                    log_time_ns = _clean_time(log_time_ns)
-                seq = self._seq
-                self._seq = (seq + 1) & 0xFFFFFFFF
+                # looked up again after each chunk written: it may rotate the file
+                channel_id = self._raw_channels.get(link) or self._register_raw(link)
+                added = self._writer.add_messages(channel_id, times, datas, self._seq, done)
+                self._seq = (self._seq + added) & 0xFFFFFFFF
+                done += added
+                if not self._writer.full:
+                    self.message_count += added
+                    continue
+                self.message_count += added - 1  # the last one's write may fail, as raw()'s
                 try:
-                    self._add_message(channel_id, log_time_ns, data, log_time_ns, seq)
+                    self._writer.flush()
                 except OSError as exc:
                     self._fail(exc, "writing")
                 self.message_count += 1
-                position = self._sink.position
-                if position != self._position:  # a full chunk written
-                    self._chunk_written(position, force_sync=False)
-                    channel_id = 0
+                self._chunk_written(self._sink.position, force_sync=False)
         except RecordingError:  # the chunks after the one that failed, as raw() counts them
-            self.dropped += len(chunks) - i - 1
+            self.dropped += n - done
             raise
         if not self._dead:
             self._check_age()
