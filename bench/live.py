@@ -18,9 +18,16 @@
   JSON channels written inline too (``_record_messages``, ``monitor --record-messages``),
   and pymavlink's ``parse_buffer`` alone on the same bytes, for scale.
   ``live_msgs_per_s_per_datagram``: ``ingest`` of each datagram alone (a poll at a vehicle's
-  pace reads one or two). The variants and the parse run interleaved, the best of each.
-* ``live_vs_parse_ratio``: ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s`` in the
-  same run (issue 27's target is 1.0; ``live_vs_parse_ratio_with_ground_estimate``'s 0.8);
+  pace reads one or two). The variants and the parse run interleaved; the rates are the
+  best of each.
+* ``live_vs_parse_ratio``: a variant's rate over pymavlink's parse measured side by side:
+  each run of a variant is paired with a parse of the same bytes just before and just after
+  it, its ratio taken against the faster of the two, and the key is the median of those
+  ratios over the rounds (issue 27's target is 1.0; ``live_vs_parse_ratio_with_ground_
+  estimate``'s 0.8). This machine's speed swings by a third from one second to the next
+  (a noisy neighbour: no steal time shows), so a ratio of two bests taken seconds apart
+  can be off by as much; the pairs meet the same machine. ``live_vs_parse_ratio_best`` is
+  ``live_msgs_per_s`` over ``parse_buffer_only_msgs_per_s``, for comparison.
   ``live_vs_parse_ratio_no_recording`` is the ceiling any recorder design can reach
   (decoding, health and ring buffers alone). The machine's 1-minute load average is given
   before and after (``live_load_average_1min_before``, ``_after``).
@@ -37,6 +44,7 @@ import math
 import multiprocessing
 import os
 import socket
+import statistics
 import sys
 import tempfile
 import time
@@ -224,8 +232,8 @@ def _latency(seconds: float) -> dict[str, float]:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    seconds = 20.0 if quick else 100.0
-    repeats = 2 if quick else 3
+    seconds = 20.0 if quick else 50.0
+    repeats = 2 if quick else 5
     datagrams, n = make_datagrams(seconds)
     stream = b"".join(datagrams)
     chunks = [stream[i:i + 4096] for i in range(0, len(stream), 4096)]
@@ -244,17 +252,24 @@ def run(quick: bool = False) -> dict[str, float]:
     }
     out: dict[str, float] = {"live_bench_messages": float(n),
                              "live_load_average_1min_before": round(os.getloadavg()[0], 2)}
-    # interleaved, the best of each: a ratio compares runs that met the same machine
+    # interleaved, each run of a variant between two parses: its ratio meets the machine the
+    # variant met (the module doc)
     runs: dict[str, list[float]] = {name: [] for name in (*variants, "parse")}
+    ratios: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(repeats):
+        parse = _parse_only(datagrams, n)
+        runs["parse"].append(parse)
         for name, kw in variants.items():
             kw = dict(kw)
-            runs[name].append(_throughput(kw.pop("chunks", datagrams), n, **kw))
-        runs["parse"].append(_parse_only(datagrams, n))
+            rate = _throughput(kw.pop("chunks", datagrams), n, **kw)
+            after = _parse_only(datagrams, n)
+            runs[name].append(rate)
+            runs["parse"].append(after)
+            ratios[name].append(rate / max(parse, after))
+            parse = after
     for name in variants:
         out[name] = round(max(runs[name]))
-    parse = max(runs["parse"])
-    out["parse_buffer_only_msgs_per_s"] = round(parse)
+    out["parse_buffer_only_msgs_per_s"] = round(max(runs["parse"]))
     for key, name in (("live_vs_parse_ratio", "live_msgs_per_s"),
                       ("live_vs_parse_ratio_with_ground_estimate",
                        "live_msgs_per_s_with_ground_estimate"),
@@ -263,7 +278,9 @@ def run(quick: bool = False) -> dict[str, float]:
                       ("live_vs_parse_ratio_record_messages",
                        "live_msgs_per_s_record_messages"),
                       ("live_vs_parse_ratio_per_datagram", "live_msgs_per_s_per_datagram")):
-        out[key] = round(out[name] / parse, 3)
+        out[key] = round(statistics.median(ratios[name]), 3)
+    out["live_vs_parse_ratio_best"] = round(
+        out["live_msgs_per_s"] / out["parse_buffer_only_msgs_per_s"], 3)
     out.update(_latency(3.0 if quick else 10.0))
     out["live_load_average_1min_after"] = round(os.getloadavg()[0], 2)
     return out
