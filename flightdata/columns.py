@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import re
 from collections import defaultdict, namedtuple
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -102,8 +102,7 @@ class Fields:
             column = self._records[name]
         except (KeyError, ValueError):
             raise AttributeError(name) from None
-        with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
-            value = column.astype(np.float64)
+        value = column.astype(np.float64)  # (under topic_rows' errstate)
         setattr(self, name, value)
         return value
 
@@ -284,7 +283,8 @@ def topic_rows(tel: VehicleTelemetry, decoder: ColumnDecoder, records: np.ndarra
                t: np.ndarray, tb: np.ndarray) -> np.ndarray:
     """The rows (float64, one per message, the topic's live columns) of messages of one id
     and one vehicle: payload ``records`` (:func:`payloads`), ground and boot times."""
-    values = decoder.twin(tel, Fields(records), t, tb)
+    with np.errstate(invalid="ignore"):  # a signalling NaN quietened, as struct does
+        values = decoder.twin(tel, Fields(records), t, tb)
     topic = schema.TOPICS_BY_NAME[decoder.topic]
     if len(values) != len(topic.columns):
         raise ValueError(f"{decoder.name}: {len(values)} values for {len(topic.columns)} "
@@ -333,17 +333,26 @@ def column_plan(module: ModuleType) -> Plan:
     return plan
 
 
+def ids_in(ids: np.ndarray, wanted: Iterable[int]) -> np.ndarray:
+    """``np.isin(ids, wanted)`` for the few ids of a batch's plan: a comparison each, a
+    tenth of isin's time on a poll's few hundred frames (isin sorts)."""
+    out = np.zeros(ids.shape, dtype=np.bool_)
+    for msg_id in wanted:
+        out |= ids == msg_id
+    return out
+
+
 def all_writers_columned(names: dict[int, str], ids: np.ndarray, message: np.ndarray,
                          columned: np.ndarray, plan: Plan) -> np.ndarray:
     """``columned`` (frames of ids ``ids``; ``message``: those that are messages) less the
     frames of topics some of whose writers among these frames are not columned: a topic's
     rows of a batch come one way or the other, so that they stay in arrival order."""
-    present = {names[i]: i for i in np.unique(ids[message]).tolist()}
+    present = {names[i]: i for i in set(ids[message].tolist())}
     for topic in {c.topic for c, _ in plan.values()}:
         writers = [i for name, i in present.items() if name in WRITERS[topic]]
         if not writers:
             continue
-        writing = message & np.isin(ids, writers)
+        writing = message & ids_in(ids, writers)
         if (writing & ~columned).any():
             columned = columned & ~writing
     return columned
@@ -366,7 +375,7 @@ class Columned:
         self.clocks: list[str | None] = [None] * n
         boots = np.full(n, math.nan)
         chosen = ids[columned]
-        for msg_id in np.unique(chosen).tolist():
+        for msg_id in sorted(set(chosen.tolist())):
             where = self.by_id[msg_id] = columned[chosen == msg_id]
             decoder, dtype = plan[msg_id]
             records = self.records[msg_id] = payloads(data, starts[where], dtype)
@@ -406,7 +415,10 @@ class Columned:
         for msg_id, where in self.by_id.items():
             decoder = self.plan[msg_id][0]
             ok = kept[where]
-            for sysid in np.unique(sysids[where[ok]]).tolist():
+            mine_sysids = sysids[where[ok]]
+            for sysid in (np.unique(mine_sysids).tolist() if mine_sysids.size and
+                          (mine_sysids != mine_sysids[0]).any()
+                          else mine_sysids[:1].tolist()):  # (one vehicle: no sort)
                 mine = ok & (sysids[where] == sysid)
                 groups[(sysid, decoder.topic)].append((decoder, where[mine],
                                                        self.records[msg_id][mine]))

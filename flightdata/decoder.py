@@ -59,6 +59,7 @@ from flightdata.columns import (
     Columned,
     all_writers_columned,
     column_plan,
+    ids_in,
 )
 from flightdata.flight import plain_text
 from flightdata.health import ComponentHealth, HealthConfig, LinkHealth
@@ -383,7 +384,7 @@ class MavlinkDecoder:
         names = _message_names(module)
         ids, message = rows[:, MSG_ID], rows[:, KIND] == MESSAGE
         wanted = [i for i, (d, _) in plan.items() if d.name in allowed]
-        columned = message & (rows[:, INCOMPAT] == 0) & np.isin(ids, wanted)
+        columned = message & (rows[:, INCOMPAT] == 0) & ids_in(ids, wanted)
         columned = all_writers_columned(names, ids, message, columned, plan)
         cols = Columned(batch.data, rows[:, START], ids, np.flatnonzero(columned), plan)
         n = len(rows)

@@ -333,17 +333,19 @@ _IMU_FIELDS = {XACC: "xacc", YACC: "yacc", ZACC: "zacc", XGYRO: "xgyro", YGYRO: 
                FIELDS_UPDATED: "fields_updated"}
 
 
-def estimate_events(columns: Columned, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def estimate_events(columns: Columned, frames: np.ndarray, ids: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(kinds, values) of :meth:`.GroundEstimate.take_block` for the columned ``frames``
-    (indices in arrival order) of :data:`ESTIMATE_EVENTS`: their fields as the one-by-one
-    handlers read them (float32 widened; SCALED_PRESSURE's hPa times 100)."""
+    (indices in arrival order, of message ids ``ids``) of :data:`ESTIMATE_EVENTS`: their
+    fields as the one-by-one handlers read them (float32 widened; SCALED_PRESSURE's hPa
+    times 100)."""
     kinds = np.zeros(len(frames), dtype=np.int8)
     values = np.zeros((len(frames), EVENT_COLUMNS))
     for msg_id, where in columns.by_id.items():
         name = columns.plan[msg_id][0].name
         if name not in ESTIMATE_EVENTS:
             continue
-        at = np.flatnonzero(np.isin(frames, where, assume_unique=True))
+        at = np.flatnonzero(ids == msg_id)
         if not at.size:
             continue
         records = columns.records[msg_id][np.searchsorted(where, frames[at])]

@@ -45,7 +45,7 @@ from flightdata.decoder import (
 )
 from flightdata.health import ComponentHealth, HealthConfig
 from flightdata.mavlink.dialect import mavlink
-from flightdata.mavlink.framing import SYSID
+from flightdata.mavlink.framing import MSG_ID, SYSID
 from flightdata.mavlink.param_values import param_name
 from flightdata.mavlink.px4_events import EventDefinitions
 from flightdata.recording.foxglove import LIVE_MESSAGES, LiveFoxglove
@@ -395,7 +395,7 @@ class GroundStation(MavlinkDecoder):
             if vehicle.estimate is None:
                 continue
             mine = frames[sysids == sysid]
-            kinds, values = estimate_events(batch.columns, mine)
+            kinds, values = estimate_events(batch.columns, mine, batch.rows[mine, MSG_ID])
             for name, block in vehicle.estimate.take_block(
                     kinds, batch.t_ground[mine], batch.t_boot[mine], values):
                 vehicle.telemetry.append_block(name, block)
