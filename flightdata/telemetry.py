@@ -16,6 +16,7 @@ shows a gap rather than a spike that ruins its scale); each is counted per topic
 from __future__ import annotations
 
 import math
+import operator
 import struct
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -206,6 +207,7 @@ class VehicleTelemetry:
         self.invalid_values: Counter[str] = Counter()  # topic -> values stored as NaN
         self._actuator_index = tuple(self.config.output_mapping.index(n)
                                      for n in ACTUATOR_NAMES)
+        self._named_outputs = operator.itemgetter(*self._actuator_index)
         self.last_attitude_msg_t = -math.inf
         #: Latest attitude quaternion (w x y z), for poses; None until an attitude arrives.
         self.quaternion: tuple[float, float, float, float] | None = None
@@ -351,7 +353,7 @@ class VehicleTelemetry:
     def named_outputs(self, raw: Sequence[float], port: int) -> tuple[float, ...]:
         """The PWMs of ACTUATOR_NAMES among a SERVO_OUTPUT_RAW's channels (the output
         mapping's); NaN for a port other than 0 (servo9 and up carry none of them)."""
-        return tuple(raw[i] for i in self._actuator_index) if port == 0 else (NAN,) * 8
+        return self._named_outputs(raw) if port == 0 else (NAN,) * 8
 
     def actuator_output_status(self, m, t: float, tb: float) -> None:
         values = tuple(m.actuator)
