@@ -72,11 +72,13 @@ class ChunkWriter:
     """Writes one MCAP file to ``sink``: records as ``mcap.writer.Writer`` does, messages fast.
 
     ``chunk_bytes``: a chunk ends once its uncompressed records exceed this, or at
-    :meth:`flush`. ``compression``: one of :data:`COMPRESSIONS`. The call signatures are the
+    :meth:`flush`. ``compression``: one of :data:`COMPRESSIONS`; ``zstd_level``: zstd's
+    (the library Writer's is 3, zstd's default). The call signatures are the
     library Writer's, for the calls the recorder makes.
     """
 
-    def __init__(self, sink: Sink, chunk_bytes: int, compression: str = "zstd") -> None:
+    def __init__(self, sink: Sink, chunk_bytes: int, compression: str = "zstd",
+                 zstd_level: int = ZSTD_LEVEL) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression {compression!r}: expected one of {COMPRESSIONS}")
         if compression == "zstd" and zstandard is None:  # pragma: no cover - environment
@@ -86,7 +88,7 @@ class ChunkWriter:
         # zstd's level 1, one compressor for the file: half the time of the module's
         # compress() (level 3, a compressor each call) for chunks about 5 % larger, on the
         # receive path, which writes a chunk a second or more
-        self._zstd = (zstandard.ZstdCompressor(level=ZSTD_LEVEL) if compression == "zstd"
+        self._zstd = (zstandard.ZstdCompressor(level=zstd_level) if compression == "zstd"
                       else None)
         self._sink = sink
         self._position = 0  # bytes handed to the sink

@@ -339,11 +339,13 @@ class FlightTest:
         session, watch, cfg = self.session, self.session.watch, self.config
         deadline = session.wall() + cfg.connect_timeout_s
         while not (watch.heard and math.isfinite(watch.clock_s)
-                   and watch.position_ned is not None):
+                   and watch.position_ned is not None and watch.attitude is not None):
             session.pump()
             if session.wall() > deadline:
-                what = "no autopilot heartbeat" if not watch.heard else \
-                    "no local position (LOCAL_POSITION_NED) from the vehicle"
+                what = ("no autopilot heartbeat" if not watch.heard else
+                        "no local position (LOCAL_POSITION_NED) from the vehicle"
+                        if watch.position_ned is None else
+                        "no attitude (ATTITUDE) from the vehicle")
                 raise LinkError(f"{cfg.connection}: {what} within {cfg.connect_timeout_s:g} s")
         self.result.sysid, self.result.autopilot = watch.sysid, watch.autopilot
         self.log(f"vehicle: system {watch.sysid}, {watch.mode}, "

@@ -66,7 +66,8 @@ def _same_calls(writer) -> None:
                                               ("", CompressionType.NONE)])
 def test_the_chunk_writer_writes_what_the_mcap_library_writes(ours, theirs) -> None:
     mine, library = _Bytes(), _Bytes()
-    _same_calls(ChunkWriter(mine, chunk_bytes=4096, compression=ours))
+    # (at the library's zstd level: the recorder's own, 1, is faster)
+    _same_calls(ChunkWriter(mine, chunk_bytes=4096, compression=ours, zstd_level=3))
     _same_calls(Writer(library, chunk_size=4096, compression=theirs))
     assert len(mine.data) > 20_000
     assert mine.data == library.data
