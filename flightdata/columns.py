@@ -415,10 +415,7 @@ class Columned:
         for msg_id, where in self.by_id.items():
             decoder = self.plan[msg_id][0]
             ok = kept[where]
-            mine_sysids = sysids[where[ok]]
-            for sysid in (np.unique(mine_sysids).tolist() if mine_sysids.size and
-                          (mine_sysids != mine_sysids[0]).any()
-                          else mine_sysids[:1].tolist()):  # (one vehicle: no sort)
+            for sysid in _vehicles(sysids[where[ok]]):
                 mine = ok & (sysids[where] == sysid)
                 groups[(sysid, decoder.topic)].append((decoder, where[mine],
                                                        self.records[msg_id][mine]))
@@ -445,6 +442,14 @@ class Columned:
             arrival = np.argsort(at, kind="stable")
             yield (sysid, topic, np.concatenate(blocks)[arrival], at[arrival],
                    np.concatenate(checked)[arrival])
+
+
+def _vehicles(sysids: np.ndarray) -> list[int]:
+    """The distinct system ids of ``sysids``, sorted (one vehicle's, the usual case, without
+    np.unique's sort)."""
+    if sysids.size and (sysids != sysids[0]).any():
+        return np.unique(sysids).tolist()
+    return sysids[:1].tolist()
 
 
 _ROWS: dict[tuple[str, np.dtype], type] = {}
@@ -474,9 +479,11 @@ def _fallback_part(telemetry: VehicleTelemetry,
     att_where = att[0] if att else np.zeros(0, dtype=np.intp)
     before = (telemetry.last_attitude_msg_t if attitude_before is None
               else attitude_before.get(telemetry.sysid, -math.inf))
-    previous = np.searchsorted(att_where, where) - 1  # the last ATTITUDE before each
-    last = np.where(previous >= 0, tg[att_where[np.maximum(previous, 0)]] if att_where.size
-                    else before, before)
+    last = np.full(where.shape, before)  # the time of the last ATTITUDE before each
+    if att_where.size:
+        previous = np.searchsorted(att_where, where) - 1
+        seen = previous >= 0
+        last[seen] = tg[att_where[previous[seen]]]
     due = tg[where] - last > telemetry.config.attitude_fallback_s
     if not due.any():
         return None

@@ -337,8 +337,8 @@ class GroundStation(MavlinkDecoder):
 
     def _column_types(self) -> frozenset[str]:
         """The columned messages whose work here is none or done from their fields
-        (:meth:`_column_work`): no attitude while poses (of its moment) are recorded, nor
-        what Foxglove draws."""
+        (:meth:`_column_work`) or their events (:meth:`_column_events`): not what Foxglove
+        draws from the messages themselves (:data:`LIVE_MESSAGES`)."""
         if self.message_hooks or self._record_messages:
             return frozenset()
         types = set(CHECKED_COLUMNS)
